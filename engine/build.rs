@@ -1,0 +1,3 @@
+fn main() {
+    let _c = shaderc::Compiler::new();
+}

@@ -1,0 +1,1 @@
+//! SAH BVH, built on the host (placeholder until written).

@@ -1,0 +1,55 @@
+//! The engine's error type. Every boundary a user touches (scene loading, settings, device
+//! creation, memory budget, shader compilation) returns one of these instead of panicking.
+
+use thiserror::Error;
+
+pub use crate::scene::file::SceneError;
+
+#[derive(Debug, Error)]
+pub enum Error {
+    #[error("scene: {0}")]
+    Scene(#[from] SceneError),
+
+    #[error("invalid settings: {0}")]
+    Settings(String),
+
+    #[error("Vulkan loader: {0}")]
+    Loader(String),
+
+    #[error("no suitable Vulkan device: {0}")]
+    NoDevice(String),
+
+    #[error("Vulkan call {call} failed: {result}")]
+    Vulkan { call: &'static str, result: ash::vk::Result },
+
+    #[error("device memory budget exceeded: allocating {name} ({requested} bytes) would bring the total to {would_be} bytes, over the budget of {budget} bytes")]
+    Budget { name: String, requested: u64, would_be: u64, budget: u64 },
+
+    #[error("device memory allocation for {name}: {message}")]
+    Allocation { name: String, message: String },
+
+    #[error("shader {file}: {message}")]
+    Shader { file: String, message: String },
+
+    #[error("validation layer reported {count} message(s); first: {first}")]
+    Validation { count: usize, first: String },
+
+    #[error("image output {path}: {message}")]
+    Output { path: String, message: String },
+
+    #[error("export: {0}")]
+    Export(String),
+}
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Adds the name of the Vulkan call to a raw `vk::Result`.
+pub(crate) trait VkContext<T> {
+    fn vk(self, call: &'static str) -> Result<T>;
+}
+
+impl<T> VkContext<T> for std::result::Result<T, ash::vk::Result> {
+    fn vk(self, call: &'static str) -> Result<T> {
+        self.map_err(|result| Error::Vulkan { call, result })
+    }
+}

@@ -1,0 +1,1 @@
+//! Writing a scene for other renderers, to check the reference tracer independently.

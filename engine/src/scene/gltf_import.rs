@@ -1,0 +1,1 @@
+//! glTF import (placeholder until written).

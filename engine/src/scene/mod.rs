@@ -1,0 +1,169 @@
+//! The scene as the engine sees it: flat, world-space triangle soup with per-triangle materials,
+//! a thin-lens camera, an environment and directional lights.
+//!
+//! Place in the frame: everything upstream of the GPU. `file` parses the scene description (TOML),
+//! `gltf_import` turns glTF/GLB files into these arrays, and the GPU upload (`crate::gpu_scene`)
+//! copies them into storage buffers whose layouts are mirrored in `glsl/common/scene.glsl`.
+//! Every array here is exactly what the shaders read: nothing a scene does not use is stored.
+
+pub mod camera;
+pub mod file;
+pub mod gltf_import;
+
+pub use camera::{Aperture, Camera, Focus};
+
+use bytemuck::{Pod, Zeroable};
+use glam::{Vec3, Vec4};
+
+/// One vertex, world space. Mirrors `Vertex` in `glsl/common/scene.glsl` (std430, 32 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Vertex {
+    /// xyz: world position; w: texture coordinate u.
+    pub pos_u: [f32; 4],
+    /// xyz: unit world normal; w: texture coordinate v.
+    pub normal_v: [f32; 4],
+}
+
+/// One triangle: three indices into `Scene::vertices` and the index of its material.
+/// Mirrors `uvec4` in the triangle buffer of `glsl/common/scene.glsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct Triangle {
+    pub v: [u32; 3],
+    pub material: u32,
+}
+
+/// How a surface scatters, after DESIGN.md's shading model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u32)]
+pub enum MaterialKind {
+    /// Albedo x (ambient + sum of n.l over lights), plus emission.
+    Diffuse = 0,
+    /// Albedo alone (KHR_materials_unlit), plus emission.
+    Unlit = 1,
+    /// Perfect mirror: base colour x radiance of the reflected ray.
+    Mirror = 2,
+    /// Perfect refractor (KHR_materials_transmission + KHR_materials_ior): radiance of the
+    /// refracted ray; total internal reflection reflects.
+    Refractor = 3,
+}
+
+/// A material as the shaders read it. Mirrors `Material` in `glsl/common/scene.glsl`
+/// (std430, 48 bytes).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct Material {
+    /// Linear RGBA base colour factor.
+    pub base_color: [f32; 4],
+    /// Linear RGB emission (factor x strength); w unused.
+    pub emission: [f32; 4],
+    /// `MaterialKind` as u32.
+    pub kind: u32,
+    /// Index into `Scene::textures`, or `u32::MAX` for none.
+    pub base_color_texture: u32,
+    /// Index of refraction (refractors only; 1.5 by default as in glTF).
+    pub ior: f32,
+    pub _pad: u32,
+}
+
+impl Material {
+    pub const NO_TEXTURE: u32 = u32::MAX;
+
+    pub fn diffuse(rgb: Vec3) -> Self {
+        Material {
+            base_color: [rgb.x, rgb.y, rgb.z, 1.0],
+            emission: [0.0; 4],
+            kind: MaterialKind::Diffuse as u32,
+            base_color_texture: Self::NO_TEXTURE,
+            ior: 1.5,
+            _pad: 0,
+        }
+    }
+
+    pub fn kind(&self) -> MaterialKind {
+        match self.kind {
+            1 => MaterialKind::Unlit,
+            2 => MaterialKind::Mirror,
+            3 => MaterialKind::Refractor,
+            _ => MaterialKind::Diffuse,
+        }
+    }
+
+    pub fn is_specular(&self) -> bool {
+        matches!(self.kind(), MaterialKind::Mirror | MaterialKind::Refractor)
+    }
+}
+
+/// A texture decoded to linear RGBA f32 (sRGB base colour textures are linearised on load), so
+/// that the shader's bilinear lookup needs no conversion.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Texture {
+    pub width: u32,
+    pub height: u32,
+    /// width x height texels, row-major, first row at v = 0.
+    pub texels: Vec<[f32; 4]>,
+}
+
+/// Light arriving from far away, where a ray leaves the scene.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Environment {
+    /// The same radiance from every direction.
+    Constant(Vec3),
+    /// Linear blend from `horizon` (direction.y = 0) to `zenith` (y = 1); below the horizon,
+    /// `ground`.
+    Gradient { zenith: Vec3, horizon: Vec3, ground: Vec3 },
+    /// Latitude-longitude map, linear RGB: u = 0.5 + atan2(d.x, -d.z) / 2pi, v = acos(d.y) / pi.
+    LatLong { width: u32, height: u32, texels: Vec<[f32; 4]>, scale: f32 },
+}
+
+/// A light at infinity: radiance `color` arriving along `-direction` (`direction` points from
+/// the surface towards the light and is unit length).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DirectionalLight {
+    pub direction: Vec3,
+    pub color: Vec3,
+}
+
+/// A loaded scene: all geometry flattened to world space.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub vertices: Vec<Vertex>,
+    pub triangles: Vec<Triangle>,
+    pub materials: Vec<Material>,
+    pub textures: Vec<Texture>,
+    pub camera: Camera,
+    pub environment: Environment,
+    pub lights: Vec<DirectionalLight>,
+    /// Ambient term of the diffuse shading (DESIGN.md), linear RGB.
+    pub ambient: Vec3,
+}
+
+impl Scene {
+    pub fn triangle_positions(&self, t: usize) -> [Vec3; 3] {
+        let tri = self.triangles[t];
+        tri.v.map(|i| Vec4::from(self.vertices[i as usize].pos_u).truncate())
+    }
+
+    /// World-space bounds of all vertices; `None` for an empty scene.
+    pub fn bounds(&self) -> Option<(Vec3, Vec3)> {
+        let mut it = self.vertices.iter().map(|v| Vec4::from(v.pos_u).truncate());
+        let first = it.next()?;
+        Some(it.fold((first, first), |(lo, hi), p| (lo.min(p), hi.max(p))))
+    }
+
+    pub fn has_specular(&self) -> bool {
+        self.materials.iter().any(Material::is_specular)
+    }
+
+    /// The same scene with every mirror and refractor made diffuse (its base colour kept):
+    /// `--all-diffuse`.
+    pub fn all_diffuse(mut self) -> Self {
+        for m in &mut self.materials {
+            if m.is_specular() {
+                m.kind = MaterialKind::Diffuse as u32;
+            }
+        }
+        self
+    }
+}
