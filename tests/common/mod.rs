@@ -1,1 +1,83 @@
+//! Helpers shared by the integration tests: an engine with the validation layer on (any message
+//! fails the test), scenes written as TOML text, and small image measurements.
 
+use std::path::{Path, PathBuf};
+
+use dofray_engine::image_io::{self, Image};
+use dofray_engine::scene::{self, Scene};
+use dofray_engine::{Engine, EngineDesc, Frame, PixelFilter, RenderSettings};
+
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// An engine on the default device with validation on. Set DOFRAY_TEST_DEVICE to pick another.
+pub fn engine() -> Engine {
+    let device = std::env::var("DOFRAY_TEST_DEVICE").ok().map(|d| d.parse().unwrap()).unwrap_or_default();
+    Engine::new(&EngineDesc { validation: true, device, memory_budget: None }).expect("create engine with validation")
+}
+
+/// Fails the test if the validation layer said anything.
+pub fn assert_silent(engine: &Engine) {
+    let m = engine.validation_messages();
+    assert!(m.is_empty(), "validation layer reported {} message(s):\n{}", m.len(), m.join("\n"));
+}
+
+pub fn parse(toml: &str) -> Scene {
+    scene::file::parse_scene(toml, &repo_root().join("scenes")).unwrap_or_else(|e| panic!("test scene does not parse: {e}\n{toml}"))
+}
+
+pub fn settings(width: u32, height: u32, lens_samples: u32) -> RenderSettings {
+    RenderSettings { width, height, lens_samples, pixel_filter: PixelFilter::Center, ..RenderSettings::default() }
+}
+
+/// Renders with validation on and checks that the layer stayed silent and no sample was NaN.
+pub fn render(scene: &Scene, s: &RenderSettings) -> Frame {
+    let mut e = engine();
+    let f = e.render_scene(scene, s).expect("render");
+    assert_silent(&e);
+    assert_eq!(f.nonfinite_samples, 0, "non-finite radiance in {} samples", f.nonfinite_samples);
+    f
+}
+
+/// Writes an image where a person can look at it when a test fails.
+pub fn save(name: &str, frame: &Frame) {
+    let dir = repo_root().join("target/test-output");
+    let _ = std::fs::create_dir_all(&dir);
+    let _ = image_io::write_png(&dir.join(format!("{name}.png")), &Image::from(frame));
+}
+
+pub fn pixel(f: &Frame, x: u32, y: u32) -> [f32; 3] {
+    f.pixels[(y * f.width + x) as usize]
+}
+
+/// Weighted centroid (in pixel-centre coordinates, x + 0.5) of pixels with weight `w(p)`,
+/// restricted to a window.
+pub fn centroid(f: &Frame, window: (f32, f32, f32, f32), w: impl Fn([f32; 3]) -> f32) -> Option<(f32, f32, f32)> {
+    let (x0, y0, x1, y1) = window;
+    let (mut sw, mut sx, mut sy) = (0.0f64, 0.0f64, 0.0f64);
+    for y in 0..f.height {
+        for x in 0..f.width {
+            let (cx, cy) = (x as f32 + 0.5, y as f32 + 0.5);
+            if cx < x0 || cx > x1 || cy < y0 || cy > y1 {
+                continue;
+            }
+            let wt = w(pixel(f, x, y)).max(0.0) as f64;
+            sw += wt;
+            sx += wt * cx as f64;
+            sy += wt * cy as f64;
+        }
+    }
+    (sw > 0.0).then(|| ((sx / sw) as f32, (sy / sw) as f32, sw as f32))
+}
+
+/// Image point (pixels, origin top-left) of world point `p` through a pinhole camera.
+pub fn project(cam: &dofray_engine::scene::Camera, width: u32, height: u32, p: glam::Vec3) -> (f32, f32) {
+    let d = p - cam.position;
+    let z = d.dot(cam.forward);
+    let t = (cam.yfov * 0.5).tan();
+    let aspect = width as f32 / height as f32;
+    let ndc_x = d.dot(cam.right()) / z / (t * aspect);
+    let ndc_y = d.dot(cam.up) / z / t;
+    ((ndc_x + 1.0) * 0.5 * width as f32, (1.0 - ndc_y) * 0.5 * height as f32)
+}

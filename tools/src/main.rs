@@ -1,1 +1,205 @@
-fn main(){}
+//! `dofray`: the command-line program over the engine.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use dofray_engine::vk::{context, shaders, DeviceSelector};
+use dofray_engine::{image_io, scene, Engine, EngineDesc, PixelFilter, RenderSettings, Tracer};
+
+#[derive(Parser)]
+#[command(name = "dofray", version, about = "Depth of field through mirrors and glass, on Vulkan compute")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene to a linear EXR and a tone-mapped PNG beside it.
+    Render(RenderArgs),
+    /// List the Vulkan devices the loader sees.
+    Devices,
+    /// Compile every shader with glslang and check each SPIR-V module with spirv-val.
+    ValidateShaders {
+        /// A glsl/ directory to compile instead of the sources built into the binary.
+        #[arg(long)]
+        dir: Option<PathBuf>,
+        /// The spirv-val program.
+        #[arg(long, default_value = "spirv-val")]
+        spirv_val: String,
+    },
+    /// Write a scene as Mitsuba 3 XML with PLY meshes, for an independent check of the reference.
+    ExportMitsuba {
+        scene: PathBuf,
+        #[arg(short, long)]
+        output: PathBuf,
+        #[arg(long, default_value = "320x240", value_parser = parse_size)]
+        size: (u32, u32),
+        #[arg(long, default_value_t = 1024)]
+        spp: u32,
+        /// Export diffuse materials as emitters of their albedo (for scenes in unlit mode).
+        #[arg(long)]
+        unlit: bool,
+    },
+}
+
+#[derive(clap::Args)]
+struct RenderArgs {
+    /// Scene file (TOML); the bundled mirror-teapot scene when omitted.
+    scene: Option<PathBuf>,
+    #[arg(long, default_value = "reference")]
+    tracer: String,
+    /// Lens samples per pixel.
+    #[arg(long, default_value_t = 100)]
+    spp: u32,
+    #[arg(long, default_value = "800x600", value_parser = parse_size)]
+    size: (u32, u32),
+    /// Output EXR; the PNG goes beside it.
+    #[arg(short, long, default_value = "out/render.exr")]
+    output: PathBuf,
+    /// Device index or part of its name (see `dofray devices`).
+    #[arg(long)]
+    device: Option<String>,
+    /// Khronos validation layer on; any message makes the command fail.
+    #[arg(long)]
+    validate: bool,
+    /// Render mirrors and refractors as diffuse.
+    #[arg(long)]
+    all_diffuse: bool,
+    #[arg(long, default_value_t = 0)]
+    seed: u32,
+    /// Sample pixel centres instead of box-filtering over each pixel.
+    #[arg(long)]
+    pixel_center: bool,
+    /// Device memory budget in MiB.
+    #[arg(long)]
+    budget_mib: Option<u64>,
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s.split_once('x').ok_or_else(|| format!("size {s:?} must look like 800x600"))?;
+    let w = w.parse::<u32>().map_err(|e| format!("width in {s:?}: {e}"))?;
+    let h = h.parse::<u32>().map_err(|e| format!("height in {s:?}: {e}"))?;
+    Ok((w, h))
+}
+
+/// The bundled default scene: relative to the working directory, else to the source tree.
+fn default_scene() -> PathBuf {
+    let local = PathBuf::from("scenes/teapot_mirror.toml");
+    if local.exists() {
+        return local;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/teapot_mirror.toml")
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Render(args) => render(args),
+        Command::Devices => devices(),
+        Command::ValidateShaders { dir, spirv_val } => validate_shaders(dir.as_deref(), &spirv_val),
+        Command::ExportMitsuba { scene, output, size, spp, unlit } => export_mitsuba(&scene, &output, size, spp, unlit),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("dofray: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+type CliResult = Result<ExitCode, Box<dyn std::error::Error>>;
+
+fn devices() -> CliResult {
+    for d in context::list_devices()? {
+        let status = d.unsupported.as_deref().map(|w| format!("  (unusable: {w})")).unwrap_or_default();
+        println!("{}: {} [{}] Vulkan {} — {}{status}", d.index, d.name, d.kind, d.api_version, d.driver);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn validate_shaders(dir: Option<&Path>, spirv_val: &str) -> CliResult {
+    let tree = match dir {
+        Some(d) => shaders::SourceTree::Dir(d),
+        None => shaders::SourceTree::Embedded,
+    };
+    let checks = shaders::validate_all(&tree, spirv_val);
+    let mut failed = 0;
+    for c in &checks {
+        match &c.error {
+            None => println!("ok      {} ({} words)", c.path, c.words),
+            Some(e) => {
+                failed += 1;
+                println!("FAILED  {}\n{e}", c.path);
+            }
+        }
+    }
+    println!("{} shaders, {} passed, {failed} failed", checks.len(), checks.len() - failed);
+    Ok(if failed == 0 && !checks.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}
+
+fn export_mitsuba(scene_path: &Path, out: &Path, size: (u32, u32), spp: u32, unlit: bool) -> CliResult {
+    let scene = scene::file::load_scene(scene_path)?;
+    let opts = dofray_engine::export::mitsuba::MitsubaOptions { width: size.0, height: size.1, spp, unlit, max_depth: 2 };
+    dofray_engine::export::mitsuba::export_mitsuba(&scene, &opts, out)?;
+    println!("wrote {}", out.join("scene.xml").display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn render(args: RenderArgs) -> CliResult {
+    let scene_path = args.scene.clone().unwrap_or_else(default_scene);
+    let scene = scene::file::load_scene(&scene_path)?;
+    let settings = RenderSettings {
+        width: args.size.0,
+        height: args.size.1,
+        lens_samples: args.spp,
+        tracer: args.tracer.parse::<Tracer>()?,
+        seed: args.seed,
+        pixel_filter: if args.pixel_center { PixelFilter::Center } else { PixelFilter::Box },
+        all_diffuse: args.all_diffuse,
+        ..RenderSettings::default()
+    };
+    let device = args.device.as_deref().map(|d| d.parse::<DeviceSelector>().unwrap()).unwrap_or_default();
+    let mut engine = Engine::new(&EngineDesc {
+        validation: args.validate,
+        device,
+        memory_budget: args.budget_mib.map(|m| m << 20),
+    })?;
+    eprintln!("device: {} ({})", engine.device_info().name, engine.device_info().driver);
+    engine.set_scene(&scene)?;
+    let bar = indicatif::ProgressBar::new(100);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {percent:>3}% {elapsed_precise} (eta {eta})").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let mut progress = |done: u64, total: u64| bar.set_position(done * 100 / total.max(1));
+    let frame = engine.render(&scene.camera, &settings, Some(&mut progress))?;
+    bar.finish_and_clear();
+    if let Some(dir) = args.output.parent() {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir)?;
+        }
+    }
+    image_io::write_exr(&args.output, &frame)?;
+    let png = args.output.with_extension("png");
+    image_io::write_png(&png, &image_io::Image::from(&frame))?;
+    println!("{} x {}, {} lens samples, {} triangles, focus at {:.3} m", frame.width, frame.height, settings.lens_samples, scene.triangles.len(), frame.focus_distance);
+    for t in &frame.timings {
+        println!("  {:<24} {:>10.2} ms  ({} submissions)", t.name, t.ms, t.count);
+    }
+    println!("  {:<24} {:>10.2} ms", "wall clock", frame.wall_seconds * 1e3);
+    println!("  peak device memory      {:>10.2} MiB", frame.memory.peak_bytes as f64 / (1 << 20) as f64);
+    println!("wrote {} and {}", args.output.display(), png.display());
+    if frame.nonfinite_samples > 0 {
+        eprintln!("warning: {} lens samples had non-finite radiance", frame.nonfinite_samples);
+    }
+    let messages = engine.validation_messages();
+    if !messages.is_empty() {
+        for m in &messages {
+            eprintln!("validation: {m}");
+        }
+        return Ok(ExitCode::FAILURE);
+    }
+    Ok(ExitCode::SUCCESS)
+}

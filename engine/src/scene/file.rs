@@ -1,6 +1,787 @@
-//! Scene files (placeholder until written).
-#[derive(Debug, thiserror::Error)]
+//! Scene files: a small TOML description of what to render, loaded into a [`Scene`].
+//!
+//! Place in the frame: the first thing that runs. [`load_scene`] reads the file, imports every
+//! glTF it names (`gltf_import`), generates the procedural shapes (`shapes`), bakes every
+//! object's transform into world space and returns the flat arrays that the GPU upload copies
+//! verbatim. Nothing downstream re-validates: every number that leaves this module is finite,
+//! every index is in range, and every size is within the limits of [`super::mesh`].
+//!
+//! # Format
+//!
+//! Paths are relative to the scene file. Unknown keys are errors (so that a typo does not
+//! silently fall back to a default). Colours are linear RGB. Lengths are metres.
+//!
+//! ```toml
+//! ambient = [0.1, 0.1, 0.1]          # diffuse ambient term; default [0.1, 0.1, 0.1]
+//!
+//! [camera]
+//! # Either a look-at camera ...
+//! position = [0.0, 1.0, 3.0]
+//! target = [0.0, 0.3, 0.0]
+//! up = [0.0, 1.0, 0.0]               # default +Y; need not be orthogonal to the view
+//! yfov_degrees = 45.0                # vertical field of view, in (0, 180)
+//! # ... or a camera node of a glTF object (its world transform, times the object's, and its
+//! # yfov, which yfov_degrees overrides). `object` indexes the [[object]] list from 0; without
+//! # `name`, the first camera node met in the file's node order is taken.
+//! # gltf_camera = { object = 0, name = "Camera" }
+//!
+//! # Aperture: a lens radius, or an f-number with a focal length (radius = f / 2N).
+//! # Neither: a pinhole camera.
+//! aperture_radius = 0.02
+//! # f_number = 2.8
+//! # focal_length_mm = 50.0
+//!
+//! # Focus: a distance along the view axis, or the output-image pixel whose pinhole ray meets
+//! # the surface to focus on (origin top-left; autofocus at render time). Neither: a look-at
+//! # camera focuses at its target's distance; a glTF camera with a non-zero aperture must say.
+//! focus_distance = 3.2
+//! # focus_pixel = [400, 300]
+//!
+//! [environment]                      # default: the gradient below
+//! type = "gradient"                  # "constant" | "gradient" | "latlong"
+//! zenith = [0.25, 0.45, 0.85]        # gradient: y = 1
+//! horizon = [0.85, 0.9, 0.95]        # gradient: y = 0
+//! ground = [0.35, 0.3, 0.25]         # gradient: y < 0
+//! # color = [0.5, 0.5, 0.5]          # constant
+//! # file = "sky.exr"                 # latlong: OpenEXR, linear, row 0 at the zenith
+//! # scale = 1.0                      # latlong: radiance multiplier, default 1
+//!
+//! [[light]]                          # at most 4 directional lights
+//! direction = [0.4, 1.0, 0.3]        # towards the light; normalised on load
+//! color = [1.0, 1.0, 1.0]            # radiance; default white
+//!
+//! [[object]]
+//! file = "assets/teapot.glb"         # a glTF/GLB file, or:
+//! # shape = "plane"      size = [w, d], subdivisions (default 1): XZ, centred, facing +Y,
+//! #                      uv spanning [0, 1] (u along +x, v along +z)
+//! # shape = "sphere"     radius, segments (default 48, rings = segments / 2)
+//! # shape = "box"        size = [x, y, z], centred
+//! # shape = "heightfield" size = [w, d], subdivisions (default 64), amplitude (crest height of
+//! #                      the largest wave), wavelength (of the largest wave): a sum-of-sines
+//! #                      water surface around y = 0 with analytic normals, uv as for a plane
+//! name = "teapot"                    # optional, for error messages
+//! translate = [0.0, 0.0, 0.0]
+//! rotate_degrees = [0.0, 30.0, 0.0]  # Euler angles: about X first, then Y, then Z
+//!                                    # (R = Rz * Ry * Rx, world axes)
+//! scale = 0.1                        # a number or [x, y, z]; no zero components
+//! # The object transform is T * R * S (scale first), applied after a glTF's own node
+//! # transforms. Normals use the inverse transpose and are renormalised; a mirroring scale
+//! # reverses the triangle winding.
+//!
+//! # Optional: override fields of every material of the object (fields left out keep each
+//! # material's own value; procedural shapes start from light grey diffuse).
+//! material = { kind = "mirror", base_color = [0.9, 0.9, 0.9] }
+//! # kind:       "diffuse" | "unlit" | "mirror" | "glass" (glass = refractor)
+//! # base_color: [r, g, b]; replaces the colour factor (a texture, if any, still multiplies)
+//! # emission:   [r, g, b]
+//! # ior:        index of refraction, >= 1 (glass; default 1.5)
+//! # checker:    { squares = 8, color_a = [..], color_b = [..] }: a procedural checkerboard
+//! #             base colour texture, squares x squares over uv [0, 1] (colour factor white
+//! #             unless base_color is given); color_a default [0.8, 0.8, 0.8], color_b [0.2, ...]
+//! ```
+//!
+//! Limits: 20 million triangles and 32 million vertices per scene, textures and environment
+//! maps up to 8192 x 8192 ([`super::mesh`]). Beyond them loading fails with
+//! [`SceneError::TooLarge`] before the memory is allocated.
+
+use std::path::{Path, PathBuf};
+
+use glam::{Mat4, Quat, Vec2, Vec3};
+use serde::Deserialize;
+use thiserror::Error;
+
+use super::camera::{Aperture, Camera, Focus};
+use super::gltf_import::{import_gltf, GltfCamera};
+use super::mesh::{Budget, MeshData, MAX_TRIANGLES, MAX_VERTICES};
+use super::shapes;
+use super::textures::{checker, load_exr};
+use super::{DirectionalLight, Environment, MaterialKind, Scene};
+
+/// Most directional lights a scene may have (the shaders' light array).
+pub const MAX_LIGHTS: usize = 4;
+/// Largest scene description read, bytes (a scene file is a few kilobytes).
+const MAX_SCENE_FILE_BYTES: u64 = 16 << 20;
+/// Largest subdivision count of a plane or heightfield, and segment count of a sphere.
+const MAX_SUBDIVISIONS: u32 = 4096;
+
+/// Why a scene (or one of the files it names) could not be loaded. Every variant names the file
+/// concerned, and says what in it is wrong.
+#[derive(Debug, Error)]
 pub enum SceneError {
+    /// A file could not be read (missing, unreadable, not UTF-8 for a scene file).
+    #[error("cannot read {}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+
+    /// The scene file is not valid TOML, or does not match the format (unknown key, wrong type).
+    #[error("{}:{line}:{column}: {message}", path.display())]
+    Parse { path: PathBuf, line: usize, column: usize, message: String },
+
+    /// A glTF file is malformed (container, JSON, validation, structure).
+    #[error("{}: invalid glTF: {message}", path.display())]
+    Gltf { path: PathBuf, message: String },
+
+    /// An index (vertex index, sparse element index) points past the end of what it indexes.
+    #[error("{}: {what} {index} is out of range (there are {count})", path.display())]
+    InvalidIndex { path: PathBuf, what: String, index: u64, count: u64 },
+
+    /// A position, normal, texture coordinate, transform, factor or texel is NaN or infinite.
+    #[error("{}: {what} is not finite (NaN or infinity)", path.display())]
+    NonFinite { path: PathBuf, what: String },
+
+    /// A glTF buffer is absent, unreadable or shorter than it declares.
+    #[error("{}: buffer {buffer}: {message}", path.display())]
+    MissingBuffer { path: PathBuf, buffer: usize, message: String },
+
+    /// A size over the limits, or data that does not fit the buffer it claims to be in.
+    #[error("{}: too large: {message}", path.display())]
+    TooLarge { path: PathBuf, message: String },
+
+    /// Valid input that this engine does not handle (an extension, a scheme, a projection).
+    #[error("{}: unsupported: {message}", path.display())]
+    Unsupported { path: PathBuf, message: String },
+
+    /// An image (glTF texture, environment map) could not be decoded.
+    #[error("{}: {what}: {message}", path.display())]
+    Image { path: PathBuf, what: String, message: String },
+
+    /// A setting of the scene file is out of range or inconsistent (the message names the file
+    /// and the setting).
     #[error("{0}")]
-    Other(String),
+    Invalid(String),
+}
+
+// --- The file format, as serde reads it -------------------------------------------------------
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneDesc {
+    camera: CameraDesc,
+    environment: Option<EnvironmentDesc>,
+    ambient: Option<[f32; 3]>,
+    #[serde(default)]
+    light: Vec<LightDesc>,
+    #[serde(default)]
+    object: Vec<ObjectDesc>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraDesc {
+    position: Option<[f32; 3]>,
+    target: Option<[f32; 3]>,
+    up: Option<[f32; 3]>,
+    yfov_degrees: Option<f32>,
+    gltf_camera: Option<GltfCameraDesc>,
+    aperture_radius: Option<f32>,
+    f_number: Option<f32>,
+    focal_length_mm: Option<f32>,
+    focus_distance: Option<f32>,
+    focus_pixel: Option<[f32; 2]>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GltfCameraDesc {
+    object: usize,
+    name: Option<String>,
+}
+
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq)]
+#[serde(rename_all = "lowercase")]
+enum EnvironmentKind {
+    Constant,
+    Gradient,
+    Latlong,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EnvironmentDesc {
+    #[serde(rename = "type")]
+    kind: EnvironmentKind,
+    color: Option<[f32; 3]>,
+    zenith: Option<[f32; 3]>,
+    horizon: Option<[f32; 3]>,
+    ground: Option<[f32; 3]>,
+    file: Option<String>,
+    scale: Option<f32>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LightDesc {
+    direction: [f32; 3],
+    color: Option<[f32; 3]>,
+}
+
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq)]
+#[serde(rename_all = "lowercase")]
+enum ShapeKind {
+    Plane,
+    Sphere,
+    Box,
+    Heightfield,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum ScaleDesc {
+    Uniform(f32),
+    PerAxis([f32; 3]),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObjectDesc {
+    name: Option<String>,
+    file: Option<String>,
+    shape: Option<ShapeKind>,
+    size: Option<Vec<f32>>,
+    subdivisions: Option<u32>,
+    radius: Option<f32>,
+    segments: Option<u32>,
+    amplitude: Option<f32>,
+    wavelength: Option<f32>,
+    translate: Option<[f32; 3]>,
+    rotate_degrees: Option<[f32; 3]>,
+    scale: Option<ScaleDesc>,
+    material: Option<MaterialDesc>,
+}
+
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq)]
+#[serde(rename_all = "lowercase")]
+enum KindDesc {
+    Diffuse,
+    Unlit,
+    Mirror,
+    Glass,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MaterialDesc {
+    kind: Option<KindDesc>,
+    base_color: Option<[f32; 3]>,
+    emission: Option<[f32; 3]>,
+    ior: Option<f32>,
+    checker: Option<CheckerDesc>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CheckerDesc {
+    squares: Option<u32>,
+    color_a: Option<[f32; 3]>,
+    color_b: Option<[f32; 3]>,
+}
+
+// --- Loading ----------------------------------------------------------------------------------
+
+/// Loads a scene file and everything it names.
+pub fn load_scene(path: &Path) -> Result<Scene, SceneError> {
+    let io = |source| SceneError::Io { path: path.to_owned(), source };
+    let len = std::fs::metadata(path).map_err(io)?.len();
+    if len > MAX_SCENE_FILE_BYTES {
+        return Err(SceneError::TooLarge {
+            path: path.to_owned(),
+            message: format!("a scene file of {len} bytes (the limit is {MAX_SCENE_FILE_BYTES})"),
+        });
+    }
+    let text = std::fs::read_to_string(path).map_err(io)?;
+    let base_dir = path.parent().unwrap_or(Path::new("."));
+    Loader { file: path, base_dir }.load(&text)
+}
+
+/// Parses scene text; the paths it names are resolved against `base_dir`.
+pub fn parse_scene(text: &str, base_dir: &Path) -> Result<Scene, SceneError> {
+    Loader { file: Path::new("<scene text>"), base_dir }.load(text)
+}
+
+struct Loader<'a> {
+    /// Names the scene in messages.
+    file: &'a Path,
+    base_dir: &'a Path,
+}
+
+/// Checks that every component is finite (and, with `non_negative`, at least 0).
+fn check_vec(v: &[f32], non_negative: bool) -> bool {
+    v.iter().all(|c| c.is_finite() && (!non_negative || *c >= 0.0))
+}
+
+impl Loader<'_> {
+    fn invalid(&self, message: impl std::fmt::Display) -> SceneError {
+        SceneError::Invalid(format!("{}: {message}", self.file.display()))
+    }
+
+    fn color(&self, what: &str, c: [f32; 3]) -> Result<Vec3, SceneError> {
+        if !check_vec(&c, true) {
+            return Err(self.invalid(format_args!("{what} must be finite and non-negative, got {c:?}")));
+        }
+        Ok(Vec3::from(c))
+    }
+
+    fn point(&self, what: &str, p: [f32; 3]) -> Result<Vec3, SceneError> {
+        if !check_vec(&p, false) {
+            return Err(self.invalid(format_args!("{what} must be finite, got {p:?}")));
+        }
+        Ok(Vec3::from(p))
+    }
+
+    fn load(&self, text: &str) -> Result<Scene, SceneError> {
+        let desc: SceneDesc = toml::from_str(text).map_err(|e| {
+            let (line, column) = match e.span() {
+                Some(span) => {
+                    let before = &text[..span.start.min(text.len())];
+                    let line = before.matches('\n').count() + 1;
+                    let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+                    (line, column)
+                }
+                None => (0, 0),
+            };
+            SceneError::Parse { path: self.file.to_owned(), line, column, message: e.message().trim().to_owned() }
+        })?;
+
+        let mut budget = Budget::default();
+        let mut all = MeshData::default();
+        // glTF cameras of each object, world space, for `gltf_camera`.
+        let mut cameras: Vec<Vec<GltfCamera>> = Vec::with_capacity(desc.object.len());
+        for (i, obj) in desc.object.iter().enumerate() {
+            let (mesh, cams) = self.object(i, obj, &budget)?;
+            budget.charge(mesh.vertices.len(), mesh.triangles.len());
+            budget.texels = budget.texels.saturating_sub(mesh.texel_count());
+            all.append(mesh);
+            cameras.push(cams);
+        }
+        // Belt and braces: the per-object checks keep these, but the GPU layout relies on them.
+        debug_assert!(all.triangles.len() <= MAX_TRIANGLES && all.vertices.len() <= MAX_VERTICES);
+
+        let camera = self.camera(&desc.camera, &desc.object, &cameras)?;
+        let environment = self.environment(desc.environment.as_ref())?;
+        if desc.light.len() > MAX_LIGHTS {
+            return Err(self.invalid(format_args!(
+                "{} lights given; at most {MAX_LIGHTS} directional lights are supported",
+                desc.light.len()
+            )));
+        }
+        let mut lights = Vec::with_capacity(desc.light.len());
+        for (i, l) in desc.light.iter().enumerate() {
+            let d = self.point(&format!("light {i}: direction"), l.direction)?;
+            let Some(direction) = d.try_normalize() else {
+                return Err(self.invalid(format_args!("light {i}: direction must not be zero")));
+            };
+            let color = self.color(&format!("light {i}: color"), l.color.unwrap_or([1.0; 3]))?;
+            lights.push(DirectionalLight { direction, color });
+        }
+        let ambient = self.color("ambient", desc.ambient.unwrap_or([0.1; 3]))?;
+
+        Ok(Scene {
+            vertices: all.vertices,
+            triangles: all.triangles,
+            materials: all.materials,
+            textures: all.textures,
+            camera,
+            environment,
+            lights,
+            ambient,
+        })
+    }
+
+    /// One `[[object]]`: its geometry in world space with its material override applied, and
+    /// its glTF cameras (world space) if it is a file.
+    fn object(&self, i: usize, obj: &ObjectDesc, budget: &Budget) -> Result<(MeshData, Vec<GltfCamera>), SceneError> {
+        let label = match (&obj.name, &obj.file, obj.shape) {
+            (Some(n), _, _) => format!("object {i} ('{n}')"),
+            (None, Some(f), _) => format!("object {i} ({f})"),
+            (None, None, Some(s)) => format!("object {i} ({s:?})").to_lowercase(),
+            (None, None, None) => format!("object {i}"),
+        };
+        let transform = self.transform(&label, obj)?;
+        let (mut mesh, mut cameras) = match (&obj.file, obj.shape) {
+            (Some(_), Some(_)) => return Err(self.invalid(format_args!("{label}: give either `file` or `shape`, not both"))),
+            (None, None) => return Err(self.invalid(format_args!("{label}: needs `file` (a glTF) or `shape`"))),
+            (Some(file), None) => {
+                self.reject_shape_keys(&label, obj, &[])?;
+                let imported = import_gltf(&self.base_dir.join(file), budget)?;
+                (imported.mesh, imported.cameras)
+            }
+            (None, Some(shape)) => (self.shape(&label, shape, obj, budget)?, Vec::new()),
+        };
+        if let Some(m) = &obj.material {
+            self.override_materials(&label, m, &mut mesh)?;
+        }
+        if transform != Mat4::IDENTITY {
+            mesh.transform(transform);
+            for c in &mut cameras {
+                c.world = transform * c.world;
+            }
+        }
+        if let Some(v) = mesh.first_non_finite() {
+            return Err(SceneError::NonFinite {
+                path: self.file.to_owned(),
+                what: format!("{label}: vertex {v} after the object transform"),
+            });
+        }
+        Ok((mesh, cameras))
+    }
+
+    fn transform(&self, label: &str, obj: &ObjectDesc) -> Result<Mat4, SceneError> {
+        let t = self.point(&format!("{label}: translate"), obj.translate.unwrap_or([0.0; 3]))?;
+        let r = self.point(&format!("{label}: rotate_degrees"), obj.rotate_degrees.unwrap_or([0.0; 3]))?;
+        let s = match obj.scale {
+            None => Vec3::ONE,
+            Some(ScaleDesc::Uniform(s)) => Vec3::splat(s),
+            Some(ScaleDesc::PerAxis(s)) => Vec3::from(s),
+        };
+        if !s.is_finite() || s.abs().min_element() < 1e-12 {
+            return Err(self.invalid(format_args!("{label}: scale must be finite and non-zero, got {s}")));
+        }
+        let rotation = Quat::from_rotation_z(r.z.to_radians())
+            * Quat::from_rotation_y(r.y.to_radians())
+            * Quat::from_rotation_x(r.x.to_radians());
+        Ok(Mat4::from_scale_rotation_translation(s, rotation, t))
+    }
+
+    /// Errors for every shape parameter given that the object's kind does not use.
+    fn reject_shape_keys(&self, label: &str, obj: &ObjectDesc, allowed: &[&str]) -> Result<(), SceneError> {
+        let given = [
+            ("size", obj.size.is_some()),
+            ("subdivisions", obj.subdivisions.is_some()),
+            ("radius", obj.radius.is_some()),
+            ("segments", obj.segments.is_some()),
+            ("amplitude", obj.amplitude.is_some()),
+            ("wavelength", obj.wavelength.is_some()),
+        ];
+        for (key, present) in given {
+            if present && !allowed.contains(&key) {
+                let kind = match obj.shape {
+                    Some(s) => format!("a {s:?}").to_lowercase(),
+                    None => "a glTF file object".into(),
+                };
+                return Err(self.invalid(format_args!("{label}: `{key}` does not apply to {kind}")));
+            }
+        }
+        Ok(())
+    }
+
+    fn positive(&self, label: &str, key: &str, v: f32) -> Result<f32, SceneError> {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(self.invalid(format_args!("{label}: {key} must be finite and > 0, got {v}")));
+        }
+        Ok(v)
+    }
+
+    fn size<const N: usize>(&self, label: &str, obj: &ObjectDesc, default: [f32; N]) -> Result<[f32; N], SceneError> {
+        let Some(size) = &obj.size else { return Ok(default) };
+        let Ok(size) = <[f32; N]>::try_from(size.as_slice()) else {
+            return Err(self.invalid(format_args!("{label}: size needs {N} numbers, got {}", size.len())));
+        };
+        for s in size {
+            self.positive(label, "every size component", s)?;
+        }
+        Ok(size)
+    }
+
+    fn count(&self, label: &str, key: &str, v: Option<u32>, default: u32, min: u32) -> Result<u32, SceneError> {
+        let v = v.unwrap_or(default);
+        if !(min..=MAX_SUBDIVISIONS).contains(&v) {
+            return Err(self.invalid(format_args!("{label}: {key} must be in {min}..={MAX_SUBDIVISIONS}, got {v}")));
+        }
+        Ok(v)
+    }
+
+    fn shape(&self, label: &str, shape: ShapeKind, obj: &ObjectDesc, budget: &Budget) -> Result<MeshData, SceneError> {
+        let fits = |(v, t): (usize, usize)| -> Result<(), SceneError> {
+            if budget.fits(v, t) {
+                Ok(())
+            } else {
+                Err(SceneError::TooLarge {
+                    path: self.file.to_owned(),
+                    message: format!(
+                        "{label}: {v} vertices and {t} triangles more would exceed the scene limits ({MAX_VERTICES} vertices, {MAX_TRIANGLES} triangles)"
+                    ),
+                })
+            }
+        };
+        Ok(match shape {
+            ShapeKind::Plane => {
+                self.reject_shape_keys(label, obj, &["size", "subdivisions"])?;
+                let size = self.size(label, obj, [1.0, 1.0])?;
+                let n = self.count(label, "subdivisions", obj.subdivisions, 1, 1)?;
+                fits(shapes::grid_counts(n))?;
+                shapes::plane(Vec2::from(size), n)
+            }
+            ShapeKind::Heightfield => {
+                self.reject_shape_keys(label, obj, &["size", "subdivisions", "amplitude", "wavelength"])?;
+                let size = self.size(label, obj, [1.0, 1.0])?;
+                let n = self.count(label, "subdivisions", obj.subdivisions, 64, 1)?;
+                let amplitude = obj.amplitude.unwrap_or(0.02);
+                if !(amplitude.is_finite() && amplitude >= 0.0) {
+                    return Err(self.invalid(format_args!("{label}: amplitude must be finite and >= 0, got {amplitude}")));
+                }
+                let wavelength = self.positive(label, "wavelength", obj.wavelength.unwrap_or(0.5))?;
+                fits(shapes::grid_counts(n))?;
+                shapes::heightfield(Vec2::from(size), n, shapes::Waves { amplitude, wavelength })
+            }
+            ShapeKind::Sphere => {
+                self.reject_shape_keys(label, obj, &["radius", "segments"])?;
+                let radius = self.positive(label, "radius", obj.radius.unwrap_or(0.5))?;
+                let segments = self.count(label, "segments", obj.segments, 48, 3)?;
+                fits(shapes::sphere_counts(segments))?;
+                shapes::sphere(radius, segments)
+            }
+            ShapeKind::Box => {
+                self.reject_shape_keys(label, obj, &["size"])?;
+                let size = self.size(label, obj, [1.0, 1.0, 1.0])?;
+                fits((24, 12))?;
+                shapes::cuboid(Vec3::from(size))
+            }
+        })
+    }
+
+    fn override_materials(&self, label: &str, m: &MaterialDesc, mesh: &mut MeshData) -> Result<(), SceneError> {
+        let base_color = m.base_color.map(|c| self.color(&format!("{label}: material base_color"), c)).transpose()?;
+        let emission = m.emission.map(|c| self.color(&format!("{label}: material emission"), c)).transpose()?;
+        if let Some(ior) = m.ior {
+            if !(ior.is_finite() && ior >= 1.0) {
+                return Err(self.invalid(format_args!("{label}: material ior must be finite and >= 1, got {ior}")));
+            }
+        }
+        let texture = match &m.checker {
+            None => None,
+            Some(c) => {
+                let squares = c.squares.unwrap_or(8);
+                if !(1..=1024).contains(&squares) {
+                    return Err(self.invalid(format_args!("{label}: checker squares must be in 1..=1024, got {squares}")));
+                }
+                let a = self.color(&format!("{label}: checker color_a"), c.color_a.unwrap_or([0.8; 3]))?;
+                let b = self.color(&format!("{label}: checker color_b"), c.color_b.unwrap_or([0.2; 3]))?;
+                mesh.textures.push(checker(squares, a, b));
+                Some(mesh.textures.len() as u32 - 1)
+            }
+        };
+        for mat in &mut mesh.materials {
+            if let Some(kind) = m.kind {
+                mat.kind = match kind {
+                    KindDesc::Diffuse => MaterialKind::Diffuse,
+                    KindDesc::Unlit => MaterialKind::Unlit,
+                    KindDesc::Mirror => MaterialKind::Mirror,
+                    KindDesc::Glass => MaterialKind::Refractor,
+                } as u32;
+            }
+            if let Some(t) = texture {
+                mat.base_color_texture = t;
+                mat.base_color = [1.0; 4];
+            }
+            if let Some(c) = base_color {
+                mat.base_color = [c.x, c.y, c.z, 1.0];
+            }
+            if let Some(e) = emission {
+                mat.emission = [e.x, e.y, e.z, 0.0];
+            }
+            if let Some(ior) = m.ior {
+                mat.ior = ior;
+            }
+        }
+        Ok(())
+    }
+
+    fn camera(&self, c: &CameraDesc, objects: &[ObjectDesc], cameras: &[Vec<GltfCamera>]) -> Result<Camera, SceneError> {
+        let yfov_override = match c.yfov_degrees {
+            Some(d) if !(d.is_finite() && d > 0.0 && d < 180.0) => {
+                return Err(self.invalid(format_args!("camera: yfov_degrees must be in (0, 180), got {d}")));
+            }
+            d => d.map(f32::to_radians),
+        };
+        let (mut camera, look_at_distance) = match (&c.gltf_camera, c.position, c.target) {
+            (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
+                return Err(self.invalid("camera: give either position/target or gltf_camera, not both"));
+            }
+            (Some(g), None, None) => {
+                if c.up.is_some() {
+                    return Err(self.invalid("camera: `up` applies to a position/target camera, not to gltf_camera"));
+                }
+                (self.gltf_camera(g, objects, cameras, yfov_override)?, None)
+            }
+            (None, Some(position), Some(target)) => {
+                let position = self.point("camera: position", position)?;
+                let target = self.point("camera: target", target)?;
+                let up = self.point("camera: up", c.up.unwrap_or([0.0, 1.0, 0.0]))?;
+                let Some(yfov) = yfov_override else {
+                    return Err(self.invalid("camera: yfov_degrees is required with position/target"));
+                };
+                let distance = (target - position).length();
+                if !(distance > 1e-6) {
+                    return Err(self.invalid("camera: position and target coincide"));
+                }
+                let forward = (target - position) / distance;
+                if forward.cross(up).length() < 1e-6 {
+                    return Err(self.invalid("camera: `up` is parallel to the view direction (or zero)"));
+                }
+                (Camera::look_at(position, target, up, yfov), Some(distance))
+            }
+            (None, _, _) => {
+                return Err(self.invalid("camera: needs position and target (and yfov_degrees), or gltf_camera"));
+            }
+        };
+
+        camera.aperture = match (c.aperture_radius, c.f_number, c.focal_length_mm) {
+            (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
+                return Err(self.invalid("camera: give aperture_radius or f_number + focal_length_mm, not both"));
+            }
+            (Some(r), None, None) => {
+                if !(r.is_finite() && r >= 0.0) {
+                    return Err(self.invalid(format_args!("camera: aperture_radius must be finite and >= 0, got {r}")));
+                }
+                Aperture::Radius(r)
+            }
+            (None, Some(n), Some(f)) => {
+                if !(n.is_finite() && n > 0.0) {
+                    return Err(self.invalid(format_args!("camera: f_number must be finite and > 0, got {n}")));
+                }
+                if !(f.is_finite() && f > 0.0) {
+                    return Err(self.invalid(format_args!("camera: focal_length_mm must be finite and > 0, got {f}")));
+                }
+                Aperture::FNumber { f_number: n, focal_length: f / 1000.0 }
+            }
+            (None, Some(_), None) | (None, None, Some(_)) => {
+                return Err(self.invalid("camera: f_number and focal_length_mm go together"));
+            }
+            (None, None, None) => Aperture::Radius(0.0),
+        };
+
+        camera.focus = match (c.focus_distance, c.focus_pixel) {
+            (Some(_), Some(_)) => return Err(self.invalid("camera: give focus_distance or focus_pixel, not both")),
+            (Some(d), None) => {
+                if !(d.is_finite() && d > 0.0) {
+                    return Err(self.invalid(format_args!("camera: focus_distance must be finite and > 0, got {d}")));
+                }
+                Focus::Distance(d)
+            }
+            (None, Some([x, y])) => {
+                if !(x.is_finite() && y.is_finite() && x >= 0.0 && y >= 0.0) {
+                    return Err(self.invalid(format_args!("camera: focus_pixel must be finite and >= 0, got [{x}, {y}]")));
+                }
+                Focus::Pixel { x, y }
+            }
+            (None, None) => match look_at_distance {
+                Some(d) => Focus::Distance(d),
+                None if camera.aperture.radius() == 0.0 => Focus::Distance(1.0),
+                None => {
+                    return Err(self.invalid(
+                        "camera: a gltf_camera with a lens aperture needs focus_distance or focus_pixel",
+                    ))
+                }
+            },
+        };
+        Ok(camera)
+    }
+
+    fn gltf_camera(
+        &self,
+        g: &GltfCameraDesc,
+        objects: &[ObjectDesc],
+        cameras: &[Vec<GltfCamera>],
+        yfov_override: Option<f32>,
+    ) -> Result<Camera, SceneError> {
+        let Some(obj) = objects.get(g.object) else {
+            return Err(self.invalid(format_args!(
+                "camera: gltf_camera object {} does not exist ({} objects)",
+                g.object,
+                objects.len()
+            )));
+        };
+        let Some(file) = &obj.file else {
+            return Err(self.invalid(format_args!("camera: gltf_camera object {} is a shape, not a glTF file", g.object)));
+        };
+        let list = &cameras[g.object];
+        let found = match &g.name {
+            Some(name) => list.iter().find(|c| c.name.as_deref() == Some(name.as_str())),
+            None => list.first(),
+        };
+        let Some(cam) = found else {
+            let names: Vec<&str> = list.iter().map(|c| c.name.as_deref().unwrap_or("<unnamed>")).collect();
+            return Err(self.invalid(format_args!(
+                "camera: {file} has no camera node{} (camera nodes: {})",
+                g.name.as_ref().map(|n| format!(" named '{n}'")).unwrap_or_default(),
+                if names.is_empty() { "none".into() } else { names.join(", ") }
+            )));
+        };
+        let path = self.base_dir.join(file);
+        let yfov = match (yfov_override, cam.yfov) {
+            (Some(y), _) => y,
+            (None, Some(y)) if y.is_finite() && y > 0.0 && y < std::f32::consts::PI => y,
+            (None, Some(y)) => {
+                return Err(self.invalid(format_args!("camera: the glTF camera's yfov {y} rad is not in (0, pi)")));
+            }
+            (None, None) => {
+                return Err(SceneError::Unsupported {
+                    path,
+                    message: "the camera is orthographic; only perspective (thin-lens) cameras are supported".into(),
+                })
+            }
+        };
+        if !cam.world.is_finite() {
+            return Err(SceneError::NonFinite { path, what: format!("camera node {} transform", cam.node) });
+        }
+        let (position, forward, up) = cam.frame();
+        if forward == Vec3::ZERO || up == Vec3::ZERO {
+            return Err(self.invalid(format_args!(
+                "camera: the transform of camera node {} in {file} is degenerate (zero scale)",
+                cam.node
+            )));
+        }
+        Ok(Camera { position, forward, up, yfov, aperture: Aperture::Radius(0.0), focus: Focus::Distance(1.0) })
+    }
+
+    fn environment(&self, e: Option<&EnvironmentDesc>) -> Result<Environment, SceneError> {
+        let Some(e) = e else {
+            return Ok(Environment::Gradient {
+                zenith: Vec3::new(0.25, 0.45, 0.85),
+                horizon: Vec3::new(0.85, 0.9, 0.95),
+                ground: Vec3::new(0.35, 0.3, 0.25),
+            });
+        };
+        let given = [
+            ("color", e.color.is_some()),
+            ("zenith", e.zenith.is_some()),
+            ("horizon", e.horizon.is_some()),
+            ("ground", e.ground.is_some()),
+            ("file", e.file.is_some()),
+            ("scale", e.scale.is_some()),
+        ];
+        let (allowed, required): (&[&str], &[&str]) = match e.kind {
+            EnvironmentKind::Constant => (&["color"], &["color"]),
+            EnvironmentKind::Gradient => (&["zenith", "horizon", "ground"], &["zenith", "horizon", "ground"]),
+            EnvironmentKind::Latlong => (&["file", "scale"], &["file"]),
+        };
+        let kind = format!("{:?}", e.kind).to_lowercase();
+        for (key, present) in given {
+            if present && !allowed.contains(&key) {
+                return Err(self.invalid(format_args!("environment: `{key}` does not apply to type \"{kind}\"")));
+            }
+            if !present && required.contains(&key) {
+                return Err(self.invalid(format_args!("environment: type \"{kind}\" needs `{key}`")));
+            }
+        }
+        Ok(match e.kind {
+            EnvironmentKind::Constant => Environment::Constant(self.color("environment color", e.color.unwrap())?),
+            EnvironmentKind::Gradient => Environment::Gradient {
+                zenith: self.color("environment zenith", e.zenith.unwrap())?,
+                horizon: self.color("environment horizon", e.horizon.unwrap())?,
+                ground: self.color("environment ground", e.ground.unwrap())?,
+            },
+            EnvironmentKind::Latlong => {
+                let scale = e.scale.unwrap_or(1.0);
+                if !(scale.is_finite() && scale >= 0.0) {
+                    return Err(self.invalid(format_args!("environment: scale must be finite and >= 0, got {scale}")));
+                }
+                let (width, height, texels) = load_exr(&self.base_dir.join(e.file.as_ref().unwrap()))?;
+                Environment::LatLong { width, height, texels, scale }
+            }
+        })
+    }
 }

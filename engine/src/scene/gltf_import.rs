@@ -1,1 +1,925 @@
-//! glTF import (placeholder until written).
+//! glTF 2.0 import (`.gltf` with external or data-URI buffers, and binary `.glb`).
+//!
+//! Place in the frame: upstream of everything. The scene file (`file`) calls [`import_gltf`] for
+//! each `file = "..."` object; an application that hands over a glTF directly can call it too.
+//! The result is flat triangle soup in the file's world space (every mesh instance baked with its
+//! node's world transform), the materials mapped to DESIGN.md's shading model, base colour
+//! textures decoded to linear RGBA f32, and the file's cameras.
+//!
+//! What is read:
+//! - The default scene's node trees (every scene when there is no default; every root node when
+//!   the file has no scenes at all), world transform = parent x local (TRS or matrix).
+//! - Primitives of mode TRIANGLES; TRIANGLE_STRIP and TRIANGLE_FAN are converted to triangle
+//!   lists. POINTS and LINES* primitives have no surface to render: they are skipped without an
+//!   error and counted in [`ImportedGltf::skipped_primitives`]. A primitive without POSITION is
+//!   skipped too, as the glTF specification recommends.
+//! - POSITION, NORMAL (area-weighted smooth normals are computed when absent, and replace
+//!   zero-length ones), and the TEXCOORD set that the base colour texture names (TEXCOORD_0 by
+//!   default). Any component type, normalised or not (KHR_mesh_quantization-style data reads
+//!   too), interleaved views and sparse accessors.
+//! - Materials: KHR_materials_unlit -> Unlit (it overrides everything else, as the extension
+//!   says); metallic >= 0.9 and roughness <= 0.1 -> Mirror; KHR_materials_transmission factor > 0
+//!   -> Refractor with KHR_materials_ior (1.5 by default); otherwise Diffuse. Base colour = factor
+//!   x texture (sRGB decoded to linear); emission = emissive factor x KHR_materials_emissive_
+//!   strength. A primitive without a material gets glTF's default (white, diffuse).
+//!
+//! What is not: skins and morph targets (the bind pose is used), emissive/normal/occlusion/
+//! metallic-roughness textures, KHR_texture_transform, texture samplers (the engine's own
+//! filtering applies), alpha modes, animations, orthographic cameras (listed, but a scene file
+//! cannot use one), compressed geometry extensions (refused by the validator as unsupported).
+//!
+//! Hostile input: the file is validated by the gltf crate (JSON structure and cross-references),
+//! and then everything that crate does not check is checked here before it is read or allocated:
+//! the GLB header against the file length, buffer lengths against their declared byteLength,
+//! every buffer view against its buffer, every accessor (offset, stride, count, sparse parts)
+//! against its view, counts against the scene [`Budget`], every vertex index against the vertex
+//! count, every value for NaN/infinity, and the node graph for cycles and shared children (glTF
+//! requires disjoint trees). The accessor reader is our own, not the crate's, because the crate's
+//! reader slices without bounds checks. As a last line of defence the whole import runs under
+//! `catch_unwind`, turning any panic left in third-party code into a [`SceneError::Gltf`].
+
+use std::collections::HashMap;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+
+use glam::{Mat4, Vec3};
+use gltf::accessor::{DataType, Dimensions};
+use gltf::mesh::Mode;
+
+use super::file::SceneError;
+use super::mesh::{smooth_normals, vertex, Budget, MeshData};
+use super::textures::decode_image;
+use super::{Material, MaterialKind, Triangle};
+
+/// Largest glTF/GLB file or external buffer/image file read, bytes.
+pub const MAX_FILE_BYTES: u64 = 2 << 30;
+/// Deepest node nesting accepted (real files rarely exceed 20).
+pub const MAX_NODE_DEPTH: usize = 256;
+
+/// A camera node of a glTF file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GltfCamera {
+    /// The node's name, else the camera's name.
+    pub name: Option<String>,
+    /// Index of the node in the file.
+    pub node: usize,
+    /// The node's world transform: the camera sits at its origin and looks down its -Z, with +Y
+    /// up (glTF convention).
+    pub world: Mat4,
+    /// Vertical field of view, radians; `None` for an orthographic camera.
+    pub yfov: Option<f32>,
+    pub aspect_ratio: Option<f32>,
+}
+
+impl GltfCamera {
+    /// Position, unit forward (-Z) and unit up (+Y, orthogonalised) in world space.
+    pub fn frame(&self) -> (Vec3, Vec3, Vec3) {
+        let position = self.world.transform_point3(Vec3::ZERO);
+        let forward = self.world.transform_vector3(Vec3::NEG_Z).normalize_or_zero();
+        let up = self.world.transform_vector3(Vec3::Y);
+        let up = (up - forward * up.dot(forward)).normalize_or_zero();
+        (position, forward, up)
+    }
+}
+
+/// What [`import_gltf`] returns.
+#[derive(Clone, Debug, Default)]
+pub struct ImportedGltf {
+    /// World-space geometry (the file's own node transforms applied).
+    pub mesh: MeshData,
+    /// Camera nodes, in traversal order.
+    pub cameras: Vec<GltfCamera>,
+    /// Primitives skipped because they have no surface (points, lines) or no positions.
+    pub skipped_primitives: usize,
+}
+
+/// Imports a `.gltf` or `.glb` file; external buffers and images are resolved relative to its
+/// directory. `budget` is what the scene may still hold: counts over it are refused with
+/// [`SceneError::TooLarge`] before anything is allocated for them.
+pub fn import_gltf(path: &Path, budget: &Budget) -> Result<ImportedGltf, SceneError> {
+    let io = |source| SceneError::Io { path: path.to_owned(), source };
+    let len = std::fs::metadata(path).map_err(io)?.len();
+    if len > MAX_FILE_BYTES {
+        return Err(SceneError::TooLarge {
+            path: path.to_owned(),
+            message: format!("the file is {len} bytes, over the limit of {MAX_FILE_BYTES}"),
+        });
+    }
+    let bytes = std::fs::read(path).map_err(io)?;
+    let base = path.parent().unwrap_or(Path::new("."));
+    import_gltf_bytes(&bytes, Some(base), path, budget)
+}
+
+/// Imports glTF or GLB bytes. External files are resolved relative to `base_dir`; with `None`,
+/// only embedded (GLB or data-URI) buffers and images are allowed. `path` names the file in
+/// errors.
+pub fn import_gltf_bytes(
+    bytes: &[u8],
+    base_dir: Option<&Path>,
+    path: &Path,
+    budget: &Budget,
+) -> Result<ImportedGltf, SceneError> {
+    match catch_unwind(AssertUnwindSafe(|| run_import(bytes, base_dir, path, budget))) {
+        Ok(result) => result,
+        Err(payload) => {
+            let what = payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(SceneError::Gltf {
+                path: path.to_owned(),
+                message: format!("the importer panicked on malformed input: {what}"),
+            })
+        }
+    }
+}
+
+/// Local geometry of one primitive, shared by every node that instances its mesh.
+struct Primitive {
+    positions: Vec<Vec3>,
+    normals: Vec<Vec3>,
+    uvs: Vec<[f32; 2]>,
+    triangles: Vec<[u32; 3]>,
+}
+
+struct Importer<'a> {
+    path: &'a Path,
+    base_dir: Option<&'a Path>,
+    doc: &'a gltf::Document,
+    buffers: Vec<Vec<u8>>,
+    budget: Budget,
+    out: ImportedGltf,
+    /// glTF material index (None: the default material) -> output material index.
+    materials: HashMap<Option<usize>, u32>,
+    /// glTF image index -> output texture index.
+    textures: HashMap<usize, u32>,
+    primitives: HashMap<(usize, usize, u32), Rc<Primitive>>,
+}
+
+fn run_import(bytes: &[u8], base_dir: Option<&Path>, path: &Path, budget: &Budget) -> Result<ImportedGltf, SceneError> {
+    let gltf_err = |message: String| SceneError::Gltf { path: path.to_owned(), message };
+    if bytes.starts_with(b"glTF") {
+        check_glb_header(bytes).map_err(gltf_err)?;
+    }
+    let gltf::Gltf { document, blob } = gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| map_gltf_error(e, path))?;
+    validate(&document, path)?;
+    let mut importer = Importer {
+        path,
+        base_dir,
+        doc: &document,
+        buffers: Vec::new(),
+        budget: *budget,
+        out: ImportedGltf::default(),
+        materials: HashMap::new(),
+        textures: HashMap::new(),
+        primitives: HashMap::new(),
+    };
+    importer.load_buffers(blob)?;
+    importer.check_views()?;
+    importer.walk_nodes()?;
+    Ok(importer.out)
+}
+
+impl<'a> Importer<'a> {
+    fn gltf_err(&self, message: String) -> SceneError {
+        SceneError::Gltf { path: self.path.to_owned(), message }
+    }
+
+    fn too_large(&self, message: String) -> SceneError {
+        SceneError::TooLarge { path: self.path.to_owned(), message }
+    }
+
+    fn load_buffers(&mut self, mut blob: Option<Vec<u8>>) -> Result<(), SceneError> {
+        let path = self.path;
+        for buffer in self.doc.buffers() {
+            let index = buffer.index();
+            let missing = |message: String| SceneError::MissingBuffer { path: path.to_owned(), buffer: index, message };
+            let data = match buffer.source() {
+                gltf::buffer::Source::Bin => blob.take().ok_or_else(|| {
+                    missing("refers to the GLB BIN chunk, which is absent (or already used by another buffer)".into())
+                })?,
+                gltf::buffer::Source::Uri(uri) => match read_uri(uri, self.base_dir) {
+                    Ok(data) => data,
+                    Err(UriError::Io(file, e)) => {
+                        return Err(missing(format!("cannot read {}: {e}", file.display())))
+                    }
+                    Err(UriError::TooLarge(file, n)) => {
+                        return Err(self.too_large(format!(
+                            "buffer {index}: {} is {n} bytes, over the limit of {MAX_FILE_BYTES}",
+                            file.display()
+                        )))
+                    }
+                    Err(UriError::Unsupported(m)) => {
+                        return Err(SceneError::Unsupported { path: path.to_owned(), message: format!("buffer {index}: {m}") })
+                    }
+                    Err(UriError::Invalid(m)) => return Err(missing(m)),
+                },
+            };
+            if data.len() < buffer.length() {
+                return Err(missing(format!(
+                    "holds {} bytes but declares byteLength {} (truncated file?)",
+                    data.len(),
+                    buffer.length()
+                )));
+            }
+            self.buffers.push(data);
+        }
+        Ok(())
+    }
+
+    /// Every buffer view must lie inside its buffer; after this, slicing a view is safe.
+    fn check_views(&self) -> Result<(), SceneError> {
+        for view in self.doc.views() {
+            let len = self.buffers[view.buffer().index()].len();
+            let end = view.offset().checked_add(view.length());
+            if end.map_or(true, |end| end > len) {
+                return Err(self.too_large(format!(
+                    "buffer view {} spans bytes {}..{} of buffer {}, which holds {len} bytes",
+                    view.index(),
+                    view.offset(),
+                    view.offset() as u128 + view.length() as u128,
+                    view.buffer().index()
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    fn view_bytes(&self, view: &gltf::buffer::View) -> &[u8] {
+        // Bounds checked in `check_views`.
+        &self.buffers[view.buffer().index()][view.offset()..view.offset() + view.length()]
+    }
+
+    fn walk_nodes(&mut self) -> Result<(), SceneError> {
+        let node_count = self.doc.nodes().len();
+        let root_sets: Vec<Vec<usize>> = if let Some(scene) = self.doc.default_scene() {
+            vec![scene.nodes().map(|n| n.index()).collect()]
+        } else if self.doc.scenes().len() > 0 {
+            self.doc.scenes().map(|s| s.nodes().map(|n| n.index()).collect()).collect()
+        } else {
+            // No scene at all: every node that is nobody's child is a root.
+            let mut is_child = vec![false; node_count];
+            for n in self.doc.nodes() {
+                for c in n.children() {
+                    is_child[c.index()] = true;
+                }
+            }
+            vec![(0..node_count).filter(|&i| !is_child[i]).collect()]
+        };
+        for roots in root_sets {
+            // A node reached twice within one scene is either a cycle or a child shared by two
+            // parents; both are invalid glTF, and both could make a traversal loop forever or
+            // grow exponentially, so both are refused.
+            let mut visited = vec![false; node_count];
+            let mut stack: Vec<(usize, Mat4, usize)> = roots.iter().rev().map(|&i| (i, Mat4::IDENTITY, 0)).collect();
+            while let Some((index, parent, depth)) = stack.pop() {
+                if visited[index] {
+                    return Err(self.gltf_err(format!(
+                        "node {index} is reached twice: the node hierarchy has a cycle or a shared child (glTF requires disjoint trees)"
+                    )));
+                }
+                visited[index] = true;
+                if depth > MAX_NODE_DEPTH {
+                    return Err(self.gltf_err(format!("node hierarchy deeper than {MAX_NODE_DEPTH} levels")));
+                }
+                let node = self.doc.nodes().nth(index).expect("validated node index");
+                let local = Mat4::from_cols_array_2d(&node.transform().matrix());
+                if !local.is_finite() {
+                    return Err(SceneError::NonFinite { path: self.path.to_owned(), what: format!("node {index} transform") });
+                }
+                let world = parent * local;
+                if let Some(mesh) = node.mesh() {
+                    self.add_mesh_instance(mesh.index(), world)?;
+                }
+                if let Some(camera) = node.camera() {
+                    let (yfov, aspect_ratio) = match camera.projection() {
+                        gltf::camera::Projection::Perspective(p) => (Some(p.yfov()), p.aspect_ratio()),
+                        gltf::camera::Projection::Orthographic(_) => (None, None),
+                    };
+                    self.out.cameras.push(GltfCamera {
+                        name: node.name().or(camera.name()).map(str::to_owned),
+                        node: index,
+                        world,
+                        yfov,
+                        aspect_ratio,
+                    });
+                }
+                let children: Vec<usize> = node.children().map(|c| c.index()).collect();
+                for c in children.into_iter().rev() {
+                    stack.push((c, world, depth + 1));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn add_mesh_instance(&mut self, mesh_index: usize, world: Mat4) -> Result<(), SceneError> {
+        let mesh = self.doc.meshes().nth(mesh_index).expect("validated mesh index");
+        let prims: Vec<_> = mesh.primitives().collect();
+        let mesh_name = mesh.name().map(|n| format!(" ('{n}')")).unwrap_or_default();
+        for prim in prims {
+            let what = format!("mesh {mesh_index}{mesh_name} primitive {}", prim.index());
+            match prim.mode() {
+                Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan => {}
+                Mode::Points | Mode::Lines | Mode::LineLoop | Mode::LineStrip => {
+                    self.out.skipped_primitives += 1;
+                    continue;
+                }
+            }
+            let Some(positions) = prim.get(&gltf::Semantic::Positions) else {
+                self.out.skipped_primitives += 1;
+                continue;
+            };
+            let material_index = prim.material().index();
+            let material = self.material(material_index)?;
+            let uv_set = self.doc.materials().nth(material_index.unwrap_or(usize::MAX)).and_then(|m| {
+                m.pbr_metallic_roughness().base_color_texture().map(|t| t.tex_coord())
+            });
+            let key = (mesh_index, prim.index(), uv_set.unwrap_or(0));
+            let geometry = match self.primitives.get(&key) {
+                Some(g) => g.clone(),
+                None => {
+                    let g = Rc::new(self.read_primitive(&prim, &positions, uv_set.unwrap_or(0), &what)?);
+                    self.primitives.insert(key, g.clone());
+                    g
+                }
+            };
+            self.append_instance(&geometry, world, material, &what)?;
+        }
+        Ok(())
+    }
+
+    fn append_instance(&mut self, g: &Primitive, world: Mat4, material: u32, what: &str) -> Result<(), SceneError> {
+        if !self.budget.fits(g.positions.len(), g.triangles.len()) {
+            return Err(self.too_large(format!(
+                "{what}: {} vertices and {} triangles more would exceed the scene limits (at most {} vertices and {} triangles in all)",
+                g.positions.len(),
+                g.triangles.len(),
+                super::mesh::MAX_VERTICES,
+                super::mesh::MAX_TRIANGLES
+            )));
+        }
+        self.budget.charge(g.positions.len(), g.triangles.len());
+        let mut part = MeshData {
+            vertices: g.positions.iter().zip(&g.normals).zip(&g.uvs).map(|((&p, &n), &uv)| vertex(p, n, uv)).collect(),
+            triangles: g.triangles.iter().map(|&v| Triangle { v, material: 0 }).collect(),
+            materials: Vec::new(),
+            textures: Vec::new(),
+        };
+        part.transform(world);
+        if let Some(i) = part.first_non_finite() {
+            return Err(SceneError::NonFinite {
+                path: self.path.to_owned(),
+                what: format!("{what}: vertex {i} after its node transform"),
+            });
+        }
+        let v0 = self.out.mesh.vertices.len() as u32;
+        self.out.mesh.vertices.append(&mut part.vertices);
+        self.out.mesh.triangles.extend(part.triangles.iter().map(|t| Triangle { v: t.v.map(|i| i + v0), material }));
+        Ok(())
+    }
+
+    fn read_primitive(
+        &self,
+        prim: &gltf::Primitive,
+        positions: &gltf::Accessor,
+        uv_set: u32,
+        what: &str,
+    ) -> Result<Primitive, SceneError> {
+        let non_finite = |attr: &str, i: usize| SceneError::NonFinite {
+            path: self.path.to_owned(),
+            what: format!("{what} {attr} element {i}"),
+        };
+        let positions: Vec<Vec3> = self
+            .read_floats(positions, Dimensions::Vec3, self.budget.vertices, &format!("{what} POSITION"))?
+            .chunks_exact(3)
+            .map(Vec3::from_slice)
+            .collect();
+        if let Some(i) = positions.iter().position(|p| !p.is_finite()) {
+            return Err(non_finite("POSITION", i));
+        }
+        let n = positions.len();
+        let attribute = |semantic: gltf::Semantic, dims: Dimensions, name: &str| -> Result<Option<Vec<f32>>, SceneError> {
+            let Some(acc) = prim.get(&semantic) else { return Ok(None) };
+            if acc.count() != n {
+                return Err(self.gltf_err(format!(
+                    "{what}: {name} has {} elements but POSITION has {n}",
+                    acc.count()
+                )));
+            }
+            self.read_floats(&acc, dims, n, &format!("{what} {name}")).map(Some)
+        };
+
+        // Indices first: normals may have to be computed from them.
+        let corner_count;
+        let corners: Vec<u32> = match prim.indices() {
+            Some(acc) => {
+                let corners = self.read_indices(&acc, &format!("{what} indices"))?;
+                if let Some(&bad) = corners.iter().find(|&&i| i as usize >= n) {
+                    return Err(SceneError::InvalidIndex {
+                        path: self.path.to_owned(),
+                        what: format!("{what}: vertex index"),
+                        index: u64::from(bad),
+                        count: n as u64,
+                    });
+                }
+                corner_count = corners.len();
+                corners
+            }
+            None => {
+                corner_count = n;
+                Vec::new()
+            }
+        };
+        let corner = |i: usize| if corners.is_empty() { i as u32 } else { corners[i] };
+        let triangles: Vec<[u32; 3]> = match prim.mode() {
+            Mode::Triangles => {
+                if corner_count % 3 != 0 {
+                    return Err(self.gltf_err(format!(
+                        "{what}: {corner_count} vertex indices is not a multiple of 3 for a triangle list"
+                    )));
+                }
+                (0..corner_count / 3).map(|t| [corner(3 * t), corner(3 * t + 1), corner(3 * t + 2)]).collect()
+            }
+            // Every other triangle of a strip is wound the other way; swapping its first two
+            // corners keeps the whole strip facing one side.
+            Mode::TriangleStrip => (0..corner_count.saturating_sub(2))
+                .map(|i| {
+                    if i % 2 == 0 {
+                        [corner(i), corner(i + 1), corner(i + 2)]
+                    } else {
+                        [corner(i + 1), corner(i), corner(i + 2)]
+                    }
+                })
+                .collect(),
+            Mode::TriangleFan => {
+                (1..corner_count.saturating_sub(1)).map(|i| [corner(0), corner(i), corner(i + 1)]).collect()
+            }
+            _ => unreachable!("non-triangle modes are skipped by the caller"),
+        };
+        if triangles.len() > self.budget.triangles {
+            return Err(self.too_large(format!(
+                "{what}: {} triangles exceed the scene limit of {}",
+                triangles.len(),
+                super::mesh::MAX_TRIANGLES
+            )));
+        }
+
+        let normals = match attribute(gltf::Semantic::Normals, Dimensions::Vec3, "NORMAL")? {
+            Some(flat) => {
+                let mut normals: Vec<Vec3> = flat.chunks_exact(3).map(Vec3::from_slice).collect();
+                if let Some(i) = normals.iter().position(|v| !v.is_finite()) {
+                    return Err(non_finite("NORMAL", i));
+                }
+                // Zero-length normals (seen in real exports) get the computed smooth normal.
+                if normals.iter().any(|v| v.length_squared() < 1e-20) {
+                    let smooth = smooth_normals(&positions, &triangles);
+                    for (v, s) in normals.iter_mut().zip(smooth) {
+                        if v.length_squared() < 1e-20 {
+                            *v = s;
+                        }
+                    }
+                }
+                normals.into_iter().map(|v| v.normalize()).collect()
+            }
+            None => smooth_normals(&positions, &triangles),
+        };
+        let uvs = match attribute(gltf::Semantic::TexCoords(uv_set), Dimensions::Vec2, &format!("TEXCOORD_{uv_set}"))? {
+            Some(flat) => {
+                if let Some(i) = flat.iter().position(|v| !v.is_finite()) {
+                    return Err(non_finite(&format!("TEXCOORD_{uv_set}"), i / 2));
+                }
+                flat.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
+            }
+            None => vec![[0.0, 0.0]; n],
+        };
+        Ok(Primitive { positions, normals, uvs, triangles })
+    }
+
+    /// Checks an accessor's layout against its view and returns (view bytes from the accessor's
+    /// offset, stride, element size); `None` when it has no view (all zeros, sparse aside).
+    fn layout(&self, acc: &gltf::Accessor, what: &str) -> Result<Option<(&[u8], usize, usize)>, SceneError> {
+        let elem = acc.data_type().size() * acc.dimensions().multiplicity();
+        let Some(view) = acc.view() else { return Ok(None) };
+        let stride = view.stride().unwrap_or(elem);
+        if stride < elem {
+            return Err(self.gltf_err(format!(
+                "{what}: buffer view {} has byteStride {stride}, smaller than the {elem}-byte element",
+                view.index()
+            )));
+        }
+        let bytes = self.view_bytes(&view);
+        let needed = match acc.count() {
+            0 => Some(acc.offset()),
+            c => (c - 1).checked_mul(stride).and_then(|s| s.checked_add(elem)).and_then(|s| s.checked_add(acc.offset())),
+        };
+        if needed.map_or(true, |needed| needed > bytes.len()) {
+            return Err(self.too_large(format!(
+                "{what}: accessor {} reads {} elements of {elem} bytes (stride {stride}) from offset {}, but buffer view {} holds only {} bytes",
+                acc.index(),
+                acc.count(),
+                acc.offset(),
+                view.index(),
+                bytes.len()
+            )));
+        }
+        Ok(Some((&bytes[acc.offset()..], stride, elem)))
+    }
+
+    fn check_count(&self, acc: &gltf::Accessor, max: usize, what: &str) -> Result<(), SceneError> {
+        if acc.count() > max {
+            return Err(self.too_large(format!(
+                "{what}: accessor {} has {} elements, over the {max} that the scene limits allow",
+                acc.index(),
+                acc.count()
+            )));
+        }
+        Ok(())
+    }
+
+    /// Reads a float-valued accessor of the expected shape into a flat vector, normalising
+    /// integer components when the accessor says so.
+    fn read_floats(&self, acc: &gltf::Accessor, dims: Dimensions, max: usize, what: &str) -> Result<Vec<f32>, SceneError> {
+        if acc.dimensions() != dims {
+            return Err(self.gltf_err(format!("{what}: accessor {} is {:?}, expected {dims:?}", acc.index(), acc.dimensions())));
+        }
+        self.check_count(acc, max, what)?;
+        let ty = acc.data_type();
+        let k = dims.multiplicity();
+        let normalized = acc.normalized();
+        let decode = move |b: &[u8]| -> f32 {
+            match ty {
+                DataType::F32 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+                DataType::U32 => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32,
+                DataType::I8 if normalized => (b[0] as i8 as f32 / 127.0).max(-1.0),
+                DataType::I8 => b[0] as i8 as f32,
+                DataType::U8 if normalized => b[0] as f32 / 255.0,
+                DataType::U8 => b[0] as f32,
+                DataType::I16 if normalized => (i16::from_le_bytes([b[0], b[1]]) as f32 / 32767.0).max(-1.0),
+                DataType::I16 => i16::from_le_bytes([b[0], b[1]]) as f32,
+                DataType::U16 if normalized => u16::from_le_bytes([b[0], b[1]]) as f32 / 65535.0,
+                DataType::U16 => u16::from_le_bytes([b[0], b[1]]) as f32,
+            }
+        };
+        let mut out = vec![0.0f32; acc.count() * k];
+        let size = ty.size();
+        if let Some((bytes, stride, _)) = self.layout(acc, what)? {
+            for (i, chunk) in out.chunks_exact_mut(k).enumerate() {
+                let e = &bytes[i * stride..];
+                for (c, v) in chunk.iter_mut().enumerate() {
+                    *v = decode(&e[c * size..]);
+                }
+            }
+        }
+        if let Some(sparse) = acc.sparse() {
+            let (indices, values) = self.sparse_parts(acc, &sparse, size * k, what)?;
+            for (j, index) in indices.into_iter().enumerate() {
+                let e = &values[j * size * k..];
+                for c in 0..k {
+                    out[index * k + c] = decode(&e[c * size..]);
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Reads an index accessor (unsigned integer scalars).
+    fn read_indices(&self, acc: &gltf::Accessor, what: &str) -> Result<Vec<u32>, SceneError> {
+        if acc.dimensions() != Dimensions::Scalar {
+            return Err(self.gltf_err(format!("{what}: accessor {} is {:?}, expected Scalar", acc.index(), acc.dimensions())));
+        }
+        // A strip or fan can have at most triangles + 2 corners; a list 3 per triangle.
+        self.check_count(acc, self.budget.triangles.saturating_mul(3), what)?;
+        let ty = acc.data_type();
+        let decode = move |b: &[u8]| -> u32 {
+            match ty {
+                DataType::U8 => u32::from(b[0]),
+                DataType::U16 => u32::from(u16::from_le_bytes([b[0], b[1]])),
+                _ => u32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+            }
+        };
+        if !matches!(ty, DataType::U8 | DataType::U16 | DataType::U32) {
+            return Err(self.gltf_err(format!("{what}: accessor {} has component type {ty:?}; indices must be unsigned integers", acc.index())));
+        }
+        let mut out = vec![0u32; acc.count()];
+        if let Some((bytes, stride, _)) = self.layout(acc, what)? {
+            for (i, v) in out.iter_mut().enumerate() {
+                *v = decode(&bytes[i * stride..]);
+            }
+        }
+        if let Some(sparse) = acc.sparse() {
+            let (indices, values) = self.sparse_parts(acc, &sparse, ty.size(), what)?;
+            for (j, index) in indices.into_iter().enumerate() {
+                out[index] = decode(&values[j * ty.size()..]);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Validates a sparse accessor's index and value arrays; returns the (checked) element
+    /// indices and the tightly packed value bytes.
+    fn sparse_parts(
+        &self,
+        acc: &gltf::Accessor,
+        sparse: &gltf::accessor::sparse::Sparse,
+        elem: usize,
+        what: &str,
+    ) -> Result<(Vec<usize>, &[u8]), SceneError> {
+        let count = sparse.count();
+        if count > acc.count() {
+            return Err(self.gltf_err(format!(
+                "{what}: sparse accessor {} substitutes {count} elements of {}",
+                acc.index(),
+                acc.count()
+            )));
+        }
+        let slice = |view: gltf::buffer::View, offset: usize, len: usize, part: &str| -> Result<&[u8], SceneError> {
+            let bytes = self.view_bytes(&view);
+            match offset.checked_add(len) {
+                Some(end) if end <= bytes.len() => Ok(&bytes[offset..end]),
+                _ => Err(self.too_large(format!(
+                    "{what}: sparse {part} of accessor {} need {len} bytes from offset {offset} of buffer view {}, which holds {}",
+                    acc.index(),
+                    view.index(),
+                    bytes.len()
+                ))),
+            }
+        };
+        let idx = sparse.indices();
+        let isize_ = idx.index_type().size();
+        let index_bytes = slice(idx.view(), idx.offset(), count * isize_, "indices")?;
+        let values = sparse.values();
+        let value_bytes = slice(values.view(), values.offset(), count * elem, "values")?;
+        let mut indices = Vec::with_capacity(count);
+        for b in index_bytes.chunks_exact(isize_) {
+            let i = match isize_ {
+                1 => u32::from(b[0]),
+                2 => u32::from(u16::from_le_bytes([b[0], b[1]])),
+                _ => u32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+            } as usize;
+            if i >= acc.count() {
+                return Err(SceneError::InvalidIndex {
+                    path: self.path.to_owned(),
+                    what: format!("{what}: sparse accessor {} element index", acc.index()),
+                    index: i as u64,
+                    count: acc.count() as u64,
+                });
+            }
+            indices.push(i);
+        }
+        Ok((indices, value_bytes))
+    }
+
+    /// The output index of a glTF material (converted on first use).
+    fn material(&mut self, index: Option<usize>) -> Result<u32, SceneError> {
+        if let Some(&i) = self.materials.get(&index) {
+            return Ok(i);
+        }
+        let material = match index {
+            // glTF's default material: white, metallic 1 and roughness 1 -- a rough surface,
+            // hence diffuse.
+            None => Material::diffuse(Vec3::ONE),
+            Some(i) => {
+                let m = self.doc.materials().nth(i).expect("validated material index");
+                self.convert_material(&m)?
+            }
+        };
+        let out = self.out.mesh.materials.len() as u32;
+        self.out.mesh.materials.push(material);
+        self.materials.insert(index, out);
+        Ok(out)
+    }
+
+    fn convert_material(&mut self, m: &gltf::Material) -> Result<Material, SceneError> {
+        let index = m.index().unwrap_or(0);
+        let what = match m.name() {
+            Some(n) => format!("material {index} ('{n}')"),
+            None => format!("material {index}"),
+        };
+        let pbr = m.pbr_metallic_roughness();
+        let transmission = m.transmission().map_or(0.0, |t| t.transmission_factor());
+        let kind = if m.unlit() {
+            MaterialKind::Unlit
+        } else if pbr.metallic_factor() >= 0.9 && pbr.roughness_factor() <= 0.1 {
+            MaterialKind::Mirror
+        } else if transmission > 0.0 {
+            MaterialKind::Refractor
+        } else {
+            MaterialKind::Diffuse
+        };
+        let base_color = pbr.base_color_factor();
+        let e = m.emissive_factor();
+        let strength = m.emissive_strength().unwrap_or(1.0);
+        let emission = [e[0] * strength, e[1] * strength, e[2] * strength, 0.0];
+        let ior = m.ior().unwrap_or(1.5);
+        let finite = base_color.iter().chain(&emission).chain([&ior, &transmission]).all(|v| v.is_finite());
+        if !finite {
+            return Err(SceneError::NonFinite { path: self.path.to_owned(), what: format!("{what} factors") });
+        }
+        if kind == MaterialKind::Refractor && ior < 1.0 {
+            return Err(self.gltf_err(format!("{what}: KHR_materials_ior ior {ior} is below 1")));
+        }
+        let base_color_texture = match pbr.base_color_texture() {
+            Some(info) => self.texture(info.texture().source().index(), &what)?,
+            None => Material::NO_TEXTURE,
+        };
+        Ok(Material {
+            base_color: base_color.map(|c| c.max(0.0)),
+            emission: emission.map(|c| c.max(0.0)),
+            kind: kind as u32,
+            base_color_texture,
+            ior,
+            _pad: 0,
+        })
+    }
+
+    /// The output index of a glTF image as a base colour (sRGB) texture.
+    fn texture(&mut self, image_index: usize, material: &str) -> Result<u32, SceneError> {
+        if let Some(&t) = self.textures.get(&image_index) {
+            return Ok(t);
+        }
+        let what = format!("image {image_index} (base colour of {material})");
+        let image = self.doc.images().nth(image_index).expect("validated image index");
+        let (bytes, file): (Vec<u8>, PathBuf) = match image.source() {
+            gltf::image::Source::View { view, .. } => (self.view_bytes(&view).to_vec(), self.path.to_owned()),
+            gltf::image::Source::Uri { uri, .. } => match read_uri(uri, self.base_dir) {
+                Ok(b) => {
+                    let file = if uri.starts_with("data:") {
+                        self.path.to_owned()
+                    } else {
+                        self.base_dir.map_or_else(|| PathBuf::from(uri), |b| b.join(percent_decode(uri).unwrap_or_default()))
+                    };
+                    (b, file)
+                }
+                Err(UriError::Io(file, source)) => return Err(SceneError::Io { path: file, source }),
+                Err(UriError::TooLarge(file, n)) => {
+                    return Err(self.too_large(format!("{what}: {} is {n} bytes, over the limit of {MAX_FILE_BYTES}", file.display())))
+                }
+                Err(UriError::Unsupported(m)) => {
+                    return Err(SceneError::Unsupported { path: self.path.to_owned(), message: format!("{what}: {m}") })
+                }
+                Err(UriError::Invalid(m)) => return Err(self.gltf_err(format!("{what}: {m}"))),
+            },
+        };
+        let texture = decode_image(&bytes, true, &file, &what)?;
+        if texture.texels.len() > self.budget.texels {
+            return Err(self.too_large(format!(
+                "{what}: {} x {} texels exceed what is left of the scene's texture budget",
+                texture.width, texture.height
+            )));
+        }
+        self.budget.texels -= texture.texels.len();
+        let out = self.out.mesh.textures.len() as u32;
+        self.out.mesh.textures.push(texture);
+        self.textures.insert(image_index, out);
+        Ok(out)
+    }
+}
+
+/// The gltf crate's validation, preceded by the one check it relies on without making: its
+/// POSITION hook indexes the accessor array directly, so an out-of-range POSITION accessor
+/// would panic inside the validator.
+fn validate(doc: &gltf::Document, path: &Path) -> Result<(), SceneError> {
+    use gltf::json::validation::Validate;
+    let root = doc.as_json();
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            for accessor in prim.attributes.values() {
+                if accessor.value() >= root.accessors.len() {
+                    return Err(SceneError::InvalidIndex {
+                        path: path.to_owned(),
+                        what: format!("mesh {m} primitive {p}: attribute accessor"),
+                        index: accessor.value() as u64,
+                        count: root.accessors.len() as u64,
+                    });
+                }
+            }
+        }
+    }
+    let mut errors = Vec::new();
+    root.validate(root, gltf::json::Path::new, &mut |p: &dyn Fn() -> gltf::json::Path, e| errors.push((p(), e)));
+    if errors.is_empty() {
+        Ok(())
+    } else {
+        Err(map_gltf_error(gltf::Error::Validation(errors), path))
+    }
+}
+
+/// The GLB header must describe a file that is really there: the gltf crate trusts the length
+/// field (and in its reader path allocates it).
+fn check_glb_header(bytes: &[u8]) -> Result<(), String> {
+    if bytes.len() < 20 {
+        return Err(format!("GLB file of {} bytes is too short for its headers (truncated?)", bytes.len()));
+    }
+    let word = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+    let (version, length) = (word(4), word(8) as usize);
+    if version != 2 {
+        return Err(format!("GLB version {version}; only glTF 2.0 is supported"));
+    }
+    if length < 20 || length > bytes.len() {
+        return Err(format!("GLB header says {length} bytes but the file has {} (truncated?)", bytes.len()));
+    }
+    Ok(())
+}
+
+fn map_gltf_error(e: gltf::Error, path: &Path) -> SceneError {
+    let path = path.to_owned();
+    match e {
+        gltf::Error::Validation(errors) => {
+            if errors.iter().all(|(_, e)| matches!(e, gltf::json::validation::Error::Unsupported)) {
+                let list: Vec<String> = errors.iter().map(|(p, _)| p.to_string()).collect();
+                return SceneError::Unsupported {
+                    path,
+                    message: format!("required extension(s) not supported: {}", list.join(", ")),
+                };
+            }
+            let shown: Vec<String> = errors.iter().take(5).map(|(p, e)| format!("{p}: {e}")).collect();
+            let more = if errors.len() > 5 { format!(" (and {} more)", errors.len() - 5) } else { String::new() };
+            SceneError::Gltf { path, message: format!("validation failed: {}{more}", shown.join("; ")) }
+        }
+        gltf::Error::Deserialize(e) => SceneError::Gltf { path, message: format!("JSON: {e}") },
+        gltf::Error::Binary(e) => SceneError::Gltf { path, message: format!("GLB container: {e}") },
+        gltf::Error::Io(source) => SceneError::Io { path, source },
+        other => SceneError::Gltf { path, message: other.to_string() },
+    }
+}
+
+enum UriError {
+    Io(PathBuf, std::io::Error),
+    TooLarge(PathBuf, u64),
+    Unsupported(String),
+    Invalid(String),
+}
+
+/// Reads the bytes a buffer or image URI names: a base64 `data:` URI, or a relative path
+/// (percent-decoded) resolved against `base_dir`. Other schemes (http:, file:, ...) are refused.
+fn read_uri(uri: &str, base_dir: Option<&Path>) -> Result<Vec<u8>, UriError> {
+    if let Some(rest) = uri.strip_prefix("data:") {
+        let Some((_, data)) = rest.split_once(";base64,") else {
+            return Err(UriError::Unsupported("data URI without base64 encoding".into()));
+        };
+        return base64_decode(data).ok_or_else(|| UriError::Invalid("malformed base64 in data URI".into()));
+    }
+    // A scheme is letters, digits, '+', '-', '.' before the first ':' (RFC 3986).
+    if let Some((scheme, _)) = uri.split_once(':') {
+        if !scheme.is_empty() && scheme.chars().all(|c| c.is_ascii_alphanumeric() || "+-.".contains(c)) {
+            return Err(UriError::Unsupported(format!("URI scheme '{scheme}:' (only relative paths and data URIs)")));
+        }
+    }
+    let Some(base) = base_dir else {
+        return Err(UriError::Unsupported(format!("external file '{uri}' with no directory to resolve it in")));
+    };
+    let rel = percent_decode(uri).ok_or_else(|| UriError::Invalid(format!("malformed percent-encoding in URI '{uri}'")))?;
+    let file = base.join(rel);
+    let len = std::fs::metadata(&file).map_err(|e| UriError::Io(file.clone(), e))?.len();
+    if len > MAX_FILE_BYTES {
+        return Err(UriError::TooLarge(file, len));
+    }
+    std::fs::read(&file).map_err(|e| UriError::Io(file, e))
+}
+
+/// Percent-decoding of a relative URI; `None` for a bad escape or a result that is not UTF-8.
+fn percent_decode(s: &str) -> Option<String> {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' {
+            let hex = std::str::from_utf8(b.get(i + 1..i + 3)?).ok()?;
+            out.push(u8::from_str_radix(hex, 16).ok()?);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).ok()
+}
+
+/// Standard or URL-safe base64, padding optional; `None` on any other character.
+pub(crate) fn base64_decode(s: &str) -> Option<Vec<u8>> {
+    let s = s.trim_end_matches('=');
+    let mut out = Vec::with_capacity(s.len() * 3 / 4);
+    let (mut acc, mut bits) = (0u32, 0u32);
+    for c in s.bytes() {
+        let v = match c {
+            b'A'..=b'Z' => c - b'A',
+            b'a'..=b'z' => c - b'a' + 26,
+            b'0'..=b'9' => c - b'0' + 52,
+            b'+' | b'-' => 62,
+            b'/' | b'_' => 63,
+            _ => return None,
+        };
+        acc = (acc << 6) | u32::from(v);
+        bits += 6;
+        if bits >= 8 {
+            bits -= 8;
+            out.push((acc >> bits) as u8);
+            acc &= (1 << bits) - 1;
+        }
+    }
+    // A single leftover sextet cannot encode a byte.
+    (bits < 6).then_some(out)
+}

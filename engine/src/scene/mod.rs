@@ -9,8 +9,13 @@
 pub mod camera;
 pub mod file;
 pub mod gltf_import;
+pub mod mesh;
+pub mod shapes;
+pub mod textures;
+mod preview_tmp;
 
 pub use camera::{Aperture, Camera, Focus};
+pub use file::{load_scene, parse_scene, SceneError};
 
 use bytemuck::{Pod, Zeroable};
 use glam::{Vec3, Vec4};

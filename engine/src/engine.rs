@@ -1,0 +1,320 @@
+//! The engine: a Vulkan context, the compiled passes, the scene on the device, and `render`.
+//!
+//! Drop order (explicit in `Drop`): wait for the device, destroy pipelines, descriptor pool and
+//! command pool, free every buffer, drop the allocator; the context (device, messenger,
+//! instance) goes last, as the final field.
+
+use ash::vk;
+
+use crate::error::{Error, Result};
+use crate::gpu_scene::{self, GpuScene, SceneParams, FLAG_PIXEL_CENTER};
+use crate::scene::{Camera, Focus, Scene};
+use crate::settings::{PixelFilter, RenderSettings};
+use crate::vk::commands::{merge_timings, Commands};
+use crate::vk::pipeline::DescriptorArena;
+use crate::vk::{Buffer, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming};
+use crate::{reference, resolve};
+
+/// How to create an engine on a device of its own choosing.
+#[derive(Clone, Debug, Default)]
+pub struct EngineDesc {
+    /// Khronos validation layer on, every warning and error recorded (`validation_messages`).
+    pub validation: bool,
+    pub device: DeviceSelector,
+    /// Device memory budget in bytes; `None` for no limit.
+    pub memory_budget: Option<u64>,
+}
+
+/// A rendered frame, read back to the host.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    /// Linear RGB, row-major, top row first.
+    pub pixels: Vec<[f32; 3]>,
+    /// Lens samples whose radiance was NaN or infinite (counted as black). Zero in a sound frame.
+    pub nonfinite_samples: u64,
+    /// GPU time per named pass, summed over its submissions.
+    pub timings: Vec<PassTiming>,
+    /// Device memory during the frame, per buffer and in total.
+    pub memory: MemoryReport,
+    /// The focus distance the frame used (resolved from autofocus where asked).
+    pub focus_distance: f32,
+    /// Wall-clock time of the whole render on the host, seconds.
+    pub wall_seconds: f64,
+}
+
+struct Passes {
+    reference_trace: ComputePipeline,
+    resolve: ComputePipeline,
+}
+
+pub struct Engine {
+    passes: Passes,
+    arena: DescriptorArena,
+    commands: Commands,
+    scene: Option<GpuScene>,
+    memory: Memory,
+    // Last: dropped after everything above has been destroyed.
+    ctx: Context,
+}
+
+impl Engine {
+    pub fn new(desc: &EngineDesc) -> Result<Self> {
+        let ctx = Context::new(&ContextDesc { validation: desc.validation, device: desc.device.clone() })?;
+        Self::with_context(ctx, desc.memory_budget)
+    }
+
+    /// Creates the engine on an application's own instance and device (see
+    /// `Context::from_external` for what the device must have enabled).
+    ///
+    /// # Safety
+    /// The handles must be valid and outlive the engine; the engine does not destroy them.
+    pub unsafe fn from_external(
+        entry: ash::Entry,
+        instance: ash::Instance,
+        physical_device: vk::PhysicalDevice,
+        device: ash::Device,
+        queue_family: u32,
+        debug_utils: bool,
+        memory_budget: Option<u64>,
+    ) -> Result<Self> {
+        let ctx = unsafe { Context::from_external(entry, instance, physical_device, device, queue_family, debug_utils)? };
+        Self::with_context(ctx, memory_budget)
+    }
+
+    fn with_context(ctx: Context, budget: Option<u64>) -> Result<Self> {
+        let memory = Memory::new(&ctx, budget)?;
+        let reference_trace = reference::pipeline(&ctx)?;
+        let resolve = match resolve::pipeline(&ctx) {
+            Ok(p) => p,
+            Err(e) => {
+                let mut r = reference_trace;
+                r.destroy(&ctx);
+                return Err(e);
+            }
+        };
+        let arena = DescriptorArena::new(&ctx, 64)?;
+        let commands = Commands::new(&ctx)?;
+        Ok(Engine { passes: Passes { reference_trace, resolve }, arena, commands, scene: None, memory, ctx })
+    }
+
+    pub fn device_info(&self) -> &DeviceInfo {
+        &self.ctx.info
+    }
+
+    pub fn context(&self) -> &Context {
+        &self.ctx
+    }
+
+    /// Validation-layer messages so far (warnings and errors); empty without validation.
+    pub fn validation_messages(&self) -> Vec<String> {
+        self.ctx.validation_messages()
+    }
+
+    pub fn memory_report(&self) -> MemoryReport {
+        self.memory.report()
+    }
+
+    pub fn set_memory_budget(&mut self, budget: Option<u64>) {
+        self.memory.set_budget(budget);
+    }
+
+    /// Builds the BVH and uploads the scene, replacing any previous one.
+    pub fn set_scene(&mut self, scene: &Scene) -> Result<()> {
+        if let Some(old) = self.scene.take() {
+            old.destroy(&self.ctx, &mut self.memory);
+        }
+        let commands = &self.commands;
+        let mut upload = |ctx: &Context, memory: &mut Memory, name: &str, bytes: &[u8]| upload_buffer(ctx, memory, commands, name, bytes);
+        self.scene = Some(gpu_scene::build(scene, &self.ctx, &mut self.memory, &mut upload)?);
+        Ok(())
+    }
+
+    /// Uploads `scene` and renders it from its own camera.
+    pub fn render_scene(&mut self, scene: &Scene, settings: &RenderSettings) -> Result<Frame> {
+        self.set_scene(scene)?;
+        self.render(&scene.camera, settings, None)
+    }
+
+    /// The view-axis depth of the surface seen through image point (x, y) by the pinhole
+    /// camera, for autofocus.
+    pub fn depth_at_pixel(&self, camera: &Camera, width: u32, height: u32, x: f32, y: f32) -> Result<f32> {
+        let scene = self.scene.as_ref().ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?;
+        if !(x >= 0.0 && y >= 0.0 && x <= width as f32 && y <= height as f32) {
+            return Err(Error::Settings(format!("autofocus pixel ({x}, {y}) lies outside the {width}x{height} image")));
+        }
+        let t = (camera.yfov * 0.5).tan();
+        let aspect = width as f32 / height as f32;
+        let ndc_x = 2.0 * x / width as f32 - 1.0;
+        let ndc_y = 1.0 - 2.0 * y / height as f32;
+        let d = camera.forward + ndc_x * t * aspect * camera.right() + ndc_y * t * camera.up;
+        let dir = d.normalize();
+        let hit = scene
+            .bvh
+            .intersect(&scene.geometry, camera.position, dir, 0.0, f32::INFINITY)
+            .ok_or_else(|| Error::Settings(format!("autofocus pixel ({x}, {y}) sees no surface")))?;
+        Ok(hit.t * dir.dot(camera.forward))
+    }
+
+    fn scene_params(&self, camera: &Camera, settings: &RenderSettings, focus: f32) -> Result<SceneParams> {
+        let scene = self.scene.as_ref().ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?;
+        let radius = camera.aperture.radius();
+        let values = [camera.position, camera.forward, camera.up];
+        if values.iter().any(|v| !v.is_finite()) || !camera.yfov.is_finite() || !radius.is_finite() {
+            return Err(Error::Settings("camera has a non-finite position, direction, fov or aperture".into()));
+        }
+        if !(camera.yfov > 0.0 && camera.yfov < std::f32::consts::PI) {
+            return Err(Error::Settings(format!("field of view {} degrees must lie in (0, 180)", camera.yfov.to_degrees())));
+        }
+        if radius < 0.0 {
+            return Err(Error::Settings(format!("aperture radius {radius} must not be negative")));
+        }
+        if !(focus.is_finite() && focus > 0.0) {
+            return Err(Error::Settings(format!("focus distance {focus} must be positive and finite")));
+        }
+        let forward = camera.forward.normalize();
+        let right = forward.cross(camera.up).normalize();
+        let up = right.cross(forward);
+        if !right.is_finite() {
+            return Err(Error::Settings("camera up vector is parallel to its view direction".into()));
+        }
+        let mut p = scene.base_params;
+        p.cam_position = camera.position.extend(radius).into();
+        p.cam_forward = forward.extend(focus).into();
+        p.cam_right = right.extend((camera.yfov * 0.5).tan()).into();
+        p.cam_up = up.extend(settings.width as f32 / settings.height as f32).into();
+        p.counts[3] = if settings.pixel_filter == PixelFilter::Center { FLAG_PIXEL_CENTER } else { 0 };
+        p.image = [settings.width, settings.height, settings.lens_samples, settings.seed];
+        Ok(p)
+    }
+
+    /// Renders the current scene from `camera`. `progress`, if given, is called after each
+    /// submission with (lens rays done, lens rays in all).
+    pub fn render(&mut self, camera: &Camera, settings: &RenderSettings, mut progress: Option<&mut dyn FnMut(u64, u64)>) -> Result<Frame> {
+        let started = std::time::Instant::now();
+        settings.validate()?;
+        let focus = match camera.focus {
+            Focus::Distance(d) => d,
+            Focus::Pixel { x, y } => self.depth_at_pixel(camera, settings.width, settings.height, x, y)?,
+        };
+        let params = self.scene_params(camera, settings, focus)?;
+        self.memory.reset_peaks();
+        let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
+        let pixels = w as u64 * h as u64;
+        let ctx = &self.ctx;
+        let scene = self.scene.as_mut().expect("checked by scene_params");
+        scene.params.mapped_mut().expect("params are host-visible").copy_from_slice(bytemuck::bytes_of(&params));
+
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
+        let mut frame_buffers: Vec<Buffer> = Vec::new();
+        let result = (|| -> Result<Frame> {
+            frame_buffers.push(self.memory.create_buffer(ctx, "reference.accum", pixels * 16, storage, MemoryLocation::GpuOnly)?);
+            frame_buffers.push(self.memory.create_buffer(ctx, "resolve.image", pixels * 16, storage, MemoryLocation::GpuOnly)?);
+            frame_buffers.push(self.memory.create_buffer(
+                ctx,
+                "readback",
+                pixels * 16,
+                vk::BufferUsageFlags::TRANSFER_DST,
+                MemoryLocation::GpuToCpu,
+            )?);
+            let [accum, image, readback] = [&frame_buffers[0], &frame_buffers[1], &frame_buffers[2]];
+            self.arena.reset(ctx)?;
+            let scene = self.scene.as_ref().expect("checked");
+            let scene_set = self.arena.bind(ctx, &self.passes.reference_trace, 0, &scene.buffers(settings.all_diffuse))?;
+            let accum_set = self.arena.bind(ctx, &self.passes.reference_trace, 1, &[accum.info()])?;
+            let resolve_set = self.arena.bind(ctx, &self.passes.resolve, 0, &[accum.info(), image.info()])?;
+
+            let mut timings = Vec::new();
+            let chunks = reference::chunks(n, pixels, settings.rays_per_submission);
+            let total_rays = pixels * n as u64;
+            for (begin, end) in chunks {
+                let mut rec = self.commands.begin(ctx)?;
+                rec.begin_pass(reference::PASS);
+                let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, _pad: 0 };
+                rec.dispatch(&self.passes.reference_trace, &[scene_set, accum_set], &tp, [w, h, 1]);
+                rec.end_pass();
+                merge_timings(&mut timings, &self.commands.submit_and_wait(rec)?);
+                if let Some(p) = progress.as_deref_mut() {
+                    p(pixels * end as u64, total_rays);
+                }
+            }
+            let mut rec = self.commands.begin(ctx)?;
+            rec.barrier();
+            rec.begin_pass(resolve::PASS);
+            let rp = resolve::ResolveParams { pixel_count: pixels as u32, sample_count: n, _pad: [0; 2] };
+            rec.dispatch(&self.passes.resolve, &[resolve_set], &rp, [pixels as u32, 1, 1]);
+            rec.end_pass();
+            rec.barrier();
+            rec.copy_buffer(image.raw, readback.raw, pixels * 16);
+            rec.barrier_to_host();
+            merge_timings(&mut timings, &self.commands.submit_and_wait(rec)?);
+
+            let raw: &[[f32; 4]] = bytemuck::cast_slice(readback.mapped().expect("readback is host-visible"));
+            let nonfinite_samples = raw.iter().map(|p| p[3] as u64).sum();
+            Ok(Frame {
+                width: w,
+                height: h,
+                pixels: raw.iter().map(|p| [p[0], p[1], p[2]]).collect(),
+                nonfinite_samples,
+                timings,
+                memory: self.memory.report(),
+                focus_distance: focus,
+                wall_seconds: started.elapsed().as_secs_f64(),
+            })
+        })();
+        for b in frame_buffers {
+            self.memory.free(ctx, b);
+        }
+        result
+    }
+}
+
+/// Copies `bytes` into a new device-local storage buffer through a staging buffer.
+fn upload_buffer(ctx: &Context, memory: &mut Memory, commands: &Commands, name: &str, bytes: &[u8]) -> Result<Buffer> {
+    let usage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
+    let buffer = memory.create_buffer(ctx, name, bytes.len() as u64, usage, MemoryLocation::GpuOnly)?;
+    if bytes.is_empty() {
+        return Ok(buffer);
+    }
+    let staging_name = format!("{name}.staging");
+    let mut staging = match memory.create_buffer(ctx, &staging_name, bytes.len() as u64, vk::BufferUsageFlags::TRANSFER_SRC, MemoryLocation::CpuToGpu) {
+        Ok(s) => s,
+        Err(e) => {
+            memory.free(ctx, buffer);
+            return Err(e);
+        }
+    };
+    staging.mapped_mut().expect("staging is host-visible")[..bytes.len()].copy_from_slice(bytes);
+    let result = (|| {
+        let rec = commands.begin(ctx)?;
+        rec.copy_buffer(staging.raw, buffer.raw, bytes.len() as u64);
+        rec.barrier();
+        commands.submit_and_wait(rec)
+    })();
+    memory.free(ctx, staging);
+    match result {
+        Ok(_) => Ok(buffer),
+        Err(e) => {
+            memory.free(ctx, buffer);
+            Err(e)
+        }
+    }
+}
+
+impl Drop for Engine {
+    fn drop(&mut self) {
+        let ctx = &self.ctx;
+        unsafe {
+            let _ = ctx.device.device_wait_idle();
+        }
+        self.passes.reference_trace.destroy(ctx);
+        self.passes.resolve.destroy(ctx);
+        self.arena.destroy(ctx);
+        self.commands.destroy(ctx);
+        if let Some(s) = self.scene.take() {
+            s.destroy(ctx, &mut self.memory);
+        }
+        self.memory.destroy();
+    }
+}

@@ -1,0 +1,262 @@
+//! The scene on the device: descriptor set 0 of every pass that touches geometry.
+//!
+//! Place in the frame: built once per scene (`Engine::set_scene`), before any pass runs. The
+//! triangles are reordered into BVH order here, so that a triangle id means the same thing to
+//! the reference tracer, the rasterizer and the layer texels. Layouts mirror
+//! `glsl/common/scene.glsl`; the tests at the bottom check them against the compiled SPIR-V.
+
+use ash::vk;
+use bytemuck::{Pod, Zeroable};
+use glam::Vec3;
+
+use crate::bvh::{self, Bvh};
+use crate::error::{Error, Result};
+use crate::scene::{Environment, Material, MaterialKind, Scene};
+use crate::vk::{Binding, Buffer, Context, Memory, MemoryLocation};
+
+/// Bindings of set 0, in order (see `glsl/common/scene.glsl`).
+pub const SCENE_BINDINGS: &[Binding] = &[
+    Binding::Storage, // vertices
+    Binding::Storage, // triangles
+    Binding::Storage, // materials
+    Binding::Storage, // tri_geometry
+    Binding::Storage, // bvh_nodes
+    Binding::Storage, // texture_info
+    Binding::Storage, // texels
+    Binding::Uniform, // SceneParams
+];
+
+pub const MAX_LIGHTS: usize = 4;
+pub const FLAG_PIXEL_CENTER: u32 = 1;
+
+/// Mirrors `SceneParams` (std140) in `glsl/common/scene.glsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct SceneParams {
+    pub cam_position: [f32; 4],
+    pub cam_forward: [f32; 4],
+    pub cam_right: [f32; 4],
+    pub cam_up: [f32; 4],
+    pub env_a: [f32; 4],
+    pub env_b: [f32; 4],
+    pub env_c: [f32; 4],
+    pub env_info: [u32; 4],
+    pub ambient: [f32; 4],
+    pub light_dir: [[f32; 4]; MAX_LIGHTS],
+    pub light_color: [[f32; 4]; MAX_LIGHTS],
+    pub counts: [u32; 4],
+    pub image: [u32; 4],
+}
+
+/// Mirrors `TextureInfo` in `glsl/common/scene.glsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct TextureInfo {
+    pub offset: u32,
+    pub width: u32,
+    pub height: u32,
+    pub _pad: u32,
+}
+
+const ENV_CONSTANT: u32 = 0;
+const ENV_GRADIENT: u32 = 1;
+const ENV_LATLONG: u32 = 2;
+
+/// The scene's buffers on the device, plus what the host keeps for autofocus and the
+/// parameters uniform.
+pub struct GpuScene {
+    pub vertices: Buffer,
+    pub triangles: Buffer,
+    pub materials: Buffer,
+    /// The materials with mirrors and refractors made diffuse (`all_diffuse`); only for scenes
+    /// that have specular materials.
+    pub materials_diffuse: Option<Buffer>,
+    pub tri_geometry: Buffer,
+    pub bvh_nodes: Buffer,
+    pub texture_info: Buffer,
+    pub texels: Buffer,
+    pub params: Buffer,
+    /// Host copies, BVH order: autofocus casts its ray against these.
+    pub bvh: Bvh,
+    pub geometry: Vec<[Vec3; 3]>,
+    pub triangle_count: u32,
+    /// Template of the parameters; camera and image fields are filled per render.
+    pub base_params: SceneParams,
+    pub env_texel_offset: u32,
+}
+
+impl GpuScene {
+    pub fn buffers(&self, all_diffuse: bool) -> [vk::DescriptorBufferInfo; 8] {
+        let materials = match (&self.materials_diffuse, all_diffuse) {
+            (Some(d), true) => d,
+            _ => &self.materials,
+        };
+        [
+            self.vertices.info(),
+            self.triangles.info(),
+            materials.info(),
+            self.tri_geometry.info(),
+            self.bvh_nodes.info(),
+            self.texture_info.info(),
+            self.texels.info(),
+            self.params.info(),
+        ]
+    }
+
+    pub fn destroy(self, ctx: &Context, memory: &mut Memory) {
+        if let Some(b) = self.materials_diffuse {
+            memory.free(ctx, b);
+        }
+        for b in [self.vertices, self.triangles, self.materials, self.tri_geometry, self.bvh_nodes, self.texture_info, self.texels, self.params] {
+            memory.free(ctx, b);
+        }
+    }
+}
+
+/// Builds the BVH and the device arrays; `upload` copies host bytes into a new named
+/// device-local buffer.
+pub fn build(
+    scene: &Scene,
+    ctx: &Context,
+    memory: &mut Memory,
+    upload: &mut dyn FnMut(&Context, &mut Memory, &str, &[u8]) -> Result<Buffer>,
+) -> Result<GpuScene> {
+    if scene.lights.len() > MAX_LIGHTS {
+        return Err(Error::Settings(format!("{} directional lights; the engine supports {MAX_LIGHTS}", scene.lights.len())));
+    }
+    let tris: Vec<[Vec3; 3]> = (0..scene.triangles.len()).map(|t| scene.triangle_positions(t)).collect();
+    let bvh = bvh::build(&tris);
+    let geometry = bvh.ordered_geometry(&tris);
+    let triangles: Vec<_> = bvh.order.iter().map(|&i| scene.triangles[i as usize]).collect();
+    let tri_geometry: Vec<[f32; 4]> = geometry.iter().flat_map(|t| t.map(|p| [p.x, p.y, p.z, 0.0])).collect();
+
+    let mut infos = Vec::new();
+    let mut texels: Vec<[f32; 4]> = Vec::new();
+    for t in &scene.textures {
+        infos.push(TextureInfo { offset: texels.len() as u32, width: t.width, height: t.height, _pad: 0 });
+        texels.extend_from_slice(&t.texels);
+    }
+    let env_texel_offset = texels.len() as u32;
+    let mut p = SceneParams::default();
+    match &scene.environment {
+        Environment::Constant(c) => {
+            p.env_info[0] = ENV_CONSTANT;
+            p.env_a = c.extend(1.0).into();
+        }
+        Environment::Gradient { zenith, horizon, ground } => {
+            p.env_info[0] = ENV_GRADIENT;
+            p.env_a = zenith.extend(1.0).into();
+            p.env_b = horizon.extend(1.0).into();
+            p.env_c = ground.extend(1.0).into();
+        }
+        Environment::LatLong { width, height, texels: env, scale } => {
+            p.env_info = [ENV_LATLONG, env_texel_offset, *width, *height];
+            p.env_a = [1.0, 1.0, 1.0, *scale];
+            texels.extend_from_slice(env);
+        }
+    }
+    p.ambient = scene.ambient.extend(0.0).into();
+    for (i, l) in scene.lights.iter().enumerate() {
+        p.light_dir[i] = l.direction.normalize_or_zero().extend(0.0).into();
+        p.light_color[i] = l.color.extend(0.0).into();
+    }
+    p.counts = [scene.lights.len() as u32, triangles.len() as u32, bvh.nodes.len() as u32, 0];
+
+    let vertices = upload(ctx, memory, "scene.vertices", bytemuck::cast_slice(&scene.vertices))?;
+    let triangles_buf = upload(ctx, memory, "scene.triangles", bytemuck::cast_slice(&triangles))?;
+    let materials = upload(ctx, memory, "scene.materials", bytemuck::cast_slice(&scene.materials))?;
+    let materials_diffuse = if scene.has_specular() {
+        let diffuse: Vec<Material> = scene
+            .materials
+            .iter()
+            .map(|m| if m.is_specular() { Material { kind: MaterialKind::Diffuse as u32, ..*m } } else { *m })
+            .collect();
+        Some(upload(ctx, memory, "scene.materials_diffuse", bytemuck::cast_slice(&diffuse))?)
+    } else {
+        None
+    };
+    let tri_geometry = upload(ctx, memory, "scene.tri_geometry", bytemuck::cast_slice(&tri_geometry))?;
+    let bvh_nodes = upload(ctx, memory, "scene.bvh_nodes", bytemuck::cast_slice(&bvh.nodes))?;
+    let texture_info = upload(ctx, memory, "scene.texture_info", bytemuck::cast_slice(&infos))?;
+    let texels_buf = upload(ctx, memory, "scene.texels", bytemuck::cast_slice(&texels))?;
+    let params = memory.create_buffer(
+        ctx,
+        "scene.params",
+        std::mem::size_of::<SceneParams>() as u64,
+        vk::BufferUsageFlags::UNIFORM_BUFFER,
+        MemoryLocation::CpuToGpu,
+    )?;
+    Ok(GpuScene {
+        vertices,
+        triangles: triangles_buf,
+        materials,
+        materials_diffuse,
+        tri_geometry,
+        bvh_nodes,
+        texture_info,
+        texels: texels_buf,
+        params,
+        triangle_count: triangles.len() as u32,
+        bvh,
+        geometry,
+        base_params: p,
+        env_texel_offset,
+    })
+}
+
+/// Checks a `#[repr(C)]` host mirror against the offsets glslang gave its block in a shader.
+#[cfg(test)]
+#[macro_export]
+macro_rules! assert_block_layout {
+    ($shader:expr, $block:expr, $ty:ty, [$($field:ident),* $(,)?]) => {{
+        let words = $crate::vk::shaders::compile_with_names($shader).unwrap();
+        let got = $crate::vk::reflect::block_offsets(&words, $block)
+            .unwrap_or_else(|| panic!("block {} not found in {}", $block, $shader));
+        let want: Vec<(String, u32)> = vec![$((stringify!($field).to_string(), std::mem::offset_of!($ty, $field) as u32)),*];
+        assert_eq!(got, want, "layout of {} in {} differs from the host mirror", $block, $shader);
+    }};
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scene_params_match_the_shader() {
+        assert_eq!(std::mem::size_of::<SceneParams>(), 304);
+        crate::assert_block_layout!(
+            "reference/trace.comp",
+            "SceneParams",
+            SceneParams,
+            [cam_position, cam_forward, cam_right, cam_up, env_a, env_b, env_c, env_info, ambient, light_dir, light_color, counts, image]
+        );
+    }
+
+    #[test]
+    fn scene_structs_match_the_shader() {
+        use crate::scene::{Material, Vertex};
+        crate::assert_block_layout!("reference/trace.comp", "Vertex", Vertex, [pos_u, normal_v]);
+        crate::assert_block_layout!(
+            "reference/trace.comp",
+            "Material",
+            Material,
+            [base_color, emission, kind, base_color_texture, ior, _pad]
+        );
+        crate::assert_block_layout!("reference/trace.comp", "TextureInfo", TextureInfo, [offset, width, height, _pad]);
+        crate::assert_block_layout!("reference/trace.comp", "BvhNode", crate::bvh::BvhNode, [bmin, first, bmax, count]);
+    }
+
+    #[test]
+    fn push_constants_match_the_shaders() {
+        crate::assert_block_layout!(
+            "reference/trace.comp",
+            "TraceParams",
+            crate::reference::TraceParams,
+            [sample_begin, sample_end, sample_count, _pad]
+        );
+        let words = crate::vk::shaders::compile_with_names("resolve/resolve.comp").unwrap();
+        let got = crate::vk::reflect::block_offsets(&words, "ResolveParams").unwrap();
+        assert_eq!(got.iter().map(|(_, o)| *o).collect::<Vec<_>>(), vec![0, 4, 8, 12]);
+        assert_eq!(std::mem::size_of::<crate::resolve::ResolveParams>(), 16);
+    }
+}

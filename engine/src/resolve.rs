@@ -1,0 +1,31 @@
+//! Pass `resolve/resolve` (glsl/resolve/resolve.comp): the last step of every frame, turning the
+//! per-pixel sums of lens samples into the linear RGB image (alpha carries the count of
+//! non-finite samples, which the engine reports and tests require to be zero).
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+
+pub const PASS: &str = "resolve/resolve";
+
+/// Mirrors `ResolveParams` in glsl/resolve/resolve.comp.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct ResolveParams {
+    pub pixel_count: u32,
+    pub sample_count: u32,
+    pub _pad: [u32; 2],
+}
+
+pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
+    ComputePipeline::new(
+        ctx,
+        &PipelineDesc {
+            name: PASS,
+            sets: &[&[Binding::Storage, Binding::Storage]],
+            push_constant_bytes: std::mem::size_of::<ResolveParams>() as u32,
+            local_size: [64, 1, 1],
+        },
+    )
+}

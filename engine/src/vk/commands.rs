@@ -1,0 +1,220 @@
+//! Recording and submitting command buffers.
+//!
+//! Every pass is recorded between `begin_pass` and `end_pass`, which put a debug label and a
+//! timestamp pair around it; after the submission completes, `Commands::submit_and_wait` turns
+//! the timestamps into per-pass GPU times. Barriers are synchronization2 only, through the two
+//! helpers here: compute-to-compute and transfer/compute hand-offs.
+
+use ash::vk;
+
+use crate::error::{Result, VkContext};
+use crate::vk::{ComputePipeline, Context};
+
+/// GPU time of one named pass (summed over every time it ran in a frame).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct PassTiming {
+    pub name: String,
+    pub ms: f64,
+    /// How many times the pass was recorded (dispatch chunks, clusters).
+    pub count: u32,
+}
+
+/// Adds `t` into `total`, merging by pass name and keeping first-seen order.
+pub fn merge_timings(total: &mut Vec<PassTiming>, t: &[PassTiming]) {
+    for p in t {
+        match total.iter_mut().find(|q| q.name == p.name) {
+            Some(q) => {
+                q.ms += p.ms;
+                q.count += p.count;
+            }
+            None => total.push(p.clone()),
+        }
+    }
+}
+
+const MAX_QUERIES: u32 = 256;
+
+/// A command pool, one reusable command buffer, a timestamp query pool and a fence.
+pub struct Commands {
+    pool: vk::CommandPool,
+    cb: vk::CommandBuffer,
+    queries: vk::QueryPool,
+    fence: vk::Fence,
+}
+
+/// One command buffer being recorded.
+pub struct Recorder<'a> {
+    pub ctx: &'a Context,
+    pub cb: vk::CommandBuffer,
+    queries: vk::QueryPool,
+    passes: Vec<(String, u32)>,
+    open: Option<(String, u32)>,
+    next_query: u32,
+}
+
+impl Commands {
+    pub fn new(ctx: &Context) -> Result<Self> {
+        let d = &ctx.device;
+        let pool = unsafe {
+            d.create_command_pool(
+                &vk::CommandPoolCreateInfo::default()
+                    .queue_family_index(ctx.queue_family)
+                    .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER),
+                None,
+            )
+        }
+        .vk("vkCreateCommandPool")?;
+        let cb = unsafe {
+            d.allocate_command_buffers(
+                &vk::CommandBufferAllocateInfo::default().command_pool(pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1),
+            )
+        }
+        .vk("vkAllocateCommandBuffers")?[0];
+        let queries = unsafe {
+            d.create_query_pool(&vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(MAX_QUERIES), None)
+        }
+        .vk("vkCreateQueryPool")?;
+        let fence = unsafe { d.create_fence(&vk::FenceCreateInfo::default(), None) }.vk("vkCreateFence")?;
+        Ok(Commands { pool, cb, queries, fence })
+    }
+
+    pub fn begin<'a>(&self, ctx: &'a Context) -> Result<Recorder<'a>> {
+        unsafe {
+            ctx.device.reset_command_buffer(self.cb, vk::CommandBufferResetFlags::empty()).vk("vkResetCommandBuffer")?;
+            ctx.device
+                .begin_command_buffer(self.cb, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))
+                .vk("vkBeginCommandBuffer")?;
+            if ctx.timestamp_period_ns.is_some() {
+                ctx.device.cmd_reset_query_pool(self.cb, self.queries, 0, MAX_QUERIES);
+            }
+        }
+        Ok(Recorder { ctx, cb: self.cb, queries: self.queries, passes: Vec::new(), open: None, next_query: 0 })
+    }
+
+    /// Ends, submits and waits for the recording; returns the GPU time of each pass.
+    pub fn submit_and_wait(&self, rec: Recorder) -> Result<Vec<PassTiming>> {
+        let ctx = rec.ctx;
+        assert!(rec.open.is_none(), "pass {:?} was begun and not ended", rec.open);
+        unsafe {
+            ctx.device.end_command_buffer(rec.cb).vk("vkEndCommandBuffer")?;
+            let cbs = [rec.cb];
+            let submit = [vk::SubmitInfo::default().command_buffers(&cbs)];
+            ctx.device.queue_submit(ctx.queue, &submit, self.fence).vk("vkQueueSubmit")?;
+            let waited = ctx.device.wait_for_fences(&[self.fence], true, u64::MAX).vk("vkWaitForFences");
+            ctx.device.reset_fences(&[self.fence]).vk("vkResetFences")?;
+            waited?;
+        }
+        let Some(period) = ctx.timestamp_period_ns else {
+            return Ok(rec.passes.iter().map(|(n, _)| PassTiming { name: n.clone(), ms: f64::NAN, count: 1 }).collect());
+        };
+        let mut stamps = vec![0u64; rec.next_query as usize];
+        if !stamps.is_empty() {
+            unsafe {
+                ctx.device.get_query_pool_results(self.queries, 0, &mut stamps, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT)
+            }
+            .vk("vkGetQueryPoolResults")?;
+        }
+        let mut out = Vec::new();
+        for (name, q) in &rec.passes {
+            let ticks = stamps[*q as usize + 1].wrapping_sub(stamps[*q as usize]);
+            merge_timings(&mut out, &[PassTiming { name: name.clone(), ms: ticks as f64 * period * 1e-6, count: 1 }]);
+        }
+        Ok(out)
+    }
+
+    pub fn destroy(&mut self, ctx: &Context) {
+        unsafe {
+            ctx.device.destroy_fence(self.fence, None);
+            ctx.device.destroy_query_pool(self.queries, None);
+            ctx.device.destroy_command_pool(self.pool, None);
+        }
+    }
+}
+
+impl Recorder<'_> {
+    /// Opens a named pass: a debug label and its first timestamp.
+    pub fn begin_pass(&mut self, name: &str) {
+        assert!(self.open.is_none(), "pass {name} begun inside {:?}", self.open);
+        if let Some(du) = &self.ctx.debug_utils {
+            let cname = std::ffi::CString::new(name).unwrap_or_default();
+            let label = vk::DebugUtilsLabelEXT::default().label_name(&cname);
+            unsafe { du.cmd_begin_debug_utils_label(self.cb, &label) };
+        }
+        let mut q = u32::MAX;
+        if self.ctx.timestamp_period_ns.is_some() && self.next_query + 2 <= MAX_QUERIES {
+            q = self.next_query;
+            self.next_query += 2;
+            unsafe { self.ctx.device.cmd_write_timestamp(self.cb, vk::PipelineStageFlags::TOP_OF_PIPE, self.queries, q) };
+        }
+        self.open = Some((name.to_string(), q));
+    }
+
+    pub fn end_pass(&mut self) {
+        let (name, q) = self.open.take().expect("end_pass without begin_pass");
+        if q != u32::MAX {
+            unsafe { self.ctx.device.cmd_write_timestamp(self.cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, self.queries, q + 1) };
+            self.passes.push((name, q));
+        }
+        if let Some(du) = &self.ctx.debug_utils {
+            unsafe { du.cmd_end_debug_utils_label(self.cb) };
+        }
+    }
+
+    /// Binds `pipeline` and its sets, pushes `constants` (checked against the declared size) and
+    /// dispatches enough workgroups for `invocations` threads.
+    pub fn dispatch<T: bytemuck::Pod>(&self, pipeline: &ComputePipeline, sets: &[vk::DescriptorSet], constants: &T, invocations: [u32; 3]) {
+        let bytes = bytemuck::bytes_of(constants);
+        assert_eq!(
+            bytes.len() as u32,
+            pipeline.push_constant_bytes,
+            "push constants of {} are {} bytes, the pipeline declares {}",
+            pipeline.name,
+            bytes.len(),
+            pipeline.push_constant_bytes
+        );
+        let d = &self.ctx.device;
+        let g = pipeline.groups_for(invocations);
+        unsafe {
+            d.cmd_bind_pipeline(self.cb, vk::PipelineBindPoint::COMPUTE, pipeline.pipeline);
+            if !sets.is_empty() {
+                d.cmd_bind_descriptor_sets(self.cb, vk::PipelineBindPoint::COMPUTE, pipeline.layout, 0, sets, &[]);
+            }
+            if !bytes.is_empty() {
+                d.cmd_push_constants(self.cb, pipeline.layout, vk::ShaderStageFlags::COMPUTE, 0, bytes);
+            }
+            d.cmd_dispatch(self.cb, g[0], g[1], g[2]);
+        }
+    }
+
+    /// Makes earlier compute and transfer writes visible to later compute and transfer work.
+    pub fn barrier(&self) {
+        let stages = vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::TRANSFER;
+        let mb = [vk::MemoryBarrier2::default()
+            .src_stage_mask(stages)
+            .src_access_mask(vk::AccessFlags2::SHADER_WRITE | vk::AccessFlags2::TRANSFER_WRITE)
+            .dst_stage_mask(stages)
+            .dst_access_mask(
+                vk::AccessFlags2::SHADER_READ | vk::AccessFlags2::SHADER_WRITE | vk::AccessFlags2::TRANSFER_READ | vk::AccessFlags2::TRANSFER_WRITE,
+            )];
+        self.ctx.cmd_barrier2(self.cb, &vk::DependencyInfo::default().memory_barriers(&mb));
+    }
+
+    /// Makes compute and transfer writes visible to the host after the submission completes.
+    pub fn barrier_to_host(&self) {
+        let mb = [vk::MemoryBarrier2::default()
+            .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::TRANSFER)
+            .src_access_mask(vk::AccessFlags2::SHADER_WRITE | vk::AccessFlags2::TRANSFER_WRITE)
+            .dst_stage_mask(vk::PipelineStageFlags2::HOST)
+            .dst_access_mask(vk::AccessFlags2::HOST_READ)];
+        self.ctx.cmd_barrier2(self.cb, &vk::DependencyInfo::default().memory_barriers(&mb));
+    }
+
+    pub fn copy_buffer(&self, src: vk::Buffer, dst: vk::Buffer, bytes: u64) {
+        let region = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size: bytes }];
+        unsafe { self.ctx.device.cmd_copy_buffer(self.cb, src, dst, &region) };
+    }
+
+    pub fn fill(&self, buffer: vk::Buffer, value: u32) {
+        unsafe { self.ctx.device.cmd_fill_buffer(self.cb, buffer, 0, vk::WHOLE_SIZE, value) };
+    }
+}

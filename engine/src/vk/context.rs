@@ -1,0 +1,476 @@
+//! The Vulkan instance, device and compute queue that every pass runs on.
+//!
+//! Place in the frame: under everything. `Context::new` creates its own instance (with the
+//! Khronos validation layer and a debug messenger when asked) and picks a device;
+//! `Context::from_external` wraps an application's own instance and device without taking
+//! ownership. Drop order: the engine destroys pipelines and buffers, then the allocator, and only
+//! then this context, which destroys the device, the messenger and the instance, in that order.
+
+use std::ffi::{c_void, CStr, CString};
+use std::sync::{Arc, Mutex};
+
+use ash::vk;
+
+use crate::error::{Error, Result, VkContext};
+
+const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
+
+/// Which device to run on.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum DeviceSelector {
+    /// A discrete GPU if there is one, then integrated, virtual, and last a CPU device.
+    #[default]
+    Best,
+    /// The n-th device in the loader's order (as `dofray devices` lists them).
+    Index(usize),
+    /// The first device whose name contains this text (case-insensitive).
+    Name(String),
+}
+
+impl std::str::FromStr for DeviceSelector {
+    type Err = std::convert::Infallible;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        Ok(match s.parse::<usize>() {
+            Ok(i) => DeviceSelector::Index(i),
+            Err(_) => DeviceSelector::Name(s.to_string()),
+        })
+    }
+}
+
+/// What a device is, as listed to the user and written into every report.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct DeviceInfo {
+    pub index: usize,
+    pub name: String,
+    pub kind: String,
+    pub driver: String,
+    pub api_version: String,
+    /// Why the engine cannot use it, if it cannot.
+    pub unsupported: Option<String>,
+}
+
+/// Options for a context the engine creates itself.
+#[derive(Clone, Debug, Default)]
+pub struct ContextDesc {
+    /// Khronos validation layer + debug messenger; every warning and error is recorded.
+    pub validation: bool,
+    pub device: DeviceSelector,
+}
+
+/// Validation messages recorded by the debug messenger (warnings and errors only).
+#[derive(Clone, Default)]
+pub struct ValidationLog(Arc<Mutex<Vec<String>>>);
+
+impl ValidationLog {
+    pub fn messages(&self) -> Vec<String> {
+        self.0.lock().map(|m| m.clone()).unwrap_or_default()
+    }
+    pub fn take(&self) -> Vec<String> {
+        self.0.lock().map(|mut m| std::mem::take(&mut *m)).unwrap_or_default()
+    }
+}
+
+unsafe extern "system" fn debug_callback(
+    severity: vk::DebugUtilsMessageSeverityFlagsEXT,
+    _types: vk::DebugUtilsMessageTypeFlagsEXT,
+    data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
+    user: *mut c_void,
+) -> vk::Bool32 {
+    if data.is_null() || user.is_null() {
+        return vk::FALSE;
+    }
+    let msg = unsafe { (*data).message_as_c_str() }
+        .map(|m| m.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let log = unsafe { &*(user as *const Mutex<Vec<String>>) };
+    if let Ok(mut l) = log.lock() {
+        l.push(format!("[{severity:?}] {msg}"));
+    }
+    vk::FALSE
+}
+
+struct Debug {
+    loader: ash::ext::debug_utils::Instance,
+    messenger: vk::DebugUtilsMessengerEXT,
+    /// Keeps the log alive for the callback's raw pointer until the messenger is destroyed.
+    log_ptr: *const Mutex<Vec<String>>,
+}
+
+/// Instance, device, queue and the few properties the passes need.
+pub struct Context {
+    pub entry: ash::Entry,
+    pub instance: ash::Instance,
+    pub physical_device: vk::PhysicalDevice,
+    pub device: ash::Device,
+    pub queue: vk::Queue,
+    pub queue_family: u32,
+    pub info: DeviceInfo,
+    /// Nanoseconds per timestamp tick; `None` when the queue has no timestamps.
+    pub timestamp_period_ns: Option<f64>,
+    pub limits: vk::PhysicalDeviceLimits,
+    pub validation: ValidationLog,
+    /// Object names and command-buffer labels, when the instance has VK_EXT_debug_utils.
+    pub debug_utils: Option<ash::ext::debug_utils::Device>,
+    sync2: Sync2,
+    debug: Option<Debug>,
+    owned: bool,
+}
+
+/// `vkCmdPipelineBarrier2`: core in 1.3, from VK_KHR_synchronization2 in 1.2.
+enum Sync2 {
+    Core,
+    Khr(ash::khr::synchronization2::Device),
+}
+
+fn version_string(v: u32) -> String {
+    format!("{}.{}.{}", vk::api_version_major(v), vk::api_version_minor(v), vk::api_version_patch(v))
+}
+
+fn load_entry() -> Result<ash::Entry> {
+    unsafe { ash::Entry::load() }.map_err(|e| Error::Loader(format!("cannot load the Vulkan loader (libvulkan): {e}")))
+}
+
+/// What the engine needs of a device; `Err` says what is missing.
+fn check_support(instance: &ash::Instance, pd: vk::PhysicalDevice) -> std::result::Result<u32, String> {
+    let props = unsafe { instance.get_physical_device_properties(pd) };
+    if props.api_version < vk::API_VERSION_1_2 {
+        return Err(format!("Vulkan {} < 1.2", version_string(props.api_version)));
+    }
+    let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
+    let family = families
+        .iter()
+        .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
+        .ok_or("no compute queue")? as u32;
+    let mut f12 = vk::PhysicalDeviceVulkan12Features::default();
+    let mut s2 = vk::PhysicalDeviceSynchronization2Features::default();
+    let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut f12).push_next(&mut s2);
+    unsafe { instance.get_physical_device_features2(pd, &mut f2) };
+    let f = f2.features;
+    let mut missing = Vec::new();
+    if f.shader_int64 == 0 {
+        missing.push("shaderInt64");
+    }
+    if f12.shader_buffer_int64_atomics == 0 {
+        missing.push("shaderBufferInt64Atomics");
+    }
+    if s2.synchronization2 == 0 {
+        missing.push("synchronization2");
+    }
+    if !missing.is_empty() {
+        return Err(format!("missing features: {}", missing.join(", ")));
+    }
+    Ok(family)
+}
+
+fn describe(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> DeviceInfo {
+    let props = unsafe { instance.get_physical_device_properties(pd) };
+    let mut driver = vk::PhysicalDeviceDriverProperties::default();
+    let mut p2 = vk::PhysicalDeviceProperties2::default().push_next(&mut driver);
+    unsafe { instance.get_physical_device_properties2(pd, &mut p2) };
+    let name = props.device_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let driver_name = driver.driver_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let driver_info = driver.driver_info_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    DeviceInfo {
+        index,
+        name,
+        kind: format!("{:?}", props.device_type),
+        driver: format!("{driver_name} {driver_info}").trim().to_string(),
+        api_version: version_string(props.api_version),
+        unsupported: check_support(instance, pd).err(),
+    }
+}
+
+/// Lists every device the loader sees, usable or not.
+pub fn list_devices() -> Result<Vec<DeviceInfo>> {
+    let entry = load_entry()?;
+    let app = vk::ApplicationInfo::default().api_version(vk::API_VERSION_1_2);
+    let instance = unsafe { entry.create_instance(&vk::InstanceCreateInfo::default().application_info(&app), None) }
+        .vk("vkCreateInstance")?;
+    let result = unsafe { instance.enumerate_physical_devices() }
+        .vk("vkEnumeratePhysicalDevices")
+        .map(|pds| pds.iter().enumerate().map(|(i, &pd)| describe(&instance, i, pd)).collect());
+    unsafe { instance.destroy_instance(None) };
+    result
+}
+
+fn type_rank(t: vk::PhysicalDeviceType) -> u32 {
+    match t {
+        vk::PhysicalDeviceType::DISCRETE_GPU => 0,
+        vk::PhysicalDeviceType::INTEGRATED_GPU => 1,
+        vk::PhysicalDeviceType::VIRTUAL_GPU => 2,
+        vk::PhysicalDeviceType::CPU => 3,
+        _ => 4,
+    }
+}
+
+impl Context {
+    pub fn new(desc: &ContextDesc) -> Result<Self> {
+        let entry = load_entry()?;
+        let available_layers = unsafe { entry.enumerate_instance_layer_properties() }.vk("vkEnumerateInstanceLayerProperties")?;
+        let available_exts =
+            unsafe { entry.enumerate_instance_extension_properties(None) }.vk("vkEnumerateInstanceExtensionProperties")?;
+        let has_ext = |name: &CStr| available_exts.iter().any(|e| e.extension_name_as_c_str() == Ok(name));
+        let mut layers: Vec<*const i8> = Vec::new();
+        if desc.validation {
+            if !available_layers.iter().any(|l| l.layer_name_as_c_str() == Ok(VALIDATION_LAYER)) {
+                return Err(Error::Loader(
+                    "validation was requested but VK_LAYER_KHRONOS_validation is not installed (Debian: vulkan-validationlayers)".into(),
+                ));
+            }
+            layers.push(VALIDATION_LAYER.as_ptr());
+        }
+        // With validation on, the layer provides debug utils even where the loader lacks it.
+        let debug_utils = desc.validation || has_ext(ash::ext::debug_utils::NAME);
+        let mut exts: Vec<*const i8> = Vec::new();
+        if debug_utils {
+            exts.push(ash::ext::debug_utils::NAME.as_ptr());
+        }
+        let log = ValidationLog::default();
+        let app_name = CString::new("dofray").unwrap();
+        let app = vk::ApplicationInfo::default()
+            .application_name(&app_name)
+            .engine_name(&app_name)
+            .api_version(vk::API_VERSION_1_3);
+        let severity = vk::DebugUtilsMessageSeverityFlagsEXT::WARNING | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR;
+        let types = vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+            | vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
+            | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE;
+        let log_ptr = Arc::into_raw(log.0.clone());
+        let mut messenger_info = vk::DebugUtilsMessengerCreateInfoEXT::default()
+            .message_severity(severity)
+            .message_type(types)
+            .pfn_user_callback(Some(debug_callback))
+            .user_data(log_ptr as *mut c_void);
+        let mut info = vk::InstanceCreateInfo::default()
+            .application_info(&app)
+            .enabled_layer_names(&layers)
+            .enabled_extension_names(&exts);
+        if desc.validation {
+            // Also catches messages from vkCreateInstance / vkDestroyInstance themselves.
+            info = info.push_next(&mut messenger_info);
+        }
+        let instance = match unsafe { entry.create_instance(&info, None) } {
+            Ok(i) => i,
+            Err(e) => {
+                unsafe { drop(Arc::from_raw(log_ptr)) };
+                return Err(Error::Vulkan { call: "vkCreateInstance", result: e });
+            }
+        };
+        let debug = if desc.validation {
+            let loader = ash::ext::debug_utils::Instance::new(&entry, &instance);
+            let messenger = unsafe { loader.create_debug_utils_messenger(&messenger_info, None) };
+            match messenger {
+                Ok(messenger) => Some(Debug { loader, messenger, log_ptr }),
+                Err(e) => {
+                    unsafe {
+                        instance.destroy_instance(None);
+                        drop(Arc::from_raw(log_ptr));
+                    }
+                    return Err(Error::Vulkan { call: "vkCreateDebugUtilsMessengerEXT", result: e });
+                }
+            }
+        } else {
+            unsafe { drop(Arc::from_raw(log_ptr)) };
+            None
+        };
+        match Self::create_device(entry.clone(), instance.clone(), desc, debug_utils) {
+            Ok((pd, device, family, info)) => {
+                let mut ctx = Self::assemble(entry, instance, pd, device, family, info, debug_utils, true);
+                ctx.debug = debug;
+                ctx.validation = log;
+                Ok(ctx)
+            }
+            Err(e) => {
+                unsafe {
+                    if let Some(d) = debug {
+                        d.loader.destroy_debug_utils_messenger(d.messenger, None);
+                        drop(Arc::from_raw(d.log_ptr));
+                    }
+                    instance.destroy_instance(None);
+                }
+                Err(e)
+            }
+        }
+    }
+
+    fn create_device(
+        _entry: ash::Entry,
+        instance: ash::Instance,
+        desc: &ContextDesc,
+        _debug_utils: bool,
+    ) -> Result<(vk::PhysicalDevice, ash::Device, u32, DeviceInfo)> {
+        let pds = unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices")?;
+        if pds.is_empty() {
+            return Err(Error::NoDevice("the Vulkan loader lists no devices (is mesa-vulkan-drivers installed?)".into()));
+        }
+        let infos: Vec<DeviceInfo> = pds.iter().enumerate().map(|(i, &pd)| describe(&instance, i, pd)).collect();
+        let chosen = match &desc.device {
+            DeviceSelector::Index(i) => {
+                let info = infos.get(*i).ok_or_else(|| {
+                    Error::NoDevice(format!("device index {i} out of range: the loader lists {} device(s)", infos.len()))
+                })?;
+                if let Some(why) = &info.unsupported {
+                    return Err(Error::NoDevice(format!("device {i} ({}) cannot run dofray: {why}", info.name)));
+                }
+                *i
+            }
+            DeviceSelector::Name(n) => {
+                let lower = n.to_lowercase();
+                let matching: Vec<&DeviceInfo> = infos.iter().filter(|d| d.name.to_lowercase().contains(&lower)).collect();
+                let first = matching.first().ok_or_else(|| {
+                    let names: Vec<&str> = infos.iter().map(|d| d.name.as_str()).collect();
+                    Error::NoDevice(format!("no device name contains {n:?}; devices: {names:?}"))
+                })?;
+                if let Some(why) = &first.unsupported {
+                    return Err(Error::NoDevice(format!("device {} ({}) cannot run dofray: {why}", first.index, first.name)));
+                }
+                first.index
+            }
+            DeviceSelector::Best => {
+                let mut usable: Vec<&DeviceInfo> = infos.iter().filter(|d| d.unsupported.is_none()).collect();
+                usable.sort_by_key(|d| {
+                    let props = unsafe { instance.get_physical_device_properties(pds[d.index]) };
+                    (type_rank(props.device_type), d.index)
+                });
+                let best = usable.first().ok_or_else(|| {
+                    let why: Vec<String> =
+                        infos.iter().map(|d| format!("{}: {}", d.name, d.unsupported.clone().unwrap_or_default())).collect();
+                    Error::NoDevice(why.join("; "))
+                })?;
+                best.index
+            }
+        };
+        let pd = pds[chosen];
+        let family = check_support(&instance, pd).map_err(Error::NoDevice)?;
+        let props = unsafe { instance.get_physical_device_properties(pd) };
+        let core13 = props.api_version >= vk::API_VERSION_1_3;
+        let priorities = [1.0f32];
+        let queue_info = [vk::DeviceQueueCreateInfo::default().queue_family_index(family).queue_priorities(&priorities)];
+        let mut f12 = vk::PhysicalDeviceVulkan12Features::default().shader_buffer_int64_atomics(true);
+        let mut s2 = vk::PhysicalDeviceSynchronization2Features::default().synchronization2(true);
+        let features = vk::PhysicalDeviceFeatures::default().shader_int64(true);
+        let mut exts: Vec<*const i8> = Vec::new();
+        if !core13 {
+            exts.push(ash::khr::synchronization2::NAME.as_ptr());
+        }
+        let info = vk::DeviceCreateInfo::default()
+            .queue_create_infos(&queue_info)
+            .enabled_features(&features)
+            .enabled_extension_names(&exts)
+            .push_next(&mut f12)
+            .push_next(&mut s2);
+        let device = unsafe { instance.create_device(pd, &info, None) }.vk("vkCreateDevice")?;
+        Ok((pd, device, family, infos[chosen].clone()))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn assemble(
+        entry: ash::Entry,
+        instance: ash::Instance,
+        physical_device: vk::PhysicalDevice,
+        device: ash::Device,
+        queue_family: u32,
+        info: DeviceInfo,
+        debug_utils: bool,
+        owned: bool,
+    ) -> Self {
+        let props = unsafe { instance.get_physical_device_properties(physical_device) };
+        let families = unsafe { instance.get_physical_device_queue_family_properties(physical_device) };
+        let valid_bits = families.get(queue_family as usize).map(|f| f.timestamp_valid_bits).unwrap_or(0);
+        let timestamp_period_ns =
+            (valid_bits > 0 && props.limits.timestamp_compute_and_graphics == vk::TRUE).then_some(props.limits.timestamp_period as f64);
+        let queue = unsafe { device.get_device_queue(queue_family, 0) };
+        let sync2 = if props.api_version >= vk::API_VERSION_1_3 {
+            Sync2::Core
+        } else {
+            Sync2::Khr(ash::khr::synchronization2::Device::new(&instance, &device))
+        };
+        let debug_utils = debug_utils.then(|| ash::ext::debug_utils::Device::new(&instance, &device));
+        Context {
+            entry,
+            instance,
+            physical_device,
+            device,
+            queue,
+            queue_family,
+            info,
+            timestamp_period_ns,
+            limits: props.limits,
+            validation: ValidationLog::default(),
+            debug_utils,
+            sync2,
+            debug: None,
+            owned,
+        }
+    }
+
+    /// Wraps an application's own instance and device. The application keeps ownership: dropping
+    /// the context destroys nothing of theirs. The device must have been created with
+    /// `synchronization2`, `shaderInt64` and `shaderBufferInt64Atomics` enabled (and, below
+    /// Vulkan 1.3, the VK_KHR_synchronization2 extension), and `queue_family` must support
+    /// compute. `debug_utils` says whether the instance has VK_EXT_debug_utils enabled.
+    ///
+    /// # Safety
+    /// The handles must be valid and outlive the engine.
+    pub unsafe fn from_external(
+        entry: ash::Entry,
+        instance: ash::Instance,
+        physical_device: vk::PhysicalDevice,
+        device: ash::Device,
+        queue_family: u32,
+        debug_utils: bool,
+    ) -> Result<Self> {
+        let found = check_support(&instance, physical_device).map_err(Error::NoDevice)?;
+        let families = unsafe { instance.get_physical_device_queue_family_properties(physical_device) };
+        let ok = families.get(queue_family as usize).is_some_and(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE));
+        if !ok {
+            return Err(Error::NoDevice(format!("queue family {queue_family} has no compute queue (family {found} has)")));
+        }
+        let info = describe(&instance, 0, physical_device);
+        Ok(Self::assemble(entry, instance, physical_device, device, queue_family, info, debug_utils, false))
+    }
+
+    /// `vkCmdPipelineBarrier2`, through the core or the KHR entry point.
+    pub fn cmd_barrier2(&self, cb: vk::CommandBuffer, dep: &vk::DependencyInfo) {
+        unsafe {
+            match &self.sync2 {
+                Sync2::Core => self.device.cmd_pipeline_barrier2(cb, dep),
+                Sync2::Khr(k) => k.cmd_pipeline_barrier2(cb, dep),
+            }
+        }
+    }
+
+    /// Names a Vulkan object for the validation layer and debuggers.
+    pub fn set_name<H: vk::Handle>(&self, handle: H, name: &str) {
+        if let Some(du) = &self.debug_utils {
+            if let Ok(cname) = CString::new(name) {
+                let info = vk::DebugUtilsObjectNameInfoEXT::default().object_handle(handle).object_name(&cname);
+                let _ = unsafe { du.set_debug_utils_object_name(&info) };
+            }
+        }
+    }
+
+    /// Messages the validation layer has reported so far.
+    pub fn validation_messages(&self) -> Vec<String> {
+        self.validation.messages()
+    }
+}
+
+impl Drop for Context {
+    fn drop(&mut self) {
+        if !self.owned {
+            return;
+        }
+        unsafe {
+            let _ = self.device.device_wait_idle();
+            self.device.destroy_device(None);
+            if let Some(d) = self.debug.take() {
+                d.loader.destroy_debug_utils_messenger(d.messenger, None);
+                self.instance.destroy_instance(None);
+                drop(Arc::from_raw(d.log_ptr));
+            } else {
+                self.instance.destroy_instance(None);
+            }
+        }
+    }
+}

@@ -1,0 +1,183 @@
+//! Device memory: every buffer is named, counted and checked against a budget.
+//!
+//! Place in the frame: each stage allocates its buffers here. The engine reports current and
+//! peak bytes per name and in total, and a request that would take the total over the budget
+//! fails with `Error::Budget` before any device memory is touched, so an over-budget frame is an
+//! error the caller can handle, never a device loss.
+
+use std::collections::BTreeMap;
+
+use ash::vk;
+use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme, Allocator, AllocatorCreateDesc};
+pub use gpu_allocator::MemoryLocation;
+
+use crate::error::{Error, Result, VkContext};
+use crate::vk::Context;
+
+/// A buffer and its memory. Destroy it through `Memory::free` (the engine does, for its own).
+pub struct Buffer {
+    pub raw: vk::Buffer,
+    pub size: u64,
+    pub name: String,
+    pub location: MemoryLocation,
+    allocation: Option<Allocation>,
+    /// Bytes charged against the budget (the allocation's size, alignment included).
+    charged: u64,
+}
+
+impl Buffer {
+    /// The mapped bytes of a host-visible buffer.
+    pub fn mapped(&self) -> Option<&[u8]> {
+        self.allocation.as_ref()?.mapped_slice().map(|s| &s[..self.size as usize])
+    }
+    pub fn mapped_mut(&mut self) -> Option<&mut [u8]> {
+        let size = self.size as usize;
+        self.allocation.as_mut()?.mapped_slice_mut().map(|s| &mut s[..size])
+    }
+    pub fn info(&self) -> vk::DescriptorBufferInfo {
+        vk::DescriptorBufferInfo { buffer: self.raw, offset: 0, range: vk::WHOLE_SIZE }
+    }
+}
+
+/// Current and peak bytes, per buffer name and in total.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct MemoryReport {
+    pub current_bytes: u64,
+    pub peak_bytes: u64,
+    /// Peak bytes held under each name (names are reused by a stage from frame to frame).
+    pub peak_by_name: BTreeMap<String, u64>,
+    pub current_by_name: BTreeMap<String, u64>,
+    pub budget_bytes: Option<u64>,
+}
+
+pub struct Memory {
+    allocator: Option<Allocator>,
+    current_by_name: BTreeMap<String, u64>,
+    peak_by_name: BTreeMap<String, u64>,
+    current: u64,
+    peak: u64,
+    budget: Option<u64>,
+}
+
+impl Memory {
+    pub fn new(ctx: &Context, budget: Option<u64>) -> Result<Self> {
+        let allocator = Allocator::new(&AllocatorCreateDesc {
+            instance: ctx.instance.clone(),
+            device: ctx.device.clone(),
+            physical_device: ctx.physical_device,
+            debug_settings: Default::default(),
+            buffer_device_address: false,
+            allocation_sizes: Default::default(),
+        })
+        .map_err(|e| Error::Allocation { name: "allocator".into(), message: e.to_string() })?;
+        Ok(Memory {
+            allocator: Some(allocator),
+            current_by_name: BTreeMap::new(),
+            peak_by_name: BTreeMap::new(),
+            current: 0,
+            peak: 0,
+            budget,
+        })
+    }
+
+    pub fn set_budget(&mut self, budget: Option<u64>) {
+        self.budget = budget;
+    }
+
+    /// Creates a named buffer. Fails with `Error::Budget` when it would exceed the budget.
+    pub fn create_buffer(
+        &mut self,
+        ctx: &Context,
+        name: &str,
+        size: u64,
+        usage: vk::BufferUsageFlags,
+        location: MemoryLocation,
+    ) -> Result<Buffer> {
+        // Zero-sized buffers are invalid in Vulkan; an empty array still gets a minimal buffer so
+        // that its binding is valid.
+        let size = size.max(16);
+        if size > ctx.limits.max_storage_buffer_range as u64 && usage.contains(vk::BufferUsageFlags::STORAGE_BUFFER) {
+            return Err(Error::Allocation {
+                name: name.into(),
+                message: format!(
+                    "{size} bytes exceeds the device's maxStorageBufferRange of {} bytes",
+                    ctx.limits.max_storage_buffer_range
+                ),
+            });
+        }
+        let info = vk::BufferCreateInfo::default().size(size).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
+        let raw = unsafe { ctx.device.create_buffer(&info, None) }.vk("vkCreateBuffer")?;
+        let requirements = unsafe { ctx.device.get_buffer_memory_requirements(raw) };
+        let would_be = self.current + requirements.size;
+        if let Some(budget) = self.budget {
+            if would_be > budget {
+                unsafe { ctx.device.destroy_buffer(raw, None) };
+                return Err(Error::Budget { name: name.into(), requested: requirements.size, would_be, budget });
+            }
+        }
+        let allocator = self.allocator.as_mut().expect("allocator lives as long as Memory");
+        let allocation = allocator.allocate(&AllocationCreateDesc {
+            name,
+            requirements,
+            location,
+            linear: true,
+            allocation_scheme: AllocationScheme::GpuAllocatorManaged,
+        });
+        let allocation = match allocation {
+            Ok(a) => a,
+            Err(e) => {
+                unsafe { ctx.device.destroy_buffer(raw, None) };
+                return Err(Error::Allocation { name: name.into(), message: e.to_string() });
+            }
+        };
+        if let Err(e) = unsafe { ctx.device.bind_buffer_memory(raw, allocation.memory(), allocation.offset()) } {
+            unsafe { ctx.device.destroy_buffer(raw, None) };
+            let _ = allocator.free(allocation);
+            return Err(Error::Vulkan { call: "vkBindBufferMemory", result: e });
+        }
+        ctx.set_name(raw, name);
+        let charged = requirements.size;
+        self.current = would_be;
+        self.peak = self.peak.max(self.current);
+        let cur = self.current_by_name.entry(name.to_string()).or_insert(0);
+        *cur += charged;
+        let peak = self.peak_by_name.entry(name.to_string()).or_insert(0);
+        *peak = (*peak).max(*cur);
+        Ok(Buffer { raw, size, name: name.to_string(), location, allocation: Some(allocation), charged })
+    }
+
+    pub fn free(&mut self, ctx: &Context, mut buffer: Buffer) {
+        unsafe { ctx.device.destroy_buffer(buffer.raw, None) };
+        if let (Some(a), Some(allocator)) = (buffer.allocation.take(), self.allocator.as_mut()) {
+            let _ = allocator.free(a);
+        }
+        self.current -= buffer.charged;
+        if let Some(c) = self.current_by_name.get_mut(&buffer.name) {
+            *c -= buffer.charged;
+            if *c == 0 {
+                self.current_by_name.remove(&buffer.name);
+            }
+        }
+    }
+
+    /// Forgets the peaks (a new frame or a new measurement starts).
+    pub fn reset_peaks(&mut self) {
+        self.peak = self.current;
+        self.peak_by_name = self.current_by_name.clone();
+    }
+
+    pub fn report(&self) -> MemoryReport {
+        MemoryReport {
+            current_bytes: self.current,
+            peak_bytes: self.peak,
+            peak_by_name: self.peak_by_name.clone(),
+            current_by_name: self.current_by_name.clone(),
+            budget_bytes: self.budget,
+        }
+    }
+
+    /// Drops the allocator: call after every buffer is freed and before the device goes.
+    pub fn destroy(&mut self) {
+        self.allocator = None;
+    }
+}

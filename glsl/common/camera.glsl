@@ -1,0 +1,41 @@
+// The thin-lens camera (pbrt-v4 / Mitsuba 3 construction): the lens point is
+// radius x concentric_disk(u) on the lens plane; the ray goes from there to the point where the
+// pinhole ray through the pixel sample meets the focal plane (view-axis depth = focus distance).
+// Requires common/scene.glsl and common/sampling.glsl.
+#ifndef DOFRAY_CAMERA_GLSL
+#define DOFRAY_CAMERA_GLSL
+
+#define FLAG_PIXEL_CENTER 1u
+
+struct Ray {
+    vec3 origin;
+    vec3 dir;
+};
+
+// Pinhole direction (not normalised; its component along forward is 1) through image point
+// `ip` in pixels, origin top-left.
+vec3 pinhole_dir(vec2 ip) {
+    vec2 ndc = vec2(2.0 * ip.x / float(scene.image.x) - 1.0, 1.0 - 2.0 * ip.y / float(scene.image.y));
+    float t = scene.cam_right.w;
+    return scene.cam_forward.xyz + (ndc.x * t * scene.cam_up.w) * scene.cam_right.xyz + (ndc.y * t) * scene.cam_up.xyz;
+}
+
+// Lens sample `s` of `n` for `pixel`: the lens offset in the unit disk and the image point.
+void camera_sample(uvec2 pixel, uint s, uint n, out vec2 lens, out vec2 image_point) {
+    uint pid = pixel.y * scene.image.x + pixel.x;
+    lens = concentric_disk(stratified_sample(pid, s, n, DIM_LENS, scene.image.w));
+    vec2 jitter = (scene.counts.w & FLAG_PIXEL_CENTER) != 0u ? vec2(0.5) : stratified_sample(pid, s, n, DIM_PIXEL, scene.image.w);
+    image_point = vec2(pixel) + jitter;
+}
+
+Ray thin_lens_ray(vec2 lens, vec2 image_point) {
+    vec3 d = pinhole_dir(image_point);
+    vec3 focus_point = scene.cam_position.xyz + d * scene.cam_forward.w;
+    vec3 lens_point = scene.cam_position.xyz + scene.cam_position.w * (lens.x * scene.cam_right.xyz + lens.y * scene.cam_up.xyz);
+    Ray r;
+    r.origin = lens_point;
+    r.dir = normalize(focus_point - lens_point);
+    return r;
+}
+
+#endif

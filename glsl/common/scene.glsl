@@ -1,0 +1,77 @@
+// The scene as the shaders read it: descriptor set 0, shared by every pass that touches geometry.
+// Host mirrors: engine/src/scene/mod.rs (Vertex, Triangle, Material), engine/src/bvh.rs (BvhNode),
+// engine/src/gpu_scene.rs (SceneParams). Layout tests in engine/src/gpu_scene.rs.
+#ifndef DOFRAY_SCENE_GLSL
+#define DOFRAY_SCENE_GLSL
+
+#define MATERIAL_DIFFUSE 0u
+#define MATERIAL_UNLIT 1u
+#define MATERIAL_MIRROR 2u
+#define MATERIAL_REFRACTOR 3u
+#define NO_TEXTURE 0xffffffffu
+
+#define ENV_CONSTANT 0u
+#define ENV_GRADIENT 1u
+#define ENV_LATLONG 2u
+
+#define MAX_LIGHTS 4
+
+struct Vertex {
+    vec4 pos_u;     // world position, texture u
+    vec4 normal_v;  // unit world normal, texture v
+};
+
+struct Material {
+    vec4 base_color;
+    vec4 emission;
+    uint kind;
+    uint base_color_texture;
+    float ior;
+    uint _pad;
+};
+
+// count == 0: interior node, children at first and first + 1.
+// count > 0: leaf over triangles [first, first + count) of the BVH-ordered triangle arrays.
+struct BvhNode {
+    vec3 bmin;
+    uint first;
+    vec3 bmax;
+    uint count;
+};
+
+struct TextureInfo {
+    uint offset;  // first texel in `texels`
+    uint width;
+    uint height;
+    uint _pad;
+};
+
+layout(std430, set = 0, binding = 0) readonly buffer SceneVertices { Vertex vertices[]; };
+// xyz: vertex indices, w: material index. BVH order.
+layout(std430, set = 0, binding = 1) readonly buffer SceneTriangles { uvec4 triangles[]; };
+layout(std430, set = 0, binding = 2) readonly buffer SceneMaterials { Material materials[]; };
+// Three entries per triangle (BVH order): positions of its vertices, w unused. Kept apart from
+// `vertices` so that traversal reads 48 contiguous bytes per candidate triangle.
+layout(std430, set = 0, binding = 3) readonly buffer SceneTriGeometry { vec4 tri_geometry[]; };
+layout(std430, set = 0, binding = 4) readonly buffer SceneBvh { BvhNode bvh_nodes[]; };
+layout(std430, set = 0, binding = 5) readonly buffer SceneTextureInfo { TextureInfo texture_info[]; };
+// Every texture's texels, then the environment map's (linear RGBA).
+layout(std430, set = 0, binding = 6) readonly buffer SceneTexels { vec4 texels[]; };
+
+layout(std140, set = 0, binding = 7) uniform SceneParams {
+    vec4 cam_position;   // xyz, w = lens radius
+    vec4 cam_forward;    // xyz, w = focus distance (view-axis depth of the focal plane)
+    vec4 cam_right;      // xyz, w = tan(yfov / 2)
+    vec4 cam_up;         // xyz, w = aspect (width / height)
+    vec4 env_a;          // constant colour, or gradient zenith; w = latlong scale
+    vec4 env_b;          // gradient horizon
+    vec4 env_c;          // gradient ground
+    uvec4 env_info;      // x = ENV_*, y = latlong texel offset, z = width, w = height
+    vec4 ambient;        // xyz
+    vec4 light_dir[MAX_LIGHTS];    // xyz towards the light
+    vec4 light_color[MAX_LIGHTS];  // xyz
+    uvec4 counts;        // x = lights, y = triangles, z = BVH nodes, w = flags
+    uvec4 image;         // x = width, y = height, z = total lens samples, w = seed
+} scene;
+
+#endif

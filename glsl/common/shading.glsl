@@ -1,0 +1,123 @@
+// The shading model of DESIGN.md, shared by the reference and the image-space tracers: diffuse
+// (ambient + n.l, no shadows), unlit, emission; mirror and refractor directions; the environment.
+// Requires common/scene.glsl and common/sampling.glsl.
+#ifndef DOFRAY_SHADING_GLSL
+#define DOFRAY_SHADING_GLSL
+
+vec3 env_radiance(vec3 d) {
+    uint kind = scene.env_info.x;
+    if (kind == ENV_GRADIENT) {
+        if (d.y >= 0.0) return mix(scene.env_b.xyz, scene.env_a.xyz, clamp(d.y, 0.0, 1.0));
+        return scene.env_c.xyz;
+    }
+    if (kind == ENV_LATLONG) {
+        uint w = scene.env_info.z, h = scene.env_info.w;
+        float u = 0.5 + atan(d.x, -d.z) / (2.0 * PI);
+        float v = acos(clamp(d.y, -1.0, 1.0)) / PI;
+        uint x = min(uint(u * float(w)), w - 1u);
+        uint y = min(uint(v * float(h)), h - 1u);
+        return texels[scene.env_info.y + y * w + x].xyz * scene.env_a.w;
+    }
+    return scene.env_a.xyz;
+}
+
+// Bilinear lookup with repeat wrapping; texel centres at (i + 0.5) / size.
+vec4 sample_texture(uint tex, vec2 uv) {
+    TextureInfo ti = texture_info[tex];
+    vec2 p = uv * vec2(ti.width, ti.height) - 0.5;
+    vec2 f = fract(p);
+    ivec2 i0 = ivec2(floor(p));
+    ivec2 size = ivec2(ti.width, ti.height);
+    ivec2 a = ((i0 % size) + size) % size;
+    ivec2 b = ((i0 + 1) % size + size) % size;
+    vec4 t00 = texels[ti.offset + uint(a.y * size.x + a.x)];
+    vec4 t10 = texels[ti.offset + uint(a.y * size.x + b.x)];
+    vec4 t01 = texels[ti.offset + uint(b.y * size.x + a.x)];
+    vec4 t11 = texels[ti.offset + uint(b.y * size.x + b.x)];
+    return mix(mix(t00, t10, f.x), mix(t01, t11, f.x), f.y);
+}
+
+struct Surface {
+    vec3 position;
+    vec3 normal;      // shading normal, turned to face the incoming ray
+    vec3 geo_normal;  // geometric normal, turned to face the incoming ray
+    bool front;       // the ray arrived on the side the mesh's normals point to
+    vec2 uv;
+    uint material;
+};
+
+// The surface point of triangle `tri` at barycentrics (u, v), seen along `dir`.
+Surface surface_at(uint tri, float u, float v, vec3 dir) {
+    uvec4 t = triangles[tri];
+    Vertex a = vertices[t.x], b = vertices[t.y], c = vertices[t.z];
+    float w = 1.0 - u - v;
+    Surface s;
+    s.position = w * a.pos_u.xyz + u * b.pos_u.xyz + v * c.pos_u.xyz;
+    vec3 n = w * a.normal_v.xyz + u * b.normal_v.xyz + v * c.normal_v.xyz;
+    vec3 ng = cross(b.pos_u.xyz - a.pos_u.xyz, c.pos_u.xyz - a.pos_u.xyz);
+    ng = dot(ng, ng) > 0.0 ? normalize(ng) : (dot(n, n) > 0.0 ? normalize(n) : -dir);
+    n = dot(n, n) > 1e-20 ? normalize(n) : ng;
+    // Orient the geometric normal like the shading normals (the mesh's outside), then decide
+    // the side from it: winding alone is not reliable in real assets.
+    if (dot(ng, n) < 0.0) ng = -ng;
+    s.front = dot(ng, dir) < 0.0;
+    if (!s.front) { ng = -ng; n = -n; }
+    // A shading normal facing away from the viewer (interpolation across a silhouette) would
+    // shade black or send rays into the surface: fall back to the geometric normal.
+    if (dot(n, dir) >= 0.0) n = ng;
+    s.normal = n;
+    s.geo_normal = ng;
+    s.uv = vec2(w * a.pos_u.w + u * b.pos_u.w + v * c.pos_u.w, w * a.normal_v.w + u * b.normal_v.w + v * c.normal_v.w);
+    s.material = t.w;
+    return s;
+}
+
+vec3 albedo(Material m, vec2 uv) {
+    vec3 c = m.base_color.rgb;
+    if (m.base_color_texture != NO_TEXTURE) c *= sample_texture(m.base_color_texture, uv).rgb;
+    return c;
+}
+
+// Diffuse and unlit shading of a surface point (DESIGN.md): no shadows.
+vec3 shade_diffuse(Surface s, Material m) {
+    vec3 a = albedo(m, s.uv);
+    if (m.kind == MATERIAL_UNLIT) return a + m.emission.rgb;
+    vec3 light = scene.ambient.xyz;
+    for (uint i = 0u; i < min(scene.counts.x, uint(MAX_LIGHTS)); ++i) {
+        light += scene.light_color[i].xyz * max(0.0, dot(s.normal, scene.light_dir[i].xyz));
+    }
+    return a * light + m.emission.rgb;
+}
+
+bool is_specular(Material m) {
+    return m.kind == MATERIAL_MIRROR || m.kind == MATERIAL_REFRACTOR;
+}
+
+// Direction of the specular ray leaving `s` for a ray arriving along `dir`. For a refractor,
+// the refracted direction, or the reflected one under total internal reflection; `through`
+// says whether the new ray continues on the far side of the surface.
+vec3 specular_direction(Surface s, Material m, vec3 dir, out bool through) {
+    through = false;
+    vec3 r = reflect(dir, s.normal);
+    if (m.kind != MATERIAL_REFRACTOR) return r;
+    float eta = s.front ? 1.0 / m.ior : m.ior;
+    vec3 t = refract(dir, s.normal, eta);
+    if (dot(t, t) == 0.0) return r;  // total internal reflection
+    through = true;
+    return normalize(t);
+}
+
+// The weight a specular surface puts on the radiance of its specular ray.
+vec3 specular_weight(Surface s, Material m) {
+    return m.kind == MATERIAL_MIRROR ? albedo(m, s.uv) : vec3(1.0);
+}
+
+// Start of a ray leaving surface `s`: nudged off the surface, to the side the ray goes, by a
+// distance relative to the coordinates' magnitude (float spacing grows with it).
+vec3 offset_origin(Surface s, bool through) {
+    vec3 p = s.position;
+    float scale = max(1.0, max(abs(p.x), max(abs(p.y), abs(p.z))));
+    return p + (through ? -1.0 : 1.0) * s.geo_normal * (2e-4 * scale);
+}
+
+#endif

@@ -1,0 +1,67 @@
+#version 460
+// Reference tracer (ground truth): every lens sample of every pixel traced against the scene's
+// BVH with exact intersections, through the same camera, sampler and shading as the image-space
+// tracer, with DESIGN.md's one-bounce rule. Recorded by engine/src/reference/mod.rs; one
+// dispatch covers samples [sample_begin, sample_end) of every pixel, adding them to `accum` in
+// sample order so that a render is bit-for-bit repeatable however it is split.
+#extension GL_GOOGLE_include_directive : require
+
+#include "common/scene.glsl"
+#include "common/sampling.glsl"
+#include "common/camera.glsl"
+#include "common/shading.glsl"
+#include "common/bvh.glsl"
+
+layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+
+// rgb: sum of sample radiance; a: count of samples whose radiance was not finite (set to 0).
+layout(std430, set = 1, binding = 0) buffer Accum { vec4 accum[]; };
+
+layout(push_constant) uniform TraceParams {
+    uint sample_begin;
+    uint sample_end;
+    uint sample_count;  // total lens samples per pixel
+    uint _pad;
+} params;
+
+const float T_MAX = 3.0e38;
+
+// Radiance along a camera ray with at most one specular bounce.
+vec3 radiance(Ray ray) {
+    RayHit hit;
+    if (!bvh_closest_hit(ray.origin, ray.dir, 0.0, T_MAX, hit)) return env_radiance(ray.dir);
+    Surface s = surface_at(hit.tri, hit.u, hit.v, ray.dir);
+    Material m = materials[s.material];
+    if (!is_specular(m)) return shade_diffuse(s, m);
+
+    bool through;
+    vec3 d2 = specular_direction(s, m, ray.dir, through);
+    vec3 weight = specular_weight(s, m);
+    vec3 o2 = offset_origin(s, through);
+    RayHit hit2;
+    if (!bvh_closest_hit(o2, d2, 0.0, T_MAX, hit2)) return weight * env_radiance(d2);
+    Surface s2 = surface_at(hit2.tri, hit2.u, hit2.v, d2);
+    Material m2 = materials[s2.material];
+    if (!is_specular(m2)) return weight * shade_diffuse(s2, m2);
+    // The bounce budget is spent: a second specular surface shows the environment in its
+    // reflected direction.
+    return weight * env_radiance(reflect(d2, s2.normal));
+}
+
+void main() {
+    uvec2 pixel = gl_GlobalInvocationID.xy;
+    if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) return;
+    uint index = pixel.y * scene.image.x + pixel.x;
+    vec4 sum = params.sample_begin == 0u ? vec4(0.0) : accum[index];
+    for (uint s = params.sample_begin; s < params.sample_end; ++s) {
+        vec2 lens, image_point;
+        camera_sample(pixel, s, params.sample_count, lens, image_point);
+        vec3 c = radiance(thin_lens_ray(lens, image_point));
+        if (any(isnan(c)) || any(isinf(c))) {
+            sum.a += 1.0;
+        } else {
+            sum.rgb += c;
+        }
+    }
+    accum[index] = sum;
+}

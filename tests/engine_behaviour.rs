@@ -1,0 +1,130 @@
+//! The engine as an application sees it: determinism, bad settings, the memory budget,
+//! autofocus, and the bundled scenes rendering cleanly. Validation layer on throughout.
+
+use dofray_engine::scene::{self, Focus};
+use dofray_engine::{Error, RenderSettings, Tracer};
+use dofray_tests::*;
+
+fn bundled(name: &str) -> dofray_engine::scene::Scene {
+    scene::file::load_scene(&repo_root().join("scenes").join(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+#[test]
+fn two_renders_are_bit_identical_however_the_work_is_split() {
+    let scene = bundled("teapot_mirror.toml");
+    let mut e = engine();
+    let s = RenderSettings { width: 96, height: 72, lens_samples: 16, ..RenderSettings::default() };
+    let a = e.render_scene(&scene, &s).unwrap();
+    let b = e.render(&scene.camera, &s, None).unwrap();
+    // Two lens samples per submission instead of all sixteen in one.
+    let c = e.render(&scene.camera, &RenderSettings { rays_per_submission: 96 * 72 * 2, ..s.clone() }, None).unwrap();
+    assert!(c.timings.iter().any(|t| t.name == "reference/trace" && t.count == 8));
+    let bits = |f: &dofray_engine::Frame| f.pixels.iter().flat_map(|p| p.map(f32::to_bits)).collect::<Vec<_>>();
+    assert_eq!(bits(&a), bits(&b), "same settings, different images");
+    assert_eq!(bits(&a), bits(&c), "splitting the samples over submissions changed the image");
+    // A different seed draws other samples: the images must differ.
+    let d = e.render(&scene.camera, &RenderSettings { seed: 7, ..s }, None).unwrap();
+    assert_ne!(bits(&a), bits(&d));
+    assert_silent(&e);
+}
+
+#[test]
+fn bundled_scenes_render_without_nan_or_validation_messages() {
+    let mut e = engine();
+    for name in ["teapot_mirror.toml", "water.toml", "dragon_mirror.toml", "sphere_mirror.toml"] {
+        let scene = bundled(name);
+        let f = e.render_scene(&scene, &RenderSettings { width: 64, height: 48, lens_samples: 4, ..RenderSettings::default() }).unwrap();
+        save(&format!("bundled_{name}"), &f);
+        assert_eq!(f.nonfinite_samples, 0, "{name}");
+        let mean: f32 = f.pixels.iter().map(|p| p[0] + p[1] + p[2]).sum::<f32>() / f.pixels.len() as f32;
+        assert!(mean > 0.05, "{name}: image is black (mean {mean})");
+        let timing = f.timings.iter().find(|t| t.name == "reference/trace").expect("trace pass timed");
+        assert!(timing.ms >= 0.0);
+        assert!(f.memory.peak_by_name.contains_key("scene.bvh_nodes"));
+    }
+    assert_silent(&e);
+}
+
+#[test]
+fn bad_settings_are_errors_and_the_engine_goes_on() {
+    let scene = bundled("sphere_mirror.toml");
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let ok = RenderSettings { width: 32, height: 24, lens_samples: 1, ..RenderSettings::default() };
+    for bad in [
+        RenderSettings { width: 0, ..ok.clone() },
+        RenderSettings { height: 100_000, ..ok.clone() },
+        RenderSettings { lens_samples: 0, ..ok.clone() },
+        RenderSettings { rays_per_submission: 0, ..ok.clone() },
+    ] {
+        assert!(matches!(e.render(&scene.camera, &bad, None), Err(Error::Settings(_))), "{bad:?} was accepted");
+    }
+    let mut cam = scene.camera;
+    cam.yfov = 0.0;
+    assert!(matches!(e.render(&cam, &ok, None), Err(Error::Settings(_))));
+    cam = scene.camera;
+    cam.position.x = f32::NAN;
+    assert!(matches!(e.render(&cam, &ok, None), Err(Error::Settings(_))));
+    cam = scene.camera;
+    cam.focus = Focus::Distance(-1.0);
+    assert!(matches!(e.render(&cam, &ok, None), Err(Error::Settings(_))));
+    assert!(e.render(&scene.camera, &ok, None).is_ok(), "the engine must still render after refused settings");
+    let _ = Tracer::Reference;
+    assert_silent(&e);
+}
+
+#[test]
+fn the_memory_budget_is_enforced_with_an_error() {
+    let scene = bundled("sphere_mirror.toml");
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let in_use = e.memory_report().current_bytes;
+    // Room for the scene but not for a 256x256 frame's buffers (3 x 1 MiB).
+    e.set_memory_budget(Some(in_use + (1 << 20)));
+    let s = RenderSettings { width: 256, height: 256, lens_samples: 1, ..RenderSettings::default() };
+    match e.render(&scene.camera, &s, None) {
+        Err(Error::Budget { budget, would_be, .. }) => assert!(would_be > budget),
+        other => panic!("expected a budget error, got {:?}", other.map(|f| f.memory.peak_bytes)),
+    }
+    assert_eq!(e.memory_report().current_bytes, in_use, "a refused frame must free what it took");
+    e.set_memory_budget(None);
+    let f = e.render(&scene.camera, &s, None).unwrap();
+    assert!(f.memory.peak_bytes >= in_use + 3 * 256 * 256 * 16);
+    assert!(f.memory.peak_by_name["reference.accum"] >= 256 * 256 * 16);
+    assert_silent(&e);
+}
+
+#[test]
+fn autofocus_focuses_on_the_surface_under_the_pixel() {
+    let scene = parse(
+        r#"
+[camera]
+position = [0.0, 0.0, 0.0]
+target = [0.0, 0.0, -1.0]
+yfov_degrees = 40.0
+aperture_radius = 0.05
+focus_pixel = [16.0, 12.0]
+[environment]
+type = "constant"
+color = [0.0, 0.0, 0.0]
+[[object]]
+shape = "plane"
+size = [10.0, 10.0]
+rotate_degrees = [90.0, 0.0, 0.0]
+translate = [0.0, 0.0, -3.0]
+material = { kind = "unlit", base_color = [1.0, 1.0, 1.0] }
+"#,
+    );
+    let mut e = engine();
+    let f = e.render_scene(&scene, &settings(32, 24, 1)).unwrap();
+    assert!((f.focus_distance - 3.0).abs() < 1e-4, "focused at {}", f.focus_distance);
+    let mut cam = scene.camera;
+    cam.focus = Focus::Pixel { x: 0.5, y: 0.5 };
+    cam.forward = glam::Vec3::Y; // looking at the empty sky
+    cam.up = glam::Vec3::Z;
+    assert!(matches!(e.render(&cam, &settings(32, 24, 1), None), Err(Error::Settings(_))));
+    cam = scene.camera;
+    cam.focus = Focus::Pixel { x: 100.0, y: 5.0 };
+    assert!(matches!(e.render(&cam, &settings(32, 24, 1), None), Err(Error::Settings(_))));
+    assert_silent(&e);
+}
