@@ -181,7 +181,7 @@ fn choose_split(prims: &[PrimRef], bounds: &Aabb, cbounds: &Aabb, depth: u32) ->
         let (cmin, cmax) = (cbounds.lo[axis], cbounds.hi[axis]);
         let ext = cmax - cmin;
         // Zero, inverted or non-finite extent: every centroid would land in one bin.
-        if !(ext > 0.0) || !ext.is_finite() {
+        if !ext.is_finite() || ext <= 0.0 {
             continue;
         }
         // Slightly under BINS / ext so that the largest centroid falls in the last bin.
@@ -223,7 +223,9 @@ fn choose_split(prims: &[PrimRef], bounds: &Aabb, cbounds: &Aabb, depth: u32) ->
         Some((cost, axis, bin, cmin, scale)) => {
             let split_cost = COST_TRAVERSAL * area + COST_INTERSECT * cost;
             let leaf_cost = COST_INTERSECT * n as f32 * area;
-            if n <= MAX_LEAF as usize && !(split_cost < leaf_cost) {
+            // A NaN cost (non-finite geometry) is not cheaper: a leaf where one is allowed.
+            let split_cheaper = split_cost < leaf_cost;
+            if n <= MAX_LEAF as usize && !split_cheaper {
                 Split::Leaf
             } else {
                 Split::Binned { axis, bin, cmin, scale }
@@ -456,9 +458,7 @@ impl Bvh {
         }
         let ray = RayPre::new(origin, dir);
         let mut best = Hit { t: tmax, tri: u32::MAX, u: 0.0, v: 0.0 };
-        if ray_box(&ray, &self.nodes[0], tmin, best.t).is_none() {
-            return None;
-        }
+        ray_box(&ray, &self.nodes[0], tmin, best.t)?;
         let node_count = self.nodes.len();
         let mut stack = [0u32; MAX_DEPTH as usize];
         let mut sp = 0usize;
@@ -472,8 +472,8 @@ impl Bvh {
             if n.count > 0 {
                 let first = n.first as usize;
                 let end = (first + n.count.min(MAX_LEAF) as usize).min(tri_count);
-                for i in first..end {
-                    if let Some((t, u, v)) = ray_triangle(&ray, &geom[i], tmin, best.t) {
+                for (i, tri) in geom.iter().enumerate().take(end).skip(first) {
+                    if let Some((t, u, v)) = ray_triangle(&ray, tri, tmin, best.t) {
                         best = Hit { t, tri: i as u32, u, v };
                         if any {
                             return Some(best);
@@ -962,9 +962,9 @@ mod tests {
         let mut tris: Vec<[Vec3; 3]> = (0..1000).map(|_| [p, p, p]).collect();
         check_structure(&Bvh::build(&tris), &tris);
         let mut rng = Rng(3);
-        for i in 0..1000 {
+        for t in tris.iter_mut() {
             let a = rng.vec(-1.0, 1.0);
-            tris[i] = [p - a, p, p + a]; // zero area, same centroid
+            *t = [p - a, p, p + a]; // zero area, same centroid
         }
         check_structure(&Bvh::build(&tris), &tris);
         tris.push([Vec3::new(f32::NAN, 0.0, 0.0), Vec3::ZERO, Vec3::ONE]);

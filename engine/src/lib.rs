@@ -19,6 +19,7 @@ pub mod error;
 pub mod export;
 pub mod gpu_scene;
 pub mod image_io;
+pub mod metrics;
 pub mod reference;
 pub mod resolve;
 pub mod scene;

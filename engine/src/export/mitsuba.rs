@@ -220,7 +220,7 @@ pub fn export_mitsuba(scene: &Scene, opts: &MitsubaOptions, dir: &Path) -> Resul
                 let dy = (std::f32::consts::PI * (y as f32 + 0.5) / h as f32).cos();
                 // As env_radiance in glsl/common/shading.glsl.
                 let c = if dy >= 0.0 { horizon.lerp(*zenith, dy.clamp(0.0, 1.0)) } else { *ground };
-                px.extend(std::iter::repeat(c).take(2 * h));
+                px.resize(px.len() + 2 * h, c);
             }
             write_exr(&dir.join("env.exr"), 2 * h, h, |x, y| px[y * 2 * h + x])?;
             envmap(w, 1.0);

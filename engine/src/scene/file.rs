@@ -763,6 +763,8 @@ impl Loader<'_> {
             if present && !allowed.contains(&key) {
                 return Err(self.invalid(format_args!("environment: `{key}` does not apply to type \"{kind}\"")));
             }
+        }
+        for (key, present) in given {
             if !present && required.contains(&key) {
                 return Err(self.invalid(format_args!("environment: type \"{kind}\" needs `{key}`")));
             }
@@ -783,5 +785,387 @@ impl Loader<'_> {
                 Environment::LatLong { width, height, texels, scale }
             }
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::test_util::{temp_dir, Doc};
+    use crate::scene::{Material, Texture};
+    use glam::Vec4;
+    use serde_json::json;
+
+    fn scenes_dir() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes")
+    }
+
+    /// What every loaded scene guarantees to the GPU upload.
+    fn check_invariants(s: &Scene) {
+        let n = s.vertices.len() as u32;
+        for t in &s.triangles {
+            assert!(t.v.iter().all(|&i| i < n));
+            assert!((t.material as usize) < s.materials.len());
+        }
+        for v in &s.vertices {
+            assert!(v.pos_u.iter().chain(&v.normal_v).all(|c| c.is_finite()));
+            let len = Vec4::from(v.normal_v).truncate().length();
+            assert!((len - 1.0).abs() < 1e-3, "normal length {len}");
+        }
+        for m in &s.materials {
+            let t = m.base_color_texture;
+            assert!(t == Material::NO_TEXTURE || (t as usize) < s.textures.len());
+        }
+        for t in &s.textures {
+            assert_eq!(t.texels.len(), (t.width * t.height) as usize);
+        }
+        assert!(s.lights.len() <= MAX_LIGHTS);
+        assert!((s.camera.forward.length() - 1.0).abs() < 1e-5);
+        assert!(s.camera.forward.dot(s.camera.up).abs() < 1e-5);
+    }
+
+    fn count_tris(s: &Scene, kind: MaterialKind) -> usize {
+        s.triangles.iter().filter(|t| s.materials[t.material as usize].kind() == kind).count()
+    }
+
+    /// A scene text with the given camera and the rest of the file.
+    fn with_camera(camera: &str, rest: &str) -> String {
+        format!("[camera]\n{camera}\n{rest}")
+    }
+
+    const LOOK: &str = "position = [0, 1, 3]\ntarget = [0, 0, 0]\nyfov_degrees = 45";
+
+    fn parse(text: &str) -> Result<Scene, SceneError> {
+        parse_scene(text, &scenes_dir())
+    }
+
+    fn invalid(text: &str) -> String {
+        match parse(text) {
+            Err(SceneError::Invalid(m)) => m,
+            Err(e) => panic!("expected Invalid, got {e:?}"),
+            Ok(_) => panic!("expected Invalid, got a scene"),
+        }
+    }
+
+    #[test]
+    fn bundled_teapot_scene() {
+        let s = load_scene(&scenes_dir().join("teapot_mirror.toml")).unwrap();
+        check_invariants(&s);
+        assert_eq!(count_tris(&s, MaterialKind::Mirror), 6320, "the teapot, and only it, is a mirror");
+        assert!(count_tris(&s, MaterialKind::Diffuse) > 0);
+        assert_eq!(s.lights.len(), 1);
+        assert!(matches!(s.environment, Environment::Gradient { .. }));
+        assert!(s.camera.aperture.radius() > 0.0);
+        assert_eq!(s.textures.len(), 1, "the checkerboard");
+        // The teapot sits on the floor, about 0.9 m wide.
+        let mirror: Vec<Vec3> = s
+            .triangles
+            .iter()
+            .filter(|t| s.materials[t.material as usize].kind() == MaterialKind::Mirror)
+            .flat_map(|t| t.v.map(|i| Vec4::from(s.vertices[i as usize].pos_u).truncate()))
+            .collect();
+        let lo = mirror.iter().fold(Vec3::INFINITY, |a, &b| a.min(b));
+        let hi = mirror.iter().fold(Vec3::NEG_INFINITY, |a, &b| a.max(b));
+        assert!(lo.y.abs() < 1e-3 && (0.75..1.0).contains(&(hi - lo).max_element()), "{lo} .. {hi}");
+        // The focus is the target's distance.
+        assert!(matches!(s.camera.focus, Focus::Distance(d) if (d - Vec3::new(0.0, 0.43, 2.1).length()).abs() < 1e-4));
+    }
+
+    #[test]
+    fn bundled_water_scene() {
+        let s = load_scene(&scenes_dir().join("water.toml")).unwrap();
+        check_invariants(&s);
+        assert_eq!(count_tris(&s, MaterialKind::Refractor), 2 * 160 * 160, "the water, and only it, refracts");
+        let water = s.materials.iter().find(|m| m.kind() == MaterialKind::Refractor).unwrap();
+        assert_eq!(water.ior, 1.33);
+        // Objects both below the water surface (0.55 m) and above it.
+        let ys: Vec<f32> = s.vertices.iter().map(|v| v.pos_u[1]).collect();
+        assert!(ys.iter().any(|&y| y < 0.3) && ys.iter().any(|&y| y > 1.2));
+    }
+
+    #[test]
+    fn bundled_dragon_scene() {
+        let s = load_scene(&scenes_dir().join("dragon_mirror.toml")).unwrap();
+        check_invariants(&s);
+        assert_eq!(count_tris(&s, MaterialKind::Mirror), 93600);
+        assert_eq!(s.camera.aperture, Aperture::FNumber { f_number: 1.4, focal_length: 0.05 });
+    }
+
+    #[test]
+    fn bundled_sphere_scene_has_one_mirror_and_only_unlit_else() {
+        let s = load_scene(&scenes_dir().join("sphere_mirror.toml")).unwrap();
+        check_invariants(&s);
+        assert!(matches!(s.environment, Environment::Constant(_)));
+        let mirrors = s.materials.iter().filter(|m| m.kind() == MaterialKind::Mirror).count();
+        assert_eq!(mirrors, 1);
+        assert_eq!(count_tris(&s, MaterialKind::Mirror) + count_tris(&s, MaterialKind::Unlit), s.triangles.len());
+        // Everything else matches the teapot scene.
+        let t = load_scene(&scenes_dir().join("teapot_mirror.toml")).unwrap();
+        assert_eq!(s.camera, t.camera);
+    }
+
+    #[test]
+    fn f_number_gives_the_lens_radius() {
+        let s = parse(&with_camera(&format!("{LOOK}\nf_number = 2.0\nfocal_length_mm = 50"), "")).unwrap();
+        assert!((s.camera.aperture.radius() - 0.0125).abs() < 1e-7);
+        let s = parse(&with_camera(&format!("{LOOK}\naperture_radius = 0.03"), "")).unwrap();
+        assert_eq!(s.camera.aperture.radius(), 0.03);
+        let s = parse(&with_camera(LOOK, "")).unwrap();
+        assert_eq!(s.camera.aperture.radius(), 0.0, "pinhole by default");
+        assert!(invalid(&with_camera(&format!("{LOOK}\nf_number = 2.0"), "")).contains("go together"));
+        assert!(invalid(&with_camera(&format!("{LOOK}\nf_number = 0\nfocal_length_mm = 50"), "")).contains("f_number"));
+        assert!(invalid(&with_camera(&format!("{LOOK}\naperture_radius = -1"), "")).contains("aperture_radius"));
+    }
+
+    #[test]
+    fn camera_focus_and_defaults() {
+        let s = parse(&with_camera(LOOK, "")).unwrap();
+        assert_eq!(s.camera.focus, Focus::Distance(10f32.sqrt()));
+        assert_eq!(s.ambient, Vec3::splat(0.1));
+        assert!(matches!(s.environment, Environment::Gradient { .. }));
+        assert!(s.triangles.is_empty());
+        let s = parse(&with_camera(&format!("{LOOK}\nfocus_pixel = [400, 300.5]"), "")).unwrap();
+        assert_eq!(s.camera.focus, Focus::Pixel { x: 400.0, y: 300.5 });
+        let s = parse(&with_camera(&format!("{LOOK}\nfocus_distance = 2.5"), "")).unwrap();
+        assert_eq!(s.camera.focus, Focus::Distance(2.5));
+        assert!((s.camera.yfov - 45f32.to_radians()).abs() < 1e-7);
+        assert!(invalid(&with_camera(&format!("{LOOK}\nfocus_distance = 2\nfocus_pixel = [1, 1]"), "")).contains("not both"));
+        assert!(invalid(&with_camera(&format!("{LOOK}\nfocus_distance = 0"), "")).contains("focus_distance"));
+        assert!(invalid(&with_camera(&format!("{LOOK}\nfocus_pixel = [-1, 0]"), "")).contains("focus_pixel"));
+        assert!(invalid(&with_camera(&format!("{LOOK}\nup = [0, -1, -3]"), "")).contains("parallel"));
+        assert!(invalid(&with_camera("position = [1, 1, 1]\ntarget = [1, 1, 1]\nyfov_degrees = 40", "")).contains("coincide"));
+        assert!(invalid(&with_camera("position = [0, 1, 1]\ntarget = [0, 0, 0]", "")).contains("yfov_degrees"));
+        assert!(invalid(&with_camera("yfov_degrees = 40", "")).contains("needs position"));
+    }
+
+    #[test]
+    fn negative_or_flat_fov_is_invalid() {
+        for fov in ["-10", "0", "180", "200", "nan", "inf"] {
+            let text = with_camera(&format!("position = [0, 1, 3]\ntarget = [0, 0, 0]\nyfov_degrees = {fov}"), "");
+            assert!(invalid(&text).contains("yfov_degrees"), "{fov}");
+        }
+    }
+
+    #[test]
+    fn more_than_four_lights_is_invalid() {
+        let light = "[[light]]\ndirection = [0, 1, 0]\n";
+        assert_eq!(parse(&with_camera(LOOK, &light.repeat(4))).unwrap().lights.len(), 4);
+        assert!(invalid(&with_camera(LOOK, &light.repeat(5))).contains("5 lights"));
+        // Directions are normalised; zero is refused.
+        let s = parse(&with_camera(LOOK, "[[light]]\ndirection = [0, 3, 4]\ncolor = [2, 2, 2]")).unwrap();
+        assert!((s.lights[0].direction - Vec3::new(0.0, 0.6, 0.8)).length() < 1e-6);
+        assert_eq!(s.lights[0].color, Vec3::splat(2.0));
+        assert!(invalid(&with_camera(LOOK, "[[light]]\ndirection = [0, 0, 0]")).contains("zero"));
+        assert!(invalid(&with_camera(LOOK, "[[light]]\ndirection = [0, 1, 0]\ncolor = [-1, 0, 0]")).contains("color"));
+    }
+
+    #[test]
+    fn unknown_key_is_a_parse_error_with_its_line() {
+        let text = with_camera(LOOK, "\n[[object]]\nshape = \"sphere\"\nradius = 1\nraduis = 2\n");
+        match parse(&text) {
+            Err(SceneError::Parse { line, message, .. }) => {
+                assert_eq!(line, 9, "{message}");
+                assert!(message.contains("raduis"), "{message}");
+            }
+            other => panic!("expected Parse, got {other:?}"),
+        }
+        // Also: a typo at the top level, in the camera, a wrong type, a bad enum value, bad TOML.
+        for text in [
+            format!("ambiant = [0, 0, 0]\n{}", with_camera(LOOK, "")),
+            with_camera(&format!("{LOOK}\nfov = 3"), ""),
+            with_camera("position = [0, 1]\ntarget = [0, 0, 0]\nyfov_degrees = 45", ""),
+            with_camera(LOOK, "[[object]]\nshape = \"cone\""),
+            with_camera(LOOK, "[environment]\ntype = \"constant\"\ncolour = [1, 1, 1]"),
+            with_camera(LOOK, "[[object]]\nshape = \"sphere\"\nmaterial = { kind = \"metal\" }"),
+            "[camera\n".to_string(),
+            String::new(),
+        ] {
+            assert!(matches!(parse(&text), Err(SceneError::Parse { .. })), "{text}");
+        }
+    }
+
+    #[test]
+    fn missing_files_are_io_errors() {
+        let e = load_scene(&scenes_dir().join("no_such_scene.toml")).unwrap_err();
+        assert!(matches!(e, SceneError::Io { .. }), "{e}");
+        assert!(e.to_string().contains("no_such_scene.toml"), "{e}");
+        let e = parse(&with_camera(LOOK, "[[object]]\nfile = \"assets/missing.glb\"")).unwrap_err();
+        assert!(matches!(e, SceneError::Io { .. }), "{e}");
+        let e = parse(&with_camera(LOOK, "[environment]\ntype = \"latlong\"\nfile = \"missing.exr\"")).unwrap_err();
+        assert!(matches!(e, SceneError::Io { .. }), "{e}");
+    }
+
+    fn vertex_pos(s: &Scene, i: usize) -> Vec3 {
+        Vec4::from(s.vertices[i].pos_u).truncate()
+    }
+
+    fn vertex_normal(s: &Scene, i: usize) -> Vec3 {
+        Vec4::from(s.vertices[i].normal_v).truncate()
+    }
+
+    #[test]
+    fn object_transforms_move_vertices_and_normals() {
+        // A 2 x 2 plane: vertex 0 at (-1, 0, -1), normal +Y.
+        let plane = |extra: &str| parse(&with_camera(LOOK, &format!("[[object]]\nshape = \"plane\"\nsize = [2, 2]\n{extra}"))).unwrap();
+        let s = plane("translate = [1, 2, 3]");
+        assert_eq!(vertex_pos(&s, 0), Vec3::new(0.0, 2.0, 2.0));
+        // Rotation about X by 90 degrees: +Y -> +Z, (-1, 0, -1) -> (-1, 1, 0).
+        let s = plane("rotate_degrees = [90, 0, 0]");
+        assert!((vertex_normal(&s, 0) - Vec3::Z).length() < 1e-6);
+        assert!((vertex_pos(&s, 0) - Vec3::new(-1.0, 1.0, 0.0)).length() < 1e-6);
+        // X first, then Y: +Y -> +Z -> +X.
+        let s = plane("rotate_degrees = [90, 90, 0]");
+        assert!((vertex_normal(&s, 0) - Vec3::X).length() < 1e-6, "{}", vertex_normal(&s, 0));
+        // Then Z: +X -> +Y.
+        let s = plane("rotate_degrees = [90, 90, 90]");
+        assert!((vertex_normal(&s, 0) - Vec3::Y).length() < 1e-6, "{}", vertex_normal(&s, 0));
+        // Scale first, then rotate, then translate.
+        let s = plane("scale = [3, 1, 1]\nrotate_degrees = [0, 90, 0]\ntranslate = [0, 5, 0]");
+        // (-1, 0, -1) -> (-3, 0, -1) -> rotated about Y by 90: (x, z) -> (z, -x) = (-1, 0, 3) -> (-1, 5, 3).
+        assert!((vertex_pos(&s, 0) - Vec3::new(-1.0, 5.0, 3.0)).length() < 1e-5, "{}", vertex_pos(&s, 0));
+        // Non-uniform scale of a sphere: normals by the inverse transpose stay perpendicular to
+        // the ellipsoid x^2/4 + y^2 + z^2 = r^2, whose gradient is (x/4, y, z).
+        let s = parse(&with_camera(LOOK, "[[object]]\nshape = \"sphere\"\nradius = 1\nsegments = 16\nscale = [2, 1, 1]")).unwrap();
+        for i in 0..s.vertices.len() {
+            let p = vertex_pos(&s, i);
+            let expect = Vec3::new(p.x / 4.0, p.y, p.z).normalize();
+            assert!((vertex_normal(&s, i) - expect).length() < 1e-4, "{p}: {}", vertex_normal(&s, i));
+        }
+        // A glTF object: its own node transform, then the object's.
+        let dir = temp_dir("object_transform");
+        let mut doc = Doc::quad();
+        doc.json["nodes"][0]["translation"] = json!([0.0, 1.0, 0.0]);
+        doc.write_gltf(&dir, "quad.gltf");
+        let s = parse_scene(&with_camera(LOOK, "[[object]]\nfile = \"quad.gltf\"\nscale = 2\ntranslate = [10, 0, 0]"), &dir).unwrap();
+        // Quad vertex 2 = (1, 0, 1) -> node: (1, 1, 1) -> scale: (2, 2, 2) -> (12, 2, 2).
+        assert_eq!(vertex_pos(&s, 2), Vec3::new(12.0, 2.0, 2.0));
+        let _ = std::fs::remove_dir_all(&dir);
+        // A zero scale would flatten normals into nothing.
+        assert!(invalid(&with_camera(LOOK, "[[object]]\nshape = \"box\"\nscale = [1, 0, 1]")).contains("scale"));
+    }
+
+    #[test]
+    fn materials_override_and_checker() {
+        let s = parse(&with_camera(
+            LOOK,
+            "[[object]]\nshape = \"plane\"\nmaterial = { checker = { squares = 4, color_a = [1, 0, 0], color_b = [0, 0, 1] } }\n\
+             [[object]]\nshape = \"sphere\"\nmaterial = { kind = \"glass\", ior = 1.33 }\n\
+             [[object]]\nshape = \"box\"\nmaterial = { kind = \"unlit\", base_color = [0.1, 0.2, 0.3], emission = [1, 1, 0] }\n\
+             [[object]]\nfile = \"assets/teapot_classic_obj.glb\"\nmaterial = { kind = \"mirror\" }",
+        ))
+        .unwrap();
+        check_invariants(&s);
+        let m = &s.materials;
+        assert_eq!(m.len(), 4);
+        assert_eq!(m[0].kind(), MaterialKind::Diffuse);
+        assert_eq!(m[0].base_color, [1.0; 4], "the texture carries the colour");
+        let t: &Texture = &s.textures[m[0].base_color_texture as usize];
+        assert_eq!(t.texels[0], [1.0, 0.0, 0.0, 1.0]);
+        assert_eq!(t.texels[(t.width / 4) as usize], [0.0, 0.0, 1.0, 1.0]);
+        assert_eq!((m[1].kind(), m[1].ior), (MaterialKind::Refractor, 1.33));
+        assert_eq!(m[2].kind(), MaterialKind::Unlit);
+        assert_eq!(m[2].base_color, [0.1, 0.2, 0.3, 1.0]);
+        assert_eq!(m[2].emission, [1.0, 1.0, 0.0, 0.0]);
+        // The teapot keeps its own colour, with the kind replaced.
+        assert_eq!(m[3].kind(), MaterialKind::Mirror);
+        assert_eq!(m[3].base_color, [0.8, 0.2980392156862745, 0.2, 1.0]);
+        assert!(invalid(&with_camera(LOOK, "[[object]]\nshape = \"box\"\nmaterial = { ior = 0.5 }")).contains("ior"));
+        assert!(invalid(&with_camera(LOOK, "[[object]]\nshape = \"box\"\nmaterial = { base_color = [1, -1, 0] }")).contains("base_color"));
+        assert!(invalid(&with_camera(LOOK, "[[object]]\nshape = \"box\"\nmaterial = { checker = { squares = 0 } }")).contains("squares"));
+    }
+
+    #[test]
+    fn shape_parameters_are_checked() {
+        let obj = |body: &str| with_camera(LOOK, &format!("[[object]]\n{body}"));
+        assert!(invalid(&obj("shape = \"sphere\"\nradius = -1")).contains("radius"));
+        assert!(invalid(&obj("shape = \"sphere\"\nsegments = 2")).contains("segments"));
+        assert!(invalid(&obj("shape = \"plane\"\nradius = 1")).contains("does not apply"));
+        assert!(invalid(&obj("shape = \"plane\"\nsize = [1, 2, 3]")).contains("2 numbers"));
+        assert!(invalid(&obj("shape = \"box\"\nsize = [1, 0, 3]")).contains("size"));
+        assert!(invalid(&obj("shape = \"heightfield\"\nwavelength = 0")).contains("wavelength"));
+        assert!(invalid(&obj("file = \"assets/teapot_classic_obj.glb\"\nradius = 1")).contains("does not apply"));
+        assert!(invalid(&obj("file = \"x.glb\"\nshape = \"box\"")).contains("not both"));
+        assert!(invalid(&obj("name = \"nothing\"")).contains("'nothing'"));
+        assert!(invalid(&obj("shape = \"box\"\ntranslate = [0, inf, 0]")).contains("translate"));
+        // Over the triangle budget: refused before generating 33 million triangles.
+        let e = parse(&obj("shape = \"heightfield\"\nsubdivisions = 4096")).unwrap_err();
+        assert!(matches!(e, SceneError::TooLarge { .. }), "{e}");
+        // Counts of the generated shapes.
+        let s = parse(&obj("shape = \"heightfield\"\nsize = [2, 2]\nsubdivisions = 10\namplitude = 0.05\nwavelength = 0.3")).unwrap();
+        assert_eq!(s.triangles.len(), 200);
+        check_invariants(&s);
+    }
+
+    #[test]
+    fn environments() {
+        let env = |body: &str| parse(&with_camera(LOOK, &format!("[environment]\n{body}")));
+        assert_eq!(env("type = \"constant\"\ncolor = [1, 2, 3]").unwrap().environment, Environment::Constant(Vec3::new(1.0, 2.0, 3.0)));
+        let g = env("type = \"gradient\"\nzenith = [0, 0, 1]\nhorizon = [1, 1, 1]\nground = [0.1, 0.1, 0.1]").unwrap();
+        assert!(matches!(g.environment, Environment::Gradient { zenith, .. } if zenith == Vec3::Z));
+        assert!(matches!(env("type = \"constant\"\nzenith = [0, 0, 1]"), Err(SceneError::Invalid(m)) if m.contains("zenith")));
+        assert!(matches!(env("type = \"gradient\"\nzenith = [0, 0, 1]"), Err(SceneError::Invalid(m)) if m.contains("horizon")));
+        assert!(matches!(env("type = \"constant\"\ncolor = [0, -1, 0]"), Err(SceneError::Invalid(_))));
+        // A latitude-longitude map, read from EXR next to the scene.
+        let dir = temp_dir("latlong");
+        exr::prelude::write_rgba_file(dir.join("sky.exr"), 8, 4, |x, y| (x as f32, y as f32, 0.5f32, 1.0f32)).unwrap();
+        let text = with_camera(LOOK, "[environment]\ntype = \"latlong\"\nfile = \"sky.exr\"\nscale = 2");
+        let s = parse_scene(&text, &dir).unwrap();
+        match s.environment {
+            Environment::LatLong { width, height, texels, scale } => {
+                assert_eq!((width, height, scale), (8, 4, 2.0));
+                assert_eq!(texels[8 + 3], [3.0, 1.0, 0.5, 1.0]);
+            }
+            e => panic!("{e:?}"),
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn gltf_camera_is_taken_from_the_file() {
+        let dir = temp_dir("gltf_camera");
+        let mut doc = Doc::quad();
+        doc.json["cameras"] = json!([
+            { "type": "perspective", "perspective": { "yfov": 0.7, "znear": 0.1 } },
+            { "type": "orthographic", "orthographic": { "xmag": 1.0, "ymag": 1.0, "znear": 0.1, "zfar": 10.0 } }
+        ]);
+        doc.json["nodes"] = json!([
+            { "mesh": 0 },
+            { "camera": 0, "name": "main", "translation": [0.0, 1.0, 4.0] },
+            { "camera": 1, "name": "ortho" }
+        ]);
+        doc.json["scenes"] = json!([{ "nodes": [0, 1, 2] }]);
+        doc.write_gltf(&dir, "cam.gltf");
+        let scene = |camera: &str| parse_scene(&format!("[camera]\n{camera}\n[[object]]\nfile = \"cam.gltf\"\ntranslate = [1, 0, 0]"), &dir);
+        let s = scene("gltf_camera = { object = 0 }").unwrap();
+        assert_eq!(s.camera.position, Vec3::new(1.0, 1.0, 4.0), "node transform, then the object's");
+        assert_eq!(s.camera.forward, Vec3::NEG_Z);
+        assert_eq!(s.camera.up, Vec3::Y);
+        assert_eq!(s.camera.yfov, 0.7);
+        let s = scene("gltf_camera = { object = 0, name = \"main\" }\nyfov_degrees = 30\nf_number = 4\nfocal_length_mm = 40\nfocus_distance = 3").unwrap();
+        assert!((s.camera.yfov - 30f32.to_radians()).abs() < 1e-7);
+        assert_eq!(s.camera.focus, Focus::Distance(3.0));
+        assert!(matches!(scene("gltf_camera = { object = 0, name = \"ortho\" }"), Err(SceneError::Unsupported { .. })));
+        let m = match scene("gltf_camera = { object = 0, name = \"nope\" }") {
+            Err(SceneError::Invalid(m)) => m,
+            other => panic!("{other:?}"),
+        };
+        assert!(m.contains("main, ortho"), "{m}");
+        assert!(matches!(scene("gltf_camera = { object = 3 }"), Err(SceneError::Invalid(m)) if m.contains("does not exist")));
+        // A lens aperture needs a focus when there is no target.
+        assert!(matches!(scene("gltf_camera = { object = 0 }\naperture_radius = 0.1"), Err(SceneError::Invalid(m)) if m.contains("focus")));
+        assert!(matches!(scene("gltf_camera = { object = 0 }\nposition = [0, 0, 0]"), Err(SceneError::Invalid(m)) if m.contains("not both")));
+        let shape = parse(&with_camera("gltf_camera = { object = 0 }", "[[object]]\nshape = \"box\""));
+        assert!(matches!(shape, Err(SceneError::Invalid(m)) if m.contains("shape")));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn gltf_errors_name_the_file() {
+        let dir = temp_dir("gltf_errors");
+        std::fs::write(dir.join("bad.glb"), b"glTF\x02\0\0\0\xff\xff\0\0").unwrap();
+        let e = parse_scene(&with_camera(LOOK, "[[object]]\nfile = \"bad.glb\""), &dir).unwrap_err();
+        assert!(matches!(e, SceneError::Gltf { .. }), "{e}");
+        assert!(e.to_string().contains("bad.glb"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -923,3 +923,457 @@ pub(crate) fn base64_decode(s: &str) -> Option<Vec<u8>> {
     // A single leftover sextet cannot encode a byte.
     (bits < 6).then_some(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::test_util::{base64, temp_dir, Doc};
+    use glam::Vec4;
+    use serde_json::json;
+
+    fn import_text(text: &str) -> Result<ImportedGltf, SceneError> {
+        import_gltf_bytes(text.as_bytes(), None, Path::new("test.gltf"), &Budget::default())
+    }
+
+    fn import(doc: &Doc) -> Result<ImportedGltf, SceneError> {
+        import_text(&doc.gltf_text())
+    }
+
+    fn pos(m: &MeshData, i: usize) -> Vec3 {
+        Vec4::from(m.vertices[i].pos_u).truncate()
+    }
+
+    fn nrm(m: &MeshData, i: usize) -> Vec3 {
+        Vec4::from(m.vertices[i].normal_v).truncate()
+    }
+
+    fn asset(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/assets").join(name)
+    }
+
+    /// No test may get its error from the `catch_unwind` backstop: that would mean a check is
+    /// missing.
+    fn assert_clean_error(e: &SceneError) {
+        assert!(!e.to_string().contains("panicked"), "error came from a panic: {e}");
+    }
+
+    #[test]
+    fn imports_a_minimal_gltf_with_computed_normals() {
+        let out = import(&Doc::quad()).unwrap();
+        assert_eq!(out.mesh.vertices.len(), 4);
+        assert_eq!(out.mesh.triangles.len(), 2);
+        assert_eq!(out.mesh.materials.len(), 1);
+        assert_eq!(out.mesh.materials[0].kind(), MaterialKind::Diffuse);
+        for i in 0..4 {
+            assert!((nrm(&out.mesh, i) - Vec3::Y).length() < 1e-6);
+        }
+        // The same as GLB.
+        let glb = Doc::quad().glb();
+        let out = import_gltf_bytes(&glb, None, Path::new("q.glb"), &Budget::default()).unwrap();
+        assert_eq!(out.mesh.triangles.len(), 2);
+    }
+
+    #[test]
+    fn imports_the_bundled_assets() {
+        for (name, tris) in [("teapot_classic_obj.glb", 6320), ("stanford_bunny.glb", 69451), ("stanford_dragon_93k.glb", 93600)] {
+            let out = import_gltf(&asset(name), &Budget::default()).unwrap();
+            assert_eq!(out.mesh.triangles.len(), tris, "{name}");
+            assert!(out.mesh.first_non_finite().is_none());
+            let n = out.mesh.vertices.len() as u32;
+            assert!(out.mesh.triangles.iter().all(|t| t.v.iter().all(|&i| i < n)));
+        }
+    }
+
+    #[test]
+    fn node_transforms_compose_down_the_hierarchy() {
+        let mut doc = Doc::quad();
+        // Parent: translate (10, 0, 0); child: rotate 90 degrees about X (quaternion), scale 2,
+        // holding the mesh. +Y normals turn into +Z.
+        let s = std::f32::consts::FRAC_1_SQRT_2;
+        doc.json["nodes"] = json!([
+            { "translation": [10.0, 0.0, 0.0], "children": [1] },
+            { "mesh": 0, "rotation": [s, 0.0, 0.0, s], "scale": [2.0, 2.0, 2.0] }
+        ]);
+        let out = import(&doc).unwrap();
+        // Vertex 2 = (1, 0, 1): scaled (2, 0, 2), rotated about X by 90: (2, -2, 0), moved: (12, -2, 0).
+        assert!((pos(&out.mesh, 2) - Vec3::new(12.0, -2.0, 0.0)).length() < 1e-5, "{}", pos(&out.mesh, 2));
+        assert!((nrm(&out.mesh, 2) - Vec3::Z).length() < 1e-5, "{}", nrm(&out.mesh, 2));
+        // A mesh used by two nodes is instanced twice.
+        doc.json["nodes"] = json!([{ "mesh": 0 }, { "mesh": 0, "translation": [0.0, 5.0, 0.0] }]);
+        doc.json["scenes"] = json!([{ "nodes": [0, 1] }]);
+        let out = import(&doc).unwrap();
+        assert_eq!(out.mesh.triangles.len(), 4);
+        assert_eq!(out.mesh.triangles[2].v, [4, 5, 6]);
+        assert_eq!(pos(&out.mesh, 5).y, 5.0);
+    }
+
+    #[test]
+    fn camera_nodes_are_listed_with_their_frame() {
+        let mut doc = Doc::quad();
+        doc.json["cameras"] = json!([{ "type": "perspective", "perspective": { "yfov": 0.8, "znear": 0.1 } }]);
+        // Camera at (0, 1, 5) turned 90 degrees about Y: it looks down world -X.
+        let s = std::f32::consts::FRAC_1_SQRT_2;
+        doc.json["nodes"] = json!([
+            { "mesh": 0 },
+            { "camera": 0, "name": "cam", "translation": [0.0, 1.0, 5.0], "rotation": [0.0, s, 0.0, s] }
+        ]);
+        doc.json["scenes"] = json!([{ "nodes": [0, 1] }]);
+        let out = import(&doc).unwrap();
+        assert_eq!(out.cameras.len(), 1);
+        let c = &out.cameras[0];
+        assert_eq!(c.name.as_deref(), Some("cam"));
+        assert_eq!(c.yfov, Some(0.8));
+        let (p, f, u) = c.frame();
+        assert!((p - Vec3::new(0.0, 1.0, 5.0)).length() < 1e-6);
+        assert!((f - Vec3::NEG_X).length() < 1e-6, "{f}");
+        assert!((u - Vec3::Y).length() < 1e-6);
+    }
+
+    #[test]
+    fn materials_follow_the_shading_model() {
+        let mut doc = Doc::quad();
+        doc.json["extensionsUsed"] = json!([
+            "KHR_materials_transmission", "KHR_materials_ior", "KHR_materials_unlit", "KHR_materials_emissive_strength"
+        ]);
+        doc.json["materials"] = json!([
+            { "pbrMetallicRoughness": { "baseColorFactor": [0.9, 0.8, 0.7, 1.0], "metallicFactor": 1.0, "roughnessFactor": 0.05 } },
+            { "pbrMetallicRoughness": { "metallicFactor": 0.0, "roughnessFactor": 0.0 },
+              "extensions": { "KHR_materials_transmission": { "transmissionFactor": 1.0 }, "KHR_materials_ior": { "ior": 1.33 } } },
+            { "pbrMetallicRoughness": { "metallicFactor": 1.0, "roughnessFactor": 0.0 }, "extensions": { "KHR_materials_unlit": {} } },
+            { "pbrMetallicRoughness": { "baseColorFactor": [0.2, 0.3, 0.4, 1.0], "metallicFactor": 0.5, "roughnessFactor": 0.5 },
+              "emissiveFactor": [1.0, 0.5, 0.0], "extensions": { "KHR_materials_emissive_strength": { "emissiveStrength": 4.0 } } },
+            { "pbrMetallicRoughness": { "metallicFactor": 0.0, "roughnessFactor": 0.0 },
+              "extensions": { "KHR_materials_transmission": { "transmissionFactor": 0.5 } } }
+        ]);
+        let prim = doc.json["meshes"][0]["primitives"][0].clone();
+        let prims: Vec<_> = (0..5).map(|m| {
+            let mut p = prim.clone();
+            p["material"] = json!(m);
+            p
+        }).collect();
+        doc.json["meshes"][0]["primitives"] = json!(prims);
+        let out = import(&doc).unwrap();
+        let m = &out.mesh.materials;
+        assert_eq!(m.len(), 5);
+        assert_eq!(m[0].kind(), MaterialKind::Mirror);
+        assert_eq!(m[0].base_color, [0.9, 0.8, 0.7, 1.0]);
+        assert_eq!(m[1].kind(), MaterialKind::Refractor);
+        assert_eq!(m[1].ior, 1.33);
+        assert_eq!(m[2].kind(), MaterialKind::Unlit);
+        assert_eq!(m[3].kind(), MaterialKind::Diffuse);
+        assert_eq!(m[3].emission, [4.0, 2.0, 0.0, 0.0]);
+        assert_eq!(m[4].kind(), MaterialKind::Refractor);
+        assert_eq!(m[4].ior, 1.5);
+        // Each primitive's triangles carry their own material.
+        let per_tri: Vec<u32> = out.mesh.triangles.iter().map(|t| t.material).collect();
+        assert_eq!(per_tri, vec![0, 0, 1, 1, 2, 2, 3, 3, 4, 4]);
+    }
+
+    #[test]
+    fn base_color_texture_is_decoded_to_linear() {
+        let mut png_bytes = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut png_bytes, 2, 2);
+            enc.set_color(png::ColorType::Rgb);
+            let mut w = enc.write_header().unwrap();
+            w.write_image_data(&[255, 0, 0, 0, 255, 0, 0, 0, 255, 188, 188, 188]).unwrap();
+        }
+        let mut doc = Doc::quad();
+        // The image once as a data URI, once from a buffer view: both decode.
+        let view = doc.add_view(&png_bytes);
+        doc.json["images"] = json!([
+            { "uri": format!("data:image/png;base64,{}", base64(&png_bytes)) },
+            { "bufferView": view, "mimeType": "image/png" }
+        ]);
+        doc.json["textures"] = json!([{ "source": 0 }, { "source": 1 }]);
+        doc.json["materials"] = json!([
+            { "pbrMetallicRoughness": { "baseColorTexture": { "index": 0 }, "baseColorFactor": [1.0, 1.0, 1.0, 1.0] } },
+            { "pbrMetallicRoughness": { "baseColorTexture": { "index": 1 } } }
+        ]);
+        // Two nodes, one per material, through a second mesh.
+        let mut mesh1 = doc.json["meshes"][0].clone();
+        doc.json["meshes"][0]["primitives"][0]["material"] = json!(0);
+        mesh1["primitives"][0]["material"] = json!(1);
+        doc.json["meshes"] = json!([doc.json["meshes"][0].clone(), mesh1]);
+        doc.json["nodes"] = json!([{ "mesh": 0 }, { "mesh": 1 }]);
+        doc.json["scenes"] = json!([{ "nodes": [0, 1] }]);
+        let out = import(&doc).unwrap();
+        assert_eq!(out.mesh.textures.len(), 2);
+        for t in &out.mesh.textures {
+            assert_eq!((t.width, t.height), (2, 2));
+            assert_eq!(t.texels[0], [1.0, 0.0, 0.0, 1.0]);
+            let grey = crate::scene::textures::srgb_to_linear(188.0 / 255.0);
+            assert!((t.texels[3][0] - grey).abs() < 1e-6 && grey < 0.51 && grey > 0.49);
+        }
+        assert_eq!(out.mesh.materials[0].base_color_texture, 0);
+        assert_eq!(out.mesh.materials[1].base_color_texture, 1);
+    }
+
+    #[test]
+    fn strips_and_fans_become_lists_and_points_are_skipped() {
+        let mut doc = Doc::triangles(&[[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [1.0, 0.0, 1.0]], &[0, 1, 2, 3]);
+        doc.json["meshes"][0]["primitives"][0]["mode"] = json!(5); // TRIANGLE_STRIP
+        let out = import(&doc).unwrap();
+        assert_eq!(out.mesh.triangles.iter().map(|t| t.v).collect::<Vec<_>>(), vec![[0, 1, 2], [2, 1, 3]]);
+        // Both strip triangles face +Y.
+        for t in &out.mesh.triangles {
+            let [a, b, c] = t.v.map(|i| pos(&out.mesh, i as usize));
+            assert!((b - a).cross(c - a).y > 0.0);
+        }
+        doc.json["meshes"][0]["primitives"][0]["mode"] = json!(6); // TRIANGLE_FAN
+        let out = import(&doc).unwrap();
+        assert_eq!(out.mesh.triangles.iter().map(|t| t.v).collect::<Vec<_>>(), vec![[0, 1, 2], [0, 2, 3]]);
+        for mode in [0, 1, 2, 3] {
+            doc.json["meshes"][0]["primitives"][0]["mode"] = json!(mode);
+            let out = import(&doc).unwrap();
+            assert_eq!(out.mesh.triangles.len(), 0);
+            assert_eq!(out.skipped_primitives, 1);
+        }
+    }
+
+    #[test]
+    fn interleaved_normalized_and_sparse_accessors_read() {
+        let mut doc = Doc::quad();
+        // Normals as normalised i8 VEC3 with stride 4 (interleaved padding), all +Y.
+        let normals: Vec<u8> = (0..4).flat_map(|_| [0u8, 127, 0, 0]).collect();
+        let view = doc.add_view(&normals);
+        doc.json["bufferViews"][view]["byteStride"] = json!(4);
+        let acc = doc.add_accessor(json!({ "bufferView": view, "componentType": 5120, "normalized": true, "count": 4, "type": "VEC3" }));
+        doc.json["meshes"][0]["primitives"][0]["attributes"]["NORMAL"] = json!(acc);
+        // Sparse: vertex 3 of POSITION moved to (1, 2, 0).
+        let idx = doc.add_view(&3u16.to_le_bytes());
+        let val: Vec<u8> = [1.0f32, 2.0, 0.0].iter().flat_map(|f| f.to_le_bytes()).collect();
+        let vals = doc.add_view(&val);
+        doc.json["accessors"][0]["sparse"] = json!({
+            "count": 1,
+            "indices": { "bufferView": idx, "componentType": 5123 },
+            "values": { "bufferView": vals }
+        });
+        doc.json["accessors"][0]["max"] = json!([1.0, 2.0, 1.0]);
+        let out = import(&doc).unwrap();
+        assert_eq!(pos(&out.mesh, 3), Vec3::new(1.0, 2.0, 0.0));
+        assert_eq!(pos(&out.mesh, 2), Vec3::new(1.0, 0.0, 1.0));
+        assert_eq!(nrm(&out.mesh, 1), Vec3::Y);
+        // A sparse index past the end.
+        let bad = doc.add_view(&9u16.to_le_bytes());
+        doc.json["accessors"][0]["sparse"]["indices"]["bufferView"] = json!(bad);
+        let e = import(&doc).unwrap_err();
+        assert!(matches!(e, SceneError::InvalidIndex { index: 9, count: 4, .. }), "{e}");
+    }
+
+    // --- Hostile input ---------------------------------------------------------------------
+
+    #[test]
+    fn truncated_glb_is_an_error_at_every_length() {
+        let bytes = std::fs::read(asset("teapot_classic_obj.glb")).unwrap();
+        let mut cuts: Vec<usize> = vec![0, 1, 4, 11, 12, 16, 19, 20, 21, 100, 1000, 1100, 1200];
+        cuts.extend((1..40).map(|k| bytes.len() * k / 40));
+        cuts.push(bytes.len() - 1);
+        for cut in cuts {
+            let e = import_gltf_bytes(&bytes[..cut], None, Path::new("cut.glb"), &Budget::default())
+                .expect_err(&format!("cut at {cut}"));
+            assert_clean_error(&e);
+            assert!(
+                matches!(e, SceneError::Gltf { .. } | SceneError::MissingBuffer { .. } | SceneError::TooLarge { .. }),
+                "cut at {cut}: {e}"
+            );
+        }
+        // A BIN chunk shorter than the buffer it holds is a missing buffer; the header lengths
+        // patched to match, so only the buffer length is wrong.
+        let mut doc = Doc::quad();
+        doc.json["buffers"][0]["byteLength"] = json!(doc.bin.len() + 64);
+        let glb = doc.glb();
+        let e = import_gltf_bytes(&glb, None, Path::new("short.glb"), &Budget::default()).unwrap_err();
+        assert!(matches!(e, SceneError::MissingBuffer { buffer: 0, .. }), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_vertex_index_is_invalid_index() {
+        let doc = Doc::triangles(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[0, 1, 7]);
+        let e = import(&doc).unwrap_err();
+        assert!(matches!(e, SceneError::InvalidIndex { index: 7, count: 3, .. }), "{e}");
+        // An attribute naming an accessor that does not exist (the validator itself would
+        // index out of bounds on this one).
+        let mut doc = Doc::quad();
+        doc.json["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = json!(99);
+        let e = import(&doc).unwrap_err();
+        assert_clean_error(&e);
+        assert!(matches!(e, SceneError::InvalidIndex { index: 99, .. }), "{e}");
+        // Other dangling references are the validator's.
+        let mut doc = Doc::quad();
+        doc.json["nodes"][0]["mesh"] = json!(5);
+        let e = import(&doc).unwrap_err();
+        assert!(matches!(e, SceneError::Gltf { .. }), "{e}");
+    }
+
+    #[test]
+    fn nan_and_infinite_values_are_non_finite() {
+        let doc = Doc::triangles(&[[0.0; 3], [f32::NAN, 0.0, 0.0], [0.0, 1.0, 0.0]], &[0, 1, 2]);
+        let e = import(&doc).unwrap_err();
+        assert!(matches!(e, SceneError::NonFinite { .. }), "{e}");
+        assert!(e.to_string().contains("POSITION element 1"), "{e}");
+        // Infinite normals.
+        let mut doc = Doc::quad();
+        let n: Vec<u8> = (0..4).flat_map(|_| [0.0f32, f32::INFINITY, 0.0]).flat_map(|f| f.to_le_bytes()).collect();
+        let v = doc.add_view(&n);
+        let a = doc.add_accessor(json!({ "bufferView": v, "componentType": 5126, "count": 4, "type": "VEC3" }));
+        doc.json["meshes"][0]["primitives"][0]["attributes"]["NORMAL"] = json!(a);
+        assert!(matches!(import(&doc).unwrap_err(), SceneError::NonFinite { .. }));
+        // A node scale that overflows f32 (JSON has no NaN; 1e39 reads as infinity).
+        let mut doc = Doc::quad();
+        doc.json["nodes"][0]["scale"] = json!([1e39, 1.0, 1.0]);
+        let e = import(&doc).unwrap_err();
+        assert!(matches!(e, SceneError::NonFinite { .. }), "{e}");
+    }
+
+    #[test]
+    fn missing_external_buffer_is_missing_buffer() {
+        let dir = temp_dir("missing_buffer");
+        let mut doc = Doc::quad();
+        doc.json["buffers"][0]["uri"] = json!("quad.bin");
+        let path = dir.join("quad.gltf");
+        std::fs::write(&path, doc.json.to_string()).unwrap();
+        let e = import_gltf(&path, &Budget::default()).unwrap_err();
+        assert!(matches!(e, SceneError::MissingBuffer { buffer: 0, .. }), "{e}");
+        assert!(e.to_string().contains("quad.bin"), "{e}");
+        // With the file present (and a percent-encoded name) it loads.
+        doc.json["buffers"][0]["uri"] = json!("quad%20data.bin");
+        std::fs::write(&path, doc.json.to_string()).unwrap();
+        std::fs::write(dir.join("quad data.bin"), &doc.bin).unwrap();
+        assert_eq!(import_gltf(&path, &Budget::default()).unwrap().mesh.triangles.len(), 2);
+        // A buffer file shorter than its byteLength.
+        std::fs::write(dir.join("quad data.bin"), &doc.bin[..10]).unwrap();
+        assert!(matches!(import_gltf(&path, &Budget::default()), Err(SceneError::MissingBuffer { .. })));
+        // Remote URIs are not fetched.
+        doc.json["buffers"][0]["uri"] = json!("https://example.com/quad.bin");
+        std::fs::write(&path, doc.json.to_string()).unwrap();
+        assert!(matches!(import_gltf(&path, &Budget::default()), Err(SceneError::Unsupported { .. })));
+        // The glTF file itself missing.
+        assert!(matches!(import_gltf(&dir.join("nope.gltf"), &Budget::default()), Err(SceneError::Io { .. })));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn absurd_sizes_are_too_large() {
+        // A count far beyond the scene limits: refused before allocating.
+        let mut doc = Doc::quad();
+        doc.json["accessors"][0]["count"] = json!(4_000_000_000u64);
+        let e = import(&doc).unwrap_err();
+        assert!(matches!(e, SceneError::TooLarge { .. }), "{e}");
+        // A count within the limits but beyond the buffer view.
+        let mut doc = Doc::quad();
+        doc.json["accessors"][1]["count"] = json!(600);
+        let e = import(&doc).unwrap_err();
+        assert!(matches!(e, SceneError::TooLarge { .. }), "{e}");
+        // A view past the end of its buffer, and one whose end overflows.
+        let mut doc = Doc::quad();
+        doc.json["bufferViews"][1]["byteLength"] = json!(1 << 20);
+        assert!(matches!(import(&doc).unwrap_err(), SceneError::TooLarge { .. }));
+        let mut doc = Doc::quad();
+        doc.json["bufferViews"][1]["byteOffset"] = json!(u64::MAX - 3);
+        let e = import(&doc).unwrap_err();
+        assert_clean_error(&e);
+        // A byte stride smaller than the element.
+        let mut doc = Doc::quad();
+        doc.json["bufferViews"][0]["byteStride"] = json!(4);
+        let e = import(&doc).unwrap_err();
+        assert_clean_error(&e);
+        assert!(matches!(e, SceneError::Gltf { .. } | SceneError::TooLarge { .. }), "{e}");
+        // The scene budget: a mesh over what is left.
+        let small = Budget { triangles: 1, ..Budget::default() };
+        let e = import_gltf_bytes(Doc::quad().gltf_text().as_bytes(), None, Path::new("q"), &small).unwrap_err();
+        assert!(matches!(e, SceneError::TooLarge { .. }), "{e}");
+    }
+
+    #[test]
+    fn node_cycles_and_shared_children_are_refused() {
+        let mut doc = Doc::quad();
+        doc.json["nodes"] = json!([{ "children": [1] }, { "children": [0], "mesh": 0 }]);
+        let e = import(&doc).unwrap_err();
+        assert_clean_error(&e);
+        assert!(matches!(e, SceneError::Gltf { .. }), "{e}");
+        doc.json["nodes"] = json!([{ "children": [0] }]);
+        assert!(matches!(import(&doc).unwrap_err(), SceneError::Gltf { .. }));
+        // A diamond: 2 parents share a child. Exponential blow-up if it were followed.
+        doc.json["nodes"] = json!([{ "children": [1, 2] }, { "children": [3] }, { "children": [3] }, { "mesh": 0 }]);
+        assert!(matches!(import(&doc).unwrap_err(), SceneError::Gltf { .. }));
+        // A deep (but valid) chain beyond the depth cap.
+        let chain: Vec<_> = (0..400).map(|i| if i < 399 { json!({ "children": [i + 1] }) } else { json!({ "mesh": 0 }) }).collect();
+        doc.json["nodes"] = json!(chain);
+        assert!(matches!(import(&doc).unwrap_err(), SceneError::Gltf { .. }));
+        // Without scenes, parentless nodes are the roots.
+        doc.json["nodes"] = json!([{ "children": [1] }, { "mesh": 0 }]);
+        doc.json.as_object_mut().unwrap().remove("scenes");
+        doc.json.as_object_mut().unwrap().remove("scene");
+        assert_eq!(import(&doc).unwrap().mesh.triangles.len(), 2);
+    }
+
+    #[test]
+    fn unsupported_and_malformed_documents() {
+        let mut doc = Doc::quad();
+        doc.json["extensionsUsed"] = json!(["KHR_draco_mesh_compression"]);
+        doc.json["extensionsRequired"] = json!(["KHR_draco_mesh_compression"]);
+        assert!(matches!(import(&doc).unwrap_err(), SceneError::Unsupported { .. }));
+        for text in ["", "{", "[]", "{\"asset\": {\"version\": \"2.0\"}, \"nodes\": 5}", "\u{0}\u{1}garbage"] {
+            let e = import_text(text).unwrap_err();
+            assert_clean_error(&e);
+            assert!(matches!(e, SceneError::Gltf { .. }), "{text:?}: {e}");
+        }
+        // Indices that are not a whole number of triangles.
+        let doc = Doc::triangles(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[0, 1, 2, 0]);
+        assert!(matches!(import(&doc).unwrap_err(), SceneError::Gltf { .. }));
+        // Float indices.
+        let mut doc = Doc::quad();
+        doc.json["accessors"][1]["componentType"] = json!(5126);
+        let e = import(&doc).unwrap_err();
+        assert!(matches!(e, SceneError::Gltf { .. }), "{e}");
+    }
+
+    /// Deterministic byte-flipping over a small GLB: every outcome is Ok or a checked error,
+    /// never a panic (caught or not).
+    #[test]
+    fn corrupted_glb_bytes_never_panic() {
+        let mut doc = Doc::quad();
+        let n: Vec<u8> = (0..4).flat_map(|_| [0.0f32, 1.0, 0.0]).flat_map(|f| f.to_le_bytes()).collect();
+        let v = doc.add_view(&n);
+        let a = doc.add_accessor(json!({ "bufferView": v, "componentType": 5126, "count": 4, "type": "VEC3" }));
+        doc.json["meshes"][0]["primitives"][0]["attributes"]["NORMAL"] = json!(a);
+        let glb = doc.glb();
+        let mut state = 0x2545F4914F6CDD1Du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for _ in 0..3000 {
+            let mut bytes = glb.clone();
+            for _ in 0..(1 + next() % 4) {
+                let i = (next() % bytes.len() as u64) as usize;
+                bytes[i] = match next() % 4 {
+                    0 => 0xff,
+                    1 => 0,
+                    2 => bytes[i] ^ (1 << (next() % 8)),
+                    _ => b"0123456789[]{},\"e-"[(next() % 18) as usize],
+                };
+            }
+            if let Err(e) = import_gltf_bytes(&bytes, None, Path::new("fuzz.glb"), &Budget::default()) {
+                assert_clean_error(&e);
+            }
+        }
+    }
+
+    #[test]
+    fn base64_round_trip() {
+        for len in 0..20 {
+            let bytes: Vec<u8> = (0..len).map(|i| (i * 37 + 11) as u8).collect();
+            assert_eq!(base64_decode(&base64(&bytes)).unwrap(), bytes);
+        }
+        assert!(base64_decode("ab$d").is_none());
+        assert!(base64_decode("a").is_none());
+        assert_eq!(percent_decode("a%20b").as_deref(), Some("a b"));
+        assert!(percent_decode("%zz").is_none());
+        assert!(percent_decode("%FF").is_none());
+        assert!(percent_decode("%2").is_none());
+    }
+}

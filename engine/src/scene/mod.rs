@@ -13,6 +13,8 @@ pub mod mesh;
 pub mod shapes;
 pub mod textures;
 mod preview_tmp;
+#[cfg(test)]
+mod test_util;
 
 pub use camera::{Aperture, Camera, Focus};
 pub use file::{load_scene, parse_scene, SceneError};

@@ -113,3 +113,43 @@ fn preview_bundled_scenes() {
     }
 }
 fn up_of(c: &Camera) -> Vec3 { c.up }
+#[test]
+#[ignore]
+fn print_errors() {
+    use crate::scene::test_util::Doc;
+    use serde_json::json;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes");
+    let cam = "[camera]\nposition = [0, 1, 3]\ntarget = [0, 0, 0]\nyfov_degrees = 45\n";
+    for t in [
+        format!("{cam}fov = 3"),
+        format!("{cam}[[object]]\nshape = \"sphere\"\nradius = -1"),
+        format!("{cam}[[object]]\nshape = \"cone\""),
+        format!("{cam}[[object]]\nshape = \"box\"\nscale = \"big\""),
+        format!("{cam}[[object]]\nfile = \"assets/none.glb\""),
+        "[camera]\nposition = [0, 1, 3]\ntarget = [0, 0, 0]\nyfov_degrees = -4".into(),
+        format!("{cam}{}", "[[light]]\ndirection=[0,1,0]\n".repeat(5)),
+    ] {
+        eprintln!("{}", parse_scene(&t, &dir).unwrap_err());
+    }
+    let p = std::path::Path::new("x.gltf");
+    let b = mesh::Budget::default();
+    let bytes = std::fs::read(dir.join("assets/teapot_classic_obj.glb")).unwrap();
+    for cut in [10, 100, 1200, 50000] {
+        eprintln!("{}", gltf_import::import_gltf_bytes(&bytes[..cut], None, std::path::Path::new("teapot.glb"), &b).unwrap_err());
+    }
+    let mut d = Doc::quad(); d.json["accessors"][0]["count"] = json!(4_000_000_000u64);
+    eprintln!("{}", gltf_import::import_gltf_bytes(d.gltf_text().as_bytes(), None, p, &b).unwrap_err());
+    let mut d = Doc::quad(); d.json["accessors"][1]["count"] = json!(600);
+    eprintln!("{}", gltf_import::import_gltf_bytes(d.gltf_text().as_bytes(), None, p, &b).unwrap_err());
+    let d = Doc::triangles(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[0, 1, 7]);
+    eprintln!("{}", gltf_import::import_gltf_bytes(d.gltf_text().as_bytes(), None, p, &b).unwrap_err());
+    let d = Doc::triangles(&[[0.0; 3], [f32::NAN, 0.0, 0.0], [0.0, 1.0, 0.0]], &[0, 1, 2]);
+    eprintln!("{}", gltf_import::import_gltf_bytes(d.gltf_text().as_bytes(), None, p, &b).unwrap_err());
+    let mut d = Doc::quad(); d.json["nodes"] = json!([{ "children": [1] }, { "children": [0], "mesh": 0 }]);
+    eprintln!("{}", gltf_import::import_gltf_bytes(d.gltf_text().as_bytes(), None, p, &b).unwrap_err());
+    let mut d = Doc::quad(); d.json["nodes"][0]["mesh"] = json!(5);
+    eprintln!("{}", gltf_import::import_gltf_bytes(d.gltf_text().as_bytes(), None, p, &b).unwrap_err());
+    let mut d = Doc::quad(); d.json["buffers"][0]["uri"] = json!("quad.bin");
+    std::fs::write("/tmp/preview/q.gltf", d.json.to_string()).unwrap();
+    eprintln!("{}", gltf_import::import_gltf(std::path::Path::new("/tmp/preview/q.gltf"), &b).unwrap_err());
+}
