@@ -16,7 +16,8 @@ Not part of CI (needs `pip install mitsuba numpy`; minutes of CPU per image). Va
 Debian bookworm `apt-get install libllvm19`, from bookworm main) or `scalar_rgb` (needs nothing,
 several times slower). `--variant auto` (default) tries llvm_ad_rgb on a tiny scene in a child
 process first (an unusable LLVM aborts the process rather than raising) and falls back to
-scalar_rgb.
+scalar_rgb. Measured on the 2-core dev machine at 200x150: llvm_ad_rgb 7-11 M samples/s,
+scalar_rgb 2.4 M samples/s.
 
 Exit status: 0, or 1 when --max-relmse is given and exceeded, 2 on bad input.
 """

@@ -9,7 +9,8 @@ use ash::vk;
 use crate::error::{Error, Result};
 use crate::gpu_scene::{self, GpuScene, SceneParams, FLAG_PIXEL_CENTER};
 use crate::scene::{Camera, Focus, Scene};
-use crate::settings::{PixelFilter, RenderSettings};
+use crate::primary::{self, Gpu, LayerSettings, NBufferPrecision, PrimaryLayers};
+use crate::settings::{PixelFilter, RenderSettings, Tracer};
 use crate::vk::commands::{merge_timings, Commands};
 use crate::vk::pipeline::DescriptorArena;
 use crate::vk::{Buffer, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming};
@@ -42,15 +43,21 @@ pub struct Frame {
     pub focus_distance: f32,
     /// Wall-clock time of the whole render on the host, seconds.
     pub wall_seconds: f64,
+    /// What building the camera's layered image counted (layered tracer only).
+    pub layer_stats: Option<primary::LayerStats>,
+    /// What the layered trace pass counted (layered tracer only).
+    pub trace_stats: Option<primary::trace::TraceStats>,
 }
 
 struct Passes {
     reference_trace: ComputePipeline,
+    layered_trace: ComputePipeline,
     resolve: ComputePipeline,
 }
 
 pub struct Engine {
     passes: Passes,
+    primary: PrimaryLayers,
     arena: DescriptorArena,
     commands: Commands,
     scene: Option<GpuScene>,
@@ -85,18 +92,30 @@ impl Engine {
 
     fn with_context(ctx: Context, budget: Option<u64>) -> Result<Self> {
         let memory = Memory::new(&ctx, budget)?;
-        let reference_trace = reference::pipeline(&ctx)?;
-        let resolve = match resolve::pipeline(&ctx) {
-            Ok(p) => p,
-            Err(e) => {
-                let mut r = reference_trace;
-                r.destroy(&ctx);
-                return Err(e);
+        // Pipelines made so far are destroyed if a later one fails.
+        let mut made: Vec<ComputePipeline> = Vec::new();
+        let fail = |made: &mut Vec<ComputePipeline>, ctx: &Context, e: Error| {
+            for p in made.iter_mut() {
+                p.destroy(ctx);
             }
+            e
+        };
+        for build in [reference::pipeline, primary::trace::pipeline, resolve::pipeline] {
+            match build(&ctx) {
+                Ok(p) => made.push(p),
+                Err(e) => return Err(fail(&mut made, &ctx, e)),
+            }
+        }
+        let primary = match PrimaryLayers::new(&ctx) {
+            Ok(p) => p,
+            Err(e) => return Err(fail(&mut made, &ctx, e)),
         };
         let arena = DescriptorArena::new(&ctx, 64)?;
         let commands = Commands::new(&ctx)?;
-        Ok(Engine { passes: Passes { reference_trace, resolve }, arena, commands, scene: None, memory, ctx })
+        let resolve = made.pop().expect("three pipelines");
+        let layered_trace = made.pop().expect("three pipelines");
+        let reference_trace = made.pop().expect("three pipelines");
+        Ok(Engine { passes: Passes { reference_trace, layered_trace, resolve }, primary, arena, commands, scene: None, memory, ctx })
     }
 
     pub fn device_info(&self) -> &DeviceInfo {
@@ -118,6 +137,12 @@ impl Engine {
 
     pub fn set_memory_budget(&mut self, budget: Option<u64>) {
         self.memory.set_budget(budget);
+    }
+
+    /// Borrowed access to the device, memory, command recording and scene, for stages that own
+    /// their passes outside this file (`crate::primary`).
+    pub fn gpu(&mut self) -> crate::primary::Gpu<'_> {
+        crate::primary::Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() }
     }
 
     /// Builds the BVH and uploads the scene, replacing any previous one.
@@ -202,37 +227,76 @@ impl Engine {
         self.memory.reset_peaks();
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
         let pixels = w as u64 * h as u64;
-        let ctx = &self.ctx;
         let scene = self.scene.as_mut().expect("checked by scene_params");
         scene.params.mapped_mut().expect("params are host-visible").copy_from_slice(bytemuck::bytes_of(&params));
 
+        let mut timings = Vec::new();
+        // The camera's layered image, for the image-space tracer.
+        let mut layers = None;
+        if settings.tracer == Tracer::Layered {
+            let view = primary::trace::layer_view(camera, w, h, primary::trace::guard_band(&settings.layered, w, h));
+            let ls = LayerSettings {
+                layers: settings.layered.layers,
+                subintervals: settings.layered.subintervals,
+                nbuffer_precision: if settings.layered.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
+                ..LayerSettings::default()
+            };
+            let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+            let image = self.primary.build(&mut gpu, &view, &ls)?;
+            merge_timings(&mut timings, &image.timings);
+            layers = Some(image);
+        }
+        let ctx = &self.ctx;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
         let mut frame_buffers: Vec<Buffer> = Vec::new();
         let result = (|| -> Result<Frame> {
-            frame_buffers.push(self.memory.create_buffer(ctx, "reference.accum", pixels * 16, storage, MemoryLocation::GpuOnly)?);
+            let (accum_name, trace_pipeline, trace_pass) = match settings.tracer {
+                Tracer::Reference => ("reference.accum", &self.passes.reference_trace, reference::PASS),
+                Tracer::Layered => ("primary.accum", &self.passes.layered_trace, primary::trace::PASS),
+            };
+            frame_buffers.push(self.memory.create_buffer(ctx, accum_name, pixels * 16, storage, MemoryLocation::GpuOnly)?);
             frame_buffers.push(self.memory.create_buffer(ctx, "resolve.image", pixels * 16, storage, MemoryLocation::GpuOnly)?);
-            frame_buffers.push(self.memory.create_buffer(
-                ctx,
-                "readback",
-                pixels * 16,
-                vk::BufferUsageFlags::TRANSFER_DST,
-                MemoryLocation::GpuToCpu,
-            )?);
-            let [accum, image, readback] = [&frame_buffers[0], &frame_buffers[1], &frame_buffers[2]];
+            frame_buffers.push(self.memory.create_buffer(ctx, "readback", pixels * 16, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?);
+            if layers.is_some() {
+                let stat_bytes = (primary::trace::STAT_WORDS * 4) as u64;
+                frame_buffers.push(self.memory.create_buffer(ctx, "primary.trace_stats", stat_bytes, storage, MemoryLocation::GpuOnly)?);
+                frame_buffers.push(self.memory.create_buffer(ctx, "primary.trace_stats_readback", stat_bytes, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?);
+            }
+            let (accum, image, readback) = (&frame_buffers[0], &frame_buffers[1], &frame_buffers[2]);
             self.arena.reset(ctx)?;
             let scene = self.scene.as_ref().expect("checked");
-            let scene_set = self.arena.bind(ctx, &self.passes.reference_trace, 0, &scene.buffers(settings.all_diffuse))?;
-            let accum_set = self.arena.bind(ctx, &self.passes.reference_trace, 1, &[accum.info()])?;
+            let scene_set = self.arena.bind(ctx, trace_pipeline, 0, &scene.buffers(settings.all_diffuse))?;
+            let pass_set = match &layers {
+                None => self.arena.bind(ctx, trace_pipeline, 1, &[accum.info()])?,
+                Some(l) => {
+                    let stats = &frame_buffers[3];
+                    self.arena.bind(ctx, trace_pipeline, 1, &[accum.info(), l.layers_info(), l.nbuffer_info(), stats.info()])?
+                }
+            };
             let resolve_set = self.arena.bind(ctx, &self.passes.resolve, 0, &[accum.info(), image.info()])?;
 
-            let mut timings = Vec::new();
             let chunks = reference::chunks(n, pixels, settings.rays_per_submission);
             let total_rays = pixels * n as u64;
-            for (begin, end) in chunks {
+            for (i, (begin, end)) in chunks.into_iter().enumerate() {
                 let mut rec = self.commands.begin(ctx)?;
-                rec.begin_pass(reference::PASS);
-                let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, _pad: 0 };
-                rec.dispatch(&self.passes.reference_trace, &[scene_set, accum_set], &tp, [w, h, 1]);
+                if i == 0 {
+                    if layers.is_some() {
+                        rec.fill(frame_buffers[3].raw, 0);
+                    }
+                    rec.barrier();
+                }
+                rec.begin_pass(trace_pass);
+                match &layers {
+                    None => {
+                        let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, _pad: 0 };
+                        rec.dispatch(trace_pipeline, &[scene_set, pass_set], &tp, [w, h, 1]);
+                    }
+                    Some(l) => {
+                        let margin = (l.width - w) / 2;
+                        let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (begin, end, n), l.levels, (l.width, l.height), margin);
+                        rec.dispatch(trace_pipeline, &[scene_set, pass_set], &tp, [w, h, 1]);
+                    }
+                }
                 rec.end_pass();
                 merge_timings(&mut timings, &self.commands.submit_and_wait(rec)?);
                 if let Some(p) = progress.as_deref_mut() {
@@ -247,24 +311,37 @@ impl Engine {
             rec.end_pass();
             rec.barrier();
             rec.copy_buffer(image.raw, readback.raw, pixels * 16);
+            if layers.is_some() {
+                rec.copy_buffer(frame_buffers[3].raw, frame_buffers[4].raw, (primary::trace::STAT_WORDS * 4) as u64);
+            }
             rec.barrier_to_host();
             merge_timings(&mut timings, &self.commands.submit_and_wait(rec)?);
 
             let raw: &[[f32; 4]] = bytemuck::cast_slice(readback.mapped().expect("readback is host-visible"));
             let nonfinite_samples = raw.iter().map(|p| p[3] as u64).sum();
+            let trace_stats = layers.as_ref().map(|_| {
+                let words: &[u32] = bytemuck::cast_slice(frame_buffers[4].mapped().expect("host-visible"));
+                primary::trace::TraceStats::from_words(words)
+            });
             Ok(Frame {
                 width: w,
                 height: h,
                 pixels: raw.iter().map(|p| [p[0], p[1], p[2]]).collect(),
                 nonfinite_samples,
-                timings,
+                timings: std::mem::take(&mut timings),
                 memory: self.memory.report(),
                 focus_distance: focus,
                 wall_seconds: started.elapsed().as_secs_f64(),
+                layer_stats: layers.as_ref().map(|l| l.stats),
+                trace_stats,
             })
         })();
         for b in frame_buffers {
             self.memory.free(ctx, b);
+        }
+        if let Some(l) = layers {
+            let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+            l.destroy(&mut gpu);
         }
         result
     }
@@ -309,7 +386,9 @@ impl Drop for Engine {
             let _ = ctx.device.device_wait_idle();
         }
         self.passes.reference_trace.destroy(ctx);
+        self.passes.layered_trace.destroy(ctx);
         self.passes.resolve.destroy(ctx);
+        self.primary.destroy(ctx);
         self.arena.destroy(ctx);
         self.commands.destroy(ctx);
         if let Some(s) = self.scene.take() {

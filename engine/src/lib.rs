@@ -13,12 +13,14 @@
 //! # Ok::<(), dofray_engine::Error>(())
 //! ```
 
+pub mod bench;
 pub mod bvh;
 pub mod engine;
 pub mod error;
 pub mod export;
 pub mod gpu_scene;
 pub mod image_io;
+pub mod primary;
 pub mod metrics;
 pub mod reference;
 pub mod resolve;
@@ -28,4 +30,4 @@ pub mod vk;
 
 pub use engine::{Engine, EngineDesc, Frame};
 pub use error::{Error, Result};
-pub use settings::{PixelFilter, RenderSettings, Tracer};
+pub use settings::{HitTest, LayeredSettings, PixelFilter, RenderSettings, Tracer};

@@ -78,7 +78,7 @@ impl Thresholds {
         let mut out = Vec::new();
         let mut max = |name: &str, flag: &str, value: f64, limit: Option<f64>| {
             if let Some(l) = limit {
-                if !(value <= l) {
+                if value.is_nan() || value > l {
                     out.push(format!("{name} {value:.6e} exceeds the maximum {l:.6e} (--{flag})"));
                 }
             }
@@ -87,7 +87,7 @@ impl Thresholds {
         max("FLIP", "max-flip", c.flip, self.max_flip);
         let mut min = |name: &str, flag: &str, value: f64, limit: Option<f64>| {
             if let Some(l) = limit {
-                if !(value >= l) {
+                if value.is_nan() || value < l {
                     out.push(format!("{name} {value:.6} is below the minimum {l:.6} (--{flag})"));
                 }
             }
@@ -189,7 +189,7 @@ fn blur(planes: &mut [Vec<f64>], w: usize, h: usize) {
         // Rows.
         for y in 0..h {
             let row = &mut plane[y * w..(y + 1) * w];
-            for x in 0..w {
+            for (x, out) in tmp[..w].iter_mut().enumerate() {
                 let (mut s, mut ws) = (0.0, 0.0);
                 for k in -r..=r {
                     let xx = x as isize + k;
@@ -199,13 +199,13 @@ fn blur(planes: &mut [Vec<f64>], w: usize, h: usize) {
                         ws += wk;
                     }
                 }
-                tmp[x] = s / ws;
+                *out = s / ws;
             }
             row.copy_from_slice(&tmp[..w]);
         }
         // Columns.
         for x in 0..w {
-            for y in 0..h {
+            for (y, out) in tmp[..h].iter_mut().enumerate() {
                 let (mut s, mut ws) = (0.0, 0.0);
                 for k in -r..=r {
                     let yy = y as isize + k;
@@ -215,10 +215,10 @@ fn blur(planes: &mut [Vec<f64>], w: usize, h: usize) {
                         ws += wk;
                     }
                 }
-                tmp[y] = s / ws;
+                *out = s / ws;
             }
-            for y in 0..h {
-                plane[y * w + x] = tmp[y];
+            for (y, v) in tmp[..h].iter().enumerate() {
+                plane[y * w + x] = *v;
             }
         }
     }

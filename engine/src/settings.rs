@@ -23,6 +23,60 @@ impl std::str::FromStr for Tracer {
     }
 }
 
+/// How a lens ray decides that it meets a layer texel (glsl/primary/trace.comp).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HitTest {
+    /// The texel's point-sampled depth lies within the ray's depth span over the pixel (plus
+    /// `thickness`): the rule of BokehLab and McGuire-Mara.
+    Depth,
+    /// The ray is intersected exactly with the texel's stored triangle; the depth rule (without
+    /// slack) only where that triangle is missed. Removes the staircase of sampled depth.
+    Exact,
+    /// As `Exact`, and the triangles of the four neighbouring texels are tested exactly too:
+    /// recovers silhouettes and small triangles that the cell's own texel did not keep.
+    Neighbours,
+}
+
+/// Settings of the image-space (layered) tracer, the paper's defaults where it gives them.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LayeredSettings {
+    /// Depth layers per pixel of the camera's layered image: the paper's (and Lee et al.'s) 4.
+    pub layers: u32,
+    /// Lens sectors sharing a footprint bound: 4 in the paper; 16 for very large apertures.
+    pub sectors: u32,
+    /// Footprint narrowing iterations: Lee et al. report about three suffice.
+    pub narrowing_iterations: u32,
+    pub hit_test: HitTest,
+    /// Depth rule slack, as a fraction of the ray's depth span inside a pixel: half a pixel on
+    /// either side, as McGuire and Mara's half-pixel test.
+    pub thickness: f32,
+    /// Store the N-buffers as two f16 (rounded outward) instead of two f32: half the memory,
+    /// looser bounds.
+    pub nbuffer_half: bool,
+    /// Guard band of the camera's layered image on each side, as a fraction of the output's
+    /// longer side: rays of out-of-focus pixels near the border look beyond the frame.
+    pub guard_band: f32,
+    /// Occupancy-histogram subintervals per pixel for bucket peeling (collisions happen only
+    /// between fragments of one subinterval); 128 bits = 16 bytes a pixel.
+    pub subintervals: u32,
+}
+
+impl Default for LayeredSettings {
+    fn default() -> Self {
+        LayeredSettings {
+            layers: 4,
+            sectors: 4,
+            narrowing_iterations: 3,
+            hit_test: HitTest::Exact,
+            thickness: 0.5,
+            nbuffer_half: false,
+            subintervals: 128,
+            guard_band: 0.05,
+        }
+    }
+}
+
 /// Where inside its pixel each lens sample's image point lies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -50,6 +104,7 @@ pub struct RenderSettings {
     /// second on lavapipe (2 cores) so that no single submission trips a driver watchdog, and
     /// gives the progress callback something to report.
     pub rays_per_submission: u64,
+    pub layered: LayeredSettings,
 }
 
 impl Default for RenderSettings {
@@ -63,6 +118,7 @@ impl Default for RenderSettings {
             pixel_filter: PixelFilter::Box,
             all_diffuse: false,
             rays_per_submission: 1 << 20,
+            layered: LayeredSettings::default(),
         }
     }
 }
@@ -86,8 +142,21 @@ impl RenderSettings {
         if self.rays_per_submission == 0 {
             return Err(Error::Settings("rays_per_submission must be positive".into()));
         }
-        if self.tracer == Tracer::Layered {
-            return Err(Error::Settings("the layered tracer is not built yet; use --tracer reference".into()));
+        let l = &self.layered;
+        if !(1..=16).contains(&l.layers) {
+            return Err(Error::Settings(format!("layers {} must be between 1 and 16", l.layers)));
+        }
+        if ![1, 4, 16].contains(&l.sectors) {
+            return Err(Error::Settings(format!("lens sectors {} must be 1, 4 or 16", l.sectors)));
+        }
+        if l.narrowing_iterations > 16 {
+            return Err(Error::Settings(format!("narrowing iterations {} must be at most 16", l.narrowing_iterations)));
+        }
+        if !(l.guard_band.is_finite() && (0.0..=1.0).contains(&l.guard_band)) {
+            return Err(Error::Settings(format!("guard band {} must lie in [0, 1]", l.guard_band)));
+        }
+        if !(l.thickness.is_finite() && l.thickness >= 0.0) {
+            return Err(Error::Settings(format!("thickness {} must be finite and non-negative", l.thickness)));
         }
         Ok(())
     }

@@ -1,11 +1,14 @@
 //! `dofray`: the command-line program over the engine.
 
+mod bench;
+mod compare;
+
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use dofray_engine::vk::{context, shaders, DeviceSelector};
-use dofray_engine::{image_io, scene, Engine, EngineDesc, PixelFilter, RenderSettings, Tracer};
+use dofray_engine::{image_io, scene, Engine, EngineDesc, HitTest, LayeredSettings, PixelFilter, RenderSettings, Tracer};
 
 #[derive(Parser)]
 #[command(name = "dofray", version, about = "Depth of field through mirrors and glass, on Vulkan compute")]
@@ -20,6 +23,10 @@ enum Command {
     Render(RenderArgs),
     /// List the Vulkan devices the loader sees.
     Devices,
+    /// Time a suite of cases (per-pass GPU time, memory, error against the reference); write a table, JSON, CSV and plots.
+    Bench(bench::BenchArgs),
+    /// Compare a test EXR with a reference EXR: relative MSE, PSNR, SSIM, FLIP; exit 1 over a threshold, 2 on error.
+    Compare(compare::CompareArgs),
     /// Compile every shader with glslang and check each SPIR-V module with spirv-val.
     ValidateShaders {
         /// A glsl/ directory to compile instead of the sources built into the binary.
@@ -75,6 +82,27 @@ struct RenderArgs {
     /// Device memory budget in MiB.
     #[arg(long)]
     budget_mib: Option<u64>,
+    /// Layered tracer: depth layers per pixel.
+    #[arg(long, default_value_t = LayeredSettings::default().layers)]
+    layers: u32,
+    /// Layered tracer: lens sectors sharing a footprint bound (1, 4 or 16).
+    #[arg(long, default_value_t = LayeredSettings::default().sectors)]
+    sectors: u32,
+    /// Layered tracer: footprint narrowing iterations.
+    #[arg(long, default_value_t = LayeredSettings::default().narrowing_iterations)]
+    narrowing: u32,
+    /// Layered tracer: hit test, "exact" (stored triangle), "neighbours" (also the neighbouring texels' triangles) or "depth" (sampled depth).
+    #[arg(long, default_value = "exact")]
+    hit_test: String,
+    /// Layered tracer: depth-rule slack, in units of the ray's depth span over a pixel.
+    #[arg(long, default_value_t = LayeredSettings::default().thickness)]
+    thickness: f32,
+    /// Layered tracer: guard band of the layered image, fraction of the longer side.
+    #[arg(long, default_value_t = LayeredSettings::default().guard_band)]
+    guard_band: f32,
+    /// Layered tracer: N-buffers in f16 (rounded outward) instead of f32.
+    #[arg(long)]
+    nbuffer_half: bool,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -98,6 +126,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Render(args) => render(args),
         Command::Devices => devices(),
+        Command::Bench(args) => bench::run(args),
+        Command::Compare(args) => Ok(compare::run(&args)),
         Command::ValidateShaders { dir, spirv_val } => validate_shaders(dir.as_deref(), &spirv_val),
         Command::ExportMitsuba { scene, output, size, spp, unlit } => export_mitsuba(&scene, &output, size, spp, unlit),
     };
@@ -159,6 +189,21 @@ fn render(args: RenderArgs) -> CliResult {
         seed: args.seed,
         pixel_filter: if args.pixel_center { PixelFilter::Center } else { PixelFilter::Box },
         all_diffuse: args.all_diffuse,
+        layered: LayeredSettings {
+            layers: args.layers,
+            sectors: args.sectors,
+            narrowing_iterations: args.narrowing,
+            hit_test: match args.hit_test.as_str() {
+                "exact" => HitTest::Exact,
+                "depth" => HitTest::Depth,
+                "neighbours" => HitTest::Neighbours,
+                other => return Err(format!("unknown hit test {other:?}: expected \"exact\", \"neighbours\" or \"depth\"").into()),
+            },
+            thickness: args.thickness,
+            nbuffer_half: args.nbuffer_half,
+            guard_band: args.guard_band,
+            ..LayeredSettings::default()
+        },
         ..RenderSettings::default()
     };
     let device = args.device.as_deref().map(|d| d.parse::<DeviceSelector>().unwrap()).unwrap_or_default();
@@ -186,10 +231,16 @@ fn render(args: RenderArgs) -> CliResult {
     image_io::write_png(&png, &image_io::Image::from(&frame))?;
     println!("{} x {}, {} lens samples, {} triangles, focus at {:.3} m", frame.width, frame.height, settings.lens_samples, scene.triangles.len(), frame.focus_distance);
     for t in &frame.timings {
-        println!("  {:<24} {:>10.2} ms  ({} submissions)", t.name, t.ms, t.count);
+        println!("  {:<24} {:>10.2} ms  (x{})", t.name, t.ms, t.count);
     }
     println!("  {:<24} {:>10.2} ms", "wall clock", frame.wall_seconds * 1e3);
     println!("  peak device memory      {:>10.2} MiB", frame.memory.peak_bytes as f64 / (1 << 20) as f64);
+    if let Some(s) = &frame.layer_stats {
+        println!("  layers: {} fragments, {} collisions, {} beyond the kept layers", s.fragments, s.collisions, s.beyond_layers);
+    }
+    if let Some(s) = &frame.trace_stats {
+        println!("  trace: {} DDA steps, {} exact hits, {} depth-rule hits, {} misses, {} capped", s.dda_steps, s.exact_hits, s.depth_hits, s.misses, s.step_capped);
+    }
     println!("wrote {} and {}", args.output.display(), png.display());
     if frame.nonfinite_samples > 0 {
         eprintln!("warning: {} lens samples had non-finite radiance", frame.nonfinite_samples);

@@ -13,10 +13,9 @@
 //!   concentric-disk lens sampling as ours.
 //! - Unlit materials (and every diffuse one when `MitsubaOptions::unlit`): an `area` emitter of
 //!   radiance albedo + emission (a `bitmap` texture where the material has one, the base colour
-//!   factor and emission baked into the EXR) on a black `diffuse`. Exact, except that Mitsuba's
-//!   area emitters are one-sided where ours are two-sided: each emitting triangle is turned to
-//!   face the camera position (winding and normals flipped), which covers everything seen
-//!   directly and through mirrors from the camera's side; a back face seen otherwise is black.
+//!   factor and emission baked into the EXR) on a black `diffuse`. Exact. Mitsuba's area
+//!   emitters are one-sided where ours are two-sided: every emitting mesh is written with a
+//!   flipped copy just behind it (`write_mesh`), so that it emits on both sides for any viewer.
 //! - Mirrors: `twosided` `conductor` with `material="none"` and `specular_reflectance` = base
 //!   colour (x texture). Exact for one bounce. A mirror seen in a mirror takes the environment in
 //!   our rule (DESIGN.md); Mitsuba traces on (max_depth > 2) or returns black (max_depth = 2).
@@ -26,14 +25,20 @@
 //!   Comparable with our Fresnel mode at best, and only qualitatively.
 //! - Lit diffuse: `twosided` `diffuse` with the albedo as reflectance, and a `directional`
 //!   emitter of irradiance pi x colour per light (so that an unshadowed surface gets
-//!   albedo x colour x n.l, as ours). Not exact: Mitsuba casts shadows and interreflects, and
-//!   has no ambient term (ours adds albedo x ambient; left out).
+//!   albedo x colour x n.l, as ours). Not exact, and far from it in practice (relMSE ~0.15 on
+//!   a test scene): Mitsuba also lights diffuse surfaces with the environment, casts shadows
+//!   and interreflects, and has no ambient term (ours adds albedo x ambient; left out). Use
+//!   unlit materials or `unlit` for quantitative checks.
 //! - Environment: `constant`; the gradient and lat-long map as an `envmap` EXR rotated by 180
 //!   degrees about +Y so that Mitsuba's (u, v) equals ours. Mitsuba interpolates the map
 //!   bilinearly where ours takes the nearest texel: small maps are written with each texel
 //!   replicated k x k, which confines the difference to thin bands at texel edges. The
 //!   gradient is tabulated per row (1024 x 512).
 //! - Base colour alpha is ignored (as in our shading).
+//!
+//! Checked: the reference tracer (lavapipe) against Mitsuba 3.9 `llvm_ad_rgb` on an unlit
+//! thin-lens scene (checker plane, mirror sphere, box, emissive sphere, gradient sky) at
+//! 200 x 150: relMSE 2e-4, PSNR 44 dB, that is, noise.
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -174,6 +179,10 @@ pub fn export_mitsuba(scene: &Scene, opts: &MitsubaOptions, dir: &Path) -> Resul
     let _ = writeln!(w, "        </film>");
     let _ = writeln!(w, "    </sensor>");
 
+    // Distance of the back copies of emitting meshes (see `write_mesh`): far above the
+    // intersection error of f32 rays at the scene's scale, far below a pixel.
+    let back_offset = scene.bounds().map_or(1e-5, |(lo, hi)| 2e-5 * (hi - lo).length().max(1e-3));
+
     // Triangles by material.
     let mut by_material: Vec<Vec<usize>> = vec![Vec::new(); scene.materials.len()];
     for (i, t) in scene.triangles.iter().enumerate() {
@@ -186,7 +195,8 @@ pub fn export_mitsuba(scene: &Scene, opts: &MitsubaOptions, dir: &Path) -> Resul
         let mat = &scene.materials[m];
         let plan = material_plan(scene, mat, m, opts, dir)?;
         let file = format!("mesh_{m}.ply");
-        write_mesh(scene, tris, plan.emitter.is_some() && plan.orient_emitter, &dir.join(&file))?;
+        let back_copy = (plan.emitter.is_some() && plan.two_sided_emitter).then_some(back_offset);
+        write_mesh(scene, tris, back_copy, &dir.join(&file))?;
         let _ = writeln!(w, "    <!-- material {m}: {} -->", plan.note);
         let _ = writeln!(w, "    <shape type=\"ply\" id=\"mesh_{m}\">");
         let _ = writeln!(w, "        <string name=\"filename\" value=\"{file}\"/>");
@@ -311,9 +321,9 @@ struct MaterialPlan {
     bsdf: String,
     /// Area emitter radiance, if the surface emits.
     emitter: Option<Value>,
-    /// Turn emitting triangles to face the camera (one-sided emitters; see the module doc).
-    /// Not for refractors, whose normals say which side is inside.
-    orient_emitter: bool,
+    /// Make the emitter two-sided with a flipped back copy of the mesh (see `write_mesh`).
+    /// Not for refractors: a copy inside glass would be refracted through.
+    two_sided_emitter: bool,
     note: String,
 }
 
@@ -356,13 +366,13 @@ fn material_plan(scene: &Scene, mat: &Material, m: usize, opts: &MitsubaOptions,
         MaterialKind::Unlit => MaterialPlan {
             bsdf: black,
             emitter: Some(colour("radiance", base, emission)?),
-            orient_emitter: true,
+            two_sided_emitter: true,
             note: "unlit: area emitter of albedo + emission on a black diffuse".into(),
         },
         MaterialKind::Diffuse => MaterialPlan {
             bsdf: format!("<bsdf type=\"twosided\"><bsdf type=\"diffuse\">{}</bsdf></bsdf>", colour("albedo", base, Vec3::ZERO)?.xml("reflectance")),
             emitter: emits.then_some(Value::Rgb(emission)),
-            orient_emitter: true,
+            two_sided_emitter: true,
             note: "lit diffuse (approximate: shadows, interreflection, no ambient)".into(),
         },
         MaterialKind::Mirror => MaterialPlan {
@@ -371,7 +381,7 @@ fn material_plan(scene: &Scene, mat: &Material, m: usize, opts: &MitsubaOptions,
                 colour("albedo", base, Vec3::ZERO)?.xml("specular_reflectance")
             ),
             emitter: emits.then_some(Value::Rgb(emission)),
-            orient_emitter: true,
+            two_sided_emitter: true,
             note: "mirror".into(),
         },
         MaterialKind::Refractor => MaterialPlan {
@@ -380,7 +390,7 @@ fn material_plan(scene: &Scene, mat: &Material, m: usize, opts: &MitsubaOptions,
                 mat.ior
             ),
             emitter: emits.then_some(Value::Rgb(emission)),
-            orient_emitter: false,
+            two_sided_emitter: false,
             note: format!("refractor, ior {} (approximate: Fresnel-weighted, every interface)", mat.ior),
         },
     };
@@ -388,43 +398,47 @@ fn material_plan(scene: &Scene, mat: &Material, m: usize, opts: &MitsubaOptions,
 }
 
 /// Writes the triangles `tris` of the scene as a binary little-endian PLY with positions,
-/// normals and texture coordinates. With `orient`, triangles whose front (the side the shading
-/// normals point to) faces away from the camera position are flipped: winding reversed and
-/// normals negated.
-fn write_mesh(scene: &Scene, tris: &[usize], orient: bool, path: &Path) -> Result<(), Error> {
-    let cam = scene.camera.position;
+/// normals and texture coordinates.
+///
+/// With `back_copy_offset = Some(eps)`, every triangle is written a second time, flipped
+/// (winding reversed, normals negated) and moved `eps` behind the surface along its vertex
+/// normals. Mitsuba's area emitters emit only on the side the shading normal points to; ours
+/// are two-sided. A ray arriving from either side meets a copy that faces it first, so the
+/// pair emits on both sides, from any viewpoint (the camera's, a mirror's); in a closed mesh the
+/// copies stay hidden inside.
+fn write_mesh(scene: &Scene, tris: &[usize], back_copy_offset: Option<f32>, path: &Path) -> Result<(), Error> {
     let mut index: HashMap<(u32, bool), u32> = HashMap::new();
     let mut verts: Vec<[f32; 8]> = Vec::new();
-    let mut faces: Vec<[u32; 3]> = Vec::with_capacity(tris.len());
-    for &t in tris {
-        let tri = scene.triangles[t];
-        let vs = tri.v.map(|i| scene.vertices[i as usize]);
-        let p = vs.map(|v| Vec4::from(v.pos_u).truncate());
-        if !p.iter().all(|p| p.is_finite()) {
-            return Err(export_err(format!("triangle {t} has a non-finite vertex")));
+    let copies: &[bool] = if back_copy_offset.is_some() { &[false, true] } else { &[false] };
+    let eps = back_copy_offset.unwrap_or(0.0);
+    let mut faces: Vec<[u32; 3]> = Vec::with_capacity(tris.len() * copies.len());
+    for &flip in copies {
+        for &t in tris {
+            let tri = scene.triangles[t];
+            let vs = tri.v.map(|i| scene.vertices[i as usize]);
+            let p = vs.map(|v| Vec4::from(v.pos_u).truncate());
+            if !p.iter().all(|p| p.is_finite()) {
+                return Err(export_err(format!("triangle {t} has a non-finite vertex")));
+            }
+            let ng = (p[1] - p[0]).cross(p[2] - p[0]);
+            let ng = if ng.length_squared() > 0.0 { ng.normalize() } else { Vec3::Z };
+            let mut face = [0u32; 3];
+            for k in 0..3 {
+                let v = vs[k];
+                face[k] = *index.entry((tri.v[k], flip)).or_insert_with(|| {
+                    let n = Vec4::from(v.normal_v).truncate();
+                    // A degenerate vertex normal: ours falls back to the geometric normal per hit.
+                    let n = if n.length_squared() > 1e-20 && n.is_finite() { n.normalize() } else { ng };
+                    let (p, n) = if flip { (p[k] - n * eps, -n) } else { (p[k], n) };
+                    verts.push([p.x, p.y, p.z, n.x, n.y, n.z, v.pos_u[3], v.normal_v[3]]);
+                    (verts.len() - 1) as u32
+                });
+            }
+            if flip {
+                face.swap(1, 2);
+            }
+            faces.push(face);
         }
-        let ng = (p[1] - p[0]).cross(p[2] - p[0]);
-        let ng = if ng.length_squared() > 0.0 { ng.normalize() } else { Vec3::Z };
-        let n_sum: Vec3 = vs.iter().map(|v| Vec4::from(v.normal_v).truncate()).sum();
-        let front = if n_sum.length_squared() > 1e-20 && n_sum.is_finite() { n_sum } else { ng };
-        let flip = orient && front.dot(cam - (p[0] + p[1] + p[2]) / 3.0) < 0.0;
-        let mut face = [0u32; 3];
-        for k in 0..3 {
-            let vi = tri.v[k];
-            let v = vs[k];
-            face[k] = *index.entry((vi, flip)).or_insert_with(|| {
-                let n = Vec4::from(v.normal_v).truncate();
-                // A degenerate vertex normal: ours falls back to the geometric normal per hit.
-                let n = if n.length_squared() > 1e-20 && n.is_finite() { n.normalize() } else { ng };
-                let n = if flip { -n } else { n };
-                verts.push([v.pos_u[0], v.pos_u[1], v.pos_u[2], n.x, n.y, n.z, v.pos_u[3], v.normal_v[3]]);
-                (verts.len() - 1) as u32
-            });
-        }
-        if flip {
-            face.swap(1, 2);
-        }
-        faces.push(face);
     }
     let mut out = Vec::with_capacity(256 + verts.len() * 32 + faces.len() * 13);
     let _ = write!(
@@ -604,8 +618,9 @@ mod tests {
         assert!(xml.contains(&format!("<float name=\"focus_distance\" value=\"{f}\"/>")));
         // Material 4 is unused: no mesh.
         assert!(!dir.join("mesh_4.ply").exists() && !xml.contains("mesh_4"));
-        for m in 0..4 {
-            assert_eq!(check_ply(&dir.join(format!("mesh_{m}.ply"))), (4, 2), "mesh {m}");
+        // Emitters (0: unlit, 3: lit with emission) carry a flipped back copy.
+        for (m, size) in [(0, (8, 4)), (1, (4, 2)), (2, (4, 2)), (3, (8, 4))] {
+            assert_eq!(check_ply(&dir.join(format!("mesh_{m}.ply"))), size, "mesh {m}");
         }
         assert!(dir.join("tex_0_radiance.exr").exists() && dir.join("env.exr").exists());
         std::fs::remove_dir_all(&dir).unwrap();
@@ -616,8 +631,6 @@ mod tests {
         let mut scene = test_scene();
         scene.environment = Environment::Constant(Vec3::new(0.1, 0.2, 0.3));
         scene.camera.aperture = Aperture::Radius(0.0);
-        // Seen from behind: the unlit floor must be turned to face the camera.
-        scene.camera = Camera::look_at(Vec3::new(0.0, -2.0, 3.0), Vec3::ZERO, Vec3::Y, 0.8);
         let dir = temp_dir("unlit");
         let opts = MitsubaOptions { width: 32, height: 32, spp: 4, unlit: true, max_depth: 2 };
         export_mitsuba(&scene, &opts, &dir).unwrap();
@@ -628,11 +641,25 @@ mod tests {
         assert!(xml.contains("<emitter type=\"constant\"><rgb name=\"radiance\" value=\"0.1, 0.2, 0.3\"/>"));
         // The lit diffuse material now emits albedo + emission.
         assert!(xml.contains("<emitter type=\"area\"><rgb name=\"radiance\" value=\"0.7, 0.75, 0.8\"/>"), "{xml}");
-        // The floor's normals (+Y) face away from a camera below it: flipped to -Y.
+        // The floor (y = 0, normals +Y) and its back copy: normals -Y, just below, winding
+        // reversed.
         let bytes = std::fs::read(dir.join("mesh_0.ply")).unwrap();
         let end = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
-        let ny = f32::from_le_bytes(bytes[end + 16..end + 20].try_into().unwrap());
-        assert_eq!(ny, -1.0);
+        let vert = |i: usize| -> Vec<f32> {
+            (0..8).map(|c| f32::from_le_bytes(bytes[end + 32 * i + 4 * c..end + 32 * i + 4 * c + 4].try_into().unwrap())).collect()
+        };
+        let face = |i: usize| -> [i32; 3] {
+            let f = &bytes[end + 8 * 32 + 13 * i + 1..];
+            [0, 1, 2].map(|k| i32::from_le_bytes(f[4 * k..4 * k + 4].try_into().unwrap()))
+        };
+        for i in 0..4 {
+            let (a, b) = (vert(i), vert(i + 4));
+            assert_eq!((a[1], a[4]), (0.0, 1.0));
+            assert!(b[1] < 0.0 && b[1] > -1e-3 && b[4] == -1.0, "{b:?}");
+            assert_eq!((a[0], a[2], a[6], a[7]), (b[0], b[2], b[6], b[7]));
+        }
+        assert_eq!(face(0), [0, 1, 2]);
+        assert_eq!(face(2), [4, 6, 5]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

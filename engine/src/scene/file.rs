@@ -51,14 +51,18 @@
 //! color = [1.0, 1.0, 1.0]            # radiance; default white
 //!
 //! [[object]]
-//! file = "assets/teapot.glb"         # a glTF/GLB file, or:
-//! # shape = "plane"      size = [w, d], subdivisions (default 1): XZ, centred, facing +Y,
-//! #                      uv spanning [0, 1] (u along +x, v along +z)
-//! # shape = "sphere"     radius, segments (default 48, rings = segments / 2)
-//! # shape = "box"        size = [x, y, z], centred
-//! # shape = "heightfield" size = [w, d], subdivisions (default 64), amplitude (crest height of
-//! #                      the largest wave), wavelength (of the largest wave): a sum-of-sines
-//! #                      water surface around y = 0 with analytic normals, uv as for a plane
+//! file = "assets/teapot.glb"         # a glTF/GLB file, or one of the shapes below (defaults in
+//!                                    # parentheses; counts at most 4096):
+//! # shape = "plane"       size = [w, d] ([1, 1]), subdivisions (1): XZ, centred, facing +Y,
+//! #                       uv spanning [0, 1] (u along +x, v along +z)
+//! # shape = "sphere"      radius (0.5), segments (48; rings = segments / 2), centred;
+//! #                       u = longitude, v = 0 at the +Y pole
+//! # shape = "box"         size = [x, y, z] ([1, 1, 1]), centred; each face's uv spans [0, 1]
+//! # shape = "heightfield" size = [w, d] ([1, 1]), subdivisions (64), amplitude (0.02: crest
+//! #                       height of the largest wave), wavelength (0.5: of the largest wave):
+//! #                       a sum-of-sines water surface around y = 0 with analytic normals,
+//! #                       facing +Y, uv as for a plane
+//! # A key that the object's kind does not use is an error.
 //! name = "teapot"                    # optional, for error messages
 //! translate = [0.0, 0.0, 0.0]
 //! rotate_degrees = [0.0, 30.0, 0.0]  # Euler angles: about X first, then Y, then Z
@@ -94,7 +98,7 @@ use super::camera::{Aperture, Camera, Focus};
 use super::gltf_import::{import_gltf, GltfCamera};
 use super::mesh::{Budget, MeshData, MAX_TRIANGLES, MAX_VERTICES};
 use super::shapes;
-use super::textures::{checker, load_exr};
+use super::textures::{checker, checker_size, load_exr};
 use super::{DirectionalLight, Environment, MaterialKind, Scene};
 
 /// Most directional lights a scene may have (the shaders' light array).
@@ -228,7 +232,7 @@ enum ShapeKind {
 }
 
 #[derive(Debug, Deserialize)]
-#[serde(untagged)]
+#[serde(untagged, expecting = "a number or an array [x, y, z]")]
 enum ScaleDesc {
     Uniform(f32),
     PerAxis([f32; 3]),
@@ -401,7 +405,9 @@ impl Loader<'_> {
         };
         let transform = self.transform(&label, obj)?;
         let (mut mesh, mut cameras) = match (&obj.file, obj.shape) {
-            (Some(_), Some(_)) => return Err(self.invalid(format_args!("{label}: give either `file` or `shape`, not both"))),
+            (Some(_), Some(_)) => {
+                return Err(self.invalid(format_args!("{label}: give either `file` or `shape`, not both")))
+            }
             (None, None) => return Err(self.invalid(format_args!("{label}: needs `file` (a glTF) or `shape`"))),
             (Some(file), None) => {
                 self.reject_shape_keys(&label, obj, &[])?;
@@ -411,7 +417,7 @@ impl Loader<'_> {
             (None, Some(shape)) => (self.shape(&label, shape, obj, budget)?, Vec::new()),
         };
         if let Some(m) = &obj.material {
-            self.override_materials(&label, m, &mut mesh)?;
+            self.override_materials(&label, m, &mut mesh, budget)?;
         }
         if transform != Mat4::IDENTITY {
             mesh.transform(transform);
@@ -520,7 +526,9 @@ impl Loader<'_> {
                 let n = self.count(label, "subdivisions", obj.subdivisions, 64, 1)?;
                 let amplitude = obj.amplitude.unwrap_or(0.02);
                 if !(amplitude.is_finite() && amplitude >= 0.0) {
-                    return Err(self.invalid(format_args!("{label}: amplitude must be finite and >= 0, got {amplitude}")));
+                    return Err(
+                        self.invalid(format_args!("{label}: amplitude must be finite and >= 0, got {amplitude}"))
+                    );
                 }
                 let wavelength = self.positive(label, "wavelength", obj.wavelength.unwrap_or(0.5))?;
                 fits(shapes::grid_counts(n))?;
@@ -542,7 +550,13 @@ impl Loader<'_> {
         })
     }
 
-    fn override_materials(&self, label: &str, m: &MaterialDesc, mesh: &mut MeshData) -> Result<(), SceneError> {
+    fn override_materials(
+        &self,
+        label: &str,
+        m: &MaterialDesc,
+        mesh: &mut MeshData,
+        budget: &Budget,
+    ) -> Result<(), SceneError> {
         let base_color = m.base_color.map(|c| self.color(&format!("{label}: material base_color"), c)).transpose()?;
         let emission = m.emission.map(|c| self.color(&format!("{label}: material emission"), c)).transpose()?;
         if let Some(ior) = m.ior {
@@ -555,10 +569,19 @@ impl Loader<'_> {
             Some(c) => {
                 let squares = c.squares.unwrap_or(8);
                 if !(1..=1024).contains(&squares) {
-                    return Err(self.invalid(format_args!("{label}: checker squares must be in 1..=1024, got {squares}")));
+                    return Err(
+                        self.invalid(format_args!("{label}: checker squares must be in 1..=1024, got {squares}"))
+                    );
                 }
                 let a = self.color(&format!("{label}: checker color_a"), c.color_a.unwrap_or([0.8; 3]))?;
                 let b = self.color(&format!("{label}: checker color_b"), c.color_b.unwrap_or([0.2; 3]))?;
+                let texels = (checker_size(squares) as usize).pow(2);
+                if texels > budget.texels.saturating_sub(mesh.texel_count()) {
+                    return Err(SceneError::TooLarge {
+                        path: self.file.to_owned(),
+                        message: format!("{label}: a checker texture more would exceed the scene's texture budget"),
+                    });
+                }
                 mesh.textures.push(checker(squares, a, b));
                 Some(mesh.textures.len() as u32 - 1)
             }
@@ -589,7 +612,12 @@ impl Loader<'_> {
         Ok(())
     }
 
-    fn camera(&self, c: &CameraDesc, objects: &[ObjectDesc], cameras: &[Vec<GltfCamera>]) -> Result<Camera, SceneError> {
+    fn camera(
+        &self,
+        c: &CameraDesc,
+        objects: &[ObjectDesc],
+        cameras: &[Vec<GltfCamera>],
+    ) -> Result<Camera, SceneError> {
         let yfov_override = match c.yfov_degrees {
             Some(d) if !(d.is_finite() && d > 0.0 && d < 180.0) => {
                 return Err(self.invalid(format_args!("camera: yfov_degrees must be in (0, 180), got {d}")));
@@ -614,7 +642,7 @@ impl Loader<'_> {
                     return Err(self.invalid("camera: yfov_degrees is required with position/target"));
                 };
                 let distance = (target - position).length();
-                if !(distance > 1e-6) {
+                if !distance.is_finite() || distance <= 1e-6 {
                     return Err(self.invalid("camera: position and target coincide"));
                 }
                 let forward = (target - position) / distance;
@@ -663,7 +691,9 @@ impl Loader<'_> {
             }
             (None, Some([x, y])) => {
                 if !(x.is_finite() && y.is_finite() && x >= 0.0 && y >= 0.0) {
-                    return Err(self.invalid(format_args!("camera: focus_pixel must be finite and >= 0, got [{x}, {y}]")));
+                    return Err(
+                        self.invalid(format_args!("camera: focus_pixel must be finite and >= 0, got [{x}, {y}]"))
+                    );
                 }
                 Focus::Pixel { x, y }
             }
@@ -671,9 +701,9 @@ impl Loader<'_> {
                 Some(d) => Focus::Distance(d),
                 None if camera.aperture.radius() == 0.0 => Focus::Distance(1.0),
                 None => {
-                    return Err(self.invalid(
-                        "camera: a gltf_camera with a lens aperture needs focus_distance or focus_pixel",
-                    ))
+                    return Err(
+                        self.invalid("camera: a gltf_camera with a lens aperture needs focus_distance or focus_pixel")
+                    )
                 }
             },
         };
@@ -695,7 +725,9 @@ impl Loader<'_> {
             )));
         };
         let Some(file) = &obj.file else {
-            return Err(self.invalid(format_args!("camera: gltf_camera object {} is a shape, not a glTF file", g.object)));
+            return Err(
+                self.invalid(format_args!("camera: gltf_camera object {} is a shape, not a glTF file", g.object))
+            );
         };
         let list = &cameras[g.object];
         let found = match &g.name {
@@ -929,11 +961,13 @@ mod tests {
         let s = parse(&with_camera(&format!("{LOOK}\nfocus_distance = 2.5"), "")).unwrap();
         assert_eq!(s.camera.focus, Focus::Distance(2.5));
         assert!((s.camera.yfov - 45f32.to_radians()).abs() < 1e-7);
-        assert!(invalid(&with_camera(&format!("{LOOK}\nfocus_distance = 2\nfocus_pixel = [1, 1]"), "")).contains("not both"));
+        assert!(invalid(&with_camera(&format!("{LOOK}\nfocus_distance = 2\nfocus_pixel = [1, 1]"), ""))
+            .contains("not both"));
         assert!(invalid(&with_camera(&format!("{LOOK}\nfocus_distance = 0"), "")).contains("focus_distance"));
         assert!(invalid(&with_camera(&format!("{LOOK}\nfocus_pixel = [-1, 0]"), "")).contains("focus_pixel"));
         assert!(invalid(&with_camera(&format!("{LOOK}\nup = [0, -1, -3]"), "")).contains("parallel"));
-        assert!(invalid(&with_camera("position = [1, 1, 1]\ntarget = [1, 1, 1]\nyfov_degrees = 40", "")).contains("coincide"));
+        assert!(invalid(&with_camera("position = [1, 1, 1]\ntarget = [1, 1, 1]\nyfov_degrees = 40", ""))
+            .contains("coincide"));
         assert!(invalid(&with_camera("position = [0, 1, 1]\ntarget = [0, 0, 0]", "")).contains("yfov_degrees"));
         assert!(invalid(&with_camera("yfov_degrees = 40", "")).contains("needs position"));
     }
@@ -1006,7 +1040,9 @@ mod tests {
     #[test]
     fn object_transforms_move_vertices_and_normals() {
         // A 2 x 2 plane: vertex 0 at (-1, 0, -1), normal +Y.
-        let plane = |extra: &str| parse(&with_camera(LOOK, &format!("[[object]]\nshape = \"plane\"\nsize = [2, 2]\n{extra}"))).unwrap();
+        let plane = |extra: &str| {
+            parse(&with_camera(LOOK, &format!("[[object]]\nshape = \"plane\"\nsize = [2, 2]\n{extra}"))).unwrap()
+        };
         let s = plane("translate = [1, 2, 3]");
         assert_eq!(vertex_pos(&s, 0), Vec3::new(0.0, 2.0, 2.0));
         // Rotation about X by 90 degrees: +Y -> +Z, (-1, 0, -1) -> (-1, 1, 0).
@@ -1025,7 +1061,9 @@ mod tests {
         assert!((vertex_pos(&s, 0) - Vec3::new(-1.0, 5.0, 3.0)).length() < 1e-5, "{}", vertex_pos(&s, 0));
         // Non-uniform scale of a sphere: normals by the inverse transpose stay perpendicular to
         // the ellipsoid x^2/4 + y^2 + z^2 = r^2, whose gradient is (x/4, y, z).
-        let s = parse(&with_camera(LOOK, "[[object]]\nshape = \"sphere\"\nradius = 1\nsegments = 16\nscale = [2, 1, 1]")).unwrap();
+        let s =
+            parse(&with_camera(LOOK, "[[object]]\nshape = \"sphere\"\nradius = 1\nsegments = 16\nscale = [2, 1, 1]"))
+                .unwrap();
         for i in 0..s.vertices.len() {
             let p = vertex_pos(&s, i);
             let expect = Vec3::new(p.x / 4.0, p.y, p.z).normalize();
@@ -1036,7 +1074,11 @@ mod tests {
         let mut doc = Doc::quad();
         doc.json["nodes"][0]["translation"] = json!([0.0, 1.0, 0.0]);
         doc.write_gltf(&dir, "quad.gltf");
-        let s = parse_scene(&with_camera(LOOK, "[[object]]\nfile = \"quad.gltf\"\nscale = 2\ntranslate = [10, 0, 0]"), &dir).unwrap();
+        let s = parse_scene(
+            &with_camera(LOOK, "[[object]]\nfile = \"quad.gltf\"\nscale = 2\ntranslate = [10, 0, 0]"),
+            &dir,
+        )
+        .unwrap();
         // Quad vertex 2 = (1, 0, 1) -> node: (1, 1, 1) -> scale: (2, 2, 2) -> (12, 2, 2).
         assert_eq!(vertex_pos(&s, 2), Vec3::new(12.0, 2.0, 2.0));
         let _ = std::fs::remove_dir_all(&dir);
@@ -1068,10 +1110,12 @@ mod tests {
         assert_eq!(m[2].emission, [1.0, 1.0, 0.0, 0.0]);
         // The teapot keeps its own colour, with the kind replaced.
         assert_eq!(m[3].kind(), MaterialKind::Mirror);
-        assert_eq!(m[3].base_color, [0.8, 0.2980392156862745, 0.2, 1.0]);
+        assert_eq!(m[3].base_color, [0.8, 0.298_039_23, 0.2, 1.0]);
         assert!(invalid(&with_camera(LOOK, "[[object]]\nshape = \"box\"\nmaterial = { ior = 0.5 }")).contains("ior"));
-        assert!(invalid(&with_camera(LOOK, "[[object]]\nshape = \"box\"\nmaterial = { base_color = [1, -1, 0] }")).contains("base_color"));
-        assert!(invalid(&with_camera(LOOK, "[[object]]\nshape = \"box\"\nmaterial = { checker = { squares = 0 } }")).contains("squares"));
+        assert!(invalid(&with_camera(LOOK, "[[object]]\nshape = \"box\"\nmaterial = { base_color = [1, -1, 0] }"))
+            .contains("base_color"));
+        assert!(invalid(&with_camera(LOOK, "[[object]]\nshape = \"box\"\nmaterial = { checker = { squares = 0 } }"))
+            .contains("squares"));
     }
 
     #[test]
@@ -1091,7 +1135,10 @@ mod tests {
         let e = parse(&obj("shape = \"heightfield\"\nsubdivisions = 4096")).unwrap_err();
         assert!(matches!(e, SceneError::TooLarge { .. }), "{e}");
         // Counts of the generated shapes.
-        let s = parse(&obj("shape = \"heightfield\"\nsize = [2, 2]\nsubdivisions = 10\namplitude = 0.05\nwavelength = 0.3")).unwrap();
+        let s = parse(&obj(
+            "shape = \"heightfield\"\nsize = [2, 2]\nsubdivisions = 10\namplitude = 0.05\nwavelength = 0.3",
+        ))
+        .unwrap();
         assert_eq!(s.triangles.len(), 200);
         check_invariants(&s);
     }
@@ -1099,11 +1146,18 @@ mod tests {
     #[test]
     fn environments() {
         let env = |body: &str| parse(&with_camera(LOOK, &format!("[environment]\n{body}")));
-        assert_eq!(env("type = \"constant\"\ncolor = [1, 2, 3]").unwrap().environment, Environment::Constant(Vec3::new(1.0, 2.0, 3.0)));
+        assert_eq!(
+            env("type = \"constant\"\ncolor = [1, 2, 3]").unwrap().environment,
+            Environment::Constant(Vec3::new(1.0, 2.0, 3.0))
+        );
         let g = env("type = \"gradient\"\nzenith = [0, 0, 1]\nhorizon = [1, 1, 1]\nground = [0.1, 0.1, 0.1]").unwrap();
         assert!(matches!(g.environment, Environment::Gradient { zenith, .. } if zenith == Vec3::Z));
-        assert!(matches!(env("type = \"constant\"\nzenith = [0, 0, 1]"), Err(SceneError::Invalid(m)) if m.contains("zenith")));
-        assert!(matches!(env("type = \"gradient\"\nzenith = [0, 0, 1]"), Err(SceneError::Invalid(m)) if m.contains("horizon")));
+        assert!(
+            matches!(env("type = \"constant\"\nzenith = [0, 0, 1]"), Err(SceneError::Invalid(m)) if m.contains("zenith"))
+        );
+        assert!(
+            matches!(env("type = \"gradient\"\nzenith = [0, 0, 1]"), Err(SceneError::Invalid(m)) if m.contains("horizon"))
+        );
         assert!(matches!(env("type = \"constant\"\ncolor = [0, -1, 0]"), Err(SceneError::Invalid(_))));
         // A latitude-longitude map, read from EXR next to the scene.
         let dir = temp_dir("latlong");
@@ -1135,7 +1189,9 @@ mod tests {
         ]);
         doc.json["scenes"] = json!([{ "nodes": [0, 1, 2] }]);
         doc.write_gltf(&dir, "cam.gltf");
-        let scene = |camera: &str| parse_scene(&format!("[camera]\n{camera}\n[[object]]\nfile = \"cam.gltf\"\ntranslate = [1, 0, 0]"), &dir);
+        let scene = |camera: &str| {
+            parse_scene(&format!("[camera]\n{camera}\n[[object]]\nfile = \"cam.gltf\"\ntranslate = [1, 0, 0]"), &dir)
+        };
         let s = scene("gltf_camera = { object = 0 }").unwrap();
         assert_eq!(s.camera.position, Vec3::new(1.0, 1.0, 4.0), "node transform, then the object's");
         assert_eq!(s.camera.forward, Vec3::NEG_Z);
@@ -1150,10 +1206,16 @@ mod tests {
             other => panic!("{other:?}"),
         };
         assert!(m.contains("main, ortho"), "{m}");
-        assert!(matches!(scene("gltf_camera = { object = 3 }"), Err(SceneError::Invalid(m)) if m.contains("does not exist")));
+        assert!(
+            matches!(scene("gltf_camera = { object = 3 }"), Err(SceneError::Invalid(m)) if m.contains("does not exist"))
+        );
         // A lens aperture needs a focus when there is no target.
-        assert!(matches!(scene("gltf_camera = { object = 0 }\naperture_radius = 0.1"), Err(SceneError::Invalid(m)) if m.contains("focus")));
-        assert!(matches!(scene("gltf_camera = { object = 0 }\nposition = [0, 0, 0]"), Err(SceneError::Invalid(m)) if m.contains("not both")));
+        assert!(
+            matches!(scene("gltf_camera = { object = 0 }\naperture_radius = 0.1"), Err(SceneError::Invalid(m)) if m.contains("focus"))
+        );
+        assert!(
+            matches!(scene("gltf_camera = { object = 0 }\nposition = [0, 0, 0]"), Err(SceneError::Invalid(m)) if m.contains("not both"))
+        );
         let shape = parse(&with_camera("gltf_camera = { object = 0 }", "[[object]]\nshape = \"box\""));
         assert!(matches!(shape, Err(SceneError::Invalid(m)) if m.contains("shape")));
         let _ = std::fs::remove_dir_all(&dir);

@@ -163,7 +163,8 @@ fn run_import(bytes: &[u8], base_dir: Option<&Path>, path: &Path, budget: &Budge
     if bytes.starts_with(b"glTF") {
         check_glb_header(bytes).map_err(gltf_err)?;
     }
-    let gltf::Gltf { document, blob } = gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| map_gltf_error(e, path))?;
+    let gltf::Gltf { document, blob } =
+        gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| map_gltf_error(e, path))?;
     validate(&document, path)?;
     let mut importer = Importer {
         path,
@@ -202,9 +203,7 @@ impl<'a> Importer<'a> {
                 })?,
                 gltf::buffer::Source::Uri(uri) => match read_uri(uri, self.base_dir) {
                     Ok(data) => data,
-                    Err(UriError::Io(file, e)) => {
-                        return Err(missing(format!("cannot read {}: {e}", file.display())))
-                    }
+                    Err(UriError::Io(file, e)) => return Err(missing(format!("cannot read {}: {e}", file.display()))),
                     Err(UriError::TooLarge(file, n)) => {
                         return Err(self.too_large(format!(
                             "buffer {index}: {} is {n} bytes, over the limit of {MAX_FILE_BYTES}",
@@ -212,7 +211,10 @@ impl<'a> Importer<'a> {
                         )))
                     }
                     Err(UriError::Unsupported(m)) => {
-                        return Err(SceneError::Unsupported { path: path.to_owned(), message: format!("buffer {index}: {m}") })
+                        return Err(SceneError::Unsupported {
+                            path: path.to_owned(),
+                            message: format!("buffer {index}: {m}"),
+                        })
                     }
                     Err(UriError::Invalid(m)) => return Err(missing(m)),
                 },
@@ -234,7 +236,7 @@ impl<'a> Importer<'a> {
         for view in self.doc.views() {
             let len = self.buffers[view.buffer().index()].len();
             let end = view.offset().checked_add(view.length());
-            if end.map_or(true, |end| end > len) {
+            if !matches!(end, Some(end) if end <= len) {
                 return Err(self.too_large(format!(
                     "buffer view {} spans bytes {}..{} of buffer {}, which holds {len} bytes",
                     view.index(),
@@ -287,7 +289,10 @@ impl<'a> Importer<'a> {
                 let node = self.doc.nodes().nth(index).expect("validated node index");
                 let local = Mat4::from_cols_array_2d(&node.transform().matrix());
                 if !local.is_finite() {
-                    return Err(SceneError::NonFinite { path: self.path.to_owned(), what: format!("node {index} transform") });
+                    return Err(SceneError::NonFinite {
+                        path: self.path.to_owned(),
+                        what: format!("node {index} transform"),
+                    });
                 }
                 let world = parent * local;
                 if let Some(mesh) = node.mesh() {
@@ -334,9 +339,11 @@ impl<'a> Importer<'a> {
             };
             let material_index = prim.material().index();
             let material = self.material(material_index)?;
-            let uv_set = self.doc.materials().nth(material_index.unwrap_or(usize::MAX)).and_then(|m| {
-                m.pbr_metallic_roughness().base_color_texture().map(|t| t.tex_coord())
-            });
+            let uv_set = self
+                .doc
+                .materials()
+                .nth(material_index.unwrap_or(usize::MAX))
+                .and_then(|m| m.pbr_metallic_roughness().base_color_texture().map(|t| t.tex_coord()));
             let key = (mesh_index, prim.index(), uv_set.unwrap_or(0));
             let geometry = match self.primitives.get(&key) {
                 Some(g) => g.clone(),
@@ -401,13 +408,13 @@ impl<'a> Importer<'a> {
             return Err(non_finite("POSITION", i));
         }
         let n = positions.len();
-        let attribute = |semantic: gltf::Semantic, dims: Dimensions, name: &str| -> Result<Option<Vec<f32>>, SceneError> {
+        let attribute = |semantic: gltf::Semantic,
+                         dims: Dimensions,
+                         name: &str|
+         -> Result<Option<Vec<f32>>, SceneError> {
             let Some(acc) = prim.get(&semantic) else { return Ok(None) };
             if acc.count() != n {
-                return Err(self.gltf_err(format!(
-                    "{what}: {name} has {} elements but POSITION has {n}",
-                    acc.count()
-                )));
+                return Err(self.gltf_err(format!("{what}: {name} has {} elements but POSITION has {n}", acc.count())));
             }
             self.read_floats(&acc, dims, n, &format!("{what} {name}")).map(Some)
         };
@@ -498,9 +505,10 @@ impl<'a> Importer<'a> {
         Ok(Primitive { positions, normals, uvs, triangles })
     }
 
-    /// Checks an accessor's layout against its view and returns (view bytes from the accessor's
-    /// offset, stride, element size); `None` when it has no view (all zeros, sparse aside).
-    fn layout(&self, acc: &gltf::Accessor, what: &str) -> Result<Option<(&[u8], usize, usize)>, SceneError> {
+    /// Checks an accessor's layout against its view and returns the view's bytes from the
+    /// accessor's offset on, and the stride; `None` when it has no view (all zeros, sparse
+    /// aside). Element i then starts at `i * stride`, and all `count` elements are in bounds.
+    fn layout(&self, acc: &gltf::Accessor, what: &str) -> Result<Option<(&[u8], usize)>, SceneError> {
         let elem = acc.data_type().size() * acc.dimensions().multiplicity();
         let Some(view) = acc.view() else { return Ok(None) };
         let stride = view.stride().unwrap_or(elem);
@@ -513,9 +521,11 @@ impl<'a> Importer<'a> {
         let bytes = self.view_bytes(&view);
         let needed = match acc.count() {
             0 => Some(acc.offset()),
-            c => (c - 1).checked_mul(stride).and_then(|s| s.checked_add(elem)).and_then(|s| s.checked_add(acc.offset())),
+            c => {
+                (c - 1).checked_mul(stride).and_then(|s| s.checked_add(elem)).and_then(|s| s.checked_add(acc.offset()))
+            }
         };
-        if needed.map_or(true, |needed| needed > bytes.len()) {
+        if !matches!(needed, Some(needed) if needed <= bytes.len()) {
             return Err(self.too_large(format!(
                 "{what}: accessor {} reads {} elements of {elem} bytes (stride {stride}) from offset {}, but buffer view {} holds only {} bytes",
                 acc.index(),
@@ -525,7 +535,7 @@ impl<'a> Importer<'a> {
                 bytes.len()
             )));
         }
-        Ok(Some((&bytes[acc.offset()..], stride, elem)))
+        Ok(Some((&bytes[acc.offset()..], stride)))
     }
 
     fn check_count(&self, acc: &gltf::Accessor, max: usize, what: &str) -> Result<(), SceneError> {
@@ -541,9 +551,19 @@ impl<'a> Importer<'a> {
 
     /// Reads a float-valued accessor of the expected shape into a flat vector, normalising
     /// integer components when the accessor says so.
-    fn read_floats(&self, acc: &gltf::Accessor, dims: Dimensions, max: usize, what: &str) -> Result<Vec<f32>, SceneError> {
+    fn read_floats(
+        &self,
+        acc: &gltf::Accessor,
+        dims: Dimensions,
+        max: usize,
+        what: &str,
+    ) -> Result<Vec<f32>, SceneError> {
         if acc.dimensions() != dims {
-            return Err(self.gltf_err(format!("{what}: accessor {} is {:?}, expected {dims:?}", acc.index(), acc.dimensions())));
+            return Err(self.gltf_err(format!(
+                "{what}: accessor {} is {:?}, expected {dims:?}",
+                acc.index(),
+                acc.dimensions()
+            )));
         }
         self.check_count(acc, max, what)?;
         let ty = acc.data_type();
@@ -565,7 +585,7 @@ impl<'a> Importer<'a> {
         };
         let mut out = vec![0.0f32; acc.count() * k];
         let size = ty.size();
-        if let Some((bytes, stride, _)) = self.layout(acc, what)? {
+        if let Some((bytes, stride)) = self.layout(acc, what)? {
             for (i, chunk) in out.chunks_exact_mut(k).enumerate() {
                 let e = &bytes[i * stride..];
                 for (c, v) in chunk.iter_mut().enumerate() {
@@ -588,7 +608,11 @@ impl<'a> Importer<'a> {
     /// Reads an index accessor (unsigned integer scalars).
     fn read_indices(&self, acc: &gltf::Accessor, what: &str) -> Result<Vec<u32>, SceneError> {
         if acc.dimensions() != Dimensions::Scalar {
-            return Err(self.gltf_err(format!("{what}: accessor {} is {:?}, expected Scalar", acc.index(), acc.dimensions())));
+            return Err(self.gltf_err(format!(
+                "{what}: accessor {} is {:?}, expected Scalar",
+                acc.index(),
+                acc.dimensions()
+            )));
         }
         // A strip or fan can have at most triangles + 2 corners; a list 3 per triangle.
         self.check_count(acc, self.budget.triangles.saturating_mul(3), what)?;
@@ -601,10 +625,13 @@ impl<'a> Importer<'a> {
             }
         };
         if !matches!(ty, DataType::U8 | DataType::U16 | DataType::U32) {
-            return Err(self.gltf_err(format!("{what}: accessor {} has component type {ty:?}; indices must be unsigned integers", acc.index())));
+            return Err(self.gltf_err(format!(
+                "{what}: accessor {} has component type {ty:?}; indices must be unsigned integers",
+                acc.index()
+            )));
         }
         let mut out = vec![0u32; acc.count()];
-        if let Some((bytes, stride, _)) = self.layout(acc, what)? {
+        if let Some((bytes, stride)) = self.layout(acc, what)? {
             for (i, v) in out.iter_mut().enumerate() {
                 *v = decode(&bytes[i * stride..]);
             }
@@ -749,13 +776,17 @@ impl<'a> Importer<'a> {
                     let file = if uri.starts_with("data:") {
                         self.path.to_owned()
                     } else {
-                        self.base_dir.map_or_else(|| PathBuf::from(uri), |b| b.join(percent_decode(uri).unwrap_or_default()))
+                        self.base_dir
+                            .map_or_else(|| PathBuf::from(uri), |b| b.join(percent_decode(uri).unwrap_or_default()))
                     };
                     (b, file)
                 }
                 Err(UriError::Io(file, source)) => return Err(SceneError::Io { path: file, source }),
                 Err(UriError::TooLarge(file, n)) => {
-                    return Err(self.too_large(format!("{what}: {} is {n} bytes, over the limit of {MAX_FILE_BYTES}", file.display())))
+                    return Err(self.too_large(format!(
+                        "{what}: {} is {n} bytes, over the limit of {MAX_FILE_BYTES}",
+                        file.display()
+                    )))
                 }
                 Err(UriError::Unsupported(m)) => {
                     return Err(SceneError::Unsupported { path: self.path.to_owned(), message: format!("{what}: {m}") })
@@ -871,7 +902,8 @@ fn read_uri(uri: &str, base_dir: Option<&Path>) -> Result<Vec<u8>, UriError> {
     let Some(base) = base_dir else {
         return Err(UriError::Unsupported(format!("external file '{uri}' with no directory to resolve it in")));
     };
-    let rel = percent_decode(uri).ok_or_else(|| UriError::Invalid(format!("malformed percent-encoding in URI '{uri}'")))?;
+    let rel =
+        percent_decode(uri).ok_or_else(|| UriError::Invalid(format!("malformed percent-encoding in URI '{uri}'")))?;
     let file = base.join(rel);
     let len = std::fs::metadata(&file).map_err(|e| UriError::Io(file.clone(), e))?.len();
     if len > MAX_FILE_BYTES {
@@ -975,7 +1007,9 @@ mod tests {
 
     #[test]
     fn imports_the_bundled_assets() {
-        for (name, tris) in [("teapot_classic_obj.glb", 6320), ("stanford_bunny.glb", 69451), ("stanford_dragon_93k.glb", 93600)] {
+        for (name, tris) in
+            [("teapot_classic_obj.glb", 6320), ("stanford_bunny.glb", 69451), ("stanford_dragon_93k.glb", 93600)]
+        {
             let out = import_gltf(&asset(name), &Budget::default()).unwrap();
             assert_eq!(out.mesh.triangles.len(), tris, "{name}");
             assert!(out.mesh.first_non_finite().is_none());
@@ -1033,7 +1067,10 @@ mod tests {
     fn materials_follow_the_shading_model() {
         let mut doc = Doc::quad();
         doc.json["extensionsUsed"] = json!([
-            "KHR_materials_transmission", "KHR_materials_ior", "KHR_materials_unlit", "KHR_materials_emissive_strength"
+            "KHR_materials_transmission",
+            "KHR_materials_ior",
+            "KHR_materials_unlit",
+            "KHR_materials_emissive_strength"
         ]);
         doc.json["materials"] = json!([
             { "pbrMetallicRoughness": { "baseColorFactor": [0.9, 0.8, 0.7, 1.0], "metallicFactor": 1.0, "roughnessFactor": 0.05 } },
@@ -1046,11 +1083,13 @@ mod tests {
               "extensions": { "KHR_materials_transmission": { "transmissionFactor": 0.5 } } }
         ]);
         let prim = doc.json["meshes"][0]["primitives"][0].clone();
-        let prims: Vec<_> = (0..5).map(|m| {
-            let mut p = prim.clone();
-            p["material"] = json!(m);
-            p
-        }).collect();
+        let prims: Vec<_> = (0..5)
+            .map(|m| {
+                let mut p = prim.clone();
+                p["material"] = json!(m);
+                p
+            })
+            .collect();
         doc.json["meshes"][0]["primitives"] = json!(prims);
         let out = import(&doc).unwrap();
         let m = &out.mesh.materials;
@@ -1111,7 +1150,8 @@ mod tests {
 
     #[test]
     fn strips_and_fans_become_lists_and_points_are_skipped() {
-        let mut doc = Doc::triangles(&[[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [1.0, 0.0, 1.0]], &[0, 1, 2, 3]);
+        let mut doc =
+            Doc::triangles(&[[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [1.0, 0.0, 1.0]], &[0, 1, 2, 3]);
         doc.json["meshes"][0]["primitives"][0]["mode"] = json!(5); // TRIANGLE_STRIP
         let out = import(&doc).unwrap();
         assert_eq!(out.mesh.triangles.iter().map(|t| t.v).collect::<Vec<_>>(), vec![[0, 1, 2], [2, 1, 3]]);
@@ -1138,7 +1178,9 @@ mod tests {
         let normals: Vec<u8> = (0..4).flat_map(|_| [0u8, 127, 0, 0]).collect();
         let view = doc.add_view(&normals);
         doc.json["bufferViews"][view]["byteStride"] = json!(4);
-        let acc = doc.add_accessor(json!({ "bufferView": view, "componentType": 5120, "normalized": true, "count": 4, "type": "VEC3" }));
+        let acc = doc.add_accessor(
+            json!({ "bufferView": view, "componentType": 5120, "normalized": true, "count": 4, "type": "VEC3" }),
+        );
         doc.json["meshes"][0]["primitives"][0]["attributes"]["NORMAL"] = json!(acc);
         // Sparse: vertex 3 of POSITION moved to (1, 2, 0).
         let idx = doc.add_view(&3u16.to_le_bytes());
@@ -1177,6 +1219,28 @@ mod tests {
                 matches!(e, SceneError::Gltf { .. } | SceneError::MissingBuffer { .. } | SceneError::TooLarge { .. }),
                 "cut at {cut}: {e}"
             );
+            // The same cut with the header's length patched to match, so that the truncation
+            // is met inside the chunks (JSON cut short, BIN chunk or buffer too short).
+            if cut >= 12 {
+                let mut patched = bytes[..cut].to_vec();
+                patched[8..12].copy_from_slice(&(cut as u32).to_le_bytes());
+                let e = import_gltf_bytes(&patched, None, Path::new("cut.glb"), &Budget::default())
+                    .expect_err(&format!("patched cut at {cut}"));
+                assert_clean_error(&e);
+                assert!(
+                    matches!(
+                        e,
+                        SceneError::Gltf { .. } | SceneError::MissingBuffer { .. } | SceneError::TooLarge { .. }
+                    ),
+                    "patched cut at {cut}: {e}"
+                );
+                if cut > 2000 {
+                    assert!(
+                        matches!(e, SceneError::MissingBuffer { .. } | SceneError::Gltf { .. }),
+                        "patched cut at {cut}: {e}"
+                    );
+                }
+            }
         }
         // A BIN chunk shorter than the buffer it holds is a missing buffer; the header lengths
         // patched to match, so only the buffer length is wrong.
@@ -1298,7 +1362,8 @@ mod tests {
         doc.json["nodes"] = json!([{ "children": [1, 2] }, { "children": [3] }, { "children": [3] }, { "mesh": 0 }]);
         assert!(matches!(import(&doc).unwrap_err(), SceneError::Gltf { .. }));
         // A deep (but valid) chain beyond the depth cap.
-        let chain: Vec<_> = (0..400).map(|i| if i < 399 { json!({ "children": [i + 1] }) } else { json!({ "mesh": 0 }) }).collect();
+        let chain: Vec<_> =
+            (0..400).map(|i| if i < 399 { json!({ "children": [i + 1] }) } else { json!({ "mesh": 0 }) }).collect();
         doc.json["nodes"] = json!(chain);
         assert!(matches!(import(&doc).unwrap_err(), SceneError::Gltf { .. }));
         // Without scenes, parentless nodes are the roots.

@@ -156,8 +156,7 @@ mod tests {
     #[test]
     fn transform_moves_positions_and_normals() {
         let mut m = one_triangle();
-        let t = Mat4::from_translation(Vec3::new(1.0, 2.0, 3.0))
-            * Mat4::from_rotation_z(std::f32::consts::FRAC_PI_2);
+        let t = Mat4::from_translation(Vec3::new(1.0, 2.0, 3.0)) * Mat4::from_rotation_z(std::f32::consts::FRAC_PI_2);
         m.transform(t);
         let p1 = Vec4::from(m.vertices[1].pos_u).truncate();
         assert!((p1 - Vec3::new(1.0, 3.0, 3.0)).length() < 1e-5, "{p1}");

@@ -2,7 +2,9 @@
 //! a thin-lens camera, an environment and directional lights.
 //!
 //! Place in the frame: everything upstream of the GPU. `file` parses the scene description (TOML),
-//! `gltf_import` turns glTF/GLB files into these arrays, and the GPU upload (`crate::gpu_scene`)
+//! `gltf_import` turns glTF/GLB files into these arrays, `shapes` generates the procedural
+//! primitives, `textures` decodes and generates textures, `mesh` holds the loaders' common
+//! geometry type and the size limits, and the GPU upload (`crate::gpu_scene`)
 //! copies them into storage buffers whose layouts are mirrored in `glsl/common/scene.glsl`.
 //! Every array here is exactly what the shaders read: nothing a scene does not use is stored.
 
@@ -12,7 +14,6 @@ pub mod gltf_import;
 pub mod mesh;
 pub mod shapes;
 pub mod textures;
-mod preview_tmp;
 #[cfg(test)]
 mod test_util;
 

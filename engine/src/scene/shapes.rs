@@ -61,8 +61,8 @@ fn grid(size: Vec2, n: u32, surface: impl Fn(f32, f32) -> (f32, Vec3)) -> MeshDa
             let b = a + 1; // (x1, z0)
             let c = a + row; // (x0, z1)
             let d = c + 1; // (x1, z1)
-            // Counter-clockwise seen from +Y: +z is towards the viewer looking down, so
-            // a -> c -> b turns counter-clockwise.
+                           // Counter-clockwise seen from +Y: +z is towards the viewer looking down, so
+                           // a -> c -> b turns counter-clockwise.
             triangles.push(Triangle { v: [a, c, b], material: 0 });
             triangles.push(Triangle { v: [b, c, d], material: 0 });
         }
@@ -91,12 +91,8 @@ impl Waves {
     /// Irrational-ish wavelength ratios avoid a common period; the shorter waves are also less
     /// steep (amplitude falling faster than wavelength), as on real water, so that the surface
     /// stays smooth enough for its tessellation.
-    const COMPONENTS: [(f32, f32, f32, f32); 4] = [
-        (0.35, 1.0, 1.0, 0.0),
-        (1.9, 0.62, 0.45, 1.3),
-        (-1.1, 0.41, 0.25, 2.7),
-        (2.6, 0.27, 0.12, 0.6),
-    ];
+    const COMPONENTS: [(f32, f32, f32, f32); 4] =
+        [(0.35, 1.0, 1.0, 0.0), (1.9, 0.62, 0.45, 1.3), (-1.1, 0.41, 0.25, 2.7), (2.6, 0.27, 0.12, 0.6)];
 
     /// Height and unit normal at (x, z). The normal is the analytic one of the height function
     /// h: (-dh/dx, 1, -dh/dz) normalised.
@@ -147,9 +143,9 @@ pub fn sphere(radius: f32, segments: u32) -> MeshData {
             let b = a + 1; // upper ring, s + 1
             let c = a + row; // lower ring, s
             let d = c + 1; // lower ring, s + 1
-            // Seen from outside, going s -> s+1 runs to the right along +phi, and the lower
-            // ring is below: a -> c -> d -> b is counter-clockwise. The pole rows produce
-            // one degenerate triangle each, which is harmless and skipped.
+                           // Seen from outside, going s -> s+1 runs to the right along +phi, and the lower
+                           // ring is below: a -> c -> d -> b is counter-clockwise. The pole rows produce
+                           // one degenerate triangle each, which is harmless and skipped.
             if r != 0 {
                 triangles.push(Triangle { v: [a, c, b], material: 0 });
             }

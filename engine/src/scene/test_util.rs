@@ -21,7 +21,8 @@ pub fn base64(bytes: &[u8]) -> String {
     const A: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut s = String::new();
     for c in bytes.chunks(3) {
-        let n = (u32::from(c[0]) << 16) | (u32::from(*c.get(1).unwrap_or(&0)) << 8) | u32::from(*c.get(2).unwrap_or(&0));
+        let n =
+            (u32::from(c[0]) << 16) | (u32::from(*c.get(1).unwrap_or(&0)) << 8) | u32::from(*c.get(2).unwrap_or(&0));
         for i in 0..4 {
             if i <= c.len() {
                 s.push(A[(n >> (18 - 6 * i) & 63) as usize] as char);
@@ -84,9 +85,7 @@ impl Doc {
     /// Appends bytes to the binary buffer (4-byte aligned) and a view over them; returns the
     /// view index.
     pub fn add_view(&mut self, bytes: &[u8]) -> usize {
-        while self.bin.len() % 4 != 0 {
-            self.bin.push(0);
-        }
+        self.bin.resize(self.bin.len().next_multiple_of(4), 0);
         let offset = self.bin.len();
         self.bin.extend_from_slice(bytes);
         self.json["buffers"][0]["byteLength"] = json!(self.bin.len());
@@ -119,13 +118,9 @@ impl Doc {
     /// The binary glTF container: header, JSON chunk (space padded), BIN chunk (zero padded).
     pub fn glb(&self) -> Vec<u8> {
         let mut json = self.json.to_string().into_bytes();
-        while json.len() % 4 != 0 {
-            json.push(b' ');
-        }
+        json.resize(json.len().next_multiple_of(4), b' ');
         let mut bin = self.bin.clone();
-        while bin.len() % 4 != 0 {
-            bin.push(0);
-        }
+        bin.resize(bin.len().next_multiple_of(4), 0);
         let total = 12 + 8 + json.len() + 8 + bin.len();
         let mut out = Vec::with_capacity(total);
         out.extend_from_slice(b"glTF");

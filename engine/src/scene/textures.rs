@@ -31,7 +31,7 @@ pub fn srgb_to_linear(c: f32) -> f32 {
 pub fn checker(squares: u32, color_a: Vec3, color_b: Vec3) -> Texture {
     let squares = squares.clamp(1, MAX_TEXTURE_SIZE);
     let per_square = 512u32.div_ceil(squares).max(1);
-    let size = (per_square * squares).min(MAX_TEXTURE_SIZE);
+    let size = checker_size(squares);
     let mut texels = Vec::with_capacity((size * size) as usize);
     for y in 0..size {
         for x in 0..size {
@@ -41,6 +41,12 @@ pub fn checker(squares: u32, color_a: Vec3, color_b: Vec3) -> Texture {
         }
     }
     Texture { width: size, height: size, texels }
+}
+
+/// Width (= height) in texels of [`checker`]'s texture for `squares` squares.
+pub fn checker_size(squares: u32) -> u32 {
+    let squares = squares.clamp(1, MAX_TEXTURE_SIZE);
+    (512u32.div_ceil(squares).max(1) * squares).min(MAX_TEXTURE_SIZE)
 }
 
 /// Decodes a PNG or JPEG (format guessed from its bytes) to linear RGBA f32. `srgb` says
@@ -87,7 +93,11 @@ pub fn decode_image(bytes: &[u8], srgb: bool, path: &Path, what: &str) -> Result
             let lut: Vec<f32> = (0..256)
                 .map(|i| {
                     let c = i as f32 / 255.0;
-                    if srgb { srgb_to_linear(c) } else { c }
+                    if srgb {
+                        srgb_to_linear(c)
+                    } else {
+                        c
+                    }
                 })
                 .collect();
             decoded
@@ -106,7 +116,11 @@ pub fn decode_image(bytes: &[u8], srgb: bool, path: &Path, what: &str) -> Result
                 let [r, g, b, a] = p.0;
                 let f = |c: f32| {
                     let c = if c.is_finite() { c.clamp(0.0, 1.0) } else { 0.0 };
-                    if srgb { srgb_to_linear(c) } else { c }
+                    if srgb {
+                        srgb_to_linear(c)
+                    } else {
+                        c
+                    }
                 };
                 [f(r), f(g), f(b), a.clamp(0.0, 1.0)]
             })
@@ -148,12 +162,7 @@ pub fn load_exr(path: &Path) -> Result<(u32, u32, Vec<[f32; 4]>), SceneError> {
         .map_err(|e| err(e.to_string()))?;
     for header in meta.headers.iter() {
         let (w, h) = (header.layer_size.width(), header.layer_size.height());
-        check_size(
-            u32::try_from(w).unwrap_or(u32::MAX),
-            u32::try_from(h).unwrap_or(u32::MAX),
-            path,
-            what,
-        )?;
+        check_size(u32::try_from(w).unwrap_or(u32::MAX), u32::try_from(h).unwrap_or(u32::MAX), path, what)?;
     }
     struct Pixels {
         width: usize,
@@ -267,8 +276,10 @@ mod tests {
         let (w, h, t) = load_exr(&path).unwrap();
         assert_eq!((w, h), (4, 2));
         assert_eq!(t[4 + 3], [3.0, 1.0, 0.0, 1.0]);
-        exr::prelude::write_rgba_file(&path, 2, 2, |x, _| (if x == 1 { f32::NAN } else { 0.0 }, 0.0f32, 0.0f32, 1.0f32))
-            .unwrap();
+        exr::prelude::write_rgba_file(&path, 2, 2, |x, _| {
+            (if x == 1 { f32::NAN } else { 0.0 }, 0.0f32, 0.0f32, 1.0f32)
+        })
+        .unwrap();
         assert!(matches!(load_exr(&path), Err(SceneError::NonFinite { .. })));
         std::fs::write(&path, b"v/1\x01 truncated").unwrap();
         assert!(matches!(load_exr(&path), Err(SceneError::Image { .. })));

@@ -1,0 +1,433 @@
+//! The bench report: its structs (serialised as `report.json`, fields documented in the module
+//! docs of [`crate::bench`]), the flattened CSV, and the terminal table.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use serde::{Deserialize, Serialize};
+
+use super::cache::CacheEntry;
+use crate::metrics::Comparison;
+use crate::settings::LayeredSettings;
+
+/// The schema name and version written into every report.
+pub const SCHEMA: &str = "dofray-bench/1";
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    pub schema: String,
+    pub dofray_version: String,
+    pub suite: String,
+    pub command: Option<String>,
+    pub created_unix: u64,
+    pub total_seconds: f64,
+    pub device: DeviceReport,
+    pub options: OptionsReport,
+    pub cache: CacheReport,
+    pub scenes: Vec<SceneReport>,
+    pub cases: Vec<CaseReport>,
+    pub validation_messages: Vec<String>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DeviceReport {
+    pub index: usize,
+    pub name: String,
+    pub kind: String,
+    pub driver: String,
+    pub api_version: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OptionsReport {
+    pub runs: u32,
+    pub warmup: u32,
+    pub validation: bool,
+    pub memory_budget_bytes: Option<u64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CacheReport {
+    pub dir: String,
+    pub hits: u32,
+    pub misses: u32,
+    pub entries: Vec<CacheEntry>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneReport {
+    pub name: String,
+    pub file: String,
+    pub triangles: Option<u64>,
+    pub load_seconds: Option<f64>,
+    pub upload_seconds: Option<f64>,
+    pub status: String,
+    pub reason: Option<String>,
+}
+
+/// Median, minimum and maximum of a figure over the timed runs.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Stat {
+    pub median: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+impl Stat {
+    /// `None` for no values. The median of an even count is the mean of the middle two.
+    pub fn of(values: &[f64]) -> Option<Stat> {
+        if values.is_empty() {
+            return None;
+        }
+        let mut v = values.to_vec();
+        v.sort_by(|a, b| a.total_cmp(b));
+        let n = v.len();
+        let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
+        Some(Stat { median, min: v[0], max: v[n - 1] })
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PassReport {
+    pub name: String,
+    pub median_ms: f64,
+    pub min_ms: f64,
+    pub max_ms: f64,
+    /// Times the pass was recorded in one frame (submissions, clusters).
+    pub count: u32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MemoryFigures {
+    pub peak_bytes: u64,
+    pub peak_by_name: BTreeMap<String, u64>,
+    pub budget_bytes: Option<u64>,
+}
+
+/// The error of a test image against the reference (`metrics::compare(test, reference)`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ErrorFigures {
+    pub rel_mse: f64,
+    pub mse: f64,
+    /// dB; `null` in JSON (and `inf` in CSV) when the images are identical.
+    pub psnr: Option<f64>,
+    pub ssim: f64,
+    pub flip: f64,
+    pub max_abs_error: f64,
+}
+
+impl From<&Comparison> for ErrorFigures {
+    fn from(c: &Comparison) -> Self {
+        ErrorFigures {
+            rel_mse: c.rel_mse,
+            mse: c.mse,
+            psnr: c.psnr.is_finite().then_some(c.psnr),
+            ssim: c.ssim,
+            flip: c.flip,
+            max_abs_error: c.max_abs_error,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CaseReport {
+    pub label: String,
+    pub scene: String,
+    pub scene_file: String,
+    pub triangles: Option<u64>,
+    pub width: u32,
+    pub height: u32,
+    pub lens_samples: u32,
+    pub seed: u32,
+    pub tracer: String,
+    pub all_diffuse: bool,
+    pub pixel_filter: String,
+    pub headline: bool,
+    pub layered: Option<LayeredSettings>,
+    /// `ok` or `skipped`.
+    pub status: String,
+    pub reason: Option<String>,
+    pub runs: u32,
+    pub warmup: u32,
+    pub wall_ms: Option<Stat>,
+    pub gpu_ms: Option<Stat>,
+    pub passes: Vec<PassReport>,
+    pub memory: Option<MemoryFigures>,
+    pub nonfinite_samples: Option<u64>,
+    pub error: Option<ErrorFigures>,
+    pub reference_key: Option<String>,
+}
+
+impl CaseReport {
+    pub fn ok(&self) -> bool {
+        self.status == "ok"
+    }
+
+    /// The time the plots use: the GPU time where the device has timestamps, else wall clock.
+    pub fn time_ms(&self) -> Option<f64> {
+        match (self.gpu_ms, self.wall_ms) {
+            (Some(g), _) if g.median > 0.0 => Some(g.median),
+            (_, Some(w)) => Some(w.median),
+            _ => None,
+        }
+    }
+}
+
+/// The layered settings as (serialised field name, value) pairs.
+fn layered_fields(l: &LayeredSettings) -> Vec<(String, String)> {
+    match serde_json::to_value(l) {
+        Ok(serde_json::Value::Object(m)) => m
+            .into_iter()
+            .map(|(k, v)| {
+                let text = match v {
+                    serde_json::Value::String(t) => t,
+                    other => other.to_string(),
+                };
+                (k, text)
+            })
+            .collect(),
+        _ => Vec::new(),
+    }
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+fn num(v: Option<f64>) -> String {
+    match v {
+        None => String::new(),
+        Some(x) if x.is_infinite() => if x > 0.0 { "inf" } else { "-inf" }.into(),
+        Some(x) => format!("{x}"),
+    }
+}
+
+/// The fixed columns of `report.csv`, before the layered settings (`layered.<field>`, empty for
+/// the reference), per-pass (`pass_ms:<name>`, medians) and per-buffer (`mem_bytes:<name>`,
+/// peaks) columns.
+pub const CSV_COLUMNS: &[&str] = &[
+    "suite",
+    "device",
+    "driver",
+    "api_version",
+    "scene",
+    "triangles",
+    "label",
+    "tracer",
+    "width",
+    "height",
+    "lens_samples",
+    "seed",
+    "all_diffuse",
+    "pixel_filter",
+    "headline",
+    "status",
+    "reason",
+    "runs",
+    "warmup",
+    "wall_ms_median",
+    "wall_ms_min",
+    "wall_ms_max",
+    "gpu_ms_median",
+    "gpu_ms_min",
+    "gpu_ms_max",
+    "peak_bytes",
+    "nonfinite_samples",
+    "rel_mse",
+    "mse",
+    "psnr",
+    "ssim",
+    "flip",
+    "max_abs_error",
+    "reference_key",
+];
+
+impl Report {
+    /// Pass names over all cases, in first-seen order.
+    pub fn pass_names(&self) -> Vec<String> {
+        let mut names: Vec<String> = Vec::new();
+        for c in &self.cases {
+            for p in &c.passes {
+                if !names.contains(&p.name) {
+                    names.push(p.name.clone());
+                }
+            }
+        }
+        names
+    }
+
+    /// `report.csv`: a header and one row per case, in the order of `cases`.
+    pub fn to_csv(&self) -> String {
+        let passes = self.pass_names();
+        let buffers: Vec<String> = {
+            let mut b: Vec<String> = self.cases.iter().filter_map(|c| c.memory.as_ref()).flat_map(|m| m.peak_by_name.keys().cloned()).collect();
+            b.sort();
+            b.dedup();
+            b
+        };
+        let mut layered_keys: Vec<String> = Vec::new();
+        for c in &self.cases {
+            for (k, _) in c.layered.as_ref().map(layered_fields).unwrap_or_default() {
+                if !layered_keys.contains(&k) {
+                    layered_keys.push(k);
+                }
+            }
+        }
+        let mut header: Vec<String> = CSV_COLUMNS.iter().map(|s| s.to_string()).collect();
+        header.extend(layered_keys.iter().map(|k| format!("layered.{k}")));
+        header.extend(passes.iter().map(|p| format!("pass_ms:{p}")));
+        header.extend(buffers.iter().map(|b| format!("mem_bytes:{b}")));
+        let mut out = header.iter().map(|h| csv_field(h)).collect::<Vec<_>>().join(",");
+        out.push('\n');
+        for c in &self.cases {
+            let l = c.layered.as_ref().map(layered_fields).unwrap_or_default();
+            let e = c.error.as_ref();
+            let stat = |s: Option<Stat>, f: fn(&Stat) -> f64| num(s.as_ref().map(f));
+            let mut row: Vec<String> = vec![
+                self.suite.clone(),
+                self.device.name.clone(),
+                self.device.driver.clone(),
+                self.device.api_version.clone(),
+                c.scene.clone(),
+                c.triangles.map(|t| t.to_string()).unwrap_or_default(),
+                c.label.clone(),
+                c.tracer.clone(),
+                c.width.to_string(),
+                c.height.to_string(),
+                c.lens_samples.to_string(),
+                c.seed.to_string(),
+                c.all_diffuse.to_string(),
+                c.pixel_filter.clone(),
+                c.headline.to_string(),
+                c.status.clone(),
+                c.reason.clone().unwrap_or_default(),
+                c.runs.to_string(),
+                c.warmup.to_string(),
+                stat(c.wall_ms, |s| s.median),
+                stat(c.wall_ms, |s| s.min),
+                stat(c.wall_ms, |s| s.max),
+                stat(c.gpu_ms, |s| s.median),
+                stat(c.gpu_ms, |s| s.min),
+                stat(c.gpu_ms, |s| s.max),
+                c.memory.as_ref().map(|m| m.peak_bytes.to_string()).unwrap_or_default(),
+                c.nonfinite_samples.map(|n| n.to_string()).unwrap_or_default(),
+                num(e.map(|e| e.rel_mse)),
+                num(e.map(|e| e.mse)),
+                // Identical images: an infinite PSNR, which JSON writes as null.
+                e.map(|e| num(Some(e.psnr.unwrap_or(f64::INFINITY)))).unwrap_or_default(),
+                num(e.map(|e| e.ssim)),
+                num(e.map(|e| e.flip)),
+                num(e.map(|e| e.max_abs_error)),
+                c.reference_key.clone().unwrap_or_default(),
+            ];
+            debug_assert_eq!(row.len(), CSV_COLUMNS.len());
+            for k in &layered_keys {
+                row.push(l.iter().find(|(n, _)| n == k).map(|(_, v)| v.clone()).unwrap_or_default());
+            }
+            for p in &passes {
+                row.push(num(c.passes.iter().find(|q| &q.name == p).map(|q| q.median_ms)));
+            }
+            for b in &buffers {
+                row.push(c.memory.as_ref().and_then(|m| m.peak_by_name.get(b)).map(|v| v.to_string()).unwrap_or_default());
+            }
+            out.push_str(&row.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(","));
+            out.push('\n');
+        }
+        out
+    }
+
+    /// The readable summary printed on the terminal.
+    pub fn table(&self) -> String {
+        let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
+        let mut s = String::new();
+        let d = &self.device;
+        let _ = writeln!(s, "dofray bench ({} suite), dofray {}", self.suite, self.dofray_version);
+        let _ = writeln!(s, "device {}: {} [{}], driver {}, Vulkan {}", d.index, d.name, d.kind, d.driver, d.api_version);
+        let _ = writeln!(s, "{} timed run(s) after {} warm-up run(s) per case; medians\n", self.options.runs, self.options.warmup);
+        let label_w = self.cases.iter().map(|c| c.label.len()).max().unwrap_or(5).max(5);
+        let scene_w = self.cases.iter().map(|c| c.scene.len()).max().unwrap_or(5).max(5);
+        let _ = writeln!(
+            s,
+            "{:<scene_w$}  {:<label_w$}  {:>9}  {:>4}  {:>10}  {:>10}  {:>8}  {:>7}  {:>6}  {:>6}  {:>9}",
+            "scene", "case", "size", "spp", "wall ms", "GPU ms", "peak MiB", "PSNR", "SSIM", "FLIP", "rel MSE"
+        );
+        for c in &self.cases {
+            let size = format!("{}x{}", c.width, c.height);
+            let head = format!("{:<scene_w$}  {:<label_w$}  {:>9}  {:>4}", c.scene, c.label, size, c.lens_samples);
+            if !c.ok() {
+                let _ = writeln!(s, "{head}  skipped: {}", c.reason.as_deref().unwrap_or("?"));
+                continue;
+            }
+            let f = |v: Option<f64>, p: usize| v.map(|v| format!("{v:.p$}")).unwrap_or_else(|| "-".into());
+            let (psnr, ssim, flip, rel) = match &c.error {
+                Some(e) => (e.psnr.map(|p| format!("{p:.2}")).unwrap_or_else(|| "inf".into()), format!("{:.4}", e.ssim), format!("{:.4}", e.flip), format!("{:.3e}", e.rel_mse)),
+                None => ("-".into(), "-".into(), "-".into(), "-".into()),
+            };
+            let _ = writeln!(
+                s,
+                "{head}  {:>10}  {:>10}  {:>8}  {:>7}  {:>6}  {:>6}  {:>9}",
+                f(c.wall_ms.map(|w| w.median), 2),
+                f(c.gpu_ms.map(|w| w.median), 2),
+                f(c.memory.as_ref().map(|m| mib(m.peak_bytes)), 2),
+                psnr,
+                ssim,
+                flip,
+                rel
+            );
+        }
+        let _ = writeln!(s, "\nGPU time per pass (median ms, submissions in brackets):");
+        for c in self.cases.iter().filter(|c| c.ok()) {
+            let passes: Vec<String> = c.passes.iter().map(|p| format!("{} {:.2} ({})", p.name, p.median_ms, p.count)).collect();
+            let _ = writeln!(s, "  {:<scene_w$}  {:<label_w$}  {}", c.scene, c.label, if passes.is_empty() { "no timestamps".into() } else { passes.join(", ") });
+        }
+        let _ = writeln!(s, "\nlargest buffers at peak (MiB):");
+        for c in self.cases.iter().filter(|c| c.ok() && c.headline) {
+            if let Some(m) = &c.memory {
+                let mut v: Vec<(&String, &u64)> = m.peak_by_name.iter().collect();
+                v.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
+                let top: Vec<String> = v.iter().take(5).map(|(n, b)| format!("{n} {:.2}", mib(**b))).collect();
+                let _ = writeln!(s, "  {:<scene_w$}  {:<label_w$}  {}", c.scene, c.label, top.join(", "));
+            }
+        }
+        let skipped = self.cases.iter().filter(|c| !c.ok()).count();
+        let _ = writeln!(
+            s,
+            "\n{} case(s), {} ok, {skipped} skipped; reference cache {}: {} hit(s), {} miss(es); {:.1} s in all",
+            self.cases.len(),
+            self.cases.len() - skipped,
+            self.cache.dir,
+            self.cache.hits,
+            self.cache.misses,
+            self.total_seconds
+        );
+        if !self.validation_messages.is_empty() {
+            let _ = writeln!(s, "validation layer: {} message(s); first: {}", self.validation_messages.len(), self.validation_messages[0]);
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn median_min_max() {
+        assert_eq!(Stat::of(&[]), None);
+        assert_eq!(Stat::of(&[3.0, 1.0, 2.0]), Some(Stat { median: 2.0, min: 1.0, max: 3.0 }));
+        assert_eq!(Stat::of(&[4.0, 1.0, 2.0, 3.0]).unwrap().median, 2.5);
+    }
+
+    #[test]
+    fn csv_quotes() {
+        assert_eq!(csv_field("a,b"), "\"a,b\"");
+        assert_eq!(csv_field("say \"x\""), "\"say \"\"x\"\"\"");
+        assert_eq!(csv_field("plain"), "plain");
+        assert_eq!(num(Some(f64::INFINITY)), "inf");
+        assert_eq!(num(None), "");
+    }
+}

@@ -1,0 +1,282 @@
+//! What a bench run renders: a [`Suite`] is a list of [`Case`]s, and the presets
+//! ([`Suite::quick`], [`Suite::full`]) are the suites `dofray bench --quick` and `--full` run.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::settings::{HitTest, LayeredSettings, PixelFilter, RenderSettings, Tracer};
+
+/// The bundled scenes, in the order the presets run them (file stems under `scenes/`).
+pub const BUNDLED_SCENES: &[&str] = &["teapot_mirror", "water", "dragon_mirror", "sphere_mirror"];
+
+/// One render configuration to time (and, unless it is the reference, to measure against the
+/// reference tracer at the same scene, size, lens samples, seed, pixel filter and `all_diffuse`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Case {
+    /// Short name of the setting, unique within a scene and lens-sample count, e.g. `reference`,
+    /// `layered`, `layered sectors=16`, `layered diffuse`.
+    pub label: String,
+    /// The scene file (TOML).
+    pub scene: PathBuf,
+    pub width: u32,
+    pub height: u32,
+    pub lens_samples: u32,
+    pub seed: u32,
+    pub tracer: Tracer,
+    /// Used when `tracer` is [`Tracer::Layered`]; reported only then.
+    pub layered: LayeredSettings,
+    /// Mirrors and refractors rendered as diffuse: isolates the primary rays.
+    pub all_diffuse: bool,
+    pub pixel_filter: PixelFilter,
+    /// Drawn in the per-pass and triangle-count plots (one such case per tracer and scene keeps
+    /// those plots readable); every case is in the tables, files and the time-error plot.
+    pub headline: bool,
+}
+
+impl Case {
+    pub fn new(label: &str, scene: &Path, size: (u32, u32), lens_samples: u32, tracer: Tracer) -> Case {
+        Case {
+            label: label.to_string(),
+            scene: scene.to_path_buf(),
+            width: size.0,
+            height: size.1,
+            lens_samples,
+            seed: 0,
+            tracer,
+            layered: LayeredSettings::default(),
+            all_diffuse: false,
+            pixel_filter: PixelFilter::Box,
+            headline: false,
+        }
+    }
+
+    /// The scene's name: its file stem.
+    pub fn scene_name(&self) -> String {
+        scene_name(&self.scene)
+    }
+
+    pub fn settings(&self) -> RenderSettings {
+        RenderSettings {
+            width: self.width,
+            height: self.height,
+            lens_samples: self.lens_samples,
+            tracer: self.tracer,
+            seed: self.seed,
+            pixel_filter: self.pixel_filter,
+            all_diffuse: self.all_diffuse,
+            layered: self.layered.clone(),
+            ..RenderSettings::default()
+        }
+    }
+
+    /// The settings of the reference render this case is measured against.
+    pub fn reference_settings(&self) -> RenderSettings {
+        RenderSettings { tracer: Tracer::Reference, layered: LayeredSettings::default(), ..self.settings() }
+    }
+}
+
+pub(crate) fn scene_name(path: &Path) -> String {
+    path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| path.display().to_string())
+}
+
+/// A named list of cases.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Suite {
+    pub name: String,
+    pub cases: Vec<Case>,
+}
+
+/// The label of a layered variant: `layered` plus each setting that differs from the defaults, as
+/// `field=value` with the field's serialised name (so that it follows `LayeredSettings` as it grows).
+fn layered_label(l: &LayeredSettings, all_diffuse: bool) -> String {
+    let mut s = String::from("layered");
+    let value = |x: &LayeredSettings| serde_json::to_value(x).expect("LayeredSettings serialises");
+    if let (serde_json::Value::Object(mine), serde_json::Value::Object(default)) = (value(l), value(&LayeredSettings::default())) {
+        for (k, v) in &mine {
+            if default.get(k) != Some(v) {
+                let short = match k.as_str() {
+                    "narrowing_iterations" => "narrowing",
+                    "hit_test" => "hit",
+                    other => other,
+                };
+                let text = match v {
+                    serde_json::Value::String(t) => t.clone(),
+                    other => other.to_string(),
+                };
+                s += &format!(" {short}={text}");
+            }
+        }
+    }
+    if all_diffuse {
+        s += " diffuse";
+    }
+    s
+}
+
+fn reference_case(scene: &Path, size: (u32, u32), spp: u32, all_diffuse: bool) -> Case {
+    let label = if all_diffuse { "reference diffuse" } else { "reference" };
+    Case { all_diffuse, ..Case::new(label, scene, size, spp, Tracer::Reference) }
+}
+
+fn layered_case(scene: &Path, size: (u32, u32), spp: u32, layered: LayeredSettings, all_diffuse: bool) -> Case {
+    let label = layered_label(&layered, all_diffuse);
+    Case { layered, all_diffuse, ..Case::new(&label, scene, size, spp, Tracer::Layered) }
+}
+
+impl Suite {
+    /// `--quick`: 160x120, 16 lens samples; per scene the reference, the layered tracer with the
+    /// paper's defaults, 1 and 16 lens sectors, no footprint narrowing, 2 and 8 layers, the depth
+    /// hit test, and both tracers with every surface diffuse (primary rays alone). About a
+    /// minute on lavapipe with 2 cores at 5 timed runs a case, well inside 5 minutes.
+    pub fn quick(scenes: &[PathBuf]) -> Suite {
+        let size = (160, 120);
+        let spp = 16;
+        let d = LayeredSettings::default();
+        let mut cases = Vec::new();
+        for s in scenes {
+            cases.push(Case { headline: true, ..reference_case(s, size, spp, false) });
+            cases.push(Case { headline: true, ..layered_case(s, size, spp, d.clone(), false) });
+            for v in [
+                LayeredSettings { sectors: 1, ..d.clone() },
+                LayeredSettings { sectors: 16, ..d.clone() },
+                LayeredSettings { narrowing_iterations: 0, ..d.clone() },
+                LayeredSettings { layers: 2, ..d.clone() },
+                LayeredSettings { layers: 8, ..d.clone() },
+                LayeredSettings { hit_test: HitTest::Depth, ..d.clone() },
+            ] {
+                cases.push(layered_case(s, size, spp, v, false));
+            }
+            cases.push(reference_case(s, size, spp, true));
+            cases.push(layered_case(s, size, spp, d.clone(), true));
+        }
+        Suite { name: "quick".into(), cases }
+    }
+
+    /// `--full`: the paper's settings, 800x600 and 100 lens samples, and sweeps one setting at a
+    /// time around the defaults: lens samples 16/36/100 (reference and layered each), sectors
+    /// 1/4/16, narrowing iterations 0-4, layers 2/4/8, the depth hit test, and both tracers with
+    /// every surface diffuse.
+    pub fn full(scenes: &[PathBuf]) -> Suite {
+        let size = (800, 600);
+        let spp = 100;
+        let d = LayeredSettings::default();
+        let mut cases = Vec::new();
+        for s in scenes {
+            for n in [16, 36, 100] {
+                cases.push(Case { headline: n == spp, ..reference_case(s, size, n, false) });
+                cases.push(Case { headline: n == spp, ..layered_case(s, size, n, d.clone(), false) });
+            }
+            let mut variants = Vec::new();
+            variants.extend([1, 16].map(|sectors| LayeredSettings { sectors, ..d.clone() }));
+            variants.extend([0, 1, 2, 4].map(|narrowing_iterations| LayeredSettings { narrowing_iterations, ..d.clone() }));
+            variants.extend([2, 8].map(|layers| LayeredSettings { layers, ..d.clone() }));
+            variants.push(LayeredSettings { hit_test: HitTest::Depth, ..d.clone() });
+            for v in variants {
+                debug_assert_ne!(v, d);
+                cases.push(layered_case(s, size, spp, v, false));
+            }
+            cases.push(reference_case(s, size, spp, true));
+            cases.push(layered_case(s, size, spp, d.clone(), true));
+        }
+        Suite { name: "full".into(), cases }
+    }
+
+    /// Keeps the cases whose scene is named in `names` (file stems, or paths of scene files as
+    /// given to the suite). An unknown name is an error that lists the suite's scenes.
+    pub fn filter_scenes(&mut self, names: &[String]) -> Result<()> {
+        if names.is_empty() {
+            return Ok(());
+        }
+        let known: Vec<String> = self.scenes().iter().map(|p| scene_name(p)).collect();
+        for n in names {
+            let stem = scene_name(Path::new(n));
+            if !known.contains(&stem) {
+                return Err(Error::Settings(format!("bench: no scene {n:?} in the {} suite (it has {})", self.name, known.join(", "))));
+            }
+        }
+        let wanted: Vec<String> = names.iter().map(|n| scene_name(Path::new(n))).collect();
+        self.cases.retain(|c| wanted.contains(&c.scene_name()));
+        Ok(())
+    }
+
+    /// Sets every case's image size (for a full sweep at a size a slow device can afford).
+    pub fn set_size(&mut self, width: u32, height: u32) {
+        for c in &mut self.cases {
+            c.width = width;
+            c.height = height;
+        }
+    }
+
+    /// The scene files in order of first appearance.
+    pub fn scenes(&self) -> Vec<PathBuf> {
+        let mut out: Vec<PathBuf> = Vec::new();
+        for c in &self.cases {
+            if !out.contains(&c.scene) {
+                out.push(c.scene.clone());
+            }
+        }
+        out
+    }
+}
+
+/// The bundled scene directory: `scenes/` under the working directory when it has the default
+/// scene, else the one in the source tree this crate was built from.
+pub fn default_scene_dir() -> PathBuf {
+    let local = PathBuf::from("scenes");
+    if local.join("teapot_mirror.toml").exists() {
+        return local;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes")
+}
+
+/// The paths of [`BUNDLED_SCENES`] in `dir`.
+pub fn bundled_scenes(dir: &Path) -> Vec<PathBuf> {
+    BUNDLED_SCENES.iter().map(|s| dir.join(format!("{s}.toml"))).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn labels_unique(s: &Suite) {
+        let mut seen = std::collections::HashSet::new();
+        for c in &s.cases {
+            assert!(seen.insert((c.scene_name(), c.lens_samples, c.label.clone())), "duplicate case {} {}", c.scene_name(), c.label);
+            c.settings().validate().unwrap();
+        }
+    }
+
+    #[test]
+    fn presets_are_valid_and_unique() {
+        let scenes = bundled_scenes(Path::new("scenes"));
+        let q = Suite::quick(&scenes);
+        let f = Suite::full(&scenes);
+        labels_unique(&q);
+        labels_unique(&f);
+        assert_eq!(q.scenes().len(), 4);
+        assert!(f.cases.iter().all(|c| c.width == 800 && c.height == 600));
+        for spp in [16, 36, 100] {
+            assert!(f.cases.iter().any(|c| c.lens_samples == spp && c.tracer == Tracer::Reference));
+        }
+        for sectors in [1, 4, 16] {
+            assert!(f.cases.iter().any(|c| c.tracer == Tracer::Layered && c.layered.sectors == sectors));
+        }
+        for it in 0..=4 {
+            assert!(f.cases.iter().any(|c| c.tracer == Tracer::Layered && c.layered.narrowing_iterations == it));
+        }
+        for layers in [2, 4, 8] {
+            assert!(f.cases.iter().any(|c| c.tracer == Tracer::Layered && c.layered.layers == layers));
+        }
+    }
+
+    #[test]
+    fn filter_by_stem_and_unknown_name() {
+        let mut q = Suite::quick(&bundled_scenes(Path::new("scenes")));
+        q.filter_scenes(&["water".into(), "scenes/dragon_mirror.toml".into()]).unwrap();
+        assert_eq!(q.scenes().iter().map(|p| scene_name(p)).collect::<Vec<_>>(), ["water", "dragon_mirror"]);
+        let e = q.filter_scenes(&["nope".into()]).unwrap_err().to_string();
+        assert!(e.contains("nope") && e.contains("water"), "{e}");
+    }
+}

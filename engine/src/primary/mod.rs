@@ -1,0 +1,805 @@
+//! The primary stage's layered image: a compute rasterizer, adaptive bucket depth peeling and
+//! N-buffers (DESIGN.md, frame steps 1 and 2; ALGORITHMS.md sections 1 to 3).
+//!
+//! Place in the frame: first. `PrimaryLayers::build` rasterizes the scene from a `RasterView`
+//! (the camera, or later a cluster's virtual viewpoint) into `LayerImage`: per pixel the first K
+//! occupied depth layers (linear view depth and BVH-order triangle id in one 64-bit texel), and
+//! the N-buffer levels over them. The passes, in recording order:
+//!
+//! | pass | module | what |
+//! |---|---|---|
+//! | `primary/clear` | here | fills: counters, ranges, histogram, layers |
+//! | `primary/raster_setup` | `raster` | transform, near/guard-band clip, snap, bin counts and depth ranges |
+//! | `primary/bin_scan` | `raster` | prefix sum: each bin's list is contiguous |
+//! | `primary/bin_scatter` | `raster` | fill the bins' lists |
+//! | `primary/peel_histogram` | `peel` | geometry pass 1: per-pixel depth range, occupancy histogram |
+//! | `primary/peel_buckets` | `peel` | geometry pass 2: one 64-bit atomicMin per fragment into its bucket |
+//! | `primary/compact_layers` | `peel` | occupied layers first; statistics |
+//! | `primary/nbuffer` | `nbuffer` | level 0 from the layers, then one dispatch per level |
+//!
+//! Every buffer is allocated through `crate::vk::Memory` under a name `<prefix>.<buffer>` and
+//! freed by `LayerImage::destroy`. Bounded buffers (setup records, bin pairs) count what did not
+//! fit; `build` grows them and runs again when that happens (`LayerSettings::grow_on_overflow`).
+
+pub mod nbuffer;
+pub mod peel;
+pub mod raster;
+pub mod trace;
+
+use ash::vk;
+use glam::Vec3;
+
+use crate::error::{Error, Result};
+use crate::gpu_scene::GpuScene;
+use crate::scene::Camera;
+use crate::settings::MAX_IMAGE_SIDE;
+use crate::vk::commands::{merge_timings, Commands, Recorder};
+use crate::vk::pipeline::DescriptorArena;
+use crate::vk::{Buffer, ComputePipeline, Context, Memory, MemoryLocation, PassTiming};
+
+pub use nbuffer::NBufferPrecision;
+pub use raster::RasterParams;
+
+/// Borrowed access to the engine's device objects (`Engine::gpu`).
+pub struct Gpu<'a> {
+    pub ctx: &'a Context,
+    pub memory: &'a mut Memory,
+    pub commands: &'a Commands,
+    pub scene: Option<&'a GpuScene>,
+}
+
+/// Near plane of the camera's layered image: Mitsuba's default `near_clip` (1 cm).
+pub const DEFAULT_NEAR: f32 = 0.01;
+
+pub const CLEAR_PASS: &str = "primary/clear";
+
+/// A pinhole view to rasterize: the camera's, or a virtual viewpoint's. Pixel (x, y) looks along
+/// the same direction as the camera's pinhole ray through (x + 0.5, y + 0.5) (glsl/common/camera.glsl).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RasterView {
+    pub eye: Vec3,
+    /// View direction: the depth axis.
+    pub forward: Vec3,
+    /// Up in the image (made orthogonal to `forward`).
+    pub up: Vec3,
+    /// tan(vertical field of view / 2).
+    pub tan_half_fovy: f32,
+    /// Width over height of the image plane (square pixels: width / height).
+    pub aspect: f32,
+    /// View-axis depth of the near plane; nearer geometry is clipped away.
+    pub near: f32,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl RasterView {
+    /// The camera's view at `width` x `height`, with the default near plane.
+    pub fn from_camera(camera: &Camera, width: u32, height: u32) -> Self {
+        RasterView {
+            eye: camera.position,
+            forward: camera.forward,
+            up: camera.up,
+            tan_half_fovy: (camera.yfov * 0.5).tan(),
+            aspect: width as f32 / height as f32,
+            near: DEFAULT_NEAR,
+            width,
+            height,
+        }
+    }
+
+    /// (forward, right, up), orthonormal, built as the engine builds the camera's.
+    pub fn basis(&self) -> (Vec3, Vec3, Vec3) {
+        let forward = self.forward.normalize();
+        let right = forward.cross(self.up).normalize();
+        (forward, right, right.cross(forward))
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Settings(format!("raster view: {m}")));
+        if self.width == 0 || self.height == 0 || self.width > MAX_IMAGE_SIDE || self.height > MAX_IMAGE_SIDE {
+            return bad(format!("image size {}x{} must be between 1x1 and {MAX_IMAGE_SIDE}x{MAX_IMAGE_SIDE}", self.width, self.height));
+        }
+        if !(self.eye.is_finite() && self.forward.is_finite() && self.up.is_finite()) {
+            return bad("eye, forward or up is not finite".into());
+        }
+        if !self.basis().1.is_finite() {
+            return bad("up is parallel to the view direction (or zero)".into());
+        }
+        if !(self.tan_half_fovy.is_finite() && self.tan_half_fovy > 0.0 && self.aspect.is_finite() && self.aspect > 0.0) {
+            return bad(format!("field of view (tan {}) and aspect {} must be positive and finite", self.tan_half_fovy, self.aspect));
+        }
+        if !(self.near.is_finite() && self.near > 0.0) {
+            return bad(format!("near plane {} must be positive and finite", self.near));
+        }
+        Ok(())
+    }
+
+    pub fn params(&self) -> RasterParams {
+        let (forward, right, up) = self.basis();
+        raster::view_params(self.eye, forward, right, up, self.tan_half_fovy * self.aspect, self.tan_half_fovy, self.near, self.width, self.height)
+    }
+}
+
+/// How the layered image is built. Defaults are the paper's where it gives them.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LayerSettings {
+    /// Layers kept per pixel: 4, the paper's primary layers (8 for the virtual viewpoints).
+    pub layers: u32,
+    /// Depth subintervals of the occupancy histogram, per pixel (a multiple of 32): 128 bits (16
+    /// bytes a pixel, 7.7 MB at 800x600) keep two surfaces apart when their depths differ by more
+    /// than 1/128 of their bin's depth range in float bits, about 4% of the depth when a bin
+    /// spans 1 m to 100 m, and far less in bins of one surface. Liu et al. used 1024.
+    pub subintervals: u32,
+    /// N-buffer levels; `None` for all that an image needs (floor(log2(max(w, h))) + 1).
+    pub nbuffer_levels: Option<u32>,
+    /// Storage of each N-buffer texel: f16 pairs rounded outward halve the memory of f32.
+    pub nbuffer_precision: NBufferPrecision,
+    /// Setup records (triangles after clipping that cover a pixel centre); `None`: 1.25 x the
+    /// scene's triangles + 1024, at most 2^19 (24 MB). More are counted, not written.
+    pub record_capacity: Option<u32>,
+    /// (record, bin) pairs; `None`: 2 per record + 4 per bin. More are counted, not written.
+    pub pair_capacity: Option<u32>,
+    /// When records or pairs overflowed, grow the buffers to what was asked and run again (up to
+    /// twice), so that a frame never silently drops triangles.
+    pub grow_on_overflow: bool,
+    /// Count fragments per pixel in pass 1 (a debug buffer of 4 bytes a pixel), for the
+    /// rasterizer's tests.
+    pub fragment_counts: bool,
+}
+
+impl Default for LayerSettings {
+    fn default() -> Self {
+        LayerSettings {
+            layers: 4,
+            subintervals: 128,
+            nbuffer_levels: None,
+            nbuffer_precision: NBufferPrecision::F16,
+            record_capacity: None,
+            pair_capacity: None,
+            grow_on_overflow: true,
+            fragment_counts: false,
+        }
+    }
+}
+
+const MAX_SUBINTERVALS: u32 = 2048;
+const DEFAULT_MAX_RECORDS: u64 = 1 << 19;
+
+impl LayerSettings {
+    pub fn validate(&self, width: u32, height: u32) -> Result<()> {
+        let bad = |m: String| Err(Error::Settings(format!("layer settings: {m}")));
+        if self.layers == 0 || self.layers > peel::MAX_LAYERS {
+            return bad(format!("layers {} must be between 1 and {}", self.layers, peel::MAX_LAYERS));
+        }
+        if self.subintervals < 32 || self.subintervals > MAX_SUBINTERVALS || self.subintervals % 32 != 0 {
+            return bad(format!("subintervals {} must be a multiple of 32 between 32 and {MAX_SUBINTERVALS}", self.subintervals));
+        }
+        let full = nbuffer::full_levels(width, height);
+        if let Some(l) = self.nbuffer_levels {
+            if l == 0 || l > full {
+                return bad(format!("N-buffer levels {l} must be between 1 and {full} for {width}x{height}"));
+            }
+        }
+        if self.record_capacity == Some(0) || self.pair_capacity == Some(0) {
+            return bad("record and pair capacities must be positive".into());
+        }
+        Ok(())
+    }
+
+    pub fn levels(&self, width: u32, height: u32) -> u32 {
+        self.nbuffer_levels.unwrap_or_else(|| nbuffer::full_levels(width, height))
+    }
+
+    pub fn record_capacity_for(&self, triangles: u32) -> u32 {
+        self.record_capacity
+            .unwrap_or_else(|| (triangles as u64 + triangles as u64 / 4 + 1024).min(DEFAULT_MAX_RECORDS) as u32)
+    }
+
+    pub fn pair_capacity_for(&self, records: u32, width: u32, height: u32) -> u32 {
+        let bins = bins(width, height) as u64;
+        self.pair_capacity.unwrap_or_else(|| (2 * records as u64 + 4 * bins).min(u32::MAX as u64) as u32)
+    }
+
+    /// Bytes of each buffer of a layered image at `width` x `height` over `triangles`
+    /// triangles, by buffer name (without the prefix), as `LayerImage::new` allocates them.
+    pub fn memory_estimate(&self, width: u32, height: u32, triangles: u32) -> Vec<(&'static str, u64)> {
+        let records = self.record_capacity_for(triangles);
+        let pairs = self.pair_capacity_for(records, width, height);
+        buffer_specs(self, width, height, records, pairs).into_iter().map(|s| (s.name, s.bytes)).collect()
+    }
+}
+
+fn bins(width: u32, height: u32) -> u32 {
+    width.div_ceil(raster::BIN_SIZE) * height.div_ceil(raster::BIN_SIZE)
+}
+
+/// Counters of one build (`STAT_*` in glsl/primary/raster_common.glsl).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct LayerStats {
+    /// Setup records the clipped triangles asked for (written up to `record_capacity`).
+    pub records: u32,
+    /// (record, bin) pairs asked for (written up to `pair_capacity`).
+    pub pairs: u32,
+    /// Fragments rasterized (by each geometry pass).
+    pub fragments: u32,
+    /// Fragments lost to a bucket that a nearer fragment of the same subinterval kept.
+    pub collisions: u32,
+    /// Fragments behind the last kept layer of their pixel.
+    pub beyond_layers: u32,
+    /// Layer texels written (the sum over pixels of their layer counts).
+    pub layer_texels: u32,
+    /// Pixels with at least one layer.
+    pub covered_pixels: u32,
+    /// Pixels with more occupied subintervals than layers.
+    pub truncated_pixels: u32,
+    /// Triangles clipped by the near plane or the guard band.
+    pub clipped_triangles: u32,
+    pub record_capacity: u32,
+    pub pair_capacity: u32,
+    /// Builds run (more than 1 when the record or pair buffers had to grow).
+    pub attempts: u32,
+}
+
+impl LayerStats {
+    fn from_words(w: &[u32]) -> Self {
+        LayerStats {
+            records: w[0],
+            pairs: w[1],
+            fragments: w[2],
+            collisions: w[3],
+            beyond_layers: w[4],
+            layer_texels: w[5],
+            covered_pixels: w[6],
+            truncated_pixels: w[7],
+            clipped_triangles: w[8],
+            ..Default::default()
+        }
+    }
+
+    /// Whether some triangle or (triangle, bin) pair did not fit and was dropped.
+    pub fn overflowed(&self) -> bool {
+        self.records > self.record_capacity || self.pairs > self.pair_capacity
+    }
+}
+
+const STAT_WORDS: u64 = 16;
+
+// Indices of the buffers in `LayerImage::buffers`.
+const PARAMS: usize = 0;
+const RECORDS: usize = 1;
+const BINS: usize = 2;
+const BIN_RANGE: usize = 3;
+const PAIRS: usize = 4;
+const STATS: usize = 5;
+const STATS_READBACK: usize = 6;
+const PIXEL_RANGE: usize = 7;
+const HISTOGRAM: usize = 8;
+const LAYERS: usize = 9;
+const FRAGMENT_COUNTS: usize = 10;
+const NBUFFER: usize = 11;
+const BUFFER_COUNT: usize = 12;
+
+struct BufferSpec {
+    name: &'static str,
+    bytes: u64,
+    usage: vk::BufferUsageFlags,
+    location: MemoryLocation,
+}
+
+fn buffer_specs(s: &LayerSettings, width: u32, height: u32, records: u32, pairs: u32) -> Vec<BufferSpec> {
+    let pixels = width as u64 * height as u64;
+    let bins = bins(width, height) as u64;
+    let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
+    let gpu = |name, bytes| BufferSpec { name, bytes, usage: storage, location: MemoryLocation::GpuOnly };
+    vec![
+        BufferSpec {
+            name: "params",
+            bytes: std::mem::size_of::<RasterParams>() as u64,
+            usage: vk::BufferUsageFlags::UNIFORM_BUFFER,
+            location: MemoryLocation::CpuToGpu,
+        },
+        gpu("records", records as u64 * raster::RECORD_BYTES),
+        gpu("bins", bins * raster::BIN_BYTES),
+        gpu("bin_range", bins * raster::BIN_RANGE_BYTES),
+        gpu("pairs", pairs as u64 * 4),
+        gpu("stats", STAT_WORDS * 4),
+        BufferSpec {
+            name: "stats_readback",
+            bytes: STAT_WORDS * 4,
+            usage: vk::BufferUsageFlags::TRANSFER_DST,
+            location: MemoryLocation::GpuToCpu,
+        },
+        gpu("pixel_range", pixels * 8),
+        gpu("histogram", pixels * 4 * peel::histogram_words(s.subintervals) as u64),
+        gpu("layers", pixels * s.layers as u64 * peel::TEXEL_BYTES),
+        gpu("fragment_counts", if s.fragment_counts { pixels * 4 } else { 16 }),
+        gpu("nbuffer", pixels * s.levels(width, height) as u64 * s.nbuffer_precision.texel_bytes()),
+    ]
+}
+
+/// The layers of every pixel, read back: `layers` texels per pixel, nearest first.
+#[derive(Clone, Debug)]
+pub struct LayerTexels {
+    pub width: u32,
+    pub height: u32,
+    pub layers: u32,
+    pub texels: Vec<u64>,
+}
+
+impl LayerTexels {
+    pub fn texel(&self, x: u32, y: u32, k: u32) -> u64 {
+        self.texels[((y * self.width + x) * self.layers + k) as usize]
+    }
+    /// Depth of layer `k` at pixel (x, y); `None` where there is no surface.
+    pub fn depth(&self, x: u32, y: u32, k: u32) -> Option<f32> {
+        peel::texel_depth(self.texel(x, y, k))
+    }
+    /// Triangle id (BVH order) of layer `k` at pixel (x, y).
+    pub fn triangle(&self, x: u32, y: u32, k: u32) -> Option<u32> {
+        peel::texel_triangle(self.texel(x, y, k))
+    }
+    /// Occupied layers of pixel (x, y).
+    pub fn count(&self, x: u32, y: u32) -> u32 {
+        (0..self.layers).filter(|&k| self.texel(x, y, k) != peel::EMPTY_TEXEL).count() as u32
+    }
+}
+
+/// A layered image on the device and what its last build reported.
+pub struct LayerImage {
+    pub prefix: String,
+    pub width: u32,
+    pub height: u32,
+    pub settings: LayerSettings,
+    pub levels: u32,
+    pub triangle_count: u32,
+    pub record_capacity: u32,
+    pub pair_capacity: u32,
+    pub stats: LayerStats,
+    /// GPU time per pass of the last build (all attempts).
+    pub timings: Vec<PassTiming>,
+    /// By the indices above; `None` once released (`release_build_buffers`).
+    buffers: Vec<Option<Buffer>>,
+}
+
+impl LayerImage {
+    /// Allocates the buffers of a `width` x `height` layered image for a scene of
+    /// `triangle_count` triangles, each named `<prefix>.<buffer>`.
+    pub fn new(gpu: &mut Gpu, prefix: &str, width: u32, height: u32, settings: &LayerSettings, triangle_count: u32) -> Result<Self> {
+        settings.validate(width, height)?;
+        let record_capacity = settings.record_capacity_for(triangle_count);
+        let pair_capacity = settings.pair_capacity_for(record_capacity, width, height);
+        let mut image = LayerImage {
+            prefix: prefix.to_string(),
+            width,
+            height,
+            settings: settings.clone(),
+            levels: settings.levels(width, height),
+            triangle_count,
+            record_capacity,
+            pair_capacity,
+            stats: LayerStats::default(),
+            timings: Vec::new(),
+            buffers: Vec::new(),
+        };
+        image.buffers = (0..BUFFER_COUNT).map(|_| None).collect();
+        if let Err(e) = image.allocate_missing(gpu) {
+            image.destroy(gpu);
+            return Err(e);
+        }
+        Ok(image)
+    }
+
+    /// Creates every buffer that is not there (all of them at first; the build-only ones after
+    /// `release_build_buffers`).
+    fn allocate_missing(&mut self, gpu: &mut Gpu) -> Result<()> {
+        let specs = buffer_specs(&self.settings, self.width, self.height, self.record_capacity, self.pair_capacity);
+        for (slot, spec) in self.buffers.iter_mut().zip(specs) {
+            if slot.is_none() {
+                let name = format!("{}.{}", self.prefix, spec.name);
+                *slot = Some(gpu.memory.create_buffer(gpu.ctx, &name, spec.bytes, spec.usage, spec.location)?);
+            }
+        }
+        Ok(())
+    }
+
+    /// Frees the buffers that only a build needs (setup records, bins and their lists, the
+    /// per-pixel depth range and histogram, the fragment counts), keeping the layers and the
+    /// N-buffers: at 800x600 with the default settings over 100K triangles, 18.7 MB of 53.2 MB.
+    /// The next `render` allocates them again.
+    pub fn release_build_buffers(&mut self, gpu: &mut Gpu) {
+        for which in [RECORDS, BINS, BIN_RANGE, PAIRS, PIXEL_RANGE, HISTOGRAM, FRAGMENT_COUNTS] {
+            if let Some(b) = self.buffers[which].take() {
+                gpu.memory.free(gpu.ctx, b);
+            }
+        }
+    }
+
+    /// Frees every buffer.
+    pub fn destroy(mut self, gpu: &mut Gpu) {
+        for b in self.buffers.drain(..).flatten() {
+            gpu.memory.free(gpu.ctx, b);
+        }
+    }
+
+    fn buffer(&self, which: usize) -> Result<&Buffer> {
+        self.buffers[which]
+            .as_ref()
+            .ok_or_else(|| Error::Settings(format!("{}: buffer {which} was released with the build buffers", self.prefix)))
+    }
+
+    fn pixels(&self) -> u64 {
+        self.width as u64 * self.height as u64
+    }
+
+    /// (name, bytes) of each buffer.
+    pub fn memory(&self) -> Vec<(String, u64)> {
+        self.buffers.iter().flatten().map(|b| (b.name.clone(), b.size)).collect()
+    }
+
+    /// Replaces the record and pair buffers with larger ones.
+    fn grow(&mut self, gpu: &mut Gpu, records: u32, pairs: u32) -> Result<()> {
+        let specs = buffer_specs(&self.settings, self.width, self.height, records, pairs);
+        for which in [RECORDS, PAIRS] {
+            let spec = &specs[which];
+            let name = format!("{}.{}", self.prefix, spec.name);
+            let new = gpu.memory.create_buffer(gpu.ctx, &name, spec.bytes, spec.usage, spec.location)?;
+            if let Some(old) = self.buffers[which].replace(new) {
+                gpu.memory.free(gpu.ctx, old);
+            }
+        }
+        self.record_capacity = records;
+        self.pair_capacity = pairs;
+        Ok(())
+    }
+
+    fn info(&self, which: usize) -> vk::DescriptorBufferInfo {
+        self.buffers[which].as_ref().expect("allocated before recording").info()
+    }
+
+    /// The layer texels, for the passes that trace against them (`trace`).
+    pub fn layers_info(&self) -> vk::DescriptorBufferInfo {
+        self.info(LAYERS)
+    }
+
+    /// The N-buffer levels, for the passes that bound footprints with them (`trace`).
+    pub fn nbuffer_info(&self) -> vk::DescriptorBufferInfo {
+        self.info(NBUFFER)
+    }
+
+    /// Copies `bytes` from `offset` of buffer `which` to the host.
+    fn read(&self, gpu: &mut Gpu, which: usize, offset: u64, bytes: u64) -> Result<Vec<u8>> {
+        let src = self.buffer(which)?.raw;
+        let name = format!("{}.readback", self.prefix);
+        let readback = gpu.memory.create_buffer(gpu.ctx, &name, bytes, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
+        let result = (|| {
+            let rec = gpu.commands.begin(gpu.ctx)?;
+            rec.barrier();
+            let region = [vk::BufferCopy { src_offset: offset, dst_offset: 0, size: bytes }];
+            unsafe { gpu.ctx.device.cmd_copy_buffer(rec.cb, src, readback.raw, &region) };
+            rec.barrier_to_host();
+            gpu.commands.submit_and_wait(rec)?;
+            Ok(readback.mapped().expect("readback is host-visible")[..bytes as usize].to_vec())
+        })();
+        gpu.memory.free(gpu.ctx, readback);
+        result
+    }
+
+    /// Copies host bytes into buffer `which` through a staging buffer.
+    fn write(&self, gpu: &mut Gpu, which: usize, bytes: &[u8]) -> Result<()> {
+        let dst = self.buffer(which)?;
+        if bytes.len() as u64 > dst.size {
+            return Err(Error::Settings(format!("{} bytes do not fit {} ({} bytes)", bytes.len(), dst.name, dst.size)));
+        }
+        let dst = dst.raw;
+        let name = format!("{}.staging", self.prefix);
+        let mut staging =
+            gpu.memory.create_buffer(gpu.ctx, &name, bytes.len() as u64, vk::BufferUsageFlags::TRANSFER_SRC, MemoryLocation::CpuToGpu)?;
+        staging.mapped_mut().expect("staging is host-visible")[..bytes.len()].copy_from_slice(bytes);
+        let result = (|| {
+            let rec = gpu.commands.begin(gpu.ctx)?;
+            rec.barrier();
+            rec.copy_buffer(staging.raw, dst, bytes.len() as u64);
+            rec.barrier();
+            gpu.commands.submit_and_wait(rec).map(|_| ())
+        })();
+        gpu.memory.free(gpu.ctx, staging);
+        result
+    }
+
+    /// Every layer texel, read back.
+    pub fn read_layers(&self, gpu: &mut Gpu) -> Result<LayerTexels> {
+        let bytes = self.read(gpu, LAYERS, 0, self.pixels() * self.settings.layers as u64 * peel::TEXEL_BYTES)?;
+        Ok(LayerTexels { width: self.width, height: self.height, layers: self.settings.layers, texels: bytemuck::pod_collect_to_vec(&bytes) })
+    }
+
+    /// Replaces the layer texels (`layers` per pixel, nearest first, `peel::EMPTY_TEXEL` for none),
+    /// for building N-buffers over given layers.
+    pub fn upload_layers(&self, gpu: &mut Gpu, texels: &[u64]) -> Result<()> {
+        let want = self.pixels() * self.settings.layers as u64;
+        if texels.len() as u64 != want {
+            return Err(Error::Settings(format!("{} layer texels given, the image has {want}", texels.len())));
+        }
+        self.write(gpu, LAYERS, bytemuck::cast_slice(texels))
+    }
+
+    /// Per pixel, (nearest, farthest) depth of all its fragments (also those behind the kept
+    /// layers); `None` where no fragment fell.
+    pub fn read_pixel_range(&self, gpu: &mut Gpu) -> Result<Vec<Option<[f32; 2]>>> {
+        let bytes = self.read(gpu, PIXEL_RANGE, 0, self.pixels() * 8)?;
+        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes);
+        Ok(words.chunks_exact(2).map(|w| (w[0] != u32::MAX).then(|| [f32::from_bits(w[0]), f32::from_bits(!w[1])])).collect())
+    }
+
+    /// Fragments per pixel of the last build (needs `LayerSettings::fragment_counts`).
+    pub fn read_fragment_counts(&self, gpu: &mut Gpu) -> Result<Vec<u32>> {
+        if !self.settings.fragment_counts {
+            return Err(Error::Settings("fragment counts were not enabled in the layer settings".into()));
+        }
+        let bytes = self.read(gpu, FRAGMENT_COUNTS, 0, self.pixels() * 4)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+
+    /// The occupancy histogram of each pixel (`subintervals / 32` words).
+    pub fn read_histogram(&self, gpu: &mut Gpu) -> Result<Vec<u32>> {
+        let words = peel::histogram_words(self.settings.subintervals) as u64;
+        let bytes = self.read(gpu, HISTOGRAM, 0, self.pixels() * words * 4)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+
+    /// N-buffer level `level`: (min, max) per pixel, (+inf, -inf) where the window is empty.
+    pub fn read_nbuffer_level(&self, gpu: &mut Gpu, level: u32) -> Result<Vec<[f32; 2]>> {
+        if level >= self.levels {
+            return Err(Error::Settings(format!("N-buffer level {level} out of range: the image has {}", self.levels)));
+        }
+        let texel = self.settings.nbuffer_precision.texel_bytes();
+        let size = self.pixels() * texel;
+        let bytes = self.read(gpu, NBUFFER, level as u64 * size, size)?;
+        Ok(nbuffer::decode_level(&bytemuck::pod_collect_to_vec(&bytes), self.settings.nbuffer_precision))
+    }
+}
+
+/// The primary stage's passes and the descriptor pool they bind from.
+pub struct PrimaryLayers {
+    raster: raster::RasterPasses,
+    peel: peel::PeelPasses,
+    nbuffer: ComputePipeline,
+    arena: DescriptorArena,
+}
+
+impl PrimaryLayers {
+    pub fn new(ctx: &Context) -> Result<Self> {
+        let mut raster = raster::RasterPasses::new(ctx)?;
+        let mut peel = match peel::PeelPasses::new(ctx) {
+            Ok(p) => p,
+            Err(e) => {
+                raster.destroy(ctx);
+                return Err(e);
+            }
+        };
+        let made = nbuffer::pipeline(ctx).and_then(|n| match DescriptorArena::new(ctx, 16) {
+            Ok(a) => Ok((n, a)),
+            Err(e) => {
+                let mut n = n;
+                n.destroy(ctx);
+                Err(e)
+            }
+        });
+        match made {
+            Ok((nbuffer, arena)) => Ok(PrimaryLayers { raster, peel, nbuffer, arena }),
+            Err(e) => {
+                raster.destroy(ctx);
+                peel.destroy(ctx);
+                Err(e)
+            }
+        }
+    }
+
+    /// Destroys the pipelines and the descriptor pool (call before the engine goes).
+    pub fn destroy(&mut self, ctx: &Context) {
+        self.raster.destroy(ctx);
+        self.peel.destroy(ctx);
+        self.nbuffer.destroy(ctx);
+        self.arena.destroy(ctx);
+    }
+
+    /// Builds the layered image of the engine's scene seen from `view`, in new buffers named
+    /// `primary.*`.
+    pub fn build(&mut self, gpu: &mut Gpu, view: &RasterView, settings: &LayerSettings) -> Result<LayerImage> {
+        view.validate()?;
+        let triangles = gpu.scene.ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?.triangle_count;
+        let mut image = LayerImage::new(gpu, "primary", view.width, view.height, settings, triangles)?;
+        match self.render(gpu, view, &mut image) {
+            Ok(()) => Ok(image),
+            Err(e) => {
+                image.destroy(gpu);
+                Err(e)
+            }
+        }
+    }
+
+    /// Rebuilds `image` (same size and settings, its buffers reused) from `view`.
+    pub fn render(&mut self, gpu: &mut Gpu, view: &RasterView, image: &mut LayerImage) -> Result<()> {
+        view.validate()?;
+        let scene = gpu.scene.ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?;
+        if (view.width, view.height) != (image.width, image.height) || scene.triangle_count != image.triangle_count {
+            return Err(Error::Settings(format!(
+                "layer image is {}x{} for {} triangles; the view is {}x{} and the scene has {}",
+                image.width, image.height, image.triangle_count, view.width, view.height, scene.triangle_count
+            )));
+        }
+        let groups = scene.triangle_count.div_ceil(64).max(image.record_capacity.div_ceil(64));
+        if groups > gpu.ctx.limits.max_compute_work_group_count[0] {
+            return Err(Error::Settings(format!("{} triangles or records exceed what one dispatch covers on this device", groups as u64 * 64)));
+        }
+        image.allocate_missing(gpu)?;
+        image.timings.clear();
+        for attempt in 1..=3 {
+            let timings = self.run(gpu, scene, view, image)?;
+            merge_timings(&mut image.timings, &timings);
+            image.stats.attempts = attempt;
+            if !(image.stats.overflowed() && image.settings.grow_on_overflow) || attempt == 3 {
+                break;
+            }
+            let st = image.stats;
+            let records = st.records.max(image.record_capacity);
+            let records = records.saturating_add(records / 8);
+            // Pairs were counted for the records that fit only: scale them to all that were asked.
+            let written = st.records.min(image.record_capacity).max(1) as u64;
+            let pairs = (st.pairs as u64 * st.records.max(1) as u64 / written).min(u32::MAX as u64) as u32;
+            let pairs = pairs.saturating_add(pairs / 8).max(image.pair_capacity).max(image.settings.pair_capacity_for(records, image.width, image.height));
+            image.grow(gpu, records, pairs)?;
+        }
+        Ok(())
+    }
+
+    /// Builds the N-buffers of `image` from the layer texels it holds (after `upload_layers`).
+    pub fn build_nbuffers(&mut self, gpu: &mut Gpu, image: &mut LayerImage) -> Result<()> {
+        self.arena.reset(gpu.ctx)?;
+        let set = self.arena.bind(gpu.ctx, &self.nbuffer, 0, &[image.info(LAYERS), image.info(NBUFFER)])?;
+        let mut rec = gpu.commands.begin(gpu.ctx)?;
+        rec.barrier();
+        self.record_nbuffers(&mut rec, image, set);
+        image.timings = gpu.commands.submit_and_wait(rec)?;
+        Ok(())
+    }
+
+    fn record_nbuffers(&self, rec: &mut Recorder, image: &LayerImage, set: vk::DescriptorSet) {
+        for level in 0..image.levels {
+            rec.begin_pass(nbuffer::PASS);
+            let p = nbuffer::NBufferParams {
+                width: image.width,
+                height: image.height,
+                layers_per_pixel: image.settings.layers,
+                level,
+                half_precision: (image.settings.nbuffer_precision == NBufferPrecision::F16) as u32,
+                _pad0: 0,
+                _pad1: 0,
+                _pad2: 0,
+            };
+            rec.dispatch(&self.nbuffer, &[set], &p, [image.width, image.height, 1]);
+            rec.end_pass();
+            rec.barrier();
+        }
+    }
+
+    /// Records and runs every pass once, then reads the counters back.
+    fn run(&mut self, gpu: &mut Gpu, scene: &GpuScene, view: &RasterView, image: &mut LayerImage) -> Result<Vec<PassTiming>> {
+        let ctx = gpu.ctx;
+        let mut params = view.params();
+        let s = &image.settings;
+        params.caps = [image.record_capacity, image.pair_capacity, scene.triangle_count, s.layers];
+        params.peel = [s.subintervals, peel::histogram_words(s.subintervals), s.fragment_counts as u32, 0];
+        image.buffers[PARAMS].as_mut().expect("params are kept").mapped_mut().expect("params are host-visible")[..std::mem::size_of::<RasterParams>()]
+            .copy_from_slice(bytemuck::bytes_of(&params));
+
+        self.arena.reset(ctx)?;
+        let i = |w| image.info(w);
+        let r = &self.raster;
+        let p = &self.peel;
+        let scene_set = self.arena.bind(ctx, &r.setup, 0, &scene.buffers(false))?;
+        let setup_set = self.arena.bind(ctx, &r.setup, 1, &[i(PARAMS), i(RECORDS), i(BINS), i(BIN_RANGE), i(STATS)])?;
+        let scan_set = self.arena.bind(ctx, &r.scan, 0, &[i(PARAMS), i(BINS), i(STATS)])?;
+        let scatter_set = self.arena.bind(ctx, &r.scatter, 0, &[i(PARAMS), i(RECORDS), i(BINS), i(PAIRS), i(STATS)])?;
+        let raster_buffers = [
+            i(PARAMS),
+            i(RECORDS),
+            i(BINS),
+            i(BIN_RANGE),
+            i(PAIRS),
+            i(STATS),
+            i(PIXEL_RANGE),
+            i(HISTOGRAM),
+            i(LAYERS),
+            i(FRAGMENT_COUNTS),
+        ];
+        let histogram_set = self.arena.bind(ctx, &p.histogram, 0, &raster_buffers)?;
+        let buckets_set = self.arena.bind(ctx, &p.buckets, 0, &raster_buffers)?;
+        let compact_set = self.arena.bind(ctx, &p.compact, 0, &[i(PARAMS), i(HISTOGRAM), i(LAYERS), i(STATS)])?;
+        let nbuffer_set = self.arena.bind(ctx, &self.nbuffer, 0, &[i(LAYERS), i(NBUFFER)])?;
+
+        let (w, h) = (image.width, image.height);
+        let bins = [params.size[2] * raster::BIN_SIZE, params.size[3] * raster::BIN_SIZE, 1];
+        let mut rec = gpu.commands.begin(ctx)?;
+        rec.barrier();
+        rec.begin_pass(CLEAR_PASS);
+        let b = |w: usize| image.buffers[w].as_ref().expect("allocated before recording").raw;
+        for (which, value) in [(STATS, 0), (BINS, 0), (BIN_RANGE, u32::MAX), (PIXEL_RANGE, u32::MAX), (HISTOGRAM, 0), (LAYERS, u32::MAX), (FRAGMENT_COUNTS, 0)] {
+            rec.fill(b(which), value);
+        }
+        rec.end_pass();
+        rec.barrier();
+        let empty = ();
+        rec.begin_pass(raster::SETUP_PASS);
+        rec.dispatch(&r.setup, &[scene_set, setup_set], &empty, [scene.triangle_count, 1, 1]);
+        rec.end_pass();
+        rec.barrier();
+        rec.begin_pass(raster::SCAN_PASS);
+        rec.dispatch(&r.scan, &[scan_set], &empty, [1, 1, 1]);
+        rec.end_pass();
+        rec.barrier();
+        rec.begin_pass(raster::SCATTER_PASS);
+        rec.dispatch(&r.scatter, &[scatter_set], &empty, [image.record_capacity, 1, 1]);
+        rec.end_pass();
+        rec.barrier();
+        rec.begin_pass(peel::HISTOGRAM_PASS);
+        rec.dispatch(&p.histogram, &[histogram_set], &empty, bins);
+        rec.end_pass();
+        rec.barrier();
+        rec.begin_pass(peel::BUCKETS_PASS);
+        rec.dispatch(&p.buckets, &[buckets_set], &empty, bins);
+        rec.end_pass();
+        rec.barrier();
+        rec.begin_pass(peel::COMPACT_PASS);
+        rec.dispatch(&p.compact, &[compact_set], &empty, [w, h, 1]);
+        rec.end_pass();
+        rec.barrier();
+        self.record_nbuffers(&mut rec, image, nbuffer_set);
+        rec.copy_buffer(b(STATS), b(STATS_READBACK), STAT_WORDS * 4);
+        rec.barrier_to_host();
+        let timings = gpu.commands.submit_and_wait(rec)?;
+
+        let readback = image.buffers[STATS_READBACK].as_ref().expect("kept");
+        let words: Vec<u32> = bytemuck::pod_collect_to_vec(readback.mapped().expect("readback is host-visible"));
+        image.stats = LayerStats {
+            record_capacity: image.record_capacity,
+            pair_capacity: image.pair_capacity,
+            ..LayerStats::from_words(&words)
+        };
+        Ok(timings)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The memory documented on `LayerSettings` and `release_build_buffers`: 800x600, default
+    /// settings, a scene of 100K triangles.
+    #[test]
+    fn memory_at_800x600_with_the_defaults() {
+        let m = LayerSettings::default().memory_estimate(800, 600, 100_000);
+        let get = |n: &str| m.iter().find(|(k, _)| *k == n).unwrap().1;
+        assert_eq!(get("layers"), 15_360_000);
+        assert_eq!(get("nbuffer"), 19_200_000);
+        assert_eq!(get("histogram"), 7_680_000);
+        assert_eq!(get("pixel_range"), 3_840_000);
+        assert_eq!(get("records"), 126_024 * 48);
+        assert_eq!(get("pairs"), (2 * 126_024 + 4 * 1900) * 4);
+        let total: u64 = m.iter().map(|(_, b)| b).sum();
+        let build_only: u64 = ["records", "bins", "bin_range", "pairs", "pixel_range", "histogram", "fragment_counts"].iter().map(|n| get(n)).sum();
+        assert_eq!((total as f64 / 1e6 * 10.0).round() / 10.0, 53.2, "{m:?}");
+        assert_eq!((build_only as f64 / 1e6 * 10.0).round() / 10.0, 18.7);
+        // f32 N-buffers double theirs.
+        let f32s = LayerSettings { nbuffer_precision: NBufferPrecision::F32, ..Default::default() }.memory_estimate(800, 600, 0);
+        assert_eq!(f32s.iter().find(|(k, _)| *k == "nbuffer").unwrap().1, 38_400_000);
+    }
+
+    #[test]
+    fn settings_are_checked() {
+        let ok = LayerSettings::default();
+        assert!(ok.validate(800, 600).is_ok());
+        assert!(LayerSettings { subintervals: 48, ..ok.clone() }.validate(8, 8).is_err());
+        assert!(LayerSettings { nbuffer_levels: Some(11), ..ok.clone() }.validate(800, 600).is_err());
+        assert!(LayerSettings { nbuffer_levels: Some(10), ..ok }.validate(800, 600).is_ok());
+    }
+}

@@ -1,0 +1,144 @@
+//! The compute rasterizer: passes `primary/raster_setup`, `primary/bin_scan` and
+//! `primary/bin_scatter` (glsl/primary/), whose per-bin raster then runs inside the two peeling
+//! passes of `peel`.
+//!
+//! Place in the frame: the first work of the primary stage, and of each cluster's virtual
+//! viewpoint later. Setup transforms every triangle to view space (linear depth), clips it against
+//! the near plane and a guard band, snaps it to 1/256 pixel and counts it into the 16x16 bins it
+//! may cover; the scan lays out one contiguous list per bin; the scatter fills the lists. The
+//! record and pair buffers are bounded: what does not fit is counted, never written.
+
+use bytemuck::{Pod, Zeroable};
+use glam::Vec3;
+
+use crate::error::Result;
+use crate::gpu_scene::SCENE_BINDINGS;
+use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+
+pub const SETUP_PASS: &str = "primary/raster_setup";
+pub const SCAN_PASS: &str = "primary/bin_scan";
+pub const SCATTER_PASS: &str = "primary/bin_scatter";
+
+/// Side of a bin in pixels (`BIN_SIZE` in glsl/primary/raster_common.glsl): one workgroup of
+/// 16x16 invocations rasterizes one bin.
+pub const BIN_SIZE: u32 = 16;
+/// Fixed-point sub-pixel bits of snapped vertex positions.
+pub const SUBPIXEL_BITS: u32 = 8;
+/// Half-width of the guard band in pixels beyond the image centre: clipping there keeps every
+/// snapped coordinate under 2^29 (with 8 sub-pixel bits), so that the edge functions fit in 64 bits.
+pub const GUARD_BAND_PIXELS: f32 = (1u32 << 20) as f32;
+/// Bytes of one setup record (3 uvec4).
+pub const RECORD_BYTES: u64 = 48;
+/// Bytes per bin: the pair count, first pair and cursor (uvec4), and the depth range (2 uint).
+pub const BIN_BYTES: u64 = 16;
+pub const BIN_RANGE_BYTES: u64 = 8;
+
+/// Mirrors `RasterParams` (std140 uniform) in glsl/primary/raster_common.glsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct RasterParams {
+    /// xyz: viewpoint; w: near plane.
+    pub eye: [f32; 4],
+    /// xyz: unit right; w: tan of the half field of view along x.
+    pub right: [f32; 4],
+    /// xyz: unit up; w: tan of the half field of view along y.
+    pub up: [f32; 4],
+    /// xyz: unit view direction; w unused.
+    pub forward: [f32; 4],
+    /// x, y: guard-band slopes; z, w: half width and half height in pixels.
+    pub guard: [f32; 4],
+    /// width, height, bins along x, bins along y.
+    pub size: [u32; 4],
+    /// setup-record capacity, pair capacity, scene triangles, layers per pixel.
+    pub caps: [u32; 4],
+    /// subintervals per pixel, histogram words per pixel, flags, unused.
+    pub peel: [u32; 4],
+}
+
+/// The view basis and screen mapping shared by the raster and its host mirrors.
+pub fn view_params(eye: Vec3, forward: Vec3, right: Vec3, up: Vec3, tan_x: f32, tan_y: f32, near: f32, width: u32, height: u32) -> RasterParams {
+    let (hw, hh) = (width as f32 * 0.5, height as f32 * 0.5);
+    RasterParams {
+        eye: eye.extend(near).into(),
+        right: right.extend(tan_x).into(),
+        up: up.extend(tan_y).into(),
+        forward: forward.extend(0.0).into(),
+        guard: [GUARD_BAND_PIXELS / hw * tan_x, GUARD_BAND_PIXELS / hh * tan_y, hw, hh],
+        size: [width, height, width.div_ceil(BIN_SIZE), height.div_ceil(BIN_SIZE)],
+        caps: [0; 4],
+        peel: [0; 4],
+    }
+}
+
+pub struct RasterPasses {
+    pub setup: ComputePipeline,
+    pub scan: ComputePipeline,
+    pub scatter: ComputePipeline,
+}
+
+const PARAMS_BYTES: u32 = 0;
+
+impl RasterPasses {
+    pub fn new(ctx: &Context) -> Result<Self> {
+        const U: Binding = Binding::Uniform;
+        const S: Binding = Binding::Storage;
+        const SETUP: &[Binding] = &[U, S, S, S, S];
+        const SCAN: &[Binding] = &[U, S, S];
+        const SCATTER: &[Binding] = &[U, S, S, S, S];
+        let mut made: Vec<ComputePipeline> = Vec::new();
+        let descs: [(&str, Vec<&[Binding]>, [u32; 3]); 3] = [
+            (SETUP_PASS, vec![SCENE_BINDINGS, SETUP], [64, 1, 1]),
+            (SCAN_PASS, vec![SCAN], [256, 1, 1]),
+            (SCATTER_PASS, vec![SCATTER], [64, 1, 1]),
+        ];
+        for (name, sets, local_size) in descs {
+            match ComputePipeline::new(ctx, &PipelineDesc { name, sets: &sets, push_constant_bytes: PARAMS_BYTES, local_size }) {
+                Ok(p) => made.push(p),
+                Err(e) => {
+                    for mut p in made {
+                        p.destroy(ctx);
+                    }
+                    return Err(e);
+                }
+            }
+        }
+        let scatter = made.pop().expect("three pipelines");
+        let scan = made.pop().expect("three pipelines");
+        let setup = made.pop().expect("three pipelines");
+        Ok(RasterPasses { setup, scan, scatter })
+    }
+
+    pub fn destroy(&mut self, ctx: &Context) {
+        self.setup.destroy(ctx);
+        self.scan.destroy(ctx);
+        self.scatter.destroy(ctx);
+    }
+}
+
+/// Pixel indices whose centres can lie inside the snapped bounds [lo, hi] (1/256 pixel units):
+/// the same integer rule as raster_setup.comp.
+pub fn covered_pixel_range(lo: i32, hi: i32) -> (i32, i32) {
+    let half = 1 << (SUBPIXEL_BITS - 1);
+    ((lo + half - 1) >> SUBPIXEL_BITS, (hi - half) >> SUBPIXEL_BITS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn raster_params_match_the_shaders() {
+        assert_eq!(std::mem::size_of::<RasterParams>(), 128);
+        for shader in ["primary/raster_setup.comp", "primary/peel_histogram.comp", "primary/compact_layers.comp"] {
+            crate::assert_block_layout!(shader, "RasterParams", RasterParams, [eye, right, up, forward, guard, size, caps, peel]);
+        }
+    }
+
+    #[test]
+    fn pixel_range_of_snapped_bounds() {
+        // Centre of pixel 3 is 3 * 256 + 128 = 896.
+        assert_eq!(covered_pixel_range(896, 896), (3, 3));
+        assert_eq!(covered_pixel_range(897, 1151), (4, 3)); // between two centres: empty
+        assert_eq!(covered_pixel_range(-1000, 895), (-4, 2));
+    }
+}

@@ -1,0 +1,135 @@
+//! Pass `primary/trace` (glsl/primary/trace.comp): the lens rays of every pixel traced against
+//! the camera's layered image, by screen tile and lens sector, with footprints narrowed by the
+//! N-buffers. Place in the frame: after the layers and their N-buffers, before `resolve`; split
+//! into submissions of lens samples exactly as the reference tracer is.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::settings::{HitTest, LayeredSettings};
+use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+
+pub const PASS: &str = "primary/trace";
+
+/// Counters the pass keeps (`TraceStats` in the shader).
+pub const STAT_WORDS: usize = 5;
+
+/// Guard band of the camera's layered image for an output of `width` x `height`: lens rays near
+/// the border look past the frame by up to their circle of confusion, and must find the
+/// geometry there in the layers rather than a hole.
+pub fn guard_band(s: &LayeredSettings, width: u32, height: u32) -> u32 {
+    (s.guard_band * width.max(height) as f32).ceil() as u32
+}
+
+/// The view of the guard-banded layered image: the camera's pinhole view widened so that output
+/// pixel (x, y) is layer pixel (x + margin, y + margin).
+pub fn layer_view(camera: &crate::scene::Camera, width: u32, height: u32, margin: u32) -> super::RasterView {
+    let mut v = super::RasterView::from_camera(camera, width, height);
+    let (lw, lh) = (width + 2 * margin, height + 2 * margin);
+    v.tan_half_fovy *= lh as f32 / height as f32;
+    v.aspect = lw as f32 / lh as f32;
+    v.width = lw;
+    v.height = lh;
+    v
+}
+
+/// Mirrors `LayeredTraceParams` (push constants) in glsl/primary/trace.comp.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct LayeredTraceParams {
+    pub sample_begin: u32,
+    pub sample_end: u32,
+    pub sample_count: u32,
+    pub layers_per_pixel: u32,
+    pub levels: u32,
+    pub half_precision: u32,
+    pub sectors: u32,
+    pub iterations: u32,
+    pub hit_test: u32,
+    pub max_steps: u32,
+    pub thickness: f32,
+    pub layer_width: u32,
+    pub layer_height: u32,
+    pub margin: u32,
+    pub _pad: [u32; 2],
+}
+
+impl LayeredTraceParams {
+    /// `layer_size` is the guard-banded layered image's, `margin` its band.
+    pub fn new(s: &LayeredSettings, samples: (u32, u32, u32), levels: u32, layer_size: (u32, u32), margin: u32) -> Self {
+        LayeredTraceParams {
+            sample_begin: samples.0,
+            sample_end: samples.1,
+            sample_count: samples.2,
+            layers_per_pixel: s.layers,
+            levels,
+            half_precision: s.nbuffer_half as u32,
+            sectors: s.sectors,
+            iterations: s.narrowing_iterations,
+            hit_test: match s.hit_test {
+                HitTest::Depth => 0,
+                HitTest::Exact => 1,
+                HitTest::Neighbours => 2,
+            },
+            // A ray crosses at most width + height cells of the image.
+            max_steps: layer_size.0 + layer_size.1 + 2,
+            thickness: s.thickness,
+            layer_width: layer_size.0,
+            layer_height: layer_size.1,
+            margin,
+            _pad: [0; 2],
+        }
+    }
+}
+
+/// What the trace pass counted over a frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct TraceStats {
+    pub dda_steps: u64,
+    pub exact_hits: u64,
+    pub depth_hits: u64,
+    pub misses: u64,
+    pub step_capped: u64,
+}
+
+impl TraceStats {
+    pub fn from_words(w: &[u32]) -> Self {
+        TraceStats {
+            dda_steps: w[0] as u64,
+            exact_hits: w[1] as u64,
+            depth_hits: w[2] as u64,
+            misses: w[3] as u64,
+            step_capped: w[4] as u64,
+        }
+    }
+}
+
+pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
+    ComputePipeline::new(
+        ctx,
+        &PipelineDesc {
+            name: PASS,
+            sets: &[crate::gpu_scene::SCENE_BINDINGS, &[Binding::Storage; 4]],
+            push_constant_bytes: std::mem::size_of::<LayeredTraceParams>() as u32,
+            local_size: [8, 8, 1],
+        },
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn push_constants_match_the_shader() {
+        crate::assert_block_layout!(
+            "primary/trace.comp",
+            "LayeredTraceParams",
+            LayeredTraceParams,
+            [
+                sample_begin, sample_end, sample_count, layers_per_pixel, levels, half_precision, sectors, iterations, hit_test,
+                max_steps, thickness, layer_width, layer_height, margin, _pad
+            ]
+        );
+    }
+}

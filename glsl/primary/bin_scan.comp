@@ -1,0 +1,41 @@
+#version 460
+// Raster pass 2 of 4 (engine/src/primary/raster.rs): an exclusive prefix sum of the bins' pair
+// counts, so that each bin's list of setup records is contiguous in `pairs`. One workgroup walks
+// the bins 256 at a time (about 1900 bins at 800x600: eight rounds). Also records the total number
+// of pairs asked for, which the host compares with the pair capacity.
+#extension GL_GOOGLE_include_directive : require
+
+#include "primary/raster_common.glsl"
+
+layout(local_size_x = 256, local_size_y = 1, local_size_z = 1) in;
+
+layout(std430, set = 0, binding = 1) buffer Bins { uvec4 bins[]; };
+layout(std430, set = 0, binding = 2) buffer Stats { uint stats[]; };
+
+shared uint s_sum[256];
+
+void main() {
+    uint lid = gl_LocalInvocationID.x;
+    uint bin_count = raster.size.z * raster.size.w;
+    uint running = 0u;
+    for (uint base = 0u; base < bin_count; base += 256u) {
+        uint i = base + lid;
+        uint c = i < bin_count ? bins[i].x : 0u;
+        s_sum[lid] = c;
+        barrier();
+        for (uint offset = 1u; offset < 256u; offset <<= 1) {
+            uint v = lid >= offset ? s_sum[lid - offset] : 0u;
+            barrier();
+            s_sum[lid] += v;
+            barrier();
+        }
+        uint first = running + s_sum[lid] - c;
+        if (i < bin_count) {
+            bins[i].y = first;
+            bins[i].z = first;
+        }
+        running += s_sum[255];
+        barrier();
+    }
+    if (lid == 0u) stats[STAT_PAIRS_REQUESTED] = running;
+}

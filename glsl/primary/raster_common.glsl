@@ -1,0 +1,178 @@
+// The compute rasterizer's shared definitions: its parameters (host mirror `RasterParams` in
+// engine/src/primary/raster.rs), the setup record, the fixed-point rule, the per-bin depth range and
+// the subinterval of a depth. Included by every pass of glsl/primary/ that touches the raster.
+//
+// Fixed point: screen positions are snapped to 1/256 pixel (SUBPIXEL_BITS = 8), origin at the
+// top-left image corner, y down; pixel (x, y) has its centre at (256 x + 128, 256 y + 128). Edge
+// functions are evaluated in 64-bit integers, so that they are exact: for an edge shared by two
+// triangles, one triangle's edge function is exactly the negative of the other's at every pixel
+// centre, and the top-left rule (below) gives a centre lying exactly on the edge to exactly one of
+// them. Guard-band clipping (raster_setup.comp) keeps every snapped coordinate within +-2^29, so
+// edge-vector components fit in 31 bits and the edge functions' products in 62 bits.
+//
+// Define PRIMARY_SET before including to place the pass's own buffers in another set (the
+// setup pass reads the scene in set 0 and its own buffers in set 1).
+#ifndef DOFRAY_PRIMARY_RASTER_COMMON_GLSL
+#define DOFRAY_PRIMARY_RASTER_COMMON_GLSL
+
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+
+#ifndef PRIMARY_SET
+#define PRIMARY_SET 0
+#endif
+
+#define SUBPIXEL_BITS 8
+#define SUBPIXEL_ONE 256
+#define SUBPIXEL_HALF 128
+// Snapped coordinates are clamped to this magnitude (the guard band lies just inside it).
+#define FIXED_LIMIT 536870912
+#define BIN_SIZE 16
+// Setup records staged in shared memory per round of a bin's list (76 B each: under the 16 KiB
+// that Vulkan guarantees for shared memory).
+#define RECORDS_PER_ROUND 128
+
+// Counters in the `stats` buffer (host mirror: `LayerStats` in engine/src/primary/mod.rs).
+#define STAT_RECORDS_REQUESTED 0   // setup records the clipped triangles asked for
+#define STAT_PAIRS_REQUESTED 1     // (record, bin) pairs asked for
+#define STAT_FRAGMENTS 2           // fragments rasterized by the histogram pass
+#define STAT_COLLISIONS 3          // fragments lost to a bucket shared with a nearer one
+#define STAT_BEYOND_LAYERS 4       // fragments behind the last kept layer
+#define STAT_LAYERS 5              // layer texels written (sum over pixels of their layer count)
+#define STAT_COVERED_PIXELS 6      // pixels with at least one layer
+#define STAT_TRUNCATED_PIXELS 7    // pixels with more occupied subintervals than layers
+#define STAT_CLIPPED_TRIANGLES 8   // triangles that crossed the near plane or the guard band
+#define STAT_COUNT 16
+
+#define FLAG_FRAGMENT_COUNTS 1u
+
+layout(std140, set = PRIMARY_SET, binding = 0) uniform RasterParams {
+    vec4 eye;       // xyz: viewpoint; w: near plane (view-axis depth)
+    vec4 right;     // xyz: unit right; w: tan of the half field of view along x
+    vec4 up;        // xyz: unit up; w: tan of the half field of view along y
+    vec4 forward;   // xyz: unit view direction (depth axis); w: unused
+    vec4 guard;     // x, y: guard-band slopes |x| <= x z, |y| <= y z; z, w: half width, half height
+    uvec4 size;     // width, height, bins along x, bins along y
+    uvec4 caps;     // setup-record capacity, pair capacity, scene triangles, layers per pixel
+    uvec4 peel;     // subintervals per pixel, histogram words per pixel, FLAG_*, unused
+} raster;
+
+// A setup record: one screen-space triangle after clipping, 48 bytes as 3 uvec4:
+//   [0] x0 y0 x1 y1 (fixed point, as int bits)
+//   [1] x2 y2 iz0 iz1 (iz: 1 / view depth of the vertex, as float bits)
+//   [2] iz2, triangle id, pixel bounds min (x | y << 16), pixel bounds max (x | y << 16)
+// Vertices are ordered so that the signed area is positive. The pixel bounds are inclusive and
+// already clamped to the image: the pixels whose centres may be covered.
+
+// The edge a -> b as E(p) = A px + B py + C (exactly (b - a) x (p - a) in y-down screen space).
+// Positive inside a positively oriented triangle.
+void edge_setup(ivec2 a, ivec2 b, out ivec2 ab, out int64_t c) {
+    ab = ivec2(a.y - b.y, b.x - a.x);
+    c = -(int64_t(ab.x) * int64_t(a.x) + int64_t(ab.y) * int64_t(a.y));
+}
+
+// Top-left rule for a positively oriented triangle in y-down coordinates: an edge owns the pixel
+// centres lying exactly on it if it is a left edge (going up) or a top edge (horizontal, going
+// right). An edge and its reverse never both qualify, so a shared edge's centres go to exactly
+// one of its two triangles.
+bool edge_is_top_left(ivec2 a, ivec2 b) {
+    int dy = b.y - a.y;
+    int dx = b.x - a.x;
+    return dy < 0 || (dy == 0 && dx > 0);
+}
+
+int64_t edge_eval(ivec2 ab, int64_t c, int64_t px, int64_t py) {
+    return c + int64_t(ab.x) * px + int64_t(ab.y) * py;
+}
+
+bool edge_covers(int64_t e, bool top_left) {
+    return e > 0l || (e == 0l && top_left);
+}
+
+// 1 / depth at a point with edge values e0 e1 e2 (edge i is opposite vertex i): the screen-space
+// barycentric interpolation of 1 / z, which is exact for a planar triangle under perspective.
+// Affine in the point, so valid outside the triangle too (the plane's extension).
+float inv_depth_at(int64_t e0, int64_t e1, int64_t e2, vec3 iz) {
+    precise float num = float(e0) * iz.x + float(e1) * iz.y + float(e2) * iz.z;
+    precise float den = float(e0 + e1 + e2);
+    return num / den;
+}
+
+// The depth at a covered pixel centre (all e >= 0, sum > 0): a convex combination of the
+// vertices' 1 / z, so it lies within their depth range.
+float depth_at(int64_t e0, int64_t e1, int64_t e2, vec3 iz) {
+    precise float num = float(e0) * iz.x + float(e1) * iz.y + float(e2) * iz.z;
+    precise float den = float(e0 + e1 + e2);
+    return den / num;
+}
+
+// Subinterval (0 .. n-1) of a depth inside its bin's depth range [lo, hi], all as float bits: the
+// range is cut into n equal runs of float bit patterns, which is uniform in log2 of depth to
+// within a factor of 2 (a positive float's bits grow with its exponent, then its mantissa).
+// Integer arithmetic: the two peeling passes compute the same subinterval for the same depth.
+uint depth_subinterval(uint bits, uint lo, uint hi, uint n) {
+    if (hi <= lo) return 0u;
+    uint d = clamp(bits, lo, hi) - lo;
+    uint64_t span = uint64_t(hi - lo) + 1ul;
+    return uint((uint64_t(d) * uint64_t(n)) / span);
+}
+
+// A setup record unpacked (raster_setup.comp writes it, bin_scatter.comp reads it back).
+struct RasterTri {
+    ivec2 v[3];
+    vec3 iz;
+    uint tri;
+    uvec2 box_min;  // inclusive pixel bounds, clamped to the image
+    uvec2 box_max;
+};
+
+RasterTri unpack_record(uvec4 r0, uvec4 r1, uvec4 r2) {
+    RasterTri t;
+    t.v[0] = ivec2(r0.xy);
+    t.v[1] = ivec2(r0.zw);
+    t.v[2] = ivec2(r1.xy);
+    t.iz = vec3(uintBitsToFloat(r1.z), uintBitsToFloat(r1.w), uintBitsToFloat(r2.x));
+    t.tri = r2.y;
+    t.box_min = uvec2(r2.z & 0xffffu, r2.z >> 16);
+    t.box_max = uvec2(r2.w & 0xffffu, r2.w >> 16);
+    return t;
+}
+
+int64_t pixel_centre(uint p) {
+    return int64_t(p) * int64_t(SUBPIXEL_ONE) + int64_t(SUBPIXEL_HALF);
+}
+
+// Whether the triangle may cover a pixel centre of the rectangle [lo, hi] (inclusive pixel
+// indices): exact, since each edge function is affine and its largest value over the rectangle's
+// centres is at one of its corners. Also returns the range of 1 / depth of the triangle's plane
+// over the rectangle (at its corners, clamped to the vertices' range): a bound on the depth of
+// every fragment the triangle has there.
+bool rect_overlaps(RasterTri t, uvec2 lo, uvec2 hi, out vec2 inv_range) {
+    ivec2 ab[3];
+    int64_t c[3];
+    inv_range = vec2(0.0);
+    for (int i = 0; i < 3; ++i) {
+        ivec2 a = t.v[(i + 1) % 3];
+        ivec2 b = t.v[(i + 2) % 3];
+        edge_setup(a, b, ab[i], c[i]);
+        int64_t px = pixel_centre(ab[i].x > 0 ? hi.x : lo.x);
+        int64_t py = pixel_centre(ab[i].y > 0 ? hi.y : lo.y);
+        if (!edge_covers(edge_eval(ab[i], c[i], px, py), edge_is_top_left(a, b))) return false;
+    }
+    float lo_iz = min(t.iz.x, min(t.iz.y, t.iz.z));
+    float hi_iz = max(t.iz.x, max(t.iz.y, t.iz.z));
+    float inv_lo = 3.0e38;
+    float inv_hi = -3.0e38;
+    for (int k = 0; k < 4; ++k) {
+        int64_t px = pixel_centre((k & 1) != 0 ? hi.x : lo.x);
+        int64_t py = pixel_centre((k & 2) != 0 ? hi.y : lo.y);
+        float inv = inv_depth_at(edge_eval(ab[0], c[0], px, py), edge_eval(ab[1], c[1], px, py), edge_eval(ab[2], c[2], px, py), t.iz);
+        inv_lo = min(inv_lo, inv);
+        inv_hi = max(inv_hi, inv);
+    }
+    inv_lo = max(inv_lo, lo_iz);
+    inv_hi = min(inv_hi, hi_iz);
+    inv_range = inv_lo <= inv_hi ? vec2(inv_lo, inv_hi) : vec2(lo_iz, hi_iz);
+    return true;
+}
+
+#endif

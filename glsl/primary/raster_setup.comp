@@ -1,0 +1,172 @@
+#version 460
+// Raster pass 1 of 4 (engine/src/primary/raster.rs): vertex transform and triangle setup, one
+// invocation per scene triangle (BVH order: the triangle id is its index here).
+//
+// Each triangle goes to view space with linear depth (the distance along the view axis), is
+// clipped against the near plane and the four guard-band planes, snapped to fixed point and
+// written as one setup record per triangle of its clipped polygon (a triangle crossing only the
+// near plane gives at most two; the guard band, a million pixels out, rarely adds more). Then it
+// counts itself into each 16x16 bin whose pixel centres it may cover, and widens the bin's depth
+// range, which the peeling passes cut into subintervals.
+#extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+
+#define PRIMARY_SET 1
+#include "common/scene.glsl"
+#include "primary/raster_common.glsl"
+
+layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
+
+layout(std430, set = 1, binding = 1) writeonly buffer Records { uvec4 records[]; };
+// Per bin: x = pairs, y = first pair (bin_scan.comp), z = cursor (bin_scatter.comp), w unused.
+layout(std430, set = 1, binding = 2) buffer Bins { uvec4 bins[]; };
+// Per bin: [2 b] = smallest depth bits, [2 b + 1] = ~largest depth bits (both by atomicMin, so
+// that one fill of 0xffffffff clears the buffer).
+layout(std430, set = 1, binding = 3) buffer BinRange { uint bin_range[]; };
+layout(std430, set = 1, binding = 4) buffer Stats { uint stats[]; };
+
+#define MAX_POLY 9
+
+// Signed distance to clip plane `p` (inside when >= 0): 0 near, 1-4 the guard band.
+float plane_distance(int p, vec3 v) {
+    precise float d;
+    if (p == 0) d = v.z - raster.eye.w;
+    else if (p == 1) d = raster.guard.x * v.z + v.x;
+    else if (p == 2) d = raster.guard.x * v.z - v.x;
+    else if (p == 3) d = raster.guard.y * v.z + v.y;
+    else d = raster.guard.y * v.z - v.y;
+    return d;
+}
+
+// The point where the edge between an inside and an outside vertex meets the plane, always
+// computed from the inside vertex, so that two triangles sharing the edge get the same bits.
+vec3 clip_edge(int p, vec3 inside, float d_in, vec3 outside, float d_out) {
+    precise float t = d_in / (d_in - d_out);
+    precise vec3 q = inside + (outside - inside) * t;
+    if (p == 0) q.z = raster.eye.w;
+    return q;
+}
+
+ivec2 snap(vec3 v) {
+    precise float sx = (v.x / (v.z * raster.right.w)) * raster.guard.z + raster.guard.z;
+    precise float sy = raster.guard.w - (v.y / (v.z * raster.up.w)) * raster.guard.w;
+    vec2 f = floor(vec2(sx, sy) * float(SUBPIXEL_ONE) + 0.5);
+    f = clamp(f, vec2(-float(FIXED_LIMIT)), vec2(float(FIXED_LIMIT)));
+    return ivec2(f);
+}
+
+void bin_triangle(RasterTri t) {
+    uvec2 b_lo = t.box_min / uint(BIN_SIZE);
+    uvec2 b_hi = t.box_max / uint(BIN_SIZE);
+    for (uint by = b_lo.y; by <= b_hi.y; ++by) {
+        for (uint bx = b_lo.x; bx <= b_hi.x; ++bx) {
+            uvec2 lo = max(uvec2(bx, by) * uint(BIN_SIZE), t.box_min);
+            uvec2 hi = min(uvec2(bx, by) * uint(BIN_SIZE) + uint(BIN_SIZE - 1), t.box_max);
+            vec2 inv;
+            if (!rect_overlaps(t, lo, hi, inv)) continue;
+            uint bin = by * raster.size.z + bx;
+            atomicAdd(bins[bin].x, 1u);
+            atomicMin(bin_range[2u * bin], floatBitsToUint(1.0 / inv.y));
+            atomicMin(bin_range[2u * bin + 1u], ~floatBitsToUint(1.0 / inv.x));
+        }
+    }
+}
+
+void emit(ivec2 a, ivec2 b, ivec2 c, float iza, float izb, float izc, uint tri) {
+    ivec2 ab;
+    int64_t k;
+    edge_setup(a, b, ab, k);
+    int64_t area = edge_eval(ab, k, int64_t(c.x), int64_t(c.y));
+    if (area == 0l) return;
+    if (area < 0l) {
+        ivec2 tv = b;
+        b = c;
+        c = tv;
+        float tz = izb;
+        izb = izc;
+        izc = tz;
+    }
+    ivec2 mn = min(a, min(b, c));
+    ivec2 mx = max(a, max(b, c));
+    // Pixels whose centres (256 p + 128) lie inside the snapped bounds.
+    ivec2 lo = (mn + (SUBPIXEL_HALF - 1)) >> SUBPIXEL_BITS;
+    ivec2 hi = (mx - SUBPIXEL_HALF) >> SUBPIXEL_BITS;
+    lo = max(lo, ivec2(0));
+    hi = min(hi, ivec2(raster.size.xy) - 1);
+    if (any(greaterThan(lo, hi))) return;
+    uint index = atomicAdd(stats[STAT_RECORDS_REQUESTED], 1u);
+    if (index >= raster.caps.x) return;
+    uvec2 ulo = uvec2(lo);
+    uvec2 uhi = uvec2(hi);
+    uvec4 r0 = uvec4(uvec2(a), uvec2(b));
+    uvec4 r1 = uvec4(uvec2(c), floatBitsToUint(iza), floatBitsToUint(izb));
+    uvec4 r2 = uvec4(floatBitsToUint(izc), tri, ulo.x | (ulo.y << 16), uhi.x | (uhi.y << 16));
+    records[3u * index] = r0;
+    records[3u * index + 1u] = r1;
+    records[3u * index + 2u] = r2;
+    bin_triangle(unpack_record(r0, r1, r2));
+}
+
+void main() {
+    uint tri = gl_GlobalInvocationID.x;
+    if (tri >= raster.caps.z) return;
+
+    vec3 poly[MAX_POLY];
+    for (int i = 0; i < 3; ++i) {
+        precise vec3 d = tri_geometry[3u * tri + uint(i)].xyz - raster.eye.xyz;
+        precise vec3 v;
+        v.x = d.x * raster.right.x + d.y * raster.right.y + d.z * raster.right.z;
+        v.y = d.x * raster.up.x + d.y * raster.up.y + d.z * raster.up.z;
+        v.z = d.x * raster.forward.x + d.y * raster.forward.y + d.z * raster.forward.z;
+        if (any(isnan(v)) || any(isinf(v))) return;
+        poly[i] = v;
+    }
+
+    // Which planes each vertex is outside of.
+    uint outside_any = 0u;
+    uint outside_all = 31u;
+    for (int i = 0; i < 3; ++i) {
+        uint mask = 0u;
+        for (int p = 0; p < 5; ++p) {
+            if (plane_distance(p, poly[i]) < 0.0) mask |= 1u << p;
+        }
+        outside_any |= mask;
+        outside_all &= mask;
+    }
+    if (outside_all != 0u) return;  // wholly behind the near plane or beyond one guard plane
+
+    int n = 3;
+    if (outside_any != 0u) {
+        atomicAdd(stats[STAT_CLIPPED_TRIANGLES], 1u);
+        for (int p = 0; p < 5; ++p) {
+            if ((outside_any & (1u << p)) == 0u) continue;
+            vec3 next[MAX_POLY];
+            int m = 0;
+            for (int i = 0; i < n; ++i) {
+                vec3 a = poly[i];
+                vec3 b = poly[(i + 1) % n];
+                float da = plane_distance(p, a);
+                float db = plane_distance(p, b);
+                if (da >= 0.0) next[m++] = a;
+                if ((da >= 0.0) != (db >= 0.0)) {
+                    next[m++] = da >= 0.0 ? clip_edge(p, a, da, b, db) : clip_edge(p, b, db, a, da);
+                }
+            }
+            n = m;
+            if (n < 3) return;
+            for (int i = 0; i < n; ++i) poly[i] = next[i];
+        }
+    }
+
+    ivec2 s0 = snap(poly[0]);
+    float iz0 = 1.0 / poly[0].z;
+    ivec2 prev = snap(poly[1]);
+    float iz_prev = 1.0 / poly[1].z;
+    for (int i = 2; i < n; ++i) {
+        ivec2 cur = snap(poly[i]);
+        float iz_cur = 1.0 / poly[i].z;
+        emit(s0, prev, cur, iz0, iz_prev, iz_cur, tri);
+        prev = cur;
+        iz_prev = iz_cur;
+    }
+}
