@@ -220,8 +220,7 @@ fn cpu_raster(view: &RasterView, geometry: &[[Vec3; 3]]) -> Vec<Vec<Frag>> {
         if poly.iter().flatten().any(|c| !c.is_finite()) {
             continue;
         }
-        let masks: Vec<u32> =
-            poly.iter().map(|&v| (0..5).filter(|&k| plane_distance(&p, k, v) < 0.0).fold(0, |m, k| m | 1 << k)).collect();
+        let masks: Vec<u32> = poly.iter().map(|&v| (0..5).filter(|&k| plane_distance(&p, k, v) < 0.0).fold(0, |m, k| m | 1 << k)).collect();
         let any = masks.iter().fold(0, |a, m| a | m);
         if masks.iter().fold(31, |a, m| a & m) != 0 {
             continue;
@@ -303,7 +302,13 @@ fn assert_matches_cpu(out: &Output, view: &RasterView, name: &str) -> u32 {
         for x in 0..view.width {
             let i = (y * view.width + x) as usize;
             let frags = &cpu[i];
-            assert_eq!(counts[i], frags.len() as u32, "{name}: pixel ({x}, {y}) has {} fragments on the device, {} on the CPU", counts[i], frags.len());
+            assert_eq!(
+                counts[i],
+                frags.len() as u32,
+                "{name}: pixel ({x}, {y}) has {} fragments on the device, {} on the CPU",
+                counts[i],
+                frags.len()
+            );
             let nearest = frags.iter().min_by_key(|f| ((f.depth.to_bits() as u64) << 32) | f.tri as u64);
             match nearest {
                 None => {
@@ -321,7 +326,11 @@ fn assert_matches_cpu(out: &Output, view: &RasterView, name: &str) -> u32 {
                     }
                     let far = frags.iter().map(|f| f.depth).fold(0.0f32, f32::max);
                     let r = out.range[i].expect("range of a covered pixel");
-                    assert!(ulps(r[0], f.depth) <= allowed && ulps(r[1], far) <= allowed, "{name}: range {r:?} at ({x}, {y}), CPU [{}, {far}]", f.depth);
+                    assert!(
+                        ulps(r[0], f.depth) <= allowed && ulps(r[1], far) <= allowed,
+                        "{name}: range {r:?} at ({x}, {y}), CPU [{}, {far}]",
+                        f.depth
+                    );
                 }
             }
         }
@@ -363,7 +372,7 @@ fn raster_coverage_and_depth_match_the_cpu_rasterization() {
         for x in 0..W {
             let frags = &cpu[(y * W + x) as usize];
             let n = out.layers.count(x, y);
-            assert!(n <= frags.len().min(4) as u32 && (n > 0) == !frags.is_empty());
+            assert!(n <= frags.len().min(4) as u32 && (n > 0) != frags.is_empty());
             for k in 0..n {
                 let t = out.layers.texel(x, y, k);
                 assert!(frags.iter().any(|f| peel::texel(f.depth, f.tri) == t), "layer {k} of ({x}, {y}) is no fragment of the pixel");
@@ -412,10 +421,11 @@ fn shared_edges_and_fans_cover_each_pixel_exactly_once() {
     // A fan of 12 triangles around a vertex on a pixel centre, the rim on pixel centres too,
     // including horizontal and vertical spokes (top and left edges).
     let centre = (100.5, 48.5);
-    let rim: Vec<(f64, f64)> = [(12, 0), (10, 6), (6, 10), (0, 12), (-6, 10), (-10, 6), (-12, 0), (-10, -6), (-6, -10), (0, -12), (6, -10), (10, -6)]
-        .iter()
-        .map(|&(dx, dy)| (centre.0 + dx as f64, centre.1 + dy as f64))
-        .collect();
+    let rim: Vec<(f64, f64)> =
+        [(12, 0), (10, 6), (6, 10), (0, 12), (-6, 10), (-10, 6), (-12, 0), (-10, -6), (-6, -10), (0, -12), (6, -10), (10, -6)]
+            .iter()
+            .map(|&(dx, dy)| (centre.0 + dx as f64, centre.1 + dy as f64))
+            .collect();
     for k in 0..rim.len() {
         let (a, b) = (rim[k], rim[(k + 1) % rim.len()]);
         tris.push([unproject(&view, centre.0, centre.1, 5.0), unproject(&view, a.0, a.1, 5.0), unproject(&view, b.0, b.1, 5.0)]);
@@ -463,7 +473,8 @@ fn assert_matches_exact_geometry(out: &Output, view: &RasterView, min_checked: u
             if covers.iter().any(|c| c.1 < 0.01) {
                 continue;
             }
-            let nearest = covers.iter().filter(|c| c.0).map(|c| (c.2, c.3)).fold((f64::INFINITY, 0.0), |a, b| if b.0 < a.0 { b } else { a });
+            let nearest =
+                covers.iter().filter(|c| c.0).map(|c| (c.2, c.3)).fold((f64::INFINITY, 0.0), |a, b| if b.0 < a.0 { b } else { a });
             let i = (y * view.width + x) as usize;
             if nearest.0.is_finite() {
                 let got = out.layers.depth(x, y, 0).unwrap_or_else(|| panic!("({x}, {y}) should be covered"));
@@ -806,7 +817,6 @@ fn bundled_scene_layer_zero_is_what_the_bvh_sees() {
     assert!(depth_off as f32 <= 0.001 * same as f32, "{depth_off} depths differ");
     assert!(coverage_off as f32 <= 0.001 * pixels as f32, "{coverage_off} pixels differ in coverage");
     assert!(!stats.overflowed());
-    drop(gpu);
     assert_silent(&e);
 }
 

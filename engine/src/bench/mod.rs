@@ -268,7 +268,7 @@ fn blank_report(case: &Case, triangles: Option<u64>, opts: &Options) -> CaseRepo
         all_diffuse: case.all_diffuse,
         pixel_filter: filter_name(case.pixel_filter),
         headline: case.headline,
-        layered: (case.tracer == Tracer::Layered).then(|| case.layered.clone()),
+        layered: (case.tracer == Tracer::Layered).then(|| serde_json::to_value(&case.layered).expect("LayeredSettings serialises")),
         status: "ok".into(),
         reason: None,
         runs: opts.runs,

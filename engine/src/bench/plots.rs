@@ -19,6 +19,7 @@ use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::report::{CaseReport, Report};
 use crate::error::{Error, Result};
@@ -119,6 +120,7 @@ where
     let rows = scenes.len().div_ceil(cols).max(1);
     let title = format!("Time against error: {} ({})", report.device.name, report.suite);
     let body = root.titled(&title, font(22))?;
+    let (legend, body) = body.split_vertically(26);
     let panels = body.split_evenly((rows, cols));
     // One colour per (lens samples, shading) group: a case with every surface diffuse is measured
     // against the diffuse reference, so it gets a front of its own.
@@ -126,6 +128,17 @@ where
     groups.sort();
     groups.dedup();
     let group_name = |g: &(u32, bool)| format!("{} spp{}", g.0, if g.1 { ", all diffuse" } else { "" });
+    // One legend for all panels, in a row under the title.
+    let mut x = 60;
+    for (gi, g) in groups.iter().enumerate() {
+        let col = colour(gi);
+        legend.draw(&Circle::new((x, 12), 4, col.filled()))?;
+        legend.draw(&PathElement::new([(x - 10, 12), (x + 10, 12)], col.mix(0.7).stroke_width(2)))?;
+        let text = group_name(g);
+        legend.draw(&Text::new(text.clone(), (x + 16, 5), font(13)))?;
+        x += 16 + 8 * text.len() as i32 + 30;
+    }
+    legend.draw(&Text::new("(points: settings; line: Pareto front; dashed: reference tracer)", (x, 5), font(13)))?;
     for (scene, area) in scenes.iter().zip(panels.iter()) {
         let cases: Vec<&CaseReport> = report.cases.iter().filter(|c| &c.scene == scene && c.ok()).collect();
         let mut pts: Vec<(f64, f64, &CaseReport)> = cases
@@ -166,7 +179,9 @@ where
             chart.draw_series(DashedLineSeries::new([(*t, pmin), (*t, pmax)], 6, 4, col.stroke_width(1)))?;
             let text = format!("reference {} spp{}", c.lens_samples, if c.all_diffuse { ", diffuse" } else { "" });
             let y = pmax - (pmax - pmin) * (0.02 + 0.05 * i as f64);
-            chart.draw_series(std::iter::once(Text::new(text, (*t, y), font(11))))?;
+            // Right of the line, or left of it in the right half, so that it stays in the panel.
+            let style = if *t > 0.5 * tmax { font(11).pos(Pos::new(HPos::Right, VPos::Top)) } else { font(11) };
+            chart.draw_series(std::iter::once(Text::new(format!(" {text} "), (*t, y), style)))?;
         }
         if pts.is_empty() {
             chart.draw_series(std::iter::once(Text::new("no image-space result (layered cases skipped)", (tmax * 0.05, (pmin + pmax) * 0.5), font(14))))?;
@@ -185,16 +200,12 @@ where
                 stairs.push((front.get(i + 1).map_or(tmax, |n| n.0), p.1));
             }
             chart.draw_series(LineSeries::new(stairs, col.mix(0.7).stroke_width(2)))?;
-            chart
-                .draw_series(mine.iter().enumerate().map(|(i, (t, p, c))| {
-                    // Alternate the label above and below the point: neighbours in time overlap less.
-                    let dy = if i % 2 == 0 { -14 } else { 4 };
-                    EmptyElement::at((*t, *p)) + Circle::new((0, 0), 4, col.filled()) + Text::new(short_label(&c.label), (6, dy), font(11))
-                }))?
-                .label(format!("{} (line: Pareto front)", group_name(g)))
-                .legend(move |(x, y)| EmptyElement::at((x, y)) + Circle::new((8, 0), 4, col.filled()) + PathElement::new([(0, 0), (16, 0)], col.mix(0.7).stroke_width(2)));
+            chart.draw_series(mine.iter().enumerate().map(|(i, (t, p, c))| {
+                // Alternate the label above and below the point: neighbours in time overlap less.
+                let dy = if i % 2 == 0 { -14 } else { 4 };
+                EmptyElement::at((*t, *p)) + Circle::new((0, 0), 4, col.filled()) + Text::new(short_label(&c.label), (6, dy), font(11))
+            }))?;
         }
-        chart.configure_series_labels().position(SeriesLabelPosition::LowerRight).label_font(font(12)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
     }
     root.present()?;
     Ok(())
@@ -213,6 +224,8 @@ where
     let names = report.pass_names();
     let labels: Vec<String> = bars.iter().map(|c| format!("{}: {} ({} spp)", c.scene, c.label, c.lens_samples)).collect();
     let n = bars.len().max(1);
+    // The suite's first case at the top: bar i sits in segment n - 1 - i.
+    let slot = |i: usize| n - 1 - i;
     let tmax = bars.iter().map(|c| c.passes.iter().map(|p| p.median_ms).sum::<f64>().max(c.time_ms().unwrap_or(0.0))).fold(0.0, f64::max).max(1e-3) * 1.15;
     let title = format!("GPU time per pass: {} ({})", report.device.name, report.suite);
     let body = root.titled(&title, font(20))?;
@@ -226,7 +239,7 @@ where
         // An integer range is inclusive in plotters: n - 1 gives n segments.
         .build_cartesian_2d(0f64..tmax, (0..n - 1).into_segmented())?;
     let fmt = |v: &SegmentValue<usize>| match v {
-        SegmentValue::CenterOf(i) => labels.get(*i).cloned().unwrap_or_default(),
+        SegmentValue::CenterOf(i) if *i < n => labels.get(n - 1 - *i).cloned().unwrap_or_default(),
         _ => String::new(),
     };
     let xfmt = |v: &f64| tick(*v, tmax);
@@ -251,7 +264,7 @@ where
         for (bi, c) in bars.iter().enumerate() {
             let Some(p) = c.passes.iter().find(|p| &p.name == name) else { continue };
             let start: f64 = c.passes.iter().take_while(|q| &q.name != name).map(|q| q.median_ms).sum();
-            let mut r = Rectangle::new([(start, SegmentValue::Exact(bi)), (start + p.median_ms, SegmentValue::Exact(bi + 1))], col.filled());
+            let mut r = Rectangle::new([(start, SegmentValue::Exact(slot(bi))), (start + p.median_ms, SegmentValue::Exact(slot(bi) + 1))], col.filled());
             r.set_margin(4, 4, 0, 0);
             rects.push(r);
         }
@@ -262,7 +275,7 @@ where
     }
     chart.draw_series(bars.iter().enumerate().map(|(bi, c)| {
         let total: f64 = c.passes.iter().map(|p| p.median_ms).sum();
-        Text::new(format!("{total:.1} ms"), (total + tmax * 0.01, SegmentValue::CenterOf(bi)), font(12))
+        Text::new(format!("{total:.1} ms"), (total + tmax * 0.01, SegmentValue::CenterOf(slot(bi))), font(12).pos(Pos::new(HPos::Left, VPos::Center)))
     }))?;
     // The legend beside the plot, in the passes' order (the order of the frame).
     legend.draw(&Text::new("passes", (10, 14), font(14)))?;
@@ -360,7 +373,7 @@ pub fn write_all(report: &Report, dir: &Path) -> Result<Vec<PathBuf>> {
     let rows = scenes.div_ceil(cols as usize) as u32;
     let bars = headline(report).len().max(1) as u32;
     let mut out = Vec::new();
-    write_both!(out, dir, "time_vs_error", (560 * cols, 60 + 420 * rows), report, time_vs_error);
+    write_both!(out, dir, "time_vs_error", (600 * cols, 90 + 420 * rows), report, time_vs_error);
     let passes = report.pass_names().len() as u32;
     write_both!(out, dir, "pass_times", (1200, (130 + 44 * bars).max(100 + 20 * passes)), report, pass_times);
     write_both!(out, dir, "time_vs_triangles", (900, 560), report, time_vs_triangles);

@@ -8,7 +8,6 @@ use serde::{Deserialize, Serialize};
 
 use super::cache::CacheEntry;
 use crate::metrics::Comparison;
-use crate::settings::LayeredSettings;
 
 /// The schema name and version written into every report.
 pub const SCHEMA: &str = "dofray-bench/1";
@@ -143,7 +142,9 @@ pub struct CaseReport {
     pub all_diffuse: bool,
     pub pixel_filter: String,
     pub headline: bool,
-    pub layered: Option<LayeredSettings>,
+    /// `LayeredSettings` as serialised (an object; kept untyped so that reports written by
+    /// another version, with other fields, still read).
+    pub layered: Option<serde_json::Value>,
     /// `ok` or `skipped`.
     pub status: String,
     pub reason: Option<String>,
@@ -174,16 +175,16 @@ impl CaseReport {
 }
 
 /// The layered settings as (serialised field name, value) pairs.
-fn layered_fields(l: &LayeredSettings) -> Vec<(String, String)> {
-    match serde_json::to_value(l) {
-        Ok(serde_json::Value::Object(m)) => m
-            .into_iter()
+fn layered_fields(l: &serde_json::Value) -> Vec<(String, String)> {
+    match l {
+        serde_json::Value::Object(m) => m
+            .iter()
             .map(|(k, v)| {
                 let text = match v {
-                    serde_json::Value::String(t) => t,
+                    serde_json::Value::String(t) => t.clone(),
                     other => other.to_string(),
                 };
-                (k, text)
+                (k.clone(), text)
             })
             .collect(),
         _ => Vec::new(),

@@ -114,9 +114,23 @@ impl RasterView {
         Ok(())
     }
 
+    /// The raster's uniform for this view (capacities and peeling fields left zero).
     pub fn params(&self) -> RasterParams {
         let (forward, right, up) = self.basis();
-        raster::view_params(self.eye, forward, right, up, self.tan_half_fovy * self.aspect, self.tan_half_fovy, self.near, self.width, self.height)
+        let (tan_x, tan_y) = (self.tan_half_fovy * self.aspect, self.tan_half_fovy);
+        let (hw, hh) = (self.width as f32 * 0.5, self.height as f32 * 0.5);
+        let g = raster::GUARD_BAND_PIXELS;
+        RasterParams {
+            eye: self.eye.extend(self.near).into(),
+            right: right.extend(tan_x).into(),
+            up: up.extend(tan_y).into(),
+            forward: forward.extend(0.0).into(),
+            // |x| <= slope z keeps a point within the guard band's half-width of the image centre.
+            guard: [g / hw * tan_x, g / hh * tan_y, hw, hh],
+            size: [self.width, self.height, self.width.div_ceil(raster::BIN_SIZE), self.height.div_ceil(raster::BIN_SIZE)],
+            caps: [0; 4],
+            peel: [0; 4],
+        }
     }
 }
 
@@ -171,7 +185,7 @@ impl LayerSettings {
         if self.layers == 0 || self.layers > peel::MAX_LAYERS {
             return bad(format!("layers {} must be between 1 and {}", self.layers, peel::MAX_LAYERS));
         }
-        if self.subintervals < 32 || self.subintervals > MAX_SUBINTERVALS || self.subintervals % 32 != 0 {
+        if self.subintervals < 32 || self.subintervals > MAX_SUBINTERVALS || self.subintervals & 31 != 0 {
             return bad(format!("subintervals {} must be a multiple of 32 between 32 and {MAX_SUBINTERVALS}", self.subintervals));
         }
         let full = nbuffer::full_levels(width, height);
@@ -191,8 +205,7 @@ impl LayerSettings {
     }
 
     pub fn record_capacity_for(&self, triangles: u32) -> u32 {
-        self.record_capacity
-            .unwrap_or_else(|| (triangles as u64 + triangles as u64 / 4 + 1024).min(DEFAULT_MAX_RECORDS) as u32)
+        self.record_capacity.unwrap_or_else(|| (triangles as u64 + triangles as u64 / 4 + 1024).min(DEFAULT_MAX_RECORDS) as u32)
     }
 
     pub fn pair_capacity_for(&self, records: u32, width: u32, height: u32) -> u32 {
@@ -509,7 +522,12 @@ impl LayerImage {
     /// Every layer texel, read back.
     pub fn read_layers(&self, gpu: &mut Gpu) -> Result<LayerTexels> {
         let bytes = self.read(gpu, LAYERS, 0, self.pixels() * self.settings.layers as u64 * peel::TEXEL_BYTES)?;
-        Ok(LayerTexels { width: self.width, height: self.height, layers: self.settings.layers, texels: bytemuck::pod_collect_to_vec(&bytes) })
+        Ok(LayerTexels {
+            width: self.width,
+            height: self.height,
+            layers: self.settings.layers,
+            texels: bytemuck::pod_collect_to_vec(&bytes),
+        })
     }
 
     /// Replaces the layer texels (`layers` per pixel, nearest first, `peel::EMPTY_TEXEL` for none),
@@ -629,7 +647,10 @@ impl PrimaryLayers {
         }
         let groups = scene.triangle_count.div_ceil(64).max(image.record_capacity.div_ceil(64));
         if groups > gpu.ctx.limits.max_compute_work_group_count[0] {
-            return Err(Error::Settings(format!("{} triangles or records exceed what one dispatch covers on this device", groups as u64 * 64)));
+            return Err(Error::Settings(format!(
+                "{} triangles or records exceed what one dispatch covers on this device",
+                groups as u64 * 64
+            )));
         }
         image.allocate_missing(gpu)?;
         image.timings.clear();
@@ -646,7 +667,11 @@ impl PrimaryLayers {
             // Pairs were counted for the records that fit only: scale them to all that were asked.
             let written = st.records.min(image.record_capacity).max(1) as u64;
             let pairs = (st.pairs as u64 * st.records.max(1) as u64 / written).min(u32::MAX as u64) as u32;
-            let pairs = pairs.saturating_add(pairs / 8).max(image.pair_capacity).max(image.settings.pair_capacity_for(records, image.width, image.height));
+            let pairs = pairs.saturating_add(pairs / 8).max(image.pair_capacity).max(image.settings.pair_capacity_for(
+                records,
+                image.width,
+                image.height,
+            ));
             image.grow(gpu, records, pairs)?;
         }
         Ok(())
@@ -689,7 +714,8 @@ impl PrimaryLayers {
         let s = &image.settings;
         params.caps = [image.record_capacity, image.pair_capacity, scene.triangle_count, s.layers];
         params.peel = [s.subintervals, peel::histogram_words(s.subintervals), s.fragment_counts as u32, 0];
-        image.buffers[PARAMS].as_mut().expect("params are kept").mapped_mut().expect("params are host-visible")[..std::mem::size_of::<RasterParams>()]
+        image.buffers[PARAMS].as_mut().expect("params are kept").mapped_mut().expect("params are host-visible")
+            [..std::mem::size_of::<RasterParams>()]
             .copy_from_slice(bytemuck::bytes_of(&params));
 
         self.arena.reset(ctx)?;
@@ -700,18 +726,8 @@ impl PrimaryLayers {
         let setup_set = self.arena.bind(ctx, &r.setup, 1, &[i(PARAMS), i(RECORDS), i(BINS), i(BIN_RANGE), i(STATS)])?;
         let scan_set = self.arena.bind(ctx, &r.scan, 0, &[i(PARAMS), i(BINS), i(STATS)])?;
         let scatter_set = self.arena.bind(ctx, &r.scatter, 0, &[i(PARAMS), i(RECORDS), i(BINS), i(PAIRS), i(STATS)])?;
-        let raster_buffers = [
-            i(PARAMS),
-            i(RECORDS),
-            i(BINS),
-            i(BIN_RANGE),
-            i(PAIRS),
-            i(STATS),
-            i(PIXEL_RANGE),
-            i(HISTOGRAM),
-            i(LAYERS),
-            i(FRAGMENT_COUNTS),
-        ];
+        let raster_buffers =
+            [i(PARAMS), i(RECORDS), i(BINS), i(BIN_RANGE), i(PAIRS), i(STATS), i(PIXEL_RANGE), i(HISTOGRAM), i(LAYERS), i(FRAGMENT_COUNTS)];
         let histogram_set = self.arena.bind(ctx, &p.histogram, 0, &raster_buffers)?;
         let buckets_set = self.arena.bind(ctx, &p.buckets, 0, &raster_buffers)?;
         let compact_set = self.arena.bind(ctx, &p.compact, 0, &[i(PARAMS), i(HISTOGRAM), i(LAYERS), i(STATS)])?;
@@ -723,7 +739,15 @@ impl PrimaryLayers {
         rec.barrier();
         rec.begin_pass(CLEAR_PASS);
         let b = |w: usize| image.buffers[w].as_ref().expect("allocated before recording").raw;
-        for (which, value) in [(STATS, 0), (BINS, 0), (BIN_RANGE, u32::MAX), (PIXEL_RANGE, u32::MAX), (HISTOGRAM, 0), (LAYERS, u32::MAX), (FRAGMENT_COUNTS, 0)] {
+        for (which, value) in [
+            (STATS, 0),
+            (BINS, 0),
+            (BIN_RANGE, u32::MAX),
+            (PIXEL_RANGE, u32::MAX),
+            (HISTOGRAM, 0),
+            (LAYERS, u32::MAX),
+            (FRAGMENT_COUNTS, 0),
+        ] {
             rec.fill(b(which), value);
         }
         rec.end_pass();
@@ -760,11 +784,8 @@ impl PrimaryLayers {
 
         let readback = image.buffers[STATS_READBACK].as_ref().expect("kept");
         let words: Vec<u32> = bytemuck::pod_collect_to_vec(readback.mapped().expect("readback is host-visible"));
-        image.stats = LayerStats {
-            record_capacity: image.record_capacity,
-            pair_capacity: image.pair_capacity,
-            ..LayerStats::from_words(&words)
-        };
+        image.stats =
+            LayerStats { record_capacity: image.record_capacity, pair_capacity: image.pair_capacity, ..LayerStats::from_words(&words) };
         Ok(timings)
     }
 }
@@ -786,7 +807,8 @@ mod tests {
         assert_eq!(get("records"), 126_024 * 48);
         assert_eq!(get("pairs"), (2 * 126_024 + 4 * 1900) * 4);
         let total: u64 = m.iter().map(|(_, b)| b).sum();
-        let build_only: u64 = ["records", "bins", "bin_range", "pairs", "pixel_range", "histogram", "fragment_counts"].iter().map(|n| get(n)).sum();
+        let build_only: u64 =
+            ["records", "bins", "bin_range", "pairs", "pixel_range", "histogram", "fragment_counts"].iter().map(|n| get(n)).sum();
         assert_eq!((total as f64 / 1e6 * 10.0).round() / 10.0, 53.2, "{m:?}");
         assert_eq!((build_only as f64 / 1e6 * 10.0).round() / 10.0, 18.7);
         // f32 N-buffers double theirs.

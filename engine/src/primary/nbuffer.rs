@@ -126,7 +126,12 @@ mod tests {
     #[test]
     fn nbuffer_params_match_the_shader() {
         assert_eq!(std::mem::size_of::<NBufferParams>(), 32);
-        crate::assert_block_layout!("primary/nbuffer.comp", "NBufferParams", NBufferParams, [width, height, layers_per_pixel, level, half_precision, _pad0, _pad1, _pad2]);
+        crate::assert_block_layout!(
+            "primary/nbuffer.comp",
+            "NBufferParams",
+            NBufferParams,
+            [width, height, layers_per_pixel, level, half_precision, _pad0, _pad1, _pad2]
+        );
     }
 
     #[test]

@@ -8,12 +8,10 @@
 //! may cover; the scan lays out one contiguous list per bin; the scatter fills the lists. The
 //! record and pair buffers are bounded: what does not fit is counted, never written.
 
-use bytemuck::{Pod, Zeroable};
-use glam::Vec3;
-
 use crate::error::Result;
 use crate::gpu_scene::SCENE_BINDINGS;
 use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+use bytemuck::{Pod, Zeroable};
 
 pub const SETUP_PASS: &str = "primary/raster_setup";
 pub const SCAN_PASS: &str = "primary/bin_scan";
@@ -55,28 +53,11 @@ pub struct RasterParams {
     pub peel: [u32; 4],
 }
 
-/// The view basis and screen mapping shared by the raster and its host mirrors.
-pub fn view_params(eye: Vec3, forward: Vec3, right: Vec3, up: Vec3, tan_x: f32, tan_y: f32, near: f32, width: u32, height: u32) -> RasterParams {
-    let (hw, hh) = (width as f32 * 0.5, height as f32 * 0.5);
-    RasterParams {
-        eye: eye.extend(near).into(),
-        right: right.extend(tan_x).into(),
-        up: up.extend(tan_y).into(),
-        forward: forward.extend(0.0).into(),
-        guard: [GUARD_BAND_PIXELS / hw * tan_x, GUARD_BAND_PIXELS / hh * tan_y, hw, hh],
-        size: [width, height, width.div_ceil(BIN_SIZE), height.div_ceil(BIN_SIZE)],
-        caps: [0; 4],
-        peel: [0; 4],
-    }
-}
-
 pub struct RasterPasses {
     pub setup: ComputePipeline,
     pub scan: ComputePipeline,
     pub scatter: ComputePipeline,
 }
-
-const PARAMS_BYTES: u32 = 0;
 
 impl RasterPasses {
     pub fn new(ctx: &Context) -> Result<Self> {
@@ -86,13 +67,13 @@ impl RasterPasses {
         const SCAN: &[Binding] = &[U, S, S];
         const SCATTER: &[Binding] = &[U, S, S, S, S];
         let mut made: Vec<ComputePipeline> = Vec::new();
-        let descs: [(&str, Vec<&[Binding]>, [u32; 3]); 3] = [
-            (SETUP_PASS, vec![SCENE_BINDINGS, SETUP], [64, 1, 1]),
-            (SCAN_PASS, vec![SCAN], [256, 1, 1]),
-            (SCATTER_PASS, vec![SCATTER], [64, 1, 1]),
+        let descs = [
+            PipelineDesc { name: SETUP_PASS, sets: &[SCENE_BINDINGS, SETUP], push_constant_bytes: 0, local_size: [64, 1, 1] },
+            PipelineDesc { name: SCAN_PASS, sets: &[SCAN], push_constant_bytes: 0, local_size: [256, 1, 1] },
+            PipelineDesc { name: SCATTER_PASS, sets: &[SCATTER], push_constant_bytes: 0, local_size: [64, 1, 1] },
         ];
-        for (name, sets, local_size) in descs {
-            match ComputePipeline::new(ctx, &PipelineDesc { name, sets: &sets, push_constant_bytes: PARAMS_BYTES, local_size }) {
+        for desc in &descs {
+            match ComputePipeline::new(ctx, desc) {
                 Ok(p) => made.push(p),
                 Err(e) => {
                     for mut p in made {

@@ -1,0 +1,167 @@
+//! The image-space (layered) tracer against the reference tracer on the same lens samples:
+//! the pinhole case, the bundled scenes made diffuse, and the hard cases of issue 3 (grazing
+//! rays, a huge circle of confusion, focus outside the scene's depth range, sky, geometry across
+//! the near plane, one huge triangle). Each must be free of NaN and validation messages, and
+//! within its stated error bound. Validation layer on throughout.
+//!
+//! The bounds are PSNR against the reference at these small test sizes (64x48 to 96x72, 9 lens
+//! samples), set about 1.5 dB under what lavapipe measured when they were written; the figures
+//! at 320x240 with 100 lens samples are in the README.
+
+use dofray_engine::image_io::Image;
+use dofray_engine::{metrics, Frame, HitTest, LayeredSettings, PixelFilter, RenderSettings, Tracer};
+use dofray_tests::*;
+
+/// Renders `scene` with both tracers on one engine; returns (layered, reference).
+fn both(scene: &dofray_engine::scene::Scene, s: &RenderSettings) -> (Frame, Frame) {
+    let mut e = engine();
+    e.set_scene(scene).unwrap();
+    let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..s.clone() }, None).unwrap();
+    let l = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Layered, ..s.clone() }, None).unwrap();
+    assert_silent(&e);
+    assert_eq!(l.nonfinite_samples, 0, "NaN or infinite radiance in the layered image");
+    let st = l.trace_stats.expect("layered frames report trace statistics");
+    assert_eq!(st.step_capped, 0, "a ray ran into the DDA step cap");
+    (l, r)
+}
+
+fn psnr(a: &Frame, b: &Frame) -> f64 {
+    metrics::psnr(&Image::from(a), &Image::from(b)).unwrap()
+}
+
+fn layered(w: u32, h: u32, n: u32) -> RenderSettings {
+    RenderSettings { width: w, height: h, lens_samples: n, tracer: Tracer::Layered, ..RenderSettings::default() }
+}
+
+fn bundled(name: &str) -> dofray_engine::scene::Scene {
+    dofray_engine::scene::file::load_scene(&repo_root().join("scenes").join(name)).unwrap()
+}
+
+#[test]
+fn with_a_pinhole_the_layered_image_is_the_first_layer_shaded() {
+    let mut scene = bundled("teapot_mirror.toml").all_diffuse();
+    scene.camera.aperture = dofray_engine::scene::Aperture::Radius(0.0);
+    let s = RenderSettings { pixel_filter: PixelFilter::Center, ..layered(96, 72, 1) };
+    let (l, r) = both(&scene, &s);
+    save("layered_pinhole", &l);
+    // Pixel centres, no lens: every ray is the pinhole ray and meets layer 0 exactly.
+    // Equal up to rounding (the two tracers scale the ray differently), except where the
+    // rasterizer's fixed-point edges and the exact test disagree by a hair at a triangle edge.
+    let close = |a: &[f32; 3], b: &[f32; 3]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-3);
+    let same = l.pixels.iter().zip(&r.pixels).filter(|(a, b)| close(a, b)).count();
+    eprintln!("pinhole: {same} of {} pixels equal", l.pixels.len());
+    assert!(same as f64 > 0.99 * l.pixels.len() as f64, "only {same} of {} pixels equal the reference", l.pixels.len());
+    assert!(psnr(&l, &r) > 45.0, "PSNR {}", psnr(&l, &r));
+}
+
+#[test]
+fn bundled_scenes_made_diffuse_match_the_reference() {
+    for (name, bound) in [("teapot_mirror.toml", 30.0), ("water.toml", 28.0), ("sphere_mirror.toml", 32.0)] {
+        let scene = bundled(name).all_diffuse();
+        let (l, r) = both(&scene, &layered(96, 72, 9));
+        save(&format!("layered_{name}"), &l);
+        let p = psnr(&l, &r);
+        eprintln!("{name}: PSNR {p:.2} dB");
+        assert!(p > bound, "{name}: PSNR {p:.2} dB, bound {bound}");
+    }
+}
+
+#[test]
+fn the_exact_hit_test_beats_the_depth_rule() {
+    let scene = bundled("teapot_mirror.toml").all_diffuse();
+    let base = layered(96, 72, 9);
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..base.clone() }, None).unwrap();
+    let mut errors = Vec::new();
+    for hit_test in [HitTest::Depth, HitTest::Exact] {
+        let s = RenderSettings { layered: LayeredSettings { hit_test, ..LayeredSettings::default() }, ..base.clone() };
+        errors.push(psnr(&e.render(&scene.camera, &s, None).unwrap(), &r));
+    }
+    assert_silent(&e);
+    eprintln!("depth rule {:.2} dB, exact {:.2} dB", errors[0], errors[1]);
+    assert!(errors[1] > errors[0] + 1.0, "exact {:.2} dB vs depth {:.2} dB", errors[1], errors[0]);
+}
+
+/// A scene of a floor, a wall and a sphere, with a camera placed by the caller.
+fn hard_scene(camera: &str) -> dofray_engine::scene::Scene {
+    parse(&format!(
+        r#"
+ambient = [0.3, 0.3, 0.3]
+{camera}
+[environment]
+type = "gradient"
+zenith = [0.2, 0.4, 0.9]
+horizon = [0.9, 0.9, 0.9]
+ground = [0.3, 0.25, 0.2]
+[[light]]
+direction = [0.3, 1.0, 0.5]
+color = [0.7, 0.7, 0.7]
+[[object]]
+shape = "plane"
+size = [6.0, 6.0]
+material = {{ checker = {{ squares = 12, color_a = [0.9, 0.9, 0.9], color_b = [0.1, 0.1, 0.1] }} }}
+[[object]]
+shape = "sphere"
+radius = 0.4
+translate = [0.0, 0.4, 0.0]
+material = {{ base_color = [0.8, 0.2, 0.1] }}
+[[object]]
+shape = "box"
+size = [0.05, 1.0, 0.05]
+translate = [0.35, 0.5, 1.2]
+material = {{ base_color = [0.1, 0.6, 0.2] }}
+"#
+    ))
+}
+
+#[test]
+fn hard_cases_stay_finite_and_within_bounds() {
+    let cases: [(&str, &str, f64); 6] = [
+        // Rays grazing the floor, nearly parallel to the image plane's depth axis.
+        ("grazing", "[camera]\nposition = [0.0, 0.03, 2.9]\ntarget = [0.0, 0.02, 0.0]\nyfov_degrees = 40.0\naperture_radius = 0.02", 22.0),
+        // A circle of confusion wider than a quarter of the image (the thin post in front).
+        ("huge_coc", "[camera]\nposition = [0.0, 0.6, 2.2]\ntarget = [0.0, 0.4, 0.0]\nyfov_degrees = 40.0\naperture_radius = 0.25\nfocus_distance = 2.2", 29.0),
+        ("focus_nearer_than_everything", "[camera]\nposition = [0.0, 0.6, 2.2]\ntarget = [0.0, 0.4, 0.0]\nyfov_degrees = 40.0\naperture_radius = 0.05\nfocus_distance = 0.05", 18.5),
+        ("focus_beyond_everything", "[camera]\nposition = [0.0, 0.6, 2.2]\ntarget = [0.0, 0.4, 0.0]\nyfov_degrees = 40.0\naperture_radius = 0.05\nfocus_distance = 100.0", 30.0),
+        // Mostly sky: empty pixels never hit.
+        ("sky", "[camera]\nposition = [0.0, 0.6, 2.2]\ntarget = [0.0, 1.1, 0.0]\nyfov_degrees = 40.0\naperture_radius = 0.05", 31.5),
+        // Looking down from just above the floor with a wide field of view: the floor's
+        // triangles cross the near plane and are clipped.
+        ("near_plane", "[camera]\nposition = [0.0, 0.1, 1.0]\ntarget = [0.0, 0.0, 0.6]\nyfov_degrees = 90.0\naperture_radius = 0.01\nfocus_distance = 0.3", 31.5),
+    ];
+    for (name, camera, bound) in cases {
+        let scene = hard_scene(camera);
+        let (l, r) = both(&scene, &layered(64, 48, 9));
+        save(&format!("hard_{name}"), &l);
+        save(&format!("hard_{name}_reference"), &r);
+        let p = psnr(&l, &r);
+        eprintln!("{name}: PSNR {p:.2} dB");
+        assert!(p > bound, "{name}: PSNR {p:.2} dB below its bound {bound}");
+    }
+}
+
+#[test]
+fn a_single_huge_triangle() {
+    let scene = parse(
+        r#"
+[camera]
+position = [0.0, 1.0, 0.0]
+target = [0.0, 0.0, -3.0]
+yfov_degrees = 50.0
+aperture_radius = 0.05
+focus_distance = 3.0
+[environment]
+type = "constant"
+color = [0.2, 0.3, 0.5]
+[[object]]
+shape = "plane"
+size = [1000.0, 1000.0]
+material = { checker = { squares = 100, color_a = [0.9, 0.9, 0.9], color_b = [0.1, 0.1, 0.1] } }
+"#,
+    );
+    let (l, r) = both(&scene, &layered(64, 48, 9));
+    let p = psnr(&l, &r);
+    eprintln!("huge triangle: PSNR {p:.2} dB");
+    assert!(p > 45.0, "PSNR {p:.2} dB");
+}
