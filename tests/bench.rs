@@ -35,6 +35,8 @@ fn tiny_suite() -> Suite {
             case("reference", Tracer::Reference, 0, 2),
             case("layered", Tracer::Layered, 0, 2),
             Case { label: "layered sectors=1".into(), layered: LayeredSettings { sectors: 1, ..LayeredSettings::default() }, headline: false, ..case("", Tracer::Layered, 0, 2) },
+            // Settings the engine refuses: reported as skipped, with the engine's reason.
+            Case { label: "layered sectors=3".into(), layered: LayeredSettings { sectors: 3, ..LayeredSettings::default() }, headline: false, ..case("", Tracer::Layered, 0, 2) },
         ],
     }
 }
@@ -116,7 +118,9 @@ fn json_report_has_every_documented_field_and_csv_the_same_rows() {
     assert!(scenes[0]["triangles"].as_u64().unwrap() > 1000);
 
     let cases = json["cases"].as_array().unwrap();
-    assert_eq!(cases.len(), 3);
+    assert_eq!(cases.len(), 4);
+    assert_eq!(cases[3]["status"], "skipped");
+    assert!(cases[3]["reason"].as_str().unwrap().contains("sectors"), "{}", cases[3]);
     let case_fields = [
         "label", "scene", "scene_file", "triangles", "width", "height", "lens_samples", "seed", "tracer", "all_diffuse", "pixel_filter",
         "headline", "layered", "status", "reason", "runs", "warmup", "wall_ms", "gpu_ms", "passes", "memory", "nonfinite_samples", "error",
@@ -193,8 +197,16 @@ fn json_report_has_every_documented_field_and_csv_the_same_rows() {
     }
 
     assert!(report.table().contains(&report.device.name));
+    assert!(report.table().contains("skipped"));
+    // The plots, and again with every image-space case skipped (as before the layered tracer).
+    let mut bare = report.clone();
+    for c in bare.cases.iter_mut().filter(|c| c.tracer != "reference") {
+        (c.status, c.reason, c.error, c.wall_ms, c.gpu_ms) = ("skipped".into(), Some("test".into()), None, None, None);
+        c.passes.clear();
+    }
+    let bare_out = bench::write_outputs(&bare, &dir.join("bare")).expect("plots without image-space results");
     assert_eq!(out.plots.len(), 6);
-    for p in &out.plots {
+    for p in out.plots.iter().chain(&bare_out.plots) {
         let bytes = std::fs::read(p).unwrap();
         assert!(bytes.len() > 1000, "{} is {} bytes", p.display(), bytes.len());
         match p.extension().and_then(|e| e.to_str()) {

@@ -85,7 +85,11 @@ pub fn pareto_front(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
     p.sort_by(|a, b| a.0.total_cmp(&b.0).then(b.1.total_cmp(&a.1)));
     let mut front: Vec<(f64, f64)> = Vec::new();
     for q in p {
-        if front.last().map_or(true, |l| q.1 > l.1) {
+        let better = match front.last() {
+            None => true,
+            Some(l) => q.1 > l.1,
+        };
+        if better {
             front.push(q);
         }
     }
@@ -294,7 +298,9 @@ where
 {
     root.fill(&WHITE)?;
     let cases: Vec<&CaseReport> = headline(report).into_iter().filter(|c| c.triangles.is_some()).collect();
-    let mut series: Vec<(String, Vec<(f64, f64, String)>)> = Vec::new();
+    // (legend name, points (triangles, time, scene)) per headline setting.
+    type Series = (String, Vec<(f64, f64, String)>);
+    let mut series: Vec<Series> = Vec::new();
     for c in &cases {
         let key = format!("{} ({} spp, {}x{})", c.label, c.lens_samples, c.width, c.height);
         let p = (c.triangles.unwrap_or(0) as f64, c.time_ms().unwrap_or(0.0), c.scene.clone());

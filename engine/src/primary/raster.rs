@@ -7,6 +7,21 @@
 //! the near plane and a guard band, snaps it to 1/256 pixel and counts it into the 16x16 bins it
 //! may cover; the scan lays out one contiguous list per bin; the scatter fills the lists. The
 //! record and pair buffers are bounded: what does not fit is counted, never written.
+//!
+//! Fill rule. Vertices are snapped to 1/256 pixel (`floor(s * 256 + 0.5)`, y down, origin at the
+//! image's top-left corner) and each edge a -> b becomes the integer function
+//! E(p) = (b - a) x (p - a), evaluated in 64 bits at pixel centres (256 x + 128, 256 y + 128):
+//! exact, no rounding. A triangle (oriented so that its area is positive) covers a centre where
+//! all three E > 0, or E = 0 on a top-left edge (going up, or horizontal going right). A shared
+//! edge appears in its two triangles with opposite directions, so one's E is exactly the other's
+//! negated at every centre: a centre strictly on one side goes to one triangle, and a centre on
+//! the edge goes to the one whose direction is top-left, and an edge and its reverse never both
+//! are. Around a shared vertex the same argument covers a centre on the vertex exactly once. Near-
+//! and guard-band clipping compute each new vertex from the edge's inside end, so the two
+//! triangles of a clipped shared edge get the same bits. Depth is the screen-space barycentric
+//! interpolation of 1 / z with these integer weights, so it is perspective-correct, lies within the
+//! vertices' depths, and is a pure function of the snapped triangle: both geometry passes see the
+//! same bits.
 
 use crate::error::Result;
 use crate::gpu_scene::SCENE_BINDINGS;

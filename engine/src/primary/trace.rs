@@ -1,4 +1,4 @@
-//! Pass `primary/trace` (glsl/primary/trace.comp): the lens rays of every pixel traced against
+//! Pass `primary/trace` (glsl/primary/trace.comp, machinery in glsl/primary/lens_trace.glsl): the lens rays of every pixel traced against
 //! the camera's layered image, by screen tile and lens sector, with footprints narrowed by the
 //! N-buffers. Place in the frame: after the layers and their N-buffers, before `resolve`; split
 //! into submissions of lens samples exactly as the reference tracer is.
@@ -51,8 +51,22 @@ pub struct LayeredTraceParams {
     pub layer_width: u32,
     pub layer_height: u32,
     pub margin: u32,
-    pub _pad: [u32; 2],
+    /// `TRACE_*` flags.
+    pub flags: u32,
+    pub _pad0: u32,
+    /// The secondary stage: the cluster in turn and its layered image.
+    pub cluster: u32,
+    pub cluster_count: u32,
+    pub cluster_layers: u32,
+    pub cluster_levels: u32,
+    pub cluster_size: u32,
+    pub cluster_half: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
 }
+
+/// Specular hits are left to the secondary stage's clusters (`TRACE_SPECULAR_TO_CLUSTERS`).
+pub const TRACE_SPECULAR_TO_CLUSTERS: u32 = 1;
 
 impl LayeredTraceParams {
     /// `layer_size` is the guard-banded layered image's, `margin` its band.
@@ -77,7 +91,7 @@ impl LayeredTraceParams {
             layer_width: layer_size.0,
             layer_height: layer_size.1,
             margin,
-            _pad: [0; 2],
+            ..Default::default()
         }
     }
 }
@@ -128,7 +142,8 @@ mod tests {
             LayeredTraceParams,
             [
                 sample_begin, sample_end, sample_count, layers_per_pixel, levels, half_precision, sectors, iterations, hit_test,
-                max_steps, thickness, layer_width, layer_height, margin, _pad
+                max_steps, thickness, layer_width, layer_height, margin, flags, _pad0, cluster, cluster_count, cluster_layers,
+                cluster_levels, cluster_size, cluster_half, _pad1, _pad2
             ]
         );
     }

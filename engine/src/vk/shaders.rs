@@ -110,9 +110,12 @@ pub fn validate_all(tree: &SourceTree, spirv_val: &str) -> Vec<ShaderCheck> {
 }
 
 fn run_spirv_val(program: &str, path: &str, words: &[u32]) -> std::result::Result<(), String> {
+    // One file per call: validations may run in parallel (tests) on the same shader.
+    static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let dir = std::env::temp_dir().join(format!("dofray-spv-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
-    let file = dir.join(path.replace('/', "__") + ".spv");
+    let file = dir.join(format!("{}-{call}.spv", path.replace('/', "__")));
     let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
     std::fs::write(&file, bytes).map_err(|e| e.to_string())?;
     let out = std::process::Command::new(program)

@@ -1,0 +1,364 @@
+// Lens rays against the camera's layered image (Lee et al. 2010; the paper's section 3.1): the
+// parameters, bindings and functions shared by the primary trace (glsl/primary/trace.comp) and
+// the secondary stage's passes that re-trace primary rays (glsl/secondary/mark.comp,
+// glsl/secondary/trace.comp). Host mirror of the parameters: engine/src/primary/trace.rs.
+//
+// Per 8x8 screen tile and lens sector, the rays share one footprint bound narrowed with the
+// N-buffers (`bound_tile`); each lens ray then walks its footprint with a perspective-correct DDA
+// and tests the layers of every pixel it crosses (`test_pixel`).
+#ifndef DOFRAY_LENS_TRACE_GLSL
+#define DOFRAY_LENS_TRACE_GLSL
+
+// Every pass that includes this file works by 8x8 screen tiles. Declared here, before any use of
+// gl_WorkGroupSize, which would otherwise read (1, 1, 1).
+layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+
+#include "common/scene.glsl"
+#include "common/sampling.glsl"
+#include "common/camera.glsl"
+#include "common/shading.glsl"
+#include "common/bvh.glsl"
+#include "common/layers.glsl"
+
+layout(std430, set = 1, binding = 0) buffer Accum { vec4 accum[]; };
+layout(std430, set = 1, binding = 1) readonly buffer Layers { uint64_t layers[]; };
+layout(std430, set = 1, binding = 2) readonly buffer Levels { uint levels[]; };
+// [0] DDA steps, [1] exact hits, [2] depth-rule hits, [3] misses, [4] rays cut by the step cap.
+layout(std430, set = 1, binding = 3) buffer TraceStats { uint stats[]; };
+
+#define HIT_DEPTH 0u
+#define HIT_EXACT 1u
+#define HIT_EXACT_NEIGHBOURS 2u
+
+layout(push_constant) uniform LayeredTraceParams {
+    uint sample_begin;
+    uint sample_end;
+    uint sample_count;
+    uint layers_per_pixel;
+    uint levels;          // N-buffer levels stored
+    uint half_precision;  // N-buffer encoding (common/layers.glsl)
+    uint sectors;         // 1, 4 or 16 angular sectors of the lens disk
+    uint iterations;      // footprint narrowing iterations
+    uint hit_test;        // HIT_DEPTH, HIT_EXACT or HIT_EXACT_NEIGHBOURS
+    uint max_steps;       // DDA cells per ray at most
+    float thickness;      // depth rule: relative slack beyond the ray's depth span in a pixel
+    uint layer_width;     // the layered image: the output plus a guard band on every side
+    uint layer_height;
+    uint margin;          // guard band, pixels
+    uint flags;           // TRACE_* below
+    uint _pad0;
+    // The secondary stage (glsl/secondary/): the cluster in turn and its layered image.
+    uint cluster;
+    uint cluster_count;
+    uint cluster_layers;
+    uint cluster_levels;
+    uint cluster_size;    // the cluster's layered image is cluster_size x cluster_size
+    uint cluster_half;    // its N-buffer encoding
+    uint _pad1;
+    uint _pad2;
+} params;
+
+// Specular hits are left to the secondary stage: the primary pass adds nothing for them.
+#define TRACE_SPECULAR_TO_CLUSTERS 1u
+
+#define LAYER_SIZE ivec2(params.layer_width, params.layer_height)
+
+#define INF uintBitsToFloat(0x7f800000u)
+
+vec2 level_texel(uint level, uint p) {
+    uint pixels = params.layer_width * params.layer_height;
+    if (params.half_precision != 0u) return nbuffer_decode_f16(levels[level * pixels + p]);
+    uint i = 2u * (level * pixels + p);
+    return vec2(uintBitsToFloat(levels[i]), uintBitsToFloat(levels[i + 1u]));
+}
+
+// Min and max layer depth over the pixel rectangle [lo, hi] (inclusive), from the N-buffers:
+// squares of the largest stored level that fits, anchored so that they cover the rectangle.
+vec2 depth_bounds(ivec2 lo, ivec2 hi) {
+    ivec2 size = LAYER_SIZE;
+    lo = clamp(lo, ivec2(0), size - 1);
+    hi = clamp(hi, ivec2(0), size - 1);
+    ivec2 extent = hi - lo + 1;
+    int n = min(findMSB(uint(max(extent.x, extent.y))), int(params.levels) - 1);
+    int s = 1 << n;
+    vec2 b = vec2(INF, -INF);
+    // With n capped by the stored levels a big rectangle needs a grid of squares; at most
+    // (extent / s + 1)^2 reads, bounded because s >= extent / 2 unless levels are few.
+    for (int y = lo.y; ; y += s) {
+        int yy = min(y, hi.y - s + 1);
+        for (int x = lo.x; ; x += s) {
+            int xx = min(x, hi.x - s + 1);
+            vec2 t = level_texel(uint(n), uint(max(yy, lo.y) * size.x + max(xx, lo.x)));
+            b = vec2(min(b.x, t.x), max(b.y, t.y));
+            if (x + s > hi.x) break;
+        }
+        if (y + s > hi.y) break;
+    }
+    return b;
+}
+
+// Angular sector k of S on the unit lens disk, starting at -45 degrees (the concentric map's
+// wedge boundary): its bounding box.
+vec4 sector_box(uint k, uint count) {
+    if (count <= 1u) return vec4(-1.0, -1.0, 1.0, 1.0);
+    float a0 = -0.25 * PI + 2.0 * PI * float(k) / float(count);
+    float a1 = -0.25 * PI + 2.0 * PI * float(k + 1u) / float(count);
+    vec2 p0 = vec2(cos(a0), sin(a0)), p1 = vec2(cos(a1), sin(a1));
+    vec2 lo = min(vec2(0.0), min(p0, p1)), hi = max(vec2(0.0), max(p0, p1));
+    // Axis directions inside the angular range extend the box to the unit circle.
+    for (int q = -1; q <= 4; ++q) {
+        float a = 0.5 * PI * float(q);
+        if (a > a0 && a < a1) {
+            vec2 e = vec2(cos(a), sin(a));
+            lo = min(lo, e);
+            hi = max(hi, e);
+        }
+    }
+    return vec4(lo, hi);
+}
+
+uint sector_of(vec2 lens, uint count) {
+    if (count <= 1u) return 0u;
+    float a = atan(lens.y, lens.x) + 0.25 * PI;  // (-3pi/4, 5pi/4]
+    a = mod(a, 2.0 * PI);
+    return min(uint(a / (2.0 * PI) * float(count)), count - 1u);
+}
+
+// Interval product [a] * [b].
+vec2 imul(vec2 a, vec2 b) {
+    vec4 p = vec4(a.x * b.x, a.x * b.y, a.y * b.x, a.y * b.y);
+    return vec2(min(min(p.x, p.y), min(p.z, p.w)), max(max(p.x, p.y), max(p.z, p.w)));
+}
+
+// Pixel-space scale of lens offsets: a lens point L shifts the image of depth z by
+// k * L * (1/z - 1/focus) pixels (the same in the output and the guard-banded layer image).
+vec2 lens_scale() {
+    float t = scene.cam_right.w;
+    float aspect = scene.cam_up.w;
+    return vec2(float(scene.image.x) / (2.0 * t * aspect), -float(scene.image.y) / (2.0 * t));
+}
+
+// Narrowed depth interval of the rays of this tile whose lens point lies in `box` (unit disk
+// units), starting from the layers' global range.
+vec2 narrow(vec2 tile_lo, vec2 tile_hi, vec4 box, vec2 global) {
+    float r = scene.cam_position.w;
+    float inv_f = 1.0 / scene.cam_forward.w;
+    vec2 k = lens_scale();
+    vec2 z = global;
+    for (uint i = 0u; i < params.iterations; ++i) {
+        if (!(z.x <= z.y)) break;
+        vec2 delta = vec2(1.0 / z.y - inv_f, 1.0 / z.x - inv_f);
+        vec2 ox = imul(k.x * r * vec2(box.x, box.z), delta);
+        vec2 oy = imul(k.y * r * vec2(box.y, box.w), delta);
+        ivec2 lo = ivec2(floor(tile_lo + vec2(ox.x, oy.x)));
+        ivec2 hi = ivec2(floor(tile_hi + vec2(ox.y, oy.y)));
+        ivec2 size = LAYER_SIZE;
+        if (hi.x < 0 || hi.y < 0 || lo.x >= size.x || lo.y >= size.y) return vec2(INF, -INF);
+        vec2 b = depth_bounds(lo, hi);
+        z = vec2(max(z.x, b.x), min(z.y, b.y));
+    }
+    return z;
+}
+
+struct LayerHit {
+    float z;
+    uint tri;
+    float u, v;
+    bool exact;
+};
+
+// Exact test of the ray against the triangles stored in pixel p's layers: the nearest hit whose
+// depth lies in [lo, hi], the span of depths over which the ray is inside the cell under test.
+bool exact_candidates(uint p, float lo, float hi, BvhRay br, float focus, inout LayerHit best) {
+    bool found = false;
+    for (uint k = 0u; k < params.layers_per_pixel; ++k) {
+        uint64_t t = layers[p * params.layers_per_pixel + k];
+        if (layer_is_empty(t)) break;
+        uint tri = layer_triangle(t);
+        float th, u, v;
+        if (bvh_triangle(br, tri, 0.0, INF, th, u, v)) {
+            float zh = th * focus;
+            if (zh >= lo && zh <= hi && zh < best.z) {
+                best = LayerHit(zh, tri, u, v, true);
+                found = true;
+            }
+        }
+    }
+    return found;
+}
+
+// Tests the layers of cell `cell` against the ray's depth span [z_in, z_out] there. Layers are
+// taken nearest first and the first that the ray meets wins, so a surface hides what lies
+// behind it even where the exact test misses its stored triangle.
+bool test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float focus, inout LayerHit best) {
+    uint p = uint(cell.y) * params.layer_width + uint(cell.x);
+    float span = z_out - z_in;
+    float lo = z_in - params.thickness * span - 1e-4 * z_in;
+    float hi = z_out + params.thickness * span + 1e-4 * z_out;
+    LayerHit c = LayerHit(INF, 0u, 0.0, 0.0, false);
+    for (uint k = 0u; k < params.layers_per_pixel; ++k) {
+        uint64_t t = layers[p * params.layers_per_pixel + k];
+        if (layer_is_empty(t)) break;
+        uint tri = layer_triangle(t);
+        if (params.hit_test != HIT_DEPTH) {
+            float th, u, v;
+            if (bvh_triangle(br, tri, 0.0, INF, th, u, v)) {
+                float zh = th * focus;
+                if (zh >= lo && zh <= hi) {
+                    c = LayerHit(zh, tri, u, v, true);
+                    break;
+                }
+            }
+        }
+        float d = layer_depth(t);
+        if (d > hi) break;
+        // The depth rule; with the exact test, only as a fallback (the texel's triangle is not
+        // where the ray is: a neighbour the layer did not keep) and without slack.
+        if (params.hit_test == HIT_DEPTH ? d >= lo : (d >= z_in && d <= z_out)) {
+            c = LayerHit(d, tri, -1.0, -1.0, false);
+            break;
+        }
+    }
+    if (params.hit_test == HIT_EXACT_NEIGHBOURS) {
+        // A ray crossing the cell off its centre may meet, in front of what the cell's texels
+        // show, a triangle that only a neighbouring texel kept (a silhouette, a small
+        // triangle): those are tested exactly, and only a nearer hit replaces the cell's.
+        const ivec2 offsets[4] = ivec2[4](ivec2(1, 0), ivec2(-1, 0), ivec2(0, 1), ivec2(0, -1));
+        for (int i = 0; i < 4; ++i) {
+            ivec2 q = cell + offsets[i];
+            if (q.x < 0 || q.y < 0 || q.x >= LAYER_SIZE.x || q.y >= LAYER_SIZE.y) continue;
+            exact_candidates(uint(q.y) * params.layer_width + uint(q.x), lo, min(hi, c.z), br, focus, c);
+        }
+    }
+    if (c.z < INF) {
+        best = c;
+        return true;
+    }
+    return false;
+}
+
+// Barycentrics of the ray's point at depth z on triangle tri's plane, clamped into it.
+vec2 plane_barycentrics(uint tri, vec3 o, vec3 d, float z, float focus) {
+    vec3 p = o + d * (z / focus);
+    vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
+    vec3 e1 = b - a, e2 = c - a, q = p - a;
+    float d11 = dot(e1, e1), d12 = dot(e1, e2), d22 = dot(e2, e2);
+    float det = d11 * d22 - d12 * d12;
+    if (!(abs(det) > 0.0)) return vec2(1.0 / 3.0);
+    float u = (d22 * dot(q, e1) - d12 * dot(q, e2)) / det;
+    float v = (d11 * dot(q, e2) - d12 * dot(q, e1)) / det;
+    u = clamp(u, 0.0, 1.0);
+    v = clamp(v, 0.0, 1.0 - u);
+    return vec2(u, v);
+}
+
+// What a lens ray met in the layers.
+struct PrimaryHit {
+    Ray ray;
+    bool hit;
+    Surface surface;
+};
+
+// Traces one lens ray through the layers between view depths z_range.x and z_range.y.
+PrimaryHit trace_lens_ray(vec2 lens, vec2 image_point, vec2 z_range) {
+    PrimaryHit result;
+    result.hit = false;
+    Ray ray = thin_lens_ray(lens, image_point);
+    result.ray = ray;
+    float focus = scene.cam_forward.w;
+    // Unnormalised direction whose view-axis component is the focus distance: t * focus = depth.
+    vec3 d_world = ray.dir * (focus / dot(ray.dir, scene.cam_forward.xyz));
+    if (!(z_range.x <= z_range.y) || !(z_range.x > 0.0)) {
+        atomicAdd(stats[3], 1u);
+        return result;
+    }
+    vec2 lens_px = lens_scale() * scene.cam_position.w * lens;
+    float inv_f = 1.0 / focus;
+    float w_near = 1.0 / z_range.x, w_far = 1.0 / z_range.y;
+    // Layer-image coordinates: the output image sits inside a guard band of `margin` pixels.
+    vec2 layer_point = image_point + float(params.margin);
+    vec2 p0 = layer_point + lens_px * (w_near - inv_f);
+    vec2 p1 = layer_point + lens_px * (w_far - inv_f);
+    // Clip the segment to the image: lambda in [l0, l1].
+    vec2 size = vec2(LAYER_SIZE);
+    vec2 dp = p1 - p0;
+    float l0 = 0.0, l1 = 1.0;
+    for (int a = 0; a < 2; ++a) {
+        if (abs(dp[a]) < 1e-12) {
+            if (p0[a] < 0.0 || p0[a] >= size[a]) l1 = -1.0;
+        } else {
+            float ta = (0.0 - p0[a]) / dp[a], tb = (size[a] - p0[a]) / dp[a];
+            l0 = max(l0, min(ta, tb));
+            l1 = min(l1, max(ta, tb));
+        }
+    }
+    BvhRay br = bvh_ray(ray.origin, d_world);
+    LayerHit best = LayerHit(INF, 0u, 0.0, 0.0, false);
+    bool hit = false;
+    if (l0 <= l1) {
+        // Amanatides-Woo over pixel cells from lambda l0 to l1.
+        vec2 start = p0 + dp * l0;
+        ivec2 cell = clamp(ivec2(floor(start)), ivec2(0), ivec2(size) - 1);
+        ivec2 stp = ivec2(sign(dp));
+        vec2 inv = vec2(abs(dp.x) > 1e-12 ? 1.0 / dp.x : INF, abs(dp.y) > 1e-12 ? 1.0 / dp.y : INF);
+        vec2 next_boundary = vec2(cell) + vec2(greaterThan(dp, vec2(0.0)));
+        vec2 tmax = vec2(abs(dp.x) > 1e-12 ? (next_boundary.x - p0.x) * inv.x : INF, abs(dp.y) > 1e-12 ? (next_boundary.y - p0.y) * inv.y : INF);
+        vec2 tdelta = abs(inv);
+        float l_in = l0;
+        uint steps = 0u;
+        for (; steps < params.max_steps; ++steps) {
+            float l_out = min(min(tmax.x, tmax.y), l1);
+            float w_in = mix(w_near, w_far, l_in), w_out = mix(w_near, w_far, l_out);
+            if (test_pixel(cell, 1.0 / w_in, 1.0 / w_out, br, focus, best)) {
+                hit = true;
+                break;
+            }
+            if (l_out >= l1) break;
+            l_in = l_out;
+            if (tmax.x < tmax.y) {
+                cell.x += stp.x;
+                tmax.x += tdelta.x;
+            } else {
+                cell.y += stp.y;
+                tmax.y += tdelta.y;
+            }
+            if (cell.x < 0 || cell.y < 0 || cell.x >= LAYER_SIZE.x || cell.y >= LAYER_SIZE.y) break;
+        }
+        atomicAdd(stats[0], steps + 1u);
+        if (steps == params.max_steps) atomicAdd(stats[4], 1u);
+    }
+    if (!hit) {
+        atomicAdd(stats[3], 1u);
+        return result;
+    }
+    atomicAdd(stats[best.exact ? 1 : 2], 1u);
+    vec2 uv = best.exact ? vec2(best.u, best.v) : plane_barycentrics(best.tri, ray.origin, d_world, best.z, focus);
+    result.hit = true;
+    result.surface = surface_at(best.tri, uv.x, uv.y, ray.dir);
+    return result;
+}
+
+// The lens rays' bound of this workgroup's tile, per lens sector (filled by `bound_tile`).
+shared vec2 tile_bounds[16];
+
+// Computes `tile_bounds` for the workgroup's tile; every invocation must call it.
+void bound_tile() {
+    uvec2 tile = gl_WorkGroupID.xy * gl_WorkGroupSize.xy;
+    uint sectors = clamp(params.sectors, 1u, 16u);
+    if (gl_LocalInvocationIndex < sectors) {
+        vec2 global = depth_bounds(ivec2(0), LAYER_SIZE - 1);
+        vec2 tile_lo = vec2(tile) + float(params.margin);
+        vec2 tile_hi = min(vec2(tile + gl_WorkGroupSize.xy), vec2(scene.image.xy)) + float(params.margin);
+        tile_bounds[gl_LocalInvocationIndex] = narrow(tile_lo, tile_hi, sector_box(gl_LocalInvocationIndex, sectors), global);
+    }
+    barrier();
+}
+
+// Lens sample s of this invocation's pixel, traced through the camera's layers.
+PrimaryHit trace_primary_sample(uvec2 pixel, uint s) {
+    vec2 lens, image_point;
+    camera_sample(pixel, s, params.sample_count, lens, image_point);
+    return trace_lens_ray(lens, image_point, tile_bounds[sector_of(lens, clamp(params.sectors, 1u, 16u))]);
+}
+
+#endif
