@@ -30,4 +30,4 @@ pub mod vk;
 
 pub use engine::{Engine, EngineDesc, Frame};
 pub use error::{Error, Result};
-pub use settings::{HitTest, LayeredSettings, PixelFilter, RenderSettings, Tracer};
+pub use settings::{HitTest, LayeredSettings, PixelFilter, Polyhedron, RenderSettings, SecondarySettings, Tracer};

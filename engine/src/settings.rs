@@ -51,11 +51,14 @@ pub struct LayeredSettings {
     /// Depth rule slack, as a fraction of the ray's depth span inside a pixel: half a pixel on
     /// either side, as McGuire and Mara's half-pixel test.
     pub thickness: f32,
-    /// Store the N-buffers as two f16 (rounded outward) instead of two f32: half the memory,
-    /// looser bounds.
+    /// Store the N-buffers as two f16 (rounded outward) instead of two f32: half the memory;
+    /// the bounds loosen by at most 1/1024 of the depth, which measured no loss (teapot, 320x240:
+    /// 39.21 dB either way).
     pub nbuffer_half: bool,
     /// Guard band of the camera's layered image on each side, as a fraction of the output's
-    /// longer side: rays of out-of-focus pixels near the border look beyond the frame.
+    /// longer side: rays of out-of-focus pixels near the border look beyond the frame. Measured
+    /// on the teapot at 320x240: 34.8 dB without, 39.8 dB with 0.05; on scenes/thin_posts.toml
+    /// 40.6 dB at 0.05, 47.4 dB at 0.15. 0.08 costs 1.4x the pixels of the layered image.
     pub guard_band: f32,
     /// Occupancy-histogram subintervals per pixel for bucket peeling (collisions happen only
     /// between fragments of one subinterval); 128 bits = 16 bytes a pixel.
@@ -70,9 +73,62 @@ impl Default for LayeredSettings {
             narrowing_iterations: 3,
             hit_test: HitTest::Exact,
             thickness: 0.5,
-            nbuffer_half: false,
+            nbuffer_half: true,
             subintervals: 128,
-            guard_band: 0.05,
+            guard_band: 0.08,
+        }
+    }
+}
+
+/// How specular pixels are binned by direction before k-means (the paper's Table 1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Polyhedron {
+    /// 12 faces: the paper's choice.
+    Dodecahedron,
+    /// 6 faces.
+    Hexahedron,
+    /// No binning: one k-means over position and direction (the paper's Fig. 2a).
+    None,
+}
+
+/// Settings of the secondary stage (reflections and refractions through clustered virtual
+/// viewpoints), the paper's values as defaults.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SecondarySettings {
+    /// Trace specular rays against clusters' layered images. Off: specular surfaces take the
+    /// environment in their specular direction (Lee et al.'s limitation).
+    pub enabled: bool,
+    pub polyhedron: Polyhedron,
+    /// Clusters in all, spread over the faces 1 to 3 a face: 20 was the paper's best (Table 1).
+    pub target_clusters: u32,
+    /// Side of each cluster's square layered image: the paper's 512.
+    pub image_size: u32,
+    /// Depth layers of each cluster's image: the paper's 8.
+    pub layers: u32,
+    /// Field of view of the virtual viewpoints: the paper's 80 degrees (Fig. 6).
+    pub fov_degrees: f32,
+    /// Cull 1: the near plane at the cluster point closest to the virtual viewpoint.
+    pub cull_near: bool,
+    /// Cull 2: per pixel, fragments closer to the viewpoint than the cluster's own surface.
+    pub cull_surface: bool,
+    /// Cull 3: fragments whose normal lies in the cluster's cone of ray directions (reflection
+    /// clusters only: rays inside a refracting solid reach back faces).
+    pub cull_normal_cone: bool,
+}
+
+impl Default for SecondarySettings {
+    fn default() -> Self {
+        SecondarySettings {
+            enabled: true,
+            polyhedron: Polyhedron::Dodecahedron,
+            target_clusters: 20,
+            image_size: 512,
+            layers: 8,
+            fov_degrees: 80.0,
+            cull_near: true,
+            cull_surface: true,
+            cull_normal_cone: true,
         }
     }
 }
@@ -105,6 +161,7 @@ pub struct RenderSettings {
     /// gives the progress callback something to report.
     pub rays_per_submission: u64,
     pub layered: LayeredSettings,
+    pub secondary: SecondarySettings,
 }
 
 impl Default for RenderSettings {
@@ -119,6 +176,7 @@ impl Default for RenderSettings {
             all_diffuse: false,
             rays_per_submission: 1 << 20,
             layered: LayeredSettings::default(),
+            secondary: SecondarySettings::default(),
         }
     }
 }
@@ -151,6 +209,19 @@ impl RenderSettings {
         }
         if l.narrowing_iterations > 16 {
             return Err(Error::Settings(format!("narrowing iterations {} must be at most 16", l.narrowing_iterations)));
+        }
+        let sec = &self.secondary;
+        if !(1..=64).contains(&sec.target_clusters) {
+            return Err(Error::Settings(format!("target clusters {} must be between 1 and 64", sec.target_clusters)));
+        }
+        if !(16..=4096).contains(&sec.image_size) {
+            return Err(Error::Settings(format!("cluster image size {} must be between 16 and 4096", sec.image_size)));
+        }
+        if !(1..=16).contains(&sec.layers) {
+            return Err(Error::Settings(format!("cluster layers {} must be between 1 and 16", sec.layers)));
+        }
+        if !(sec.fov_degrees > 1.0 && sec.fov_degrees < 170.0) {
+            return Err(Error::Settings(format!("virtual viewpoint field of view {} must lie in (1, 170) degrees", sec.fov_degrees)));
         }
         if !(l.guard_band.is_finite() && (0.0..=1.0).contains(&l.guard_band)) {
             return Err(Error::Settings(format!("guard band {} must lie in [0, 1]", l.guard_band)));

@@ -50,13 +50,16 @@ uint polyhedron_faces(uint poly) {
 }
 
 // The face a direction leaves through: argmax of n_i . d, ties to the lowest index.
+// The dot product is spelt out and `precise` (no fused multiply-add), so that every pass, and
+// the host mirror `secondary::polyhedron_face`, computes the same bits and breaks the same ties.
 uint polyhedron_face(vec3 d, uint poly) {
     if (poly == POLY_NONE) return 0u;
     uint n = polyhedron_faces(poly);
     uint best = 0u;
     float best_dot = -3.0;
     for (uint i = 0u; i < n; ++i) {
-        float k = dot(poly == POLY_DODECAHEDRON ? DODECA_NORMALS[i] : HEXA_NORMALS[i], d);
+        vec3 f = poly == POLY_DODECAHEDRON ? DODECA_NORMALS[i] : HEXA_NORMALS[i];
+        precise float k = f.x * d.x + f.y * d.y + f.z * d.z;
         if (k > best_dot) {
             best_dot = k;
             best = i;
@@ -64,5 +67,80 @@ uint polyhedron_face(vec3 d, uint poly) {
     }
     return best;
 }
+
+vec3 polyhedron_normal(uint face, uint poly) {
+    if (poly == POLY_DODECAHEDRON) return DODECA_NORMALS[min(face, 11u)];
+    if (poly == POLY_HEXAHEDRON) return HEXA_NORMALS[min(face, 5u)];
+    return vec3(0.0, 0.0, -1.0);
+}
+
+// |a - b|^2, spelt out and `precise`: the classification and the tracing passes must order
+// cluster centres identically, bit for bit (host mirror: `secondary::distance2`).
+float cluster_distance2(vec3 a, vec3 b) {
+    precise float x = a.x - b.x;
+    precise float y = a.y - b.y;
+    precise float z = a.z - b.z;
+    precise float r = x * x + y * y + z * z;
+    return r;
+}
+
+// The cluster table, for passes that define CLUSTERS_SET and CLUSTERS_BINDING before including
+// this file (CLUSTERS_WRITABLE: without `readonly`, for the classification itself).
+#ifdef CLUSTERS_SET
+#ifndef CLUSTERS_BINDING
+#error "define CLUSTERS_BINDING with CLUSTERS_SET"
+#endif
+#ifdef CLUSTERS_WRITABLE
+layout(std430, set = CLUSTERS_SET, binding = CLUSTERS_BINDING) buffer ClusterTable {
+#else
+layout(std430, set = CLUSTERS_SET, binding = CLUSTERS_BINDING) readonly buffer ClusterTable {
+#endif
+    ClusterHeader cluster_header;
+    Cluster clusters[];
+};
+
+// The cluster that owns a specular surface point p whose specular ray leaves along d (as
+// `specular_direction` returns it): the nearest centre among the clusters of d's polyhedron
+// face; if that face has none, the nearest centre overall; NO_CLUSTER if there are no clusters.
+// POLY_NONE: the nearest in the joint metric |p - c|^2 + dir_weight scene_scale^2 |d - d_c|^2
+// (the paper's plain k-means over position and direction, scaled by scene_scale^2 so that only
+// products are needed). Ties go to the lowest index. Host mirror: `secondary::assign_cluster`.
+uint assign_cluster(vec3 p, vec3 d) {
+    uint n = min(cluster_header.count, MAX_CLUSTERS);
+    if (n == 0u) return NO_CLUSTER;
+    uint poly = cluster_header.polyhedron;
+    uint best = NO_CLUSTER;
+    float best_d = 0.0;
+    if (poly == POLY_NONE) {
+        precise float k = cluster_header.dir_weight * cluster_header.scene_scale * cluster_header.scene_scale;
+        for (uint i = 0u; i < n; ++i) {
+            precise float m = cluster_distance2(p, clusters[i].center.xyz) + k * cluster_distance2(d, clusters[i].mean_dir.xyz);
+            if (best == NO_CLUSTER || m < best_d) {
+                best = i;
+                best_d = m;
+            }
+        }
+        return best;
+    }
+    uint face = polyhedron_face(d, poly);
+    for (uint i = 0u; i < n; ++i) {
+        if (clusters[i].info.x != face) continue;
+        float m = cluster_distance2(p, clusters[i].center.xyz);
+        if (best == NO_CLUSTER || m < best_d) {
+            best = i;
+            best_d = m;
+        }
+    }
+    if (best != NO_CLUSTER) return best;
+    for (uint i = 0u; i < n; ++i) {
+        float m = cluster_distance2(p, clusters[i].center.xyz);
+        if (best == NO_CLUSTER || m < best_d) {
+            best = i;
+            best_d = m;
+        }
+    }
+    return best;
+}
+#endif
 
 #endif

@@ -100,9 +100,9 @@ struct RenderArgs {
     /// Layered tracer: guard band of the layered image, fraction of the longer side.
     #[arg(long, default_value_t = LayeredSettings::default().guard_band)]
     guard_band: f32,
-    /// Layered tracer: N-buffers in f16 (rounded outward) instead of f32.
+    /// Layered tracer: N-buffers in f32 instead of f16 (rounded outward).
     #[arg(long)]
-    nbuffer_half: bool,
+    nbuffer_f32: bool,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -200,7 +200,7 @@ fn render(args: RenderArgs) -> CliResult {
                 other => return Err(format!("unknown hit test {other:?}: expected \"exact\", \"neighbours\" or \"depth\"").into()),
             },
             thickness: args.thickness,
-            nbuffer_half: args.nbuffer_half,
+            nbuffer_half: !args.nbuffer_f32,
             guard_band: args.guard_band,
             ..LayeredSettings::default()
         },

@@ -1,0 +1,214 @@
+// Secondary rays against one cluster's layered image (the paper's sections 3.3-3.4): shared by
+// the passes of the secondary stage. Includes primary/lens_trace.glsl (the lens rays, their
+// parameters and the camera's layers in set 1) and declares set 2:
+//   0: the cluster table (common/clusters.glsl), 1: the cluster's layer texels,
+//   2: its N-buffers, 3: per-pixel cluster marks, 4: secondary statistics.
+// Host side: engine/src/secondary/trace.rs.
+//
+// A secondary ray is a general ray, not one from the virtual viewpoint: it is clipped to the
+// cluster's frustum, projected to a segment of the cluster image along which 1/depth is affine,
+// bounded by N-buffer narrowing, and walked with the same DDA and hit test as lens rays.
+#ifndef DOFRAY_CLUSTER_TRACE_GLSL
+#define DOFRAY_CLUSTER_TRACE_GLSL
+
+#include "primary/lens_trace.glsl"
+
+#define CLUSTERS_SET 2
+#define CLUSTERS_BINDING 0
+#include "common/clusters.glsl"
+
+layout(std430, set = 2, binding = 1) readonly buffer ClusterLayers { uint64_t cluster_layers[]; };
+layout(std430, set = 2, binding = 2) readonly buffer ClusterLevels { uint cluster_levels[]; };
+// Two words per output pixel: bit c set when a lens ray of the pixel meets cluster c.
+layout(std430, set = 2, binding = 3) buffer ClusterMarks { uint marks[]; };
+// [0] secondary rays, [1] hits, [2] misses, [3] rays outside the frustum, [4] DDA steps,
+// [5] specular hits owned by no cluster.
+layout(std430, set = 2, binding = 4) buffer SecondaryStats { uint sstats[]; };
+
+#define CLUSTER_SIZE int(params.cluster_size)
+
+vec2 cluster_level_texel(uint level, uint p) {
+    uint pixels = params.cluster_size * params.cluster_size;
+    if (params.cluster_half != 0u) return nbuffer_decode_f16(cluster_levels[level * pixels + p]);
+    uint i = 2u * (level * pixels + p);
+    return vec2(uintBitsToFloat(cluster_levels[i]), uintBitsToFloat(cluster_levels[i + 1u]));
+}
+
+// Min and max layer depth of the cluster image over the pixel rectangle [lo, hi].
+vec2 cluster_depth_bounds(ivec2 lo, ivec2 hi) {
+    lo = clamp(lo, ivec2(0), ivec2(CLUSTER_SIZE - 1));
+    hi = clamp(hi, ivec2(0), ivec2(CLUSTER_SIZE - 1));
+    ivec2 extent = hi - lo + 1;
+    int n = min(findMSB(uint(max(extent.x, extent.y))), int(params.cluster_levels) - 1);
+    int s = 1 << n;
+    vec2 b = vec2(INF, -INF);
+    for (int y = lo.y; ; y += s) {
+        int yy = min(y, hi.y - s + 1);
+        for (int x = lo.x; ; x += s) {
+            int xx = min(x, hi.x - s + 1);
+            vec2 t = cluster_level_texel(uint(n), uint(max(yy, lo.y) * CLUSTER_SIZE + max(xx, lo.x)));
+            b = vec2(min(b.x, t.x), max(b.y, t.y));
+            if (x + s > hi.x) break;
+        }
+        if (y + s > hi.y) break;
+    }
+    return b;
+}
+
+// The cluster's view of a world point: (x, y, depth) in its eye frame.
+vec3 cluster_view(Cluster c, vec3 p) {
+    vec3 q = p - c.eye.xyz;
+    return vec3(dot(q, c.right.xyz), dot(q, c.up.xyz), dot(q, c.forward.xyz));
+}
+
+// Cluster-image pixel coordinates of a view-space point.
+vec2 cluster_pixel(Cluster c, vec3 v) {
+    float t = c.forward.w;
+    return vec2((v.x / (t * v.z) + 1.0) * 0.5, (1.0 - v.y / (t * v.z)) * 0.5) * float(params.cluster_size);
+}
+
+// Clips the ray o + t d, t in [t0, t1], to the half-space a . (o + t d) + b >= 0.
+void clip_half_space(float ao, float ad, inout float t0, inout float t1) {
+    // ao + t ad >= 0
+    if (abs(ad) < 1e-20) {
+        if (ao < 0.0) t1 = -1.0;
+        return;
+    }
+    float t = -ao / ad;
+    if (ad > 0.0) t0 = max(t0, t); else t1 = min(t1, t);
+}
+
+// What a secondary ray met in a cluster's layers: t along the (unit) ray direction.
+struct SecondaryHit {
+    bool hit;
+    uint tri;
+    float t;
+    float u, v;
+    bool exact;
+};
+
+// Tests the cluster layers of `cell` for the ray's depth span [z_in, z_out] there: nearest
+// layer first, exact against the stored triangle, the depth rule (no slack) as a fallback.
+// `oz`, `dz`: the ray's depth in the cluster view is oz + t dz.
+bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float oz, float dz, float t_min, inout SecondaryHit best) {
+    uint p = uint(cell.y) * params.cluster_size + uint(cell.x);
+    float span = z_out - z_in;
+    float lo = z_in - params.thickness * span - 1e-4 * z_in;
+    float hi = z_out + params.thickness * span + 1e-4 * z_out;
+    for (uint k = 0u; k < params.cluster_layers; ++k) {
+        uint64_t t = cluster_layers[p * params.cluster_layers + k];
+        if (layer_is_empty(t)) break;
+        uint tri = layer_triangle(t);
+        float th, u, v;
+        if (bvh_triangle(br, tri, t_min, INF, th, u, v)) {
+            float zh = oz + th * dz;
+            if (zh >= lo && zh <= hi) {
+                best = SecondaryHit(true, tri, th, u, v, true);
+                return true;
+            }
+        }
+        float d = layer_depth(t);
+        if (d > hi) break;
+        if (d >= z_in && d <= z_out && abs(dz) > 1e-12) {
+            float td = (d - oz) / dz;
+            if (td > t_min) {
+                best = SecondaryHit(true, tri, td, -1.0, -1.0, false);
+                return true;
+            }
+        }
+    }
+    return false;
+}
+
+// Traces the secondary ray o + t d (d unit) against cluster c's layered image.
+SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
+    SecondaryHit best = SecondaryHit(false, 0u, INF, 0.0, 0.0, false);
+    atomicAdd(sstats[0], 1u);
+    vec3 vo = cluster_view(c, o);
+    vec3 vd = vec3(dot(d, c.right.xyz), dot(d, c.up.xyz), dot(d, c.forward.xyz));
+    float tn = c.forward.w;
+    vec2 global = cluster_depth_bounds(ivec2(0), ivec2(CLUSTER_SIZE - 1));
+    float t0 = t_min, t1 = 1e30;
+    clip_half_space(vo.z - c.eye.w, vd.z, t0, t1);
+    clip_half_space(tn * vo.z - vo.x, tn * vd.z - vd.x, t0, t1);
+    clip_half_space(tn * vo.z + vo.x, tn * vd.z + vd.x, t0, t1);
+    clip_half_space(tn * vo.z - vo.y, tn * vd.z - vd.y, t0, t1);
+    clip_half_space(tn * vo.z + vo.y, tn * vd.z + vd.y, t0, t1);
+    if (global.x <= global.y) clip_half_space(global.y * (1.0 + 1e-4) - vo.z, -vd.z, t0, t1);
+    if (!(t0 <= t1) || !(global.x <= global.y)) {
+        atomicAdd(sstats[3], 1u);
+        return best;
+    }
+    // Per-ray footprint narrowing: the depth interval over the pixels the segment crosses.
+    for (uint it = 0u; it < params.iterations; ++it) {
+        vec2 a = cluster_pixel(c, vo + t0 * vd), b = cluster_pixel(c, vo + t1 * vd);
+        vec2 bd = cluster_depth_bounds(ivec2(floor(min(a, b))) - 1, ivec2(floor(max(a, b))) + 1);
+        if (!(bd.x <= bd.y)) {
+            t1 = -1.0;
+            break;
+        }
+        if (abs(vd.z) > 1e-12) {
+            float ta = (bd.x * (1.0 - 1e-4) - vo.z) / vd.z, tb = (bd.y * (1.0 + 1e-4) - vo.z) / vd.z;
+            t0 = max(t0, min(ta, tb));
+            t1 = min(t1, max(ta, tb));
+        }
+        if (!(t0 <= t1)) break;
+    }
+    if (!(t0 <= t1)) {
+        atomicAdd(sstats[2], 1u);
+        return best;
+    }
+    vec3 v0 = vo + t0 * vd, v1 = vo + t1 * vd;
+    vec2 p0 = cluster_pixel(c, v0), p1 = cluster_pixel(c, v1);
+    float w0 = 1.0 / v0.z, w1 = 1.0 / v1.z;
+    BvhRay br = bvh_ray(o, d);
+    vec2 dp = p1 - p0;
+    float size = float(params.cluster_size);
+    ivec2 cell = clamp(ivec2(floor(p0)), ivec2(0), ivec2(CLUSTER_SIZE - 1));
+    ivec2 stp = ivec2(sign(dp));
+    vec2 inv = vec2(abs(dp.x) > 1e-12 ? 1.0 / dp.x : INF, abs(dp.y) > 1e-12 ? 1.0 / dp.y : INF);
+    vec2 next_boundary = vec2(cell) + vec2(greaterThan(dp, vec2(0.0)));
+    vec2 tmax = vec2(abs(dp.x) > 1e-12 ? (next_boundary.x - p0.x) * inv.x : INF, abs(dp.y) > 1e-12 ? (next_boundary.y - p0.y) * inv.y : INF);
+    vec2 tdelta = abs(inv);
+    float l_in = 0.0;
+    uint steps = 0u;
+    uint max_steps = 2u * params.cluster_size + 2u;
+    bool hit = false;
+    for (; steps < max_steps; ++steps) {
+        float l_out = min(min(tmax.x, tmax.y), 1.0);
+        float za = 1.0 / mix(w0, w1, l_in), zb = 1.0 / mix(w0, w1, l_out);
+        if (cluster_test_pixel(cell, min(za, zb), max(za, zb), br, vo.z, vd.z, t_min, best)) {
+            hit = true;
+            break;
+        }
+        if (l_out >= 1.0) break;
+        l_in = l_out;
+        if (tmax.x < tmax.y) {
+            cell.x += stp.x;
+            tmax.x += tdelta.x;
+        } else {
+            cell.y += stp.y;
+            tmax.y += tdelta.y;
+        }
+        if (cell.x < 0 || cell.y < 0 || cell.x >= CLUSTER_SIZE || cell.y >= CLUSTER_SIZE) break;
+    }
+    atomicAdd(sstats[4], steps + 1u);
+    atomicAdd(sstats[hit ? 1 : 2], 1u);
+    return best;
+}
+
+// The cluster that owns a lens ray's specular hit, and the specular ray it sends.
+bool specular_ray(PrimaryHit h, out vec3 origin, out vec3 dir, out vec3 weight, out uint owner) {
+    owner = NO_CLUSTER;
+    if (!h.hit) return false;
+    Material m = materials[h.surface.material];
+    if (!is_specular(m)) return false;
+    bool through;
+    dir = specular_direction(h.surface, m, h.ray.dir, through);
+    origin = offset_origin(h.surface, through);
+    weight = specular_weight(h.surface, m);
+    owner = assign_cluster(h.surface.position, dir);
+    return true;
+}
+
+#endif
