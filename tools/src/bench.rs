@@ -20,8 +20,12 @@ pub struct BenchArgs {
     pub quick: bool,
     /// The paper's settings: 800x600, 100 lens samples, and sweeps of lens samples (16/36/100),
     /// lens sectors (1/4/16), narrowing iterations (0-4) and layers (2/4/8).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "preset")]
     pub full: bool,
+    /// A named suite instead: "primary" (the primary stage alone, every surface diffuse, at
+    /// 320x240 and 100 lens samples, with the discontinuity and triangle-count scenes).
+    #[arg(long)]
+    pub preset: Option<String>,
     /// Only these scenes: bundled scene names (teapot_mirror, water, dragon_mirror,
     /// sphere_mirror) or paths of scene files, comma-separated.
     #[arg(long, value_delimiter = ',')]
@@ -97,12 +101,22 @@ pub fn run(args: BenchArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
         return Ok(ExitCode::SUCCESS);
     }
     let dir = suite::default_scene_dir();
-    let scenes = if args.scenes.is_empty() {
+    let mut scenes = if args.scenes.is_empty() {
         suite::bundled_scenes(&dir)
     } else {
         args.scenes.iter().map(|s| resolve_scene(s.trim(), &dir)).collect::<Result<Vec<_>, _>>()?
     };
-    let mut s: Suite = if args.full { Suite::full(&scenes) } else { Suite::quick(&scenes) };
+    let mut s: Suite = match args.preset.as_deref() {
+        Some("primary") => {
+            if args.scenes.is_empty() {
+                scenes.extend(["thin_posts", "scaling_10k", "scaling_100k", "scaling_1m"].map(|n| dir.join(format!("{n}.toml"))));
+            }
+            Suite::primary(&scenes)
+        }
+        Some(other) => return Err(format!("unknown preset {other:?}: expected \"primary\"").into()),
+        None if args.full => Suite::full(&scenes),
+        None => Suite::quick(&scenes),
+    };
     if let Some((w, h)) = args.size {
         s.set_size(w, h);
     }

@@ -183,6 +183,39 @@ impl Suite {
         Suite { name: "full".into(), cases }
     }
 
+    /// `--preset primary`: issue 3's measurements of the primary stage alone (every surface
+    /// diffuse) at 320x240 with 100 lens samples: reference and layered on `scenes` (the bundled
+    /// ones, the thin-posts discontinuity scene and the triangle-count scaling scenes), and on
+    /// the first scene sweeps of lens samples 16/36/100, sectors 1/4/16, narrowing 0-4, layers
+    /// 2/4/8 and the three hit tests.
+    pub fn primary(scenes: &[PathBuf]) -> Suite {
+        let size = (320, 240);
+        let spp = 100;
+        let d = LayeredSettings::default();
+        let mut cases = Vec::new();
+        for (i, s) in scenes.iter().enumerate() {
+            cases.push(Case { headline: true, ..reference_case(s, size, spp, true) });
+            cases.push(Case { headline: true, ..layered_case(s, size, spp, d.clone(), true) });
+            if i > 0 {
+                continue;
+            }
+            for n in [16, 36] {
+                cases.push(reference_case(s, size, n, true));
+                cases.push(layered_case(s, size, n, d.clone(), true));
+            }
+            let mut variants = Vec::new();
+            variants.extend([1, 16].map(|sectors| LayeredSettings { sectors, ..d.clone() }));
+            variants.extend([0, 1, 2, 4].map(|narrowing_iterations| LayeredSettings { narrowing_iterations, ..d.clone() }));
+            variants.extend([2, 8].map(|layers| LayeredSettings { layers, ..d.clone() }));
+            variants.extend([HitTest::Depth, HitTest::Neighbours].map(|hit_test| LayeredSettings { hit_test, ..d.clone() }));
+            for v in variants {
+                debug_assert_ne!(v, d);
+                cases.push(layered_case(s, size, spp, v, true));
+            }
+        }
+        Suite { name: "primary".into(), cases }
+    }
+
     /// Keeps the cases whose scene is named in `names` (file stems, or paths of scene files as
     /// given to the suite). An unknown name is an error that lists the suite's scenes.
     pub fn filter_scenes(&mut self, names: &[String]) -> Result<()> {
