@@ -10,6 +10,7 @@ use crate::error::{Error, Result};
 use crate::gpu_scene::{self, GpuScene, SceneParams, FLAG_PIXEL_CENTER};
 use crate::scene::{Camera, Focus, Scene};
 use crate::primary::{self, Gpu, LayerSettings, NBufferPrecision, PrimaryLayers};
+use crate::secondary::frame::{SecondaryFrame, SecondaryPasses, SecondaryReport};
 use crate::settings::{PixelFilter, RenderSettings, Tracer};
 use crate::vk::commands::{merge_timings, Commands};
 use crate::vk::pipeline::DescriptorArena;
@@ -47,6 +48,8 @@ pub struct Frame {
     pub layer_stats: Option<primary::LayerStats>,
     /// What the layered trace pass counted (layered tracer only).
     pub trace_stats: Option<primary::trace::TraceStats>,
+    /// What the secondary stage did (layered tracer, scenes with specular materials).
+    pub secondary: Option<SecondaryReport>,
 }
 
 struct Passes {
@@ -58,6 +61,7 @@ struct Passes {
 pub struct Engine {
     passes: Passes,
     primary: PrimaryLayers,
+    secondary: SecondaryPasses,
     arena: DescriptorArena,
     commands: Commands,
     scene: Option<GpuScene>,
@@ -106,16 +110,23 @@ impl Engine {
                 Err(e) => return Err(fail(&mut made, &ctx, e)),
             }
         }
-        let primary = match PrimaryLayers::new(&ctx) {
+        let mut primary = match PrimaryLayers::new(&ctx) {
             Ok(p) => p,
             Err(e) => return Err(fail(&mut made, &ctx, e)),
+        };
+        let secondary = match SecondaryPasses::new(&ctx) {
+            Ok(s) => s,
+            Err(e) => {
+                primary.destroy(&ctx);
+                return Err(fail(&mut made, &ctx, e));
+            }
         };
         let arena = DescriptorArena::new(&ctx, 64)?;
         let commands = Commands::new(&ctx)?;
         let resolve = made.pop().expect("three pipelines");
         let layered_trace = made.pop().expect("three pipelines");
         let reference_trace = made.pop().expect("three pipelines");
-        Ok(Engine { passes: Passes { reference_trace, layered_trace, resolve }, primary, arena, commands, scene: None, memory, ctx })
+        Ok(Engine { passes: Passes { reference_trace, layered_trace, resolve }, primary, secondary, arena, commands, scene: None, memory, ctx })
     }
 
     pub fn device_info(&self) -> &DeviceInfo {
@@ -214,25 +225,34 @@ impl Engine {
         Ok(p)
     }
 
-    /// Renders the current scene from `camera`. `progress`, if given, is called after each
-    /// submission with (lens rays done, lens rays in all).
-    pub fn render(&mut self, camera: &Camera, settings: &RenderSettings, mut progress: Option<&mut dyn FnMut(u64, u64)>) -> Result<Frame> {
-        let started = std::time::Instant::now();
+    /// Checks `settings`, resolves the focus and writes the scene's parameters uniform (set 0,
+    /// binding 7) for a frame of `settings` seen from `camera`, as `render` does first; for
+    /// stages driven outside `render` (the secondary stage's tests). Returns the focus distance.
+    pub fn prepare_frame_params(&mut self, camera: &Camera, settings: &RenderSettings) -> Result<f32> {
         settings.validate()?;
         let focus = match camera.focus {
             Focus::Distance(d) => d,
             Focus::Pixel { x, y } => self.depth_at_pixel(camera, settings.width, settings.height, x, y)?,
         };
         let params = self.scene_params(camera, settings, focus)?;
+        let scene = self.scene.as_mut().expect("checked by scene_params");
+        scene.params.mapped_mut().expect("params are host-visible").copy_from_slice(bytemuck::bytes_of(&params));
+        Ok(focus)
+    }
+
+    /// Renders the current scene from `camera`. `progress`, if given, is called after each
+    /// submission with (lens rays done, lens rays in all).
+    pub fn render(&mut self, camera: &Camera, settings: &RenderSettings, mut progress: Option<&mut dyn FnMut(u64, u64)>) -> Result<Frame> {
+        let started = std::time::Instant::now();
+        let focus = self.prepare_frame_params(camera, settings)?;
         self.memory.reset_peaks();
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
         let pixels = w as u64 * h as u64;
-        let scene = self.scene.as_mut().expect("checked by scene_params");
-        scene.params.mapped_mut().expect("params are host-visible").copy_from_slice(bytemuck::bytes_of(&params));
 
         let mut timings = Vec::new();
         // The camera's layered image, for the image-space tracer.
         let mut layers = None;
+        let mut secondary: Option<SecondaryFrame> = None;
         if settings.tracer == Tracer::Layered {
             let view = primary::trace::layer_view(camera, w, h, primary::trace::guard_band(&settings.layered, w, h));
             let ls = LayerSettings {
@@ -244,6 +264,19 @@ impl Engine {
             let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
             let image = self.primary.build(&mut gpu, &view, &ls)?;
             merge_timings(&mut timings, &image.timings);
+            // The secondary stage, for scenes with mirrors or glass seen as such.
+            let specular = self.scene.as_ref().is_some_and(|s| s.materials_diffuse.is_some()) && !settings.all_diffuse;
+            if settings.secondary.enabled && specular {
+                let margin = (image.width - w) / 2;
+                let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+                match self.secondary.prepare(&mut gpu, &image, margin, settings, &mut timings) {
+                    Ok(f) => secondary = f,
+                    Err(e) => {
+                        image.destroy(&mut gpu);
+                        return Err(e);
+                    }
+                }
+            }
             layers = Some(image);
         }
         let ctx = &self.ctx;
@@ -293,7 +326,10 @@ impl Engine {
                     }
                     Some(l) => {
                         let margin = (l.width - w) / 2;
-                        let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (begin, end, n), l.levels, (l.width, l.height), margin);
+                        let mut tp = primary::trace::LayeredTraceParams::new(&settings.layered, (begin, end, n), l.levels, (l.width, l.height), margin);
+                        if secondary.is_some() {
+                            tp.flags = primary::trace::TRACE_SPECULAR_TO_CLUSTERS;
+                        }
                         rec.dispatch(trace_pipeline, &[scene_set, pass_set], &tp, [w, h, 1]);
                     }
                 }
@@ -302,6 +338,14 @@ impl Engine {
                 if let Some(p) = progress.as_deref_mut() {
                     p(pixels * end as u64, total_rays);
                 }
+            }
+            if let (Some(sf), Some(l)) = (secondary.as_mut(), layers.as_ref()) {
+                let margin = (l.width - w) / 2;
+                let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (0, n, n), l.levels, (l.width, l.height), margin);
+                let camera_set = [accum.info(), l.layers_info(), l.nbuffer_info(), frame_buffers[3].info()];
+                let scene_buffers = scene.buffers(settings.all_diffuse);
+                let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+                self.secondary.run(&mut gpu, &mut self.primary, sf, &scene_buffers, &camera_set, tp, settings, &mut timings)?;
             }
             let mut rec = self.commands.begin(ctx)?;
             rec.barrier();
@@ -334,13 +378,23 @@ impl Engine {
                 wall_seconds: started.elapsed().as_secs_f64(),
                 layer_stats: layers.as_ref().map(|l| l.stats),
                 trace_stats,
+                secondary: match secondary.as_ref() {
+                    Some(sf) => {
+                        let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+                        Some(sf.report(&mut gpu)?)
+                    }
+                    None => None,
+                },
             })
         })();
         for b in frame_buffers {
             self.memory.free(ctx, b);
         }
+        let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+        if let Some(sf) = secondary {
+            sf.destroy(&mut gpu);
+        }
         if let Some(l) = layers {
-            let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
             l.destroy(&mut gpu);
         }
         result
@@ -389,6 +443,7 @@ impl Drop for Engine {
         self.passes.layered_trace.destroy(ctx);
         self.passes.resolve.destroy(ctx);
         self.primary.destroy(ctx);
+        self.secondary.destroy(ctx);
         self.arena.destroy(ctx);
         self.commands.destroy(ctx);
         if let Some(s) = self.scene.take() {

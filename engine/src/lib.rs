@@ -25,9 +25,10 @@ pub mod metrics;
 pub mod reference;
 pub mod resolve;
 pub mod scene;
+pub mod secondary;
 pub mod settings;
 pub mod vk;
 
 pub use engine::{Engine, EngineDesc, Frame};
 pub use error::{Error, Result};
-pub use settings::{HitTest, LayeredSettings, PixelFilter, Polyhedron, RenderSettings, SecondarySettings, Tracer};
+pub use settings::{HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};

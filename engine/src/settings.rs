@@ -80,18 +80,6 @@ impl Default for LayeredSettings {
     }
 }
 
-/// How specular pixels are binned by direction before k-means (the paper's Table 1).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Polyhedron {
-    /// 12 faces: the paper's choice.
-    Dodecahedron,
-    /// 6 faces.
-    Hexahedron,
-    /// No binning: one k-means over position and direction (the paper's Fig. 2a).
-    None,
-}
-
 /// Settings of the secondary stage (reflections and refractions through clustered virtual
 /// viewpoints), the paper's values as defaults.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -99,15 +87,12 @@ pub struct SecondarySettings {
     /// Trace specular rays against clusters' layered images. Off: specular surfaces take the
     /// environment in their specular direction (Lee et al.'s limitation).
     pub enabled: bool,
-    pub polyhedron: Polyhedron,
-    /// Clusters in all, spread over the faces 1 to 3 a face: 20 was the paper's best (Table 1).
-    pub target_clusters: u32,
+    /// Classification: polyhedron, clusters, k-means, the virtual viewpoints' field of view.
+    pub clusters: crate::secondary::ClusterSettings,
     /// Side of each cluster's square layered image: the paper's 512.
     pub image_size: u32,
     /// Depth layers of each cluster's image: the paper's 8.
     pub layers: u32,
-    /// Field of view of the virtual viewpoints: the paper's 80 degrees (Fig. 6).
-    pub fov_degrees: f32,
     /// Cull 1: the near plane at the cluster point closest to the virtual viewpoint.
     pub cull_near: bool,
     /// Cull 2: per pixel, fragments closer to the viewpoint than the cluster's own surface.
@@ -121,11 +106,9 @@ impl Default for SecondarySettings {
     fn default() -> Self {
         SecondarySettings {
             enabled: true,
-            polyhedron: Polyhedron::Dodecahedron,
-            target_clusters: 20,
+            clusters: crate::secondary::ClusterSettings::default(),
             image_size: 512,
             layers: 8,
-            fov_degrees: 80.0,
             cull_near: true,
             cull_surface: true,
             cull_normal_cone: true,
@@ -211,17 +194,11 @@ impl RenderSettings {
             return Err(Error::Settings(format!("narrowing iterations {} must be at most 16", l.narrowing_iterations)));
         }
         let sec = &self.secondary;
-        if !(1..=64).contains(&sec.target_clusters) {
-            return Err(Error::Settings(format!("target clusters {} must be between 1 and 64", sec.target_clusters)));
-        }
         if !(16..=4096).contains(&sec.image_size) {
             return Err(Error::Settings(format!("cluster image size {} must be between 16 and 4096", sec.image_size)));
         }
         if !(1..=16).contains(&sec.layers) {
             return Err(Error::Settings(format!("cluster layers {} must be between 1 and 16", sec.layers)));
-        }
-        if !(sec.fov_degrees > 1.0 && sec.fov_degrees < 170.0) {
-            return Err(Error::Settings(format!("virtual viewpoint field of view {} must lie in (1, 170) degrees", sec.fov_degrees)));
         }
         if !(l.guard_band.is_finite() && (0.0..=1.0).contains(&l.guard_band)) {
             return Err(Error::Settings(format!("guard band {} must lie in [0, 1]", l.guard_band)));

@@ -1,0 +1,544 @@
+//! Classification of the specular pixels into clusters, and their virtual viewpoints (the
+//! paper's sections 3.2 and 3.3), on the GPU. Place in the frame: after the camera's layered
+//! image, before any per-cluster work; a frame with no specular pixels stops after the first
+//! submission and runs no cluster work at all.
+//!
+//! Two submissions. The first counts the specular pixels of layer 0 (`secondary/specular_pixels`
+//! in count mode) and reads back one word, so that the records are sized to the count. The
+//! second runs everything else without a host round trip:
+//!
+//! | pass | what |
+//! |---|---|
+//! | `secondary/specular_pixels` | per output pixel: surface point and specular direction of layer 0, face stats |
+//! | `secondary/classify_plan` | clusters per face, clamp(round(n T / N), 1, 3); histogram axis |
+//! | `secondary/classify_histogram` | per pixel: its face's histogram along that axis |
+//! | `secondary/classify_init` | initial centres at the histogram's quantiles |
+//! | `secondary/classify_assign` + `classify_update` | Lloyd iterations (skipped once converged) |
+//! | `secondary/classify_assign` (final) | membership by `assign_cluster`, the tracing passes' rule |
+//! | `secondary/classify_views` (basis) | mean position, view direction and basis; drop empty clusters |
+//! | `secondary/classify_extent` | per pixel: frustum step-back, nearest depth, direction cone |
+//! | `secondary/classify_views` (eye) | eye, near plane, cone; the compacted table |
+//!
+//! Every reduction is an integer atomic (64-bit fixed-point sums, min/max of order-preserving
+//! float bits), so the table is bit-for-bit the same from run to run whatever the order in which
+//! the GPU runs the invocations.
+//!
+//! Buffers (`crate::vk::Memory`): `secondary.cluster_table` (7 KB, handed to the caller),
+//! `secondary.specular_pixels` (32 bytes a specular pixel; kept only with
+//! `ClusterSettings::keep_pixels`), `secondary.classify_work` (36 KB of accumulators) and
+//! `secondary.classify_readback` (7 KB), both freed before `classify` returns.
+
+use ash::vk;
+use bytemuck::{Pod, Zeroable};
+use glam::Vec3;
+
+use super::{ClusterHeader, ClusterInfo, ClusterSettings, GpuCluster, MAX_CLUSTERS, NO_CLUSTER, TABLE_BYTES};
+use crate::error::{Error, Result};
+use crate::gpu_scene::SceneParams;
+use crate::primary::{Gpu, LayerImage};
+use crate::vk::commands::{merge_timings, Recorder};
+use crate::vk::pipeline::DescriptorArena;
+use crate::vk::{Binding, Buffer, ComputePipeline, Context, MemoryLocation, PassTiming, PipelineDesc};
+
+pub const SPECULAR_PASS: &str = "secondary/specular_pixels";
+/// The same pipeline in count mode (the first submission), timed apart.
+pub const COUNT_PASS: &str = "secondary/specular_count";
+pub const PLAN_PASS: &str = "secondary/classify_plan";
+pub const HISTOGRAM_PASS: &str = "secondary/classify_histogram";
+pub const INIT_PASS: &str = "secondary/classify_init";
+pub const ASSIGN_PASS: &str = "secondary/classify_assign";
+pub const UPDATE_PASS: &str = "secondary/classify_update";
+pub const VIEWS_PASS: &str = "secondary/classify_views";
+pub const EXTENT_PASS: &str = "secondary/classify_extent";
+
+/// Bytes of the work buffer (`Work` in glsl/secondary/classify.glsl: 35,296 bytes; the layout
+/// test checks that it fits).
+pub const WORK_BYTES: u64 = 36 * 1024;
+/// Words of the work buffer's header that the host reads back.
+const WORK_HEADER_BYTES: u64 = 32;
+
+const MODE_COUNT: u32 = 0;
+const MODE_WRITE: u32 = 1;
+const MODE_ITERATE: u32 = 0;
+const MODE_FINAL: u32 = 1;
+const MODE_BASIS: u32 = 0;
+const MODE_EYE: u32 = 1;
+
+/// Mirrors `ClassifyParams` (push constants) in glsl/secondary/classify.glsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct ClassifyParams {
+    pub width: u32,
+    pub height: u32,
+    pub layer_width: u32,
+    pub layers_per_pixel: u32,
+    pub margin: u32,
+    pub point_count: u32,
+    pub polyhedron: u32,
+    pub target_clusters: u32,
+    pub max_per_face: u32,
+    pub mode: u32,
+    pub row_groups: u32,
+    pub _pad0: u32,
+    pub tan_half_fov: f32,
+    pub dir_weight: f32,
+    pub _pad1: f32,
+    pub _pad2: f32,
+}
+
+/// One specular pixel of layer 0 as the classification records it. Mirrors `SpecularPixel`
+/// (std430, 32 bytes) in glsl/secondary/classify.glsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct SpecularPixel {
+    pub position: [f32; 3],
+    /// y * width + x of the output image.
+    pub pixel: u32,
+    /// The specular direction, as `specular_direction` returns it.
+    pub direction: [f32; 3],
+    /// Bits 0-1: CLUSTER_REFLECT / CLUSTER_REFRACT; bit 2: valid; 4-7: face; 8-31: cluster.
+    pub state: u32,
+}
+
+impl SpecularPixel {
+    pub fn position(&self) -> Vec3 {
+        Vec3::from(self.position)
+    }
+    pub fn direction(&self) -> Vec3 {
+        Vec3::from(self.direction)
+    }
+    /// CLUSTER_REFLECT or CLUSTER_REFRACT.
+    pub fn kind(&self) -> u32 {
+        self.state & 3
+    }
+    /// Whether the pixel has a usable specular direction (and so takes part in clustering).
+    pub fn valid(&self) -> bool {
+        self.state & 4 != 0
+    }
+    /// Polyhedron face of the direction, as the GPU found it.
+    pub fn face(&self) -> u32 {
+        (self.state >> 4) & 15
+    }
+    /// Index of its cluster in the final table, `NO_CLUSTER` for none.
+    pub fn cluster(&self) -> u32 {
+        let c = self.state >> 8;
+        if c == 0xff_ffff {
+            NO_CLUSTER
+        } else {
+            c
+        }
+    }
+}
+
+/// The outcome of `Classifier::classify`.
+pub struct Classification {
+    pub header: ClusterHeader,
+    /// The table's clusters, read back (`header.count` of them).
+    pub clusters: Vec<ClusterInfo>,
+    /// The same, as the GPU stores them (for `super::assign_cluster`).
+    pub raw: Vec<GpuCluster>,
+    /// `ClusterHeader` then `MAX_CLUSTERS` `Cluster`s (glsl/common/clusters.glsl): bind it as
+    /// the `ClusterTable` of `assign_cluster`. Zero clusters when there were no specular pixels.
+    pub table: Buffer,
+    /// The specular pixel records, in no particular order (`ClusterSettings::keep_pixels`).
+    pub pixels: Option<Buffer>,
+    /// Specular pixels of layer 0 with a usable direction (those clustered).
+    pub specular_pixels: u32,
+    /// Specular pixels of layer 0 in all.
+    pub total_pixels: u32,
+    /// Lloyd iterations that ran (assignments, the one that changed nothing included).
+    pub iterations: u32,
+    pub timings: Vec<PassTiming>,
+}
+
+impl Classification {
+    /// The specular pixel records (needs `ClusterSettings::keep_pixels`).
+    pub fn read_pixels(&self, gpu: &mut Gpu) -> Result<Vec<SpecularPixel>> {
+        let Some(b) = &self.pixels else {
+            if self.total_pixels == 0 {
+                return Ok(Vec::new());
+            }
+            return Err(Error::Settings("the specular pixels were not kept: set ClusterSettings::keep_pixels".into()));
+        };
+        let bytes = self.total_pixels as u64 * std::mem::size_of::<SpecularPixel>() as u64;
+        Ok(bytemuck::pod_collect_to_vec(&read_buffer(gpu, b.raw, bytes)?))
+    }
+
+    /// The table as the GPU holds it now (header and the clusters in use).
+    pub fn read_table(&self, gpu: &mut Gpu) -> Result<(ClusterHeader, Vec<GpuCluster>)> {
+        Ok(parse_table(&read_buffer(gpu, self.table.raw, TABLE_BYTES)?))
+    }
+
+    pub fn destroy(self, gpu: &mut Gpu) {
+        gpu.memory.free(gpu.ctx, self.table);
+        if let Some(p) = self.pixels {
+            gpu.memory.free(gpu.ctx, p);
+        }
+    }
+}
+
+fn parse_table(bytes: &[u8]) -> (ClusterHeader, Vec<GpuCluster>) {
+    let header: ClusterHeader = bytemuck::pod_read_unaligned(&bytes[..16]);
+    let n = header.count.min(MAX_CLUSTERS) as usize;
+    let size = std::mem::size_of::<GpuCluster>();
+    let clusters = (0..n).map(|i| bytemuck::pod_read_unaligned(&bytes[16 + i * size..16 + (i + 1) * size])).collect();
+    (header, clusters)
+}
+
+fn read_buffer(gpu: &mut Gpu, src: vk::Buffer, bytes: u64) -> Result<Vec<u8>> {
+    let readback =
+        gpu.memory.create_buffer(gpu.ctx, "secondary.classify_readback", bytes, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
+    let result = (|| {
+        let rec = gpu.commands.begin(gpu.ctx)?;
+        rec.barrier();
+        rec.copy_buffer(src, readback.raw, bytes);
+        rec.barrier_to_host();
+        gpu.commands.submit_and_wait(rec)?;
+        Ok(readback.mapped().expect("readback is host-visible")[..bytes as usize].to_vec())
+    })();
+    gpu.memory.free(gpu.ctx, readback);
+    result
+}
+
+/// The classification's pipelines and the descriptor pool they bind from.
+pub struct Classifier {
+    specular: ComputePipeline,
+    plan: ComputePipeline,
+    histogram: ComputePipeline,
+    init: ComputePipeline,
+    assign: ComputePipeline,
+    update: ComputePipeline,
+    views: ComputePipeline,
+    extent: ComputePipeline,
+    arena: DescriptorArena,
+}
+
+/// Set 1 of every classification pass: camera layers, records, work, table.
+const SET1: &[Binding] = &[Binding::Storage; 4];
+
+impl Classifier {
+    pub fn new(ctx: &Context) -> Result<Self> {
+        let specs: [(&str, [u32; 3]); 8] = [
+            (SPECULAR_PASS, [8, 8, 1]),
+            (PLAN_PASS, [1, 1, 1]),
+            (HISTOGRAM_PASS, [64, 1, 1]),
+            (INIT_PASS, [16, 1, 1]),
+            (ASSIGN_PASS, [64, 1, 1]),
+            (UPDATE_PASS, [64, 1, 1]),
+            (VIEWS_PASS, [64, 1, 1]),
+            (EXTENT_PASS, [64, 1, 1]),
+        ];
+        let mut made: Vec<ComputePipeline> = Vec::new();
+        for (name, local_size) in specs {
+            let desc = PipelineDesc {
+                name,
+                sets: &[crate::gpu_scene::SCENE_BINDINGS, SET1],
+                push_constant_bytes: std::mem::size_of::<ClassifyParams>() as u32,
+                local_size,
+            };
+            match ComputePipeline::new(ctx, &desc) {
+                Ok(p) => made.push(p),
+                Err(e) => {
+                    for p in &mut made {
+                        p.destroy(ctx);
+                    }
+                    return Err(e);
+                }
+            }
+        }
+        let arena = match DescriptorArena::new(ctx, 4) {
+            Ok(a) => a,
+            Err(e) => {
+                for p in &mut made {
+                    p.destroy(ctx);
+                }
+                return Err(e);
+            }
+        };
+        let mut it = made.into_iter();
+        let mut next = || it.next().expect("eight pipelines");
+        Ok(Classifier {
+            specular: next(),
+            plan: next(),
+            histogram: next(),
+            init: next(),
+            assign: next(),
+            update: next(),
+            views: next(),
+            extent: next(),
+            arena,
+        })
+    }
+
+    pub fn destroy(&mut self, ctx: &Context) {
+        for p in [
+            &mut self.specular,
+            &mut self.plan,
+            &mut self.histogram,
+            &mut self.init,
+            &mut self.assign,
+            &mut self.update,
+            &mut self.views,
+            &mut self.extent,
+        ] {
+            p.destroy(ctx);
+        }
+        self.arena.destroy(ctx);
+    }
+
+    /// Classifies the specular pixels of `camera_layers` (the camera's guard-banded layered
+    /// image: output pixel (x, y) is layer pixel (x + margin, y + margin)) for an output of
+    /// `width` x `height`. The scene's parameters uniform must already hold this frame's camera
+    /// and image size (`Engine::render` or `Engine::prepare_frame_params` writes it). Mirrors
+    /// and refractors are those of the scene's own materials (not `all_diffuse`).
+    pub fn classify(
+        &mut self,
+        gpu: &mut Gpu,
+        camera_layers: &LayerImage,
+        margin: u32,
+        width: u32,
+        height: u32,
+        settings: &ClusterSettings,
+    ) -> Result<Classification> {
+        settings.validate()?;
+        let scene = gpu.scene.ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?;
+        if camera_layers.width != width + 2 * margin || camera_layers.height != height + 2 * margin {
+            return Err(Error::Settings(format!(
+                "classification: a {}x{} layered image is not a {width}x{height} output with a guard band of {margin}",
+                camera_layers.width, camera_layers.height
+            )));
+        }
+        let params: SceneParams = bytemuck::pod_read_unaligned(scene.params.mapped().expect("params are host-visible"));
+        if params.image[0] != width || params.image[1] != height {
+            return Err(Error::Settings(format!(
+                "classification of a {width}x{height} output, but the scene parameters are for {}x{}: fill them for this frame first",
+                params.image[0], params.image[1]
+            )));
+        }
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
+        let table = gpu.memory.create_buffer(gpu.ctx, "secondary.cluster_table", TABLE_BYTES, storage, MemoryLocation::GpuOnly)?;
+        let mut temporaries: Vec<Buffer> = Vec::new();
+        let mut pixels: Option<Buffer> = None;
+        let result = self.run(gpu, camera_layers, margin, width, height, settings, &table, &mut pixels, &mut temporaries);
+        for b in temporaries {
+            gpu.memory.free(gpu.ctx, b);
+        }
+        match result {
+            Ok(parts) => {
+                let pixels = match pixels {
+                    Some(p) if !settings.keep_pixels => {
+                        gpu.memory.free(gpu.ctx, p);
+                        None
+                    }
+                    p => p,
+                };
+                Ok(Classification::from_parts(parts, table, pixels))
+            }
+            Err(e) => {
+                if let Some(p) = pixels {
+                    gpu.memory.free(gpu.ctx, p);
+                }
+                gpu.memory.free(gpu.ctx, table);
+                Err(e)
+            }
+        }
+    }
+
+    /// The two submissions; the buffers it allocates go to `temporaries` or `pixels`.
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &mut self,
+        gpu: &mut Gpu,
+        camera_layers: &LayerImage,
+        margin: u32,
+        width: u32,
+        height: u32,
+        settings: &ClusterSettings,
+        table: &Buffer,
+        pixels: &mut Option<Buffer>,
+        temporaries: &mut Vec<Buffer>,
+    ) -> Result<ClassificationParts> {
+        let ctx = gpu.ctx;
+        let scene = gpu.scene.expect("checked by classify");
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
+        temporaries.push(gpu.memory.create_buffer(ctx, "secondary.classify_work", WORK_BYTES, storage, MemoryLocation::GpuOnly)?);
+        temporaries.push(gpu.memory.create_buffer(
+            ctx,
+            "secondary.classify_readback",
+            TABLE_BYTES + WORK_HEADER_BYTES,
+            vk::BufferUsageFlags::TRANSFER_DST,
+            MemoryLocation::GpuToCpu,
+        )?);
+        let (work, readback) = (&temporaries[0], &temporaries[1]);
+
+        let mut p = ClassifyParams {
+            width,
+            height,
+            layer_width: camera_layers.width,
+            layers_per_pixel: camera_layers.settings.layers,
+            margin,
+            point_count: 0,
+            polyhedron: settings.polyhedron.code(),
+            target_clusters: settings.target_clusters,
+            max_per_face: settings.max_per_face,
+            mode: MODE_COUNT,
+            row_groups: 1,
+            tan_half_fov: (settings.fov_degrees.to_radians() * 0.5).tan(),
+            dir_weight: settings.dir_weight,
+            ..Default::default()
+        };
+        let header = ClusterHeader { count: 0, polyhedron: p.polyhedron, scene_scale: 0.0, dir_weight: p.dir_weight };
+        let mut timings = Vec::new();
+
+        // Submission 1: count the specular pixels.
+        self.arena.reset(ctx)?;
+        let scene_set = self.arena.bind(ctx, &self.specular, 0, &scene.buffers(false))?;
+        // No records yet: the work buffer stands in for them (count mode does not touch them).
+        let count_set = self.arena.bind(ctx, &self.specular, 1, &[camera_layers.layers_info(), work.info(), work.info(), table.info()])?;
+        let mut rec = gpu.commands.begin(ctx)?;
+        rec.fill(work.raw, 0);
+        rec.fill(table.raw, 0);
+        unsafe { ctx.device.cmd_update_buffer(rec.cb, table.raw, 0, bytemuck::bytes_of(&header)) };
+        rec.barrier();
+        rec.begin_pass(COUNT_PASS);
+        rec.dispatch(&self.specular, &[scene_set, count_set], &p, [width, height, 1]);
+        rec.end_pass();
+        rec.barrier();
+        copy(&rec, work.raw, 0, readback.raw, TABLE_BYTES, WORK_HEADER_BYTES);
+        rec.barrier_to_host();
+        merge_timings(&mut timings, &gpu.commands.submit_and_wait(rec)?);
+        let words: [u32; 8] = bytemuck::pod_read_unaligned(&readback.mapped().expect("host-visible")[TABLE_BYTES as usize..][..32]);
+        let total = words[0];
+        if total == 0 {
+            return Ok(ClassificationParts::empty(header, timings));
+        }
+
+        // Submission 2: everything else.
+        let records = gpu.memory.create_buffer(ctx, "secondary.specular_pixels", total as u64 * 32, storage, MemoryLocation::GpuOnly)?;
+        let records_info = records.info();
+        let records_raw = records.raw;
+        *pixels = Some(records);
+        let set = self.arena.bind(ctx, &self.specular, 1, &[camera_layers.layers_info(), records_info, work.info(), table.info()])?;
+        let sets = [scene_set, set];
+        p.point_count = total;
+        let groups = total.div_ceil(64);
+        let max_x = ctx.limits.max_compute_work_group_count[0].min(65535);
+        p.row_groups = groups.min(max_x);
+        let per_point = [p.row_groups * 64, groups.div_ceil(p.row_groups), 1];
+        let mut rec = gpu.commands.begin(ctx)?;
+        rec.fill(work.raw, 0);
+        rec.fill(records_raw, 0);
+        rec.barrier();
+        let pass = |rec: &mut Recorder, name: &str, pipeline: &ComputePipeline, params: &ClassifyParams, invocations: [u32; 3]| {
+            rec.begin_pass(name);
+            rec.dispatch(pipeline, &sets, params, invocations);
+            rec.end_pass();
+            rec.barrier();
+        };
+        pass(&mut rec, SPECULAR_PASS, &self.specular, &ClassifyParams { mode: MODE_WRITE, ..p }, [width, height, 1]);
+        pass(&mut rec, PLAN_PASS, &self.plan, &p, [1, 1, 1]);
+        pass(&mut rec, HISTOGRAM_PASS, &self.histogram, &p, per_point);
+        pass(&mut rec, INIT_PASS, &self.init, &p, [16, 1, 1]);
+        for _ in 0..settings.iterations {
+            pass(&mut rec, ASSIGN_PASS, &self.assign, &ClassifyParams { mode: MODE_ITERATE, ..p }, per_point);
+            pass(&mut rec, UPDATE_PASS, &self.update, &p, [64, 1, 1]);
+        }
+        pass(&mut rec, ASSIGN_PASS, &self.assign, &ClassifyParams { mode: MODE_FINAL, ..p }, per_point);
+        pass(&mut rec, VIEWS_PASS, &self.views, &ClassifyParams { mode: MODE_BASIS, ..p }, [64, 1, 1]);
+        pass(&mut rec, EXTENT_PASS, &self.extent, &p, per_point);
+        pass(&mut rec, VIEWS_PASS, &self.views, &ClassifyParams { mode: MODE_EYE, ..p }, [64, 1, 1]);
+        copy(&rec, table.raw, 0, readback.raw, 0, TABLE_BYTES);
+        copy(&rec, work.raw, 0, readback.raw, TABLE_BYTES, WORK_HEADER_BYTES);
+        rec.barrier_to_host();
+        merge_timings(&mut timings, &gpu.commands.submit_and_wait(rec)?);
+
+        let bytes = readback.mapped().expect("host-visible");
+        let (header, raw) = parse_table(&bytes[..TABLE_BYTES as usize]);
+        let words: [u32; 8] = bytemuck::pod_read_unaligned(&bytes[TABLE_BYTES as usize..][..32]);
+        Ok(ClassificationParts {
+            header,
+            clusters: raw.iter().map(ClusterInfo::from).collect(),
+            raw,
+            specular_pixels: words[1],
+            total_pixels: words[0],
+            iterations: words[4],
+            timings,
+        })
+    }
+}
+
+/// A classification before its table buffer is moved in.
+struct ClassificationParts {
+    header: ClusterHeader,
+    clusters: Vec<ClusterInfo>,
+    raw: Vec<GpuCluster>,
+    specular_pixels: u32,
+    total_pixels: u32,
+    iterations: u32,
+    timings: Vec<PassTiming>,
+}
+
+impl ClassificationParts {
+    fn empty(header: ClusterHeader, timings: Vec<PassTiming>) -> Self {
+        ClassificationParts { header, clusters: Vec::new(), raw: Vec::new(), specular_pixels: 0, total_pixels: 0, iterations: 0, timings }
+    }
+}
+
+impl Classification {
+    fn from_parts(parts: ClassificationParts, table: Buffer, pixels: Option<Buffer>) -> Self {
+        Classification {
+            header: parts.header,
+            clusters: parts.clusters,
+            raw: parts.raw,
+            table,
+            pixels,
+            specular_pixels: parts.specular_pixels,
+            total_pixels: parts.total_pixels,
+            iterations: parts.iterations,
+            timings: parts.timings,
+        }
+    }
+}
+
+fn copy(rec: &Recorder, src: vk::Buffer, src_offset: u64, dst: vk::Buffer, dst_offset: u64, bytes: u64) {
+    let region = [vk::BufferCopy { src_offset, dst_offset, size: bytes }];
+    unsafe { rec.ctx.device.cmd_copy_buffer(rec.cb, src, dst, &region) };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn push_constants_and_records_match_the_shaders() {
+        crate::assert_block_layout!(
+            "secondary/classify_assign.comp",
+            "ClassifyParams",
+            ClassifyParams,
+            [
+                width, height, layer_width, layers_per_pixel, margin, point_count, polyhedron, target_clusters, max_per_face, mode,
+                row_groups, _pad0, tan_half_fov, dir_weight, _pad1, _pad2
+            ]
+        );
+        crate::assert_block_layout!("secondary/classify_assign.comp", "SpecularPixel", SpecularPixel, [position, pixel, direction, state]);
+        assert_eq!(std::mem::size_of::<SpecularPixel>(), 32);
+    }
+
+    #[test]
+    fn the_work_buffer_fits() {
+        let words = crate::vk::shaders::compile_with_names("secondary/classify_assign.comp").unwrap();
+        let work = crate::vk::reflect::block_offsets(&words, "Work").unwrap();
+        let acc = work.iter().find(|(n, _)| n == "acc").expect("Work.acc").1 as u64;
+        let accum = crate::vk::reflect::block_offsets(&words, "ClusterAccum").unwrap();
+        let up = accum.iter().find(|(n, _)| n == "up").expect("ClusterAccum.up").1 as u64;
+        let end = acc + MAX_CLUSTERS as u64 * (up + 16);
+        assert!(end <= WORK_BYTES, "Work needs {end} bytes, WORK_BYTES is {WORK_BYTES}");
+        assert_eq!(&work[..5].iter().map(|(n, o)| (n.as_str(), *o)).collect::<Vec<_>>(), &[
+            ("total", 0),
+            ("valid", 4),
+            ("changes", 8),
+            ("converged", 12),
+            ("iterations", 16)
+        ]);
+    }
+}

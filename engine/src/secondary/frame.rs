@@ -1,0 +1,332 @@
+//! The secondary stage of one frame (the paper's Fig. 4; DESIGN.md frame steps 4 and 5): classify
+//! the camera's specular pixels, mark the clusters each pixel's lens rays reach, then per cluster
+//! in turn build its compact layered image (near-plane cull, peeling, culls 2 and 3, N-buffers)
+//! into buffers reused from one cluster to the next, and trace its secondary rays. A frame with
+//! no specular pixels runs none of this but the classification's first pass.
+
+use ash::vk;
+
+use crate::error::Result;
+use crate::primary::trace::{LayeredTraceParams, TRACE_SPECULAR_TO_CLUSTERS};
+use crate::primary::{Gpu, LayerImage, LayerSettings, NBufferPrecision, PrimaryLayers, RasterView};
+use crate::reference;
+use crate::secondary::classify::{Classification, Classifier};
+use crate::secondary::culls::{self, CullParams, CullStats};
+use crate::secondary::trace::{self as strace, SecondaryStats};
+use crate::secondary::{ClusterInfo, ClusterSettings};
+use crate::settings::RenderSettings;
+use crate::vk::commands::merge_timings;
+use crate::vk::pipeline::DescriptorArena;
+use crate::vk::{Buffer, ComputePipeline, Context, MemoryLocation, PassTiming};
+
+/// What the secondary stage did in a frame.
+#[derive(Clone, Debug, Default)]
+pub struct SecondaryReport {
+    pub specular_pixels: u32,
+    pub clusters: Vec<ClusterInfo>,
+    pub stats: SecondaryStats,
+    pub culls: CullStats,
+    /// Bytes of one cluster's layered image (reused by every cluster).
+    pub cluster_image_bytes: u64,
+}
+
+/// The secondary stage's pipelines.
+pub struct SecondaryPasses {
+    pub classifier: Classifier,
+    mark: ComputePipeline,
+    trace: ComputePipeline,
+    surface: ComputePipeline,
+    cull: ComputePipeline,
+    arena: DescriptorArena,
+}
+
+/// The buffers of one frame's secondary stage.
+pub struct SecondaryFrame {
+    pub classification: Classification,
+    marks: Buffer,
+    stats: Buffer,
+    cull_stats: Buffer,
+    surface: Buffer,
+    readback: Buffer,
+    cluster_image: LayerImage,
+}
+
+impl SecondaryPasses {
+    pub fn new(ctx: &Context) -> Result<Self> {
+        let mut made: Vec<ComputePipeline> = Vec::new();
+        let cleanup = |made: &mut Vec<ComputePipeline>| {
+            for p in made.iter_mut() {
+                p.destroy(ctx);
+            }
+        };
+        for build in [strace::mark_pipeline, strace::trace_pipeline, culls::surface_pipeline, culls::cull_pipeline] {
+            match build(ctx) {
+                Ok(p) => made.push(p),
+                Err(e) => {
+                    cleanup(&mut made);
+                    return Err(e);
+                }
+            }
+        }
+        let classifier = match Classifier::new(ctx) {
+            Ok(c) => c,
+            Err(e) => {
+                cleanup(&mut made);
+                return Err(e);
+            }
+        };
+        let arena = match DescriptorArena::new(ctx, 16) {
+            Ok(a) => a,
+            Err(e) => {
+                cleanup(&mut made);
+                let mut c = classifier;
+                c.destroy(ctx);
+                return Err(e);
+            }
+        };
+        let cull = made.pop().expect("four pipelines");
+        let surface = made.pop().expect("four pipelines");
+        let trace = made.pop().expect("four pipelines");
+        let mark = made.pop().expect("four pipelines");
+        Ok(SecondaryPasses { classifier, mark, trace, surface, cull, arena })
+    }
+
+    pub fn destroy(&mut self, ctx: &Context) {
+        self.classifier.destroy(ctx);
+        for p in [&mut self.mark, &mut self.trace, &mut self.surface, &mut self.cull] {
+            p.destroy(ctx);
+        }
+        self.arena.destroy(ctx);
+    }
+
+    /// Classifies the frame's specular pixels and allocates the stage's buffers; `None` when the
+    /// frame has no cluster (no specular pixel), so that it runs no cluster work at all.
+    pub fn prepare(
+        &mut self,
+        gpu: &mut Gpu,
+        camera_layers: &LayerImage,
+        margin: u32,
+        settings: &RenderSettings,
+        timings: &mut Vec<PassTiming>,
+    ) -> Result<Option<SecondaryFrame>> {
+        let sec = &settings.secondary;
+        let cs = ClusterSettings { keep_pixels: sec.cull_surface, ..sec.clusters.clone() };
+        let classification = self.classifier.classify(gpu, camera_layers, margin, settings.width, settings.height, &cs)?;
+        merge_timings(timings, &classification.timings);
+        if classification.clusters.is_empty() {
+            classification.destroy(gpu);
+            return Ok(None);
+        }
+        let pixels = settings.width as u64 * settings.height as u64;
+        let size = sec.image_size;
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
+        let mut made: Vec<Buffer> = Vec::new();
+        let specs: [(&str, u64, MemoryLocation, vk::BufferUsageFlags); 5] = [
+            ("secondary.marks", pixels * 8, MemoryLocation::GpuOnly, storage),
+            ("secondary.trace_stats", (strace::STAT_WORDS * 4) as u64, MemoryLocation::GpuOnly, storage),
+            ("secondary.cull_stats", 16, MemoryLocation::GpuOnly, storage),
+            ("secondary.surface_depth", size as u64 * size as u64 * 4, MemoryLocation::GpuOnly, storage),
+            ("secondary.readback", (strace::STAT_WORDS * 4) as u64 + 16, MemoryLocation::GpuToCpu, vk::BufferUsageFlags::TRANSFER_DST),
+        ];
+        for (name, bytes, location, usage) in specs {
+            match gpu.memory.create_buffer(gpu.ctx, name, bytes, usage, location) {
+                Ok(b) => made.push(b),
+                Err(e) => {
+                    for b in made {
+                        gpu.memory.free(gpu.ctx, b);
+                    }
+                    classification.destroy(gpu);
+                    return Err(e);
+                }
+            }
+        }
+        let ls = LayerSettings {
+            layers: sec.layers,
+            subintervals: settings.layered.subintervals,
+            nbuffer_precision: if settings.layered.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
+            ..LayerSettings::default()
+        };
+        let triangles = gpu.scene.map(|s| s.triangle_count).unwrap_or(0);
+        let cluster_image = match LayerImage::new(gpu, "secondary.cluster", size, size, &ls, triangles) {
+            Ok(i) => i,
+            Err(e) => {
+                for b in made {
+                    gpu.memory.free(gpu.ctx, b);
+                }
+                classification.destroy(gpu);
+                return Err(e);
+            }
+        };
+        let readback = made.pop().expect("five buffers");
+        let surface = made.pop().expect("five buffers");
+        let cull_stats = made.pop().expect("five buffers");
+        let stats = made.pop().expect("five buffers");
+        let marks = made.pop().expect("five buffers");
+        Ok(Some(SecondaryFrame { classification, marks, stats, cull_stats, surface, readback, cluster_image }))
+    }
+
+    /// Marks, then builds and traces every cluster in turn. `trace_params` are the frame's
+    /// primary-trace parameters (samples filled per submission here); `scene_set_buffers` and
+    /// `camera_set` are the bindings of sets 0 and 1 that the primary trace used.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run(
+        &mut self,
+        gpu: &mut Gpu,
+        primary: &mut PrimaryLayers,
+        frame: &mut SecondaryFrame,
+        scene_set_buffers: &[vk::DescriptorBufferInfo],
+        camera_set: &[vk::DescriptorBufferInfo; 4],
+        trace_params: LayeredTraceParams,
+        settings: &RenderSettings,
+        timings: &mut Vec<PassTiming>,
+    ) -> Result<()> {
+        let ctx = gpu.ctx;
+        let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
+        let pixels = w as u64 * h as u64;
+        let sec = &settings.secondary;
+        let image = &mut frame.cluster_image;
+        self.arena.reset(ctx)?;
+        let set2 = [frame.classification.table.info(), image.layers_info(), image.nbuffer_info(), frame.marks.info(), frame.stats.info()];
+        let mark_sets = [
+            self.arena.bind(ctx, &self.mark, 0, scene_set_buffers)?,
+            self.arena.bind(ctx, &self.mark, 1, camera_set)?,
+            self.arena.bind(ctx, &self.mark, 2, &set2)?,
+        ];
+        let trace_sets = [
+            self.arena.bind(ctx, &self.trace, 0, scene_set_buffers)?,
+            self.arena.bind(ctx, &self.trace, 1, camera_set)?,
+            self.arena.bind(ctx, &self.trace, 2, &set2)?,
+        ];
+        let records = frame.classification.pixels.as_ref().filter(|_| sec.cull_surface);
+        let surface_set = match records {
+            Some(r) => Some(self.arena.bind(ctx, &self.surface, 0, &[frame.classification.table.info(), r.info(), frame.surface.info()])?),
+            None => None,
+        };
+        let cull_sets = [
+            self.arena.bind(ctx, &self.cull, 0, scene_set_buffers)?,
+            self.arena.bind(ctx, &self.cull, 1, &[frame.classification.table.info(), image.layers_info(), frame.surface.info(), frame.cull_stats.info()])?,
+        ];
+        let chunks = reference::chunks(n, pixels, settings.rays_per_submission);
+        let mut params = trace_params;
+        params.flags = TRACE_SPECULAR_TO_CLUSTERS;
+        params.cluster_count = frame.classification.clusters.len() as u32;
+        params.cluster_layers = image.settings.layers;
+        params.cluster_levels = image.levels;
+        params.cluster_size = image.width;
+        params.cluster_half = (image.settings.nbuffer_precision == NBufferPrecision::F16) as u32;
+
+        // Mark: which clusters each pixel's lens rays reach.
+        for (i, &(begin, end)) in chunks.iter().enumerate() {
+            let mut rec = gpu.commands.begin(ctx)?;
+            if i == 0 {
+                rec.fill(frame.marks.raw, 0);
+                rec.fill(frame.stats.raw, 0);
+                rec.fill(frame.cull_stats.raw, 0);
+                rec.barrier();
+            }
+            rec.begin_pass(strace::MARK_PASS);
+            let p = LayeredTraceParams { sample_begin: begin, sample_end: end, ..params };
+            rec.dispatch(&self.mark, &mark_sets, &p, [w, h, 1]);
+            rec.end_pass();
+            merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
+        }
+
+        let size = image.width;
+        let cull_flags = (sec.cull_surface as u32 * culls::CULL_SURFACE) | (sec.cull_normal_cone as u32 * culls::CULL_NORMAL_CONE);
+        for (c, info) in frame.classification.clusters.clone().iter().enumerate() {
+            // The cluster's compact layered image: cull 1 is the near plane at its closest point.
+            let near = if sec.cull_near { info.near } else { (info.near * 1e-3).max(1e-4) };
+            let view = RasterView {
+                eye: info.eye,
+                forward: info.forward,
+                up: info.up,
+                tan_half_fovy: info.tan_half_fov,
+                aspect: 1.0,
+                near,
+                width: size,
+                height: size,
+            };
+            primary.render(gpu, &view, image)?;
+            merge_timings(timings, &rename(&image.timings, "secondary/layers"));
+            if cull_flags != 0 {
+                let cp = CullParams {
+                    cluster: c as u32,
+                    size,
+                    layers: image.settings.layers,
+                    records: frame.classification.total_pixels,
+                    flags: cull_flags,
+                    ..Default::default()
+                };
+                let mut rec = gpu.commands.begin(ctx)?;
+                rec.barrier();
+                if let Some(set) = surface_set {
+                    rec.begin_pass(culls::SURFACE_PASS);
+                    rec.fill(frame.surface.raw, u32::MAX);
+                    rec.barrier();
+                    rec.dispatch(&self.surface, &[set], &cp, [cp.records, 1, 1]);
+                    rec.end_pass();
+                } else {
+                    rec.fill(frame.surface.raw, u32::MAX);
+                }
+                rec.barrier();
+                rec.begin_pass(culls::CULL_PASS);
+                rec.dispatch(&self.cull, &cull_sets, &cp, [size, size, 1]);
+                rec.end_pass();
+                rec.barrier();
+                merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
+                primary.build_nbuffers(gpu, image)?;
+                merge_timings(timings, &rename(&image.timings, "secondary/layers"));
+            }
+            for &(begin, end) in &chunks {
+                let mut rec = gpu.commands.begin(ctx)?;
+                rec.barrier();
+                rec.begin_pass(strace::TRACE_PASS);
+                let p = LayeredTraceParams { sample_begin: begin, sample_end: end, cluster: c as u32, ..params };
+                rec.dispatch(&self.trace, &trace_sets, &p, [w, h, 1]);
+                rec.end_pass();
+                merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `primary/raster_setup` of a cluster's image build becomes `secondary/layers/raster_setup`.
+fn rename(t: &[PassTiming], prefix: &str) -> Vec<PassTiming> {
+    t.iter()
+        .map(|p| PassTiming { name: format!("{prefix}/{}", p.name.rsplit('/').next().unwrap_or(&p.name)), ..p.clone() })
+        .collect()
+}
+
+impl SecondaryFrame {
+    /// Reads the statistics back (after the frame's last submission).
+    pub fn report(&self, gpu: &mut Gpu) -> Result<SecondaryReport> {
+        let stat_bytes = (strace::STAT_WORDS * 4) as u64;
+        let rec = gpu.commands.begin(gpu.ctx)?;
+        rec.barrier();
+        let regions = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size: stat_bytes }];
+        unsafe { gpu.ctx.device.cmd_copy_buffer(rec.cb, self.stats.raw, self.readback.raw, &regions) };
+        let regions = [vk::BufferCopy { src_offset: 0, dst_offset: stat_bytes, size: 16 }];
+        unsafe { gpu.ctx.device.cmd_copy_buffer(rec.cb, self.cull_stats.raw, self.readback.raw, &regions) };
+        rec.barrier_to_host();
+        gpu.commands.submit_and_wait(rec)?;
+        let words: &[u32] = bytemuck::cast_slice(self.readback.mapped().expect("readback is host-visible"));
+        let mut culls = CullStats::default();
+        culls.add_words(&words[strace::STAT_WORDS..strace::STAT_WORDS + 4]);
+        Ok(SecondaryReport {
+            specular_pixels: self.classification.specular_pixels,
+            clusters: self.classification.clusters.clone(),
+            stats: SecondaryStats::from_words(&words[..strace::STAT_WORDS]),
+            culls,
+            cluster_image_bytes: self.cluster_image.memory().iter().map(|(_, b)| b).sum(),
+        })
+    }
+
+    pub fn destroy(self, gpu: &mut Gpu) {
+        for b in [self.marks, self.stats, self.cull_stats, self.surface, self.readback] {
+            gpu.memory.free(gpu.ctx, b);
+        }
+        self.cluster_image.destroy(gpu);
+        self.classification.destroy(gpu);
+    }
+}

@@ -1,0 +1,384 @@
+//! The secondary stage: one bounce of reflection or refraction seen through the thin lens, traced
+//! against layered images from virtual viewpoints, one per cluster of specular pixels (the
+//! paper's sections 3.2 to 3.4; DESIGN.md, frame steps 4 and 5).
+//!
+//! Place in the frame: after the primary layers. `classify` finds the specular pixels of the
+//! camera's layer 0, bins them by the polyhedron face of their specular direction, runs k-means
+//! on position inside each face and sets each cluster's virtual viewpoint, all on the GPU; its
+//! table (`ClusterHeader` + `GpuCluster`s, glsl/common/clusters.glsl) is what the per-cluster
+//! passes bind. This file holds the host mirrors of that table and of its membership rule.
+
+pub mod classify;
+pub mod culls;
+pub mod frame;
+pub mod trace;
+
+use bytemuck::{Pod, Zeroable};
+use glam::{Vec3, Vec4};
+
+use crate::error::{Error, Result};
+
+pub const POLY_DODECAHEDRON: u32 = 0;
+pub const POLY_HEXAHEDRON: u32 = 1;
+pub const POLY_NONE: u32 = 2;
+pub const CLUSTER_REFLECT: u32 = 1;
+pub const CLUSTER_REFRACT: u32 = 2;
+/// Clusters a table holds at most (`MAX_CLUSTERS` in clusters.glsl).
+pub const MAX_CLUSTERS: u32 = 64;
+pub const NO_CLUSTER: u32 = u32::MAX;
+
+/// Mirrors `Cluster` (std430, 112 bytes) in glsl/common/clusters.glsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuCluster {
+    /// xyz: the virtual viewpoint; w: near plane depth along forward (cull 1).
+    pub eye: [f32; 4],
+    /// xyz: view direction, the mean specular direction; w: tan(fov / 2).
+    pub forward: [f32; 4],
+    /// xyz; w: cos of the largest angle between a member's direction and forward (cull 3).
+    pub right: [f32; 4],
+    pub up: [f32; 4],
+    /// xyz: the k-means centre (world); w: member pixel count.
+    pub center: [f32; 4],
+    /// xyz: the k-means centre's direction (the members' mean, not normalised).
+    pub mean_dir: [f32; 4],
+    /// x: polyhedron face; y: CLUSTER_* bits of its members.
+    pub info: [u32; 4],
+}
+
+/// Mirrors `ClusterHeader` (std430, 16 bytes) in glsl/common/clusters.glsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct ClusterHeader {
+    pub count: u32,
+    pub polyhedron: u32,
+    pub scene_scale: f32,
+    pub dir_weight: f32,
+}
+
+/// Bytes of the table buffer: the header, then `MAX_CLUSTERS` clusters.
+pub const TABLE_BYTES: u64 = 16 + MAX_CLUSTERS as u64 * std::mem::size_of::<GpuCluster>() as u64;
+
+/// How specular directions are binned before k-means on position.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Polyhedron {
+    /// The 12 faces of the regular dodecahedron: the paper's choice (Table 1).
+    #[default]
+    Dodecahedron,
+    /// The 6 faces of the cube: the paper's Table 1 comparison.
+    Hexahedron,
+    /// No binning: one k-means over position and direction (the paper's Fig. 2 comparison).
+    None,
+}
+
+impl Polyhedron {
+    pub fn code(self) -> u32 {
+        match self {
+            Polyhedron::Dodecahedron => POLY_DODECAHEDRON,
+            Polyhedron::Hexahedron => POLY_HEXAHEDRON,
+            Polyhedron::None => POLY_NONE,
+        }
+    }
+
+    pub fn from_code(code: u32) -> Self {
+        match code {
+            POLY_HEXAHEDRON => Polyhedron::Hexahedron,
+            POLY_NONE => Polyhedron::None,
+            _ => Polyhedron::Dodecahedron,
+        }
+    }
+
+    pub fn faces(self) -> u32 {
+        match self {
+            Polyhedron::Dodecahedron => 12,
+            Polyhedron::Hexahedron => 6,
+            Polyhedron::None => 1,
+        }
+    }
+
+    /// Unit face normals (empty for `None`).
+    pub fn normals(self) -> &'static [[f32; 3]] {
+        match self {
+            Polyhedron::Dodecahedron => &DODECA_NORMALS,
+            Polyhedron::Hexahedron => &HEXA_NORMALS,
+            Polyhedron::None => &[],
+        }
+    }
+}
+
+impl std::str::FromStr for Polyhedron {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "dodecahedron" | "12" => Ok(Polyhedron::Dodecahedron),
+            "hexahedron" | "cube" | "6" => Ok(Polyhedron::Hexahedron),
+            "none" | "kmeans" => Ok(Polyhedron::None),
+            _ => Err(Error::Settings(format!("unknown polyhedron {s:?}: expected \"dodecahedron\", \"hexahedron\" or \"none\""))),
+        }
+    }
+}
+
+// The same decimal constants as clusters.glsl, so that both round to the same f32.
+const DODECA_A: f32 = 0.525_731_1121;
+const DODECA_B: f32 = 0.850_650_8084;
+
+/// The dodecahedron's face normals, in the order of `DODECA_NORMALS` in clusters.glsl.
+pub const DODECA_NORMALS: [[f32; 3]; 12] = [
+    [0.0, DODECA_A, DODECA_B],
+    [0.0, DODECA_A, -DODECA_B],
+    [0.0, -DODECA_A, DODECA_B],
+    [0.0, -DODECA_A, -DODECA_B],
+    [DODECA_A, DODECA_B, 0.0],
+    [DODECA_A, -DODECA_B, 0.0],
+    [-DODECA_A, DODECA_B, 0.0],
+    [-DODECA_A, -DODECA_B, 0.0],
+    [DODECA_B, 0.0, DODECA_A],
+    [-DODECA_B, 0.0, DODECA_A],
+    [DODECA_B, 0.0, -DODECA_A],
+    [-DODECA_B, 0.0, -DODECA_A],
+];
+
+pub const HEXA_NORMALS: [[f32; 3]; 6] =
+    [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]];
+
+/// n . d as clusters.glsl spells it (no fused multiply-add): the same bits on host and device.
+fn dot3(n: [f32; 3], d: Vec3) -> f32 {
+    n[0] * d.x + n[1] * d.y + n[2] * d.z
+}
+
+/// Host mirror of `polyhedron_face` in clusters.glsl: argmax of n_i . d, ties to the lowest index.
+pub fn polyhedron_face(d: Vec3, poly: Polyhedron) -> u32 {
+    let mut best = 0;
+    let mut best_dot = -3.0f32;
+    for (i, n) in poly.normals().iter().enumerate() {
+        let k = dot3(*n, d);
+        if k > best_dot {
+            best_dot = k;
+            best = i as u32;
+        }
+    }
+    best
+}
+
+/// Host mirror of `cluster_distance2` in clusters.glsl.
+pub fn distance2(a: Vec3, b: Vec3) -> f32 {
+    let (x, y, z) = (a.x - b.x, a.y - b.y, a.z - b.z);
+    x * x + y * y + z * z
+}
+
+/// Host mirror of `assign_cluster` in clusters.glsl: the cluster of `clusters` (the first
+/// `header.count` of a table) that owns specular point `p` with specular direction `d`.
+pub fn assign_cluster(p: Vec3, d: Vec3, header: &ClusterHeader, clusters: &[GpuCluster]) -> u32 {
+    let n = (header.count.min(MAX_CLUSTERS) as usize).min(clusters.len());
+    if n == 0 {
+        return NO_CLUSTER;
+    }
+    let center = |c: &GpuCluster| Vec4::from(c.center).truncate();
+    let nearest = |filter: &dyn Fn(&GpuCluster) -> bool, metric: &dyn Fn(&GpuCluster) -> f32| {
+        let mut best = NO_CLUSTER;
+        let mut best_d = 0.0f32;
+        for (i, c) in clusters[..n].iter().enumerate() {
+            if !filter(c) {
+                continue;
+            }
+            let m = metric(c);
+            if best == NO_CLUSTER || m < best_d {
+                best = i as u32;
+                best_d = m;
+            }
+        }
+        best
+    };
+    let poly = Polyhedron::from_code(header.polyhedron);
+    if header.polyhedron == POLY_NONE {
+        let k = header.dir_weight * header.scene_scale * header.scene_scale;
+        return nearest(&|_| true, &|c| distance2(p, center(c)) + k * distance2(d, Vec4::from(c.mean_dir).truncate()));
+    }
+    let face = polyhedron_face(d, poly);
+    let best = nearest(&|c| c.info[0] == face, &|c| distance2(p, center(c)));
+    if best != NO_CLUSTER {
+        return best;
+    }
+    nearest(&|_| true, &|c| distance2(p, center(c)))
+}
+
+/// A cluster as the host reads it back: `GpuCluster`'s fields by name.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClusterInfo {
+    pub eye: Vec3,
+    /// Near plane: view depth of the nearest member (rounded down by 1e-4 of itself).
+    pub near: f32,
+    pub forward: Vec3,
+    pub tan_half_fov: f32,
+    pub right: Vec3,
+    /// cos of the largest angle between a member's specular direction and `forward`.
+    pub cos_max_angle: f32,
+    pub up: Vec3,
+    /// The k-means centre that `assign_cluster` measures from.
+    pub center: Vec3,
+    pub members: u32,
+    pub mean_dir: Vec3,
+    pub face: u32,
+    /// CLUSTER_REFLECT / CLUSTER_REFRACT bits of the members.
+    pub kinds: u32,
+}
+
+impl From<&GpuCluster> for ClusterInfo {
+    fn from(c: &GpuCluster) -> Self {
+        let v = |a: [f32; 4]| Vec4::from(a).truncate();
+        ClusterInfo {
+            eye: v(c.eye),
+            near: c.eye[3],
+            forward: v(c.forward),
+            tan_half_fov: c.forward[3],
+            right: v(c.right),
+            cos_max_angle: c.right[3],
+            up: v(c.up),
+            center: v(c.center),
+            members: c.center[3] as u32,
+            mean_dir: v(c.mean_dir),
+            face: c.info[0],
+            kinds: c.info[1],
+        }
+    }
+}
+
+impl ClusterInfo {
+    /// The square view of the cluster's virtual viewpoint at `size` x `size` pixels, near plane
+    /// at its nearest member (cull 1), for `PrimaryLayers`.
+    pub fn raster_view(&self, size: u32) -> crate::primary::RasterView {
+        crate::primary::RasterView {
+            eye: self.eye,
+            forward: self.forward,
+            up: self.up,
+            tan_half_fovy: self.tan_half_fov,
+            aspect: 1.0,
+            near: self.near,
+            width: size,
+            height: size,
+        }
+    }
+
+    /// Where world point `p` falls in the cluster's view: (x / depth, y / depth) over tan(fov/2),
+    /// in [-1, 1] inside the frustum, and the view depth.
+    pub fn project(&self, p: Vec3) -> (f32, f32, f32) {
+        let q = p - self.eye;
+        let z = q.dot(self.forward);
+        (q.dot(self.right) / (z * self.tan_half_fov), q.dot(self.up) / (z * self.tan_half_fov), z)
+    }
+}
+
+/// How the specular pixels are classified and the virtual viewpoints placed. Defaults are the
+/// paper's where it gives them.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ClusterSettings {
+    /// Binning of the specular directions: the dodecahedron, the paper's best (Table 1).
+    pub polyhedron: Polyhedron,
+    /// Target clusters in all, T: 20, the paper's best trade-off (Table 1, 12/20). A face with n
+    /// of N pixels gets clamp(round(n T / N), 1, max_per_face) clusters; POLY_NONE gets T.
+    pub target_clusters: u32,
+    /// Most k-means clusters a face: the paper's 1 to 3.
+    pub max_per_face: u32,
+    /// Lloyd iterations at most (fewer when an assignment changes nothing): 8 settle the
+    /// separable sets of a frame; each is two passes over the specular pixels.
+    pub iterations: u32,
+    /// Field of view of the virtual viewpoints' square frustum: the paper's 80 degrees.
+    pub fov_degrees: f32,
+    /// POLY_NONE only: weight of |d - d_c|^2 against |p - c|^2 / scene_scale^2, where
+    /// scene_scale is the diagonal of the specular pixels' bounds: 1, equal footing.
+    pub dir_weight: f32,
+    /// Keep the specular pixel records (`Classification::pixels`) for inspection; off in a frame
+    /// (they are only needed while classifying).
+    pub keep_pixels: bool,
+}
+
+impl Default for ClusterSettings {
+    fn default() -> Self {
+        ClusterSettings {
+            polyhedron: Polyhedron::Dodecahedron,
+            target_clusters: 20,
+            max_per_face: 3,
+            iterations: 8,
+            fov_degrees: 80.0,
+            dir_weight: 1.0,
+            keep_pixels: false,
+        }
+    }
+}
+
+impl ClusterSettings {
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Settings(format!("cluster settings: {m}")));
+        if self.target_clusters == 0 || self.target_clusters > MAX_CLUSTERS {
+            return bad(format!("target clusters {} must be between 1 and {MAX_CLUSTERS}", self.target_clusters));
+        }
+        if self.max_per_face == 0 || self.max_per_face * 12 > MAX_CLUSTERS {
+            return bad(format!("clusters a face {} must be between 1 and {}", self.max_per_face, MAX_CLUSTERS / 12));
+        }
+        if self.iterations > 64 {
+            return bad(format!("k-means iterations {} must be at most 64", self.iterations));
+        }
+        if !(self.fov_degrees.is_finite() && self.fov_degrees > 1.0 && self.fov_degrees < 170.0) {
+            return bad(format!("virtual viewpoint field of view {} degrees must lie in (1, 170)", self.fov_degrees));
+        }
+        if !(self.dir_weight.is_finite() && self.dir_weight >= 0.0) {
+            return bad(format!("direction weight {} must be finite and non-negative", self.dir_weight));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cluster_table_matches_the_shader() {
+        assert_eq!(std::mem::size_of::<GpuCluster>(), 112);
+        assert_eq!(std::mem::size_of::<ClusterHeader>(), 16);
+        crate::assert_block_layout!(
+            "secondary/classify_assign.comp",
+            "Cluster",
+            GpuCluster,
+            [eye, forward, right, up, center, mean_dir, info]
+        );
+        crate::assert_block_layout!(
+            "secondary/classify_assign.comp",
+            "ClusterHeader",
+            ClusterHeader,
+            [count, polyhedron, scene_scale, dir_weight]
+        );
+        let words = crate::vk::shaders::compile_with_names("secondary/classify_assign.comp").unwrap();
+        let table = crate::vk::reflect::block_offsets(&words, "ClusterTable").unwrap();
+        assert_eq!(table, vec![("cluster_header".to_string(), 0), ("clusters".to_string(), 16)]);
+    }
+
+    #[test]
+    fn the_normals_are_unit_and_adjacent_faces_meet_at_one_over_sqrt5() {
+        for n in DODECA_NORMALS {
+            assert!((Vec3::from(n).length() - 1.0).abs() < 1e-6);
+        }
+        let mut adjacent = 0;
+        for (i, a) in DODECA_NORMALS.iter().enumerate() {
+            for b in &DODECA_NORMALS[i + 1..] {
+                let k = Vec3::from(*a).dot(Vec3::from(*b));
+                if (k - 1.0 / 5f32.sqrt()).abs() < 1e-5 {
+                    adjacent += 1;
+                }
+            }
+        }
+        assert_eq!(adjacent, 30, "a dodecahedron has 30 edges");
+    }
+
+    #[test]
+    fn settings_are_checked() {
+        assert!(ClusterSettings::default().validate().is_ok());
+        assert!(ClusterSettings { target_clusters: 0, ..Default::default() }.validate().is_err());
+        assert!(ClusterSettings { target_clusters: 65, ..Default::default() }.validate().is_err());
+        assert!(ClusterSettings { max_per_face: 6, ..Default::default() }.validate().is_err());
+        assert!(ClusterSettings { fov_degrees: 180.0, ..Default::default() }.validate().is_err());
+        assert!(ClusterSettings { dir_weight: f32::NAN, ..Default::default() }.validate().is_err());
+        assert_eq!("hexahedron".parse::<Polyhedron>().unwrap(), Polyhedron::Hexahedron);
+    }
+}

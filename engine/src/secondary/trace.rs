@@ -1,0 +1,69 @@
+//! Passes `secondary/mark` (glsl/secondary/mark.comp) and `secondary/trace`
+//! (glsl/secondary/trace.comp): the per-cluster half of the secondary stage (the paper's section
+//! 3.4, Fig. 4). Place in the frame: after the primary trace, which leaves specular hits to the
+//! clusters. `mark` re-traces every lens ray once and marks the clusters each pixel reaches; then,
+//! per cluster in turn, the cluster's layered image is built into buffers reused from one cluster
+//! to the next, and `trace` re-traces the marked pixels' lens rays and sends the secondary rays
+//! that the cluster owns against it. Both passes share the primary trace's push constants
+//! (`primary::trace::LayeredTraceParams`) and bind the cluster table, the cluster's layers and
+//! N-buffers, the marks and the statistics as set 2.
+
+use crate::error::Result;
+use crate::primary::trace::LayeredTraceParams;
+use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+
+pub const MARK_PASS: &str = "secondary/mark";
+pub const TRACE_PASS: &str = "secondary/trace";
+
+/// Words of `SecondaryStats` in glsl/secondary/cluster_trace.glsl.
+pub const STAT_WORDS: usize = 6;
+
+/// Set 1 (the camera's layers: accum, layers, N-buffers, primary statistics) and set 2.
+const SET1: &[Binding] = &[Binding::Storage; 4];
+const SET2: &[Binding] = &[Binding::Storage; 5];
+
+fn pipeline(ctx: &Context, name: &str) -> Result<ComputePipeline> {
+    ComputePipeline::new(
+        ctx,
+        &PipelineDesc {
+            name,
+            sets: &[crate::gpu_scene::SCENE_BINDINGS, SET1, SET2],
+            push_constant_bytes: std::mem::size_of::<LayeredTraceParams>() as u32,
+            local_size: [8, 8, 1],
+        },
+    )
+}
+
+pub fn mark_pipeline(ctx: &Context) -> Result<ComputePipeline> {
+    pipeline(ctx, MARK_PASS)
+}
+
+pub fn trace_pipeline(ctx: &Context) -> Result<ComputePipeline> {
+    pipeline(ctx, TRACE_PASS)
+}
+
+/// What the secondary passes counted over a frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct SecondaryStats {
+    pub rays: u64,
+    pub hits: u64,
+    pub misses: u64,
+    /// Rays that never enter their cluster's frustum (they take the environment).
+    pub outside_frustum: u64,
+    pub dda_steps: u64,
+    /// Specular hits of lens rays that no cluster owns (none exist in the frame).
+    pub unowned: u64,
+}
+
+impl SecondaryStats {
+    pub fn from_words(w: &[u32]) -> Self {
+        SecondaryStats {
+            rays: w[0] as u64,
+            hits: w[1] as u64,
+            misses: w[2] as u64,
+            outside_frustum: w[3] as u64,
+            dda_steps: w[4] as u64,
+            unowned: w[5] as u64,
+        }
+    }
+}

@@ -1,0 +1,169 @@
+// Shared by the classification passes (engine/src/secondary/classify.rs): the specular pixel
+// records, the work buffer of accumulators, the push constants, and the fixed-point and
+// ordered-float helpers that keep every reduction deterministic (integer atomics only: sums in
+// 64-bit fixed point, minima and maxima on order-preserving float bits).
+//
+// Set 0 is the scene; set 1: 0 the camera's layer texels, 1 the specular pixel records, 2 the
+// work buffer, 3 the cluster table (common/clusters.glsl).
+#ifndef DOFRAY_CLASSIFY_GLSL
+#define DOFRAY_CLASSIFY_GLSL
+
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+#extension GL_EXT_shader_atomic_int64 : require
+
+#include "common/scene.glsl"
+#include "common/layers.glsl"
+#define CLUSTERS_SET 1
+#define CLUSTERS_BINDING 3
+#define CLUSTERS_WRITABLE
+#include "common/clusters.glsl"
+
+// One specular pixel of layer 0. Host mirror: `secondary::SpecularPixel`.
+struct SpecularPixel {
+    vec3 position;   // world position of the surface point the pinhole ray meets
+    uint pixel;      // y * width + x of the output image
+    vec3 direction;  // the specular direction, as specular_direction returns it
+    uint state;      // bits 0-1 CLUSTER_REFLECT / CLUSTER_REFRACT, bit 2 valid, 4-7 face, 8-31 cluster
+};
+
+#define STATE_KIND_MASK 3u
+#define STATE_VALID 4u
+#define STATE_FACE_SHIFT 4u
+#define STATE_CLUSTER_SHIFT 8u
+#define STATE_NO_CLUSTER 0xffffffu
+
+uint state_face(uint s) { return (s >> STATE_FACE_SHIFT) & 15u; }
+uint state_cluster(uint s) {
+    uint c = s >> STATE_CLUSTER_SHIFT;
+    return c == STATE_NO_CLUSTER ? NO_CLUSTER : c;
+}
+uint state_with_cluster(uint s, uint c) {
+    return (s & 0xffu) | ((c == NO_CLUSTER ? STATE_NO_CLUSTER : c) << STATE_CLUSTER_SHIFT);
+}
+
+#define MAX_FACES 12u
+#define HIST_BINS 512u
+// Feature coordinates: 0-2 position, 3-5 direction (scaled by sqrt(dir_weight) scene_scale
+// in POLY_NONE; the polyhedron modes use position alone).
+#define FEATURES 6u
+
+struct FaceStats {
+    uint64_t sum[FEATURES];  // fixed point (see to_fixed): position, direction
+    uint count;              // valid pixels whose direction lies in this face
+    uint clusters;           // clusters planned for the face
+    uint first;              // index of its first cluster
+    uint axis;               // feature coordinate of the histogram
+    float lo;                // histogram range along `axis`, feature units
+    float hi;
+    uint max_bits[FEATURES]; // float_order of the largest coordinate
+    uint min_bits[FEATURES]; // ~float_order of the smallest (so that zero is the empty value)
+    uint hist[HIST_BINS];
+};
+
+struct ClusterAccum {
+    uint64_t sum[FEATURES];  // fixed point, of the current members
+    uint count;
+    uint kinds;              // OR of the members' CLUSTER_* bits (final assignment)
+    uint step_bits;          // float_order of max over members of the frustum step-back
+    uint qf_bits;            // ~float_order of min over members of (p - mean) . forward
+    uint cos_bits;           // ~float_order of min over members of cos(d, forward)
+    uint remap;              // index in the final (compacted) table, NO_CLUSTER if empty
+    vec4 mean;               // the members' mean position
+    vec4 forward;
+    vec4 right;
+    vec4 up;
+};
+
+layout(std430, set = 1, binding = 0) readonly buffer CameraLayers { uint64_t layers[]; };
+layout(std430, set = 1, binding = 1) buffer SpecularPixels { SpecularPixel points[]; };
+// Zero-filled before every classification: every field's empty value is 0.
+layout(std430, set = 1, binding = 2) buffer Work {
+    uint total;        // specular pixels of layer 0 (the records written)
+    uint valid;        // records with a usable direction
+    uint changes;      // assignments changed by the last assign pass
+    uint converged;    // set once an assign pass changed nothing: later iterations are skipped
+    uint iterations;   // Lloyd iterations that ran before convergence
+    uint planned;      // clusters planned (before empty ones are dropped)
+    uint _w0;
+    uint _w1;
+    uint gmax_bits[3]; // bounds of the valid positions
+    uint gmin_bits[3];
+    FaceStats faces[MAX_FACES];
+    ClusterAccum acc[MAX_CLUSTERS];
+} work;
+
+// `mode` of specular_pixels: count only (the first submission), or write the records.
+#define MODE_COUNT 0u
+#define MODE_WRITE 1u
+// `mode` of classify_assign: a Lloyd iteration, or the final assignment (always runs).
+#define MODE_ITERATE 0u
+#define MODE_FINAL 1u
+
+// Host mirror: `secondary::classify::ClassifyParams`.
+layout(push_constant) uniform ClassifyParams {
+    uint width;             // output image
+    uint height;
+    uint layer_width;       // the camera's guard-banded layered image
+    uint layers_per_pixel;
+    uint margin;            // output pixel (x, y) is layer pixel (x + margin, y + margin)
+    uint point_count;       // capacity of `points` (the count of the first submission)
+    uint polyhedron;        // POLY_*
+    uint target_clusters;   // T
+    uint max_per_face;      // 1 to 3 clusters a face (the paper)
+    uint mode;              // MODE_* of the pass
+    uint row_groups;        // workgroups per row of a 1D pass split over x and y
+    uint _pad0;
+    float tan_half_fov;     // of the virtual viewpoints
+    float dir_weight;       // POLY_NONE
+    float _pad1;
+    float _pad2;
+} params;
+
+// Index of this invocation in a 1D pass of 64-wide workgroups dispatched over x and y.
+uint point_index() {
+    return (gl_WorkGroupID.y * params.row_groups + gl_WorkGroupID.x) * 64u + gl_LocalInvocationIndex;
+}
+
+// Order-preserving float bits: a < b <=> float_order(a) < float_order(b) (for non-NaN).
+uint float_order(float x) {
+    uint b = floatBitsToUint(x);
+    return (b & 0x80000000u) != 0u ? ~b : (b | 0x80000000u);
+}
+float order_float(uint o) {
+    return uintBitsToFloat((o & 0x80000000u) != 0u ? (o & 0x7fffffffu) : ~o);
+}
+// Macros, not functions: an atomic needs the buffer member itself, not a copy.
+#define ATOMIC_MAX_FLOAT(field, x) atomicMax(field, float_order(x))
+// Minima are kept as ~float_order so that zero is the empty value, as for the maxima.
+#define ATOMIC_MIN_FLOAT(field, x) atomicMax(field, ~float_order(x))
+float min_float(uint field) { return order_float(~field); }
+float max_float(uint field) { return order_float(field); }
+
+// Fixed point relative to the scene's bounds (the BVH root box): its largest half-extent maps
+// to 2^30, so that a sum over 2^28 pixels stays inside 63 bits. Directions: 1 maps to 2^30.
+const float FIXED_ONE = 1073741824.0;
+
+vec3 scene_center() { return 0.5 * (bvh_nodes[0].bmin + bvh_nodes[0].bmax); }
+float scene_half_extent() {
+    vec3 e = 0.5 * (bvh_nodes[0].bmax - bvh_nodes[0].bmin);
+    float h = max(e.x, max(e.y, e.z));
+    return h > 1e-6 ? h : 1.0;
+}
+float scene_diagonal() { return length(bvh_nodes[0].bmax - bvh_nodes[0].bmin); }
+
+// Feature coordinate a of a record, in fixed point (a < 3: position; else direction).
+int64_t to_fixed(SpecularPixel r, uint a) {
+    if (a < 3u) return int64_t(round((r.position[a] - scene_center()[a]) * (FIXED_ONE / scene_half_extent())));
+    return int64_t(round(r.direction[a - 3u] * FIXED_ONE));
+}
+
+// The mean of `sum` over `count` values of feature coordinate a, back in world units.
+float from_fixed_mean(uint64_t sum, uint count, uint a) {
+    int64_t m = int64_t(sum) / int64_t(count);
+    if (a < 3u) return float(m) * (scene_half_extent() / FIXED_ONE) + scene_center()[a];
+    return float(m) * (1.0 / FIXED_ONE);
+}
+
+#define ADD_FIXED(field, v) atomicAdd(field, uint64_t(v))
+
+#endif

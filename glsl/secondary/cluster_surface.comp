@@ -1,0 +1,52 @@
+#version 460
+// Pass `secondary/cluster_surface`: the depth of cluster `params.cluster`'s own surface in its
+// virtual view, per pixel of its layered image, for cull 2 (the paper's section 3.3: fragments
+// closer to the viewpoint than the cluster's surface at that pixel cannot be hit by its
+// secondary rays, which leave that surface going away from the viewpoint). The members (the
+// classification's specular pixels) are splatted with an atomic min of their depth bits; pixels
+// no member lands on keep +inf and cull nothing. Recorded by engine/src/secondary/culls.rs.
+#extension GL_GOOGLE_include_directive : require
+
+#define CLUSTERS_SET 0
+#define CLUSTERS_BINDING 0
+#include "common/clusters.glsl"
+
+layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
+
+// Mirrors `SpecularPixel` of glsl/secondary/classify.glsl (the classification writes them).
+struct SpecularPixelRecord {
+    vec3 position;
+    uint pixel;
+    vec3 direction;
+    uint state;  // bit 2 valid, bits 8-31 cluster
+};
+
+layout(std430, set = 0, binding = 1) readonly buffer SpecularPixels { SpecularPixelRecord records[]; };
+layout(std430, set = 0, binding = 2) buffer SurfaceDepth { uint surface_depth[]; };
+
+layout(push_constant) uniform CullParams {
+    uint cluster;
+    uint size;        // the cluster image is size x size
+    uint layers;
+    uint records;     // specular pixel records
+    uint flags;       // bit 0: cull 2 (surface), bit 1: cull 3 (normal cone)
+    uint _pad0;
+    uint _pad1;
+    uint _pad2;
+} params;
+
+void main() {
+    uint i = gl_GlobalInvocationID.x;
+    if (i >= params.records) return;
+    SpecularPixelRecord r = records[i];
+    if ((r.state & 4u) == 0u || (r.state >> 8) != params.cluster) return;
+    Cluster c = clusters[params.cluster];
+    vec3 q = r.position - c.eye.xyz;
+    float z = dot(q, c.forward.xyz);
+    if (!(z > 0.0)) return;
+    float t = c.forward.w;
+    vec2 uv = vec2((dot(q, c.right.xyz) / (t * z) + 1.0) * 0.5, (1.0 - dot(q, c.up.xyz) / (t * z)) * 0.5) * float(params.size);
+    ivec2 px = ivec2(floor(uv));
+    if (px.x < 0 || px.y < 0 || px.x >= int(params.size) || px.y >= int(params.size)) return;
+    atomicMin(surface_depth[uint(px.y) * params.size + uint(px.x)], floatBitsToUint(z));
+}

@@ -1,0 +1,94 @@
+#version 460
+// Pass `secondary/specular_pixels` (engine/src/secondary/classify.rs): the specular pixels of the
+// camera's layer 0, the first step of the classification (the paper's section 3.2). Per output
+// pixel, the layer-0 texel at (x + margin, y + margin); if its triangle is a mirror or a
+// refractor, the pinhole ray through the pixel centre is intersected exactly with that triangle
+// (the ray/plane point if it misses by a hair), and the record keeps the surface point and the
+// specular direction (reflected; refracted, or reflected under total internal reflection).
+//
+// MODE_COUNT only counts them, so that the records can be sized to the count; MODE_WRITE writes
+// the records (in any order: everything downstream is order-independent) and gathers, per
+// polyhedron face, the pixel count, the fixed-point sums and the bounds of the features.
+#extension GL_GOOGLE_include_directive : require
+
+layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+
+#include "secondary/classify.glsl"
+#include "common/sampling.glsl"
+#include "common/camera.glsl"
+#include "common/shading.glsl"
+#include "common/bvh.glsl"
+
+bool finite3(vec3 x) { return !any(isnan(x)) && !any(isinf(x)); }
+
+// Barycentrics (of vertices 1 and 2) of point p on triangle tri's plane, clamped into it.
+vec2 clamped_barycentrics(uint tri, vec3 p) {
+    vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
+    vec3 e1 = b - a, e2 = c - a, q = p - a;
+    float d11 = dot(e1, e1), d12 = dot(e1, e2), d22 = dot(e2, e2);
+    float det = d11 * d22 - d12 * d12;
+    if (!(abs(det) > 0.0)) return vec2(1.0 / 3.0);
+    float u = (d22 * dot(q, e1) - d12 * dot(q, e2)) / det;
+    float v = (d11 * dot(q, e2) - d12 * dot(q, e1)) / det;
+    u = clamp(u, 0.0, 1.0);
+    v = clamp(v, 0.0, 1.0 - u);
+    return vec2(u, v);
+}
+
+void main() {
+    uvec2 px = gl_GlobalInvocationID.xy;
+    if (px.x >= params.width || px.y >= params.height) return;
+    uint lp = (px.y + params.margin) * params.layer_width + (px.x + params.margin);
+    uint64_t texel = layers[lp * params.layers_per_pixel];
+    if (layer_is_empty(texel)) return;
+    uint tri = layer_triangle(texel);
+    if (tri >= scene.counts.y) return;
+    Material m = materials[triangles[tri].w];
+    if (!is_specular(m)) return;
+    uint slot = atomicAdd(work.total, 1u);
+    if (params.mode == MODE_COUNT || slot >= params.point_count) return;
+
+    vec3 o = scene.cam_position.xyz;
+    // View-axis component 1: the ray parameter is the view depth, as the layer texel's.
+    vec3 dir = pinhole_dir(vec2(px) + 0.5);
+    float th, u, v;
+    bool exact = bvh_triangle(bvh_ray(o, dir), tri, 0.0, BVH_FLT_MAX, th, u, v);
+    if (!exact) {
+        // A hair off the triangle (the rasterizer's and the exact test's edges differ): the
+        // point of its plane, or the texel's depth where the ray runs along the plane.
+        vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
+        vec3 n = cross(b - a, c - a);
+        float den = dot(n, dir);
+        th = den != 0.0 ? dot(n, a - o) / den : 0.0;
+        if (!(th > 0.0 && th < BVH_FLT_MAX)) th = layer_depth(texel);
+        vec2 bc = clamped_barycentrics(tri, o + dir * th);
+        u = bc.x;
+        v = bc.y;
+    }
+    vec3 ndir = normalize(dir);
+    Surface s = surface_at(tri, u, v, ndir);
+    if (!exact) s.position = o + dir * th;
+    bool through;
+    vec3 d = specular_direction(s, m, ndir, through);
+    bool valid = finite3(s.position) && finite3(d) && dot(d, d) > 0.25;
+    uint poly = params.polyhedron;
+    uint face = valid ? polyhedron_face(d, poly) : 0u;
+    uint state = (through ? CLUSTER_REFRACT : CLUSTER_REFLECT) | (valid ? STATE_VALID : 0u) | (face << STATE_FACE_SHIFT) |
+                 (STATE_NO_CLUSTER << STATE_CLUSTER_SHIFT);
+    SpecularPixel r = SpecularPixel(s.position, px.y * params.width + px.x, d, state);
+    points[slot] = r;
+    if (!valid) return;
+
+    atomicAdd(work.valid, 1u);
+    atomicAdd(work.faces[face].count, 1u);
+    for (uint a = 0u; a < 3u; ++a) {
+        ATOMIC_MAX_FLOAT(work.gmax_bits[a], s.position[a]);
+        ATOMIC_MIN_FLOAT(work.gmin_bits[a], s.position[a]);
+    }
+    for (uint a = 0u; a < FEATURES; ++a) {
+        float x = a < 3u ? s.position[a] : d[a - 3u];
+        ADD_FIXED(work.faces[face].sum[a], to_fixed(r, a));
+        ATOMIC_MAX_FLOAT(work.faces[face].max_bits[a], x);
+        ATOMIC_MIN_FLOAT(work.faces[face].min_bits[a], x);
+    }
+}
