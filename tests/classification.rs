@@ -533,11 +533,27 @@ fn classification_is_deterministic() {
 fn hexahedron_and_plain_k_means_options_run() {
     let scene = bundled("teapot_mirror.toml");
     let mut e = engine();
-    for (poly, target) in [(Polyhedron::Hexahedron, 20), (Polyhedron::Hexahedron, 6), (Polyhedron::None, 20), (Polyhedron::Dodecahedron, 31)] {
-        let r = classify_on(&mut e, &scene, 80, 60, &ClusterSettings { polyhedron: poly, target_clusters: target, ..Default::default() });
+    // The paper's Table 1 (6/6, 6/12, 6/20, 12/12 = one cluster a face, 12/20, 12/31), plain
+    // k-means (Fig. 2), and no Lloyd iteration at all.
+    let variants = [
+        (Polyhedron::Hexahedron, 6, 3, 8),
+        (Polyhedron::Hexahedron, 12, 3, 8),
+        (Polyhedron::Hexahedron, 20, 3, 8),
+        (Polyhedron::Dodecahedron, 12, 1, 8),
+        (Polyhedron::Dodecahedron, 20, 3, 0),
+        (Polyhedron::Dodecahedron, 31, 3, 8),
+        (Polyhedron::None, 20, 3, 8),
+    ];
+    for (poly, target, max_per_face, iterations) in variants {
+        let cs = ClusterSettings { polyhedron: poly, target_clusters: target, max_per_face, iterations, ..Default::default() };
+        let r = classify_on(&mut e, &scene, 80, 60, &cs);
         let faces: std::collections::BTreeSet<u32> = r.clusters.iter().map(|k| k.face).collect();
-        eprintln!("{poly:?}/{target}: {} clusters over faces {faces:?}, {} iterations", r.clusters.len(), r.iterations);
+        eprintln!("{poly:?}/{target} (at most {max_per_face} a face): {} clusters over faces {faces:?}, {} iterations", r.clusters.len(), r.iterations);
         assert!(!r.clusters.is_empty());
+        assert!(r.iterations <= iterations);
+        if max_per_face == 1 {
+            assert_eq!(faces.len(), r.clusters.len(), "one cluster a face");
+        }
         match poly {
             Polyhedron::None => {
                 assert!(r.clusters.len() as u32 <= target && r.clusters.len() >= 10);

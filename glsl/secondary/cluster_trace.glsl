@@ -90,7 +90,7 @@ struct SecondaryHit {
 // Tests the cluster layers of `cell` for the ray's depth span [z_in, z_out] there: nearest
 // layer first, exact against the stored triangle, the depth rule (no slack) as a fallback.
 // `oz`, `dz`: the ray's depth in the cluster view is oz + t dz.
-bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float oz, float dz, float t_min, inout SecondaryHit best) {
+bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float oz, float dz, float t_min, float t_fallback, inout SecondaryHit best) {
     uint p = uint(cell.y) * params.cluster_size + uint(cell.x);
     float span = z_out - z_in;
     float lo = z_in - params.thickness * span - 1e-4 * z_in;
@@ -109,9 +109,14 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float oz
         }
         float d = layer_depth(t);
         if (d > hi) break;
-        if (d >= z_in && d <= z_out && abs(dz) > 1e-12) {
+        // The depth rule, as a fallback where the stored triangle is not the one under the ray,
+        // is not applied to specular surfaces: the cluster's own reflector or water surface is
+        // in these layers too (between the virtual viewpoint and what it reflects), and the
+        // texels of its neighbouring pixels would catch the ray as it leaves it. Specular
+        // surfaces are found by the exact test alone.
+        if (d >= z_in && d <= z_out && abs(dz) > 1e-12 && !is_specular(materials[triangles[tri].w])) {
             float td = (d - oz) / dz;
-            if (td > t_min) {
+            if (td > t_fallback) {
                 best = SecondaryHit(true, tri, td, -1.0, -1.0, false);
                 return true;
             }
@@ -162,8 +167,10 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     vec2 p0 = cluster_pixel(c, v0), p1 = cluster_pixel(c, v1);
     float w0 = 1.0 / v0.z, w1 = 1.0 / v1.z;
     BvhRay br = bvh_ray(o, d);
+    // The depth rule is trusted only a little away from the origin (1 mm at unit scale, more
+    // for coordinates far from the origin, where float spacing grows).
+    float t_fallback = max(t_min, 1e-3 * max(1.0, max(abs(o.x), max(abs(o.y), abs(o.z)))));
     vec2 dp = p1 - p0;
-    float size = float(params.cluster_size);
     ivec2 cell = clamp(ivec2(floor(p0)), ivec2(0), ivec2(CLUSTER_SIZE - 1));
     ivec2 stp = ivec2(sign(dp));
     vec2 inv = vec2(abs(dp.x) > 1e-12 ? 1.0 / dp.x : INF, abs(dp.y) > 1e-12 ? 1.0 / dp.y : INF);
@@ -177,7 +184,7 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     for (; steps < max_steps; ++steps) {
         float l_out = min(min(tmax.x, tmax.y), 1.0);
         float za = 1.0 / mix(w0, w1, l_in), zb = 1.0 / mix(w0, w1, l_out);
-        if (cluster_test_pixel(cell, min(za, zb), max(za, zb), br, vo.z, vd.z, t_min, best)) {
+        if (cluster_test_pixel(cell, min(za, zb), max(za, zb), br, vo.z, vd.z, t_min, t_fallback, best)) {
             hit = true;
             break;
         }

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use dofray_engine::vk::{context, shaders, DeviceSelector};
-use dofray_engine::{image_io, scene, Engine, EngineDesc, HitTest, LayeredSettings, PixelFilter, RenderSettings, Tracer};
+use dofray_engine::{image_io, scene, Engine, EngineDesc, HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
 
 #[derive(Parser)]
 #[command(name = "dofray", version, about = "Depth of field through mirrors and glass, on Vulkan compute")]
@@ -100,6 +100,18 @@ struct RenderArgs {
     /// Layered tracer: guard band of the layered image, fraction of the longer side.
     #[arg(long, default_value_t = LayeredSettings::default().guard_band)]
     guard_band: f32,
+    /// Secondary stage off: specular surfaces take the environment in their specular direction.
+    #[arg(long)]
+    no_secondary: bool,
+    /// Secondary stage: side of each cluster's layered image.
+    #[arg(long, default_value_t = SecondarySettings::default().image_size)]
+    cluster_size: u32,
+    /// Secondary stage: clusters in all (1 to 3 a face).
+    #[arg(long, default_value_t = SecondarySettings::default().clusters.target_clusters)]
+    clusters: u32,
+    /// Secondary stage: culls to apply, comma-separated from near,surface,cone ("none" for none).
+    #[arg(long, default_value = "near,surface,cone")]
+    culls: String,
     /// Layered tracer: N-buffers in f32 instead of f16 (rounded outward).
     #[arg(long)]
     nbuffer_f32: bool,
@@ -204,6 +216,24 @@ fn render(args: RenderArgs) -> CliResult {
             guard_band: args.guard_band,
             ..LayeredSettings::default()
         },
+        secondary: {
+            let culls: Vec<&str> = args.culls.split(',').map(str::trim).collect();
+            for c in &culls {
+                if !["near", "surface", "cone", "none", ""].contains(c) {
+                    return Err(format!("unknown cull {c:?}: expected near, surface, cone or none").into());
+                }
+            }
+            let mut s = SecondarySettings {
+                enabled: !args.no_secondary,
+                image_size: args.cluster_size,
+                cull_near: culls.contains(&"near"),
+                cull_surface: culls.contains(&"surface"),
+                cull_normal_cone: culls.contains(&"cone"),
+                ..SecondarySettings::default()
+            };
+            s.clusters.target_clusters = args.clusters;
+            s
+        },
         ..RenderSettings::default()
     };
     let device = args.device.as_deref().map(|d| d.parse::<DeviceSelector>().unwrap()).unwrap_or_default();
@@ -237,6 +267,22 @@ fn render(args: RenderArgs) -> CliResult {
     println!("  peak device memory      {:>10.2} MiB", frame.memory.peak_bytes as f64 / (1 << 20) as f64);
     if let Some(s) = &frame.layer_stats {
         println!("  layers: {} fragments, {} collisions, {} beyond the kept layers", s.fragments, s.collisions, s.beyond_layers);
+    }
+    if let Some(s) = &frame.secondary {
+        println!(
+            "  secondary: {} specular pixels, {} clusters; {} rays, {} hits, {} misses, {} outside their frustum",
+            s.specular_pixels,
+            s.clusters.len(),
+            s.stats.rays,
+            s.stats.hits,
+            s.stats.misses,
+            s.stats.outside_frustum
+        );
+        let c = &s.culls;
+        println!(
+            "  culls: {} texels peeled, {} removed by the surface cull, {} by the normal cone, {} kept",
+            c.texels_before, c.removed_by_surface, c.removed_by_normal_cone, c.texels_after
+        );
     }
     if let Some(s) = &frame.trace_stats {
         println!("  trace: {} DDA steps, {} exact hits, {} depth-rule hits, {} misses, {} capped", s.dda_steps, s.exact_hits, s.depth_hits, s.misses, s.step_capped);

@@ -3,12 +3,14 @@
 //! image, before any per-cluster work; a frame with no specular pixels stops after the first
 //! submission and runs no cluster work at all.
 //!
-//! Two submissions. The first counts the specular pixels of layer 0 (`secondary/specular_pixels`
-//! in count mode) and reads back one word, so that the records are sized to the count. The
-//! second runs everything else without a host round trip:
+//! Two submissions. The first counts the specular pixels of layer 0 (glsl/secondary/
+//! specular_pixels.comp in count mode, timed as `secondary/specular_count`) and reads back one
+//! word, so that the records are sized to the count. The second runs everything else without a
+//! host round trip:
 //!
 //! | pass | what |
 //! |---|---|
+//! | `secondary/specular_count` | (first submission) the same shader, counting only |
 //! | `secondary/specular_pixels` | per output pixel: surface point and specular direction of layer 0, face stats |
 //! | `secondary/classify_plan` | clusters per face, clamp(round(n T / N), 1, 3); histogram axis |
 //! | `secondary/classify_histogram` | per pixel: its face's histogram along that axis |
@@ -26,7 +28,8 @@
 //! Buffers (`crate::vk::Memory`): `secondary.cluster_table` (7 KB, handed to the caller),
 //! `secondary.specular_pixels` (32 bytes a specular pixel; kept only with
 //! `ClusterSettings::keep_pixels`), `secondary.classify_work` (36 KB of accumulators) and
-//! `secondary.classify_readback` (7 KB), both freed before `classify` returns.
+//! `secondary.classify_readback` (7 KB), both freed before `classify` returns. At 800x600 the
+//! bundled mirror scenes have about 26,000 specular pixels: 0.83 MB of records.
 
 use ash::vk;
 use bytemuck::{Pod, Zeroable};
@@ -51,7 +54,7 @@ pub const UPDATE_PASS: &str = "secondary/classify_update";
 pub const VIEWS_PASS: &str = "secondary/classify_views";
 pub const EXTENT_PASS: &str = "secondary/classify_extent";
 
-/// Bytes of the work buffer (`Work` in glsl/secondary/classify.glsl: 35,296 bytes; the layout
+/// Bytes of the work buffer (`Work` in glsl/secondary/classify.glsl, about 35 KB; the layout
 /// test checks that it fits).
 pub const WORK_BYTES: u64 = 36 * 1024;
 /// Words of the work buffer's header that the host reads back.

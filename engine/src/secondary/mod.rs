@@ -120,8 +120,10 @@ impl std::str::FromStr for Polyhedron {
 }
 
 // The same decimal constants as clusters.glsl, so that both round to the same f32.
-const DODECA_A: f32 = 0.525_731_1121;
-const DODECA_B: f32 = 0.850_650_8084;
+#[allow(clippy::excessive_precision, clippy::inconsistent_digit_grouping)]
+const DODECA_A: f32 = 0.5257311121;
+#[allow(clippy::excessive_precision, clippy::inconsistent_digit_grouping)]
+const DODECA_B: f32 = 0.8506508084;
 
 /// The dodecahedron's face normals, in the order of `DODECA_NORMALS` in clusters.glsl.
 pub const DODECA_NORMALS: [[f32; 3]; 12] = [

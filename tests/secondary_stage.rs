@@ -1,0 +1,232 @@
+//! The secondary stage (reflections and refractions through clustered virtual viewpoints)
+//! against the reference tracer on the same lens samples: flat mirrors and a flat refracting
+//! interface, the culls against an unculled render, and the hard cases of issue 4 (no specular
+//! pixel, every pixel specular, self-reflection, total internal reflection, a reflector seen only
+//! by off-centre lens rays). Small images, small cluster images: lavapipe is slow. Validation
+//! layer on throughout; the PSNR bounds sit about 1.5 dB under what lavapipe measured.
+
+use dofray_engine::image_io::Image;
+use dofray_engine::scene::Scene;
+use dofray_engine::{metrics, Frame, RenderSettings, SecondarySettings, Tracer};
+use dofray_tests::*;
+
+fn settings(w: u32, h: u32, n: u32) -> RenderSettings {
+    let mut s = RenderSettings { width: w, height: h, lens_samples: n, tracer: Tracer::Layered, ..RenderSettings::default() };
+    s.secondary = SecondarySettings { image_size: 128, ..SecondarySettings::default() };
+    s.secondary.clusters.target_clusters = 6;
+    s
+}
+
+fn both(scene: &Scene, s: &RenderSettings) -> (Frame, Frame) {
+    let mut e = engine();
+    e.set_scene(scene).unwrap();
+    let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..s.clone() }, None).unwrap();
+    let l = e.render(&scene.camera, s, None).unwrap();
+    assert_silent(&e);
+    assert_eq!(l.nonfinite_samples, 0, "NaN or infinite radiance");
+    (l, r)
+}
+
+fn psnr(a: &Frame, b: &Frame) -> f64 {
+    metrics::psnr(&Image::from(a), &Image::from(b)).unwrap()
+}
+
+/// A floor, coloured objects around, and a specular object given by the caller.
+fn scene_with(specular: &str, camera: &str) -> Scene {
+    parse(&format!(
+        r#"
+ambient = [0.3, 0.3, 0.3]
+{camera}
+[environment]
+type = "gradient"
+zenith = [0.2, 0.4, 0.9]
+horizon = [0.9, 0.9, 0.9]
+ground = [0.3, 0.25, 0.2]
+[[light]]
+direction = [0.3, 1.0, 0.5]
+color = [0.7, 0.7, 0.7]
+[[object]]
+shape = "plane"
+size = [8.0, 8.0]
+translate = [0.0, -0.01, 0.0]
+material = {{ checker = {{ squares = 16, color_a = [0.9, 0.9, 0.9], color_b = [0.1, 0.1, 0.1] }} }}
+[[object]]
+shape = "sphere"
+radius = 0.25
+translate = [-0.7, 0.25, 0.4]
+material = {{ base_color = [0.8, 0.2, 0.1] }}
+[[object]]
+shape = "box"
+size = [0.4, 0.4, 0.4]
+translate = [0.7, 0.2, 0.5]
+material = {{ base_color = [0.1, 0.3, 0.8] }}
+{specular}
+"#
+    ))
+}
+
+const CAMERA: &str = "[camera]\nposition = [0.0, 1.2, 2.6]\ntarget = [0.0, 0.3, -0.5]\nyfov_degrees = 45.0\naperture_radius = 0.03";
+
+#[test]
+fn a_flat_mirror_matches_the_reference() {
+    let mirror = r#"[[object]]
+shape = "plane"
+size = [2.5, 1.5]
+rotate_degrees = [90.0, 0.0, 0.0]
+translate = [0.0, 0.75, -1.0]
+material = { kind = "mirror", base_color = [0.95, 0.95, 0.95] }"#;
+    let scene = scene_with(mirror, CAMERA);
+    let s = settings(64, 48, 9);
+    let (l, r) = both(&scene, &s);
+    save("secondary_flat_mirror", &l);
+    save("secondary_flat_mirror_reference", &r);
+    let sec = l.secondary.as_ref().expect("a mirror makes clusters");
+    assert!(!sec.clusters.is_empty() && sec.stats.rays > 0);
+    let p = psnr(&l, &r);
+    eprintln!("flat mirror: PSNR {p:.2} dB, {} clusters, stats {:?}", sec.clusters.len(), sec.stats);
+    // Without the secondary stage the mirror shows only the environment: far worse.
+    let mut off = s.clone();
+    off.secondary.enabled = false;
+    let mut e = engine();
+    let l_off = e.render_scene(&scene, &off).unwrap();
+    assert_silent(&e);
+    let p_off = psnr(&l_off, &r);
+    eprintln!("flat mirror without the secondary stage: PSNR {p_off:.2} dB");
+    assert!(p > 27.5, "PSNR {p:.2} dB");
+    assert!(p > p_off + 5.0, "the secondary stage must matter: {p:.2} vs {p_off:.2} dB");
+}
+
+#[test]
+fn a_flat_refracting_interface_matches_the_reference() {
+    let water = r#"[[object]]
+shape = "plane"
+size = [8.0, 8.0]
+translate = [0.0, 0.15, 0.0]
+material = { kind = "glass", ior = 1.33 }"#;
+    let scene = scene_with(water, CAMERA);
+    let (l, r) = both(&scene, &settings(64, 48, 9));
+    save("secondary_flat_water", &l);
+    let p = psnr(&l, &r);
+    let sec = l.secondary.as_ref().expect("clusters");
+    eprintln!("flat water: PSNR {p:.2} dB, {} clusters", sec.clusters.len());
+    assert!(p > 33.0, "PSNR {p:.2} dB");
+}
+
+#[test]
+fn the_culls_remove_only_what_no_secondary_ray_hits() {
+    let scene = load("teapot_mirror.toml");
+    let s = settings(64, 48, 4);
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let culled = e.render(&scene.camera, &s, None).unwrap();
+    let mut none = s.clone();
+    none.secondary.cull_surface = false;
+    none.secondary.cull_normal_cone = false;
+    let unculled = e.render(&scene.camera, &none, None).unwrap();
+    assert_silent(&e);
+    let c = culled.secondary.as_ref().unwrap().culls;
+    eprintln!("culls: {c:?}");
+    assert!(c.removed_by_surface + c.removed_by_normal_cone > 0, "the culls removed nothing");
+    assert_eq!(c.texels_before, c.texels_after + c.removed_by_surface + c.removed_by_normal_cone);
+    let p = psnr(&culled, &unculled);
+    eprintln!("culled against unculled: PSNR {p:.2} dB");
+    assert!(p > 40.0, "culling changed the image: PSNR {p:.2} dB against the unculled render");
+}
+
+fn load(name: &str) -> Scene {
+    dofray_engine::scene::file::load_scene(&repo_root().join("scenes").join(name)).unwrap()
+}
+
+#[test]
+fn a_frame_without_specular_pixels_runs_no_cluster_work() {
+    // A mirror out of view: the scene has specular materials, the frame has no specular pixel.
+    let behind = r#"[[object]]
+shape = "sphere"
+radius = 0.3
+translate = [0.0, 0.3, 6.0]
+material = { kind = "mirror" }"#;
+    let scene = scene_with(behind, CAMERA);
+    let mut e = engine();
+    let f = e.render_scene(&scene, &settings(48, 36, 4)).unwrap();
+    assert_silent(&e);
+    assert!(f.secondary.is_none(), "no cluster expected");
+    assert!(!f.timings.iter().any(|t| t.name == "secondary/mark" || t.name.starts_with("secondary/layers")));
+}
+
+#[test]
+fn hard_cases_stay_finite_and_close_to_the_reference() {
+    let cases: [(&str, String, &str, f64); 4] = [
+        // Every pixel specular: the camera looks straight at a large mirror.
+        (
+            "all_specular",
+            r#"[[object]]
+shape = "plane"
+size = [20.0, 20.0]
+rotate_degrees = [90.0, 0.0, 0.0]
+translate = [0.0, 0.0, -0.5]
+material = { kind = "mirror" }"#
+                .to_string(),
+            "[camera]\nposition = [0.0, 0.5, 1.5]\ntarget = [0.0, 0.5, -0.5]\nyfov_degrees = 40.0\naperture_radius = 0.02",
+            29.0,
+        ),
+        // Self-reflection: the mirror dragon sees itself.
+        (
+            "self_reflection",
+            r#"[[object]]
+file = "assets/stanford_dragon_93k.glb"
+scale = 1.2
+translate = [0.0, 0.42, 0.0]
+material = { kind = "mirror" }"#
+                .to_string(),
+            CAMERA,
+            22.5,
+        ),
+        // Total internal reflection: a glass block seen from the side reflects inside.
+        (
+            "glass_block",
+            r#"[[object]]
+shape = "box"
+size = [1.0, 0.5, 0.6]
+translate = [0.0, 0.25, 0.0]
+material = { kind = "glass", ior = 1.5 }"#
+                .to_string(),
+            CAMERA,
+            25.0,
+        ),
+        // A small mirror out of focus, right at the image edge: off-centre lens rays reach it
+        // where the centre of the lens sees the floor.
+        (
+            "off_centre",
+            r#"[[object]]
+shape = "sphere"
+radius = 0.08
+translate = [0.0, 0.9, 1.9]
+material = { kind = "mirror" }"#
+                .to_string(),
+            "[camera]\nposition = [0.0, 1.2, 2.6]\ntarget = [0.0, 0.3, -0.5]\nyfov_degrees = 45.0\naperture_radius = 0.15\nfocus_distance = 3.0",
+            27.5,
+        ),
+    ];
+    for (name, specular, camera, bound) in cases {
+        let scene = scene_with(&specular, camera);
+        let (l, r) = both(&scene, &settings(48, 36, 9));
+        save(&format!("secondary_{name}"), &l);
+        save(&format!("secondary_{name}_reference"), &r);
+        let p = psnr(&l, &r);
+        eprintln!("{name}: PSNR {p:.2} dB, clusters {}", l.secondary.as_ref().map_or(0, |s| s.clusters.len()));
+        assert!(p > bound, "{name}: PSNR {p:.2} dB below {bound}");
+    }
+}
+
+#[test]
+fn secondary_frames_are_deterministic() {
+    let scene = load("sphere_mirror.toml");
+    let s = settings(48, 36, 4);
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let a = e.render(&scene.camera, &s, None).unwrap();
+    let b = e.render(&scene.camera, &s, None).unwrap();
+    assert_silent(&e);
+    let bits = |f: &Frame| f.pixels.iter().flat_map(|p| p.map(f32::to_bits)).collect::<Vec<_>>();
+    assert_eq!(bits(&a), bits(&b));
+}
