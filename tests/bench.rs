@@ -123,7 +123,8 @@ fn json_report_has_every_documented_field_and_csv_the_same_rows() {
     assert!(cases[3]["reason"].as_str().unwrap().contains("sectors"), "{}", cases[3]);
     let case_fields = [
         "label", "scene", "scene_file", "triangles", "width", "height", "lens_samples", "seed", "tracer", "all_diffuse", "pixel_filter",
-        "headline", "layered", "status", "reason", "runs", "warmup", "wall_ms", "gpu_ms", "passes", "memory", "nonfinite_samples", "error",
+        "headline", "layered", "status", "reason", "runs", "warmup", "wall_ms", "gpu_ms", "passes", "memory", "nonfinite_samples", "layer_collisions", "layer_fragments", "clusters",
+        "cull_removed_texels", "cull_peeled_texels", "error",
         "reference_key",
     ];
     for c in cases {

@@ -262,8 +262,11 @@ impl Engine {
                 ..LayerSettings::default()
             };
             let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
-            let image = self.primary.build(&mut gpu, &view, &ls)?;
+            let mut image = self.primary.build(&mut gpu, &view, &ls)?;
             merge_timings(&mut timings, &image.timings);
+            // Only the layers and N-buffers are read from here on: the build's records, bins,
+            // histogram and depth ranges go before the secondary stage allocates its own.
+            image.release_build_buffers(&mut gpu);
             // The secondary stage, for scenes with mirrors or glass seen as such.
             let specular = self.scene.as_ref().is_some_and(|s| s.materials_diffuse.is_some()) && !settings.all_diffuse;
             if settings.secondary.enabled && specular {

@@ -22,8 +22,25 @@ layout(std430, set = 2, binding = 2) readonly buffer ClusterLevels { uint cluste
 // Two words per output pixel: bit c set when a lens ray of the pixel meets cluster c.
 layout(std430, set = 2, binding = 3) buffer ClusterMarks { uint marks[]; };
 // [0] secondary rays, [1] hits, [2] misses, [3] rays outside the frustum, [4] DDA steps,
-// [5] specular hits owned by no cluster.
+// [5] specular hits owned by no cluster, [6 + c] pixels marked for cluster c.
 layout(std430, set = 2, binding = 4) buffer SecondaryStats { uint sstats[]; };
+#define STAT_MARKED 6u
+
+// Whether any pixel of this workgroup's tile is marked for cluster c: a tile with none skips
+// its footprint bounds and its lens rays altogether (the per-cluster passes cover the image,
+// most of it unmarked). Every invocation must call it.
+shared uint tile_marked;
+bool tile_has_mark(uint c) {
+    if (gl_LocalInvocationIndex == 0u) tile_marked = 0u;
+    barrier();
+    uvec2 pixel = gl_GlobalInvocationID.xy;
+    if (pixel.x < scene.image.x && pixel.y < scene.image.y) {
+        uint index = pixel.y * scene.image.x + pixel.x;
+        if ((marks[2u * index + (c >> 5)] & (1u << (c & 31u))) != 0u) atomicOr(tile_marked, 1u);
+    }
+    barrier();
+    return tile_marked != 0u;
+}
 
 #define CLUSTER_SIZE int(params.cluster_size)
 

@@ -24,6 +24,16 @@ void main() {
             }
         }
     }
+    // Count each pixel once per cluster, when its bit is first set (marks persist over the
+    // submissions of a frame): the host sizes each cluster's submissions by its marked pixels.
+    uvec2 fresh = bits & ~uvec2(marks[2u * index], marks[2u * index + 1u]);
     marks[2u * index] |= bits.x;
     marks[2u * index + 1u] |= bits.y;
+    for (uint w = 0u; w < 2u; ++w) {
+        while (fresh[w] != 0u) {
+            uint b = uint(findLSB(fresh[w]));
+            fresh[w] &= fresh[w] - 1u;
+            atomicAdd(sstats[STAT_MARKED + 32u * w + b], 1u);
+        }
+    }
 }

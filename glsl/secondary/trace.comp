@@ -25,6 +25,7 @@ vec3 secondary_radiance(vec3 o, vec3 d) {
 }
 
 void main() {
+    if (!tile_has_mark(params.cluster)) return;
     bound_tile();
     uvec2 pixel = gl_GlobalInvocationID.xy;
     if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) return;

@@ -64,6 +64,10 @@
 //!     being how many times the pass was recorded in a frame;
 //!   - `memory`: `{peak_bytes, peak_by_name: {buffer: bytes}, budget_bytes}`;
 //!   - `nonfinite_samples`: lens samples with NaN or infinite radiance in the last frame;
+//!   - `layer_collisions`, `layer_fragments`: layered cases, fragments the camera's bucket
+//!     peeling lost to a shared bucket and all it rasterized; `clusters`,
+//!     `cull_removed_texels`, `cull_peeled_texels`: the secondary stage's clusters and what its
+//!     culls removed of the texels peeled (null where they do not apply);
 //!   - `error` (non-reference cases): `{rel_mse, mse, psnr, ssim, flip, max_abs_error}` as in
 //!     `metrics::Comparison` (`psnr` is `null` for identical images), and `reference_key`, the
 //!     cache key of the reference it was measured against.
@@ -254,6 +258,30 @@ fn filter_name(f: PixelFilter) -> String {
     }
 }
 
+/// The layered and secondary settings of a case as one flat JSON object (`secondary.<field>`
+/// keys for the secondary stage), so that the CSV gets one column each.
+fn layered_value(case: &Case) -> serde_json::Value {
+    let mut v = serde_json::to_value(&case.layered).expect("LayeredSettings serialises");
+    let sec = &case.secondary;
+    if let Some(o) = v.as_object_mut() {
+        let c = &sec.clusters;
+        for (k, val) in [
+            ("secondary.enabled", serde_json::json!(sec.enabled)),
+            ("secondary.polyhedron", serde_json::to_value(c.polyhedron).unwrap_or_default()),
+            ("secondary.target_clusters", serde_json::json!(c.target_clusters)),
+            ("secondary.fov_degrees", serde_json::json!(c.fov_degrees)),
+            ("secondary.image_size", serde_json::json!(sec.image_size)),
+            ("secondary.layers", serde_json::json!(sec.layers)),
+            ("secondary.cull_near", serde_json::json!(sec.cull_near)),
+            ("secondary.cull_surface", serde_json::json!(sec.cull_surface)),
+            ("secondary.cull_normal_cone", serde_json::json!(sec.cull_normal_cone)),
+        ] {
+            o.insert(k.to_string(), val);
+        }
+    }
+    v
+}
+
 fn blank_report(case: &Case, triangles: Option<u64>, opts: &Options) -> CaseReport {
     CaseReport {
         label: case.label.clone(),
@@ -268,7 +296,7 @@ fn blank_report(case: &Case, triangles: Option<u64>, opts: &Options) -> CaseRepo
         all_diffuse: case.all_diffuse,
         pixel_filter: filter_name(case.pixel_filter),
         headline: case.headline,
-        layered: (case.tracer == Tracer::Layered).then(|| serde_json::to_value(&case.layered).expect("LayeredSettings serialises")),
+        layered: (case.tracer == Tracer::Layered).then(|| layered_value(case)),
         status: "ok".into(),
         reason: None,
         runs: opts.runs,
@@ -278,6 +306,11 @@ fn blank_report(case: &Case, triangles: Option<u64>, opts: &Options) -> CaseRepo
         passes: Vec::new(),
         memory: None,
         nonfinite_samples: None,
+        layer_collisions: None,
+        layer_fragments: None,
+        clusters: None,
+        cull_removed_texels: None,
+        cull_peeled_texels: None,
         error: None,
         reference_key: None,
     }
@@ -324,6 +357,15 @@ fn measure(engine: &mut Engine, cache: &mut ReferenceCache, ctx: &CaseContext, c
     }
     r.memory = Some(MemoryFigures { peak_bytes: last.memory.peak_bytes, peak_by_name: last.memory.peak_by_name.clone(), budget_bytes: last.memory.budget_bytes });
     r.nonfinite_samples = Some(last.nonfinite_samples);
+    if let Some(l) = &last.layer_stats {
+        r.layer_collisions = Some(l.collisions as u64);
+        r.layer_fragments = Some(l.fragments as u64);
+    }
+    if let Some(sec) = &last.secondary {
+        r.clusters = Some(sec.clusters.len() as u64);
+        r.cull_removed_texels = Some(sec.culls.removed_by_surface + sec.culls.removed_by_normal_cone);
+        r.cull_peeled_texels = Some(sec.culls.texels_before);
+    }
 
     let ref_settings = case.reference_settings();
     let desc = KeyDescription::new(ctx.scene_name, ctx.scene_hash, &ref_settings, ctx.info, ctx.shaders);

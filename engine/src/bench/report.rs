@@ -155,6 +155,15 @@ pub struct CaseReport {
     pub passes: Vec<PassReport>,
     pub memory: Option<MemoryFigures>,
     pub nonfinite_samples: Option<u64>,
+    /// Layered cases: fragments the camera's bucket peeling lost to a shared bucket, of all it
+    /// rasterized (last frame).
+    pub layer_collisions: Option<u64>,
+    pub layer_fragments: Option<u64>,
+    /// Layered cases with mirrors or glass: clusters, and the texels the culls removed of all
+    /// the clusters' layers peeled (last frame).
+    pub clusters: Option<u64>,
+    pub cull_removed_texels: Option<u64>,
+    pub cull_peeled_texels: Option<u64>,
     pub error: Option<ErrorFigures>,
     pub reference_key: Option<String>,
 }
@@ -238,6 +247,11 @@ pub const CSV_COLUMNS: &[&str] = &[
     "gpu_ms_max",
     "peak_bytes",
     "nonfinite_samples",
+    "layer_collisions",
+    "layer_fragments",
+    "clusters",
+    "cull_removed_texels",
+    "cull_peeled_texels",
     "rel_mse",
     "mse",
     "psnr",
@@ -316,6 +330,11 @@ impl Report {
                 stat(c.gpu_ms, |s| s.max),
                 c.memory.as_ref().map(|m| m.peak_bytes.to_string()).unwrap_or_default(),
                 c.nonfinite_samples.map(|n| n.to_string()).unwrap_or_default(),
+                c.layer_collisions.map(|n| n.to_string()).unwrap_or_default(),
+                c.layer_fragments.map(|n| n.to_string()).unwrap_or_default(),
+                c.clusters.map(|n| n.to_string()).unwrap_or_default(),
+                c.cull_removed_texels.map(|n| n.to_string()).unwrap_or_default(),
+                c.cull_peeled_texels.map(|n| n.to_string()).unwrap_or_default(),
                 num(e.map(|e| e.rel_mse)),
                 num(e.map(|e| e.mse)),
                 // Identical images: an infinite PSNR, which JSON writes as null.

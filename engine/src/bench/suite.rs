@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::settings::{HitTest, LayeredSettings, PixelFilter, RenderSettings, Tracer};
+use crate::secondary::Polyhedron;
+use crate::settings::{HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
 
 /// The bundled scenes, in the order the presets run them (file stems under `scenes/`).
 pub const BUNDLED_SCENES: &[&str] = &["teapot_mirror", "water", "dragon_mirror", "sphere_mirror"];
@@ -27,6 +28,8 @@ pub struct Case {
     pub tracer: Tracer,
     /// Used when `tracer` is [`Tracer::Layered`]; reported only then.
     pub layered: LayeredSettings,
+    /// The secondary stage's settings (layered tracer, scenes with mirrors or glass).
+    pub secondary: SecondarySettings,
     /// Mirrors and refractors rendered as diffuse: isolates the primary rays.
     pub all_diffuse: bool,
     pub pixel_filter: PixelFilter,
@@ -46,6 +49,7 @@ impl Case {
             seed: 0,
             tracer,
             layered: LayeredSettings::default(),
+            secondary: SecondarySettings::default(),
             all_diffuse: false,
             pixel_filter: PixelFilter::Box,
             headline: false,
@@ -67,13 +71,14 @@ impl Case {
             pixel_filter: self.pixel_filter,
             all_diffuse: self.all_diffuse,
             layered: self.layered.clone(),
+            secondary: self.secondary.clone(),
             ..RenderSettings::default()
         }
     }
 
     /// The settings of the reference render this case is measured against.
     pub fn reference_settings(&self) -> RenderSettings {
-        RenderSettings { tracer: Tracer::Reference, layered: LayeredSettings::default(), ..self.settings() }
+        RenderSettings { tracer: Tracer::Reference, layered: LayeredSettings::default(), secondary: SecondarySettings::default(), ..self.settings() }
     }
 }
 
@@ -126,18 +131,22 @@ fn layered_case(scene: &Path, size: (u32, u32), spp: u32, layered: LayeredSettin
 }
 
 impl Suite {
-    /// `--quick`: 160x120, 16 lens samples; per scene the reference, the layered tracer with the
-    /// paper's defaults, 1 and 16 lens sectors, no footprint narrowing, 2 and 8 layers, the depth
-    /// hit test, and both tracers with every surface diffuse (primary rays alone). About a
-    /// minute on lavapipe with 2 cores at 5 timed runs a case, well inside 5 minutes.
+    /// `--quick`: 160x120, 16 lens samples; per scene the reference and the whole layered frame
+    /// (cluster images of 128x128, 8 clusters), and with every surface diffuse (primary rays
+    /// alone) both tracers and the layered tracer with 1 and 16 lens sectors, no footprint
+    /// narrowing, 2 and 8 layers and the depth hit test. A few minutes on lavapipe with 2 cores.
     pub fn quick(scenes: &[PathBuf]) -> Suite {
         let size = (160, 120);
         let spp = 16;
         let d = LayeredSettings::default();
         let mut cases = Vec::new();
+        // Cluster images scaled with the small frame (the paper's 512 is for 800x600), fewer
+        // clusters: on lavapipe the per-cluster builds would otherwise take the whole budget.
+        let mut quick_secondary = SecondarySettings { image_size: 128, ..SecondarySettings::default() };
+        quick_secondary.clusters.target_clusters = 8;
         for s in scenes {
             cases.push(Case { headline: true, ..reference_case(s, size, spp, false) });
-            cases.push(Case { headline: true, ..layered_case(s, size, spp, d.clone(), false) });
+            cases.push(Case { headline: true, secondary: quick_secondary.clone(), ..layered_case(s, size, spp, d.clone(), false) });
             for v in [
                 LayeredSettings { sectors: 1, ..d.clone() },
                 LayeredSettings { sectors: 16, ..d.clone() },
@@ -146,7 +155,9 @@ impl Suite {
                 LayeredSettings { layers: 8, ..d.clone() },
                 LayeredSettings { hit_test: HitTest::Depth, ..d.clone() },
             ] {
-                cases.push(layered_case(s, size, spp, v, false));
+                // The primary-stage variants with every surface diffuse: they vary the primary
+                // rays alone, and the secondary stage would only add its own cost to each.
+                cases.push(layered_case(s, size, spp, v, true));
             }
             cases.push(reference_case(s, size, spp, true));
             cases.push(layered_case(s, size, spp, d.clone(), true));
@@ -214,6 +225,47 @@ impl Suite {
             }
         }
         Suite { name: "primary".into(), cases }
+    }
+
+    /// `--preset secondary`: issue 4's measurements of the whole frame (reflections and
+    /// refractions) at `size` with `spp` lens samples (the paper's 800x600 and 100 by default):
+    /// reference and layered on `scenes`, and on the first scene the paper's Table 1
+    /// (hexahedron/dodecahedron, 6 to 31 clusters), Fig. 6 (virtual-view fov 60 to 120 degrees,
+    /// cluster images 256 to 1024 pixels square), the secondary stage off (Lee et al.'s
+    /// environment-only reflections) and the culls off.
+    pub fn secondary(scenes: &[PathBuf], size: (u32, u32), spp: u32) -> Suite {
+        let d = SecondarySettings::default();
+        let mut cases = Vec::new();
+        let layered = |label: &str, s: &Path, secondary: SecondarySettings, headline: bool| Case {
+            secondary,
+            headline,
+            ..Case::new(label, s, size, spp, Tracer::Layered)
+        };
+        for (i, s) in scenes.iter().enumerate() {
+            cases.push(Case { headline: true, ..reference_case(s, size, spp, false) });
+            cases.push(layered("layered", s, d.clone(), true));
+            if i > 0 {
+                continue;
+            }
+            for (poly, clusters) in [(Polyhedron::Hexahedron, 6), (Polyhedron::Hexahedron, 12), (Polyhedron::Hexahedron, 20), (Polyhedron::Dodecahedron, 12), (Polyhedron::Dodecahedron, 31)] {
+                let mut v = d.clone();
+                v.clusters.polyhedron = poly;
+                v.clusters.target_clusters = clusters;
+                let faces = if poly == Polyhedron::Hexahedron { 6 } else { 12 };
+                cases.push(layered(&format!("layered poly={faces}/{clusters}"), s, v, false));
+            }
+            for fov in [60.0, 100.0, 120.0] {
+                let mut v = d.clone();
+                v.clusters.fov_degrees = fov;
+                cases.push(layered(&format!("layered fov={fov}"), s, v, false));
+            }
+            for image_size in [256, 1024] {
+                cases.push(layered(&format!("layered res={image_size}"), s, SecondarySettings { image_size, ..d.clone() }, false));
+            }
+            cases.push(layered("layered no-culls", s, SecondarySettings { cull_surface: false, cull_normal_cone: false, ..d.clone() }, false));
+            cases.push(layered("layered env-only", s, SecondarySettings { enabled: false, ..d.clone() }, false));
+        }
+        Suite { name: "secondary".into(), cases }
     }
 
     /// Keeps the cases whose scene is named in `names` (file stems, or paths of scene files as

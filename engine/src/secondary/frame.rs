@@ -231,6 +231,9 @@ impl SecondaryPasses {
             merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
         }
 
+        // Marked pixels per cluster, to size each cluster's submissions by the pixels it traces.
+        let marked = self.read_stats(gpu, frame)?.marked_pixels;
+        let image = &mut frame.cluster_image;
         let size = image.width;
         let cull_flags = (sec.cull_surface as u32 * culls::CULL_SURFACE) | (sec.cull_normal_cone as u32 * culls::CULL_NORMAL_CONE);
         for (c, info) in frame.classification.clusters.clone().iter().enumerate() {
@@ -277,7 +280,11 @@ impl SecondaryPasses {
                 primary.build_nbuffers(gpu, image)?;
                 merge_timings(timings, &rename(&image.timings, "secondary/layers"));
             }
-            for &(begin, end) in &chunks {
+            let count = marked.get(c).copied().unwrap_or(0) as u64;
+            if count == 0 {
+                continue;
+            }
+            for (begin, end) in reference::chunks(n, count, settings.rays_per_submission) {
                 let mut rec = gpu.commands.begin(ctx)?;
                 rec.barrier();
                 rec.begin_pass(strace::TRACE_PASS);
@@ -291,6 +298,12 @@ impl SecondaryPasses {
     }
 }
 
+impl SecondaryPasses {
+    fn read_stats(&self, gpu: &mut Gpu, frame: &SecondaryFrame) -> Result<SecondaryStats> {
+        Ok(frame.read(gpu)?.0)
+    }
+}
+
 /// `primary/raster_setup` of a cluster's image build becomes `secondary/layers/raster_setup`.
 fn rename(t: &[PassTiming], prefix: &str) -> Vec<PassTiming> {
     t.iter()
@@ -301,6 +314,17 @@ fn rename(t: &[PassTiming], prefix: &str) -> Vec<PassTiming> {
 impl SecondaryFrame {
     /// Reads the statistics back (after the frame's last submission).
     pub fn report(&self, gpu: &mut Gpu) -> Result<SecondaryReport> {
+        let (stats, culls) = self.read(gpu)?;
+        Ok(SecondaryReport {
+            specular_pixels: self.classification.specular_pixels,
+            clusters: self.classification.clusters.clone(),
+            stats,
+            culls,
+            cluster_image_bytes: self.cluster_image.memory().iter().map(|(_, b)| b).sum(),
+        })
+    }
+
+    fn read(&self, gpu: &mut Gpu) -> Result<(SecondaryStats, CullStats)> {
         let stat_bytes = (strace::STAT_WORDS * 4) as u64;
         let rec = gpu.commands.begin(gpu.ctx)?;
         rec.barrier();
@@ -313,13 +337,7 @@ impl SecondaryFrame {
         let words: &[u32] = bytemuck::cast_slice(self.readback.mapped().expect("readback is host-visible"));
         let mut culls = CullStats::default();
         culls.add_words(&words[strace::STAT_WORDS..strace::STAT_WORDS + 4]);
-        Ok(SecondaryReport {
-            specular_pixels: self.classification.specular_pixels,
-            clusters: self.classification.clusters.clone(),
-            stats: SecondaryStats::from_words(&words[..strace::STAT_WORDS]),
-            culls,
-            cluster_image_bytes: self.cluster_image.memory().iter().map(|(_, b)| b).sum(),
-        })
+        Ok((SecondaryStats::from_words(&words[..strace::STAT_WORDS]), culls))
     }
 
     pub fn destroy(self, gpu: &mut Gpu) {

@@ -15,8 +15,9 @@ use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
 pub const MARK_PASS: &str = "secondary/mark";
 pub const TRACE_PASS: &str = "secondary/trace";
 
-/// Words of `SecondaryStats` in glsl/secondary/cluster_trace.glsl.
-pub const STAT_WORDS: usize = 6;
+/// Words of `SecondaryStats` in glsl/secondary/cluster_trace.glsl: six counters, then the
+/// marked pixels of each of up to 64 clusters.
+pub const STAT_WORDS: usize = 6 + 64;
 
 /// Set 1 (the camera's layers: accum, layers, N-buffers, primary statistics) and set 2.
 const SET1: &[Binding] = &[Binding::Storage; 4];
@@ -43,7 +44,7 @@ pub fn trace_pipeline(ctx: &Context) -> Result<ComputePipeline> {
 }
 
 /// What the secondary passes counted over a frame.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct SecondaryStats {
     pub rays: u64,
     pub hits: u64,
@@ -53,6 +54,8 @@ pub struct SecondaryStats {
     pub dda_steps: u64,
     /// Specular hits of lens rays that no cluster owns (none exist in the frame).
     pub unowned: u64,
+    /// Output pixels marked for each cluster (a pixel near a border counts for several).
+    pub marked_pixels: Vec<u32>,
 }
 
 impl SecondaryStats {
@@ -64,6 +67,7 @@ impl SecondaryStats {
             outside_frustum: w[3] as u64,
             dda_steps: w[4] as u64,
             unowned: w[5] as u64,
+            marked_pixels: w[6..].to_vec(),
         }
     }
 }
