@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use dofray_engine::bench::{self, Case, Options, Suite};
-use dofray_engine::{LayeredSettings, Tracer};
+use dofray_engine::{LayeredSettings, SecondarySettings, Tracer};
 use dofray_tests::repo_root;
 use serde_json::Value;
 
@@ -25,7 +25,11 @@ fn scene() -> PathBuf {
 }
 
 fn case(label: &str, tracer: Tracer, seed: u32, spp: u32) -> Case {
-    Case { seed, headline: true, ..Case::new(label, &scene(), (32, 24), spp, tracer) }
+    // Cluster images to scale with the 32x24 frame: the default 512x512 ones would make each
+    // layered render of the mirror teapot take seconds on lavapipe.
+    let mut secondary = SecondarySettings { image_size: 32, ..SecondarySettings::default() };
+    secondary.clusters.target_clusters = 4;
+    Case { seed, headline: true, secondary, ..Case::new(label, &scene(), (32, 24), spp, tracer) }
 }
 
 fn tiny_suite() -> Suite {
