@@ -265,6 +265,10 @@ fn render(args: RenderArgs) -> CliResult {
     }
     println!("  {:<24} {:>10.2} ms", "wall clock", frame.wall_seconds * 1e3);
     println!("  peak device memory      {:>10.2} MiB", frame.memory.peak_bytes as f64 / (1 << 20) as f64);
+    let mut buffers: Vec<(&String, &u64)> = frame.memory.peak_by_name.iter().collect();
+    buffers.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
+    let top: Vec<String> = buffers.iter().take(10).map(|(n, b)| format!("{n} {:.1}", **b as f64 / (1 << 20) as f64)).collect();
+    println!("  largest buffers (MiB): {}", top.join(", "));
     if let Some(s) = &frame.layer_stats {
         println!("  layers: {} fragments, {} collisions, {} beyond the kept layers", s.fragments, s.collisions, s.beyond_layers);
     }
