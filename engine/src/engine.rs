@@ -96,33 +96,42 @@ impl Engine {
 
     fn with_context(ctx: Context, budget: Option<u64>) -> Result<Self> {
         let memory = Memory::new(&ctx, budget)?;
-        // Pipelines made so far are destroyed if a later one fails.
-        let mut made: Vec<ComputePipeline> = Vec::new();
-        let fail = |made: &mut Vec<ComputePipeline>, ctx: &Context, e: Error| {
-            for p in made.iter_mut() {
-                p.destroy(ctx);
+        // If a later step fails, everything made so far is destroyed here, so that nothing is
+        // left alive when the context destroys the device.
+        let mut arena = DescriptorArena::new(&ctx, 64)?;
+        let mut commands = match Commands::new(&ctx) {
+            Ok(c) => c,
+            Err(e) => {
+                arena.destroy(&ctx);
+                return Err(e);
             }
+        };
+        let mut made: Vec<ComputePipeline> = Vec::new();
+        let mut fail = |made: &mut Vec<ComputePipeline>, e: Error| {
+            for p in made.iter_mut() {
+                p.destroy(&ctx);
+            }
+            commands.destroy(&ctx);
+            arena.destroy(&ctx);
             e
         };
         for build in [reference::pipeline, primary::trace::pipeline, resolve::pipeline] {
             match build(&ctx) {
                 Ok(p) => made.push(p),
-                Err(e) => return Err(fail(&mut made, &ctx, e)),
+                Err(e) => return Err(fail(&mut made, e)),
             }
         }
         let mut primary = match PrimaryLayers::new(&ctx) {
             Ok(p) => p,
-            Err(e) => return Err(fail(&mut made, &ctx, e)),
+            Err(e) => return Err(fail(&mut made, e)),
         };
         let secondary = match SecondaryPasses::new(&ctx) {
             Ok(s) => s,
             Err(e) => {
                 primary.destroy(&ctx);
-                return Err(fail(&mut made, &ctx, e));
+                return Err(fail(&mut made, e));
             }
         };
-        let arena = DescriptorArena::new(&ctx, 64)?;
-        let commands = Commands::new(&ctx)?;
         let resolve = made.pop().expect("three pipelines");
         let layered_trace = made.pop().expect("three pipelines");
         let reference_trace = made.pop().expect("three pipelines");
