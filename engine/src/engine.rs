@@ -306,6 +306,9 @@ impl Engine {
                 let stat_bytes = (primary::trace::STAT_WORDS * 4) as u64;
                 frame_buffers.push(self.memory.create_buffer(ctx, "primary.trace_stats", stat_bytes, storage, MemoryLocation::GpuOnly)?);
                 frame_buffers.push(self.memory.create_buffer(ctx, "primary.trace_stats_readback", stat_bytes, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?);
+                if secondary.is_none() {
+                    frame_buffers.push(self.memory.create_buffer(ctx, "primary.no_clusters", 256, storage, MemoryLocation::GpuOnly)?);
+                }
             }
             let (accum, image, readback) = (&frame_buffers[0], &frame_buffers[1], &frame_buffers[2]);
             self.arena.reset(ctx)?;
@@ -318,6 +321,15 @@ impl Engine {
                     self.arena.bind(ctx, trace_pipeline, 1, &[accum.info(), l.layers_info(), l.nbuffer_info(), stats.info()])?
                 }
             };
+            // Set 2 of the layered trace: the clusters it marks, or stand-ins it never reads.
+            let cluster_set = match (&layers, &secondary) {
+                (None, _) => None,
+                (Some(_), Some(sf)) => Some(self.arena.bind(ctx, trace_pipeline, 2, &sf.set2())?),
+                (Some(_), None) => {
+                    let stand_in = &frame_buffers[5];
+                    Some(self.arena.bind(ctx, trace_pipeline, 2, &[stand_in.info(); 5])?)
+                }
+            };
             let resolve_set = self.arena.bind(ctx, &self.passes.resolve, 0, &[accum.info(), image.info()])?;
 
             let chunks = reference::chunks(n, pixels, settings.rays_per_submission);
@@ -327,6 +339,9 @@ impl Engine {
                 if i == 0 {
                     if layers.is_some() {
                         rec.fill(frame_buffers[3].raw, 0);
+                    }
+                    if let Some(sf) = &secondary {
+                        sf.record_clear(&rec);
                     }
                     rec.barrier();
                 }
@@ -342,7 +357,8 @@ impl Engine {
                         if secondary.is_some() {
                             tp.flags = primary::trace::TRACE_SPECULAR_TO_CLUSTERS;
                         }
-                        rec.dispatch(trace_pipeline, &[scene_set, pass_set], &tp, [w, h, 1]);
+                        let sets = [scene_set, pass_set, cluster_set.expect("bound with the layers")];
+                        rec.dispatch(trace_pipeline, &sets, &tp, [w, h, 1]);
                     }
                 }
                 rec.end_pass();

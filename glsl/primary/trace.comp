@@ -3,13 +3,17 @@
 // engine/src/primary/trace.rs. The machinery is in primary/lens_trace.glsl. Diffuse hits are
 // shaded; specular hits either take the environment in their specular direction (Lee et al.'s
 // own limitation, with the secondary stage off) or are left to the secondary stage's clusters.
+// With the secondary stage on, this pass also marks, per output pixel, the clusters that own
+// its lens rays' specular hits (the paper's "another pass only for all primary rays", folded
+// into this one, which finds the same hits). Set 2 (secondary/cluster_trace.glsl) is bound to
+// stand-in buffers when the stage is off; they are never read then.
 //
 // The lens samples are those of the reference tracer (same sampler, same seeds, same camera), so
 // the difference between the two images is the error of the image-space method alone.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 
-#include "primary/lens_trace.glsl"
+#include "secondary/cluster_trace.glsl"
 
 vec3 shade_primary(PrimaryHit h) {
     if (!h.hit) return env_radiance(h.ray.dir);
@@ -27,8 +31,22 @@ void main() {
     if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) return;
     uint index = pixel.y * scene.image.x + pixel.x;
     vec4 sum = params.sample_begin == 0u ? vec4(0.0) : accum[index];
+    bool marking = (params.flags & TRACE_SPECULAR_TO_CLUSTERS) != 0u;
+    uvec2 bits = uvec2(0u);
     for (uint s = params.sample_begin; s < params.sample_end; ++s) {
-        vec3 c = shade_primary(trace_primary_sample(pixel, s));
+        PrimaryHit h = trace_primary_sample(pixel, s);
+        if (marking) {
+            vec3 o, d, w;
+            uint owner;
+            if (specular_ray(h, o, d, w, owner)) {
+                if (owner < 64u) {
+                    bits[owner >> 5] |= 1u << (owner & 31u);
+                } else {
+                    atomicAdd(sstats[5], 1u);
+                }
+            }
+        }
+        vec3 c = shade_primary(h);
         if (any(isnan(c)) || any(isinf(c))) {
             sum.a += 1.0;
         } else {
@@ -36,4 +54,5 @@ void main() {
         }
     }
     accum[index] = sum;
+    if (marking) mark_clusters(index, bits);
 }

@@ -1,5 +1,6 @@
 // Secondary rays against one cluster's layered image (the paper's sections 3.3-3.4): shared by
-// the passes of the secondary stage. Includes primary/lens_trace.glsl (the lens rays, their
+// the passes of the secondary stage and by the primary trace, which marks the clusters its
+// lens rays reach. Includes primary/lens_trace.glsl (the lens rays, their
 // parameters and the camera's layers in set 1) and declares set 2:
 //   0: the cluster table (common/clusters.glsl), 1: the cluster's layer texels,
 //   2: its N-buffers, 3: per-pixel cluster marks, 4: secondary statistics.
@@ -219,6 +220,22 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     atomicAdd(sstats[4], steps + 1u);
     atomicAdd(sstats[hit ? 1 : 2], 1u);
     return best;
+}
+
+// Adds the clusters in `bits` to pixel `index`'s marks, counting each pixel once per cluster
+// when its bit is first set (marks persist over the submissions of a frame): the host sizes each
+// cluster's submissions by its marked pixels.
+void mark_clusters(uint index, uvec2 bits) {
+    uvec2 fresh = bits & ~uvec2(marks[2u * index], marks[2u * index + 1u]);
+    marks[2u * index] |= bits.x;
+    marks[2u * index + 1u] |= bits.y;
+    for (uint w = 0u; w < 2u; ++w) {
+        while (fresh[w] != 0u) {
+            uint b = uint(findLSB(fresh[w]));
+            fresh[w] &= fresh[w] - 1u;
+            atomicAdd(sstats[STAT_MARKED + 32u * w + b], 1u);
+        }
+    }
 }
 
 // The cluster that owns a lens ray's specular hit, and the specular ray it sends.

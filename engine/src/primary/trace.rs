@@ -123,7 +123,9 @@ pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
         ctx,
         &PipelineDesc {
             name: PASS,
-            sets: &[crate::gpu_scene::SCENE_BINDINGS, &[Binding::Storage; 4]],
+            // Set 2: the secondary stage's cluster bindings (secondary/cluster_trace.glsl), for
+            // marking the clusters the lens rays reach.
+            sets: &[crate::gpu_scene::SCENE_BINDINGS, &[Binding::Storage; 4], &[Binding::Storage; 5]],
             push_constant_bytes: std::mem::size_of::<LayeredTraceParams>() as u32,
             local_size: [8, 8, 1],
         },

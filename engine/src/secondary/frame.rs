@@ -33,7 +33,6 @@ pub struct SecondaryReport {
 /// The secondary stage's pipelines.
 pub struct SecondaryPasses {
     pub classifier: Classifier,
-    mark: ComputePipeline,
     trace: ComputePipeline,
     surface: ComputePipeline,
     cull: ComputePipeline,
@@ -59,7 +58,7 @@ impl SecondaryPasses {
                 p.destroy(ctx);
             }
         };
-        for build in [strace::mark_pipeline, strace::trace_pipeline, culls::surface_pipeline, culls::cull_pipeline] {
+        for build in [strace::trace_pipeline, culls::surface_pipeline, culls::cull_pipeline] {
             match build(ctx) {
                 Ok(p) => made.push(p),
                 Err(e) => {
@@ -84,16 +83,15 @@ impl SecondaryPasses {
                 return Err(e);
             }
         };
-        let cull = made.pop().expect("four pipelines");
-        let surface = made.pop().expect("four pipelines");
-        let trace = made.pop().expect("four pipelines");
-        let mark = made.pop().expect("four pipelines");
-        Ok(SecondaryPasses { classifier, mark, trace, surface, cull, arena })
+        let cull = made.pop().expect("three pipelines");
+        let surface = made.pop().expect("three pipelines");
+        let trace = made.pop().expect("three pipelines");
+        Ok(SecondaryPasses { classifier, trace, surface, cull, arena })
     }
 
     pub fn destroy(&mut self, ctx: &Context) {
         self.classifier.destroy(ctx);
-        for p in [&mut self.mark, &mut self.trace, &mut self.surface, &mut self.cull] {
+        for p in [&mut self.trace, &mut self.surface, &mut self.cull] {
             p.destroy(ctx);
         }
         self.arena.destroy(ctx);
@@ -165,7 +163,7 @@ impl SecondaryPasses {
         Ok(Some(SecondaryFrame { classification, marks, stats, cull_stats, surface, readback, cluster_image }))
     }
 
-    /// Marks, then builds and traces every cluster in turn. `trace_params` are the frame's
+    /// Builds and traces every cluster in turn (after the primary trace marked them). `trace_params` are the frame's
     /// primary-trace parameters (samples filled per submission here); `scene_set_buffers` and
     /// `camera_set` are the bindings of sets 0 and 1 that the primary trace used.
     #[allow(clippy::too_many_arguments)]
@@ -182,16 +180,10 @@ impl SecondaryPasses {
     ) -> Result<()> {
         let ctx = gpu.ctx;
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
-        let pixels = w as u64 * h as u64;
         let sec = &settings.secondary;
-        let image = &mut frame.cluster_image;
         self.arena.reset(ctx)?;
-        let set2 = [frame.classification.table.info(), image.layers_info(), image.nbuffer_info(), frame.marks.info(), frame.stats.info()];
-        let mark_sets = [
-            self.arena.bind(ctx, &self.mark, 0, scene_set_buffers)?,
-            self.arena.bind(ctx, &self.mark, 1, camera_set)?,
-            self.arena.bind(ctx, &self.mark, 2, &set2)?,
-        ];
+        let set2 = frame.set2();
+        let image = &mut frame.cluster_image;
         let trace_sets = [
             self.arena.bind(ctx, &self.trace, 0, scene_set_buffers)?,
             self.arena.bind(ctx, &self.trace, 1, camera_set)?,
@@ -206,7 +198,6 @@ impl SecondaryPasses {
             self.arena.bind(ctx, &self.cull, 0, scene_set_buffers)?,
             self.arena.bind(ctx, &self.cull, 1, &[frame.classification.table.info(), image.layers_info(), frame.surface.info(), frame.cull_stats.info()])?,
         ];
-        let chunks = reference::chunks(n, pixels, settings.rays_per_submission);
         let mut params = trace_params;
         params.flags = TRACE_SPECULAR_TO_CLUSTERS;
         params.cluster_count = frame.classification.clusters.len() as u32;
@@ -214,22 +205,6 @@ impl SecondaryPasses {
         params.cluster_levels = image.levels;
         params.cluster_size = image.width;
         params.cluster_half = (image.settings.nbuffer_precision == NBufferPrecision::F16) as u32;
-
-        // Mark: which clusters each pixel's lens rays reach.
-        for (i, &(begin, end)) in chunks.iter().enumerate() {
-            let mut rec = gpu.commands.begin(ctx)?;
-            if i == 0 {
-                rec.fill(frame.marks.raw, 0);
-                rec.fill(frame.stats.raw, 0);
-                rec.fill(frame.cull_stats.raw, 0);
-                rec.barrier();
-            }
-            rec.begin_pass(strace::MARK_PASS);
-            let p = LayeredTraceParams { sample_begin: begin, sample_end: end, ..params };
-            rec.dispatch(&self.mark, &mark_sets, &p, [w, h, 1]);
-            rec.end_pass();
-            merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
-        }
 
         // Marked pixels per cluster, to size each cluster's submissions by the pixels it traces.
         let marked = self.read_stats(gpu, frame)?.marked_pixels;
@@ -312,6 +287,20 @@ fn rename(t: &[PassTiming], prefix: &str) -> Vec<PassTiming> {
 }
 
 impl SecondaryFrame {
+    /// Set 2 of the primary and secondary traces: cluster table, the cluster image's layers and
+    /// N-buffers, the marks, the statistics.
+    pub fn set2(&self) -> [vk::DescriptorBufferInfo; 5] {
+        let image = &self.cluster_image;
+        [self.classification.table.info(), image.layers_info(), image.nbuffer_info(), self.marks.info(), self.stats.info()]
+    }
+
+    /// Records the clearing of the marks and statistics: before the frame's primary trace.
+    pub fn record_clear(&self, rec: &crate::vk::Recorder) {
+        rec.fill(self.marks.raw, 0);
+        rec.fill(self.stats.raw, 0);
+        rec.fill(self.cull_stats.raw, 0);
+    }
+
     /// Reads the statistics back (after the frame's last submission).
     pub fn report(&self, gpu: &mut Gpu) -> Result<SecondaryReport> {
         let (stats, culls) = self.read(gpu)?;

@@ -1,18 +1,16 @@
-//! Passes `secondary/mark` (glsl/secondary/mark.comp) and `secondary/trace`
-//! (glsl/secondary/trace.comp): the per-cluster half of the secondary stage (the paper's section
-//! 3.4, Fig. 4). Place in the frame: after the primary trace, which leaves specular hits to the
-//! clusters. `mark` re-traces every lens ray once and marks the clusters each pixel reaches; then,
-//! per cluster in turn, the cluster's layered image is built into buffers reused from one cluster
-//! to the next, and `trace` re-traces the marked pixels' lens rays and sends the secondary rays
-//! that the cluster owns against it. Both passes share the primary trace's push constants
-//! (`primary::trace::LayeredTraceParams`) and bind the cluster table, the cluster's layers and
-//! N-buffers, the marks and the statistics as set 2.
+//! Pass `secondary/trace` (glsl/secondary/trace.comp): the per-cluster half of the secondary
+//! stage (the paper's section 3.4, Fig. 4). Place in the frame: after the primary trace, which
+//! leaves specular hits to the clusters and marks the clusters each pixel's lens rays reach (the
+//! paper's extra marking pass, folded into it). Then, per cluster in turn, the cluster's layered
+//! image is built into buffers reused from one cluster to the next, and `trace` re-traces the
+//! marked pixels' lens rays and sends the secondary rays that the cluster owns against it. It
+//! shares the primary trace's push constants (`primary::trace::LayeredTraceParams`) and binds
+//! the cluster table, the cluster's layers and N-buffers, the marks and the statistics as set 2.
 
 use crate::error::Result;
 use crate::primary::trace::LayeredTraceParams;
 use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
 
-pub const MARK_PASS: &str = "secondary/mark";
 pub const TRACE_PASS: &str = "secondary/trace";
 
 /// Words of `SecondaryStats` in glsl/secondary/cluster_trace.glsl: six counters, then the
@@ -33,10 +31,6 @@ fn pipeline(ctx: &Context, name: &str) -> Result<ComputePipeline> {
             local_size: [8, 8, 1],
         },
     )
-}
-
-pub fn mark_pipeline(ctx: &Context) -> Result<ComputePipeline> {
-    pipeline(ctx, MARK_PASS)
 }
 
 pub fn trace_pipeline(ctx: &Context) -> Result<ComputePipeline> {
