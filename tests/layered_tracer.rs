@@ -8,26 +8,10 @@
 //! samples), set about 1.5 dB under what lavapipe measured when they were written; the figures
 //! at 320x240 with 100 lens samples are in the README.
 
-use dofray_engine::image_io::Image;
-use dofray_engine::{metrics, Frame, HitTest, LayeredSettings, PixelFilter, RenderSettings, Tracer};
+use dofray_engine::{HitTest, LayeredSettings, PixelFilter, RenderSettings, Tracer};
 use dofray_tests::*;
 
-/// Renders `scene` with both tracers on one engine; returns (layered, reference).
-fn both(scene: &dofray_engine::scene::Scene, s: &RenderSettings) -> (Frame, Frame) {
-    let mut e = engine();
-    e.set_scene(scene).unwrap();
-    let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..s.clone() }, None).unwrap();
-    let l = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Layered, ..s.clone() }, None).unwrap();
-    assert_silent(&e);
-    assert_eq!(l.nonfinite_samples, 0, "NaN or infinite radiance in the layered image");
-    let st = l.trace_stats.expect("layered frames report trace statistics");
-    assert_eq!(st.step_capped, 0, "a ray ran into the DDA step cap");
-    (l, r)
-}
 
-fn psnr(a: &Frame, b: &Frame) -> f64 {
-    metrics::psnr(&Image::from(a), &Image::from(b)).unwrap()
-}
 
 fn layered(w: u32, h: u32, n: u32) -> RenderSettings {
     RenderSettings { width: w, height: h, lens_samples: n, tracer: Tracer::Layered, ..RenderSettings::default() }
@@ -42,7 +26,7 @@ fn with_a_pinhole_the_layered_image_is_the_first_layer_shaded() {
     let mut scene = bundled("teapot_mirror.toml").all_diffuse();
     scene.camera.aperture = dofray_engine::scene::Aperture::Radius(0.0);
     let s = RenderSettings { pixel_filter: PixelFilter::Center, ..layered(96, 72, 1) };
-    let (l, r) = both(&scene, &s);
+    let (l, r) = layered_and_reference(&scene, &s);
     save("layered_pinhole", &l);
     // Pixel centres, no lens: every ray is the pinhole ray and meets layer 0 exactly.
     // Equal up to rounding (the two tracers scale the ray differently), except where the
@@ -58,7 +42,7 @@ fn with_a_pinhole_the_layered_image_is_the_first_layer_shaded() {
 fn bundled_scenes_made_diffuse_match_the_reference() {
     for (name, bound) in [("teapot_mirror.toml", 30.0), ("water.toml", 28.0), ("sphere_mirror.toml", 32.0)] {
         let scene = bundled(name).all_diffuse();
-        let (l, r) = both(&scene, &layered(96, 72, 9));
+        let (l, r) = layered_and_reference(&scene, &layered(96, 72, 9));
         save(&format!("layered_{name}"), &l);
         let p = psnr(&l, &r);
         eprintln!("{name}: PSNR {p:.2} dB");
@@ -132,7 +116,7 @@ fn hard_cases_stay_finite_and_within_bounds() {
     ];
     for (name, camera, bound) in cases {
         let scene = hard_scene(camera);
-        let (l, r) = both(&scene, &layered(64, 48, 9));
+        let (l, r) = layered_and_reference(&scene, &layered(64, 48, 9));
         save(&format!("hard_{name}"), &l);
         save(&format!("hard_{name}_reference"), &r);
         let p = psnr(&l, &r);
@@ -160,7 +144,7 @@ size = [1000.0, 1000.0]
 material = { checker = { squares = 100, color_a = [0.9, 0.9, 0.9], color_b = [0.1, 0.1, 0.1] } }
 "#,
     );
-    let (l, r) = both(&scene, &layered(64, 48, 9));
+    let (l, r) = layered_and_reference(&scene, &layered(64, 48, 9));
     let p = psnr(&l, &r);
     eprintln!("huge triangle: PSNR {p:.2} dB");
     assert!(p > 45.0, "PSNR {p:.2} dB");

@@ -5,9 +5,8 @@
 //! by off-centre lens rays). Small images, small cluster images: lavapipe is slow. Validation
 //! layer on throughout; the PSNR bounds sit about 1.5 dB under what lavapipe measured.
 
-use dofray_engine::image_io::Image;
 use dofray_engine::scene::Scene;
-use dofray_engine::{metrics, Frame, RenderSettings, SecondarySettings, Tracer};
+use dofray_engine::{Frame, RenderSettings, SecondarySettings, Tracer};
 use dofray_tests::*;
 
 fn settings(w: u32, h: u32, n: u32) -> RenderSettings {
@@ -17,19 +16,7 @@ fn settings(w: u32, h: u32, n: u32) -> RenderSettings {
     s
 }
 
-fn both(scene: &Scene, s: &RenderSettings) -> (Frame, Frame) {
-    let mut e = engine();
-    e.set_scene(scene).unwrap();
-    let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..s.clone() }, None).unwrap();
-    let l = e.render(&scene.camera, s, None).unwrap();
-    assert_silent(&e);
-    assert_eq!(l.nonfinite_samples, 0, "NaN or infinite radiance");
-    (l, r)
-}
 
-fn psnr(a: &Frame, b: &Frame) -> f64 {
-    metrics::psnr(&Image::from(a), &Image::from(b)).unwrap()
-}
 
 /// A floor, coloured objects around, and a specular object given by the caller.
 fn scene_with(specular: &str, camera: &str) -> Scene {
@@ -77,7 +64,7 @@ translate = [0.0, 0.75, -1.0]
 material = { kind = "mirror", base_color = [0.95, 0.95, 0.95] }"#;
     let scene = scene_with(mirror, CAMERA);
     let s = settings(64, 48, 9);
-    let (l, r) = both(&scene, &s);
+    let (l, r) = layered_and_reference(&scene, &s);
     save("secondary_flat_mirror", &l);
     save("secondary_flat_mirror_reference", &r);
     let sec = l.secondary.as_ref().expect("a mirror makes clusters");
@@ -104,7 +91,7 @@ size = [8.0, 8.0]
 translate = [0.0, 0.15, 0.0]
 material = { kind = "glass", ior = 1.33 }"#;
     let scene = scene_with(water, CAMERA);
-    let (l, r) = both(&scene, &settings(64, 48, 9));
+    let (l, r) = layered_and_reference(&scene, &settings(64, 48, 9));
     save("secondary_flat_water", &l);
     let p = psnr(&l, &r);
     let sec = l.secondary.as_ref().expect("clusters");
@@ -209,7 +196,7 @@ material = { kind = "mirror" }"#
     ];
     for (name, specular, camera, bound) in cases {
         let scene = scene_with(&specular, camera);
-        let (l, r) = both(&scene, &settings(48, 36, 9));
+        let (l, r) = layered_and_reference(&scene, &settings(48, 36, 9));
         save(&format!("secondary_{name}"), &l);
         save(&format!("secondary_{name}_reference"), &r);
         let p = psnr(&l, &r);

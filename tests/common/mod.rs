@@ -81,3 +81,24 @@ pub fn project(cam: &dofray_engine::scene::Camera, width: u32, height: u32, p: g
     let ndc_y = d.dot(cam.up) / z / t;
     ((ndc_x + 1.0) * 0.5 * width as f32, (1.0 - ndc_y) * 0.5 * height as f32)
 }
+
+/// Renders `scene` with the layered tracer (the settings' other fields as given) and with the
+/// reference tracer on one engine, validation on; returns (layered, reference). Fails on any
+/// validation message, on NaN radiance, and on a lens ray that ran into the DDA step cap.
+pub fn layered_and_reference(scene: &Scene, s: &RenderSettings) -> (Frame, Frame) {
+    use dofray_engine::Tracer;
+    let mut e = engine();
+    e.set_scene(scene).unwrap();
+    let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..s.clone() }, None).unwrap();
+    let l = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Layered, ..s.clone() }, None).unwrap();
+    assert_silent(&e);
+    assert_eq!(l.nonfinite_samples, 0, "NaN or infinite radiance in the layered image");
+    let st = l.trace_stats.expect("layered frames report trace statistics");
+    assert_eq!(st.step_capped, 0, "a ray ran into the DDA step cap");
+    (l, r)
+}
+
+/// PSNR of `a` against `b` (dofray_engine::metrics, peak 1 in linear units).
+pub fn psnr(a: &Frame, b: &Frame) -> f64 {
+    dofray_engine::metrics::psnr(&Image::from(a), &Image::from(b)).unwrap()
+}
