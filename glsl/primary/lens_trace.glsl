@@ -1,7 +1,7 @@
 // Lens rays against the camera's layered image (Lee et al. 2010; the paper's section 3.1): the
 // parameters, bindings and functions shared by the primary trace (glsl/primary/trace.comp) and
-// the secondary stage's passes that re-trace primary rays (glsl/secondary/mark.comp,
-// glsl/secondary/trace.comp). Host mirror of the parameters: engine/src/primary/trace.rs.
+// the secondary stage's per-cluster pass that re-traces primary rays
+// (glsl/secondary/trace.comp). Host mirror of the parameters: engine/src/primary/trace.rs.
 //
 // Per 8x8 screen tile and lens sector, the rays share one footprint bound narrowed with the
 // N-buffers (`bound_tile`); each lens ray then walks its footprint with a perspective-correct DDA

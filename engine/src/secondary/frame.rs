@@ -207,7 +207,7 @@ impl SecondaryPasses {
         params.cluster_half = (image.settings.nbuffer_precision == NBufferPrecision::F16) as u32;
 
         // Marked pixels per cluster, to size each cluster's submissions by the pixels it traces.
-        let marked = self.read_stats(gpu, frame)?.marked_pixels;
+        let marked = frame.read(gpu)?.0.marked_pixels;
         let image = &mut frame.cluster_image;
         let size = image.width;
         let cull_flags = (sec.cull_surface as u32 * culls::CULL_SURFACE) | (sec.cull_normal_cone as u32 * culls::CULL_NORMAL_CONE);
@@ -270,12 +270,6 @@ impl SecondaryPasses {
             }
         }
         Ok(())
-    }
-}
-
-impl SecondaryPasses {
-    fn read_stats(&self, gpu: &mut Gpu, frame: &SecondaryFrame) -> Result<SecondaryStats> {
-        Ok(frame.read(gpu)?.0)
     }
 }
 
