@@ -1,8 +1,9 @@
 //! The reference tracer against cases whose answer is known in closed form: a pinhole image of a
-//! plane and a sphere, the thin-lens circle of confusion, the law of reflection, Snell's law and
-//! total internal reflection. Validation layer on throughout.
+//! plane and a sphere, the thin-lens circle of confusion, the law of reflection, Snell's law,
+//! total internal reflection and the Fresnel equations. Validation layer on throughout.
 
 use dofray_engine::scene::Camera;
+use dofray_engine::Glass;
 use dofray_tests::*;
 use glam::{vec3, Vec3};
 
@@ -300,4 +301,94 @@ material = {{ kind = "unlit", base_color = [0.0, 1.0, 0.0] }}
         }
     }
     assert_silent(&engine);
+}
+
+/// Fresnel reflectance of unpolarized light from the angles of incidence and refraction (the
+/// sine and tangent forms of the Fresnel equations, not the engine's cosine form), for a ray
+/// going from index n1 into index n2; 1 beyond the critical angle.
+fn fresnel_from_angles(cos_i: f64, n1: f64, n2: f64) -> f64 {
+    let ti = cos_i.clamp(-1.0, 1.0).acos();
+    let sin_t = n1 / n2 * ti.sin();
+    if sin_t >= 1.0 {
+        return 1.0;
+    }
+    let tt = sin_t.asin();
+    let rs = ((ti - tt).sin() / (ti + tt).sin()).powi(2);
+    let rp = ((ti - tt).tan() / (ti + tt).tan()).powi(2);
+    0.5 * (rs + rp)
+}
+
+#[test]
+fn fresnel_glass_splits_light_by_the_fresnel_equations() {
+    // A glass interface (n = 1.5) between a blue sky (the environment) and an unlit green floor:
+    // in the Fresnel mode every pixel that sees the interface is F blue + (1 - F) green, with F
+    // at the pixel's angle of incidence. From above, looking down at 30 to 80 degrees from the
+    // vertical; from below, where the reflected ray goes down to the floor and beyond the
+    // critical angle (41.8 degrees) all of it does.
+    let view = |y: f32, target_y: f32| {
+        format!(
+            r#"
+[camera]
+position = [0.0, {y}, 0.0]
+target = [0.0, {target_y}, -1.0]
+yfov_degrees = 50.0
+[environment]
+type = "constant"
+color = [0.0, 0.0, 1.0]
+[[object]]
+shape = "plane"
+size = [400.0, 400.0]
+material = {{ kind = "glass", ior = 1.5 }}
+[[object]]
+shape = "plane"
+size = [400.0, 400.0]
+translate = [0.0, -3.0, 0.0]
+material = {{ kind = "unlit", base_color = [0.0, 1.0, 0.0] }}
+"#
+        )
+    };
+    let (w, h) = (32, 24);
+    let mut e = engine();
+    let mut fresnel = settings(w, h, 1);
+    fresnel.glass = Glass::Fresnel;
+    // (camera height, n1, n2, sky weight is F or 1 - F)
+    for (y, target_y, n1, n2, sky_is_reflected) in [(1.0f32, 0.0f32, 1.0, 1.5, true), (-1.0, 1.5, 1.5, 1.0, false)] {
+        let scene = parse(&view(y, target_y));
+        let f = e.render_scene(&scene, &fresnel).unwrap();
+        assert_silent(&e);
+        save(if y > 0.0 { "fresnel_above" } else { "fresnel_below" }, &f);
+        let (mut f_min, mut f_max, mut checked) = (1.0f64, 0.0f64, 0);
+        for py in 0..h {
+            for px in 0..w {
+                let d = pinhole_ray(&scene.camera, w, h, px, py);
+                // Only rays that meet the interface well inside the plane.
+                let t = -y / d.y;
+                if !(t > 0.0 && t < 50.0) {
+                    continue;
+                }
+                let refl = fresnel_from_angles(d.y.abs() as f64, n1, n2);
+                let (sky, floor) = if sky_is_reflected { (refl, 1.0 - refl) } else { (1.0 - refl, refl) };
+                let p = pixel(&f, px, py);
+                assert!(
+                    (p[2] as f64 - sky).abs() < 2e-3 && (p[1] as f64 - floor).abs() < 2e-3 && p[0].abs() < 1e-6,
+                    "camera at y = {y}, pixel ({px}, {py}), incidence {:.1} degrees: got {p:?}, Fresnel says sky {sky:.4} floor {floor:.4}",
+                    (d.y.abs() as f64).acos().to_degrees()
+                );
+                f_min = f_min.min(refl);
+                f_max = f_max.max(refl);
+                checked += 1;
+            }
+        }
+        eprintln!("camera at y = {y}: {checked} pixels, F from {f_min:.4} to {f_max:.4}");
+        assert!(checked > (w * h / 3) as usize, "too few pixels see the interface: {checked}");
+        // The test means something only where F varies over the image.
+        assert!(f_max - f_min > 0.05, "F from {f_min} to {f_max}");
+        // The paper's rule on the same view: no reflected light at all above the interface.
+        if sky_is_reflected {
+            let plain = e.render_scene(&scene, &settings(w, h, 1)).unwrap();
+            assert_silent(&e);
+            let p = pixel(&plain, w / 2, h - 1);
+            assert!(p[2] < 1e-6 && (p[1] - 1.0).abs() < 1e-6, "refract mode: got {p:?}");
+        }
+    }
 }

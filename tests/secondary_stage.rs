@@ -6,7 +6,7 @@
 //! layer on throughout; the PSNR bounds sit about 1.5 dB under what lavapipe measured.
 
 use dofray_engine::scene::Scene;
-use dofray_engine::{Frame, RenderSettings, SecondarySettings, Tracer};
+use dofray_engine::{Frame, Glass, RenderSettings, SecondarySettings, Tracer};
 use dofray_tests::*;
 
 fn settings(w: u32, h: u32, n: u32) -> RenderSettings {
@@ -97,6 +97,36 @@ material = { kind = "glass", ior = 1.33 }"#;
     let sec = l.secondary.as_ref().expect("clusters");
     eprintln!("flat water: PSNR {p:.2} dB, {} clusters", sec.clusters.len());
     assert!(p > 33.0, "PSNR {p:.2} dB");
+}
+
+#[test]
+fn fresnel_glass_sends_both_rays_through_the_clusters() {
+    // The same water seen with the Fresnel mode: every glass pixel gives two records (reflected
+    // and refracted; none is totally reflected from above), each classified by its own
+    // direction, and the image with both rays matches the reference, which traces both too.
+    let water = r#"[[object]]
+shape = "plane"
+size = [8.0, 8.0]
+translate = [0.0, 0.15, 0.0]
+material = { kind = "glass", ior = 1.33 }"#;
+    let scene = scene_with(water, CAMERA);
+    let refract = settings(64, 48, 9);
+    let mut fresnel = refract.clone();
+    fresnel.glass = Glass::Fresnel;
+    let (l, r) = layered_and_reference(&scene, &fresnel);
+    save("secondary_flat_water_fresnel", &l);
+    let mut e = engine();
+    let plain = e.render_scene(&scene, &refract).unwrap();
+    assert_silent(&e);
+    let (sec, sec_plain) = (l.secondary.as_ref().expect("clusters"), plain.secondary.as_ref().expect("clusters"));
+    assert_eq!(sec.specular_pixels, 2 * sec_plain.specular_pixels, "two records per glass pixel");
+    // Reflected and refracted directions leave through different faces: more clusters.
+    assert!(sec.clusters.len() > sec_plain.clusters.len(), "{} vs {} clusters", sec.clusters.len(), sec_plain.clusters.len());
+    let p = psnr(&l, &r);
+    let p_plain = psnr(&plain, &r);
+    eprintln!("flat water, Fresnel: PSNR {p:.2} dB ({} clusters); the refract-only frame against it: {p_plain:.2} dB", sec.clusters.len());
+    assert!(p > 33.0, "PSNR {p:.2} dB");
+    assert!(p > p_plain + 3.0, "the reflected rays must matter: {p:.2} vs {p_plain:.2} dB");
 }
 
 #[test]

@@ -7,11 +7,11 @@
 use ash::vk;
 
 use crate::error::{Error, Result};
-use crate::gpu_scene::{self, GpuScene, SceneParams, FLAG_PIXEL_CENTER};
+use crate::gpu_scene::{self, GpuScene, SceneParams, FLAG_FRESNEL, FLAG_PIXEL_CENTER};
 use crate::scene::{Camera, Focus, Scene};
 use crate::primary::{self, Gpu, LayerSettings, NBufferPrecision, PrimaryLayers};
 use crate::secondary::frame::{SecondaryFrame, SecondaryPasses, SecondaryReport};
-use crate::settings::{PixelFilter, RenderSettings, Tracer};
+use crate::settings::{Glass, PixelFilter, RenderSettings, Tracer};
 use crate::vk::commands::{merge_timings, Commands};
 use crate::vk::pipeline::DescriptorArena;
 use crate::vk::{Buffer, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming};
@@ -229,7 +229,8 @@ impl Engine {
         p.cam_forward = forward.extend(focus).into();
         p.cam_right = right.extend((camera.yfov * 0.5).tan()).into();
         p.cam_up = up.extend(settings.width as f32 / settings.height as f32).into();
-        p.counts[3] = if settings.pixel_filter == PixelFilter::Center { FLAG_PIXEL_CENTER } else { 0 };
+        p.counts[3] = if settings.pixel_filter == PixelFilter::Center { FLAG_PIXEL_CENTER } else { 0 }
+            | if settings.glass == Glass::Fresnel { FLAG_FRESNEL } else { 0 };
         p.image = [settings.width, settings.height, settings.lens_samples, settings.seed];
         Ok(p)
     }

@@ -27,7 +27,9 @@ pub const SCENE_BINDINGS: &[Binding] = &[
 ];
 
 pub const MAX_LIGHTS: usize = 4;
+/// Bits of `SceneParams::counts[3]`, as `FLAG_*` in `glsl/common/scene.glsl`.
 pub const FLAG_PIXEL_CENTER: u32 = 1;
+pub const FLAG_FRESNEL: u32 = 2;
 
 /// Mirrors `SceneParams` (std140) in `glsl/common/scene.glsl`.
 #[repr(C)]

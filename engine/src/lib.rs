@@ -31,4 +31,4 @@ pub mod vk;
 
 pub use engine::{Engine, EngineDesc, Frame};
 pub use error::{Error, Result};
-pub use settings::{HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
+pub use settings::{Glass, HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};

@@ -116,6 +116,39 @@ impl Default for SecondarySettings {
     }
 }
 
+/// What a refractor (glass, water) sends at a hit.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Glass {
+    /// The paper's rule: the refracted ray alone (the reflected one under total internal
+    /// reflection).
+    #[default]
+    Refract,
+    /// Beyond the paper: both rays, the reflected one weighted by the Fresnel reflectance of
+    /// unpolarized light and the refracted one by the rest. Two secondary rays per glass hit.
+    Fresnel,
+}
+
+impl Glass {
+    pub fn name(self) -> &'static str {
+        match self {
+            Glass::Refract => "refract",
+            Glass::Fresnel => "fresnel",
+        }
+    }
+}
+
+impl std::str::FromStr for Glass {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "refract" => Ok(Glass::Refract),
+            "fresnel" => Ok(Glass::Fresnel),
+            _ => Err(Error::Settings(format!("glass mode \"{s}\" must be \"refract\" or \"fresnel\""))),
+        }
+    }
+}
+
 /// Where inside its pixel each lens sample's image point lies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -139,6 +172,10 @@ pub struct RenderSettings {
     pub pixel_filter: PixelFilter,
     /// Render every mirror and refractor as diffuse (its base colour kept).
     pub all_diffuse: bool,
+    /// Refractors: the refracted ray alone (the paper) or Fresnel-weighted reflection and
+    /// refraction; both tracers follow it.
+    #[serde(default)]
+    pub glass: Glass,
     /// Upper bound on the lens rays one submission traces: keeps every dispatch well under a
     /// second on lavapipe (2 cores) so that no single submission trips a driver watchdog, and
     /// gives the progress callback something to report.
@@ -157,6 +194,7 @@ impl Default for RenderSettings {
             seed: 0,
             pixel_filter: PixelFilter::Box,
             all_diffuse: false,
+            glass: Glass::Refract,
             rays_per_submission: 1 << 20,
             layered: LayeredSettings::default(),
             secondary: SecondarySettings::default(),

@@ -5,8 +5,6 @@
 #ifndef DOFRAY_CAMERA_GLSL
 #define DOFRAY_CAMERA_GLSL
 
-#define FLAG_PIXEL_CENTER 1u
-
 struct Ray {
     vec3 origin;
     vec3 dir;

@@ -16,6 +16,10 @@
 
 #define MAX_LIGHTS 4
 
+// Bits of scene.counts.w. Host mirror: engine/src/gpu_scene.rs.
+#define FLAG_PIXEL_CENTER 1u
+#define FLAG_FRESNEL 2u
+
 struct Vertex {
     vec4 pos_u;     // world position, texture u
     vec4 normal_v;  // unit world normal, texture v

@@ -93,23 +93,62 @@ bool is_specular(Material m) {
     return m.kind == MATERIAL_MIRROR || m.kind == MATERIAL_REFRACTOR;
 }
 
-// Direction of the specular ray leaving `s` for a ray arriving along `dir`. For a refractor,
-// the refracted direction, or the reflected one under total internal reflection; `through`
-// says whether the new ray continues on the far side of the surface.
-vec3 specular_direction(Surface s, Material m, vec3 dir, out bool through) {
-    through = false;
-    vec3 r = reflect(dir, s.normal);
+// The weight a mirror puts on the radiance of its reflected ray.
+vec3 specular_weight(Surface s, Material m) {
+    return m.kind == MATERIAL_MIRROR ? albedo(m, s.uv) : vec3(1.0);
+}
+
+// Fresnel reflectance of unpolarized light at a dielectric interface, for the cosine of the
+// angle of incidence and eta = n_incident / n_transmitted: the mean of the s and p reflectances
+// (1 under total internal reflection).
+float fresnel_dielectric(float cos_i, float eta) {
+    cos_i = clamp(cos_i, 0.0, 1.0);
+    float sin2_t = eta * eta * (1.0 - cos_i * cos_i);
+    if (sin2_t >= 1.0) return 1.0;
+    float cos_t = sqrt(1.0 - sin2_t);
+    float rs = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
+    float rp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
+    return 0.5 * (rs * rs + rp * rp);
+}
+
+// The rays a specular surface sends, at most MAX_SPECULAR_RAYS: a mirror reflects; a refractor
+// refracts (the paper's rule), or reflects under total internal reflection; with FLAG_FRESNEL a
+// refractor sends both, the reflected ray weighted by the Fresnel reflectance and the refracted
+// one by the rest. `through[i]`: ray i continues on the far side of the surface.
+#define MAX_SPECULAR_RAYS 2u
+struct SpecularRays {
+    uint count;
+    vec3 dir[MAX_SPECULAR_RAYS];
+    vec3 weight[MAX_SPECULAR_RAYS];
+    bool through[MAX_SPECULAR_RAYS];
+};
+
+SpecularRays specular_rays(Surface s, Material m, vec3 dir) {
+    SpecularRays r;
+    r.count = 1u;
+    r.dir[0] = reflect(dir, s.normal);
+    r.weight[0] = specular_weight(s, m);
+    r.through[0] = false;
+    r.dir[1] = r.dir[0];
+    r.weight[1] = vec3(0.0);
+    r.through[1] = false;
     if (m.kind != MATERIAL_REFRACTOR) return r;
     float eta = s.front ? 1.0 / m.ior : m.ior;
     vec3 t = refract(dir, s.normal, eta);
     if (dot(t, t) == 0.0) return r;  // total internal reflection
-    through = true;
-    return normalize(t);
-}
-
-// The weight a specular surface puts on the radiance of its specular ray.
-vec3 specular_weight(Surface s, Material m) {
-    return m.kind == MATERIAL_MIRROR ? albedo(m, s.uv) : vec3(1.0);
+    t = normalize(t);
+    if ((scene.counts.w & FLAG_FRESNEL) == 0u) {
+        r.dir[0] = t;
+        r.through[0] = true;
+        return r;
+    }
+    float f = fresnel_dielectric(-dot(dir, s.normal), eta);
+    r.count = 2u;
+    r.weight[0] = vec3(f);
+    r.dir[1] = t;
+    r.weight[1] = vec3(1.0 - f);
+    r.through[1] = true;
+    return r;
 }
 
 // Start of a ray leaving surface `s`: nudged off the surface, to the side the ray goes, by a

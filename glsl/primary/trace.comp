@@ -20,9 +20,10 @@ vec3 shade_primary(PrimaryHit h) {
     Material m = materials[h.surface.material];
     if (!is_specular(m)) return shade_diffuse(h.surface, m);
     if ((params.flags & TRACE_SPECULAR_TO_CLUSTERS) != 0u) return vec3(0.0);
-    bool through;
-    vec3 d2 = specular_direction(h.surface, m, h.ray.dir, through);
-    return specular_weight(h.surface, m) * env_radiance(d2);
+    SpecularRays r = specular_rays(h.surface, m, h.ray.dir);
+    vec3 c = vec3(0.0);
+    for (uint i = 0u; i < r.count; ++i) c += r.weight[i] * env_radiance(r.dir[i]);
+    return c;
 }
 
 void main() {
@@ -36,9 +37,9 @@ void main() {
     for (uint s = params.sample_begin; s < params.sample_end; ++s) {
         PrimaryHit h = trace_primary_sample(pixel, s);
         if (marking) {
-            vec3 o, d, w;
-            uint owner;
-            if (specular_ray(h, o, d, w, owner)) {
+            SpecularHit sh = specular_hit(h);
+            for (uint i = 0u; i < sh.rays.count; ++i) {
+                uint owner = sh.owner[i];
                 if (owner < 64u) {
                     bits[owner >> 5] |= 1u << (owner & 31u);
                 } else {

@@ -26,26 +26,32 @@ layout(push_constant) uniform TraceParams {
 
 const float T_MAX = 3.0e38;
 
-// Radiance along a camera ray with at most one specular bounce.
+// Radiance of a specular ray leaving a surface: DESIGN.md's one-bounce rule.
+vec3 secondary_radiance(vec3 o, vec3 d) {
+    RayHit hit;
+    if (!bvh_closest_hit(o, d, 0.0, T_MAX, hit)) return env_radiance(d);
+    Surface s = surface_at(hit.tri, hit.u, hit.v, d);
+    Material m = materials[s.material];
+    if (!is_specular(m)) return shade_diffuse(s, m);
+    // The bounce budget is spent: a second specular surface shows the environment in its
+    // reflected direction.
+    return env_radiance(reflect(d, s.normal));
+}
+
+// Radiance along a camera ray with at most one specular bounce (two rays at glass in the
+// Fresnel mode, one reflected and one refracted).
 vec3 radiance(Ray ray) {
     RayHit hit;
     if (!bvh_closest_hit(ray.origin, ray.dir, 0.0, T_MAX, hit)) return env_radiance(ray.dir);
     Surface s = surface_at(hit.tri, hit.u, hit.v, ray.dir);
     Material m = materials[s.material];
     if (!is_specular(m)) return shade_diffuse(s, m);
-
-    bool through;
-    vec3 d2 = specular_direction(s, m, ray.dir, through);
-    vec3 weight = specular_weight(s, m);
-    vec3 o2 = offset_origin(s, through);
-    RayHit hit2;
-    if (!bvh_closest_hit(o2, d2, 0.0, T_MAX, hit2)) return weight * env_radiance(d2);
-    Surface s2 = surface_at(hit2.tri, hit2.u, hit2.v, d2);
-    Material m2 = materials[s2.material];
-    if (!is_specular(m2)) return weight * shade_diffuse(s2, m2);
-    // The bounce budget is spent: a second specular surface shows the environment in its
-    // reflected direction.
-    return weight * env_radiance(reflect(d2, s2.normal));
+    SpecularRays r = specular_rays(s, m, ray.dir);
+    vec3 c = vec3(0.0);
+    for (uint i = 0u; i < r.count; ++i) {
+        c += r.weight[i] * secondary_radiance(offset_origin(s, r.through[i]), r.dir[i]);
+    }
+    return c;
 }
 
 void main() {

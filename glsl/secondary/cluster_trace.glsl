@@ -238,18 +238,27 @@ void mark_clusters(uint index, uvec2 bits) {
     }
 }
 
-// The cluster that owns a lens ray's specular hit, and the specular ray it sends.
-bool specular_ray(PrimaryHit h, out vec3 origin, out vec3 dir, out vec3 weight, out uint owner) {
-    owner = NO_CLUSTER;
-    if (!h.hit) return false;
+// The specular rays a lens ray's hit sends (none if it missed or met a diffuse surface), and
+// the cluster that owns each: a ray belongs to the cluster of its own direction, so the two
+// rays of a Fresnel glass hit may belong to different clusters.
+struct SpecularHit {
+    SpecularRays rays;
+    vec3 origin[MAX_SPECULAR_RAYS];
+    uint owner[MAX_SPECULAR_RAYS];
+};
+
+SpecularHit specular_hit(PrimaryHit h) {
+    SpecularHit r;
+    r.rays.count = 0u;
+    if (!h.hit) return r;
     Material m = materials[h.surface.material];
-    if (!is_specular(m)) return false;
-    bool through;
-    dir = specular_direction(h.surface, m, h.ray.dir, through);
-    origin = offset_origin(h.surface, through);
-    weight = specular_weight(h.surface, m);
-    owner = assign_cluster(h.surface.position, dir);
-    return true;
+    if (!is_specular(m)) return r;
+    r.rays = specular_rays(h.surface, m, h.ray.dir);
+    for (uint i = 0u; i < MAX_SPECULAR_RAYS; ++i) {
+        r.origin[i] = offset_origin(h.surface, r.rays.through[i]);
+        r.owner[i] = i < r.rays.count ? assign_cluster(h.surface.position, r.rays.dir[i]) : NO_CLUSTER;
+    }
+    return r;
 }
 
 #endif

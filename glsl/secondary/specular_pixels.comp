@@ -3,8 +3,9 @@
 // camera's layer 0, the first step of the classification (the paper's section 3.2). Per output
 // pixel, the layer-0 texel at (x + margin, y + margin); if its triangle is a mirror or a
 // refractor, the pinhole ray through the pixel centre is intersected exactly with that triangle
-// (the ray/plane point if it misses by a hair), and the record keeps the surface point and the
-// specular direction (reflected; refracted, or reflected under total internal reflection).
+// (the ray/plane point if it misses by a hair), and a record per specular ray keeps the surface
+// point and the ray's direction (reflected; refracted, or reflected under total internal
+// reflection; for glass in the Fresnel mode two records, reflected and refracted).
 //
 // MODE_COUNT only counts them, so that the records can be sized to the count; MODE_WRITE writes
 // the records (in any order: everything downstream is order-independent) and gathers, per
@@ -45,8 +46,13 @@ void main() {
     if (tri >= scene.counts.y) return;
     Material m = materials[triangles[tri].w];
     if (!is_specular(m)) return;
-    uint slot = atomicAdd(work.total, 1u);
-    if (params.mode == MODE_COUNT || slot >= params.point_count) return;
+    // One record per specular ray: two for glass in the Fresnel mode (reflected and refracted,
+    // unless totally reflected), decided from the same point as the records themselves.
+    bool fresnel_glass = m.kind == MATERIAL_REFRACTOR && (scene.counts.w & FLAG_FRESNEL) != 0u;
+    if (params.mode == MODE_COUNT) {
+        atomicAdd(work.total, fresnel_glass ? 2u : 1u);
+        return;
+    }
 
     vec3 o = scene.cam_position.xyz;
     // View-axis component 1: the ray parameter is the view depth, as the layer texel's.
@@ -68,27 +74,33 @@ void main() {
     vec3 ndir = normalize(dir);
     Surface s = surface_at(tri, u, v, ndir);
     if (!exact) s.position = o + dir * th;
-    bool through;
-    vec3 d = specular_direction(s, m, ndir, through);
-    bool valid = finite3(s.position) && finite3(d) && dot(d, d) > 0.25;
-    uint poly = params.polyhedron;
-    uint face = valid ? polyhedron_face(d, poly) : 0u;
-    uint state = (through ? CLUSTER_REFRACT : CLUSTER_REFLECT) | (valid ? STATE_VALID : 0u) | (face << STATE_FACE_SHIFT) |
-                 (STATE_NO_CLUSTER << STATE_CLUSTER_SHIFT);
-    SpecularPixel r = SpecularPixel(s.position, px.y * params.width + px.x, d, state);
-    points[slot] = r;
-    if (!valid) return;
+    SpecularRays rays = specular_rays(s, m, ndir);
+    // A totally reflected glass pixel has one ray but was counted for two: the spare record
+    // is written invalid, so that every counted slot holds a record.
+    uint slot = atomicAdd(work.total, fresnel_glass ? 2u : 1u);
+    for (uint i = 0u; i < (fresnel_glass ? 2u : 1u); ++i) {
+        if (slot + i >= params.point_count) return;
+        vec3 d = rays.dir[i];
+        bool valid = i < rays.count && finite3(s.position) && finite3(d) && dot(d, d) > 0.25;
+        uint poly = params.polyhedron;
+        uint face = valid ? polyhedron_face(d, poly) : 0u;
+        uint state = (rays.through[i] ? CLUSTER_REFRACT : CLUSTER_REFLECT) | (valid ? STATE_VALID : 0u) | (face << STATE_FACE_SHIFT) |
+                     (STATE_NO_CLUSTER << STATE_CLUSTER_SHIFT);
+        SpecularPixel r = SpecularPixel(s.position, px.y * params.width + px.x, d, state);
+        points[slot + i] = r;
+        if (!valid) continue;
 
-    atomicAdd(work.valid, 1u);
-    atomicAdd(work.faces[face].count, 1u);
-    for (uint a = 0u; a < 3u; ++a) {
-        ATOMIC_MAX_FLOAT(work.gmax_bits[a], s.position[a]);
-        ATOMIC_MIN_FLOAT(work.gmin_bits[a], s.position[a]);
-    }
-    for (uint a = 0u; a < FEATURES; ++a) {
-        float x = a < 3u ? s.position[a] : d[a - 3u];
-        ADD_FIXED(work.faces[face].sum[a], to_fixed(r, a));
-        ATOMIC_MAX_FLOAT(work.faces[face].max_bits[a], x);
-        ATOMIC_MIN_FLOAT(work.faces[face].min_bits[a], x);
+        atomicAdd(work.valid, 1u);
+        atomicAdd(work.faces[face].count, 1u);
+        for (uint a = 0u; a < 3u; ++a) {
+            ATOMIC_MAX_FLOAT(work.gmax_bits[a], s.position[a]);
+            ATOMIC_MIN_FLOAT(work.gmin_bits[a], s.position[a]);
+        }
+        for (uint a = 0u; a < FEATURES; ++a) {
+            float x = a < 3u ? s.position[a] : d[a - 3u];
+            ADD_FIXED(work.faces[face].sum[a], to_fixed(r, a));
+            ATOMIC_MAX_FLOAT(work.faces[face].max_bits[a], x);
+            ATOMIC_MIN_FLOAT(work.faces[face].min_bits[a], x);
+        }
     }
 }

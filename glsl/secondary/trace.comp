@@ -34,14 +34,15 @@ void main() {
     if ((marks[2u * index + (c >> 5)] & (1u << (c & 31u))) == 0u) return;
     vec4 sum = accum[index];
     for (uint s = params.sample_begin; s < params.sample_end; ++s) {
-        vec3 o, d, w;
-        uint owner;
-        if (!specular_ray(trace_primary_sample(pixel, s), o, d, w, owner) || owner != c) continue;
-        vec3 col = w * secondary_radiance(o, d);
-        if (any(isnan(col)) || any(isinf(col))) {
-            sum.a += 1.0;
-        } else {
-            sum.rgb += col;
+        SpecularHit sh = specular_hit(trace_primary_sample(pixel, s));
+        for (uint i = 0u; i < sh.rays.count; ++i) {
+            if (sh.owner[i] != c) continue;
+            vec3 col = sh.rays.weight[i] * secondary_radiance(sh.origin[i], sh.rays.dir[i]);
+            if (any(isnan(col)) || any(isinf(col))) {
+                sum.a += 1.0;
+            } else {
+                sum.rgb += col;
+            }
         }
     }
     accum[index] = sum;

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use dofray_engine::vk::{context, shaders, DeviceSelector};
-use dofray_engine::{image_io, scene, Engine, EngineDesc, HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
+use dofray_engine::{image_io, scene, Engine, EngineDesc, Glass, HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
 
 #[derive(Parser)]
 #[command(name = "dofray", version, about = "Depth of field through mirrors and glass, on Vulkan compute")]
@@ -74,6 +74,10 @@ struct RenderArgs {
     /// Render mirrors and refractors as diffuse.
     #[arg(long)]
     all_diffuse: bool,
+    /// Refractors: "refract" (the paper: the refracted ray alone) or "fresnel" (reflected and
+    /// refracted rays weighted by the Fresnel reflectance)
+    #[arg(long, default_value = "refract")]
+    glass: String,
     #[arg(long, default_value_t = 0)]
     seed: u32,
     /// Sample pixel centres instead of box-filtering over each pixel.
@@ -201,6 +205,7 @@ fn render(args: RenderArgs) -> CliResult {
         seed: args.seed,
         pixel_filter: if args.pixel_center { PixelFilter::Center } else { PixelFilter::Box },
         all_diffuse: args.all_diffuse,
+        glass: args.glass.parse::<Glass>()?,
         layered: LayeredSettings {
             layers: args.layers,
             sectors: args.sectors,
@@ -274,7 +279,7 @@ fn render(args: RenderArgs) -> CliResult {
     }
     if let Some(s) = &frame.secondary {
         println!(
-            "  secondary: {} specular pixels, {} clusters; {} rays, {} hits, {} misses, {} outside their frustum",
+            "  secondary: {} specular pixel records, {} clusters; {} rays, {} hits, {} misses, {} outside their frustum",
             s.specular_pixels,
             s.clusters.len(),
             s.stats.rays,

@@ -92,6 +92,8 @@ pub struct KeyDescription {
     pub lens_samples: u32,
     pub seed: u32,
     pub all_diffuse: bool,
+    /// `refract` or `fresnel`.
+    pub glass: String,
     pub pixel_filter: String,
     pub rays_per_submission: u64,
     pub engine_version: String,
@@ -110,6 +112,7 @@ impl KeyDescription {
             lens_samples: s.lens_samples,
             seed: s.seed,
             all_diffuse: s.all_diffuse,
+            glass: s.glass.name().to_string(),
             pixel_filter: match s.pixel_filter {
                 PixelFilter::Box => "box".into(),
                 PixelFilter::Center => "center".into(),

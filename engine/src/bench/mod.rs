@@ -207,6 +207,11 @@ pub fn run_with_progress(suite: &Suite, opts: &Options, progress: &mut dyn FnMut
             let mut r = blank_report(case, sr.triangles, opts);
             match &scene {
                 None => skip(&mut r, format!("scene did not load: {}", sr.reason.as_deref().unwrap_or("?"))),
+                // The Fresnel mode changes only refractors: elsewhere it would time the same
+                // frame twice.
+                Some(scene) if case.glass == crate::settings::Glass::Fresnel && !scene.materials.iter().any(|m| m.kind() == crate::scene::MaterialKind::Refractor) => {
+                    skip(&mut r, "glass=fresnel: the scene has no refractor".into())
+                }
                 Some(scene) => {
                     let ctx = CaseContext { scene, scene_name: &name, scene_hash: &scene_hash, shaders: &shaders, info: &info };
                     measure(&mut engine, &mut cache, &ctx, case, opts, &mut r);
@@ -294,6 +299,7 @@ fn blank_report(case: &Case, triangles: Option<u64>, opts: &Options) -> CaseRepo
         seed: case.seed,
         tracer: tracer_name(case.tracer),
         all_diffuse: case.all_diffuse,
+        glass: case.glass.name().to_string(),
         pixel_filter: filter_name(case.pixel_filter),
         headline: case.headline,
         layered: (case.tracer == Tracer::Layered).then(|| layered_value(case)),

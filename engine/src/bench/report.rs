@@ -140,6 +140,9 @@ pub struct CaseReport {
     pub seed: u32,
     pub tracer: String,
     pub all_diffuse: bool,
+    /// `refract` or `fresnel` (reports written before the mode existed read as `refract`).
+    #[serde(default = "default_glass")]
+    pub glass: String,
     pub pixel_filter: String,
     pub headline: bool,
     /// `LayeredSettings` as serialised (an object; kept untyped so that reports written by
@@ -233,6 +236,7 @@ pub const CSV_COLUMNS: &[&str] = &[
     "lens_samples",
     "seed",
     "all_diffuse",
+    "glass",
     "pixel_filter",
     "headline",
     "status",
@@ -316,6 +320,7 @@ impl Report {
                 c.lens_samples.to_string(),
                 c.seed.to_string(),
                 c.all_diffuse.to_string(),
+                c.glass.clone(),
                 c.pixel_filter.clone(),
                 c.headline.to_string(),
                 c.status.clone(),
@@ -450,4 +455,8 @@ mod tests {
         assert_eq!(num(Some(f64::INFINITY)), "inf");
         assert_eq!(num(None), "");
     }
+}
+
+fn default_glass() -> String {
+    "refract".into()
 }

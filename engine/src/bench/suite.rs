@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::secondary::Polyhedron;
-use crate::settings::{HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
+use crate::settings::{Glass, HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
 
 /// The bundled scenes, in the order the presets run them (file stems under `scenes/`).
 pub const BUNDLED_SCENES: &[&str] = &["teapot_mirror", "water", "dragon_mirror", "sphere_mirror"];
@@ -32,6 +32,8 @@ pub struct Case {
     pub secondary: SecondarySettings,
     /// Mirrors and refractors rendered as diffuse: isolates the primary rays.
     pub all_diffuse: bool,
+    /// Refractors' rule; the reference follows it too.
+    pub glass: Glass,
     pub pixel_filter: PixelFilter,
     /// Drawn in the per-pass and triangle-count plots (one such case per tracer and scene keeps
     /// those plots readable); every case is in the tables, files and the time-error plot.
@@ -51,6 +53,7 @@ impl Case {
             layered: LayeredSettings::default(),
             secondary: SecondarySettings::default(),
             all_diffuse: false,
+            glass: Glass::Refract,
             pixel_filter: PixelFilter::Box,
             headline: false,
         }
@@ -70,6 +73,7 @@ impl Case {
             seed: self.seed,
             pixel_filter: self.pixel_filter,
             all_diffuse: self.all_diffuse,
+            glass: self.glass,
             layered: self.layered.clone(),
             secondary: self.secondary.clone(),
             ..RenderSettings::default()
@@ -232,7 +236,8 @@ impl Suite {
     /// reference and layered on `scenes`, and on the first scene the paper's Table 1
     /// (hexahedron/dodecahedron, 6 to 31 clusters), Fig. 6 (virtual-view fov 60 to 120 degrees,
     /// cluster images 256 to 1024 pixels square), the secondary stage off (Lee et al.'s
-    /// environment-only reflections) and the culls off.
+    /// environment-only reflections) and the culls off; on scenes with glass, both tracers in the
+    /// Fresnel mode as well.
     pub fn secondary(scenes: &[PathBuf], size: (u32, u32), spp: u32) -> Suite {
         let d = SecondarySettings::default();
         let mut cases = Vec::new();
@@ -244,6 +249,9 @@ impl Suite {
         for (i, s) in scenes.iter().enumerate() {
             cases.push(Case { headline: true, ..reference_case(s, size, spp, false) });
             cases.push(layered("layered", s, d.clone(), true));
+            // Skipped by the runner on scenes without glass.
+            cases.push(Case { glass: Glass::Fresnel, ..Case::new("reference glass=fresnel", s, size, spp, Tracer::Reference) });
+            cases.push(Case { glass: Glass::Fresnel, ..layered("layered glass=fresnel", s, d.clone(), false) });
             if i > 0 {
                 continue;
             }

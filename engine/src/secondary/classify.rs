@@ -26,7 +26,8 @@
 //! the GPU runs the invocations.
 //!
 //! Buffers (`crate::vk::Memory`): `secondary.cluster_table` (7 KB, handed to the caller),
-//! `secondary.specular_pixels` (32 bytes a specular pixel; kept only with
+//! `secondary.specular_pixels` (32 bytes a record: one a specular pixel, two a glass pixel in the
+//! Fresnel mode; kept only with
 //! `ClusterSettings::keep_pixels`), `secondary.classify_work` (36 KB of accumulators) and
 //! `secondary.classify_readback` (7 KB), both freed before `classify` returns. At 800x600 the
 //! bundled mirror scenes have about 26,000 specular pixels: 0.83 MB of records.
@@ -145,9 +146,10 @@ pub struct Classification {
     pub table: Buffer,
     /// The specular pixel records, in no particular order (`ClusterSettings::keep_pixels`).
     pub pixels: Option<Buffer>,
-    /// Specular pixels of layer 0 with a usable direction (those clustered).
+    /// Specular pixel records of layer 0 with a usable direction (those clustered): one a
+    /// specular pixel, two a glass pixel in the Fresnel mode (its reflected and refracted rays).
     pub specular_pixels: u32,
-    /// Specular pixels of layer 0 in all.
+    /// Specular pixel records of layer 0 in all.
     pub total_pixels: u32,
     /// Lloyd iterations that ran (assignments, the one that changed nothing included).
     pub iterations: u32,

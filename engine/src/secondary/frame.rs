@@ -22,6 +22,7 @@ use crate::vk::{Buffer, ComputePipeline, Context, MemoryLocation, PassTiming};
 /// What the secondary stage did in a frame.
 #[derive(Clone, Debug, Default)]
 pub struct SecondaryReport {
+    /// Records clustered: one a specular pixel of layer 0, two a glass pixel in the Fresnel mode.
     pub specular_pixels: u32,
     pub clusters: Vec<ClusterInfo>,
     pub stats: SecondaryStats,
