@@ -79,7 +79,8 @@ fn the_memory_budget_is_enforced_with_an_error() {
     let mut e = engine();
     e.set_scene(&scene).unwrap();
     let in_use = e.memory_report().current_bytes;
-    // Room for the scene but not for a 256x256 frame's buffers (3 x 1 MiB).
+    // Room for the scene but not for a 256x256 frame's buffers (the accumulation buffer,
+    // resolved in place, and the readback: 2 x 1 MiB).
     e.set_memory_budget(Some(in_use + (1 << 20)));
     let s = RenderSettings { width: 256, height: 256, lens_samples: 1, ..RenderSettings::default() };
     match e.render(&scene.camera, &s, None) {
@@ -89,8 +90,9 @@ fn the_memory_budget_is_enforced_with_an_error() {
     assert_eq!(e.memory_report().current_bytes, in_use, "a refused frame must free what it took");
     e.set_memory_budget(None);
     let f = e.render(&scene.camera, &s, None).unwrap();
-    assert!(f.memory.peak_bytes >= in_use + 3 * 256 * 256 * 16);
+    assert!(f.memory.peak_bytes >= in_use + 2 * 256 * 256 * 16);
     assert!(f.memory.peak_by_name["reference.accum"] >= 256 * 256 * 16);
+    assert!(!f.memory.peak_by_name.contains_key("resolve.image"), "the resolve works in place");
     assert_silent(&e);
 }
 

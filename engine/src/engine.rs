@@ -54,7 +54,9 @@ pub struct Frame {
 
 struct Passes {
     reference_trace: ComputePipeline,
+    /// `primary/trace` without and with the second ray of Fresnel glass (`FRESNEL_PIPELINE`).
     layered_trace: ComputePipeline,
+    layered_trace_fresnel: ComputePipeline,
     resolve: ComputePipeline,
 }
 
@@ -115,7 +117,10 @@ impl Engine {
             arena.destroy(&ctx);
             e
         };
-        for build in [reference::pipeline, primary::trace::pipeline, resolve::pipeline] {
+        let layered_refract = |c: &Context| primary::trace::pipeline(c, false);
+        let layered_fresnel = |c: &Context| primary::trace::pipeline(c, true);
+        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 4] = [&reference::pipeline, &layered_refract, &layered_fresnel, &resolve::pipeline];
+        for build in builds {
             match build(&ctx) {
                 Ok(p) => made.push(p),
                 Err(e) => return Err(fail(&mut made, e)),
@@ -132,10 +137,11 @@ impl Engine {
                 return Err(fail(&mut made, e));
             }
         };
-        let resolve = made.pop().expect("three pipelines");
-        let layered_trace = made.pop().expect("three pipelines");
-        let reference_trace = made.pop().expect("three pipelines");
-        Ok(Engine { passes: Passes { reference_trace, layered_trace, resolve }, primary, secondary, arena, commands, scene: None, memory, ctx })
+        let resolve = made.pop().expect("four pipelines");
+        let layered_trace_fresnel = made.pop().expect("four pipelines");
+        let layered_trace = made.pop().expect("four pipelines");
+        let reference_trace = made.pop().expect("four pipelines");
+        Ok(Engine { passes: Passes { reference_trace, layered_trace, layered_trace_fresnel, resolve }, primary, secondary, arena, commands, scene: None, memory, ctx })
     }
 
     pub fn device_info(&self) -> &DeviceInfo {
@@ -269,6 +275,7 @@ impl Engine {
                 layers: settings.layered.layers,
                 subintervals: settings.layered.subintervals,
                 nbuffer_precision: if settings.layered.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
+                nbuffer_levels: capped_levels(settings.layered.nbuffer_levels, view.width, view.height),
                 ..LayerSettings::default()
             };
             let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
@@ -298,11 +305,12 @@ impl Engine {
         let result = (|| -> Result<Frame> {
             let (accum_name, trace_pipeline, trace_pass) = match settings.tracer {
                 Tracer::Reference => ("reference.accum", &self.passes.reference_trace, reference::PASS),
+                Tracer::Layered if settings.glass == Glass::Fresnel => ("primary.accum", &self.passes.layered_trace_fresnel, primary::trace::PASS),
                 Tracer::Layered => ("primary.accum", &self.passes.layered_trace, primary::trace::PASS),
             };
+            // Indices into frame_buffers: 0 accum; with the layers 1 stats, 2 stats readback, 3
+            // the stand-in set 2 (secondary stage off); the readback comes last (see below).
             frame_buffers.push(self.memory.create_buffer(ctx, accum_name, pixels * 16, storage, MemoryLocation::GpuOnly)?);
-            frame_buffers.push(self.memory.create_buffer(ctx, "resolve.image", pixels * 16, storage, MemoryLocation::GpuOnly)?);
-            frame_buffers.push(self.memory.create_buffer(ctx, "readback", pixels * 16, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?);
             if layers.is_some() {
                 let stat_bytes = (primary::trace::STAT_WORDS * 4) as u64;
                 frame_buffers.push(self.memory.create_buffer(ctx, "primary.trace_stats", stat_bytes, storage, MemoryLocation::GpuOnly)?);
@@ -311,14 +319,14 @@ impl Engine {
                     frame_buffers.push(self.memory.create_buffer(ctx, "primary.no_clusters", 256, storage, MemoryLocation::GpuOnly)?);
                 }
             }
-            let (accum, image, readback) = (&frame_buffers[0], &frame_buffers[1], &frame_buffers[2]);
+            let accum = &frame_buffers[0];
             self.arena.reset(ctx)?;
             let scene = self.scene.as_ref().expect("checked");
             let scene_set = self.arena.bind(ctx, trace_pipeline, 0, &scene.buffers(settings.all_diffuse))?;
             let pass_set = match &layers {
                 None => self.arena.bind(ctx, trace_pipeline, 1, &[accum.info()])?,
                 Some(l) => {
-                    let stats = &frame_buffers[3];
+                    let stats = &frame_buffers[1];
                     self.arena.bind(ctx, trace_pipeline, 1, &[accum.info(), l.layers_info(), l.nbuffer_info(), stats.info()])?
                 }
             };
@@ -327,11 +335,11 @@ impl Engine {
                 (None, _) => None,
                 (Some(_), Some(sf)) => Some(self.arena.bind(ctx, trace_pipeline, 2, &sf.set2())?),
                 (Some(_), None) => {
-                    let stand_in = &frame_buffers[5];
+                    let stand_in = &frame_buffers[3];
                     Some(self.arena.bind(ctx, trace_pipeline, 2, &[stand_in.info(); 5])?)
                 }
             };
-            let resolve_set = self.arena.bind(ctx, &self.passes.resolve, 0, &[accum.info(), image.info()])?;
+            let resolve_set = self.arena.bind(ctx, &self.passes.resolve, 0, &[accum.info()])?;
 
             let chunks = reference::chunks(n, pixels, settings.rays_per_submission);
             let total_rays = pixels * n as u64;
@@ -339,7 +347,7 @@ impl Engine {
                 let mut rec = self.commands.begin(ctx)?;
                 if i == 0 {
                     if layers.is_some() {
-                        rec.fill(frame_buffers[3].raw, 0);
+                        rec.fill(frame_buffers[1].raw, 0);
                     }
                     if let Some(sf) = &secondary {
                         sf.record_clear(&rec);
@@ -371,11 +379,30 @@ impl Engine {
             if let (Some(sf), Some(l)) = (secondary.as_mut(), layers.as_ref()) {
                 let margin = (l.width - w) / 2;
                 let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (0, n, n), l.levels, (l.width, l.height), margin);
-                let camera_set = [accum.info(), l.layers_info(), l.nbuffer_info(), frame_buffers[3].info()];
+                let camera_set = [accum.info(), l.layers_info(), l.nbuffer_info(), frame_buffers[1].info()];
                 let scene_buffers = scene.buffers(settings.all_diffuse);
                 let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
                 self.secondary.run(&mut gpu, &mut self.primary, sf, &scene_buffers, &camera_set, tp, settings, &mut timings)?;
             }
+            // What the secondary stage and the layers have to say, read before they go: the
+            // readback is allocated after them, so that it never adds to the frame's peak.
+            let secondary_report = match secondary.take() {
+                Some(sf) => {
+                    let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+                    let report = sf.report(&mut gpu);
+                    sf.destroy(&mut gpu);
+                    Some(report?)
+                }
+                None => None,
+            };
+            let layer_stats = layers.as_ref().map(|l| l.stats);
+            if let Some(l) = layers.take() {
+                let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+                l.destroy(&mut gpu);
+            }
+            let readback = self.memory.create_buffer(ctx, "readback", pixels * 16, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
+            frame_buffers.push(readback);
+            let (accum, readback) = (&frame_buffers[0], frame_buffers.last().expect("just pushed"));
             let mut rec = self.commands.begin(ctx)?;
             rec.barrier();
             rec.begin_pass(resolve::PASS);
@@ -383,17 +410,17 @@ impl Engine {
             rec.dispatch(&self.passes.resolve, &[resolve_set], &rp, [pixels as u32, 1, 1]);
             rec.end_pass();
             rec.barrier();
-            rec.copy_buffer(image.raw, readback.raw, pixels * 16);
-            if layers.is_some() {
-                rec.copy_buffer(frame_buffers[3].raw, frame_buffers[4].raw, (primary::trace::STAT_WORDS * 4) as u64);
+            rec.copy_buffer(accum.raw, readback.raw, pixels * 16);
+            if layer_stats.is_some() {
+                rec.copy_buffer(frame_buffers[1].raw, frame_buffers[2].raw, (primary::trace::STAT_WORDS * 4) as u64);
             }
             rec.barrier_to_host();
             merge_timings(&mut timings, &self.commands.submit_and_wait(rec)?);
 
             let raw: &[[f32; 4]] = bytemuck::cast_slice(readback.mapped().expect("readback is host-visible"));
             let nonfinite_samples = raw.iter().map(|p| p[3] as u64).sum();
-            let trace_stats = layers.as_ref().map(|_| {
-                let words: &[u32] = bytemuck::cast_slice(frame_buffers[4].mapped().expect("host-visible"));
+            let trace_stats = layer_stats.map(|_| {
+                let words: &[u32] = bytemuck::cast_slice(frame_buffers[2].mapped().expect("host-visible"));
                 primary::trace::TraceStats::from_words(words)
             });
             Ok(Frame {
@@ -405,15 +432,9 @@ impl Engine {
                 memory: self.memory.report(),
                 focus_distance: focus,
                 wall_seconds: started.elapsed().as_secs_f64(),
-                layer_stats: layers.as_ref().map(|l| l.stats),
+                layer_stats,
                 trace_stats,
-                secondary: match secondary.as_ref() {
-                    Some(sf) => {
-                        let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
-                        Some(sf.report(&mut gpu)?)
-                    }
-                    None => None,
-                },
+                secondary: secondary_report,
             })
         })();
         for b in frame_buffers {
@@ -428,6 +449,12 @@ impl Engine {
         }
         result
     }
+}
+
+/// The N-buffer levels of a `width` x `height` layered image under a cap (0: no cap).
+pub(crate) fn capped_levels(cap: u32, width: u32, height: u32) -> Option<u32> {
+    let full = primary::nbuffer::full_levels(width, height);
+    (cap != 0).then(|| cap.min(full))
 }
 
 /// Copies `bytes` into a new device-local storage buffer through a staging buffer.
@@ -470,6 +497,7 @@ impl Drop for Engine {
         }
         self.passes.reference_trace.destroy(ctx);
         self.passes.layered_trace.destroy(ctx);
+        self.passes.layered_trace_fresnel.destroy(ctx);
         self.passes.resolve.destroy(ctx);
         self.primary.destroy(ctx);
         self.secondary.destroy(ctx);

@@ -1,6 +1,7 @@
 //! Pass `resolve/resolve` (glsl/resolve/resolve.comp): the last step of every frame, turning the
 //! per-pixel sums of lens samples into the linear RGB image (alpha carries the count of
-//! non-finite samples, which the engine reports and tests require to be zero).
+//! non-finite samples, which the engine reports and tests require to be zero), in place in the
+//! tracer's accumulation buffer.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -23,7 +24,7 @@ pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
         ctx,
         &PipelineDesc {
             name: PASS,
-            sets: &[&[Binding::Storage, Binding::Storage]],
+            sets: &[&[Binding::Storage]],
             push_constant_bytes: std::mem::size_of::<ResolveParams>() as u32,
             local_size: [64, 1, 1],
         },

@@ -63,6 +63,18 @@ pub struct LayeredSettings {
     /// Occupancy-histogram subintervals per pixel for bucket peeling (collisions happen only
     /// between fragments of one subinterval); 128 bits = 16 bytes a pixel.
     pub subintervals: u32,
+    /// Most N-buffer levels stored (each a full-resolution image of 4-byte texels); fewer than
+    /// the image needs leave the bounds exact (tighter, even, for long thin footprints) but make
+    /// a footprint wider than the top level's squares read a grid of them. 0: all the image
+    /// needs (10 at 800x600). 5 (squares up to 32 pixels) measured the same error as 10 on the
+    /// teapot at 800x600 with 100 lens samples, 41.89 dB, at 1.01x the frame time and 12.9 MB
+    /// less device memory (`dofray bench --preset memory`).
+    #[serde(default = "default_nbuffer_levels")]
+    pub nbuffer_levels: u32,
+}
+
+fn default_nbuffer_levels() -> u32 {
+    5
 }
 
 impl Default for LayeredSettings {
@@ -76,6 +88,7 @@ impl Default for LayeredSettings {
             nbuffer_half: true,
             subintervals: 128,
             guard_band: 0.08,
+            nbuffer_levels: default_nbuffer_levels(),
         }
     }
 }
@@ -93,6 +106,10 @@ pub struct SecondarySettings {
     pub image_size: u32,
     /// Depth layers of each cluster's image: the paper's 8.
     pub layers: u32,
+    /// Most N-buffer levels of each cluster's image, as `LayeredSettings::nbuffer_levels`
+    /// (0: all it needs).
+    #[serde(default)]
+    pub nbuffer_levels: u32,
     /// Cull 1: the near plane at the cluster point closest to the virtual viewpoint.
     pub cull_near: bool,
     /// Cull 2: per pixel, fragments closer to the viewpoint than the cluster's own surface.
@@ -109,6 +126,7 @@ impl Default for SecondarySettings {
             clusters: crate::secondary::ClusterSettings::default(),
             image_size: 512,
             layers: 8,
+            nbuffer_levels: 0,
             cull_near: true,
             cull_surface: true,
             cull_normal_cone: true,
@@ -227,6 +245,9 @@ impl RenderSettings {
         }
         if ![1, 4, 16].contains(&l.sectors) {
             return Err(Error::Settings(format!("lens sectors {} must be 1, 4 or 16", l.sectors)));
+        }
+        if l.nbuffer_levels > 16 || self.secondary.nbuffer_levels > 16 {
+            return Err(Error::Settings(format!("N-buffer levels {} / {} must be at most 16 (0: all)", l.nbuffer_levels, self.secondary.nbuffer_levels)));
         }
         if l.narrowing_iterations > 16 {
             return Err(Error::Settings(format!("narrowing iterations {} must be at most 16", l.narrowing_iterations)));

@@ -141,6 +141,7 @@ uint assign_cluster(vec3 p, vec3 d) {
     }
     return best;
 }
+
 #endif
 
 #endif

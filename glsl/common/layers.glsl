@@ -43,4 +43,16 @@ uint nbuffer_encode_f16(vec2 min_max) {
 
 vec2 nbuffer_decode_f16(uint v) { return unpackHalf2x16(v); }
 
+// The N-buffer's global bound: two words after `level_count` levels of `pixels` texels, the
+// min depth's bits and the complement of the max depth's bits (both gathered with atomicMin
+// from 0xffffffff; depths are non-negative, so their bits order as the depths do).
+uint nbuffer_global_index(uint level_count, uint pixels, bool half_precision) {
+    return level_count * pixels * (half_precision ? 1u : 2u);
+}
+
+vec2 nbuffer_global_decode(uint min_bits, uint not_max_bits) {
+    if (min_bits == 0xffffffffu) return vec2(uintBitsToFloat(0x7f800000u), -uintBitsToFloat(0x7f800000u));
+    return vec2(uintBitsToFloat(min_bits), uintBitsToFloat(~not_max_bits));
+}
+
 #endif

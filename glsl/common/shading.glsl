@@ -111,43 +111,57 @@ float fresnel_dielectric(float cos_i, float eta) {
     return 0.5 * (rs * rs + rp * rp);
 }
 
-// The rays a specular surface sends, at most MAX_SPECULAR_RAYS: a mirror reflects; a refractor
-// refracts (the paper's rule), or reflects under total internal reflection; with FLAG_FRESNEL a
-// refractor sends both, the reflected ray weighted by the Fresnel reflectance and the refracted
-// one by the rest. `through[i]`: ray i continues on the far side of the surface.
-#define MAX_SPECULAR_RAYS 2u
+// Whether this pipeline can see Fresnel glass at all. The pipelines of the lens-ray loops
+// (primary/trace, secondary/trace) are built with it false for frames without the Fresnel mode,
+// so that the driver folds the second ray away: its code alone, never run, made primary/trace
+// 25% slower on lavapipe (teapot, 800x600). Other passes keep the default and read the flag.
+layout(constant_id = 0) const bool FRESNEL_PIPELINE = true;
+
+// The rays a specular surface sends, one or two: a mirror reflects; a refractor refracts (the
+// paper's rule), or reflects under total internal reflection; with FLAG_FRESNEL a refractor
+// sends both, ray 0 reflected with weight F (the Fresnel reflectance) and ray 1 refracted with
+// weight 1 - F. Kept small (no weights, no arrays): it is live across the lens-ray loops, and
+// on lavapipe every extra live value there costs.
 struct SpecularRays {
     uint count;
-    vec3 dir[MAX_SPECULAR_RAYS];
-    vec3 weight[MAX_SPECULAR_RAYS];
-    bool through[MAX_SPECULAR_RAYS];
+    vec3 dir0, dir1;
+    bool through0;  // ray 0 continues on the far side (refracted); ray 1 always does
+    float fresnel;  // F, when count is 2
 };
+
+// The rays to loop over: 1 in a pipeline without Fresnel glass, where it is then a constant.
+uint ray_count(SpecularRays r) { return FRESNEL_PIPELINE ? r.count : 1u; }
+
+// Ray i's fields. Callers loop over the rays with one call site for what they do with a ray:
+// on lavapipe a second inlined copy of a tracing function costs more than the loop.
+vec3 ray_dir(SpecularRays r, uint i) { return i == 0u ? r.dir0 : r.dir1; }
+bool ray_through(SpecularRays r, uint i) { return i == 0u ? r.through0 : true; }
+// `w`: specular_weight of the surface.
+vec3 ray_weight(SpecularRays r, uint i, vec3 w) {
+    if (r.count < 2u) return w;
+    return w * (i == 0u ? r.fresnel : 1.0 - r.fresnel);
+}
 
 SpecularRays specular_rays(Surface s, Material m, vec3 dir) {
     SpecularRays r;
     r.count = 1u;
-    r.dir[0] = reflect(dir, s.normal);
-    r.weight[0] = specular_weight(s, m);
-    r.through[0] = false;
-    r.dir[1] = r.dir[0];
-    r.weight[1] = vec3(0.0);
-    r.through[1] = false;
+    r.dir0 = reflect(dir, s.normal);
+    r.dir1 = r.dir0;
+    r.through0 = false;
+    r.fresnel = 1.0;
     if (m.kind != MATERIAL_REFRACTOR) return r;
     float eta = s.front ? 1.0 / m.ior : m.ior;
     vec3 t = refract(dir, s.normal, eta);
     if (dot(t, t) == 0.0) return r;  // total internal reflection
     t = normalize(t);
-    if ((scene.counts.w & FLAG_FRESNEL) == 0u) {
-        r.dir[0] = t;
-        r.through[0] = true;
+    if (!FRESNEL_PIPELINE || (scene.counts.w & FLAG_FRESNEL) == 0u) {
+        r.dir0 = t;
+        r.through0 = true;
         return r;
     }
-    float f = fresnel_dielectric(-dot(dir, s.normal), eta);
     r.count = 2u;
-    r.weight[0] = vec3(f);
-    r.dir[1] = t;
-    r.weight[1] = vec3(1.0 - f);
-    r.through[1] = true;
+    r.dir1 = t;
+    r.fresnel = fresnel_dielectric(-dot(dir, s.normal), eta);
     return r;
 }
 

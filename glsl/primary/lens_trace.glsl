@@ -346,7 +346,8 @@ void bound_tile() {
     uvec2 tile = gl_WorkGroupID.xy * gl_WorkGroupSize.xy;
     uint sectors = clamp(params.sectors, 1u, 16u);
     if (gl_LocalInvocationIndex < sectors) {
-        vec2 global = depth_bounds(ivec2(0), LAYER_SIZE - 1);
+        uint g = nbuffer_global_index(params.levels, uint(LAYER_SIZE.x * LAYER_SIZE.y), params.half_precision != 0u);
+        vec2 global = nbuffer_global_decode(levels[g], levels[g + 1u]);
         vec2 tile_lo = vec2(tile) + float(params.margin);
         vec2 tile_hi = min(vec2(tile + gl_WorkGroupSize.xy), vec2(scene.image.xy)) + float(params.margin);
         tile_bounds[gl_LocalInvocationIndex] = narrow(tile_lo, tile_hi, sector_box(gl_LocalInvocationIndex, sectors), global);

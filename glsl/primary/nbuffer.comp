@@ -2,7 +2,10 @@
 // N-buffers (Decoret 2005) over the layered image (engine/src/primary/nbuffer.rs): one dispatch
 // per level. Level 0 is each pixel's (min, max) over its occupied layers; level i combines four
 // texels of level i - 1 at offsets 0 and 2^(i-1) in x and y, clamped to the image, so that texel
-// p covers the 2^i x 2^i square anchored at p. Layout and encodings: common/layers.glsl.
+// p covers the 2^i x 2^i square anchored at p. After the last level, two words hold the bound
+// of the whole image (nbuffer_global in common/layers.glsl), gathered with atomics at level 0
+// so that no query of the whole image has to read a grid of top-level squares when the levels
+// are capped. Layout and encodings: common/layers.glsl.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 
@@ -19,7 +22,7 @@ layout(push_constant) uniform NBufferParams {
     uint layers_per_pixel;
     uint level;
     uint half_precision;  // 1: two f16 per texel, rounded outward; 0: two f32
-    uint _pad0;
+    uint level_count;     // levels stored: the global bound follows them
     uint _pad1;
     uint _pad2;
 } params;
@@ -55,6 +58,11 @@ void main() {
             if (layer_is_empty(t)) continue;
             float d = layer_depth(t);
             v = vec2(min(v.x, d), max(v.y, d));
+        }
+        if (v.x <= v.y) {
+            uint g = nbuffer_global_index(params.level_count, params.width * params.height, params.half_precision != 0u);
+            atomicMin(levels[g], floatBitsToUint(v.x));
+            atomicMin(levels[g + 1u], ~floatBitsToUint(v.y));
         }
     } else {
         uint o = 1u << (params.level - 1u);

@@ -21,9 +21,19 @@ vec3 shade_primary(PrimaryHit h) {
     if (!is_specular(m)) return shade_diffuse(h.surface, m);
     if ((params.flags & TRACE_SPECULAR_TO_CLUSTERS) != 0u) return vec3(0.0);
     SpecularRays r = specular_rays(h.surface, m, h.ray.dir);
+    vec3 w = specular_weight(h.surface, m);
     vec3 c = vec3(0.0);
-    for (uint i = 0u; i < r.count; ++i) c += r.weight[i] * env_radiance(r.dir[i]);
+    for (uint i = 0u; i < ray_count(r); ++i) c += ray_weight(r, i, w) * env_radiance(ray_dir(r, i));
     return c;
+}
+
+// Sets cluster `owner`'s bit, or counts a specular hit that no cluster owns.
+void mark_owner(inout uvec2 bits, uint owner) {
+    if (owner < 64u) {
+        bits[owner >> 5] |= 1u << (owner & 31u);
+    } else {
+        atomicAdd(sstats[5], 1u);
+    }
 }
 
 void main() {
@@ -36,16 +46,11 @@ void main() {
     uvec2 bits = uvec2(0u);
     for (uint s = params.sample_begin; s < params.sample_end; ++s) {
         PrimaryHit h = trace_primary_sample(pixel, s);
-        if (marking) {
-            SpecularHit sh = specular_hit(h);
-            for (uint i = 0u; i < sh.rays.count; ++i) {
-                uint owner = sh.owner[i];
-                if (owner < 64u) {
-                    bits[owner >> 5] |= 1u << (owner & 31u);
-                } else {
-                    atomicAdd(sstats[5], 1u);
-                }
-            }
+        SpecularRays r;
+        if (marking && specular_hit(h, r)) {
+            mark_owner(bits, assign_cluster(h.surface.position, r.dir0));
+            // FRESNEL_PIPELINE first: the test then folds away in pipelines without Fresnel glass.
+            if (FRESNEL_PIPELINE && r.count > 1u) mark_owner(bits, assign_cluster(h.surface.position, r.dir1));
         }
         vec3 c = shade_primary(h);
         if (any(isnan(c)) || any(isinf(c))) {

@@ -47,9 +47,10 @@ vec3 radiance(Ray ray) {
     Material m = materials[s.material];
     if (!is_specular(m)) return shade_diffuse(s, m);
     SpecularRays r = specular_rays(s, m, ray.dir);
+    vec3 w = specular_weight(s, m);
     vec3 c = vec3(0.0);
     for (uint i = 0u; i < r.count; ++i) {
-        c += r.weight[i] * secondary_radiance(offset_origin(s, r.through[i]), r.dir[i]);
+        c += ray_weight(r, i, w) * secondary_radiance(offset_origin(s, ray_through(r, i)), ray_dir(r, i));
     }
     return c;
 }

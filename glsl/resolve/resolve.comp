@@ -1,13 +1,13 @@
 #version 460
 // Resolve: the accumulated lens samples of each pixel to its linear RGB value (the mean), and the
-// count of non-finite samples carried in alpha for the host to report. Recorded by
+// count of non-finite samples carried in alpha for the host to report. In place: each invocation
+// reads and rewrites its own pixel, so the frame needs no second image buffer. Recorded by
 // engine/src/resolve.rs for both tracers.
 #extension GL_GOOGLE_include_directive : require
 
 layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
-layout(std430, set = 0, binding = 0) readonly buffer Accum { vec4 accum[]; };
-layout(std430, set = 0, binding = 1) writeonly buffer Image { vec4 image[]; };
+layout(std430, set = 0, binding = 0) buffer Accum { vec4 accum[]; };
 
 layout(push_constant) uniform ResolveParams {
     uint pixel_count;
@@ -21,5 +21,5 @@ void main() {
     if (i >= params.pixel_count) return;
     vec4 a = accum[i];
     float n = float(max(params.sample_count, 1u));
-    image[i] = vec4(a.rgb / n, a.a);
+    accum[i] = vec4(a.rgb / n, a.a);
 }

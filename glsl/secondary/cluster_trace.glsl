@@ -150,7 +150,8 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     vec3 vo = cluster_view(c, o);
     vec3 vd = vec3(dot(d, c.right.xyz), dot(d, c.up.xyz), dot(d, c.forward.xyz));
     float tn = c.forward.w;
-    vec2 global = cluster_depth_bounds(ivec2(0), ivec2(CLUSTER_SIZE - 1));
+    uint g = nbuffer_global_index(params.cluster_levels, params.cluster_size * params.cluster_size, params.cluster_half != 0u);
+    vec2 global = nbuffer_global_decode(cluster_levels[g], cluster_levels[g + 1u]);
     float t0 = t_min, t1 = 1e30;
     clip_half_space(vo.z - c.eye.w, vd.z, t0, t1);
     clip_half_space(tn * vo.z - vo.x, tn * vd.z - vd.x, t0, t1);
@@ -238,27 +239,16 @@ void mark_clusters(uint index, uvec2 bits) {
     }
 }
 
-// The specular rays a lens ray's hit sends (none if it missed or met a diffuse surface), and
-// the cluster that owns each: a ray belongs to the cluster of its own direction, so the two
-// rays of a Fresnel glass hit may belong to different clusters.
-struct SpecularHit {
-    SpecularRays rays;
-    vec3 origin[MAX_SPECULAR_RAYS];
-    uint owner[MAX_SPECULAR_RAYS];
-};
-
-SpecularHit specular_hit(PrimaryHit h) {
-    SpecularHit r;
-    r.rays.count = 0u;
-    if (!h.hit) return r;
+// The specular rays of a lens ray's hit, when it met a specular surface. Each ray belongs to
+// the cluster of its own direction (assign_cluster with the hit point), so the two rays of a
+// Fresnel glass hit may belong to different clusters.
+bool specular_hit(PrimaryHit h, out SpecularRays r) {
+    r.count = 0u;
+    if (!h.hit) return false;
     Material m = materials[h.surface.material];
-    if (!is_specular(m)) return r;
-    r.rays = specular_rays(h.surface, m, h.ray.dir);
-    for (uint i = 0u; i < MAX_SPECULAR_RAYS; ++i) {
-        r.origin[i] = offset_origin(h.surface, r.rays.through[i]);
-        r.owner[i] = i < r.rays.count ? assign_cluster(h.surface.position, r.rays.dir[i]) : NO_CLUSTER;
-    }
-    return r;
+    if (!is_specular(m)) return false;
+    r = specular_rays(h.surface, m, h.ray.dir);
+    return true;
 }
 
 #endif

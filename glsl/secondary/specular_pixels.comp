@@ -80,11 +80,12 @@ void main() {
     uint slot = atomicAdd(work.total, fresnel_glass ? 2u : 1u);
     for (uint i = 0u; i < (fresnel_glass ? 2u : 1u); ++i) {
         if (slot + i >= params.point_count) return;
-        vec3 d = rays.dir[i];
+        vec3 d = ray_dir(rays, i);
+        bool through = ray_through(rays, i);
         bool valid = i < rays.count && finite3(s.position) && finite3(d) && dot(d, d) > 0.25;
         uint poly = params.polyhedron;
         uint face = valid ? polyhedron_face(d, poly) : 0u;
-        uint state = (rays.through[i] ? CLUSTER_REFRACT : CLUSTER_REFLECT) | (valid ? STATE_VALID : 0u) | (face << STATE_FACE_SHIFT) |
+        uint state = (through ? CLUSTER_REFRACT : CLUSTER_REFLECT) | (valid ? STATE_VALID : 0u) | (face << STATE_FACE_SHIFT) |
                      (STATE_NO_CLUSTER << STATE_CLUSTER_SHIFT);
         SpecularPixel r = SpecularPixel(s.position, px.y * params.width + px.x, d, state);
         points[slot + i] = r;

@@ -34,15 +34,19 @@ void main() {
     if ((marks[2u * index + (c >> 5)] & (1u << (c & 31u))) == 0u) return;
     vec4 sum = accum[index];
     for (uint s = params.sample_begin; s < params.sample_end; ++s) {
-        SpecularHit sh = specular_hit(trace_primary_sample(pixel, s));
-        for (uint i = 0u; i < sh.rays.count; ++i) {
-            if (sh.owner[i] != c) continue;
-            vec3 col = sh.rays.weight[i] * secondary_radiance(sh.origin[i], sh.rays.dir[i]);
-            if (any(isnan(col)) || any(isinf(col))) {
-                sum.a += 1.0;
-            } else {
-                sum.rgb += col;
-            }
+        PrimaryHit h = trace_primary_sample(pixel, s);
+        SpecularRays r;
+        if (!specular_hit(h, r)) continue;
+        vec3 col = vec3(0.0);
+        for (uint i = 0u; i < ray_count(r); ++i) {
+            vec3 d = ray_dir(r, i);
+            if (assign_cluster(h.surface.position, d) != c) continue;
+            col += ray_weight(r, i, specular_weight(h.surface, materials[h.surface.material])) * secondary_radiance(offset_origin(h.surface, ray_through(r, i)), d);
+        }
+        if (any(isnan(col)) || any(isinf(col))) {
+            sum.a += 1.0;
+        } else {
+            sum.rgb += col;
         }
     }
     accum[index] = sum;

@@ -23,9 +23,11 @@ pub struct BenchArgs {
     #[arg(long, conflicts_with = "preset")]
     pub full: bool,
     /// A named suite instead: "primary" (the primary stage alone, every surface diffuse, at
-    /// 320x240 and 100 lens samples, with the discontinuity and triangle-count scenes) or
+    /// 320x240 and 100 lens samples, with the discontinuity and triangle-count scenes),
     /// "secondary" (the whole frame at 800x600 and 100 lens samples, with the paper's Table 1
-    /// and Fig. 6 sweeps on the first scene; --size sets a smaller frame).
+    /// and Fig. 6 sweeps on the first scene; --size sets a smaller frame) or "memory" (the whole
+    /// frame at 800x600 and 100 lens samples with the N-buffer levels capped and a narrower
+    /// guard band: memory against time and error).
     #[arg(long)]
     pub preset: Option<String>,
     /// Only these scenes: bundled scene names (teapot_mirror, water, dragon_mirror,
@@ -116,7 +118,8 @@ pub fn run(args: BenchArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
             Suite::primary(&scenes)
         }
         Some("secondary") => Suite::secondary(&scenes, args.size.unwrap_or((800, 600)), 100),
-        Some(other) => return Err(format!("unknown preset {other:?}: expected \"primary\" or \"secondary\"").into()),
+        Some("memory") => Suite::memory(&scenes, args.size.unwrap_or((800, 600)), 100),
+        Some(other) => return Err(format!("unknown preset {other:?}: expected \"primary\", \"secondary\" or \"memory\"").into()),
         None if args.full => Suite::full(&scenes),
         None => Suite::quick(&scenes),
     };

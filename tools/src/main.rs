@@ -119,6 +119,12 @@ struct RenderArgs {
     /// Layered tracer: N-buffers in f32 instead of f16 (rounded outward).
     #[arg(long)]
     nbuffer_f32: bool,
+    /// Layered tracer: most N-buffer levels of the camera's layered image (0: all it needs)
+    #[arg(long)]
+    nbuffer_levels: Option<u32>,
+    /// Secondary stage: most N-buffer levels of each cluster's image (0: all it needs)
+    #[arg(long)]
+    cluster_nbuffer_levels: Option<u32>,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -218,6 +224,7 @@ fn render(args: RenderArgs) -> CliResult {
             },
             thickness: args.thickness,
             nbuffer_half: !args.nbuffer_f32,
+            nbuffer_levels: args.nbuffer_levels.unwrap_or(LayeredSettings::default().nbuffer_levels),
             guard_band: args.guard_band,
             ..LayeredSettings::default()
         },
@@ -231,6 +238,7 @@ fn render(args: RenderArgs) -> CliResult {
             let mut s = SecondarySettings {
                 enabled: !args.no_secondary,
                 image_size: args.cluster_size,
+                nbuffer_levels: args.cluster_nbuffer_levels.unwrap_or(SecondarySettings::default().nbuffer_levels),
                 cull_near: culls.contains(&"near"),
                 cull_surface: culls.contains(&"surface"),
                 cull_normal_cone: culls.contains(&"cone"),
@@ -270,10 +278,10 @@ fn render(args: RenderArgs) -> CliResult {
     }
     println!("  {:<24} {:>10.2} ms", "wall clock", frame.wall_seconds * 1e3);
     println!("  peak device memory      {:>10.2} MiB", frame.memory.peak_bytes as f64 / (1 << 20) as f64);
-    let mut buffers: Vec<(&String, &u64)> = frame.memory.peak_by_name.iter().collect();
+    let mut buffers: Vec<(&String, &u64)> = frame.memory.at_peak_by_name.iter().collect();
     buffers.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
-    let top: Vec<String> = buffers.iter().take(10).map(|(n, b)| format!("{n} {:.1}", **b as f64 / (1 << 20) as f64)).collect();
-    println!("  largest buffers (MiB): {}", top.join(", "));
+    let top: Vec<String> = buffers.iter().map(|(n, b)| format!("{n} {:.2}", **b as f64 / (1 << 20) as f64)).collect();
+    println!("  held at the peak (MiB): {}", top.join(", "));
     if let Some(s) = &frame.layer_stats {
         println!("  layers: {} fragments, {} collisions, {} beyond the kept layers", s.fragments, s.collisions, s.beyond_layers);
     }

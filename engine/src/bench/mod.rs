@@ -62,7 +62,8 @@
 //!   - `wall_ms` and `gpu_ms` (the sum of a frame's passes), each `{median, min, max}` in ms;
 //!   - `passes`: `[{name, median_ms, min_ms, max_ms, count}]` in the frame's order, `count`
 //!     being how many times the pass was recorded in a frame;
-//!   - `memory`: `{peak_bytes, peak_by_name: {buffer: bytes}, budget_bytes}`;
+//!   - `memory`: `{peak_bytes, peak_by_name: {buffer: bytes}, at_peak_by_name: {buffer: bytes},
+//!     budget_bytes}` (each buffer's own peak, and what it held when the total peaked);
 //!   - `nonfinite_samples`: lens samples with NaN or infinite radiance in the last frame;
 //!   - `layer_collisions`, `layer_fragments`: layered cases, fragments the camera's bucket
 //!     peeling lost to a shared bucket and all it rasterized; `clusters`,
@@ -361,7 +362,12 @@ fn measure(engine: &mut Engine, cache: &mut ReferenceCache, ctx: &CaseContext, c
         let s = Stat::of(&v).expect("the first frame has it");
         r.passes.push(PassReport { name: t.name.clone(), median_ms: s.median, min_ms: s.min, max_ms: s.max, count: t.count });
     }
-    r.memory = Some(MemoryFigures { peak_bytes: last.memory.peak_bytes, peak_by_name: last.memory.peak_by_name.clone(), budget_bytes: last.memory.budget_bytes });
+    r.memory = Some(MemoryFigures {
+        peak_bytes: last.memory.peak_bytes,
+        peak_by_name: last.memory.peak_by_name.clone(),
+        at_peak_by_name: last.memory.at_peak_by_name.clone(),
+        budget_bytes: last.memory.budget_bytes,
+    });
     r.nonfinite_samples = Some(last.nonfinite_samples);
     if let Some(l) = &last.layer_stats {
         r.layer_collisions = Some(l.collisions as u64);

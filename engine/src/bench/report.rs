@@ -100,6 +100,10 @@ pub struct PassReport {
 pub struct MemoryFigures {
     pub peak_bytes: u64,
     pub peak_by_name: BTreeMap<String, u64>,
+    /// What each buffer held at the moment the total peaked: the buffers that make the peak
+    /// (reports written before this field read as empty).
+    #[serde(default)]
+    pub at_peak_by_name: BTreeMap<String, u64>,
     pub budget_bytes: Option<u64>,
 }
 
@@ -409,10 +413,10 @@ impl Report {
             let passes: Vec<String> = c.passes.iter().map(|p| format!("{} {:.2} ({})", p.name, p.median_ms, p.count)).collect();
             let _ = writeln!(s, "  {:<scene_w$}  {:<label_w$}  {}", c.scene, c.label, if passes.is_empty() { "no timestamps".into() } else { passes.join(", ") });
         }
-        let _ = writeln!(s, "\nlargest buffers at peak (MiB):");
+        let _ = writeln!(s, "\nlargest buffers held at the peak (MiB):");
         for c in self.cases.iter().filter(|c| c.ok() && c.headline) {
             if let Some(m) = &c.memory {
-                let mut v: Vec<(&String, &u64)> = m.peak_by_name.iter().collect();
+                let mut v: Vec<(&String, &u64)> = m.at_peak_by_name.iter().collect();
                 v.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
                 let top: Vec<String> = v.iter().take(5).map(|(n, b)| format!("{n} {:.2}", mib(**b))).collect();
                 let _ = writeln!(s, "  {:<scene_w$}  {:<label_w$}  {}", c.scene, c.label, top.join(", "));

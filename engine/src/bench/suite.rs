@@ -112,6 +112,8 @@ fn layered_label(l: &LayeredSettings, all_diffuse: bool) -> String {
                 };
                 let text = match v {
                     serde_json::Value::String(t) => t.clone(),
+                    // f32 settings serialise through f64: print them as the f32 they are.
+                    serde_json::Value::Number(x) if x.is_f64() => format!("{}", x.as_f64().unwrap_or(0.0) as f32),
                     other => other.to_string(),
                 };
                 s += &format!(" {short}={text}");
@@ -274,6 +276,28 @@ impl Suite {
             cases.push(layered("layered env-only", s, SecondarySettings { enabled: false, ..d.clone() }, false));
         }
         Suite { name: "secondary".into(), cases }
+    }
+
+    /// The frame's memory against its time and error: on each scene, the reference and the
+    /// layered frame with the camera's N-buffer levels all the image needs (0) and capped at
+    /// 7, 6, 5 (the default) and 4, and the guard band at 0.05 instead of 0.08, the secondary
+    /// stage on. The
+    /// report's peak bytes and per-buffer peaks tell what each setting saves.
+    pub fn memory(scenes: &[PathBuf], size: (u32, u32), spp: u32) -> Suite {
+        let d = LayeredSettings::default();
+        let mut cases = Vec::new();
+        for s in scenes {
+            cases.push(Case { headline: true, ..reference_case(s, size, spp, false) });
+            let mut variants = vec![LayeredSettings { nbuffer_levels: 0, ..d.clone() }];
+            variants.extend([7, 6, 5, 4].map(|nbuffer_levels| LayeredSettings { nbuffer_levels, ..d.clone() }));
+            variants.push(LayeredSettings { guard_band: 0.05, ..d.clone() });
+            variants.dedup();
+            for v in variants {
+                let headline = v == d;
+                cases.push(Case { headline, ..layered_case(s, size, spp, v, false) });
+            }
+        }
+        Suite { name: "memory".into(), cases }
     }
 
     /// Keeps the cases whose scene is named in `names` (file stems, or paths of scene files as

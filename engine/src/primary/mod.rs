@@ -159,6 +159,11 @@ pub struct LayerSettings {
     /// Count fragments per pixel in pass 1 (a debug buffer of 4 bytes a pixel), for the
     /// rasterizer's tests.
     pub fragment_counts: bool,
+    /// Build the N-buffers as the last passes of `render`. Off: `render` leaves them (and their
+    /// buffer) out, for images that change their layers after the build (the secondary stage's
+    /// culls) and build them with `build_nbuffers` once the build buffers are released, so
+    /// that the two never take memory at the same time.
+    pub nbuffers_in_build: bool,
 }
 
 impl Default for LayerSettings {
@@ -172,6 +177,7 @@ impl Default for LayerSettings {
             pair_capacity: None,
             grow_on_overflow: true,
             fragment_counts: false,
+            nbuffers_in_build: true,
         }
     }
 }
@@ -326,7 +332,7 @@ fn buffer_specs(s: &LayerSettings, width: u32, height: u32, records: u32, pairs:
         gpu("histogram", pixels * 4 * peel::histogram_words(s.subintervals) as u64),
         gpu("layers", pixels * s.layers as u64 * peel::TEXEL_BYTES),
         gpu("fragment_counts", if s.fragment_counts { pixels * 4 } else { 16 }),
-        gpu("nbuffer", pixels * s.levels(width, height) as u64 * s.nbuffer_precision.texel_bytes()),
+        gpu("nbuffer", nbuffer::global_offset(s.levels(width, height), pixels, s.nbuffer_precision) + nbuffer::GLOBAL_BYTES),
     ]
 }
 
@@ -406,8 +412,9 @@ impl LayerImage {
     /// `release_build_buffers`).
     fn allocate_missing(&mut self, gpu: &mut Gpu) -> Result<()> {
         let specs = buffer_specs(&self.settings, self.width, self.height, self.record_capacity, self.pair_capacity);
-        for (slot, spec) in self.buffers.iter_mut().zip(specs) {
-            if slot.is_none() {
+        let nbuffers = self.settings.nbuffers_in_build;
+        for (which, (slot, spec)) in self.buffers.iter_mut().zip(specs).enumerate() {
+            if slot.is_none() && (which != NBUFFER || nbuffers) {
                 let name = format!("{}.{}", self.prefix, spec.name);
                 *slot = Some(gpu.memory.create_buffer(gpu.ctx, &name, spec.bytes, spec.usage, spec.location)?);
             }
@@ -425,6 +432,25 @@ impl LayerImage {
                 gpu.memory.free(gpu.ctx, b);
             }
         }
+    }
+
+    /// Frees the N-buffers (an image built without them in its build: they come back with
+    /// `build_nbuffers`).
+    pub fn release_nbuffers(&mut self, gpu: &mut Gpu) {
+        if let Some(b) = self.buffers[NBUFFER].take() {
+            gpu.memory.free(gpu.ctx, b);
+        }
+    }
+
+    /// Allocates the N-buffers if they are not there.
+    pub(crate) fn allocate_nbuffers(&mut self, gpu: &mut Gpu) -> Result<()> {
+        if self.buffers[NBUFFER].is_none() {
+            let specs = buffer_specs(&self.settings, self.width, self.height, self.record_capacity, self.pair_capacity);
+            let spec = &specs[NBUFFER];
+            let name = format!("{}.{}", self.prefix, spec.name);
+            self.buffers[NBUFFER] = Some(gpu.memory.create_buffer(gpu.ctx, &name, spec.bytes, spec.usage, spec.location)?);
+        }
+        Ok(())
     }
 
     /// Frees every buffer.
@@ -679,6 +705,7 @@ impl PrimaryLayers {
 
     /// Builds the N-buffers of `image` from the layer texels it holds (after `upload_layers`).
     pub fn build_nbuffers(&mut self, gpu: &mut Gpu, image: &mut LayerImage) -> Result<()> {
+        image.allocate_nbuffers(gpu)?;
         self.arena.reset(gpu.ctx)?;
         let set = self.arena.bind(gpu.ctx, &self.nbuffer, 0, &[image.info(LAYERS), image.info(NBUFFER)])?;
         let mut rec = gpu.commands.begin(gpu.ctx)?;
@@ -689,6 +716,12 @@ impl PrimaryLayers {
     }
 
     fn record_nbuffers(&self, rec: &mut Recorder, image: &LayerImage, set: vk::DescriptorSet) {
+        // The global bound starts empty; level 0 gathers it.
+        let pixels = image.width as u64 * image.height as u64;
+        let global = nbuffer::global_offset(image.levels, pixels, image.settings.nbuffer_precision);
+        let levels = image.buffers[NBUFFER].as_ref().expect("allocated before recording").raw;
+        rec.fill_range(levels, global, nbuffer::GLOBAL_BYTES, u32::MAX);
+        rec.barrier();
         for level in 0..image.levels {
             rec.begin_pass(nbuffer::PASS);
             let p = nbuffer::NBufferParams {
@@ -697,7 +730,7 @@ impl PrimaryLayers {
                 layers_per_pixel: image.settings.layers,
                 level,
                 half_precision: (image.settings.nbuffer_precision == NBufferPrecision::F16) as u32,
-                _pad0: 0,
+                level_count: image.levels,
                 _pad1: 0,
                 _pad2: 0,
             };
@@ -731,7 +764,10 @@ impl PrimaryLayers {
         let histogram_set = self.arena.bind(ctx, &p.histogram, 0, &raster_buffers)?;
         let buckets_set = self.arena.bind(ctx, &p.buckets, 0, &raster_buffers)?;
         let compact_set = self.arena.bind(ctx, &p.compact, 0, &[i(PARAMS), i(HISTOGRAM), i(LAYERS), i(STATS)])?;
-        let nbuffer_set = self.arena.bind(ctx, &self.nbuffer, 0, &[i(LAYERS), i(NBUFFER)])?;
+        let nbuffer_set = match s.nbuffers_in_build {
+            true => Some(self.arena.bind(ctx, &self.nbuffer, 0, &[i(LAYERS), i(NBUFFER)])?),
+            false => None,
+        };
 
         let (w, h) = (image.width, image.height);
         let bins = [params.size[2] * raster::BIN_SIZE, params.size[3] * raster::BIN_SIZE, 1];
@@ -777,7 +813,9 @@ impl PrimaryLayers {
         rec.dispatch(&p.compact, &[compact_set], &empty, [w, h, 1]);
         rec.end_pass();
         rec.barrier();
-        self.record_nbuffers(&mut rec, image, nbuffer_set);
+        if let Some(set) = nbuffer_set {
+            self.record_nbuffers(&mut rec, image, set);
+        }
         rec.copy_buffer(b(STATS), b(STATS_READBACK), STAT_WORDS * 4);
         rec.barrier_to_host();
         let timings = gpu.commands.submit_and_wait(rec)?;
@@ -801,7 +839,8 @@ mod tests {
         let m = LayerSettings::default().memory_estimate(800, 600, 100_000);
         let get = |n: &str| m.iter().find(|(k, _)| *k == n).unwrap().1;
         assert_eq!(get("layers"), 15_360_000);
-        assert_eq!(get("nbuffer"), 19_200_000);
+        // Ten levels of 4-byte texels, and the global bound.
+        assert_eq!(get("nbuffer"), 19_200_000 + 8);
         assert_eq!(get("histogram"), 7_680_000);
         assert_eq!(get("pixel_range"), 3_840_000);
         assert_eq!(get("records"), 126_024 * 48);
@@ -813,7 +852,7 @@ mod tests {
         assert_eq!((build_only as f64 / 1e6 * 10.0).round() / 10.0, 18.7);
         // f32 N-buffers double theirs.
         let f32s = LayerSettings { nbuffer_precision: NBufferPrecision::F32, ..Default::default() }.memory_estimate(800, 600, 0);
-        assert_eq!(f32s.iter().find(|(k, _)| *k == "nbuffer").unwrap().1, 38_400_000);
+        assert_eq!(f32s.iter().find(|(k, _)| *k == "nbuffer").unwrap().1, 38_400_000 + 8);
     }
 
     #[test]

@@ -48,7 +48,8 @@ pub struct NBufferParams {
     pub layers_per_pixel: u32,
     pub level: u32,
     pub half_precision: u32,
-    pub _pad0: u32,
+    /// Levels stored; the two words of the global bound follow them.
+    pub level_count: u32,
     pub _pad1: u32,
     pub _pad2: u32,
 }
@@ -57,6 +58,22 @@ pub struct NBufferParams {
 /// floor(log2(max(w, h))) + 1 (10 at 800x600: level 9 covers 512-pixel squares).
 pub fn full_levels(width: u32, height: u32) -> u32 {
     32 - width.max(height).max(1).leading_zeros()
+}
+
+/// Bytes of the global bound stored after the levels (see glsl/primary/nbuffer.comp).
+pub const GLOBAL_BYTES: u64 = 8;
+
+/// Byte offset of the global bound: just after `levels` levels of `pixels` texels.
+pub fn global_offset(levels: u32, pixels: u64, precision: NBufferPrecision) -> u64 {
+    levels as u64 * pixels * precision.texel_bytes()
+}
+
+/// The global bound read back as its two words: (min, max), or (+inf, -inf) for an empty image.
+pub fn decode_global(words: [u32; 2]) -> [f32; 2] {
+    if words[0] == u32::MAX {
+        return [f32::INFINITY, f32::NEG_INFINITY];
+    }
+    [f32::from_bits(words[0]), f32::from_bits(!words[1])]
 }
 
 pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
@@ -130,7 +147,7 @@ mod tests {
             "primary/nbuffer.comp",
             "NBufferParams",
             NBufferParams,
-            [width, height, layers_per_pixel, level, half_precision, _pad0, _pad1, _pad2]
+            [width, height, layers_per_pixel, level, half_precision, level_count, _pad1, _pad2]
         );
     }
 

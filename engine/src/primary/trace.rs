@@ -118,8 +118,10 @@ impl TraceStats {
     }
 }
 
-pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
-    ComputePipeline::new(
+/// The pass's pipeline; `fresnel` false folds the second ray of Fresnel glass away
+/// (`FRESNEL_PIPELINE` in glsl/common/shading.glsl), for frames without the Fresnel mode.
+pub fn pipeline(ctx: &Context, fresnel: bool) -> Result<ComputePipeline> {
+    ComputePipeline::new_specialized(
         ctx,
         &PipelineDesc {
             name: PASS,
@@ -129,6 +131,7 @@ pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
             push_constant_bytes: std::mem::size_of::<LayeredTraceParams>() as u32,
             local_size: [8, 8, 1],
         },
+        &[fresnel as u32],
     )
 }
 

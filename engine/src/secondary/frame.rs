@@ -14,7 +14,7 @@ use crate::secondary::classify::{Classification, Classifier};
 use crate::secondary::culls::{self, CullParams, CullStats};
 use crate::secondary::trace::{self as strace, SecondaryStats};
 use crate::secondary::{ClusterInfo, ClusterSettings};
-use crate::settings::RenderSettings;
+use crate::settings::{Glass, RenderSettings};
 use crate::vk::commands::merge_timings;
 use crate::vk::pipeline::DescriptorArena;
 use crate::vk::{Buffer, ComputePipeline, Context, MemoryLocation, PassTiming};
@@ -34,7 +34,9 @@ pub struct SecondaryReport {
 /// The secondary stage's pipelines.
 pub struct SecondaryPasses {
     pub classifier: Classifier,
+    /// `secondary/trace` without and with the second ray of Fresnel glass (see `FRESNEL_PIPELINE`).
     trace: ComputePipeline,
+    trace_fresnel: ComputePipeline,
     surface: ComputePipeline,
     cull: ComputePipeline,
     arena: DescriptorArena,
@@ -59,7 +61,10 @@ impl SecondaryPasses {
                 p.destroy(ctx);
             }
         };
-        for build in [strace::trace_pipeline, culls::surface_pipeline, culls::cull_pipeline] {
+        let trace_refract = |c: &Context| strace::trace_pipeline(c, false);
+        let trace_fresnel = |c: &Context| strace::trace_pipeline(c, true);
+        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 4] = [&trace_refract, &trace_fresnel, &culls::surface_pipeline, &culls::cull_pipeline];
+        for build in builds {
             match build(ctx) {
                 Ok(p) => made.push(p),
                 Err(e) => {
@@ -84,15 +89,16 @@ impl SecondaryPasses {
                 return Err(e);
             }
         };
-        let cull = made.pop().expect("three pipelines");
-        let surface = made.pop().expect("three pipelines");
-        let trace = made.pop().expect("three pipelines");
-        Ok(SecondaryPasses { classifier, trace, surface, cull, arena })
+        let cull = made.pop().expect("four pipelines");
+        let surface = made.pop().expect("four pipelines");
+        let trace_fresnel = made.pop().expect("four pipelines");
+        let trace = made.pop().expect("four pipelines");
+        Ok(SecondaryPasses { classifier, trace, trace_fresnel, surface, cull, arena })
     }
 
     pub fn destroy(&mut self, ctx: &Context) {
         self.classifier.destroy(ctx);
-        for p in [&mut self.trace, &mut self.surface, &mut self.cull] {
+        for p in [&mut self.trace, &mut self.trace_fresnel, &mut self.surface, &mut self.cull] {
             p.destroy(ctx);
         }
         self.arena.destroy(ctx);
@@ -143,10 +149,23 @@ impl SecondaryPasses {
             layers: sec.layers,
             subintervals: settings.layered.subintervals,
             nbuffer_precision: if settings.layered.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
+            nbuffer_levels: crate::engine::capped_levels(sec.nbuffer_levels, size, size),
+            nbuffers_in_build: false,
             ..LayerSettings::default()
         };
         let triangles = gpu.scene.map(|s| s.triangle_count).unwrap_or(0);
-        let cluster_image = match LayerImage::new(gpu, "secondary.cluster", size, size, &ls, triangles) {
+        // The image holds its layers and N-buffers between clusters; its build buffers come and
+        // go around each cluster's build (`run`), so the two sets never add up.
+        let cluster_image = match LayerImage::new(gpu, "secondary.cluster", size, size, &ls, triangles).and_then(|mut i| {
+            i.release_build_buffers(gpu);
+            match i.allocate_nbuffers(gpu) {
+                Ok(()) => Ok(i),
+                Err(e) => {
+                    i.destroy(gpu);
+                    Err(e)
+                }
+            }
+        }) {
             Ok(i) => i,
             Err(e) => {
                 for b in made {
@@ -182,23 +201,7 @@ impl SecondaryPasses {
         let ctx = gpu.ctx;
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
         let sec = &settings.secondary;
-        self.arena.reset(ctx)?;
-        let set2 = frame.set2();
-        let image = &mut frame.cluster_image;
-        let trace_sets = [
-            self.arena.bind(ctx, &self.trace, 0, scene_set_buffers)?,
-            self.arena.bind(ctx, &self.trace, 1, camera_set)?,
-            self.arena.bind(ctx, &self.trace, 2, &set2)?,
-        ];
-        let records = frame.classification.pixels.as_ref().filter(|_| sec.cull_surface);
-        let surface_set = match records {
-            Some(r) => Some(self.arena.bind(ctx, &self.surface, 0, &[frame.classification.table.info(), r.info(), frame.surface.info()])?),
-            None => None,
-        };
-        let cull_sets = [
-            self.arena.bind(ctx, &self.cull, 0, scene_set_buffers)?,
-            self.arena.bind(ctx, &self.cull, 1, &[frame.classification.table.info(), image.layers_info(), frame.surface.info(), frame.cull_stats.info()])?,
-        ];
+        let image = &frame.cluster_image;
         let mut params = trace_params;
         params.flags = TRACE_SPECULAR_TO_CLUSTERS;
         params.cluster_count = frame.classification.clusters.len() as u32;
@@ -209,8 +212,7 @@ impl SecondaryPasses {
 
         // Marked pixels per cluster, to size each cluster's submissions by the pixels it traces.
         let marked = frame.read(gpu)?.0.marked_pixels;
-        let image = &mut frame.cluster_image;
-        let size = image.width;
+        let size = frame.cluster_image.width;
         let cull_flags = (sec.cull_surface as u32 * culls::CULL_SURFACE) | (sec.cull_normal_cone as u32 * culls::CULL_NORMAL_CONE);
         for (c, info) in frame.classification.clusters.clone().iter().enumerate() {
             // The cluster's compact layered image: cull 1 is the near plane at its closest point.
@@ -225,8 +227,23 @@ impl SecondaryPasses {
                 width: size,
                 height: size,
             };
-            primary.render(gpu, &view, image)?;
-            merge_timings(timings, &rename(&image.timings, "secondary/layers"));
+            // Build phase: the build buffers in, the N-buffers out.
+            frame.cluster_image.release_nbuffers(gpu);
+            primary.render(gpu, &view, &mut frame.cluster_image)?;
+            frame.cluster_image.release_build_buffers(gpu);
+            merge_timings(timings, &rename(&frame.cluster_image.timings, "secondary/layers"));
+            let image = &frame.cluster_image;
+            // Bound here, after the build, because the N-buffers are a new buffer each cluster.
+            self.arena.reset(ctx)?;
+            let records = frame.classification.pixels.as_ref().filter(|_| sec.cull_surface);
+            let surface_set = match records {
+                Some(r) => Some(self.arena.bind(ctx, &self.surface, 0, &[frame.classification.table.info(), r.info(), frame.surface.info()])?),
+                None => None,
+            };
+            let cull_sets = [
+                self.arena.bind(ctx, &self.cull, 0, scene_set_buffers)?,
+                self.arena.bind(ctx, &self.cull, 1, &[frame.classification.table.info(), image.layers_info(), frame.surface.info(), frame.cull_stats.info()])?,
+            ];
             if cull_flags != 0 {
                 let cp = CullParams {
                     cluster: c as u32,
@@ -253,9 +270,15 @@ impl SecondaryPasses {
                 rec.end_pass();
                 rec.barrier();
                 merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
-                primary.build_nbuffers(gpu, image)?;
-                merge_timings(timings, &rename(&image.timings, "secondary/layers"));
             }
+            primary.build_nbuffers(gpu, &mut frame.cluster_image)?;
+            merge_timings(timings, &rename(&frame.cluster_image.timings, "secondary/layers"));
+            let trace = if settings.glass == Glass::Fresnel { &self.trace_fresnel } else { &self.trace };
+            let trace_sets = [
+                self.arena.bind(ctx, trace, 0, scene_set_buffers)?,
+                self.arena.bind(ctx, trace, 1, camera_set)?,
+                self.arena.bind(ctx, trace, 2, &frame.set2())?,
+            ];
             let count = marked.get(c).copied().unwrap_or(0) as u64;
             if count == 0 {
                 continue;
@@ -265,7 +288,7 @@ impl SecondaryPasses {
                 rec.barrier();
                 rec.begin_pass(strace::TRACE_PASS);
                 let p = LayeredTraceParams { sample_begin: begin, sample_end: end, cluster: c as u32, ..params };
-                rec.dispatch(&self.trace, &trace_sets, &p, [w, h, 1]);
+                rec.dispatch(trace, &trace_sets, &p, [w, h, 1]);
                 rec.end_pass();
                 merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
             }

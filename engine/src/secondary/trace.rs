@@ -21,8 +21,8 @@ pub const STAT_WORDS: usize = 6 + 64;
 const SET1: &[Binding] = &[Binding::Storage; 4];
 const SET2: &[Binding] = &[Binding::Storage; 5];
 
-fn pipeline(ctx: &Context, name: &str) -> Result<ComputePipeline> {
-    ComputePipeline::new(
+fn pipeline(ctx: &Context, name: &str, fresnel: bool) -> Result<ComputePipeline> {
+    ComputePipeline::new_specialized(
         ctx,
         &PipelineDesc {
             name,
@@ -30,11 +30,13 @@ fn pipeline(ctx: &Context, name: &str) -> Result<ComputePipeline> {
             push_constant_bytes: std::mem::size_of::<LayeredTraceParams>() as u32,
             local_size: [8, 8, 1],
         },
+        &[fresnel as u32],
     )
 }
 
-pub fn trace_pipeline(ctx: &Context) -> Result<ComputePipeline> {
-    pipeline(ctx, TRACE_PASS)
+/// `fresnel` as in `primary::trace::pipeline`.
+pub fn trace_pipeline(ctx: &Context, fresnel: bool) -> Result<ComputePipeline> {
+    pipeline(ctx, TRACE_PASS, fresnel)
 }
 
 /// What the secondary passes counted over a frame.

@@ -217,4 +217,9 @@ impl Recorder<'_> {
     pub fn fill(&self, buffer: vk::Buffer, value: u32) {
         unsafe { self.ctx.device.cmd_fill_buffer(self.cb, buffer, 0, vk::WHOLE_SIZE, value) };
     }
+
+    /// Fills `size` bytes at `offset` (both multiples of 4) with `value`.
+    pub fn fill_range(&self, buffer: vk::Buffer, offset: u64, size: u64, value: u32) {
+        unsafe { self.ctx.device.cmd_fill_buffer(self.cb, buffer, offset, size, value) };
+    }
 }

@@ -47,6 +47,8 @@ pub struct MemoryReport {
     /// Peak bytes held under each name (names are reused by a stage from frame to frame).
     pub peak_by_name: BTreeMap<String, u64>,
     pub current_by_name: BTreeMap<String, u64>,
+    /// What was held, per name, at the moment the total peaked: the buffers that make the peak.
+    pub at_peak_by_name: BTreeMap<String, u64>,
     pub budget_bytes: Option<u64>,
 }
 
@@ -54,6 +56,7 @@ pub struct Memory {
     allocator: Option<Allocator>,
     current_by_name: BTreeMap<String, u64>,
     peak_by_name: BTreeMap<String, u64>,
+    at_peak_by_name: BTreeMap<String, u64>,
     current: u64,
     peak: u64,
     budget: Option<u64>,
@@ -74,6 +77,7 @@ impl Memory {
             allocator: Some(allocator),
             current_by_name: BTreeMap::new(),
             peak_by_name: BTreeMap::new(),
+            at_peak_by_name: BTreeMap::new(),
             current: 0,
             peak: 0,
             budget,
@@ -138,11 +142,14 @@ impl Memory {
         ctx.set_name(raw, name);
         let charged = requirements.size;
         self.current = would_be;
-        self.peak = self.peak.max(self.current);
         let cur = self.current_by_name.entry(name.to_string()).or_insert(0);
         *cur += charged;
         let peak = self.peak_by_name.entry(name.to_string()).or_insert(0);
         *peak = (*peak).max(*cur);
+        if self.current > self.peak {
+            self.peak = self.current;
+            self.at_peak_by_name = self.current_by_name.clone();
+        }
         Ok(Buffer { raw, size, name: name.to_string(), location, allocation: Some(allocation), charged })
     }
 
@@ -164,6 +171,7 @@ impl Memory {
     pub fn reset_peaks(&mut self) {
         self.peak = self.current;
         self.peak_by_name = self.current_by_name.clone();
+        self.at_peak_by_name = self.current_by_name.clone();
     }
 
     pub fn report(&self) -> MemoryReport {
@@ -172,6 +180,7 @@ impl Memory {
             peak_bytes: self.peak,
             peak_by_name: self.peak_by_name.clone(),
             current_by_name: self.current_by_name.clone(),
+            at_peak_by_name: self.at_peak_by_name.clone(),
             budget_bytes: self.budget,
         }
     }

@@ -49,11 +49,21 @@ pub struct ComputePipeline {
 
 impl ComputePipeline {
     pub fn new(ctx: &Context, desc: &PipelineDesc) -> Result<Self> {
+        Self::new_specialized(ctx, desc, &[])
+    }
+
+    /// A pipeline with specialization constants `constants[i]` for `constant_id = i` (32 bits
+    /// each; a bool is 0 or 1).
+    pub fn new_specialized(ctx: &Context, desc: &PipelineDesc, constants: &[u32]) -> Result<Self> {
         let code = shaders::spirv(&format!("{}.comp", desc.name))?;
-        Self::from_spirv(ctx, desc, &code)
+        Self::build(ctx, desc, &code, constants)
     }
 
     pub fn from_spirv(ctx: &Context, desc: &PipelineDesc, code: &[u32]) -> Result<Self> {
+        Self::build(ctx, desc, code, &[])
+    }
+
+    fn build(ctx: &Context, desc: &PipelineDesc, code: &[u32], constants: &[u32]) -> Result<Self> {
         let d = &ctx.device;
         let mut set_layouts = Vec::new();
         let cleanup = |set_layouts: &[vk::DescriptorSetLayout]| unsafe {
@@ -101,7 +111,14 @@ impl ComputePipeline {
                 return Err(Error::Vulkan { call: "vkCreateShaderModule", result: e });
             }
         };
-        let stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module).name(c"main");
+        let entries: Vec<vk::SpecializationMapEntry> =
+            (0..constants.len() as u32).map(|i| vk::SpecializationMapEntry { constant_id: i, offset: 4 * i, size: 4 }).collect();
+        let data: &[u8] = bytemuck::cast_slice(constants);
+        let specialization = vk::SpecializationInfo::default().map_entries(&entries).data(data);
+        let mut stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module).name(c"main");
+        if !constants.is_empty() {
+            stage = stage.specialization_info(&specialization);
+        }
         let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout)];
         let pipeline = unsafe { d.create_compute_pipelines(vk::PipelineCache::null(), &info, None) };
         unsafe { d.destroy_shader_module(module, None) };
