@@ -64,6 +64,18 @@ const ENV_CONSTANT: u32 = 0;
 const ENV_GRADIENT: u32 = 1;
 const ENV_LATLONG: u32 = 2;
 
+/// Texels as the shaders read them (`texel` in glsl/common/scene.glsl): RGBA as four f16 in two
+/// words (R in the low half of the first, B of the second), rounded to nearest; NaN becomes 0
+/// and magnitudes beyond f16's 65504 are clamped to it, so a hostile or very bright map stays
+/// finite.
+pub fn pack_texels(texels: &[[f32; 4]]) -> Vec<[u32; 2]> {
+    let h = |x: f32| {
+        let x = if x.is_nan() { 0.0 } else { x.clamp(-65504.0, 65504.0) };
+        half::f16::from_f32(x).to_bits() as u32
+    };
+    texels.iter().map(|t| [h(t[0]) | h(t[1]) << 16, h(t[2]) | h(t[3]) << 16]).collect()
+}
+
 /// The scene's buffers on the device, plus what the host keeps for autofocus and the
 /// parameters uniform.
 pub struct GpuScene {
@@ -133,7 +145,7 @@ pub fn build(
     let tri_geometry: Vec<[f32; 4]> = geometry.iter().flat_map(|t| t.map(|p| [p.x, p.y, p.z, 0.0])).collect();
 
     let mut infos = Vec::new();
-    let mut texels: Vec<[f32; 4]> = Vec::new();
+    let mut texels: Vec<[f32; 4]> = Vec::new();  // packed to f16 on upload (`pack_texels`)
     for t in &scene.textures {
         infos.push(TextureInfo { offset: texels.len() as u32, width: t.width, height: t.height, _pad: 0 });
         texels.extend_from_slice(&t.texels);
@@ -180,7 +192,7 @@ pub fn build(
     let tri_geometry = upload(ctx, memory, "scene.tri_geometry", bytemuck::cast_slice(&tri_geometry))?;
     let bvh_nodes = upload(ctx, memory, "scene.bvh_nodes", bytemuck::cast_slice(&bvh.nodes))?;
     let texture_info = upload(ctx, memory, "scene.texture_info", bytemuck::cast_slice(&infos))?;
-    let texels_buf = upload(ctx, memory, "scene.texels", bytemuck::cast_slice(&texels))?;
+    let texels_buf = upload(ctx, memory, "scene.texels", bytemuck::cast_slice(&pack_texels(&texels)))?;
     let params = memory.create_buffer(
         ctx,
         "scene.params",
@@ -221,6 +233,16 @@ macro_rules! assert_block_layout {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn texels_pack_to_halves_clamped_and_finite() {
+        let p = super::pack_texels(&[[1.0, 0.5, -2.0, 0.0], [1e6, f32::NAN, f32::INFINITY, 0.1]]);
+        assert_eq!(p[0], [0x3c00 | 0x3800 << 16, 0xc000]);
+        assert_eq!(p[1][0], 0x7bff, "1e6 clamps to 65504 and NaN becomes 0");
+        assert_eq!(p[1][1] & 0xffff, 0x7bff, "+inf clamps to 65504");
+        let back = half::f16::from_bits((p[1][1] >> 16) as u16).to_f32();
+        assert!((back - 0.1).abs() < 1e-4, "{back}");
+    }
+
     use super::*;
 
     #[test]

@@ -107,7 +107,10 @@ pub struct SecondarySettings {
     /// Depth layers of each cluster's image: the paper's 8.
     pub layers: u32,
     /// Most N-buffer levels of each cluster's image, as `LayeredSettings::nbuffer_levels`
-    /// (0: all it needs).
+    /// (0: all it needs, the default). The cluster's N-buffers are not held at the frame's peak
+    /// (its build buffers are, and the two are never held together), and capping them changed
+    /// the teapot's error on lavapipe where the camera's did not (800x600, 100 lens samples:
+    /// 41.95 dB with all 10 levels, 42.43 with 7, 39.93 with 5), which is not understood yet.
     #[serde(default)]
     pub nbuffer_levels: u32,
     /// Cull 1: the near plane at the cluster point closest to the virtual viewpoint.

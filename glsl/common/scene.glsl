@@ -59,8 +59,14 @@ layout(std430, set = 0, binding = 2) readonly buffer SceneMaterials { Material m
 layout(std430, set = 0, binding = 3) readonly buffer SceneTriGeometry { vec4 tri_geometry[]; };
 layout(std430, set = 0, binding = 4) readonly buffer SceneBvh { BvhNode bvh_nodes[]; };
 layout(std430, set = 0, binding = 5) readonly buffer SceneTextureInfo { TextureInfo texture_info[]; };
-// Every texture's texels, then the environment map's (linear RGBA).
-layout(std430, set = 0, binding = 6) readonly buffer SceneTexels { vec4 texels[]; };
+// Every texture's texels, then the environment map's: linear RGBA as four f16 (x: RG, y: BA),
+// half the memory of f32 at 2^-11 relative precision; values beyond 65504 are clamped to it.
+layout(std430, set = 0, binding = 6) readonly buffer SceneTexels { uvec2 texels[]; };
+
+vec4 texel(uint i) {
+    uvec2 t = texels[i];
+    return vec4(unpackHalf2x16(t.x), unpackHalf2x16(t.y));
+}
 
 layout(std140, set = 0, binding = 7) uniform SceneParams {
     vec4 cam_position;   // xyz, w = lens radius

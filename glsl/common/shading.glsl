@@ -16,7 +16,7 @@ vec3 env_radiance(vec3 d) {
         float v = acos(clamp(d.y, -1.0, 1.0)) / PI;
         uint x = min(uint(u * float(w)), w - 1u);
         uint y = min(uint(v * float(h)), h - 1u);
-        return texels[scene.env_info.y + y * w + x].xyz * scene.env_a.w;
+        return texel(scene.env_info.y + y * w + x).xyz * scene.env_a.w;
     }
     return scene.env_a.xyz;
 }
@@ -30,10 +30,10 @@ vec4 sample_texture(uint tex, vec2 uv) {
     ivec2 size = ivec2(ti.width, ti.height);
     ivec2 a = ((i0 % size) + size) % size;
     ivec2 b = ((i0 + 1) % size + size) % size;
-    vec4 t00 = texels[ti.offset + uint(a.y * size.x + a.x)];
-    vec4 t10 = texels[ti.offset + uint(a.y * size.x + b.x)];
-    vec4 t01 = texels[ti.offset + uint(b.y * size.x + a.x)];
-    vec4 t11 = texels[ti.offset + uint(b.y * size.x + b.x)];
+    vec4 t00 = texel(ti.offset + uint(a.y * size.x + a.x));
+    vec4 t10 = texel(ti.offset + uint(a.y * size.x + b.x));
+    vec4 t01 = texel(ti.offset + uint(b.y * size.x + a.x));
+    vec4 t11 = texel(ti.offset + uint(b.y * size.x + b.x));
     return mix(mix(t00, t10, f.x), mix(t01, t11, f.x), f.y);
 }
 

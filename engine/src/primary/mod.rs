@@ -476,15 +476,16 @@ impl LayerImage {
     }
 
     /// Replaces the record and pair buffers with larger ones.
+    /// Their contents are rebuilt, so the old ones go first: the two never add up.
     fn grow(&mut self, gpu: &mut Gpu, records: u32, pairs: u32) -> Result<()> {
         let specs = buffer_specs(&self.settings, self.width, self.height, records, pairs);
         for which in [RECORDS, PAIRS] {
             let spec = &specs[which];
             let name = format!("{}.{}", self.prefix, spec.name);
-            let new = gpu.memory.create_buffer(gpu.ctx, &name, spec.bytes, spec.usage, spec.location)?;
-            if let Some(old) = self.buffers[which].replace(new) {
+            if let Some(old) = self.buffers[which].take() {
                 gpu.memory.free(gpu.ctx, old);
             }
+            self.buffers[which] = Some(gpu.memory.create_buffer(gpu.ctx, &name, spec.bytes, spec.usage, spec.location)?);
         }
         self.record_capacity = records;
         self.pair_capacity = pairs;

@@ -151,6 +151,7 @@ impl SecondaryPasses {
             nbuffer_precision: if settings.layered.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
             nbuffer_levels: crate::engine::capped_levels(sec.nbuffer_levels, size, size),
             nbuffers_in_build: false,
+            record_capacity: Some(cluster_record_capacity(gpu.scene.map(|s| s.triangle_count).unwrap_or(0))),
             ..LayerSettings::default()
         };
         let triangles = gpu.scene.map(|s| s.triangle_count).unwrap_or(0);
@@ -295,6 +296,14 @@ impl SecondaryPasses {
         }
         Ok(())
     }
+}
+
+/// Setup records of a cluster image's first build: half the scene's triangles. A virtual view
+/// sees part of the scene (the most any cluster used at 800x600: 45% on the teapot, 55% on the
+/// dragon, 28% on the water scene); a cluster that needs more grows the buffers to what it
+/// asked, 1.125x, and builds again, and the later clusters keep the larger buffers.
+fn cluster_record_capacity(triangles: u32) -> u32 {
+    (triangles as u64 / 2 + 1024).min(1 << 19) as u32
 }
 
 /// `primary/raster_setup` of a cluster's image build becomes `secondary/layers/raster_setup`.

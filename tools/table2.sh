@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# The paper's Table 2: each scene rendered by the reference and by the layered tracer (one run
+# each), the layered frame's GPU time split into the paper's columns, its error against the
+# reference at the same lens samples, and the frame's peak device memory. Prints a Markdown
+# table. Usage:
+#   tools/table2.sh [WxH] [SPP] [SCENE[:fresnel]...]
+# Defaults: 800x600, 100 lens samples, teapot_mirror dragon_mirror water water:fresnel
+# (":fresnel" renders both tracers with --glass fresnel).
+#
+# Columns: primary rays = every primary/* pass (camera layers, N-buffers, the primary trace with
+# its marking); clustering = secondary/specular_* and secondary/classify_*; representation =
+# the clusters' layered images (secondary/layers/*, cluster_surface, cull_layers); secondary rays
+# = secondary/trace. Frame = wall clock of the frame.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/dofray-target}"
+size="${1:-800x600}"; shift || true
+spp="${1:-100}"; shift || true
+scenes=("$@")
+[ ${#scenes[@]} -gt 0 ] || scenes=(teapot_mirror dragon_mirror water water:fresnel)
+cargo build --release -p dofray -q
+bin="$CARGO_TARGET_DIR/release/dofray"
+out=out/table2
+mkdir -p "$out"
+
+sum() { awk -v re="$1" '$1 ~ re && $3 == "ms" {s += $2} END {printf "%.1f", s / 1000}'; }
+
+echo "| scene | glass | triangles | clusters | primary rays (s) | clustering (s) | representation (s) | secondary rays (s) | frame (s) | reference (s) | speed-up | PSNR (dB) | rel MSE | peak MiB |"
+echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+for entry in "${scenes[@]}"; do
+    name="${entry%%:*}"
+    glass=refract
+    [ "$entry" != "$name" ] && glass="${entry#*:}"
+    tag="${name}_${glass}_${size}_${spp}"
+    ref=$("$bin" render "scenes/$name.toml" --tracer reference --glass "$glass" --size "$size" --spp "$spp" -o "$out/${tag}_reference.exr")
+    lay=$("$bin" render "scenes/$name.toml" --tracer layered --glass "$glass" --size "$size" --spp "$spp" -o "$out/${tag}_layered.exr")
+    cmp=$("$bin" compare "$out/${tag}_layered.exr" "$out/${tag}_reference.exr")
+    tri=$(echo "$lay" | awk '/lens samples,/ {for (i = 1; i <= NF; i++) if ($i ~ /^triangles/) print $(i - 1)}')
+    clusters=$(echo "$lay" | awk '/secondary:/ {for (i = 1; i <= NF; i++) if ($i ~ /^clusters/) print $(i - 1)}')
+    primary=$(echo "$lay" | sum '^primary/')
+    clustering=$(echo "$lay" | sum '^secondary/(specular|classify)')
+    representation=$(echo "$lay" | sum '^secondary/(layers/|cluster_surface|cull_layers)')
+    secondary=$(echo "$lay" | sum '^secondary/trace$')
+    frame=$(echo "$lay" | awk '/wall clock/ {printf "%.1f", $3 / 1000}')
+    reference=$(echo "$ref" | awk '/wall clock/ {printf "%.1f", $3 / 1000}')
+    peak=$(echo "$lay" | awk '/peak device memory/ {print $4}')
+    psnr=$(echo "$cmp" | awk '/^PSNR/ {print $2}')
+    relmse=$(echo "$cmp" | awk '/^rel MSE/ {print $3}')
+    speedup=$(awk -v a="$reference" -v b="$frame" 'BEGIN {printf "%.2f", a / b}')
+    echo "| $name | $glass | $tri | ${clusters:-0} | $primary | $clustering | $representation | $secondary | $frame | $reference | $speedup | $psnr | $relmse | $peak |"
+done
+"$bin" devices | head -2 | tail -1
