@@ -67,6 +67,35 @@ fn the_exact_hit_test_beats_the_depth_rule() {
     assert!(errors[1] > errors[0] + 1.0, "exact {:.2} dB vs depth {:.2} dB", errors[1], errors[0]);
 }
 
+#[test]
+fn capped_nbuffer_levels_keep_the_bounds_and_the_memory_follows() {
+    // Fewer N-buffer levels make wide footprints read a grid of smaller squares: the same
+    // exact bounds (tighter for long thin ones), so the image moves only where a tighter bound
+    // changes a depth-rule decision, and the N-buffer memory shrinks level by level. The global
+    // bound each tile starts from comes from the atomics of level 0, capped or not.
+    let scene = bundled("thin_posts.toml");
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let mut frames = Vec::new();
+    for nbuffer_levels in [0, 3, 1] {
+        let s = RenderSettings { layered: LayeredSettings { nbuffer_levels, ..LayeredSettings::default() }, ..layered(96, 72, 9) };
+        let f = e.render(&scene.camera, &s, None).unwrap();
+        assert_eq!(f.nonfinite_samples, 0);
+        frames.push(f);
+    }
+    assert_silent(&e);
+    let nbuffer = |f: &dofray_engine::Frame| f.memory.peak_by_name["primary.nbuffer"];
+    // 96x72 with the guard band is 112x88: 7 levels in all.
+    assert_eq!(nbuffer(&frames[0]), 112 * 88 * 4 * 7 + 8);
+    assert_eq!(nbuffer(&frames[1]), 112 * 88 * 4 * 3 + 8);
+    assert_eq!(nbuffer(&frames[2]), 112 * 88 * 4 + 8);
+    for (levels, f) in [(3, &frames[1]), (1, &frames[2])] {
+        let p = psnr(f, &frames[0]);
+        eprintln!("{levels} levels against all: {p:.2} dB");
+        assert!(p > 55.0, "{levels} levels: {p:.2} dB against all levels");
+    }
+}
+
 /// A scene of a floor, a wall and a sphere, with a camera placed by the caller.
 fn hard_scene(camera: &str) -> dofray_engine::scene::Scene {
     parse(&format!(
