@@ -83,14 +83,16 @@ material = { kind = "mirror", base_color = [0.95, 0.95, 0.95] }"#;
     assert!(p > p_off + 5.0, "the secondary stage must matter: {p:.2} vs {p_off:.2} dB");
 }
 
-#[test]
-fn a_flat_refracting_interface_matches_the_reference() {
-    let water = r#"[[object]]
+/// A water surface over the floor: the flat refracting interface.
+const FLAT_WATER: &str = r#"[[object]]
 shape = "plane"
 size = [8.0, 8.0]
 translate = [0.0, 0.15, 0.0]
 material = { kind = "glass", ior = 1.33 }"#;
-    let scene = scene_with(water, CAMERA);
+
+#[test]
+fn a_flat_refracting_interface_matches_the_reference() {
+    let scene = scene_with(FLAT_WATER, CAMERA);
     let (l, r) = layered_and_reference(&scene, &settings(64, 48, 9));
     save("secondary_flat_water", &l);
     let p = psnr(&l, &r);
@@ -104,12 +106,7 @@ fn fresnel_glass_sends_both_rays_through_the_clusters() {
     // The same water seen with the Fresnel mode: every glass pixel gives two records (reflected
     // and refracted; none is totally reflected from above), each classified by its own
     // direction, and the image with both rays matches the reference, which traces both too.
-    let water = r#"[[object]]
-shape = "plane"
-size = [8.0, 8.0]
-translate = [0.0, 0.15, 0.0]
-material = { kind = "glass", ior = 1.33 }"#;
-    let scene = scene_with(water, CAMERA);
+    let scene = scene_with(FLAT_WATER, CAMERA);
     let refract = settings(64, 48, 9);
     let mut fresnel = refract.clone();
     fresnel.glass = Glass::Fresnel;
