@@ -107,10 +107,15 @@ pub struct SecondarySettings {
     /// Depth layers of each cluster's image: the paper's 8.
     pub layers: u32,
     /// Most N-buffer levels of each cluster's image, as `LayeredSettings::nbuffer_levels`
-    /// (0: all it needs, the default). The cluster's N-buffers are not held at the frame's peak
-    /// (its build buffers are, and the two are never held together), and capping them changed
-    /// the teapot's error on lavapipe where the camera's did not (800x600, 100 lens samples:
-    /// 41.95 dB with all 10 levels, 42.43 with 7, 39.93 with 5), which is not understood yet.
+    /// (0: all it needs, the default). The cluster's N-buffers are mostly not what makes the
+    /// frame's peak (its build buffers are, and the two are never held together), and a cap
+    /// costs more here than for the camera: each secondary ray bounds its own segment, which
+    /// may span the whole cluster image, so a cap of L levels reads up to (side / 2^(L-1))^2
+    /// texels a query. On lavapipe an invocation that loops that long is cut short without a
+    /// word: with 3 levels (400x300, 8 lens samples, teapot) 54 of 52,035 secondary rays went
+    /// missing, and all came back with one lens sample a dispatch; at 800x600 with 100 samples
+    /// a cap of 5 cost 2 dB. The default frames, checked the same way on the bundled scenes at
+    /// 320x240 with 100 samples, lose nothing.
     #[serde(default)]
     pub nbuffer_levels: u32,
     /// Cull 1: the near plane at the cluster point closest to the virtual viewpoint.
