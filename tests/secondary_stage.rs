@@ -244,3 +244,25 @@ fn secondary_frames_are_deterministic() {
     let bits = |f: &Frame| f.pixels.iter().flat_map(|p| p.map(f32::to_bits)).collect::<Vec<_>>();
     assert_eq!(bits(&a), bits(&b));
 }
+
+#[test]
+fn secondary_frames_do_not_depend_on_how_the_samples_are_split() {
+    // Every lens sample in one dispatch, or one sample a dispatch: the same bits. Besides the
+    // bookkeeping of the splits, this would catch, at these settings, a driver cutting long
+    // invocations short (lavapipe does, silently, when a shader loops very long: see
+    // SecondarySettings::nbuffer_levels), which loses the last samples of heavy pixels.
+    let scene = load("teapot_mirror.toml");
+    let whole = settings(64, 48, 16);
+    let split = RenderSettings { rays_per_submission: 64 * 48, ..whole.clone() };
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let a = e.render(&scene.camera, &whole, None).unwrap();
+    let b = e.render(&scene.camera, &split, None).unwrap();
+    assert_silent(&e);
+    let sa = a.secondary.as_ref().expect("clusters");
+    let sb = b.secondary.as_ref().expect("clusters");
+    assert!(sa.stats.rays > 0);
+    assert_eq!(sa.stats.rays, sb.stats.rays, "secondary rays traced");
+    let bits = |f: &Frame| f.pixels.iter().flat_map(|p| p.map(f32::to_bits)).collect::<Vec<_>>();
+    assert!(bits(&a) == bits(&b), "the split changed the image: {:.2} dB", psnr(&a, &b));
+}
