@@ -276,3 +276,34 @@ impl RenderSettings {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn glass_modes_parse_and_round_trip() {
+        for g in [Glass::Refract, Glass::Fresnel] {
+            assert_eq!(g.name().parse::<Glass>().unwrap(), g);
+            assert_eq!(serde_json::to_string(&g).unwrap(), format!("\"{}\"", g.name()));
+        }
+        let e = "Fresnel".parse::<Glass>().unwrap_err();
+        assert!(matches!(&e, Error::Settings(m) if m.contains("\"refract\" or \"fresnel\"")), "{e}");
+        // Settings written before the mode existed read as the paper's rule.
+        let mut v = serde_json::to_value(RenderSettings::default()).unwrap();
+        v.as_object_mut().unwrap().remove("glass");
+        assert_eq!(serde_json::from_value::<RenderSettings>(v).unwrap().glass, Glass::Refract);
+    }
+
+    #[test]
+    fn nbuffer_level_caps_are_checked() {
+        let mut s = RenderSettings::default();
+        s.layered.nbuffer_levels = 17;
+        assert!(matches!(s.validate(), Err(Error::Settings(_))));
+        s.layered.nbuffer_levels = 0;
+        s.secondary.nbuffer_levels = 17;
+        assert!(matches!(s.validate(), Err(Error::Settings(_))));
+        s.secondary.nbuffer_levels = 16;
+        assert!(s.validate().is_ok());
+    }
+}
