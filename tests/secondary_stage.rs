@@ -1,8 +1,9 @@
 //! The secondary stage (reflections and refractions through clustered virtual viewpoints)
 //! against the reference tracer on the same lens samples: flat mirrors and a flat refracting
-//! interface, the culls against an unculled render, and the hard cases of issue 4 (no specular
-//! pixel, every pixel specular, self-reflection, total internal reflection, a reflector seen only
-//! by off-centre lens rays). Small images, small cluster images: lavapipe is slow. Validation
+//! interface (with the paper's rule and with Fresnel glass), the culls against an unculled
+//! render, the hard cases of issue 4 (no specular pixel, every pixel specular, self-reflection,
+//! total internal reflection, with and without Fresnel glass, a reflector seen only by
+//! off-centre lens rays), determinism and independence of how the samples are split. Small images, small cluster images: lavapipe is slow. Validation
 //! layer on throughout; the PSNR bounds sit about 1.5 dB under what lavapipe measured.
 
 use dofray_engine::scene::Scene;
@@ -221,9 +222,14 @@ material = { kind = "mirror" }"#
             27.5,
         ),
     ];
-    for (name, specular, camera, bound) in cases {
+    // The glass block again with Fresnel glass: inside it, both rays of every hit until total
+    // internal reflection leaves one.
+    let glass_block = cases[2].1.clone();
+    let cases = cases.map(|(n, s, c, b)| (n, s, c, b, Glass::Refract));
+    let fresnel = [("glass_block_fresnel", glass_block, CAMERA, 25.0, Glass::Fresnel)];
+    for (name, specular, camera, bound, glass) in cases.into_iter().chain(fresnel) {
         let scene = scene_with(&specular, camera);
-        let (l, r) = layered_and_reference(&scene, &settings(48, 36, 9));
+        let (l, r) = layered_and_reference(&scene, &RenderSettings { glass, ..settings(48, 36, 9) });
         save(&format!("secondary_{name}"), &l);
         save(&format!("secondary_{name}_reference"), &r);
         let p = psnr(&l, &r);
