@@ -295,6 +295,14 @@ fn render(args: RenderArgs) -> CliResult {
             s.stats.misses,
             s.stats.outside_frustum
         );
+        // Each cluster re-traces the lens rays of the pixels marked for it: their sum over the
+        // clusters is what the secondary stage's re-tracing costs, in frames of marked pixels.
+        let marked: u64 = s.stats.marked_pixels.iter().map(|&m| m as u64).sum();
+        println!(
+            "  marked pixels: {marked} over the clusters ({:.2} re-traces per pixel of the frame); {:.1} DDA steps a secondary ray",
+            marked as f64 / (frame.width as f64 * frame.height as f64),
+            s.stats.dda_steps as f64 / s.stats.rays.max(1) as f64
+        );
         let c = &s.culls;
         println!(
             "  culls: {} texels peeled, {} removed by the surface cull, {} by the normal cone, {} kept",
