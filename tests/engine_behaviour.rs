@@ -19,12 +19,11 @@ fn two_renders_are_bit_identical_however_the_work_is_split() {
     // Two lens samples per submission instead of all sixteen in one.
     let c = e.render(&scene.camera, &RenderSettings { rays_per_submission: 96 * 72 * 2, ..s.clone() }, None).unwrap();
     assert!(c.timings.iter().any(|t| t.name == "reference/trace" && t.count == 8));
-    let bits = |f: &dofray_engine::Frame| f.pixels.iter().flat_map(|p| p.map(f32::to_bits)).collect::<Vec<_>>();
-    assert_eq!(bits(&a), bits(&b), "same settings, different images");
-    assert_eq!(bits(&a), bits(&c), "splitting the samples over submissions changed the image");
+    assert_eq!(frame_bits(&a), frame_bits(&b), "same settings, different images");
+    assert_eq!(frame_bits(&a), frame_bits(&c), "splitting the samples over submissions changed the image");
     // A different seed draws other samples: the images must differ.
     let d = e.render(&scene.camera, &RenderSettings { seed: 7, ..s }, None).unwrap();
-    assert_ne!(bits(&a), bits(&d));
+    assert_ne!(frame_bits(&a), frame_bits(&d));
     assert_silent(&e);
 }
 

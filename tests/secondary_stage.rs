@@ -247,8 +247,7 @@ fn secondary_frames_are_deterministic() {
     let a = e.render(&scene.camera, &s, None).unwrap();
     let b = e.render(&scene.camera, &s, None).unwrap();
     assert_silent(&e);
-    let bits = |f: &Frame| f.pixels.iter().flat_map(|p| p.map(f32::to_bits)).collect::<Vec<_>>();
-    assert_eq!(bits(&a), bits(&b));
+    assert_eq!(frame_bits(&a), frame_bits(&b));
 }
 
 #[test]
@@ -269,6 +268,5 @@ fn secondary_frames_do_not_depend_on_how_the_samples_are_split() {
     let sb = b.secondary.as_ref().expect("clusters");
     assert!(sa.stats.rays > 0);
     assert_eq!(sa.stats.rays, sb.stats.rays, "secondary rays traced");
-    let bits = |f: &Frame| f.pixels.iter().flat_map(|p| p.map(f32::to_bits)).collect::<Vec<_>>();
-    assert!(bits(&a) == bits(&b), "the split changed the image: {:.2} dB", psnr(&a, &b));
+    assert!(frame_bits(&a) == frame_bits(&b), "the split changed the image: {:.2} dB", psnr(&a, &b));
 }

@@ -275,7 +275,7 @@ impl Engine {
                 layers: settings.layered.layers,
                 subintervals: settings.layered.subintervals,
                 nbuffer_precision: if settings.layered.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
-                nbuffer_levels: capped_levels(settings.layered.nbuffer_levels, view.width, view.height),
+                nbuffer_levels: primary::nbuffer::capped_levels(settings.layered.nbuffer_levels, view.width, view.height),
                 ..LayerSettings::default()
             };
             let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
@@ -449,12 +449,6 @@ impl Engine {
         }
         result
     }
-}
-
-/// The N-buffer levels of a `width` x `height` layered image under a cap (0: no cap).
-pub(crate) fn capped_levels(cap: u32, width: u32, height: u32) -> Option<u32> {
-    let full = primary::nbuffer::full_levels(width, height);
-    (cap != 0).then(|| cap.min(full))
 }
 
 /// Copies `bytes` into a new device-local storage buffer through a staging buffer.

@@ -120,8 +120,8 @@ layout(constant_id = 0) const bool FRESNEL_PIPELINE = true;
 // The rays a specular surface sends, one or two: a mirror reflects; a refractor refracts (the
 // paper's rule), or reflects under total internal reflection; with FLAG_FRESNEL a refractor
 // sends both, ray 0 reflected with weight F (the Fresnel reflectance) and ray 1 refracted with
-// weight 1 - F. Kept small (no weights, no arrays): it is live across the lens-ray loops, and
-// on lavapipe every extra live value there costs.
+// weight 1 - F. Weights are derived on use (ray_weight), not stored: the struct is live across
+// the lens-ray loops.
 struct SpecularRays {
     uint count;
     vec3 dir0, dir1;

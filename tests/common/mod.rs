@@ -98,6 +98,11 @@ pub fn layered_and_reference(scene: &Scene, s: &RenderSettings) -> (Frame, Frame
     (l, r)
 }
 
+/// The frame's pixels as bits, for bit-for-bit comparisons.
+pub fn frame_bits(f: &Frame) -> Vec<u32> {
+    f.pixels.iter().flat_map(|p| p.map(f32::to_bits)).collect()
+}
+
 /// PSNR of `a` against `b` (dofray_engine::metrics, peak 1 in linear units).
 pub fn psnr(a: &Frame, b: &Frame) -> f64 {
     dofray_engine::metrics::psnr(&Image::from(a), &Image::from(b)).unwrap()

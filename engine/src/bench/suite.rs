@@ -291,7 +291,6 @@ impl Suite {
             let mut variants = vec![LayeredSettings { nbuffer_levels: 0, ..d.clone() }];
             variants.extend([7, 6, 5, 4].map(|nbuffer_levels| LayeredSettings { nbuffer_levels, ..d.clone() }));
             variants.push(LayeredSettings { guard_band: 0.05, ..d.clone() });
-            variants.dedup();
             for v in variants {
                 let headline = v == d;
                 cases.push(Case { headline, ..layered_case(s, size, spp, v, false) });

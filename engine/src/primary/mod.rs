@@ -411,14 +411,20 @@ impl LayerImage {
     /// Creates every buffer that is not there (all of them at first; the build-only ones after
     /// `release_build_buffers`).
     fn allocate_missing(&mut self, gpu: &mut Gpu) -> Result<()> {
-        let specs = buffer_specs(&self.settings, self.width, self.height, self.record_capacity, self.pair_capacity);
-        let nbuffers = self.settings.nbuffers_in_build;
-        for (which, (slot, spec)) in self.buffers.iter_mut().zip(specs).enumerate() {
-            if slot.is_none() && (which != NBUFFER || nbuffers) {
-                let name = format!("{}.{}", self.prefix, spec.name);
-                *slot = Some(gpu.memory.create_buffer(gpu.ctx, &name, spec.bytes, spec.usage, spec.location)?);
+        for which in 0..BUFFER_COUNT {
+            if self.buffers[which].is_none() && (which != NBUFFER || self.settings.nbuffers_in_build) {
+                self.allocate(gpu, which)?;
             }
         }
+        Ok(())
+    }
+
+    /// Creates buffer `which` at the size the settings and the current capacities give it.
+    fn allocate(&mut self, gpu: &mut Gpu, which: usize) -> Result<()> {
+        let specs = buffer_specs(&self.settings, self.width, self.height, self.record_capacity, self.pair_capacity);
+        let spec = &specs[which];
+        let name = format!("{}.{}", self.prefix, spec.name);
+        self.buffers[which] = Some(gpu.memory.create_buffer(gpu.ctx, &name, spec.bytes, spec.usage, spec.location)?);
         Ok(())
     }
 
@@ -445,10 +451,7 @@ impl LayerImage {
     /// Allocates the N-buffers if they are not there.
     pub(crate) fn allocate_nbuffers(&mut self, gpu: &mut Gpu) -> Result<()> {
         if self.buffers[NBUFFER].is_none() {
-            let specs = buffer_specs(&self.settings, self.width, self.height, self.record_capacity, self.pair_capacity);
-            let spec = &specs[NBUFFER];
-            let name = format!("{}.{}", self.prefix, spec.name);
-            self.buffers[NBUFFER] = Some(gpu.memory.create_buffer(gpu.ctx, &name, spec.bytes, spec.usage, spec.location)?);
+            self.allocate(gpu, NBUFFER)?;
         }
         Ok(())
     }
@@ -478,17 +481,14 @@ impl LayerImage {
     /// Replaces the record and pair buffers with larger ones.
     /// Their contents are rebuilt, so the old ones go first: the two never add up.
     fn grow(&mut self, gpu: &mut Gpu, records: u32, pairs: u32) -> Result<()> {
-        let specs = buffer_specs(&self.settings, self.width, self.height, records, pairs);
+        self.record_capacity = records;
+        self.pair_capacity = pairs;
         for which in [RECORDS, PAIRS] {
-            let spec = &specs[which];
-            let name = format!("{}.{}", self.prefix, spec.name);
             if let Some(old) = self.buffers[which].take() {
                 gpu.memory.free(gpu.ctx, old);
             }
-            self.buffers[which] = Some(gpu.memory.create_buffer(gpu.ctx, &name, spec.bytes, spec.usage, spec.location)?);
+            self.allocate(gpu, which)?;
         }
-        self.record_capacity = records;
-        self.pair_capacity = pairs;
         Ok(())
     }
 

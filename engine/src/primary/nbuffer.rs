@@ -60,6 +60,12 @@ pub fn full_levels(width: u32, height: u32) -> u32 {
     32 - width.max(height).max(1).leading_zeros()
 }
 
+/// The levels of a `width` x `height` image under a cap from the settings (0: no cap, all
+/// `full_levels`), as `LayerSettings::nbuffer_levels` takes them.
+pub fn capped_levels(cap: u32, width: u32, height: u32) -> Option<u32> {
+    (cap != 0).then(|| cap.min(full_levels(width, height)))
+}
+
 /// Bytes of the global bound stored after the levels (see glsl/primary/nbuffer.comp).
 pub const GLOBAL_BYTES: u64 = 8;
 

@@ -149,7 +149,7 @@ impl SecondaryPasses {
             layers: sec.layers,
             subintervals: settings.layered.subintervals,
             nbuffer_precision: if settings.layered.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
-            nbuffer_levels: crate::engine::capped_levels(sec.nbuffer_levels, size, size),
+            nbuffer_levels: crate::primary::nbuffer::capped_levels(sec.nbuffer_levels, size, size),
             nbuffers_in_build: false,
             record_capacity: Some(cluster_record_capacity(gpu.scene.map(|s| s.triangle_count).unwrap_or(0))),
             ..LayerSettings::default()
