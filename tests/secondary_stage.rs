@@ -7,7 +7,7 @@
 //! layer on throughout; the PSNR bounds sit about 1.5 dB under what lavapipe measured.
 
 use dofray_engine::scene::Scene;
-use dofray_engine::{Frame, Glass, RenderSettings, SecondarySettings, Tracer};
+use dofray_engine::{Glass, RenderSettings, SecondarySettings, Tracer};
 use dofray_tests::*;
 
 fn settings(w: u32, h: u32, n: u32) -> RenderSettings {

@@ -14,7 +14,7 @@ use crate::secondary::frame::{SecondaryFrame, SecondaryPasses, SecondaryReport};
 use crate::settings::{Glass, PixelFilter, RenderSettings, Tracer};
 use crate::vk::commands::{merge_timings, Commands};
 use crate::vk::pipeline::DescriptorArena;
-use crate::vk::{Buffer, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming};
+use crate::vk::{Buffer, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming, PipelineVariants};
 use crate::{reference, resolve};
 
 /// How to create an engine on a device of its own choosing.
@@ -54,9 +54,8 @@ pub struct Frame {
 
 struct Passes {
     reference_trace: ComputePipeline,
-    /// `primary/trace` without and with the second ray of Fresnel glass (`FRESNEL_PIPELINE`).
-    layered_trace: ComputePipeline,
-    layered_trace_fresnel: ComputePipeline,
+    /// `primary/trace`, one pipeline per `LensVariant` a frame asked for.
+    layered_trace: PipelineVariants<primary::trace::LensVariant>,
     resolve: ComputePipeline,
 }
 
@@ -117,9 +116,7 @@ impl Engine {
             arena.destroy(&ctx);
             e
         };
-        let layered_refract = |c: &Context| primary::trace::pipeline(c, false);
-        let layered_fresnel = |c: &Context| primary::trace::pipeline(c, true);
-        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 4] = [&reference::pipeline, &layered_refract, &layered_fresnel, &resolve::pipeline];
+        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 2] = [&reference::pipeline, &resolve::pipeline];
         for build in builds {
             match build(&ctx) {
                 Ok(p) => made.push(p),
@@ -137,11 +134,10 @@ impl Engine {
                 return Err(fail(&mut made, e));
             }
         };
-        let resolve = made.pop().expect("four pipelines");
-        let layered_trace_fresnel = made.pop().expect("four pipelines");
-        let layered_trace = made.pop().expect("four pipelines");
-        let reference_trace = made.pop().expect("four pipelines");
-        Ok(Engine { passes: Passes { reference_trace, layered_trace, layered_trace_fresnel, resolve }, primary, secondary, arena, commands, scene: None, memory, ctx })
+        let resolve = made.pop().expect("two pipelines");
+        let reference_trace = made.pop().expect("two pipelines");
+        let layered_trace = PipelineVariants::new(primary::trace::pipeline);
+        Ok(Engine { passes: Passes { reference_trace, layered_trace, resolve }, primary, secondary, arena, commands, scene: None, memory, ctx })
     }
 
     pub fn device_info(&self) -> &DeviceInfo {
@@ -299,14 +295,24 @@ impl Engine {
             }
             layers = Some(image);
         }
+        let variant = primary::trace::LensVariant::new(settings, self.scene.as_ref().expect("checked by prepare_frame_params"), secondary.is_some());
+        if let Err(e) = self.passes.layered_trace.ensure(&self.ctx, variant) {
+            let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+            if let Some(sf) = secondary {
+                sf.destroy(&mut gpu);
+            }
+            if let Some(l) = layers {
+                l.destroy(&mut gpu);
+            }
+            return Err(e);
+        }
         let ctx = &self.ctx;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
         let mut frame_buffers: Vec<Buffer> = Vec::new();
         let result = (|| -> Result<Frame> {
             let (accum_name, trace_pipeline, trace_pass) = match settings.tracer {
                 Tracer::Reference => ("reference.accum", &self.passes.reference_trace, reference::PASS),
-                Tracer::Layered if settings.glass == Glass::Fresnel => ("primary.accum", &self.passes.layered_trace_fresnel, primary::trace::PASS),
-                Tracer::Layered => ("primary.accum", &self.passes.layered_trace, primary::trace::PASS),
+                Tracer::Layered => ("primary.accum", self.passes.layered_trace.get(variant).expect("built above"), primary::trace::PASS),
             };
             // Indices into frame_buffers: 0 accum; with the layers 1 stats, 2 stats readback, 3
             // the stand-in set 2 (secondary stage off); the readback comes last (see below).
@@ -362,10 +368,7 @@ impl Engine {
                     }
                     Some(l) => {
                         let margin = (l.width - w) / 2;
-                        let mut tp = primary::trace::LayeredTraceParams::new(&settings.layered, (begin, end, n), l.levels, (l.width, l.height), margin);
-                        if secondary.is_some() {
-                            tp.flags = primary::trace::TRACE_SPECULAR_TO_CLUSTERS;
-                        }
+                        let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (begin, end, n), l.levels, (l.width, l.height), margin);
                         let sets = [scene_set, pass_set, cluster_set.expect("bound with the layers")];
                         rec.dispatch(trace_pipeline, &sets, &tp, [w, h, 1]);
                     }
@@ -491,7 +494,6 @@ impl Drop for Engine {
         }
         self.passes.reference_trace.destroy(ctx);
         self.passes.layered_trace.destroy(ctx);
-        self.passes.layered_trace_fresnel.destroy(ctx);
         self.passes.resolve.destroy(ctx);
         self.primary.destroy(ctx);
         self.secondary.destroy(ctx);

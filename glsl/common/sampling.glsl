@@ -29,6 +29,15 @@ float to_unit(uint h) {
     return float(h >> 8) * (1.0 / 16777216.0);
 }
 
+// a / b and a % b for b > 0, exact for a < 2^24, without integer division (which CPU devices
+// run lane by lane): a float quotient, corrected by one step each way for its rounding.
+uint udiv_small(uint a, uint b) {
+    uint q = uint(float(a) / float(b));
+    if (q * b > a) q -= 1u;
+    else if ((q + 1u) * b <= a) q += 1u;
+    return q;
+}
+
 // A pseudo-random permutation of [0, n) keyed by `key`: a bijection on the enclosing power of
 // two, cycle-walked until the value falls inside [0, n). Each walk step lands inside with
 // probability over one half; the cap only guards against a broken key.
@@ -44,7 +53,7 @@ uint permute(uint i, uint n, uint key) {
         i = (i * 0x85ebca6bu) & mask;
         if (i < n) return i;
     }
-    return i % n;
+    return i - udiv_small(i, n) * n;
 }
 
 // Sample s of n, stratified and jittered on an m x ceil(n/m) grid (m = floor(sqrt(n))), its
@@ -54,8 +63,8 @@ vec2 stratified_sample(uint pixel, uint s, uint n, uint dim, uint seed) {
     uint m = max(1u, uint(floor(sqrt(float(n)) + 1e-4)));
     uint rows = (n + m - 1u) / m;
     uint j = permute(s, n, hash4(pixel, 0xffffffffu, dim, seed));
-    uint cx = j % m;
-    uint cy = j / m;
+    uint cy = udiv_small(j, m);
+    uint cx = j - cy * m;
     float jx = to_unit(hash4(pixel, s, dim + 1u, seed));
     float jy = to_unit(hash4(pixel, s, dim + 2u, seed));
     return vec2((float(cx) + jx) / float(m), (float(cy) + jy) / float(rows));

@@ -4,8 +4,15 @@
 #ifndef DOFRAY_SHADING_GLSL
 #define DOFRAY_SHADING_GLSL
 
+// The environment kind a pipeline is built for: the lens-ray passes are specialized to the
+// scene's kind, so that they carry the code of that kind alone (on lavapipe a kernel pays for
+// every branch compiled into it, taken or not). ENV_ANY, the default, reads the kind from the
+// scene.
+#define ENV_ANY 3u
+layout(constant_id = 1) const uint ENV_PIPELINE = ENV_ANY;
+
 vec3 env_radiance(vec3 d) {
-    uint kind = scene.env_info.x;
+    uint kind = ENV_PIPELINE == ENV_ANY ? scene.env_info.x : ENV_PIPELINE;
     if (kind == ENV_GRADIENT) {
         if (d.y >= 0.0) return mix(scene.env_b.xyz, scene.env_a.xyz, clamp(d.y, 0.0, 1.0));
         return scene.env_c.xyz;
@@ -21,6 +28,14 @@ vec3 env_radiance(vec3 d) {
     return scene.env_a.xyz;
 }
 
+// i mod size for either sign of i, without integer division (which CPU devices run lane by
+// lane): a float quotient, then one correction step each way for its rounding.
+ivec2 wrap_texel(ivec2 i, ivec2 size) {
+    ivec2 r = i - ivec2(floor(vec2(i) / vec2(size))) * size;
+    r = mix(r, r + size, lessThan(r, ivec2(0)));
+    return mix(r, r - size, greaterThanEqual(r, size));
+}
+
 // Bilinear lookup with repeat wrapping; texel centres at (i + 0.5) / size.
 vec4 sample_texture(uint tex, vec2 uv) {
     TextureInfo ti = texture_info[tex];
@@ -28,8 +43,8 @@ vec4 sample_texture(uint tex, vec2 uv) {
     vec2 f = fract(p);
     ivec2 i0 = ivec2(floor(p));
     ivec2 size = ivec2(ti.width, ti.height);
-    ivec2 a = ((i0 % size) + size) % size;
-    ivec2 b = ((i0 + 1) % size + size) % size;
+    ivec2 a = wrap_texel(i0, size);
+    ivec2 b = wrap_texel(i0 + 1, size);
     vec4 t00 = texel(ti.offset + uint(a.y * size.x + a.x));
     vec4 t10 = texel(ti.offset + uint(a.y * size.x + b.x));
     vec4 t01 = texel(ti.offset + uint(b.y * size.x + a.x));

@@ -29,6 +29,9 @@ layout(std430, set = 1, binding = 3) buffer TraceStats { uint stats[]; };
 #define HIT_DEPTH 0u
 #define HIT_EXACT 1u
 #define HIT_EXACT_NEIGHBOURS 2u
+// The hit test a pipeline is built for (`HitTest` on the host): one pipeline per test, so that
+// none carries the code of the others.
+layout(constant_id = 2) const uint HIT_TEST = HIT_EXACT;
 
 layout(push_constant) uniform LayeredTraceParams {
     uint sample_begin;
@@ -39,14 +42,11 @@ layout(push_constant) uniform LayeredTraceParams {
     uint half_precision;  // N-buffer encoding (common/layers.glsl)
     uint sectors;         // 1, 4 or 16 angular sectors of the lens disk
     uint iterations;      // footprint narrowing iterations
-    uint hit_test;        // HIT_DEPTH, HIT_EXACT or HIT_EXACT_NEIGHBOURS
     uint max_steps;       // DDA cells per ray at most
     float thickness;      // depth rule: relative slack beyond the ray's depth span in a pixel
     uint layer_width;     // the layered image: the output plus a guard band on every side
     uint layer_height;
     uint margin;          // guard band, pixels
-    uint flags;           // TRACE_* below
-    uint _pad0;
     // The secondary stage (glsl/secondary/): the cluster in turn and its layered image.
     uint cluster;
     uint cluster_count;
@@ -57,9 +57,6 @@ layout(push_constant) uniform LayeredTraceParams {
     uint _pad1;
     uint _pad2;
 } params;
-
-// Specular hits are left to the secondary stage: the primary pass adds nothing for them.
-#define TRACE_SPECULAR_TO_CLUSTERS 1u
 
 #define LAYER_SIZE ivec2(params.layer_width, params.layer_height)
 
@@ -200,7 +197,7 @@ bool test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float focus, ino
         uint64_t t = layers[p * params.layers_per_pixel + k];
         if (layer_is_empty(t)) break;
         uint tri = layer_triangle(t);
-        if (params.hit_test != HIT_DEPTH) {
+        if (HIT_TEST != HIT_DEPTH) {
             float th, u, v;
             if (bvh_triangle(br, tri, 0.0, INF, th, u, v)) {
                 float zh = th * focus;
@@ -214,12 +211,12 @@ bool test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float focus, ino
         if (d > hi) break;
         // The depth rule; with the exact test, only as a fallback (the texel's triangle is not
         // where the ray is: a neighbour the layer did not keep) and without slack.
-        if (params.hit_test == HIT_DEPTH ? d >= lo : (d >= z_in && d <= z_out)) {
+        if (HIT_TEST == HIT_DEPTH ? d >= lo : (d >= z_in && d <= z_out)) {
             c = LayerHit(d, tri, -1.0, -1.0, false);
             break;
         }
     }
-    if (params.hit_test == HIT_EXACT_NEIGHBOURS) {
+    if (HIT_TEST == HIT_EXACT_NEIGHBOURS) {
         // A ray crossing the cell off its centre may meet, in front of what the cell's texels
         // show, a triangle that only a neighbouring texel kept (a silhouette, a small
         // triangle): those are tested exactly, and only a nearer hit replaces the cell's.

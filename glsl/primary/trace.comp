@@ -15,11 +15,16 @@
 
 #include "secondary/cluster_trace.glsl"
 
+// With the secondary stage on, specular hits are left to its clusters (this pass adds nothing
+// for them) and the clusters they reach are marked; off, the pipeline is built without that
+// code.
+layout(constant_id = 3) const bool MARKING = false;
+
 vec3 shade_primary(PrimaryHit h) {
     if (!h.hit) return env_radiance(h.ray.dir);
     Material m = materials[h.surface.material];
     if (!is_specular(m)) return shade_diffuse(h.surface, m);
-    if ((params.flags & TRACE_SPECULAR_TO_CLUSTERS) != 0u) return vec3(0.0);
+    if (MARKING) return vec3(0.0);
     SpecularRays r = specular_rays(h.surface, m, h.ray.dir);
     vec3 w = specular_weight(h.surface, m);
     vec3 c = vec3(0.0);
@@ -42,12 +47,11 @@ void main() {
     if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) return;
     uint index = pixel.y * scene.image.x + pixel.x;
     vec4 sum = params.sample_begin == 0u ? vec4(0.0) : accum[index];
-    bool marking = (params.flags & TRACE_SPECULAR_TO_CLUSTERS) != 0u;
     uvec2 bits = uvec2(0u);
     for (uint s = params.sample_begin; s < params.sample_end; ++s) {
         PrimaryHit h = trace_primary_sample(pixel, s);
         SpecularRays r;
-        if (marking && specular_hit(h, r)) {
+        if (MARKING && specular_hit(h, r)) {
             mark_owner(bits, assign_cluster(h.surface.position, r.dir0));
             // FRESNEL_PIPELINE first: the test then folds away in pipelines without Fresnel glass.
             if (FRESNEL_PIPELINE && r.count > 1u) mark_owner(bits, assign_cluster(h.surface.position, r.dir1));
@@ -60,5 +64,5 @@ void main() {
         }
     }
     accum[index] = sum;
-    if (marking) mark_clusters(index, bits);
+    if (MARKING) mark_clusters(index, bits);
 }

@@ -86,6 +86,10 @@ struct RenderArgs {
     /// Device memory budget in MiB.
     #[arg(long)]
     budget_mib: Option<u64>,
+    /// Frames rendered and thrown away first, so that the reported frame is a warm one: the
+    /// first use of each pipeline pays for its shader's JIT compilation on lavapipe.
+    #[arg(long, default_value_t = 0)]
+    warmup: u32,
     /// Layered tracer: depth layers per pixel.
     #[arg(long, default_value_t = LayeredSettings::default().layers)]
     layers: u32,
@@ -261,6 +265,9 @@ fn render(args: RenderArgs) -> CliResult {
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {percent:>3}% {elapsed_precise} (eta {eta})").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
+    for _ in 0..args.warmup {
+        engine.render(&scene.camera, &settings, None)?;
+    }
     let mut progress = |done: u64, total: u64| bar.set_position(done * 100 / total.max(1));
     let frame = engine.render(&scene.camera, &settings, Some(&mut progress))?;
     bar.finish_and_clear();

@@ -45,15 +45,11 @@ pub struct LayeredTraceParams {
     pub half_precision: u32,
     pub sectors: u32,
     pub iterations: u32,
-    pub hit_test: u32,
     pub max_steps: u32,
     pub thickness: f32,
     pub layer_width: u32,
     pub layer_height: u32,
     pub margin: u32,
-    /// `TRACE_*` flags.
-    pub flags: u32,
-    pub _pad0: u32,
     /// The secondary stage: the cluster in turn and its layered image.
     pub cluster: u32,
     pub cluster_count: u32,
@@ -64,9 +60,6 @@ pub struct LayeredTraceParams {
     pub _pad1: u32,
     pub _pad2: u32,
 }
-
-/// Specular hits are left to the secondary stage's clusters (`TRACE_SPECULAR_TO_CLUSTERS`).
-pub const TRACE_SPECULAR_TO_CLUSTERS: u32 = 1;
 
 impl LayeredTraceParams {
     /// `layer_size` is the guard-banded layered image's, `margin` its band.
@@ -80,11 +73,6 @@ impl LayeredTraceParams {
             half_precision: s.nbuffer_half as u32,
             sectors: s.sectors,
             iterations: s.narrowing_iterations,
-            hit_test: match s.hit_test {
-                HitTest::Depth => 0,
-                HitTest::Exact => 1,
-                HitTest::Neighbours => 2,
-            },
             // A ray crosses at most width + height cells of the image.
             max_steps: layer_size.0 + layer_size.1 + 2,
             thickness: s.thickness,
@@ -118,21 +106,61 @@ impl TraceStats {
     }
 }
 
-/// The pass's pipeline; `fresnel` false folds the second ray of Fresnel glass away
-/// (`FRESNEL_PIPELINE` in glsl/common/shading.glsl), for frames without the Fresnel mode.
-pub fn pipeline(ctx: &Context, fresnel: bool) -> Result<ComputePipeline> {
+/// What a lens-ray pipeline (`primary/trace`, `secondary/trace`) is specialized for: the
+/// specialization constants 0 to 3 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl
+/// and glsl/primary/trace.comp. Each frame uses the variant of its settings and scene, whose
+/// kernel carries no code for the others.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LensVariant {
+    /// The second ray of Fresnel glass (`FRESNEL_PIPELINE`); false folds it away.
+    pub fresnel: bool,
+    /// The scene's environment kind (`ENV_PIPELINE`: ENV_CONSTANT, ENV_GRADIENT, ENV_LATLONG).
+    pub environment: u32,
+    pub hit_test: HitTest,
+    /// The primary trace marks the clusters its specular hits reach and leaves those hits to
+    /// them (`MARKING`; the secondary stage is on).
+    pub marking: bool,
+}
+
+impl LensVariant {
+    pub fn new(settings: &crate::settings::RenderSettings, scene: &crate::gpu_scene::GpuScene, marking: bool) -> Self {
+        LensVariant {
+            fresnel: settings.glass == crate::settings::Glass::Fresnel,
+            environment: scene.base_params.env_info[0],
+            hit_test: settings.layered.hit_test,
+            marking,
+        }
+    }
+
+    /// The values of constant_id 0, 1, 2 and 3.
+    pub fn constants(&self) -> [u32; 4] {
+        let hit = match self.hit_test {
+            HitTest::Depth => 0,
+            HitTest::Exact => 1,
+            HitTest::Neighbours => 2,
+        };
+        [self.fresnel as u32, self.environment, hit, self.marking as u32]
+    }
+}
+
+/// The pipeline of one lens-ray pass (`name`) for `variant`. Set 2: the secondary stage's
+/// cluster bindings (secondary/cluster_trace.glsl).
+pub fn lens_pipeline(ctx: &Context, name: &str, variant: LensVariant) -> Result<ComputePipeline> {
     ComputePipeline::new_specialized(
         ctx,
         &PipelineDesc {
-            name: PASS,
-            // Set 2: the secondary stage's cluster bindings (secondary/cluster_trace.glsl), for
-            // marking the clusters the lens rays reach.
+            name,
             sets: &[crate::gpu_scene::SCENE_BINDINGS, &[Binding::Storage; 4], &[Binding::Storage; 5]],
             push_constant_bytes: std::mem::size_of::<LayeredTraceParams>() as u32,
             local_size: [8, 8, 1],
         },
-        &[fresnel as u32],
+        &variant.constants(),
     )
+}
+
+/// `primary/trace` for `variant`.
+pub fn pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+    lens_pipeline(ctx, PASS, variant)
 }
 
 #[cfg(test)]
@@ -146,8 +174,8 @@ mod tests {
             "LayeredTraceParams",
             LayeredTraceParams,
             [
-                sample_begin, sample_end, sample_count, layers_per_pixel, levels, half_precision, sectors, iterations, hit_test,
-                max_steps, thickness, layer_width, layer_height, margin, flags, _pad0, cluster, cluster_count, cluster_layers,
+                sample_begin, sample_end, sample_count, layers_per_pixel, levels, half_precision, sectors, iterations,
+                max_steps, thickness, layer_width, layer_height, margin, cluster, cluster_count, cluster_layers,
                 cluster_levels, cluster_size, cluster_half, _pad1, _pad2
             ]
         );

@@ -7,17 +7,17 @@
 use ash::vk;
 
 use crate::error::Result;
-use crate::primary::trace::{LayeredTraceParams, TRACE_SPECULAR_TO_CLUSTERS};
+use crate::primary::trace::{LayeredTraceParams, LensVariant};
 use crate::primary::{Gpu, LayerImage, LayerSettings, NBufferPrecision, PrimaryLayers, RasterView};
 use crate::reference;
 use crate::secondary::classify::{Classification, Classifier};
 use crate::secondary::culls::{self, CullParams, CullStats};
 use crate::secondary::trace::{self as strace, SecondaryStats};
 use crate::secondary::{ClusterInfo, ClusterSettings};
-use crate::settings::{Glass, RenderSettings};
+use crate::settings::RenderSettings;
 use crate::vk::commands::merge_timings;
 use crate::vk::pipeline::DescriptorArena;
-use crate::vk::{Buffer, ComputePipeline, Context, MemoryLocation, PassTiming};
+use crate::vk::{Buffer, ComputePipeline, Context, MemoryLocation, PassTiming, PipelineVariants};
 
 /// What the secondary stage did in a frame.
 #[derive(Clone, Debug, Default)]
@@ -34,9 +34,8 @@ pub struct SecondaryReport {
 /// The secondary stage's pipelines.
 pub struct SecondaryPasses {
     pub classifier: Classifier,
-    /// `secondary/trace` without and with the second ray of Fresnel glass (see `FRESNEL_PIPELINE`).
-    trace: ComputePipeline,
-    trace_fresnel: ComputePipeline,
+    /// `secondary/trace`, one pipeline per `LensVariant` a frame asked for.
+    trace: PipelineVariants<LensVariant>,
     surface: ComputePipeline,
     cull: ComputePipeline,
     arena: DescriptorArena,
@@ -61,9 +60,7 @@ impl SecondaryPasses {
                 p.destroy(ctx);
             }
         };
-        let trace_refract = |c: &Context| strace::trace_pipeline(c, false);
-        let trace_fresnel = |c: &Context| strace::trace_pipeline(c, true);
-        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 4] = [&trace_refract, &trace_fresnel, &culls::surface_pipeline, &culls::cull_pipeline];
+        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 2] = [&culls::surface_pipeline, &culls::cull_pipeline];
         for build in builds {
             match build(ctx) {
                 Ok(p) => made.push(p),
@@ -89,16 +86,16 @@ impl SecondaryPasses {
                 return Err(e);
             }
         };
-        let cull = made.pop().expect("four pipelines");
-        let surface = made.pop().expect("four pipelines");
-        let trace_fresnel = made.pop().expect("four pipelines");
-        let trace = made.pop().expect("four pipelines");
-        Ok(SecondaryPasses { classifier, trace, trace_fresnel, surface, cull, arena })
+        let cull = made.pop().expect("two pipelines");
+        let surface = made.pop().expect("two pipelines");
+        let trace = PipelineVariants::new(strace::trace_pipeline);
+        Ok(SecondaryPasses { classifier, trace, surface, cull, arena })
     }
 
     pub fn destroy(&mut self, ctx: &Context) {
         self.classifier.destroy(ctx);
-        for p in [&mut self.trace, &mut self.trace_fresnel, &mut self.surface, &mut self.cull] {
+        self.trace.destroy(ctx);
+        for p in [&mut self.surface, &mut self.cull] {
             p.destroy(ctx);
         }
         self.arena.destroy(ctx);
@@ -204,13 +201,15 @@ impl SecondaryPasses {
         let sec = &settings.secondary;
         let image = &frame.cluster_image;
         let mut params = trace_params;
-        params.flags = TRACE_SPECULAR_TO_CLUSTERS;
         params.cluster_count = frame.classification.clusters.len() as u32;
         params.cluster_layers = image.settings.layers;
         params.cluster_levels = image.levels;
         params.cluster_size = image.width;
         params.cluster_half = (image.settings.nbuffer_precision == NBufferPrecision::F16) as u32;
 
+        let scene = gpu.scene.ok_or_else(|| crate::error::Error::Settings("no scene: call set_scene first".into()))?;
+        let variant = LensVariant::new(settings, scene, false);
+        self.trace.ensure(ctx, variant)?;
         // Marked pixels per cluster, to size each cluster's submissions by the pixels it traces.
         let marked = frame.read(gpu)?.0.marked_pixels;
         let size = frame.cluster_image.width;
@@ -274,7 +273,7 @@ impl SecondaryPasses {
             }
             primary.build_nbuffers(gpu, &mut frame.cluster_image)?;
             merge_timings(timings, &rename(&frame.cluster_image.timings, "secondary/layers"));
-            let trace = if settings.glass == Glass::Fresnel { &self.trace_fresnel } else { &self.trace };
+            let trace = self.trace.get(variant).expect("built before the clusters");
             let trace_sets = [
                 self.arena.bind(ctx, trace, 0, scene_set_buffers)?,
                 self.arena.bind(ctx, trace, 1, camera_set)?,

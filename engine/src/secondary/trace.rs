@@ -8,8 +8,8 @@
 //! the cluster table, the cluster's layers and N-buffers, the marks and the statistics as set 2.
 
 use crate::error::Result;
-use crate::primary::trace::LayeredTraceParams;
-use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+use crate::primary::trace::{lens_pipeline, LensVariant};
+use crate::vk::{ComputePipeline, Context};
 
 pub const TRACE_PASS: &str = "secondary/trace";
 
@@ -17,26 +17,9 @@ pub const TRACE_PASS: &str = "secondary/trace";
 /// marked pixels of each of up to 64 clusters.
 pub const STAT_WORDS: usize = 6 + 64;
 
-/// Set 1 (the camera's layers: accum, layers, N-buffers, primary statistics) and set 2.
-const SET1: &[Binding] = &[Binding::Storage; 4];
-const SET2: &[Binding] = &[Binding::Storage; 5];
-
-fn pipeline(ctx: &Context, name: &str, fresnel: bool) -> Result<ComputePipeline> {
-    ComputePipeline::new_specialized(
-        ctx,
-        &PipelineDesc {
-            name,
-            sets: &[crate::gpu_scene::SCENE_BINDINGS, SET1, SET2],
-            push_constant_bytes: std::mem::size_of::<LayeredTraceParams>() as u32,
-            local_size: [8, 8, 1],
-        },
-        &[fresnel as u32],
-    )
-}
-
-/// `fresnel` as in `primary::trace::pipeline`.
-pub fn trace_pipeline(ctx: &Context, fresnel: bool) -> Result<ComputePipeline> {
-    pipeline(ctx, TRACE_PASS, fresnel)
+/// `secondary/trace` for `variant` (its `marking` is unused by this pass: always false).
+pub fn trace_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+    lens_pipeline(ctx, TRACE_PASS, variant)
 }
 
 /// What the secondary passes counted over a frame.

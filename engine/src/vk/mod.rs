@@ -13,4 +13,4 @@ pub mod shaders;
 pub use commands::{PassTiming, Recorder};
 pub use context::{Context, ContextDesc, DeviceInfo, DeviceSelector, ValidationLog};
 pub use memory::{Buffer, Memory, MemoryLocation, MemoryReport};
-pub use pipeline::{Binding, ComputePipeline, PipelineDesc};
+pub use pipeline::{Binding, ComputePipeline, PipelineDesc, PipelineVariants};

@@ -159,6 +159,42 @@ impl ComputePipeline {
     }
 }
 
+/// The pipelines of one pass built for several sets of specialization constants, each built on
+/// its first use: a pass whose settings choose between code paths is specialized to the path a
+/// frame takes, so that its kernel carries no other (on lavapipe a kernel pays for every branch
+/// compiled into it, taken or not).
+pub struct PipelineVariants<K> {
+    build: fn(&Context, K) -> Result<ComputePipeline>,
+    built: Vec<(K, ComputePipeline)>,
+}
+
+impl<K: Copy + PartialEq> PipelineVariants<K> {
+    pub fn new(build: fn(&Context, K) -> Result<ComputePipeline>) -> Self {
+        PipelineVariants { build, built: Vec::new() }
+    }
+
+    /// Builds the pipeline of `key` unless it exists.
+    pub fn ensure(&mut self, ctx: &Context, key: K) -> Result<()> {
+        if !self.built.iter().any(|(k, _)| *k == key) {
+            let p = (self.build)(ctx, key)?;
+            self.built.push((key, p));
+        }
+        Ok(())
+    }
+
+    /// The pipeline of `key`, built by `ensure` before.
+    pub fn get(&self, key: K) -> Option<&ComputePipeline> {
+        self.built.iter().find(|(k, _)| *k == key).map(|(_, p)| p)
+    }
+
+    pub fn destroy(&mut self, ctx: &Context) {
+        for (_, p) in &mut self.built {
+            p.destroy(ctx);
+        }
+        self.built.clear();
+    }
+}
+
 /// A pool from which each frame allocates its descriptor sets; reset as a whole between frames.
 pub struct DescriptorArena {
     pool: vk::DescriptorPool,
