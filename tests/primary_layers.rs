@@ -91,7 +91,7 @@ fn quad(view: &RasterView, x0: f64, y0: f64, x1: f64, y1: f64, z: f64) -> [[Vec3
 struct Output {
     layers: LayerTexels,
     counts: Option<Vec<u32>>,
-    range: Vec<Option<[f32; 2]>>,
+    range: Option<Vec<Option<[f32; 2]>>>,
     stats: LayerStats,
     /// The scene's triangles in BVH order: triangle id i is geometry[i].
     geometry: Vec<[Vec3; 3]>,
@@ -107,8 +107,8 @@ fn build_with(engine: &mut Engine, scene: &Scene, view: &RasterView, settings: &
     let image = primary.build(&mut gpu, view, settings).unwrap();
     let out = Output {
         layers: image.read_layers(&mut gpu).unwrap(),
-        counts: settings.fragment_counts.then(|| image.read_fragment_counts(&mut gpu).unwrap()),
-        range: image.read_pixel_range(&mut gpu).unwrap(),
+        counts: settings.debug_buffers.then(|| image.read_fragment_counts(&mut gpu).unwrap()),
+        range: settings.debug_buffers.then(|| image.read_pixel_range(&mut gpu).unwrap()),
         stats: image.stats,
         geometry: gpu.scene.unwrap().geometry.clone(),
         order: gpu.scene.unwrap().bvh.order.clone(),
@@ -156,7 +156,7 @@ fn build(scene: &Scene, view: &RasterView, settings: &LayerSettings) -> Output {
 }
 
 fn counting() -> LayerSettings {
-    LayerSettings { fragment_counts: true, ..LayerSettings::default() }
+    LayerSettings { debug_buffers: true, ..LayerSettings::default() }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -313,7 +313,7 @@ fn assert_matches_cpu(out: &Output, view: &RasterView, name: &str) -> u32 {
             match nearest {
                 None => {
                     assert_eq!(out.layers.texel(x, y, 0), EMPTY_TEXEL, "{name}: pixel ({x}, {y}) should be empty");
-                    assert!(out.range[i].is_none());
+                    assert!(out.range.as_ref().expect("debug buffers enabled")[i].is_none());
                 }
                 Some(f) => {
                     let d = out.layers.depth(x, y, 0).unwrap_or_else(|| panic!("{name}: pixel ({x}, {y}) empty on the device"));
@@ -325,7 +325,7 @@ fn assert_matches_cpu(out: &Output, view: &RasterView, name: &str) -> u32 {
                         assert_eq!(out.layers.triangle(x, y, 0), Some(f.tri), "{name}: triangle at ({x}, {y})");
                     }
                     let far = frags.iter().map(|f| f.depth).fold(0.0f32, f32::max);
-                    let r = out.range[i].expect("range of a covered pixel");
+                    let r = out.range.as_ref().expect("debug buffers enabled")[i].expect("range of a covered pixel");
                     assert!(
                         ulps(r[0], f.depth) <= allowed && ulps(r[1], far) <= allowed,
                         "{name}: range {r:?} at ({x}, {y}), CPU [{}, {far}]",
@@ -634,7 +634,7 @@ fn stacked_planes_come_out_as_layers_in_depth_order() {
                     assert!(((d as f64 - expected) / expected).abs() < 1e-6, "layer {k} of ({x}, {y}): {d}");
                     assert_eq!(plane_of(out.layers.triangle(x, y, k).unwrap()), expected, "layer {k} of ({x}, {y}) holds the wrong plane");
                 }
-                let r = out.range[(y * W + x) as usize].unwrap();
+                let r = out.range.as_ref().expect("debug buffers enabled")[(y * W + x) as usize].unwrap();
                 assert!((r[0] - 2.0).abs() < 1e-5 && (r[1] - 7.0).abs() < 1e-5, "range {r:?}");
             }
         }

@@ -141,8 +141,11 @@ fn the_culls_remove_only_what_no_secondary_ray_hits() {
     assert_silent(&e);
     let c = culled.secondary.as_ref().unwrap().culls;
     eprintln!("culls: {c:?}");
-    assert!(c.removed_by_surface + c.removed_by_normal_cone > 0, "the culls removed nothing");
-    assert_eq!(c.texels_before, c.texels_after + c.removed_by_surface + c.removed_by_normal_cone);
+    assert!(c.culled_by_surface > 0 && c.culled_by_normal_cone > 0, "a cull removed nothing");
+    assert!(c.culled_by_normal_cone < c.triangles && c.culled_by_surface < c.fragments);
+    let u = unculled.secondary.as_ref().unwrap().culls;
+    assert_eq!((u.culled_by_surface, u.culled_by_normal_cone), (0, 0), "culls off: {u:?}");
+    assert!(c.fragments < u.fragments, "cull 3 kept no fragment from the raster: {} against {}", c.fragments, u.fragments);
     let p = psnr(&culled, &unculled);
     eprintln!("culled against unculled: PSNR {p:.2} dB");
     assert!(p > 40.0, "culling changed the image: PSNR {p:.2} dB against the unculled render");

@@ -333,7 +333,7 @@ impl Engine {
                 None => self.arena.bind(ctx, trace_pipeline, 1, &[accum.info()])?,
                 Some(l) => {
                     let stats = &frame_buffers[1];
-                    self.arena.bind(ctx, trace_pipeline, 1, &[accum.info(), l.layers_info(), l.nbuffer_info(), stats.info()])?
+                    self.arena.bind(ctx, trace_pipeline, 1, &[accum.info(), l.layers_info(), l.bounds_info(), stats.info()])?
                 }
             };
             // Set 2 of the layered trace: the clusters it marks, or stand-ins it never reads.
@@ -382,7 +382,7 @@ impl Engine {
             if let (Some(sf), Some(l)) = (secondary.as_mut(), layers.as_ref()) {
                 let margin = (l.width - w) / 2;
                 let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (0, n, n), l.levels, (l.width, l.height), margin);
-                let camera_set = [accum.info(), l.layers_info(), l.nbuffer_info(), frame_buffers[1].info()];
+                let camera_set = [accum.info(), l.layers_info(), l.bounds_info(), frame_buffers[1].info()];
                 let scene_buffers = scene.buffers(settings.all_diffuse);
                 let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
                 self.secondary.run(&mut gpu, &mut self.primary, sf, &scene_buffers, &camera_set, tp, settings, &mut timings)?;

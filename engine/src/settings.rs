@@ -106,18 +106,6 @@ pub struct SecondarySettings {
     pub image_size: u32,
     /// Depth layers of each cluster's image: the paper's 8.
     pub layers: u32,
-    /// Most N-buffer levels of each cluster's image, as `LayeredSettings::nbuffer_levels`
-    /// (0: all it needs, the default). The cluster's N-buffers are mostly not what makes the
-    /// frame's peak (its build buffers are, and the two are never held together), and a cap
-    /// costs more here than for the camera: each secondary ray bounds its own segment, which
-    /// may span the whole cluster image, so a cap of L levels reads up to (side / 2^(L-1))^2
-    /// texels a query. On lavapipe an invocation that loops that long is cut short without a
-    /// word: with 3 levels (400x300, 8 lens samples, teapot) 54 of 52,035 secondary rays went
-    /// missing, and all came back with one lens sample a dispatch; at 800x600 with 100 samples
-    /// a cap of 5 cost 2 dB. The default frames, checked the same way on the bundled scenes at
-    /// 320x240 with 100 samples, lose nothing.
-    #[serde(default)]
-    pub nbuffer_levels: u32,
     /// Cull 1: the near plane at the cluster point closest to the virtual viewpoint.
     pub cull_near: bool,
     /// Cull 2: per pixel, fragments closer to the viewpoint than the cluster's own surface.
@@ -134,7 +122,6 @@ impl Default for SecondarySettings {
             clusters: crate::secondary::ClusterSettings::default(),
             image_size: 512,
             layers: 8,
-            nbuffer_levels: 0,
             cull_near: true,
             cull_surface: true,
             cull_normal_cone: true,
@@ -254,8 +241,8 @@ impl RenderSettings {
         if ![1, 4, 16].contains(&l.sectors) {
             return Err(Error::Settings(format!("lens sectors {} must be 1, 4 or 16", l.sectors)));
         }
-        if l.nbuffer_levels > 16 || self.secondary.nbuffer_levels > 16 {
-            return Err(Error::Settings(format!("N-buffer levels {} / {} must be at most 16 (0: all)", l.nbuffer_levels, self.secondary.nbuffer_levels)));
+        if l.nbuffer_levels > 16 {
+            return Err(Error::Settings(format!("N-buffer levels {} must be at most 16 (0: all)", l.nbuffer_levels)));
         }
         if l.narrowing_iterations > 16 {
             return Err(Error::Settings(format!("narrowing iterations {} must be at most 16", l.narrowing_iterations)));
@@ -300,10 +287,7 @@ mod tests {
         let mut s = RenderSettings::default();
         s.layered.nbuffer_levels = 17;
         assert!(matches!(s.validate(), Err(Error::Settings(_))));
-        s.layered.nbuffer_levels = 0;
-        s.secondary.nbuffer_levels = 17;
-        assert!(matches!(s.validate(), Err(Error::Settings(_))));
-        s.secondary.nbuffer_levels = 16;
+        s.layered.nbuffer_levels = 16;
         assert!(s.validate().is_ok());
     }
 }

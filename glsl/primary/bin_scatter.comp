@@ -18,6 +18,8 @@ void main() {
     uint r = gl_GlobalInvocationID.x;
     if (r >= min(stats[STAT_RECORDS_REQUESTED], raster.caps.x)) return;
     RasterTri t = unpack_record(records[3u * r], records[3u * r + 1u], records[3u * r + 2u]);
+    // Small records are drawn over their own bounds, not through the bins (raster_setup.comp).
+    if (extent_is_small(min(t.v[0], min(t.v[1], t.v[2])), max(t.v[0], max(t.v[1], t.v[2])))) return;
     uvec2 b_lo = t.box_min / uint(BIN_SIZE);
     uvec2 b_hi = t.box_max / uint(BIN_SIZE);
     for (uint by = b_lo.y; by <= b_hi.y; ++by) {

@@ -51,9 +51,9 @@ layout(push_constant) uniform LayeredTraceParams {
     uint cluster;
     uint cluster_count;
     uint cluster_layers;
-    uint cluster_levels;
+    uint cluster_levels;  // levels of its depth pyramid
     uint cluster_size;    // the cluster's layered image is cluster_size x cluster_size
-    uint cluster_half;    // its N-buffer encoding
+    uint _pad0;
     uint _pad1;
     uint _pad2;
 } params;

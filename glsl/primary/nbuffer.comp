@@ -5,7 +5,8 @@
 // p covers the 2^i x 2^i square anchored at p. After the last level, two words hold the bound
 // of the whole image (nbuffer_global in common/layers.glsl), gathered with atomics at level 0
 // so that no query of the whole image has to read a grid of top-level squares when the levels
-// are capped. Layout and encodings: common/layers.glsl.
+// are capped. Layout and encodings: common/layers.glsl. Level 0 also tallies the pixels with
+// more occupied subintervals than layers, from the peeling's histogram, when it is bound.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 
@@ -15,6 +16,9 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
 layout(std430, set = 0, binding = 0) readonly buffer Layers { uint64_t layers[]; };
 layout(std430, set = 0, binding = 1) buffer Levels { uint levels[]; };
+layout(std430, set = 0, binding = 2) readonly buffer Histogram { uint histogram[]; };
+// The layered image's build counters (STAT_TRUNCATED_PIXELS of primary/raster_common.glsl).
+layout(std430, set = 0, binding = 3) buffer Stats { uint stats[]; };
 
 layout(push_constant) uniform NBufferParams {
     uint width;
@@ -23,9 +27,11 @@ layout(push_constant) uniform NBufferParams {
     uint level;
     uint half_precision;  // 1: two f16 per texel, rounded outward; 0: two f32
     uint level_count;     // levels stored: the global bound follows them
-    uint _pad1;
+    uint histogram_words; // per pixel; 0: no histogram bound, no tally
     uint _pad2;
 } params;
+
+#define STAT_TRUNCATED_PIXELS 7
 
 #define INF uintBitsToFloat(0x7f800000u)
 
@@ -63,6 +69,11 @@ void main() {
             uint g = nbuffer_global_index(params.level_count, params.width * params.height, params.half_precision != 0u);
             atomicMin(levels[g], floatBitsToUint(v.x));
             atomicMin(levels[g + 1u], ~floatBitsToUint(v.y));
+        }
+        if (params.histogram_words != 0u) {
+            uint occupied = 0u;
+            for (uint w = 0u; w < params.histogram_words; ++w) occupied += uint(bitCount(histogram[p * params.histogram_words + w]));
+            if (occupied > params.layers_per_pixel) atomicAdd(stats[STAT_TRUNCATED_PIXELS], 1u);
         }
     } else {
         uint o = 1u << (params.level - 1u);

@@ -41,9 +41,14 @@
 #define STAT_COVERED_PIXELS 6      // pixels with at least one layer
 #define STAT_TRUNCATED_PIXELS 7    // pixels with more occupied subintervals than layers
 #define STAT_CLIPPED_TRIANGLES 8   // triangles that crossed the near plane or the guard band
+#define STAT_SMALL_RECORDS 9       // setup records rasterized over their own bounds (raster_small.glsl)
+#define STAT_CONE_CULLED 10        // triangles facing away from every ray of the view's cone (raster_setup.comp)
+#define STAT_SURFACE_CULLED 11     // fragments in front of the view's own surface (peel_fragment.glsl)
 #define STAT_COUNT 16
 
-#define FLAG_FRAGMENT_COUNTS 1u
+// raster.peel.z: drop fragments nearer than the view's own surface at their pixel (a virtual
+// viewpoint's cull 2, peel_fragment.glsl).
+#define FLAG_CULL_SURFACE 1u
 
 layout(std140, set = PRIMARY_SET, binding = 0) uniform RasterParams {
     vec4 eye;       // xyz: viewpoint; w: near plane (view-axis depth)
@@ -54,6 +59,10 @@ layout(std140, set = PRIMARY_SET, binding = 0) uniform RasterParams {
     uvec4 size;     // width, height, bins along x, bins along y
     uvec4 caps;     // setup-record capacity, pair capacity, scene triangles, layers per pixel
     uvec4 peel;     // subintervals per pixel, histogram words per pixel, FLAG_*, unused
+    // A virtual viewpoint's cull 3 (raster_setup.comp): a triangle whose normal n, turned to
+    // the side its vertex normals point to, has dot(n, cull.xyz) > cull.w faces away from every
+    // ray of the view's cone; cull.w >= 2 culls nothing.
+    vec4 cull;
 } raster;
 
 // A setup record: one screen-space triangle after clipping, 48 bytes as 3 uvec4:
@@ -108,12 +117,29 @@ float depth_at(int64_t e0, int64_t e1, int64_t e2, vec3 iz) {
 // Subinterval (0 .. n-1) of a depth inside its bin's depth range [lo, hi], all as float bits: the
 // range is cut into n equal runs of float bit patterns, which is uniform in log2 of depth to
 // within a factor of 2 (a positive float's bits grow with its exponent, then its mantissa).
-// Integer arithmetic: the two peeling passes compute the same subinterval for the same depth.
+// Exactly floor(d n / span) in integers, so that the two peeling passes compute the same
+// subinterval for the same depth; found from a float quotient corrected by one step each way
+// (its error is far below one, since the quotient is below n <= 2048) rather than by a 64-bit
+// division, which CPU devices run lane by lane.
 uint depth_subinterval(uint bits, uint lo, uint hi, uint n) {
     if (hi <= lo) return 0u;
     uint d = clamp(bits, lo, hi) - lo;
     uint64_t span = uint64_t(hi - lo) + 1ul;
-    return uint((uint64_t(d) * uint64_t(n)) / span);
+    uint64_t num = uint64_t(d) * uint64_t(n);
+    uint q = uint(float(d) * (float(n) / float(span)));
+    if (uint64_t(q) * span > num) q -= 1u;
+    else if ((uint64_t(q) + 1ul) * span <= num) q += 1u;
+    return q;
+}
+
+// Small triangles (snapped extent at most SMALL_EXTENT in x and y) are rasterized over their own
+// pixel bounds by one invocation each (raster_small.glsl) instead of by every invocation of each
+// bin they touch: a bin's workgroup tests all its 256 pixels against each of its records. Their
+// edge functions, relative to a point of the bounds, fit in 32 bits.
+#define SMALL_EXTENT (64 * SUBPIXEL_ONE)
+
+bool extent_is_small(ivec2 mn, ivec2 mx) {
+    return all(lessThanEqual(mx - mn, ivec2(SMALL_EXTENT)));
 }
 
 // A setup record unpacked (raster_setup.comp writes it, bin_scatter.comp reads it back).

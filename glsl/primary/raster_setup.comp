@@ -24,6 +24,8 @@ layout(std430, set = 1, binding = 2) buffer Bins { uvec4 bins[]; };
 // that one fill of 0xffffffff clears the buffer).
 layout(std430, set = 1, binding = 3) buffer BinRange { uint bin_range[]; };
 layout(std430, set = 1, binding = 4) buffer Stats { uint stats[]; };
+// Indices of the small setup records (extent_is_small), written up to the record capacity.
+layout(std430, set = 1, binding = 5) writeonly buffer SmallRecords { uint small_records[]; };
 
 #define MAX_POLY 9
 
@@ -55,7 +57,10 @@ ivec2 snap(vec3 v) {
     return ivec2(f);
 }
 
-void bin_triangle(RasterTri t) {
+// Counts the triangle into the bins it may cover (unless it is small: raster_small.glsl draws it
+// apart) and widens their depth ranges either way, so that the subintervals of a bin are the
+// same whichever path draws each of its triangles.
+void bin_triangle(RasterTri t, bool small) {
     uvec2 b_lo = t.box_min / uint(BIN_SIZE);
     uvec2 b_hi = t.box_max / uint(BIN_SIZE);
     for (uint by = b_lo.y; by <= b_hi.y; ++by) {
@@ -65,7 +70,7 @@ void bin_triangle(RasterTri t) {
             vec2 inv;
             if (!rect_overlaps(t, lo, hi, inv)) continue;
             uint bin = by * raster.size.z + bx;
-            atomicAdd(bins[bin].x, 1u);
+            if (!small) atomicAdd(bins[bin].x, 1u);
             atomicMin(bin_range[2u * bin], floatBitsToUint(1.0 / inv.y));
             atomicMin(bin_range[2u * bin + 1u], ~floatBitsToUint(1.0 / inv.x));
         }
@@ -104,12 +109,36 @@ void emit(ivec2 a, ivec2 b, ivec2 c, float iza, float izb, float izc, uint tri) 
     records[3u * index] = r0;
     records[3u * index + 1u] = r1;
     records[3u * index + 2u] = r2;
-    bin_triangle(unpack_record(r0, r1, r2));
+    bool small = extent_is_small(mn, mx);
+    if (small) {
+        uint s = atomicAdd(stats[STAT_SMALL_RECORDS], 1u);
+        if (s < raster.caps.x) small_records[s] = index;
+    }
+    bin_triangle(unpack_record(r0, r1, r2), small);
+}
+
+// Cull 3 of a virtual viewpoint (raster.cull): whether the triangle faces away from every ray
+// of the view's cone. Its geometric normal is turned to the side its vertex normals point to, as
+// shading.glsl's surface_at decides front and back; a degenerate triangle is never culled here.
+bool faces_away(uint tri) {
+    if (!(raster.cull.w < 2.0)) return false;
+    uvec4 t = triangles[tri];
+    vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
+    vec3 ng = cross(b - a, c - a);
+    if (!(dot(ng, ng) > 0.0)) return false;
+    ng = normalize(ng);
+    vec3 n = vertices[t.x].normal_v.xyz + vertices[t.y].normal_v.xyz + vertices[t.z].normal_v.xyz;
+    if (dot(ng, n) < 0.0) ng = -ng;
+    return dot(ng, raster.cull.xyz) > raster.cull.w;
 }
 
 void main() {
     uint tri = gl_GlobalInvocationID.x;
     if (tri >= raster.caps.z) return;
+    if (faces_away(tri)) {
+        atomicAdd(stats[STAT_CONE_CULLED], 1u);
+        return;
+    }
 
     vec3 poly[MAX_POLY];
     for (int i = 0; i < 3; ++i) {

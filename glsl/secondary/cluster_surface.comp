@@ -1,6 +1,6 @@
 #version 460
 // Pass `secondary/cluster_surface`: the depth of cluster `params.cluster`'s own surface in its
-// virtual view, per pixel of its layered image, for cull 2 (the paper's section 3.3: fragments
+// virtual view, per pixel of its layered image, for cull 2 before the image is peeled (the paper's section 3.3: fragments
 // closer to the viewpoint than the cluster's surface at that pixel cannot be hit by its
 // secondary rays, which leave that surface going away from the viewpoint). The members (the
 // classification's specular pixels) are splatted with an atomic min of their depth bits; pixels
@@ -27,12 +27,8 @@ layout(std430, set = 0, binding = 2) buffer SurfaceDepth { uint surface_depth[];
 layout(push_constant) uniform CullParams {
     uint cluster;
     uint size;        // the cluster image is size x size
-    uint layers;
     uint records;     // specular pixel records
-    uint flags;       // bit 0: cull 2 (surface), bit 1: cull 3 (normal cone)
     uint _pad0;
-    uint _pad1;
-    uint _pad2;
 } params;
 
 void main() {

@@ -3,12 +3,12 @@
 // lens rays reach. Includes primary/lens_trace.glsl (the lens rays, their
 // parameters and the camera's layers in set 1) and declares set 2:
 //   0: the cluster table (common/clusters.glsl), 1: the cluster's layer texels,
-//   2: its N-buffers, 3: per-pixel cluster marks, 4: secondary statistics.
+//   2: its depth pyramid, 3: per-pixel cluster marks, 4: secondary statistics.
 // Host side: engine/src/secondary/trace.rs.
 //
 // A secondary ray is a general ray, not one from the virtual viewpoint: it is clipped to the
 // cluster's frustum, projected to a segment of the cluster image along which 1/depth is affine,
-// bounded by N-buffer narrowing, and walked with the same DDA and hit test as lens rays.
+// bounded by narrowing over its depth pyramid, and walked with the same DDA and hit test as lens rays.
 #ifndef DOFRAY_CLUSTER_TRACE_GLSL
 #define DOFRAY_CLUSTER_TRACE_GLSL
 
@@ -17,9 +17,11 @@
 #define CLUSTERS_SET 2
 #define CLUSTERS_BINDING 0
 #include "common/clusters.glsl"
+#include "common/pyramid.glsl"
 
 layout(std430, set = 2, binding = 1) readonly buffer ClusterLayers { uint64_t cluster_layers[]; };
-layout(std430, set = 2, binding = 2) readonly buffer ClusterLevels { uint cluster_levels[]; };
+// The cluster image's depth pyramid (common/pyramid.glsl).
+layout(std430, set = 2, binding = 2) readonly buffer ClusterPyramid { uint cluster_pyramid[]; };
 // Two words per output pixel: bit c set when a lens ray of the pixel meets cluster c.
 layout(std430, set = 2, binding = 3) buffer ClusterMarks { uint marks[]; };
 // [0] secondary rays, [1] hits, [2] misses, [3] rays outside the frustum, [4] DDA steps,
@@ -45,32 +47,24 @@ bool tile_has_mark(uint c) {
 
 #define CLUSTER_SIZE int(params.cluster_size)
 
-vec2 cluster_level_texel(uint level, uint p) {
-    uint pixels = params.cluster_size * params.cluster_size;
-    if (params.cluster_half != 0u) return nbuffer_decode_f16(cluster_levels[level * pixels + p]);
-    uint i = 2u * (level * pixels + p);
-    return vec2(uintBitsToFloat(cluster_levels[i]), uintBitsToFloat(cluster_levels[i + 1u]));
+// Texel (x, y) of level k of the cluster image's depth pyramid.
+vec2 cluster_pyramid_texel(uint k, ivec2 q) {
+    uint w = (params.cluster_size + (1u << k) - 1u) >> k;
+    return nbuffer_decode_f16(cluster_pyramid[pyramid_level_offset(cluster_pyramid, k) + uint(q.y) * w + uint(q.x)]);
 }
 
-// Min and max layer depth of the cluster image over the pixel rectangle [lo, hi].
+// The range of every depth the cluster image's layers can be met at over the pixel rectangle
+// [lo, hi]: the 2 x 2 texels of the lowest pyramid level whose blocks cover it.
 vec2 cluster_depth_bounds(ivec2 lo, ivec2 hi) {
     lo = clamp(lo, ivec2(0), ivec2(CLUSTER_SIZE - 1));
     hi = clamp(hi, ivec2(0), ivec2(CLUSTER_SIZE - 1));
-    ivec2 extent = hi - lo + 1;
-    int n = min(findMSB(uint(max(extent.x, extent.y))), int(params.cluster_levels) - 1);
-    int s = 1 << n;
-    vec2 b = vec2(INF, -INF);
-    for (int y = lo.y; ; y += s) {
-        int yy = min(y, hi.y - s + 1);
-        for (int x = lo.x; ; x += s) {
-            int xx = min(x, hi.x - s + 1);
-            vec2 t = cluster_level_texel(uint(n), uint(max(yy, lo.y) * CLUSTER_SIZE + max(xx, lo.x)));
-            b = vec2(min(b.x, t.x), max(b.y, t.y));
-            if (x + s > hi.x) break;
-        }
-        if (y + s > hi.y) break;
-    }
-    return b;
+    // At level k the rectangle spans two blocks at most once hi - lo < 2^k.
+    uint k = uint(findMSB(uint(max(hi.x - lo.x, hi.y - lo.y))) + 1);
+    k = min(k, params.cluster_levels - 1u);
+    ivec2 a = lo >> int(k), b = hi >> int(k);
+    vec2 t0 = cluster_pyramid_texel(k, a), t1 = cluster_pyramid_texel(k, ivec2(b.x, a.y));
+    vec2 t2 = cluster_pyramid_texel(k, ivec2(a.x, b.y)), t3 = cluster_pyramid_texel(k, b);
+    return vec2(min(min(t0.x, t1.x), min(t2.x, t3.x)), max(max(t0.y, t1.y), max(t2.y, t3.y)));
 }
 
 // The cluster's view of a world point: (x, y, depth) in its eye frame.
@@ -150,8 +144,7 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     vec3 vo = cluster_view(c, o);
     vec3 vd = vec3(dot(d, c.right.xyz), dot(d, c.up.xyz), dot(d, c.forward.xyz));
     float tn = c.forward.w;
-    uint g = nbuffer_global_index(params.cluster_levels, params.cluster_size * params.cluster_size, params.cluster_half != 0u);
-    vec2 global = nbuffer_global_decode(cluster_levels[g], cluster_levels[g + 1u]);
+    vec2 global = cluster_pyramid_texel(params.cluster_levels - 1u, ivec2(0));
     float t0 = t_min, t1 = 1e30;
     clip_half_space(vo.z - c.eye.w, vd.z, t0, t1);
     clip_half_space(tn * vo.z - vo.x, tn * vd.z - vd.x, t0, t1);

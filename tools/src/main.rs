@@ -126,9 +126,6 @@ struct RenderArgs {
     /// Layered tracer: most N-buffer levels of the camera's layered image (0: all it needs)
     #[arg(long)]
     nbuffer_levels: Option<u32>,
-    /// Secondary stage: most N-buffer levels of each cluster's image (0: all it needs)
-    #[arg(long)]
-    cluster_nbuffer_levels: Option<u32>,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -242,7 +239,6 @@ fn render(args: RenderArgs) -> CliResult {
             let mut s = SecondarySettings {
                 enabled: !args.no_secondary,
                 image_size: args.cluster_size,
-                nbuffer_levels: args.cluster_nbuffer_levels.unwrap_or(SecondarySettings::default().nbuffer_levels),
                 cull_near: culls.contains(&"near"),
                 cull_surface: culls.contains(&"surface"),
                 cull_normal_cone: culls.contains(&"cone"),
@@ -310,10 +306,23 @@ fn render(args: RenderArgs) -> CliResult {
             marked as f64 / (frame.width as f64 * frame.height as f64),
             s.stats.dda_steps as f64 / s.stats.rays.max(1) as f64
         );
+        for (i, (w, info)) in s.per_cluster.iter().zip(&s.clusters).enumerate() {
+            println!(
+                "    cluster {i:>2}: {:>6} members, {:>7} triangles set up, {:>8} fragments, {:>7} texels kept; build {:>7.2} ms, trace {:>8.2} ms",
+                info.members, w.triangles, w.fragments, w.layer_texels, w.build_ms, w.trace_ms
+            );
+        }
         let c = &s.culls;
+        let pct = |a: u64, b: u64| 100.0 * a as f64 / b.max(1) as f64;
         println!(
-            "  culls: {} texels peeled, {} removed by the surface cull, {} by the normal cone, {} kept",
-            c.texels_before, c.removed_by_surface, c.removed_by_normal_cone, c.texels_after
+            "  culls: the normal cone {} of {} triangles ({:.1}%), the surface {} of {} fragments ({:.1}%); {} texels kept",
+            c.culled_by_normal_cone,
+            c.triangles,
+            pct(c.culled_by_normal_cone, c.triangles),
+            c.culled_by_surface,
+            c.fragments,
+            pct(c.culled_by_surface, c.fragments),
+            c.texels
         );
     }
     if let Some(s) = &frame.trace_stats {

@@ -67,8 +67,9 @@
 //!   - `nonfinite_samples`: lens samples with NaN or infinite radiance in the last frame;
 //!   - `layer_collisions`, `layer_fragments`: layered cases, fragments the camera's bucket
 //!     peeling lost to a shared bucket and all it rasterized; `clusters`,
-//!     `cull_removed_texels`, `cull_peeled_texels`: the secondary stage's clusters and what its
-//!     culls removed of the texels peeled (null where they do not apply);
+//!     `cull_cone_triangles` of `cull_triangles` (the scene's triangles once per cluster) and
+//!     `cull_surface_fragments` of `cull_fragments`: the secondary stage's clusters and what its
+//!     culls 3 and 2 removed before peeling (null where they do not apply);
 //!   - `error` (non-reference cases): `{rel_mse, mse, psnr, ssim, flip, max_abs_error}` as in
 //!     `metrics::Comparison` (`psnr` is `null` for identical images), and `reference_key`, the
 //!     cache key of the reference it was measured against.
@@ -316,8 +317,10 @@ fn blank_report(case: &Case, triangles: Option<u64>, opts: &Options) -> CaseRepo
         layer_collisions: None,
         layer_fragments: None,
         clusters: None,
-        cull_removed_texels: None,
-        cull_peeled_texels: None,
+        cull_cone_triangles: None,
+        cull_triangles: None,
+        cull_surface_fragments: None,
+        cull_fragments: None,
         error: None,
         reference_key: None,
     }
@@ -375,8 +378,10 @@ fn measure(engine: &mut Engine, cache: &mut ReferenceCache, ctx: &CaseContext, c
     }
     if let Some(sec) = &last.secondary {
         r.clusters = Some(sec.clusters.len() as u64);
-        r.cull_removed_texels = Some(sec.culls.removed_by_surface + sec.culls.removed_by_normal_cone);
-        r.cull_peeled_texels = Some(sec.culls.texels_before);
+        r.cull_cone_triangles = Some(sec.culls.culled_by_normal_cone);
+        r.cull_triangles = Some(sec.culls.triangles);
+        r.cull_surface_fragments = Some(sec.culls.culled_by_surface);
+        r.cull_fragments = Some(sec.culls.fragments);
     }
 
     let ref_settings = case.reference_settings();

@@ -166,11 +166,14 @@ pub struct CaseReport {
     /// rasterized (last frame).
     pub layer_collisions: Option<u64>,
     pub layer_fragments: Option<u64>,
-    /// Layered cases with mirrors or glass: clusters, and the texels the culls removed of all
-    /// the clusters' layers peeled (last frame).
+    /// Layered cases with mirrors or glass: clusters; the triangles cull 3 kept from being set
+    /// up, of the scene's triangles once per cluster; the fragments cull 2 dropped, of all the
+    /// clusters rasterized (last frame).
     pub clusters: Option<u64>,
-    pub cull_removed_texels: Option<u64>,
-    pub cull_peeled_texels: Option<u64>,
+    pub cull_cone_triangles: Option<u64>,
+    pub cull_triangles: Option<u64>,
+    pub cull_surface_fragments: Option<u64>,
+    pub cull_fragments: Option<u64>,
     pub error: Option<ErrorFigures>,
     pub reference_key: Option<String>,
 }
@@ -258,8 +261,10 @@ pub const CSV_COLUMNS: &[&str] = &[
     "layer_collisions",
     "layer_fragments",
     "clusters",
-    "cull_removed_texels",
-    "cull_peeled_texels",
+    "cull_cone_triangles",
+    "cull_triangles",
+    "cull_surface_fragments",
+    "cull_fragments",
     "rel_mse",
     "mse",
     "psnr",
@@ -342,8 +347,10 @@ impl Report {
                 c.layer_collisions.map(|n| n.to_string()).unwrap_or_default(),
                 c.layer_fragments.map(|n| n.to_string()).unwrap_or_default(),
                 c.clusters.map(|n| n.to_string()).unwrap_or_default(),
-                c.cull_removed_texels.map(|n| n.to_string()).unwrap_or_default(),
-                c.cull_peeled_texels.map(|n| n.to_string()).unwrap_or_default(),
+                c.cull_cone_triangles.map(|n| n.to_string()).unwrap_or_default(),
+                c.cull_triangles.map(|n| n.to_string()).unwrap_or_default(),
+                c.cull_surface_fragments.map(|n| n.to_string()).unwrap_or_default(),
+                c.cull_fragments.map(|n| n.to_string()).unwrap_or_default(),
                 num(e.map(|e| e.rel_mse)),
                 num(e.map(|e| e.mse)),
                 // Identical images: an infinite PSNR, which JSON writes as null.

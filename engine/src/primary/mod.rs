@@ -12,10 +12,10 @@
 //! | `primary/raster_setup` | `raster` | transform, near/guard-band clip, snap, bin counts and depth ranges |
 //! | `primary/bin_scan` | `raster` | prefix sum: each bin's list is contiguous |
 //! | `primary/bin_scatter` | `raster` | fill the bins' lists |
-//! | `primary/peel_histogram` | `peel` | geometry pass 1: per-pixel depth range, occupancy histogram |
-//! | `primary/peel_buckets` | `peel` | geometry pass 2: one 64-bit atomicMin per fragment into its bucket |
-//! | `primary/compact_layers` | `peel` | occupied layers first; statistics |
-//! | `primary/nbuffer` | `nbuffer` | level 0 from the layers, then one dispatch per level |
+//! | `primary/peel_histogram`, `_small` | `peel` | geometry pass 1: the occupancy histogram (by bins; small triangles over their own bounds) |
+//! | `primary/peel_buckets`, `_small` | `peel` | geometry pass 2: one 64-bit atomicMin per fragment into its bucket |
+//! | `primary/nbuffer` | `nbuffer` | the camera's depth bounds: level 0 from the layers, then one dispatch per level |
+//! | `primary/depth_pyramid` | `pyramid` | a cluster image's depth bounds: conservative ranges, then 2x2 reductions |
 //!
 //! Every buffer is allocated through `crate::vk::Memory` under a name `<prefix>.<buffer>` and
 //! freed by `LayerImage::destroy`. Bounded buffers (setup records, bin pairs) count what did not
@@ -23,6 +23,7 @@
 
 pub mod nbuffer;
 pub mod peel;
+pub mod pyramid;
 pub mod raster;
 pub mod trace;
 
@@ -130,8 +131,22 @@ impl RasterView {
             size: [self.width, self.height, self.width.div_ceil(raster::BIN_SIZE), self.height.div_ceil(raster::BIN_SIZE)],
             caps: [0; 4],
             peel: [0; 4],
+            cull: [0.0, 0.0, 0.0, 2.0],
         }
     }
+}
+
+/// What a virtual viewpoint culls while its layers are built (the paper's culls 2 and 3), so
+/// that the culled geometry takes no layer and costs no peeling.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ViewCulls {
+    /// Cull 3, (axis, threshold): a triangle whose normal n, turned to the side its vertex
+    /// normals point to, has n . axis > threshold faces away from every ray of the view's cone
+    /// and is not set up.
+    pub cone: Option<(Vec3, f32)>,
+    /// Cull 2: per pixel of the image, the view-axis depth bits of the view's own surface (!0
+    /// where it has none); fragments nearer than it by more than 1e-3 of it are dropped.
+    pub surface: Option<vk::DescriptorBufferInfo>,
 }
 
 /// How the layered image is built. Defaults are the paper's where it gives them.
@@ -156,14 +171,18 @@ pub struct LayerSettings {
     /// When records or pairs overflowed, grow the buffers to what was asked and run again (up to
     /// twice), so that a frame never silently drops triangles.
     pub grow_on_overflow: bool,
-    /// Count fragments per pixel in pass 1 (a debug buffer of 4 bytes a pixel), for the
-    /// rasterizer's tests.
-    pub fragment_counts: bool,
+    /// Keep the fragments per pixel and each pixel's depth range of all its fragments in pass 1
+    /// (debug buffers of 4 and 8 bytes a pixel), for the rasterizer's tests; the pipelines of
+    /// pass 1 without them carry none of that code.
+    pub debug_buffers: bool,
     /// Build the N-buffers as the last passes of `render`. Off: `render` leaves them (and their
-    /// buffer) out, for images that change their layers after the build (the secondary stage's
-    /// culls) and build them with `build_nbuffers` once the build buffers are released, so
-    /// that the two never take memory at the same time.
+    /// buffer) out, to be built from given layers with `build_nbuffers`. A pyramid is always
+    /// built in `render` (its level 0 comes from the peeling).
     pub nbuffers_in_build: bool,
+    /// The depth bounds the tracers read: N-buffers (the camera's image: exact bounds of any
+    /// rectangle in four reads) or a min/max pyramid of conservative ranges (the cluster images:
+    /// a third of a level's memory, and the levels a hierarchical walk skips by).
+    pub depth_bounds: DepthBounds,
 }
 
 impl Default for LayerSettings {
@@ -176,10 +195,22 @@ impl Default for LayerSettings {
             record_capacity: None,
             pair_capacity: None,
             grow_on_overflow: true,
-            fragment_counts: false,
+            debug_buffers: false,
             nbuffers_in_build: true,
+            depth_bounds: DepthBounds::NBuffers,
         }
     }
+}
+
+/// Which depth bounds a layered image keeps (`LayerSettings::depth_bounds`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DepthBounds {
+    /// Full-resolution N-buffer levels over the layer texels' depths (`nbuffer`).
+    #[default]
+    NBuffers,
+    /// A min/max pyramid over each pixel's conservative depth range (`pyramid`).
+    Pyramid,
 }
 
 const MAX_SUBINTERVALS: u32 = 2048;
@@ -207,7 +238,15 @@ impl LayerSettings {
     }
 
     pub fn levels(&self, width: u32, height: u32) -> u32 {
-        self.nbuffer_levels.unwrap_or_else(|| nbuffer::full_levels(width, height))
+        match self.depth_bounds {
+            DepthBounds::NBuffers => self.nbuffer_levels.unwrap_or_else(|| nbuffer::full_levels(width, height)),
+            DepthBounds::Pyramid => pyramid::levels(width, height),
+        }
+    }
+
+    /// Whether `render` builds the depth bounds.
+    fn bounds_in_build(&self) -> bool {
+        self.nbuffers_in_build || self.depth_bounds == DepthBounds::Pyramid
     }
 
     pub fn record_capacity_for(&self, triangles: u32) -> u32 {
@@ -253,6 +292,12 @@ pub struct LayerStats {
     pub truncated_pixels: u32,
     /// Triangles clipped by the near plane or the guard band.
     pub clipped_triangles: u32,
+    /// Setup records drawn over their own bounds rather than through the bins (small ones).
+    pub small_records: u32,
+    /// Triangles that cull 3 (`ViewCulls::cone`) kept from being set up.
+    pub cone_culled: u32,
+    /// Fragments that cull 2 (`ViewCulls::surface`) dropped before peeling.
+    pub surface_culled: u32,
     pub record_capacity: u32,
     pub pair_capacity: u32,
     /// Builds run (more than 1 when the record or pair buffers had to grow).
@@ -271,6 +316,9 @@ impl LayerStats {
             covered_pixels: w[6],
             truncated_pixels: w[7],
             clipped_triangles: w[8],
+            small_records: w[9],
+            cone_culled: w[10],
+            surface_culled: w[11],
             ..Default::default()
         }
     }
@@ -296,7 +344,9 @@ const HISTOGRAM: usize = 8;
 const LAYERS: usize = 9;
 const FRAGMENT_COUNTS: usize = 10;
 const NBUFFER: usize = 11;
-const BUFFER_COUNT: usize = 12;
+const SMALL_RECORDS: usize = 12;
+const TEXEL_RANGE: usize = 13;
+const BUFFER_COUNT: usize = 14;
 
 struct BufferSpec {
     name: &'static str,
@@ -328,11 +378,16 @@ fn buffer_specs(s: &LayerSettings, width: u32, height: u32, records: u32, pairs:
             usage: vk::BufferUsageFlags::TRANSFER_DST,
             location: MemoryLocation::GpuToCpu,
         },
-        gpu("pixel_range", pixels * 8),
+        gpu("pixel_range", if s.debug_buffers { pixels * 8 } else { 16 }),
         gpu("histogram", pixels * 4 * peel::histogram_words(s.subintervals) as u64),
         gpu("layers", pixels * s.layers as u64 * peel::TEXEL_BYTES),
-        gpu("fragment_counts", if s.fragment_counts { pixels * 4 } else { 16 }),
-        gpu("nbuffer", nbuffer::global_offset(s.levels(width, height), pixels, s.nbuffer_precision) + nbuffer::GLOBAL_BYTES),
+        gpu("fragment_counts", if s.debug_buffers { pixels * 4 } else { 16 }),
+        match s.depth_bounds {
+            DepthBounds::NBuffers => gpu("nbuffer", nbuffer::global_offset(s.levels(width, height), pixels, s.nbuffer_precision) + nbuffer::GLOBAL_BYTES),
+            DepthBounds::Pyramid => gpu("pyramid", pyramid::bytes(width, height)),
+        },
+        gpu("small_records", records as u64 * 4),
+        gpu("texel_range", if s.depth_bounds == DepthBounds::Pyramid { pixels * 8 } else { 16 }),
     ]
 }
 
@@ -412,7 +467,7 @@ impl LayerImage {
     /// `release_build_buffers`).
     fn allocate_missing(&mut self, gpu: &mut Gpu) -> Result<()> {
         for which in 0..BUFFER_COUNT {
-            if self.buffers[which].is_none() && (which != NBUFFER || self.settings.nbuffers_in_build) {
+            if self.buffers[which].is_none() && (which != NBUFFER || self.settings.bounds_in_build()) {
                 self.allocate(gpu, which)?;
             }
         }
@@ -433,7 +488,7 @@ impl LayerImage {
     /// N-buffers: at 800x600 with the default settings over 100K triangles, 18.7 MB of 53.2 MB.
     /// The next `render` allocates them again.
     pub fn release_build_buffers(&mut self, gpu: &mut Gpu) {
-        for which in [RECORDS, BINS, BIN_RANGE, PAIRS, PIXEL_RANGE, HISTOGRAM, FRAGMENT_COUNTS] {
+        for which in [RECORDS, BINS, BIN_RANGE, PAIRS, PIXEL_RANGE, HISTOGRAM, FRAGMENT_COUNTS, SMALL_RECORDS, TEXEL_RANGE] {
             if let Some(b) = self.buffers[which].take() {
                 gpu.memory.free(gpu.ctx, b);
             }
@@ -483,7 +538,7 @@ impl LayerImage {
     fn grow(&mut self, gpu: &mut Gpu, records: u32, pairs: u32) -> Result<()> {
         self.record_capacity = records;
         self.pair_capacity = pairs;
-        for which in [RECORDS, PAIRS] {
+        for which in [RECORDS, PAIRS, SMALL_RECORDS] {
             if let Some(old) = self.buffers[which].take() {
                 gpu.memory.free(gpu.ctx, old);
             }
@@ -501,8 +556,9 @@ impl LayerImage {
         self.info(LAYERS)
     }
 
-    /// The N-buffer levels, for the passes that bound footprints with them (`trace`).
-    pub fn nbuffer_info(&self) -> vk::DescriptorBufferInfo {
+    /// The depth bounds (N-buffer levels or pyramid), for the passes that bound footprints with
+    /// them (`trace`).
+    pub fn bounds_info(&self) -> vk::DescriptorBufferInfo {
         self.info(NBUFFER)
     }
 
@@ -568,16 +624,19 @@ impl LayerImage {
     }
 
     /// Per pixel, (nearest, farthest) depth of all its fragments (also those behind the kept
-    /// layers); `None` where no fragment fell.
+    /// layers); `None` where no fragment fell (needs `LayerSettings::debug_buffers`).
     pub fn read_pixel_range(&self, gpu: &mut Gpu) -> Result<Vec<Option<[f32; 2]>>> {
+        if !self.settings.debug_buffers {
+            return Err(Error::Settings("pixel depth ranges were not enabled in the layer settings".into()));
+        }
         let bytes = self.read(gpu, PIXEL_RANGE, 0, self.pixels() * 8)?;
         let words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes);
         Ok(words.chunks_exact(2).map(|w| (w[0] != u32::MAX).then(|| [f32::from_bits(w[0]), f32::from_bits(!w[1])])).collect())
     }
 
-    /// Fragments per pixel of the last build (needs `LayerSettings::fragment_counts`).
+    /// Fragments per pixel of the last build (needs `LayerSettings::debug_buffers`).
     pub fn read_fragment_counts(&self, gpu: &mut Gpu) -> Result<Vec<u32>> {
-        if !self.settings.fragment_counts {
+        if !self.settings.debug_buffers {
             return Err(Error::Settings("fragment counts were not enabled in the layer settings".into()));
         }
         let bytes = self.read(gpu, FRAGMENT_COUNTS, 0, self.pixels() * 4)?;
@@ -593,6 +652,9 @@ impl LayerImage {
 
     /// N-buffer level `level`: (min, max) per pixel, (+inf, -inf) where the window is empty.
     pub fn read_nbuffer_level(&self, gpu: &mut Gpu, level: u32) -> Result<Vec<[f32; 2]>> {
+        if self.settings.depth_bounds != DepthBounds::NBuffers {
+            return Err(Error::Settings("the image keeps a depth pyramid, not N-buffers".into()));
+        }
         if level >= self.levels {
             return Err(Error::Settings(format!("N-buffer level {level} out of range: the image has {}", self.levels)));
         }
@@ -601,6 +663,24 @@ impl LayerImage {
         let bytes = self.read(gpu, NBUFFER, level as u64 * size, size)?;
         Ok(nbuffer::decode_level(&bytemuck::pod_collect_to_vec(&bytes), self.settings.nbuffer_precision))
     }
+
+    /// Every level of the depth pyramid, level 0 first: (min, max) per texel, row-major,
+    /// (+inf, -inf) where the block is empty.
+    pub fn read_pyramid(&self, gpu: &mut Gpu) -> Result<Vec<Vec<[f32; 2]>>> {
+        if self.settings.depth_bounds != DepthBounds::Pyramid {
+            return Err(Error::Settings("the image keeps N-buffers, not a depth pyramid".into()));
+        }
+        let bytes = self.read(gpu, NBUFFER, 0, pyramid::bytes(self.width, self.height))?;
+        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes);
+        let header = pyramid::header(self.width, self.height);
+        Ok((0..self.levels)
+            .map(|k| {
+                let (w, h) = pyramid::level_size(self.width, self.height, k);
+                let at = header[k as usize] as usize;
+                nbuffer::decode_level(&words[at..at + (w * h) as usize], NBufferPrecision::F16)
+            })
+            .collect())
+    }
 }
 
 /// The primary stage's passes and the descriptor pool they bind from.
@@ -608,30 +688,30 @@ pub struct PrimaryLayers {
     raster: raster::RasterPasses,
     peel: peel::PeelPasses,
     nbuffer: ComputePipeline,
+    pyramid: ComputePipeline,
     arena: DescriptorArena,
 }
 
 impl PrimaryLayers {
     pub fn new(ctx: &Context) -> Result<Self> {
         let mut raster = raster::RasterPasses::new(ctx)?;
-        let mut peel = match peel::PeelPasses::new(ctx) {
-            Ok(p) => p,
-            Err(e) => {
-                raster.destroy(ctx);
-                return Err(e);
+        let mut peel = peel::PeelPasses::new();
+        let mut made: Vec<ComputePipeline> = Vec::new();
+        let result = (|| {
+            made.push(nbuffer::pipeline(ctx)?);
+            made.push(pyramid::pipeline(ctx)?);
+            DescriptorArena::new(ctx, 16)
+        })();
+        match result {
+            Ok(arena) => {
+                let pyramid = made.pop().expect("two pipelines");
+                let nbuffer = made.pop().expect("two pipelines");
+                Ok(PrimaryLayers { raster, peel, nbuffer, pyramid, arena })
             }
-        };
-        let made = nbuffer::pipeline(ctx).and_then(|n| match DescriptorArena::new(ctx, 16) {
-            Ok(a) => Ok((n, a)),
             Err(e) => {
-                let mut n = n;
-                n.destroy(ctx);
-                Err(e)
-            }
-        });
-        match made {
-            Ok((nbuffer, arena)) => Ok(PrimaryLayers { raster, peel, nbuffer, arena }),
-            Err(e) => {
+                for mut p in made {
+                    p.destroy(ctx);
+                }
                 raster.destroy(ctx);
                 peel.destroy(ctx);
                 Err(e)
@@ -644,6 +724,7 @@ impl PrimaryLayers {
         self.raster.destroy(ctx);
         self.peel.destroy(ctx);
         self.nbuffer.destroy(ctx);
+        self.pyramid.destroy(ctx);
         self.arena.destroy(ctx);
     }
 
@@ -664,6 +745,11 @@ impl PrimaryLayers {
 
     /// Rebuilds `image` (same size and settings, its buffers reused) from `view`.
     pub fn render(&mut self, gpu: &mut Gpu, view: &RasterView, image: &mut LayerImage) -> Result<()> {
+        self.render_culled(gpu, view, image, &ViewCulls::default())
+    }
+
+    /// `render` with a virtual viewpoint's culls.
+    pub fn render_culled(&mut self, gpu: &mut Gpu, view: &RasterView, image: &mut LayerImage, culls: &ViewCulls) -> Result<()> {
         view.validate()?;
         let scene = gpu.scene.ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?;
         if (view.width, view.height) != (image.width, image.height) || scene.triangle_count != image.triangle_count {
@@ -680,9 +766,10 @@ impl PrimaryLayers {
             )));
         }
         image.allocate_missing(gpu)?;
+        self.peel.ensure(gpu.ctx, image.settings.debug_buffers, image.settings.depth_bounds == DepthBounds::Pyramid)?;
         image.timings.clear();
         for attempt in 1..=3 {
-            let timings = self.run(gpu, scene, view, image)?;
+            let timings = self.run(gpu, scene, view, image, culls)?;
             merge_timings(&mut image.timings, &timings);
             image.stats.attempts = attempt;
             if !(image.stats.overflowed() && image.settings.grow_on_overflow) || attempt == 3 {
@@ -706,17 +793,45 @@ impl PrimaryLayers {
 
     /// Builds the N-buffers of `image` from the layer texels it holds (after `upload_layers`).
     pub fn build_nbuffers(&mut self, gpu: &mut Gpu, image: &mut LayerImage) -> Result<()> {
+        if image.settings.depth_bounds != DepthBounds::NBuffers {
+            return Err(Error::Settings("the image keeps a depth pyramid, built with its layers".into()));
+        }
         image.allocate_nbuffers(gpu)?;
         self.arena.reset(gpu.ctx)?;
-        let set = self.arena.bind(gpu.ctx, &self.nbuffer, 0, &[image.info(LAYERS), image.info(NBUFFER)])?;
+        // Without the build's histogram, level 0 tallies nothing (any buffer stands in).
+        let histogram = image.buffers[HISTOGRAM].as_ref().map(|b| b.info());
+        let set = self.arena.bind(gpu.ctx, &self.nbuffer, 0, &[image.info(LAYERS), image.info(NBUFFER), histogram.unwrap_or_else(|| image.info(LAYERS)), image.info(STATS)])?;
         let mut rec = gpu.commands.begin(gpu.ctx)?;
         rec.barrier();
-        self.record_nbuffers(&mut rec, image, set);
+        self.record_nbuffers(&mut rec, image, set, histogram.is_some());
         image.timings = gpu.commands.submit_and_wait(rec)?;
         Ok(())
     }
 
-    fn record_nbuffers(&self, rec: &mut Recorder, image: &LayerImage, set: vk::DescriptorSet) {
+    fn record_pyramid(&self, rec: &mut Recorder, image: &LayerImage, set: vk::DescriptorSet) {
+        let levels = image.buffers[NBUFFER].as_ref().expect("allocated before recording").raw;
+        rec.update(levels, 0, bytemuck::cast_slice(&pyramid::header(image.width, image.height)));
+        rec.barrier();
+        for level in 0..image.levels {
+            rec.begin_pass(pyramid::PASS);
+            let p = pyramid::PyramidParams {
+                width: image.width,
+                height: image.height,
+                layers_per_pixel: image.settings.layers,
+                level,
+                level_count: image.levels,
+                histogram_words: peel::histogram_words(image.settings.subintervals),
+                _pad0: 0,
+                _pad1: 0,
+            };
+            let (w, h) = pyramid::level_size(image.width, image.height, level);
+            rec.dispatch(&self.pyramid, &[set], &p, [w, h, 1]);
+            rec.end_pass();
+            rec.barrier();
+        }
+    }
+
+    fn record_nbuffers(&self, rec: &mut Recorder, image: &LayerImage, set: vk::DescriptorSet, with_histogram: bool) {
         // The global bound starts empty; level 0 gathers it.
         let pixels = image.width as u64 * image.height as u64;
         let global = nbuffer::global_offset(image.levels, pixels, image.settings.nbuffer_precision);
@@ -732,7 +847,7 @@ impl PrimaryLayers {
                 level,
                 half_precision: (image.settings.nbuffer_precision == NBufferPrecision::F16) as u32,
                 level_count: image.levels,
-                _pad1: 0,
+                histogram_words: if with_histogram && level == 0 { peel::histogram_words(image.settings.subintervals) } else { 0 },
                 _pad2: 0,
             };
             rec.dispatch(&self.nbuffer, &[set], &p, [image.width, image.height, 1]);
@@ -742,12 +857,16 @@ impl PrimaryLayers {
     }
 
     /// Records and runs every pass once, then reads the counters back.
-    fn run(&mut self, gpu: &mut Gpu, scene: &GpuScene, view: &RasterView, image: &mut LayerImage) -> Result<Vec<PassTiming>> {
+    fn run(&mut self, gpu: &mut Gpu, scene: &GpuScene, view: &RasterView, image: &mut LayerImage, culls: &ViewCulls) -> Result<Vec<PassTiming>> {
         let ctx = gpu.ctx;
         let mut params = view.params();
         let s = &image.settings;
         params.caps = [image.record_capacity, image.pair_capacity, scene.triangle_count, s.layers];
-        params.peel = [s.subintervals, peel::histogram_words(s.subintervals), s.fragment_counts as u32, 0];
+        let flags = if culls.surface.is_some() { raster::FLAG_CULL_SURFACE } else { 0 };
+        params.peel = [s.subintervals, peel::histogram_words(s.subintervals), flags, 0];
+        if let Some((axis, threshold)) = culls.cone {
+            params.cull = axis.extend(threshold).into();
+        }
         image.buffers[PARAMS].as_mut().expect("params are kept").mapped_mut().expect("params are host-visible")
             [..std::mem::size_of::<RasterParams>()]
             .copy_from_slice(bytemuck::bytes_of(&params));
@@ -757,20 +876,37 @@ impl PrimaryLayers {
         let r = &self.raster;
         let p = &self.peel;
         let scene_set = self.arena.bind(ctx, &r.setup, 0, &scene.buffers(false))?;
-        let setup_set = self.arena.bind(ctx, &r.setup, 1, &[i(PARAMS), i(RECORDS), i(BINS), i(BIN_RANGE), i(STATS)])?;
+        let setup_set = self.arena.bind(ctx, &r.setup, 1, &[i(PARAMS), i(RECORDS), i(BINS), i(BIN_RANGE), i(STATS), i(SMALL_RECORDS)])?;
         let scan_set = self.arena.bind(ctx, &r.scan, 0, &[i(PARAMS), i(BINS), i(STATS)])?;
         let scatter_set = self.arena.bind(ctx, &r.scatter, 0, &[i(PARAMS), i(RECORDS), i(BINS), i(PAIRS), i(STATS)])?;
-        let raster_buffers =
-            [i(PARAMS), i(RECORDS), i(BINS), i(BIN_RANGE), i(PAIRS), i(STATS), i(PIXEL_RANGE), i(HISTOGRAM), i(LAYERS), i(FRAGMENT_COUNTS)];
-        let histogram_set = self.arena.bind(ctx, &p.histogram, 0, &raster_buffers)?;
-        let buckets_set = self.arena.bind(ctx, &p.buckets, 0, &raster_buffers)?;
-        let compact_set = self.arena.bind(ctx, &p.compact, 0, &[i(PARAMS), i(HISTOGRAM), i(LAYERS), i(STATS)])?;
-        let nbuffer_set = match s.nbuffers_in_build {
-            true => Some(self.arena.bind(ctx, &self.nbuffer, 0, &[i(LAYERS), i(NBUFFER)])?),
-            false => None,
+        let raster_buffers = [
+            i(PARAMS),
+            i(RECORDS),
+            i(BINS),
+            i(BIN_RANGE),
+            i(PAIRS),
+            i(STATS),
+            i(PIXEL_RANGE),
+            i(HISTOGRAM),
+            i(LAYERS),
+            i(FRAGMENT_COUNTS),
+            i(SMALL_RECORDS),
+            // Read only with FLAG_CULL_SURFACE: any buffer stands in without.
+            culls.surface.unwrap_or_else(|| i(SMALL_RECORDS)),
+            i(TEXEL_RANGE),
+        ];
+        let debug = s.debug_buffers;
+        let ranges = s.depth_bounds == DepthBounds::Pyramid;
+        let (histogram, histogram_small) = (p.histogram(debug), p.histogram_small(debug));
+        let (buckets, buckets_small) = (p.buckets(ranges), p.buckets_small(ranges));
+        // One layout serves the four geometry pipelines: a set bound for one binds for all.
+        let raster_set = self.arena.bind(ctx, histogram, 0, &raster_buffers)?;
+        let bounds_set = match (s.depth_bounds, s.nbuffers_in_build) {
+            (DepthBounds::NBuffers, true) => Some(self.arena.bind(ctx, &self.nbuffer, 0, &[i(LAYERS), i(NBUFFER), i(HISTOGRAM), i(STATS)])?),
+            (DepthBounds::NBuffers, false) => None,
+            (DepthBounds::Pyramid, _) => Some(self.arena.bind(ctx, &self.pyramid, 0, &[i(LAYERS), i(NBUFFER), i(TEXEL_RANGE), i(HISTOGRAM), i(STATS)])?),
         };
 
-        let (w, h) = (image.width, image.height);
         let bins = [params.size[2] * raster::BIN_SIZE, params.size[3] * raster::BIN_SIZE, 1];
         let mut rec = gpu.commands.begin(ctx)?;
         rec.barrier();
@@ -784,6 +920,7 @@ impl PrimaryLayers {
             (HISTOGRAM, 0),
             (LAYERS, u32::MAX),
             (FRAGMENT_COUNTS, 0),
+            (TEXEL_RANGE, u32::MAX),
         ] {
             rec.fill(b(which), value);
         }
@@ -802,20 +939,25 @@ impl PrimaryLayers {
         rec.dispatch(&r.scatter, &[scatter_set], &empty, [image.record_capacity, 1, 1]);
         rec.end_pass();
         rec.barrier();
+        let small = [image.record_capacity, 1, 1];
         rec.begin_pass(peel::HISTOGRAM_PASS);
-        rec.dispatch(&p.histogram, &[histogram_set], &empty, bins);
+        rec.dispatch(histogram, &[raster_set], &empty, bins);
+        rec.end_pass();
+        rec.begin_pass(peel::HISTOGRAM_SMALL_PASS);
+        rec.dispatch(histogram_small, &[raster_set], &empty, small);
         rec.end_pass();
         rec.barrier();
         rec.begin_pass(peel::BUCKETS_PASS);
-        rec.dispatch(&p.buckets, &[buckets_set], &empty, bins);
+        rec.dispatch(buckets, &[raster_set], &empty, bins);
+        rec.end_pass();
+        rec.begin_pass(peel::BUCKETS_SMALL_PASS);
+        rec.dispatch(buckets_small, &[raster_set], &empty, small);
         rec.end_pass();
         rec.barrier();
-        rec.begin_pass(peel::COMPACT_PASS);
-        rec.dispatch(&p.compact, &[compact_set], &empty, [w, h, 1]);
-        rec.end_pass();
-        rec.barrier();
-        if let Some(set) = nbuffer_set {
-            self.record_nbuffers(&mut rec, image, set);
+        match (s.depth_bounds, bounds_set) {
+            (DepthBounds::NBuffers, Some(set)) => self.record_nbuffers(&mut rec, image, set, true),
+            (DepthBounds::Pyramid, Some(set)) => self.record_pyramid(&mut rec, image, set),
+            _ => {}
         }
         rec.copy_buffer(b(STATS), b(STATS_READBACK), STAT_WORDS * 4);
         rec.barrier_to_host();

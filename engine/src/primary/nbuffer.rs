@@ -50,7 +50,8 @@ pub struct NBufferParams {
     pub half_precision: u32,
     /// Levels stored; the two words of the global bound follow them.
     pub level_count: u32,
-    pub _pad1: u32,
+    /// Histogram words per pixel at level 0 (0: no histogram bound, no tally).
+    pub histogram_words: u32,
     pub _pad2: u32,
 }
 
@@ -87,7 +88,7 @@ pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
         ctx,
         &PipelineDesc {
             name: PASS,
-            sets: &[&[Binding::Storage, Binding::Storage]],
+            sets: &[&[Binding::Storage; 4]],
             push_constant_bytes: std::mem::size_of::<NBufferParams>() as u32,
             local_size: [8, 8, 1],
         },
@@ -153,7 +154,7 @@ mod tests {
             "primary/nbuffer.comp",
             "NBufferParams",
             NBufferParams,
-            [width, height, layers_per_pixel, level, half_precision, level_count, _pad1, _pad2]
+            [width, height, layers_per_pixel, level, half_precision, level_count, histogram_words, _pad2]
         );
     }
 

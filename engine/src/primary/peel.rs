@@ -1,12 +1,15 @@
 //! Adaptive bucket depth peeling (Liu et al. 2009): passes `primary/peel_histogram`,
-//! `primary/peel_buckets` and `primary/compact_layers` (glsl/primary/).
+//! `primary/peel_histogram_small`, `primary/peel_buckets` and `primary/peel_buckets_small`
+//! (glsl/primary/).
 //!
 //! Place in the frame: after the raster's binning, before the N-buffers. Two geometry passes, each
-//! the per-bin raster with its own fragment operation: the first takes each pixel's depth range
-//! (atomic min/max) and an occupancy histogram of depth subintervals (atomic OR); the second sends
-//! each fragment to the bucket of its subinterval's rank among the occupied ones, with a 64-bit
-//! atomicMin of (depth bits, triangle id). Buckets are the layer texels; compaction keeps the
-//! layout (occupied first) and tallies the statistics.
+//! a raster with its own fragment operation (glsl/primary/peel_fragment.glsl): the first builds an
+//! occupancy histogram of depth subintervals per pixel (atomic OR); the second sends each fragment
+//! to the bucket of its subinterval's rank among the occupied ones, with a 64-bit atomicMin of
+//! (depth bits, triangle id). Buckets are the layer texels, occupied first by construction. Each geometry pass is two dispatches: the per-bin raster for
+//! the triangles of more than a few pixels (raster_bins.glsl), and one invocation per small
+//! triangle over its own bounds (raster_small.glsl), which finds the same fragments at a fraction
+//! of the cost (a bin's workgroup tests each of its records at all its 256 pixels).
 //!
 //! The subintervals cut each 16x16 bin's depth range, known before pass 1 from the setup (the
 //! depth of every triangle's plane at the bin's corners, clamped to its vertices): so the range
@@ -14,11 +17,12 @@
 //! They are equal runs of float bit patterns, uniform in log depth to within a factor of two.
 
 use crate::error::Result;
-use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc, PipelineVariants};
 
 pub const HISTOGRAM_PASS: &str = "primary/peel_histogram";
+pub const HISTOGRAM_SMALL_PASS: &str = "primary/peel_histogram_small";
 pub const BUCKETS_PASS: &str = "primary/peel_buckets";
-pub const COMPACT_PASS: &str = "primary/compact_layers";
+pub const BUCKETS_SMALL_PASS: &str = "primary/peel_buckets_small";
 
 /// Most layers a pixel can keep (`MAX_LAYERS` in glsl/common/layers.glsl).
 pub const MAX_LAYERS: u32 = 16;
@@ -28,62 +32,79 @@ pub const TEXEL_BYTES: u64 = 8;
 pub const EMPTY_TEXEL: u64 = u64::MAX;
 
 pub struct PeelPasses {
-    pub histogram: ComputePipeline,
-    pub buckets: ComputePipeline,
-    pub compact: ComputePipeline,
+    /// Pass 1 by bins and for small triangles, without and with the debug buffers
+    /// (`LayerSettings::debug_buffers`, `PEEL_DEBUG` in glsl/primary/peel_common.glsl).
+    histogram: PipelineVariants<bool>,
+    histogram_small: PipelineVariants<bool>,
+    /// Pass 2, without and with the conservative depth ranges of a pyramid (`PEEL_RANGES`).
+    buckets: PipelineVariants<bool>,
+    buckets_small: PipelineVariants<bool>,
 }
 
-/// Bindings of the per-bin raster (glsl/primary/raster_bins.glsl): params, records, bins, bin
-/// depth ranges, pairs, stats, pixel ranges, histogram, layers, fragment counts.
-const RASTER_BINDINGS: &[Binding] = &[
-    Binding::Uniform,
-    Binding::Storage,
-    Binding::Storage,
-    Binding::Storage,
-    Binding::Storage,
-    Binding::Storage,
-    Binding::Storage,
-    Binding::Storage,
-    Binding::Storage,
-    Binding::Storage,
-];
+/// Bindings of the geometry passes (glsl/primary/peel_common.glsl): params, records, bins, bin
+/// depth ranges, pairs, stats, pixel ranges, histogram, layers, fragment counts, small records,
+/// the view's surface depth (cull 2), the conservative depth ranges (pyramid images).
+const RASTER_BINDINGS: &[Binding] = &[Binding::Uniform, S, S, S, S, S, S, S, S, S, S, S, S];
+const S: Binding = Binding::Storage;
+
+/// A geometry pass's pipeline with its specialization constants 0 (`PEEL_DEBUG`) and 1
+/// (`PEEL_RANGES`).
+fn geometry_pipeline(ctx: &Context, name: &str, local_size: [u32; 3], debug: bool, ranges: bool) -> Result<ComputePipeline> {
+    ComputePipeline::new_specialized(ctx, &PipelineDesc { name, sets: &[RASTER_BINDINGS], push_constant_bytes: 0, local_size }, &[debug as u32, ranges as u32])
+}
 
 impl PeelPasses {
-    pub fn new(ctx: &Context) -> Result<Self> {
-        let raster = |name| {
-            ComputePipeline::new(ctx, &PipelineDesc { name, sets: &[RASTER_BINDINGS], push_constant_bytes: 0, local_size: [16, 16, 1] })
-        };
-        let mut histogram = raster(HISTOGRAM_PASS)?;
-        let mut buckets = match raster(BUCKETS_PASS) {
-            Ok(p) => p,
-            Err(e) => {
-                histogram.destroy(ctx);
-                return Err(e);
-            }
-        };
-        let compact = ComputePipeline::new(
-            ctx,
-            &PipelineDesc {
-                name: COMPACT_PASS,
-                sets: &[&[Binding::Uniform, Binding::Storage, Binding::Storage, Binding::Storage]],
-                push_constant_bytes: 0,
-                local_size: [64, 1, 1],
-            },
-        );
-        match compact {
-            Ok(compact) => Ok(PeelPasses { histogram, buckets, compact }),
-            Err(e) => {
-                histogram.destroy(ctx);
-                buckets.destroy(ctx);
-                Err(e)
-            }
+    /// The passes; pipelines for the debug buffers and the conservative ranges are built on
+    /// first use (`ensure`).
+    pub fn new() -> Self {
+        PeelPasses {
+            histogram: PipelineVariants::new(|c, d| geometry_pipeline(c, HISTOGRAM_PASS, [16, 16, 1], d, false)),
+            histogram_small: PipelineVariants::new(|c, d| geometry_pipeline(c, HISTOGRAM_SMALL_PASS, [64, 1, 1], d, false)),
+            buckets: PipelineVariants::new(|c, r| geometry_pipeline(c, BUCKETS_PASS, [16, 16, 1], false, r)),
+            buckets_small: PipelineVariants::new(|c, r| geometry_pipeline(c, BUCKETS_SMALL_PASS, [64, 1, 1], false, r)),
         }
+    }
+
+    /// Builds the pipelines of a build with (`debug`) or without the debug buffers and with
+    /// (`ranges`) or without the conservative ranges, if missing.
+    pub fn ensure(&mut self, ctx: &Context, debug: bool, ranges: bool) -> Result<()> {
+        self.histogram.ensure(ctx, debug)?;
+        self.histogram_small.ensure(ctx, debug)?;
+        self.buckets.ensure(ctx, ranges)?;
+        self.buckets_small.ensure(ctx, ranges)
+    }
+
+    /// Pass 1 by bins, after `ensure`.
+    pub fn histogram(&self, debug: bool) -> &ComputePipeline {
+        self.histogram.get(debug).expect("ensured before recording")
+    }
+
+    /// Pass 1 for small triangles, after `ensure`.
+    pub fn histogram_small(&self, debug: bool) -> &ComputePipeline {
+        self.histogram_small.get(debug).expect("ensured before recording")
+    }
+
+    /// Pass 2 by bins, after `ensure`.
+    pub fn buckets(&self, ranges: bool) -> &ComputePipeline {
+        self.buckets.get(ranges).expect("ensured before recording")
+    }
+
+    /// Pass 2 for small triangles, after `ensure`.
+    pub fn buckets_small(&self, ranges: bool) -> &ComputePipeline {
+        self.buckets_small.get(ranges).expect("ensured before recording")
     }
 
     pub fn destroy(&mut self, ctx: &Context) {
         self.histogram.destroy(ctx);
+        self.histogram_small.destroy(ctx);
         self.buckets.destroy(ctx);
-        self.compact.destroy(ctx);
+        self.buckets_small.destroy(ctx);
+    }
+}
+
+impl Default for PeelPasses {
+    fn default() -> Self {
+        Self::new()
     }
 }
 

@@ -66,7 +66,12 @@ pub struct RasterParams {
     pub caps: [u32; 4],
     /// subintervals per pixel, histogram words per pixel, flags, unused.
     pub peel: [u32; 4],
+    /// Cull 3 of a virtual viewpoint: xyz the cone's axis, w the threshold (2: off).
+    pub cull: [f32; 4],
 }
+
+/// `FLAG_CULL_SURFACE` in glsl/primary/raster_common.glsl.
+pub const FLAG_CULL_SURFACE: u32 = 1;
 
 pub struct RasterPasses {
     pub setup: ComputePipeline,
@@ -78,7 +83,7 @@ impl RasterPasses {
     pub fn new(ctx: &Context) -> Result<Self> {
         const U: Binding = Binding::Uniform;
         const S: Binding = Binding::Storage;
-        const SETUP: &[Binding] = &[U, S, S, S, S];
+        const SETUP: &[Binding] = &[U, S, S, S, S, S];
         const SCAN: &[Binding] = &[U, S, S];
         const SCATTER: &[Binding] = &[U, S, S, S, S];
         let mut made: Vec<ComputePipeline> = Vec::new();
@@ -124,9 +129,9 @@ mod tests {
 
     #[test]
     fn raster_params_match_the_shaders() {
-        assert_eq!(std::mem::size_of::<RasterParams>(), 128);
-        for shader in ["primary/raster_setup.comp", "primary/peel_histogram.comp", "primary/compact_layers.comp"] {
-            crate::assert_block_layout!(shader, "RasterParams", RasterParams, [eye, right, up, forward, guard, size, caps, peel]);
+        assert_eq!(std::mem::size_of::<RasterParams>(), 144);
+        for shader in ["primary/raster_setup.comp", "primary/peel_histogram.comp", "primary/peel_buckets_small.comp"] {
+            crate::assert_block_layout!(shader, "RasterParams", RasterParams, [eye, right, up, forward, guard, size, caps, peel, cull]);
         }
     }
 

@@ -56,7 +56,7 @@ pub struct LayeredTraceParams {
     pub cluster_layers: u32,
     pub cluster_levels: u32,
     pub cluster_size: u32,
-    pub cluster_half: u32,
+    pub _pad0: u32,
     pub _pad1: u32,
     pub _pad2: u32,
 }
@@ -176,7 +176,7 @@ mod tests {
             [
                 sample_begin, sample_end, sample_count, layers_per_pixel, levels, half_precision, sectors, iterations,
                 max_steps, thickness, layer_width, layer_height, margin, cluster, cluster_count, cluster_layers,
-                cluster_levels, cluster_size, cluster_half, _pad1, _pad2
+                cluster_levels, cluster_size, _pad0, _pad1, _pad2
             ]
         );
     }

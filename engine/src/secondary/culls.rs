@@ -1,52 +1,65 @@
-//! Passes `secondary/cluster_surface` and `secondary/cull_layers` (glsl/secondary/): the culls
-//! of the paper's section 3.3 that make a cluster's layered image compact. Cull 1 is the
-//! rasterizer's near plane, set at the closest cluster point; cull 2 (fragments closer than the
-//! cluster's own surface) and cull 3 (triangles facing away from the cluster's whole cone of ray
-//! directions) run here as a post-process of the peeled layers, which are then compacted and get
-//! new N-buffers. Place in the frame: per cluster, between building its layers and tracing it.
+//! Pass `secondary/cluster_surface` (glsl/secondary/) and the culls of the paper's section 3.3
+//! that make a cluster's layered image compact. Cull 1 is the rasterizer's near plane, set at
+//! the closest cluster point; cull 3 (triangles facing away from the cluster's whole cone of ray
+//! directions) keeps triangles from being set up (`primary::ViewCulls::cone`); cull 2 (fragments
+//! nearer than the cluster's own surface, which `cluster_surface` splats into the cluster's view
+//! first) drops fragments before the peeling sees them (`primary::ViewCulls::surface`). Culled
+//! geometry thus takes no layer and costs no peeling. Place in the frame: per cluster, before
+//! building its layers.
 
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
+use crate::primary::LayerStats;
+use crate::secondary::{ClusterInfo, CLUSTER_REFLECT};
 use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
 
 pub const SURFACE_PASS: &str = "secondary/cluster_surface";
-pub const CULL_PASS: &str = "secondary/cull_layers";
 
-pub const CULL_SURFACE: u32 = 1;
-pub const CULL_NORMAL_CONE: u32 = 2;
-
-/// Mirrors `CullParams` in glsl/secondary/cluster_surface.comp and cull_layers.comp.
+/// Mirrors `CullParams` in glsl/secondary/cluster_surface.comp.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub struct CullParams {
     pub cluster: u32,
     pub size: u32,
-    pub layers: u32,
     pub records: u32,
-    pub flags: u32,
     pub _pad0: u32,
-    pub _pad1: u32,
-    pub _pad2: u32,
 }
 
-/// Texels of the clusters' layered images before the culls and what each removed, summed
-/// over the frame's clusters (`CullStats` in the shader).
+/// What the culls removed from the clusters' layered images, summed over the frame's clusters.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct CullStats {
-    pub texels_before: u64,
-    pub removed_by_surface: u64,
-    pub removed_by_normal_cone: u64,
-    pub texels_after: u64,
+    /// The scene's triangles, once per cluster built.
+    pub triangles: u64,
+    /// Of those, the ones cull 3 kept from being set up.
+    pub culled_by_normal_cone: u64,
+    /// Fragments rasterized (those cull 2 dropped included).
+    pub fragments: u64,
+    /// Of those, the ones cull 2 dropped before the peeling.
+    pub culled_by_surface: u64,
+    /// Layer texels the images kept.
+    pub texels: u64,
 }
 
 impl CullStats {
-    pub fn add_words(&mut self, w: &[u32]) {
-        self.texels_before += w[0] as u64;
-        self.removed_by_surface += w[1] as u64;
-        self.removed_by_normal_cone += w[2] as u64;
-        self.texels_after += w[3] as u64;
+    /// Adds one cluster's build over a scene of `triangles` triangles.
+    pub fn add(&mut self, s: &LayerStats, triangles: u32) {
+        self.triangles += triangles as u64;
+        self.culled_by_normal_cone += s.cone_culled as u64;
+        self.fragments += s.fragments as u64 + s.surface_culled as u64;
+        self.culled_by_surface += s.surface_culled as u64;
+        self.texels += s.layer_texels as u64;
     }
+}
+
+/// Cull 3 of a cluster: its cone's axis and the threshold above which a triangle's normal
+/// faces away from every ray of the cone. Every ray lies within angle theta of the axis (cos
+/// theta = `cos_max_angle`), so a normal within 90 - theta of the axis faces away from all of
+/// them (1e-3 of slack). Reflection clusters only (rays inside a refracting solid reach back
+/// faces), and only cones narrower than a half space.
+pub fn cone_cull(c: &ClusterInfo) -> Option<(glam::Vec3, f32)> {
+    let cos_theta = c.cos_max_angle.clamp(-1.0, 1.0);
+    (c.kinds == CLUSTER_REFLECT && cos_theta > 0.0).then(|| (c.forward, (1.0 - cos_theta * cos_theta).max(0.0).sqrt() + 1e-3))
 }
 
 pub fn surface_pipeline(ctx: &Context) -> Result<ComputePipeline> {
@@ -61,26 +74,12 @@ pub fn surface_pipeline(ctx: &Context) -> Result<ComputePipeline> {
     )
 }
 
-pub fn cull_pipeline(ctx: &Context) -> Result<ComputePipeline> {
-    ComputePipeline::new(
-        ctx,
-        &PipelineDesc {
-            name: CULL_PASS,
-            sets: &[crate::gpu_scene::SCENE_BINDINGS, &[Binding::Storage; 4]],
-            push_constant_bytes: std::mem::size_of::<CullParams>() as u32,
-            local_size: [8, 8, 1],
-        },
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn push_constants_match_the_shaders() {
-        for shader in ["secondary/cluster_surface.comp", "secondary/cull_layers.comp"] {
-            crate::assert_block_layout!(shader, "CullParams", CullParams, [cluster, size, layers, records, flags, _pad0, _pad1, _pad2]);
-        }
+        crate::assert_block_layout!("secondary/cluster_surface.comp", "CullParams", CullParams, [cluster, size, records, _pad0]);
     }
 }

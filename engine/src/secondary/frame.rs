@@ -8,7 +8,7 @@ use ash::vk;
 
 use crate::error::Result;
 use crate::primary::trace::{LayeredTraceParams, LensVariant};
-use crate::primary::{Gpu, LayerImage, LayerSettings, NBufferPrecision, PrimaryLayers, RasterView};
+use crate::primary::{DepthBounds, Gpu, LayerImage, LayerSettings, PrimaryLayers, RasterView, ViewCulls};
 use crate::reference;
 use crate::secondary::classify::{Classification, Classifier};
 use crate::secondary::culls::{self, CullParams, CullStats};
@@ -29,6 +29,23 @@ pub struct SecondaryReport {
     pub culls: CullStats,
     /// Bytes of one cluster's layered image (reused by every cluster).
     pub cluster_image_bytes: u64,
+    /// What each cluster's layered image and trace cost, in cluster order.
+    pub per_cluster: Vec<ClusterWork>,
+}
+
+/// One cluster's share of the secondary stage.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct ClusterWork {
+    /// Setup records of its view (triangles that survived clipping and its pre-raster culls).
+    pub triangles: u32,
+    /// Fragments its geometry passes rasterized.
+    pub fragments: u32,
+    /// Layer texels its image kept.
+    pub layer_texels: u32,
+    /// GPU time of building its layered image (raster, peeling, culls, depth bounds), ms.
+    pub build_ms: f64,
+    /// GPU time of its `secondary/trace` submissions, ms.
+    pub trace_ms: f64,
 }
 
 /// The secondary stage's pipelines.
@@ -37,16 +54,16 @@ pub struct SecondaryPasses {
     /// `secondary/trace`, one pipeline per `LensVariant` a frame asked for.
     trace: PipelineVariants<LensVariant>,
     surface: ComputePipeline,
-    cull: ComputePipeline,
     arena: DescriptorArena,
 }
 
 /// The buffers of one frame's secondary stage.
 pub struct SecondaryFrame {
     pub classification: Classification,
+    per_cluster: Vec<ClusterWork>,
+    culls: CullStats,
     marks: Buffer,
     stats: Buffer,
-    cull_stats: Buffer,
     surface: Buffer,
     readback: Buffer,
     cluster_image: LayerImage,
@@ -60,7 +77,7 @@ impl SecondaryPasses {
                 p.destroy(ctx);
             }
         };
-        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 2] = [&culls::surface_pipeline, &culls::cull_pipeline];
+        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 1] = [&culls::surface_pipeline];
         for build in builds {
             match build(ctx) {
                 Ok(p) => made.push(p),
@@ -86,18 +103,15 @@ impl SecondaryPasses {
                 return Err(e);
             }
         };
-        let cull = made.pop().expect("two pipelines");
-        let surface = made.pop().expect("two pipelines");
+        let surface = made.pop().expect("one pipeline");
         let trace = PipelineVariants::new(strace::trace_pipeline);
-        Ok(SecondaryPasses { classifier, trace, surface, cull, arena })
+        Ok(SecondaryPasses { classifier, trace, surface, arena })
     }
 
     pub fn destroy(&mut self, ctx: &Context) {
         self.classifier.destroy(ctx);
         self.trace.destroy(ctx);
-        for p in [&mut self.surface, &mut self.cull] {
-            p.destroy(ctx);
-        }
+        self.surface.destroy(ctx);
         self.arena.destroy(ctx);
     }
 
@@ -123,12 +137,11 @@ impl SecondaryPasses {
         let size = sec.image_size;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
         let mut made: Vec<Buffer> = Vec::new();
-        let specs: [(&str, u64, MemoryLocation, vk::BufferUsageFlags); 5] = [
+        let specs: [(&str, u64, MemoryLocation, vk::BufferUsageFlags); 4] = [
             ("secondary.marks", pixels * 8, MemoryLocation::GpuOnly, storage),
             ("secondary.trace_stats", (strace::STAT_WORDS * 4) as u64, MemoryLocation::GpuOnly, storage),
-            ("secondary.cull_stats", 16, MemoryLocation::GpuOnly, storage),
             ("secondary.surface_depth", size as u64 * size as u64 * 4, MemoryLocation::GpuOnly, storage),
-            ("secondary.readback", (strace::STAT_WORDS * 4) as u64 + 16, MemoryLocation::GpuToCpu, vk::BufferUsageFlags::TRANSFER_DST),
+            ("secondary.readback", (strace::STAT_WORDS * 4) as u64, MemoryLocation::GpuToCpu, vk::BufferUsageFlags::TRANSFER_DST),
         ];
         for (name, bytes, location, usage) in specs {
             match gpu.memory.create_buffer(gpu.ctx, name, bytes, usage, location) {
@@ -145,24 +158,16 @@ impl SecondaryPasses {
         let ls = LayerSettings {
             layers: sec.layers,
             subintervals: settings.layered.subintervals,
-            nbuffer_precision: if settings.layered.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
-            nbuffer_levels: crate::primary::nbuffer::capped_levels(sec.nbuffer_levels, size, size),
-            nbuffers_in_build: false,
+            depth_bounds: DepthBounds::Pyramid,
             record_capacity: Some(cluster_record_capacity(gpu.scene.map(|s| s.triangle_count).unwrap_or(0))),
             ..LayerSettings::default()
         };
         let triangles = gpu.scene.map(|s| s.triangle_count).unwrap_or(0);
-        // The image holds its layers and N-buffers between clusters; its build buffers come and
-        // go around each cluster's build (`run`), so the two sets never add up.
-        let cluster_image = match LayerImage::new(gpu, "secondary.cluster", size, size, &ls, triangles).and_then(|mut i| {
+        // The image holds its layers and depth pyramid between clusters; its build buffers come
+        // and go around each cluster's build (`run`).
+        let cluster_image = match LayerImage::new(gpu, "secondary.cluster", size, size, &ls, triangles).map(|mut i| {
             i.release_build_buffers(gpu);
-            match i.allocate_nbuffers(gpu) {
-                Ok(()) => Ok(i),
-                Err(e) => {
-                    i.destroy(gpu);
-                    Err(e)
-                }
-            }
+            i
         }) {
             Ok(i) => i,
             Err(e) => {
@@ -173,12 +178,11 @@ impl SecondaryPasses {
                 return Err(e);
             }
         };
-        let readback = made.pop().expect("five buffers");
-        let surface = made.pop().expect("five buffers");
-        let cull_stats = made.pop().expect("five buffers");
-        let stats = made.pop().expect("five buffers");
-        let marks = made.pop().expect("five buffers");
-        Ok(Some(SecondaryFrame { classification, marks, stats, cull_stats, surface, readback, cluster_image }))
+        let readback = made.pop().expect("four buffers");
+        let surface = made.pop().expect("four buffers");
+        let stats = made.pop().expect("four buffers");
+        let marks = made.pop().expect("four buffers");
+        Ok(Some(SecondaryFrame { classification, per_cluster: Vec::new(), culls: CullStats::default(), marks, stats, surface, readback, cluster_image }))
     }
 
     /// Builds and traces every cluster in turn (after the primary trace marked them). `trace_params` are the frame's
@@ -205,16 +209,20 @@ impl SecondaryPasses {
         params.cluster_layers = image.settings.layers;
         params.cluster_levels = image.levels;
         params.cluster_size = image.width;
-        params.cluster_half = (image.settings.nbuffer_precision == NBufferPrecision::F16) as u32;
 
         let scene = gpu.scene.ok_or_else(|| crate::error::Error::Settings("no scene: call set_scene first".into()))?;
         let variant = LensVariant::new(settings, scene, false);
         self.trace.ensure(ctx, variant)?;
         // Marked pixels per cluster, to size each cluster's submissions by the pixels it traces.
-        let marked = frame.read(gpu)?.0.marked_pixels;
+        let marked = frame.read(gpu)?.marked_pixels;
         let size = frame.cluster_image.width;
-        let cull_flags = (sec.cull_surface as u32 * culls::CULL_SURFACE) | (sec.cull_normal_cone as u32 * culls::CULL_NORMAL_CONE);
         for (c, info) in frame.classification.clusters.clone().iter().enumerate() {
+            let count = marked.get(c).copied().unwrap_or(0) as u64;
+            if count == 0 {
+                // No lens ray reaches the cluster: its image would serve nothing.
+                frame.per_cluster.push(ClusterWork::default());
+                continue;
+            }
             // The cluster's compact layered image: cull 1 is the near plane at its closest point.
             let near = if sec.cull_near { info.near } else { (info.near * 1e-3).max(1e-4) };
             let view = RasterView {
@@ -227,62 +235,44 @@ impl SecondaryPasses {
                 width: size,
                 height: size,
             };
-            // Build phase: the build buffers in, the N-buffers out.
-            frame.cluster_image.release_nbuffers(gpu);
-            primary.render(gpu, &view, &mut frame.cluster_image)?;
-            frame.cluster_image.release_build_buffers(gpu);
-            merge_timings(timings, &rename(&frame.cluster_image.timings, "secondary/layers"));
-            let image = &frame.cluster_image;
-            // Bound here, after the build, because the N-buffers are a new buffer each cluster.
+            let mut work = ClusterWork::default();
+            // Cull 2 needs the cluster's own surface in its view before the peeling.
             self.arena.reset(ctx)?;
             let records = frame.classification.pixels.as_ref().filter(|_| sec.cull_surface);
-            let surface_set = match records {
-                Some(r) => Some(self.arena.bind(ctx, &self.surface, 0, &[frame.classification.table.info(), r.info(), frame.surface.info()])?),
-                None => None,
-            };
-            let cull_sets = [
-                self.arena.bind(ctx, &self.cull, 0, scene_set_buffers)?,
-                self.arena.bind(ctx, &self.cull, 1, &[frame.classification.table.info(), image.layers_info(), frame.surface.info(), frame.cull_stats.info()])?,
-            ];
-            if cull_flags != 0 {
-                let cp = CullParams {
-                    cluster: c as u32,
-                    size,
-                    layers: image.settings.layers,
-                    records: frame.classification.total_pixels,
-                    flags: cull_flags,
-                    ..Default::default()
-                };
+            if let Some(r) = records {
+                let set = self.arena.bind(ctx, &self.surface, 0, &[frame.classification.table.info(), r.info(), frame.surface.info()])?;
+                let cp = CullParams { cluster: c as u32, size, records: frame.classification.total_pixels, ..Default::default() };
                 let mut rec = gpu.commands.begin(ctx)?;
                 rec.barrier();
-                if let Some(set) = surface_set {
-                    rec.begin_pass(culls::SURFACE_PASS);
-                    rec.fill(frame.surface.raw, u32::MAX);
-                    rec.barrier();
-                    rec.dispatch(&self.surface, &[set], &cp, [cp.records, 1, 1]);
-                    rec.end_pass();
-                } else {
-                    rec.fill(frame.surface.raw, u32::MAX);
-                }
+                rec.begin_pass(culls::SURFACE_PASS);
+                rec.fill(frame.surface.raw, u32::MAX);
                 rec.barrier();
-                rec.begin_pass(culls::CULL_PASS);
-                rec.dispatch(&self.cull, &cull_sets, &cp, [size, size, 1]);
+                rec.dispatch(&self.surface, &[set], &cp, [cp.records, 1, 1]);
                 rec.end_pass();
                 rec.barrier();
-                merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
+                let t = gpu.commands.submit_and_wait(rec)?;
+                work.build_ms += total_ms(&t);
+                merge_timings(timings, &t);
             }
-            primary.build_nbuffers(gpu, &mut frame.cluster_image)?;
+            let view_culls = ViewCulls {
+                cone: (sec.cull_normal_cone).then(|| culls::cone_cull(info)).flatten(),
+                surface: records.map(|_| frame.surface.info()),
+            };
+            primary.render_culled(gpu, &view, &mut frame.cluster_image, &view_culls)?;
+            frame.cluster_image.release_build_buffers(gpu);
             merge_timings(timings, &rename(&frame.cluster_image.timings, "secondary/layers"));
+            let st = frame.cluster_image.stats;
+            frame.culls.add(&st, gpu.scene.map(|s| s.triangle_count).unwrap_or(0));
+            work.triangles = st.records;
+            work.fragments = st.fragments;
+            work.layer_texels = st.layer_texels;
+            work.build_ms += total_ms(&frame.cluster_image.timings);
             let trace = self.trace.get(variant).expect("built before the clusters");
             let trace_sets = [
                 self.arena.bind(ctx, trace, 0, scene_set_buffers)?,
                 self.arena.bind(ctx, trace, 1, camera_set)?,
                 self.arena.bind(ctx, trace, 2, &frame.set2())?,
             ];
-            let count = marked.get(c).copied().unwrap_or(0) as u64;
-            if count == 0 {
-                continue;
-            }
             for (begin, end) in reference::chunks(n, count, settings.rays_per_submission) {
                 let mut rec = gpu.commands.begin(ctx)?;
                 rec.barrier();
@@ -290,8 +280,11 @@ impl SecondaryPasses {
                 let p = LayeredTraceParams { sample_begin: begin, sample_end: end, cluster: c as u32, ..params };
                 rec.dispatch(trace, &trace_sets, &p, [w, h, 1]);
                 rec.end_pass();
-                merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
+                let t = gpu.commands.submit_and_wait(rec)?;
+                work.trace_ms += total_ms(&t);
+                merge_timings(timings, &t);
             }
+            frame.per_cluster.push(work);
         }
         Ok(())
     }
@@ -303,6 +296,10 @@ impl SecondaryPasses {
 /// asked, 1.125x, and builds again, and the later clusters keep the larger buffers.
 fn cluster_record_capacity(triangles: u32) -> u32 {
     (triangles as u64 / 2 + 1024).min(1 << 19) as u32
+}
+
+fn total_ms(t: &[PassTiming]) -> f64 {
+    t.iter().map(|p| p.ms).filter(|ms| ms.is_finite()).sum()
 }
 
 /// `primary/raster_setup` of a cluster's image build becomes `secondary/layers/raster_setup`.
@@ -317,46 +314,41 @@ impl SecondaryFrame {
     /// N-buffers, the marks, the statistics.
     pub fn set2(&self) -> [vk::DescriptorBufferInfo; 5] {
         let image = &self.cluster_image;
-        [self.classification.table.info(), image.layers_info(), image.nbuffer_info(), self.marks.info(), self.stats.info()]
+        [self.classification.table.info(), image.layers_info(), image.bounds_info(), self.marks.info(), self.stats.info()]
     }
 
     /// Records the clearing of the marks and statistics: before the frame's primary trace.
     pub fn record_clear(&self, rec: &crate::vk::Recorder) {
         rec.fill(self.marks.raw, 0);
         rec.fill(self.stats.raw, 0);
-        rec.fill(self.cull_stats.raw, 0);
     }
 
     /// Reads the statistics back (after the frame's last submission).
     pub fn report(&self, gpu: &mut Gpu) -> Result<SecondaryReport> {
-        let (stats, culls) = self.read(gpu)?;
+        let stats = self.read(gpu)?;
         Ok(SecondaryReport {
             specular_pixels: self.classification.specular_pixels,
             clusters: self.classification.clusters.clone(),
             stats,
-            culls,
+            culls: self.culls,
             cluster_image_bytes: self.cluster_image.memory().iter().map(|(_, b)| b).sum(),
+            per_cluster: self.per_cluster.clone(),
         })
     }
 
-    fn read(&self, gpu: &mut Gpu) -> Result<(SecondaryStats, CullStats)> {
+    fn read(&self, gpu: &mut Gpu) -> Result<SecondaryStats> {
         let stat_bytes = (strace::STAT_WORDS * 4) as u64;
         let rec = gpu.commands.begin(gpu.ctx)?;
         rec.barrier();
-        let regions = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size: stat_bytes }];
-        unsafe { gpu.ctx.device.cmd_copy_buffer(rec.cb, self.stats.raw, self.readback.raw, &regions) };
-        let regions = [vk::BufferCopy { src_offset: 0, dst_offset: stat_bytes, size: 16 }];
-        unsafe { gpu.ctx.device.cmd_copy_buffer(rec.cb, self.cull_stats.raw, self.readback.raw, &regions) };
+        rec.copy_buffer(self.stats.raw, self.readback.raw, stat_bytes);
         rec.barrier_to_host();
         gpu.commands.submit_and_wait(rec)?;
         let words: &[u32] = bytemuck::cast_slice(self.readback.mapped().expect("readback is host-visible"));
-        let mut culls = CullStats::default();
-        culls.add_words(&words[strace::STAT_WORDS..strace::STAT_WORDS + 4]);
-        Ok((SecondaryStats::from_words(&words[..strace::STAT_WORDS]), culls))
+        Ok(SecondaryStats::from_words(&words[..strace::STAT_WORDS]))
     }
 
     pub fn destroy(self, gpu: &mut Gpu) {
-        for b in [self.marks, self.stats, self.cull_stats, self.surface, self.readback] {
+        for b in [self.marks, self.stats, self.surface, self.readback] {
             gpu.memory.free(gpu.ctx, b);
         }
         self.cluster_image.destroy(gpu);

@@ -218,6 +218,11 @@ impl Recorder<'_> {
         unsafe { self.ctx.device.cmd_fill_buffer(self.cb, buffer, 0, vk::WHOLE_SIZE, value) };
     }
 
+    /// Writes `data` (at most 65536 bytes, a multiple of 4) at `offset` of `buffer`.
+    pub fn update(&self, buffer: vk::Buffer, offset: u64, data: &[u8]) {
+        unsafe { self.ctx.device.cmd_update_buffer(self.cb, buffer, offset, data) };
+    }
+
     /// Fills `size` bytes at `offset` (both multiples of 4) with `value`.
     pub fn fill_range(&self, buffer: vk::Buffer, offset: u64, size: u64, value: u32) {
         unsafe { self.ctx.device.cmd_fill_buffer(self.cb, buffer, offset, size, value) };

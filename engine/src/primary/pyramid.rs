@@ -1,0 +1,108 @@
+//! A min/max depth pyramid over a layered image: pass `primary/depth_pyramid`
+//! (glsl/primary/depth_pyramid.comp), one dispatch per level. The depth bounds of the secondary
+//! stage's cluster images, in place of N-buffers: a third of one image's texels instead of ten
+//! full levels, and the shape a hierarchical walk wants (secondary rays skip the blocks whose
+//! range their depth span misses, glsl/secondary/cluster_trace.glsl).
+//!
+//! Place in the frame: the last pass of a cluster image's build, after the peeling, whose pass 2
+//! gathers each pixel's conservative depth range (every kept fragment's triangle over the pixel
+//! grown by a pixel on each side) into level 0. Layout (glsl/common/pyramid.glsl): a header of
+//! `HEADER_WORDS` level offsets, then level k of ceil(w / 2^k) x ceil(h / 2^k) texels, each two
+//! f16 rounded outward, down to a single texel.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+
+pub const PASS: &str = "primary/depth_pyramid";
+
+/// Words before level 0: each level's word offset (`PYRAMID_HEADER` in the GLSL).
+pub const HEADER_WORDS: u32 = 16;
+
+/// Mirrors `PyramidParams` (push constants) in glsl/primary/depth_pyramid.comp.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct PyramidParams {
+    pub width: u32,
+    pub height: u32,
+    pub layers_per_pixel: u32,
+    pub level: u32,
+    pub level_count: u32,
+    /// Histogram words per pixel (0: no histogram bound, no tally of truncated pixels).
+    pub histogram_words: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+/// Levels down to one texel: ceil(log2(max(w, h))) + 1.
+pub fn levels(width: u32, height: u32) -> u32 {
+    width.max(height).max(1).next_power_of_two().trailing_zeros() + 1
+}
+
+/// Size of level `k` of a `width` x `height` image.
+pub fn level_size(width: u32, height: u32, k: u32) -> (u32, u32) {
+    (width.div_ceil(1 << k), height.div_ceil(1 << k))
+}
+
+/// The header: the word offset of each level (unused entries 0).
+pub fn header(width: u32, height: u32) -> [u32; HEADER_WORDS as usize] {
+    let mut h = [0; HEADER_WORDS as usize];
+    let mut offset = HEADER_WORDS;
+    for (k, slot) in h.iter_mut().enumerate().take(levels(width, height) as usize) {
+        *slot = offset;
+        let (w, hh) = level_size(width, height, k as u32);
+        offset += w * hh;
+    }
+    h
+}
+
+/// Bytes of the whole pyramid, header included.
+pub fn bytes(width: u32, height: u32) -> u64 {
+    let n = levels(width, height);
+    let texels: u64 = (0..n).map(|k| level_size(width, height, k)).map(|(w, h)| w as u64 * h as u64).sum();
+    (HEADER_WORDS as u64 + texels) * 4
+}
+
+pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
+    ComputePipeline::new(
+        ctx,
+        &PipelineDesc {
+            name: PASS,
+            sets: &[&[Binding::Storage; 5]],
+            push_constant_bytes: std::mem::size_of::<PyramidParams>() as u32,
+            local_size: [8, 8, 1],
+        },
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_match_the_shader() {
+        crate::assert_block_layout!(
+            "primary/depth_pyramid.comp",
+            "PyramidParams",
+            PyramidParams,
+            [width, height, layers_per_pixel, level, level_count, histogram_words, _pad0, _pad1]
+        );
+    }
+
+    #[test]
+    fn layout_of_a_cluster_image() {
+        // 512 x 512: ten levels, 349,525 texels, a third more than level 0.
+        assert_eq!(levels(512, 512), 10);
+        let h = header(512, 512);
+        assert_eq!(&h[..3], &[16, 16 + 262_144, 16 + 262_144 + 65_536]);
+        assert_eq!(h[9], 16 + 349_524);
+        assert_eq!(bytes(512, 512), (16 + 349_525) * 4);
+        // Odd sizes round up at each level, down to one texel.
+        assert_eq!(levels(5, 3), 4);
+        assert_eq!([level_size(5, 3, 1), level_size(5, 3, 2), level_size(5, 3, 3)], [(3, 2), (2, 1), (1, 1)]);
+        assert_eq!(header(5, 3)[..5], [16, 31, 37, 39, 0]);
+        assert_eq!(bytes(5, 3), (16 + 15 + 6 + 2 + 1) * 4);
+        assert_eq!(levels(1, 1), 1);
+    }
+}

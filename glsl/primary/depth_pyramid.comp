@@ -1,0 +1,77 @@
+#version 460
+// Pass `primary/depth_pyramid` (engine/src/primary/pyramid.rs): a min/max depth pyramid over a
+// layered image, one dispatch per level, the depth bounds of the secondary stage's cluster
+// images (the camera's image keeps N-buffers, primary/nbuffer.comp). Level 0 holds each pixel's
+// conservative depth range (the range of every kept fragment's triangle over the pixel grown by
+// a pixel on each side, gathered by the peeling's pass 2), so that a ray whose depth span at a
+// pixel misses it can meet none of the pixel's layers there, by the exact test or the depth
+// rule; level k holds the range of the 2^k x 2^k block of level 0 that its texel covers. The
+// top level is one texel: the bound of the whole image. Layout and encoding:
+// common/pyramid.glsl.
+//
+// Level 0 also tallies the pixels with more occupied subintervals than layers, from the
+// peeling's histogram (the peeling's pass 2 counts the texels and covered pixels).
+#extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+
+#include "common/layers.glsl"
+#include "common/pyramid.glsl"
+
+layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+
+layout(std430, set = 0, binding = 0) readonly buffer Layers { uint64_t layers[]; };
+layout(std430, set = 0, binding = 1) buffer Pyramid { uint pyramid[]; };
+// Per pixel: smallest depth bits, ~largest depth bits of its conservative range (peel_fragment.glsl).
+layout(std430, set = 0, binding = 2) readonly buffer TexelRange { uint texel_range[]; };
+layout(std430, set = 0, binding = 3) readonly buffer Histogram { uint histogram[]; };
+// The layered image's build counters (STAT_TRUNCATED_PIXELS of primary/raster_common.glsl).
+layout(std430, set = 0, binding = 4) buffer Stats { uint stats[]; };
+
+layout(push_constant) uniform PyramidParams {
+    uint width;
+    uint height;
+    uint layers_per_pixel;
+    uint level;
+    uint level_count;
+    uint histogram_words;  // per pixel, 0: no tally
+    uint _pad0;
+    uint _pad1;
+} params;
+
+#define STAT_TRUNCATED_PIXELS 7
+
+shared uint s_truncated;
+
+void main() {
+    if (gl_LocalInvocationIndex == 0u) s_truncated = 0u;
+    barrier();
+    uvec2 pix = gl_GlobalInvocationID.xy;
+    uvec2 size = pyramid_level_size(uvec2(params.width, params.height), params.level);
+    if (pix.x < size.x && pix.y < size.y) {
+        vec2 v = vec2(PYRAMID_INF, -PYRAMID_INF);
+        if (params.level == 0u) {
+            uint p = pix.y * params.width + pix.x;
+            if (!layer_is_empty(layers[p * params.layers_per_pixel])) {
+                v = vec2(uintBitsToFloat(texel_range[2u * p]), uintBitsToFloat(~texel_range[2u * p + 1u]));
+            }
+            if (params.histogram_words != 0u) {
+                uint occupied = 0u;
+                for (uint w = 0u; w < params.histogram_words; ++w) occupied += uint(bitCount(histogram[p * params.histogram_words + w]));
+                if (occupied > params.layers_per_pixel) atomicAdd(s_truncated, 1u);
+            }
+        } else {
+            uvec2 below = pyramid_level_size(uvec2(params.width, params.height), params.level - 1u);
+            uint base = pyramid_level_offset(pyramid, params.level - 1u);
+            for (uint k = 0u; k < 4u; ++k) {
+                uvec2 q = 2u * pix + uvec2(k & 1u, k >> 1);
+                if (q.x < below.x && q.y < below.y) {
+                    vec2 t = nbuffer_decode_f16(pyramid[base + q.y * below.x + q.x]);
+                    v = vec2(min(v.x, t.x), max(v.y, t.y));
+                }
+            }
+        }
+        pyramid[pyramid_level_offset(pyramid, params.level) + pix.y * size.x + pix.x] = nbuffer_encode_f16(v);
+    }
+    barrier();
+    if (gl_LocalInvocationIndex == 0u && s_truncated != 0u) atomicAdd(stats[STAT_TRUNCATED_PIXELS], s_truncated);
+}

@@ -1,0 +1,107 @@
+// The bindings and tallies of the two geometry passes of the bucket peeling (engine/src/primary/peel.rs),
+// shared by their two raster drivers: raster_bins.glsl (one 16x16 workgroup per bin, for large
+// triangles) and raster_small.glsl (one invocation per small triangle). Each pass defines its
+// per-fragment operation in peel_fragment.glsl (PEEL_HISTOGRAM or PEEL_BUCKETS); both drivers
+// find exactly the fragments of raster_common.glsl's fill rule, so a triangle's fragments are
+// the same bits whichever driver draws it.
+#ifndef DOFRAY_PEEL_COMMON_GLSL
+#define DOFRAY_PEEL_COMMON_GLSL
+
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+#extension GL_EXT_shader_atomic_int64 : require
+
+#include "primary/raster_common.glsl"
+
+layout(std430, set = 0, binding = 1) readonly buffer Records { uvec4 records[]; };
+layout(std430, set = 0, binding = 2) readonly buffer Bins { uvec4 bins[]; };
+layout(std430, set = 0, binding = 3) readonly buffer BinRange { uint bin_range[]; };
+layout(std430, set = 0, binding = 4) readonly buffer Pairs { uint pairs[]; };
+layout(std430, set = 0, binding = 5) buffer Stats { uint stats[]; };
+// Per pixel: [2 p] = smallest depth bits, [2 p + 1] = ~largest depth bits, of all its fragments
+// (PEEL_DEBUG only; a 16-byte stand-in otherwise).
+layout(std430, set = 0, binding = 6) buffer PixelRange { uint pixel_range[]; };
+// Per pixel: peel.y words, bit s set when some fragment's depth falls in subinterval s.
+layout(std430, set = 0, binding = 7) buffer Histogram { uint histogram[]; };
+// Per pixel: caps.w layer texels, depth bits << 32 | triangle id, ~0 when empty.
+layout(std430, set = 0, binding = 8) buffer Layers { uint64_t layers[]; };
+// Per pixel: fragments rasterized (PEEL_DEBUG only; a 16-byte stand-in otherwise).
+layout(std430, set = 0, binding = 9) buffer FragmentCounts { uint fragment_counts[]; };
+// Indices of the small setup records (raster_setup.comp), STAT_SMALL_RECORDS of them.
+layout(std430, set = 0, binding = 10) readonly buffer SmallRecords { uint small_records[]; };
+// Per pixel: the view-axis depth bits of the view's own surface, ~0 where it has none
+// (FLAG_CULL_SURFACE only; a stand-in otherwise).
+layout(std430, set = 0, binding = 11) readonly buffer SurfaceDepth { uint surface_depth[]; };
+// Per pixel (PEEL_RANGES only; a stand-in otherwise): [2 p] = smallest depth bits, [2 p + 1] =
+// ~largest depth bits, of a conservative depth range of every fragment kept in the pixel's
+// layers: its triangle's depth over the pixel grown by one pixel on each side (pass 2).
+layout(std430, set = 0, binding = 12) buffer TexelRange { uint texel_range[]; };
+
+// The per-pixel fragment counts and depth ranges that the rasterizer's tests read back
+// (`LayerSettings::debug_buffers`): compiled out of the frame's pipelines.
+layout(constant_id = 0) const bool PEEL_DEBUG = false;
+// Pass 2 gathers each pixel's conservative depth range (`LayerSettings::depth_bounds` is a
+// pyramid): the bound of primary/depth_pyramid.comp, which the secondary rays' walk skips by.
+layout(constant_id = 1) const bool PEEL_RANGES = false;
+
+// What pass 2 needs of a fragment's triangle beyond the fragment's own depth (its "slope"): x,
+// the change of 1 / depth per pixel step along x plus that along y (absolute values); y and z,
+// the smallest and largest 1 / depth of its vertices. For the plane whose 1 / depth is
+// (e0 iz0 + e1 iz1 + e2 iz2) / S for edge functions e_k = ab_k . p + c_k (p in 1/256 pixel) and
+// their constant sum S.
+vec3 plane_slope(ivec2 ab0, ivec2 ab1, ivec2 ab2, vec3 iz, float sum) {
+    float gx = (float(ab0.x) * iz.x + float(ab1.x) * iz.y + float(ab2.x) * iz.z) * float(SUBPIXEL_ONE) / sum;
+    float gy = (float(ab0.y) * iz.x + float(ab1.y) * iz.y + float(ab2.y) * iz.z) * float(SUBPIXEL_ONE) / sum;
+    return vec3(abs(gx) + abs(gy), min(iz.x, min(iz.y, iz.z)), max(iz.x, max(iz.y, iz.z)));
+}
+
+shared uint s_stat[6];
+
+// Per-invocation tallies, summed per workgroup at the end (one global atomic per workgroup).
+uint g_fragments = 0u;
+uint g_collisions = 0u;
+uint g_beyond = 0u;
+uint g_surface_culled = 0u;
+uint g_texels = 0u;
+uint g_covered = 0u;
+
+// The pass's operation on one fragment of pixel p (peel_fragment.glsl); range_lo and range_hi
+// are the depth range of the pixel's bin, as float bits; slope, its triangle's (PEEL_RANGES).
+void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 slope);
+
+// Clears the workgroup's tallies; every invocation must call it first.
+void clear_tallies() {
+    if (gl_LocalInvocationIndex < 6u) s_stat[gl_LocalInvocationIndex] = 0u;
+}
+
+// Cull 2 of a virtual viewpoint: a fragment nearer than the view's own surface at its pixel
+// (by more than 1e-3 of that depth) cannot be met by the rays that leave that surface away from
+// the viewpoint. Both passes drop the same fragments, before the histogram sees them.
+bool in_front_of_surface(uint p, float depth) {
+    if ((raster.peel.z & FLAG_CULL_SURFACE) == 0u) return false;
+    uint s = surface_depth[p];
+    return s != 0xffffffffu && depth < uintBitsToFloat(s) * (1.0 - 1e-3);
+}
+
+// Adds the workgroup's tallies to the pass's counters; every invocation must call it.
+void flush_tallies() {
+    barrier();
+    if (g_fragments != 0u) atomicAdd(s_stat[0], g_fragments);
+    if (g_collisions != 0u) atomicAdd(s_stat[1], g_collisions);
+    if (g_beyond != 0u) atomicAdd(s_stat[2], g_beyond);
+    if (g_surface_culled != 0u) atomicAdd(s_stat[3], g_surface_culled);
+    if (g_texels != 0u) atomicAdd(s_stat[4], g_texels);
+    if (g_covered != 0u) atomicAdd(s_stat[5], g_covered);
+    barrier();
+    if (gl_LocalInvocationIndex == 0u) {
+#ifdef PEEL_HISTOGRAM
+        if (s_stat[0] != 0u) atomicAdd(stats[STAT_FRAGMENTS], s_stat[0]);
+        if (s_stat[3] != 0u) atomicAdd(stats[STAT_SURFACE_CULLED], s_stat[3]);
+#endif
+        if (s_stat[1] != 0u) atomicAdd(stats[STAT_COLLISIONS], s_stat[1]);
+        if (s_stat[2] != 0u) atomicAdd(stats[STAT_BEYOND_LAYERS], s_stat[2]);
+        if (s_stat[4] != 0u) atomicAdd(stats[STAT_LAYERS], s_stat[4]);
+        if (s_stat[5] != 0u) atomicAdd(stats[STAT_COVERED_PIXELS], s_stat[5]);
+    }
+}
+
+#endif
