@@ -73,6 +73,10 @@ pub struct LayeredSettings {
     pub nbuffer_levels: u32,
 }
 
+fn default_true() -> bool {
+    true
+}
+
 fn default_nbuffer_levels() -> u32 {
     5
 }
@@ -106,6 +110,11 @@ pub struct SecondarySettings {
     pub image_size: u32,
     /// Depth layers of each cluster's image: the paper's 8.
     pub layers: u32,
+    /// Secondary rays walk a cluster image hierarchically over its depth pyramid, skipping the
+    /// blocks their depth span misses (Hi-Z tracing); off, pixel by pixel (for the comparison
+    /// of the two: they find the same hits).
+    #[serde(default = "default_true")]
+    pub hierarchical_walk: bool,
     /// Cull 1: the near plane at the cluster point closest to the virtual viewpoint.
     pub cull_near: bool,
     /// Cull 2: per pixel, fragments closer to the viewpoint than the cluster's own surface.
@@ -122,6 +131,7 @@ impl Default for SecondarySettings {
             clusters: crate::secondary::ClusterSettings::default(),
             image_size: 512,
             layers: 8,
+            hierarchical_walk: true,
             cull_near: true,
             cull_surface: true,
             cull_normal_cone: true,

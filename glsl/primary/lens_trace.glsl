@@ -23,8 +23,24 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 layout(std430, set = 1, binding = 0) buffer Accum { vec4 accum[]; };
 layout(std430, set = 1, binding = 1) readonly buffer Layers { uint64_t layers[]; };
 layout(std430, set = 1, binding = 2) readonly buffer Levels { uint levels[]; };
-// [0] DDA steps, [1] exact hits, [2] depth-rule hits, [3] misses, [4] rays cut by the step cap.
+// [0] DDA steps, [1] exact hits, [2] depth-rule hits, [3] misses, [4] rays cut by the step cap,
+// [5] layer texels read, [6] exact triangle tests, [7] N-buffer texels read.
 layout(std430, set = 1, binding = 3) buffer TraceStats { uint stats[]; };
+
+// The counters above, tallied per invocation and added to `stats` once (flush_lens_tallies):
+// an atomic per ray costs a lane-by-lane loop on devices that run lanes in lock step.
+uint tally_0 = 0u, tally_1 = 0u, tally_2 = 0u, tally_3 = 0u, tally_4 = 0u, tally_5 = 0u, tally_6 = 0u, tally_7 = 0u;
+
+void flush_lens_tallies() {
+    if (tally_0 != 0u) atomicAdd(stats[0], tally_0);
+    if (tally_1 != 0u) atomicAdd(stats[1], tally_1);
+    if (tally_2 != 0u) atomicAdd(stats[2], tally_2);
+    if (tally_3 != 0u) atomicAdd(stats[3], tally_3);
+    if (tally_4 != 0u) atomicAdd(stats[4], tally_4);
+    if (tally_5 != 0u) atomicAdd(stats[5], tally_5);
+    if (tally_6 != 0u) atomicAdd(stats[6], tally_6);
+    if (tally_7 != 0u) atomicAdd(stats[7], tally_7);
+}
 
 #define HIT_DEPTH 0u
 #define HIT_EXACT 1u
@@ -86,6 +102,7 @@ vec2 depth_bounds(ivec2 lo, ivec2 hi) {
         for (int x = lo.x; ; x += s) {
             int xx = min(x, hi.x - s + 1);
             vec2 t = level_texel(uint(n), uint(max(yy, lo.y) * size.x + max(xx, lo.x)));
+            tally_7 += 1u;
             b = vec2(min(b.x, t.x), max(b.y, t.y));
             if (x + s > hi.x) break;
         }
@@ -170,8 +187,10 @@ bool exact_candidates(uint p, float lo, float hi, BvhRay br, float focus, inout 
     bool found = false;
     for (uint k = 0u; k < params.layers_per_pixel; ++k) {
         uint64_t t = layers[p * params.layers_per_pixel + k];
+        tally_5 += 1u;
         if (layer_is_empty(t)) break;
         uint tri = layer_triangle(t);
+        tally_6 += 1u;
         float th, u, v;
         if (bvh_triangle(br, tri, 0.0, INF, th, u, v)) {
             float zh = th * focus;
@@ -195,9 +214,11 @@ bool test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float focus, ino
     LayerHit c = LayerHit(INF, 0u, 0.0, 0.0, false);
     for (uint k = 0u; k < params.layers_per_pixel; ++k) {
         uint64_t t = layers[p * params.layers_per_pixel + k];
+        tally_5 += 1u;
         if (layer_is_empty(t)) break;
         uint tri = layer_triangle(t);
         if (HIT_TEST != HIT_DEPTH) {
+            tally_6 += 1u;
             float th, u, v;
             if (bvh_triangle(br, tri, 0.0, INF, th, u, v)) {
                 float zh = th * focus;
@@ -266,7 +287,7 @@ PrimaryHit trace_lens_ray(vec2 lens, vec2 image_point, vec2 z_range) {
     // Unnormalised direction whose view-axis component is the focus distance: t * focus = depth.
     vec3 d_world = ray.dir * (focus / dot(ray.dir, scene.cam_forward.xyz));
     if (!(z_range.x <= z_range.y) || !(z_range.x > 0.0)) {
-        atomicAdd(stats[3], 1u);
+        tally_3 += 1u;
         return result;
     }
     vec2 lens_px = lens_scale() * scene.cam_position.w * lens;
@@ -321,14 +342,14 @@ PrimaryHit trace_lens_ray(vec2 lens, vec2 image_point, vec2 z_range) {
             }
             if (cell.x < 0 || cell.y < 0 || cell.x >= LAYER_SIZE.x || cell.y >= LAYER_SIZE.y) break;
         }
-        atomicAdd(stats[0], steps + 1u);
-        if (steps == params.max_steps) atomicAdd(stats[4], 1u);
+        tally_0 += steps + 1u;
+        if (steps == params.max_steps) tally_4 += 1u;
     }
     if (!hit) {
-        atomicAdd(stats[3], 1u);
+        tally_3 += 1u;
         return result;
     }
-    atomicAdd(stats[best.exact ? 1 : 2], 1u);
+    if (best.exact) tally_1 += 1u; else tally_2 += 1u;
     vec2 uv = best.exact ? vec2(best.u, best.v) : plane_barycentrics(best.tri, ray.origin, d_world, best.z, focus);
     result.hit = true;
     result.surface = surface_at(best.tri, uv.x, uv.y, ray.dir);

@@ -37,14 +37,17 @@ void mark_owner(inout uvec2 bits, uint owner) {
     if (owner < 64u) {
         bits[owner >> 5] |= 1u << (owner & 31u);
     } else {
-        atomicAdd(sstats[5], 1u);
+        stally_5 += 1u;
     }
 }
 
 void main() {
     bound_tile();
     uvec2 pixel = gl_GlobalInvocationID.xy;
-    if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) return;
+    if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) {
+        flush_lens_tallies();
+        return;
+    }
     uint index = pixel.y * scene.image.x + pixel.x;
     vec4 sum = params.sample_begin == 0u ? vec4(0.0) : accum[index];
     uvec2 bits = uvec2(0u);
@@ -65,4 +68,6 @@ void main() {
     }
     accum[index] = sum;
     if (MARKING) mark_clusters(index, bits);
+    flush_lens_tallies();
+    flush_secondary_tallies();
 }

@@ -24,10 +24,34 @@ layout(std430, set = 2, binding = 1) readonly buffer ClusterLayers { uint64_t cl
 layout(std430, set = 2, binding = 2) readonly buffer ClusterPyramid { uint cluster_pyramid[]; };
 // Two words per output pixel: bit c set when a lens ray of the pixel meets cluster c.
 layout(std430, set = 2, binding = 3) buffer ClusterMarks { uint marks[]; };
-// [0] secondary rays, [1] hits, [2] misses, [3] rays outside the frustum, [4] DDA steps,
-// [5] specular hits owned by no cluster, [6 + c] pixels marked for cluster c.
+// [0] secondary rays, [1] hits, [2] misses, [3] rays outside the frustum, [4] steps of their
+// walks (pyramid blocks, or pixels of the unit walk), [5] specular hits owned by no cluster,
+// [6] pixels whose layers were tested, [7] layer texels read, [8] exact triangle tests,
+// [9] pyramid texels read, [16 + c] pixels marked for cluster c.
 layout(std430, set = 2, binding = 4) buffer SecondaryStats { uint sstats[]; };
-#define STAT_MARKED 6u
+#define STAT_MARKED 16u
+
+// Counters [0, 10) tallied per invocation, added once (flush_secondary_tallies), as the lens
+// rays' (primary/lens_trace.glsl).
+uint stally_0 = 0u, stally_1 = 0u, stally_2 = 0u, stally_3 = 0u, stally_4 = 0u, stally_5 = 0u, stally_6 = 0u, stally_7 = 0u, stally_8 = 0u, stally_9 = 0u;
+
+void flush_secondary_tallies() {
+    if (stally_0 != 0u) atomicAdd(sstats[0], stally_0);
+    if (stally_1 != 0u) atomicAdd(sstats[1], stally_1);
+    if (stally_2 != 0u) atomicAdd(sstats[2], stally_2);
+    if (stally_3 != 0u) atomicAdd(sstats[3], stally_3);
+    if (stally_4 != 0u) atomicAdd(sstats[4], stally_4);
+    if (stally_5 != 0u) atomicAdd(sstats[5], stally_5);
+    if (stally_6 != 0u) atomicAdd(sstats[6], stally_6);
+    if (stally_7 != 0u) atomicAdd(sstats[7], stally_7);
+    if (stally_8 != 0u) atomicAdd(sstats[8], stally_8);
+    if (stally_9 != 0u) atomicAdd(sstats[9], stally_9);
+}
+
+// Secondary rays walk the cluster image hierarchically over its depth pyramid (the default) or
+// pixel by pixel (`SecondarySettings::hierarchical_walk`, for the test that both find the same
+// hits).
+layout(constant_id = 4) const bool HIERARCHICAL_WALK = true;
 
 // Whether any pixel of this workgroup's tile is marked for cluster c: a tile with none skips
 // its footprint bounds and its lens rays altogether (the per-cluster passes cover the image,
@@ -49,6 +73,7 @@ bool tile_has_mark(uint c) {
 
 // Texel (x, y) of level k of the cluster image's depth pyramid.
 vec2 cluster_pyramid_texel(uint k, ivec2 q) {
+    stally_9 += 1u;
     uint w = (params.cluster_size + (1u << k) - 1u) >> k;
     return nbuffer_decode_f16(cluster_pyramid[pyramid_level_offset(cluster_pyramid, k) + uint(q.y) * w + uint(q.x)]);
 }
@@ -109,8 +134,10 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float oz
     float hi = z_out + params.thickness * span + 1e-4 * z_out;
     for (uint k = 0u; k < params.cluster_layers; ++k) {
         uint64_t t = cluster_layers[p * params.cluster_layers + k];
+        stally_7 += 1u;
         if (layer_is_empty(t)) break;
         uint tri = layer_triangle(t);
+        stally_8 += 1u;
         float th, u, v;
         if (bvh_triangle(br, tri, t_min, INF, th, u, v)) {
             float zh = oz + th * dz;
@@ -137,10 +164,30 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float oz
     return false;
 }
 
+// The ray's depth span over [l_in, l_out] of its segment (1 / depth going from w0 to w1),
+// widened as cluster_test_pixel widens it: every depth at which a pixel's test there can meet
+// a layer, by the exact test or the depth rule.
+vec2 ray_depth_span(float w0, float w1, float l_in, float l_out) {
+    float za = 1.0 / mix(w0, w1, l_in), zb = 1.0 / mix(w0, w1, l_out);
+    float lo = min(za, zb), hi = max(za, zb), span = hi - lo;
+    return vec2(lo - params.thickness * span - 1e-4 * lo, hi + params.thickness * span + 1e-4 * hi);
+}
+
+// The first pixel past block `blk` of level `level` along the walk: across the axis the
+// segment leaves it by (the nearer exit `te`), on the other axis the pixel under the exit point,
+// kept inside the block's rows or columns against rounding.
+ivec2 walk_past_block(ivec2 blk, uint level, vec2 te, ivec2 stp, vec2 p0, vec2 dp, float l_out) {
+    int lo_x = blk.x << int(level), lo_y = blk.y << int(level);
+    int hi_x = ((blk.x + 1) << int(level)) - 1, hi_y = ((blk.y + 1) << int(level)) - 1;
+    vec2 q = p0 + dp * l_out;
+    if (te.x < te.y) return ivec2(stp.x > 0 ? hi_x + 1 : lo_x - 1, clamp(int(floor(q.y)), lo_y, hi_y));
+    return ivec2(clamp(int(floor(q.x)), lo_x, hi_x), stp.y > 0 ? hi_y + 1 : lo_y - 1);
+}
+
 // Traces the secondary ray o + t d (d unit) against cluster c's layered image.
 SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     SecondaryHit best = SecondaryHit(false, 0u, INF, 0.0, 0.0, false);
-    atomicAdd(sstats[0], 1u);
+    stally_0 += 1u;
     vec3 vo = cluster_view(c, o);
     vec3 vd = vec3(dot(d, c.right.xyz), dot(d, c.up.xyz), dot(d, c.forward.xyz));
     float tn = c.forward.w;
@@ -153,7 +200,7 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     clip_half_space(tn * vo.z + vo.y, tn * vd.z + vd.y, t0, t1);
     if (global.x <= global.y) clip_half_space(global.y * (1.0 + 1e-4) - vo.z, -vd.z, t0, t1);
     if (!(t0 <= t1) || !(global.x <= global.y)) {
-        atomicAdd(sstats[3], 1u);
+        stally_3 += 1u;
         return best;
     }
     // Per-ray footprint narrowing: the depth interval over the pixels the segment crosses.
@@ -172,7 +219,7 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
         if (!(t0 <= t1)) break;
     }
     if (!(t0 <= t1)) {
-        atomicAdd(sstats[2], 1u);
+        stally_2 += 1u;
         return best;
     }
     vec3 v0 = vo + t0 * vd, v1 = vo + t1 * vd;
@@ -186,33 +233,89 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     ivec2 cell = clamp(ivec2(floor(p0)), ivec2(0), ivec2(CLUSTER_SIZE - 1));
     ivec2 stp = ivec2(sign(dp));
     vec2 inv = vec2(abs(dp.x) > 1e-12 ? 1.0 / dp.x : INF, abs(dp.y) > 1e-12 ? 1.0 / dp.y : INF);
-    vec2 next_boundary = vec2(cell) + vec2(greaterThan(dp, vec2(0.0)));
-    vec2 tmax = vec2(abs(dp.x) > 1e-12 ? (next_boundary.x - p0.x) * inv.x : INF, abs(dp.y) > 1e-12 ? (next_boundary.y - p0.y) * inv.y : INF);
-    vec2 tdelta = abs(inv);
     float l_in = 0.0;
-    uint steps = 0u;
-    uint max_steps = 2u * params.cluster_size + 2u;
+    uint steps = 0u, tests = 0u;
     bool hit = false;
-    for (; steps < max_steps; ++steps) {
-        float l_out = min(min(tmax.x, tmax.y), 1.0);
-        float za = 1.0 / mix(w0, w1, l_in), zb = 1.0 / mix(w0, w1, l_out);
-        if (cluster_test_pixel(cell, min(za, zb), max(za, zb), br, vo.z, vd.z, t_min, t_fallback, best)) {
-            hit = true;
-            break;
+    if (HIERARCHICAL_WALK) {
+        // Hi-Z tracing over the depth pyramid (as screen-space ray tracers do, Uludag 2014, here
+        // over every layer at once): a block whose conservative range the ray's depth span
+        // over the block misses holds nothing the ray can meet there, by the exact test or the
+        // depth rule, so the walk skips to the block's exit and climbs a level; otherwise it
+        // descends, down to the pixels whose layers it tests. Two loops: the inner one walks
+        // to the next such pixel, the outer one tests it, so that lock-step lanes pay the
+        // layer test per candidate pixel, not per step of the walk.
+        uint level = 0u;
+        uint top = params.cluster_levels - 1u;
+        uint max_steps = 8u * params.cluster_size + 8u;
+        while (steps < max_steps) {
+            bool candidate = false;
+            float l_out = 1.0;
+            vec2 te = vec2(INF);
+            ivec2 blk = cell;
+            for (; steps < max_steps; ++steps) {
+                blk = cell >> int(level);
+                vec2 exit_edge = vec2(mix(blk << int(level), (blk + 1) << int(level), greaterThan(dp, vec2(0.0))));
+                te = vec2(abs(dp.x) > 1e-12 ? (exit_edge.x - p0.x) * inv.x : INF, abs(dp.y) > 1e-12 ? (exit_edge.y - p0.y) * inv.y : INF);
+                l_out = max(l_in, min(min(te.x, te.y), 1.0));
+                vec2 span = ray_depth_span(w0, w1, l_in, l_out);
+                vec2 b = cluster_pyramid_texel(level, blk);
+                if (b.x <= span.y && b.y >= span.x) {
+                    if (level == 0u) {
+                        candidate = true;
+                        break;
+                    }
+                    level -= 1u;
+                    continue;
+                }
+                if (l_out >= 1.0) break;
+                l_in = l_out;
+                cell = walk_past_block(blk, level, te, stp, p0, dp, l_out);
+                if (cell.x < 0 || cell.y < 0 || cell.x >= CLUSTER_SIZE || cell.y >= CLUSTER_SIZE) break;
+                level = min(level + 1u, top);
+            }
+            if (!candidate) break;
+            tests += 1u;
+            float za = 1.0 / mix(w0, w1, l_in), zb = 1.0 / mix(w0, w1, l_out);
+            if (cluster_test_pixel(cell, min(za, zb), max(za, zb), br, vo.z, vd.z, t_min, t_fallback, best)) {
+                hit = true;
+                break;
+            }
+            steps += 1u;
+            if (l_out >= 1.0) break;
+            l_in = l_out;
+            cell = walk_past_block(blk, 0u, te, stp, p0, dp, l_out);
+            if (cell.x < 0 || cell.y < 0 || cell.x >= CLUSTER_SIZE || cell.y >= CLUSTER_SIZE) break;
+            level = min(1u, top);
         }
-        if (l_out >= 1.0) break;
-        l_in = l_out;
-        if (tmax.x < tmax.y) {
-            cell.x += stp.x;
-            tmax.x += tdelta.x;
-        } else {
-            cell.y += stp.y;
-            tmax.y += tdelta.y;
+    } else {
+        // The unit walk: an Amanatides-Woo DDA over every pixel of the segment.
+        vec2 next_boundary = vec2(cell) + vec2(greaterThan(dp, vec2(0.0)));
+        vec2 tmax = vec2(abs(dp.x) > 1e-12 ? (next_boundary.x - p0.x) * inv.x : INF, abs(dp.y) > 1e-12 ? (next_boundary.y - p0.y) * inv.y : INF);
+        vec2 tdelta = abs(inv);
+        uint max_steps = 2u * params.cluster_size + 2u;
+        for (; steps < max_steps; ++steps) {
+            float l_out = min(min(tmax.x, tmax.y), 1.0);
+            float za = 1.0 / mix(w0, w1, l_in), zb = 1.0 / mix(w0, w1, l_out);
+            tests += 1u;
+            if (cluster_test_pixel(cell, min(za, zb), max(za, zb), br, vo.z, vd.z, t_min, t_fallback, best)) {
+                hit = true;
+                break;
+            }
+            if (l_out >= 1.0) break;
+            l_in = l_out;
+            if (tmax.x < tmax.y) {
+                cell.x += stp.x;
+                tmax.x += tdelta.x;
+            } else {
+                cell.y += stp.y;
+                tmax.y += tdelta.y;
+            }
+            if (cell.x < 0 || cell.y < 0 || cell.x >= CLUSTER_SIZE || cell.y >= CLUSTER_SIZE) break;
         }
-        if (cell.x < 0 || cell.y < 0 || cell.x >= CLUSTER_SIZE || cell.y >= CLUSTER_SIZE) break;
     }
-    atomicAdd(sstats[4], steps + 1u);
-    atomicAdd(sstats[hit ? 1 : 2], 1u);
+    stally_4 += steps + 1u;
+    stally_6 += tests;
+    if (hit) stally_1 += 1u; else stally_2 += 1u;
     return best;
 }
 

@@ -28,10 +28,16 @@ void main() {
     if (!tile_has_mark(params.cluster)) return;
     bound_tile();
     uvec2 pixel = gl_GlobalInvocationID.xy;
-    if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) return;
+    if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) {
+        flush_lens_tallies();
+        return;
+    }
     uint index = pixel.y * scene.image.x + pixel.x;
     uint c = params.cluster;
-    if ((marks[2u * index + (c >> 5)] & (1u << (c & 31u))) == 0u) return;
+    if ((marks[2u * index + (c >> 5)] & (1u << (c & 31u))) == 0u) {
+        flush_lens_tallies();
+        return;
+    }
     vec4 sum = accum[index];
     for (uint s = params.sample_begin; s < params.sample_end; ++s) {
         PrimaryHit h = trace_primary_sample(pixel, s);
@@ -50,4 +56,6 @@ void main() {
         }
     }
     accum[index] = sum;
+    flush_lens_tallies();
+    flush_secondary_tallies();
 }

@@ -111,6 +111,9 @@ struct RenderArgs {
     /// Secondary stage off: specular surfaces take the environment in their specular direction.
     #[arg(long)]
     no_secondary: bool,
+    /// Secondary stage: walk the cluster images pixel by pixel instead of over their depth pyramids.
+    #[arg(long)]
+    unit_walk: bool,
     /// Secondary stage: side of each cluster's layered image.
     #[arg(long, default_value_t = SecondarySettings::default().image_size)]
     cluster_size: u32,
@@ -238,6 +241,7 @@ fn render(args: RenderArgs) -> CliResult {
             }
             let mut s = SecondarySettings {
                 enabled: !args.no_secondary,
+                hierarchical_walk: !args.unit_walk,
                 image_size: args.cluster_size,
                 cull_near: culls.contains(&"near"),
                 cull_surface: culls.contains(&"surface"),
@@ -302,9 +306,13 @@ fn render(args: RenderArgs) -> CliResult {
         // clusters is what the secondary stage's re-tracing costs, in frames of marked pixels.
         let marked: u64 = s.stats.marked_pixels.iter().map(|&m| m as u64).sum();
         println!(
-            "  marked pixels: {marked} over the clusters ({:.2} re-traces per pixel of the frame); {:.1} DDA steps a secondary ray",
+            "  marked pixels: {marked} over the clusters ({:.2} re-traces per pixel of the frame); a secondary ray: {:.1} walk steps, {:.1} pixels tested, {:.1} texels read, {:.1} triangle tests, {:.1} pyramid reads",
             marked as f64 / (frame.width as f64 * frame.height as f64),
-            s.stats.dda_steps as f64 / s.stats.rays.max(1) as f64
+            s.stats.walk_steps as f64 / s.stats.rays.max(1) as f64,
+            s.stats.pixel_tests as f64 / s.stats.rays.max(1) as f64,
+            s.stats.texels_read as f64 / s.stats.rays.max(1) as f64,
+            s.stats.triangle_tests as f64 / s.stats.rays.max(1) as f64,
+            s.stats.pyramid_reads as f64 / s.stats.rays.max(1) as f64
         );
         for (i, (w, info)) in s.per_cluster.iter().zip(&s.clusters).enumerate() {
             println!(
@@ -326,7 +334,19 @@ fn render(args: RenderArgs) -> CliResult {
         );
     }
     if let Some(s) = &frame.trace_stats {
-        println!("  trace: {} DDA steps, {} exact hits, {} depth-rule hits, {} misses, {} capped", s.dda_steps, s.exact_hits, s.depth_hits, s.misses, s.step_capped);
+        let rays = (s.exact_hits + s.depth_hits + s.misses).max(1) as f64;
+        println!(
+            "  primary trace: {} DDA steps, {} exact hits, {} depth-rule hits, {} misses, {} capped; a lens ray: {:.2} steps, {:.2} texels read, {:.2} triangle tests; {} N-buffer reads",
+            s.dda_steps,
+            s.exact_hits,
+            s.depth_hits,
+            s.misses,
+            s.step_capped,
+            s.dda_steps as f64 / rays,
+            s.texels_read as f64 / rays,
+            s.triangle_tests as f64 / rays,
+            s.bound_reads
+        );
     }
     println!("wrote {} and {}", args.output.display(), png.display());
     if frame.nonfinite_samples > 0 {

@@ -485,7 +485,7 @@ impl LayerImage {
 
     /// Frees the buffers that only a build needs (setup records, bins and their lists, the
     /// per-pixel depth range and histogram, the fragment counts), keeping the layers and the
-    /// N-buffers: at 800x600 with the default settings over 100K triangles, 18.7 MB of 53.2 MB.
+    /// N-buffers: at 800x600 with the default settings over 100K triangles, 15.3 MB of 49.9 MB.
     /// The next `render` allocates them again.
     pub fn release_build_buffers(&mut self, gpu: &mut Gpu) {
         for which in [RECORDS, BINS, BIN_RANGE, PAIRS, PIXEL_RANGE, HISTOGRAM, FRAGMENT_COUNTS, SMALL_RECORDS, TEXEL_RANGE] {
@@ -985,14 +985,25 @@ mod tests {
         // Ten levels of 4-byte texels, and the global bound.
         assert_eq!(get("nbuffer"), 19_200_000 + 8);
         assert_eq!(get("histogram"), 7_680_000);
-        assert_eq!(get("pixel_range"), 3_840_000);
+        // The fragments' depth ranges are a debug buffer; the conservative ranges are a pyramid's.
+        assert_eq!(get("pixel_range"), 16);
+        assert_eq!(get("texel_range"), 16);
         assert_eq!(get("records"), 126_024 * 48);
+        assert_eq!(get("small_records"), 126_024 * 4);
         assert_eq!(get("pairs"), (2 * 126_024 + 4 * 1900) * 4);
         let total: u64 = m.iter().map(|(_, b)| b).sum();
-        let build_only: u64 =
-            ["records", "bins", "bin_range", "pairs", "pixel_range", "histogram", "fragment_counts"].iter().map(|n| get(n)).sum();
-        assert_eq!((total as f64 / 1e6 * 10.0).round() / 10.0, 53.2, "{m:?}");
-        assert_eq!((build_only as f64 / 1e6 * 10.0).round() / 10.0, 18.7);
+        let build_only: u64 = ["records", "small_records", "bins", "bin_range", "pairs", "pixel_range", "histogram", "fragment_counts", "texel_range"]
+            .iter()
+            .map(|n| get(n))
+            .sum();
+        assert_eq!((total as f64 / 1e6 * 10.0).round() / 10.0, 49.9, "{m:?}");
+        assert_eq!((build_only as f64 / 1e6 * 10.0).round() / 10.0, 15.3);
+        // A cluster image at 512x512 with 8 layers and a pyramid: 1.4 MB of bounds, and the
+        // conservative ranges (2 MB) only while it is built.
+        let c = LayerSettings { layers: 8, depth_bounds: DepthBounds::Pyramid, ..Default::default() }.memory_estimate(512, 512, 0);
+        let get_c = |n: &str| c.iter().find(|(k, _)| *k == n).unwrap().1;
+        assert_eq!(get_c("pyramid"), (16 + 349_525) * 4);
+        assert_eq!(get_c("texel_range"), 512 * 512 * 8);
         // f32 N-buffers double theirs.
         let f32s = LayerSettings { nbuffer_precision: NBufferPrecision::F32, ..Default::default() }.memory_estimate(800, 600, 0);
         assert_eq!(f32s.iter().find(|(k, _)| *k == "nbuffer").unwrap().1, 38_400_000 + 8);

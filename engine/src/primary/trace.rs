@@ -12,7 +12,7 @@ use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
 pub const PASS: &str = "primary/trace";
 
 /// Counters the pass keeps (`TraceStats` in the shader).
-pub const STAT_WORDS: usize = 5;
+pub const STAT_WORDS: usize = 8;
 
 /// Guard band of the camera's layered image for an output of `width` x `height`: lens rays near
 /// the border look past the frame by up to their circle of confusion, and must find the
@@ -92,6 +92,12 @@ pub struct TraceStats {
     pub depth_hits: u64,
     pub misses: u64,
     pub step_capped: u64,
+    /// Layer texels the rays read.
+    pub texels_read: u64,
+    /// Exact ray/triangle tests against the texels' triangles.
+    pub triangle_tests: u64,
+    /// N-buffer texels read (by the tiles' footprint bounds).
+    pub bound_reads: u64,
 }
 
 impl TraceStats {
@@ -102,13 +108,16 @@ impl TraceStats {
             depth_hits: w[2] as u64,
             misses: w[3] as u64,
             step_capped: w[4] as u64,
+            texels_read: w[5] as u64,
+            triangle_tests: w[6] as u64,
+            bound_reads: w[7] as u64,
         }
     }
 }
 
 /// What a lens-ray pipeline (`primary/trace`, `secondary/trace`) is specialized for: the
-/// specialization constants 0 to 3 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl
-/// and glsl/primary/trace.comp. Each frame uses the variant of its settings and scene, whose
+/// specialization constants 0 to 4 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
+/// glsl/primary/trace.comp and glsl/secondary/cluster_trace.glsl. Each frame uses the variant of its settings and scene, whose
 /// kernel carries no code for the others.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LensVariant {
@@ -120,6 +129,9 @@ pub struct LensVariant {
     /// The primary trace marks the clusters its specular hits reach and leaves those hits to
     /// them (`MARKING`; the secondary stage is on).
     pub marking: bool,
+    /// Secondary rays walk the cluster images over their depth pyramids (`HIERARCHICAL_WALK`),
+    /// else pixel by pixel.
+    pub hierarchical: bool,
 }
 
 impl LensVariant {
@@ -129,17 +141,18 @@ impl LensVariant {
             environment: scene.base_params.env_info[0],
             hit_test: settings.layered.hit_test,
             marking,
+            hierarchical: settings.secondary.hierarchical_walk,
         }
     }
 
-    /// The values of constant_id 0, 1, 2 and 3.
-    pub fn constants(&self) -> [u32; 4] {
+    /// The values of constant_id 0 to 4.
+    pub fn constants(&self) -> [u32; 5] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32]
     }
 }
 

@@ -13,9 +13,9 @@ use crate::vk::{ComputePipeline, Context};
 
 pub const TRACE_PASS: &str = "secondary/trace";
 
-/// Words of `SecondaryStats` in glsl/secondary/cluster_trace.glsl: six counters, then the
+/// Words of `SecondaryStats` in glsl/secondary/cluster_trace.glsl: sixteen counters, then the
 /// marked pixels of each of up to 64 clusters.
-pub const STAT_WORDS: usize = 6 + 64;
+pub const STAT_WORDS: usize = 16 + 64;
 
 /// `secondary/trace` for `variant` (its `marking` is unused by this pass: always false).
 pub fn trace_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
@@ -30,7 +30,16 @@ pub struct SecondaryStats {
     pub misses: u64,
     /// Rays that never enter their cluster's frustum (they take the environment).
     pub outside_frustum: u64,
-    pub dda_steps: u64,
+    /// Steps of the rays' walks: pyramid blocks visited (the hierarchical walk) or pixels.
+    pub walk_steps: u64,
+    /// Pixels whose layers the walks tested (each up to the cluster image's layers).
+    pub pixel_tests: u64,
+    /// Layer texels the tests read.
+    pub texels_read: u64,
+    /// Exact ray/triangle tests against the texels' triangles.
+    pub triangle_tests: u64,
+    /// Depth-pyramid texels read (narrowing and walks).
+    pub pyramid_reads: u64,
     /// Specular hits of lens rays that no cluster owns (none exist in the frame).
     pub unowned: u64,
     /// Output pixels marked for each cluster (a pixel near a border counts for several).
@@ -44,9 +53,13 @@ impl SecondaryStats {
             hits: w[1] as u64,
             misses: w[2] as u64,
             outside_frustum: w[3] as u64,
-            dda_steps: w[4] as u64,
+            walk_steps: w[4] as u64,
             unowned: w[5] as u64,
-            marked_pixels: w[6..].to_vec(),
+            pixel_tests: w[6] as u64,
+            texels_read: w[7] as u64,
+            triangle_tests: w[8] as u64,
+            pyramid_reads: w[9] as u64,
+            marked_pixels: w[16..].to_vec(),
         }
     }
 }
