@@ -18,12 +18,27 @@ vec3 pinhole_dir(vec2 ip) {
     return scene.cam_forward.xyz + (ndc.x * t * scene.cam_up.w) * scene.cam_right.xyz + (ndc.y * t) * scene.cam_up.xyz;
 }
 
-// Lens sample `s` of `n` for `pixel`: the lens offset in the unit disk and the image point.
-void camera_sample(uvec2 pixel, uint s, uint n, out vec2 lens, out vec2 image_point) {
+// The samples of one pixel: its lens and pixel strata of `n` samples.
+struct PixelSamples {
+    uvec2 pixel;
+    Strata lens, jitter;
+};
+
+PixelSamples pixel_samples(uvec2 pixel, uint n) {
     uint pid = pixel.y * scene.image.x + pixel.x;
-    lens = concentric_disk(stratified_sample(pid, s, n, DIM_LENS, scene.image.w));
-    vec2 jitter = (scene.counts.w & FLAG_PIXEL_CENTER) != 0u ? vec2(0.5) : stratified_sample(pid, s, n, DIM_PIXEL, scene.image.w);
-    image_point = vec2(pixel) + jitter;
+    PixelSamples ps;
+    ps.pixel = pixel;
+    ps.lens = pixel_strata(pid, n, DIM_LENS, scene.image.w);
+    ps.jitter = pixel_strata(pid, n, DIM_PIXEL, scene.image.w);
+    return ps;
+}
+
+// Lens sample `s` of a pixel: the lens offset in the unit disk (and the square sample it maps
+// from) and the image point.
+void camera_sample(PixelSamples ps, uint s, out vec2 lens, out vec2 image_point) {
+    lens = concentric_disk(stratified_sample(ps.lens, s));
+    vec2 jitter = (scene.counts.w & FLAG_PIXEL_CENTER) != 0u ? vec2(0.5) : stratified_sample(ps.jitter, s);
+    image_point = vec2(ps.pixel) + jitter;
 }
 
 Ray thin_lens_ray(vec2 lens, vec2 image_point) {

@@ -96,6 +96,10 @@ layout(std430, set = CLUSTERS_SET, binding = CLUSTERS_BINDING) buffer ClusterTab
 layout(std430, set = CLUSTERS_SET, binding = CLUSTERS_BINDING) readonly buffer ClusterTable {
 #endif
     ClusterHeader cluster_header;
+    // Clusters come ordered by polyhedron face: those of face f are [face_first[f],
+    // face_first[f + 1]) (written by classify_plan and again by classify_views as it drops
+    // the empty ones), so that a lookup scans its face's clusters alone.
+    uint face_first[16];
     Cluster clusters[];
 };
 
@@ -123,8 +127,8 @@ uint assign_cluster(vec3 p, vec3 d) {
         return best;
     }
     uint face = polyhedron_face(d, poly);
-    for (uint i = 0u; i < n; ++i) {
-        if (clusters[i].info.x != face) continue;
+    uint last = min(face_first[face + 1u], n);
+    for (uint i = min(face_first[face], n); i < last; ++i) {
         float m = cluster_distance2(p, clusters[i].center.xyz);
         if (best == NO_CLUSTER || m < best_d) {
             best = i;

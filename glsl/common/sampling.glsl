@@ -1,6 +1,5 @@
 // Lens and pixel samples: a counter-based hash of (pixel, sample, dimension, seed), so that a
 // render is bit-for-bit repeatable and both tracers draw exactly the same rays.
-// Host mirror: engine/src/sampling.rs (tested against this file's outputs).
 #ifndef DOFRAY_SAMPLING_GLSL
 #define DOFRAY_SAMPLING_GLSL
 
@@ -56,18 +55,36 @@ uint permute(uint i, uint n, uint key) {
     return i - udiv_small(i, n) * n;
 }
 
-// Sample s of n, stratified and jittered on an m x ceil(n/m) grid (m = floor(sqrt(n))), its
-// strata shuffled per pixel and per use (`dim` selects lens or pixel). Square counts (16, 36,
-// 100, 1024) fill every stratum exactly once.
-vec2 stratified_sample(uint pixel, uint s, uint n, uint dim, uint seed) {
-    uint m = max(1u, uint(floor(sqrt(float(n)) + 1e-4)));
-    uint rows = (n + m - 1u) / m;
-    uint j = permute(s, n, hash4(pixel, 0xffffffffu, dim, seed));
-    uint cy = udiv_small(j, m);
-    uint cx = j - cy * m;
-    float jx = to_unit(hash4(pixel, s, dim + 1u, seed));
-    float jy = to_unit(hash4(pixel, s, dim + 2u, seed));
-    return vec2((float(cx) + jx) / float(m), (float(cy) + jy) / float(rows));
+// The strata of one pixel's samples in one use (`dim`: lens or pixel): n samples on an
+// m x ceil(n/m) grid (m = floor(sqrt(n))), shuffled by a permutation keyed per pixel and use.
+// Square counts (16, 36, 100, 1024) fill every stratum exactly once. Made once per pixel: what
+// does not depend on the sample is not recomputed for each.
+struct Strata {
+    uint pixel, dim, seed;
+    uint n, m, rows;
+    uint key;
+};
+
+Strata pixel_strata(uint pixel, uint n, uint dim, uint seed) {
+    Strata st;
+    st.pixel = pixel;
+    st.dim = dim;
+    st.seed = seed;
+    st.n = n;
+    st.m = max(1u, uint(floor(sqrt(float(n)) + 1e-4)));
+    st.rows = udiv_small(n + st.m - 1u, st.m);
+    st.key = hash4(pixel, 0xffffffffu, dim, seed);
+    return st;
+}
+
+// Sample s of the strata: its stratum, jittered.
+vec2 stratified_sample(Strata st, uint s) {
+    uint j = permute(s, st.n, st.key);
+    uint cy = udiv_small(j, st.m);
+    uint cx = j - cy * st.m;
+    float jx = to_unit(hash4(st.pixel, s, st.dim + 1u, st.seed));
+    float jy = to_unit(hash4(st.pixel, s, st.dim + 2u, st.seed));
+    return vec2((float(cx) + jx) / float(st.m), (float(cy) + jy) / float(st.rows));
 }
 
 // Shirley and Chiu's concentric map from the unit square to the unit disk.

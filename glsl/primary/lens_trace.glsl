@@ -48,6 +48,9 @@ void flush_lens_tallies() {
 // The hit test a pipeline is built for (`HitTest` on the host): one pipeline per test, so that
 // none carries the code of the others.
 layout(constant_id = 2) const uint HIT_TEST = HIT_EXACT;
+// Angular sectors of the lens disk that share a footprint bound: 1, 4 or 16
+// (`LayeredSettings::sectors`).
+layout(constant_id = 5) const uint SECTORS = 4u;
 
 layout(push_constant) uniform LayeredTraceParams {
     uint sample_begin;
@@ -56,7 +59,6 @@ layout(push_constant) uniform LayeredTraceParams {
     uint layers_per_pixel;
     uint levels;          // N-buffer levels stored
     uint half_precision;  // N-buffer encoding (common/layers.glsl)
-    uint sectors;         // 1, 4 or 16 angular sectors of the lens disk
     uint iterations;      // footprint narrowing iterations
     uint max_steps;       // DDA cells per ray at most
     float thickness;      // depth rule: relative slack beyond the ray's depth span in a pixel
@@ -133,6 +135,14 @@ vec4 sector_box(uint k, uint count) {
 
 uint sector_of(vec2 lens, uint count) {
     if (count <= 1u) return 0u;
+    if (count == 4u) {
+        // The quadrants of the concentric map's wedges, by comparisons: sector k spans the
+        // angles [-45 + 90 k, 45 + 90 k) degrees.
+        if (lens.x > 0.0 && lens.y >= -lens.x && lens.y < lens.x) return 0u;
+        if (lens.y > 0.0 && lens.x <= lens.y && lens.x > -lens.y) return 1u;
+        if (lens.x < 0.0 && lens.y <= -lens.x && lens.y > lens.x) return 2u;
+        return (lens.x == 0.0 && lens.y == 0.0) ? 0u : 3u;
+    }
     float a = atan(lens.y, lens.x) + 0.25 * PI;  // (-3pi/4, 5pi/4]
     a = mod(a, 2.0 * PI);
     return min(uint(a / (2.0 * PI) * float(count)), count - 1u);
@@ -362,7 +372,7 @@ shared vec2 tile_bounds[16];
 // Computes `tile_bounds` for the workgroup's tile; every invocation must call it.
 void bound_tile() {
     uvec2 tile = gl_WorkGroupID.xy * gl_WorkGroupSize.xy;
-    uint sectors = clamp(params.sectors, 1u, 16u);
+    uint sectors = clamp(SECTORS, 1u, 16u);
     if (gl_LocalInvocationIndex < sectors) {
         uint g = nbuffer_global_index(params.levels, uint(LAYER_SIZE.x * LAYER_SIZE.y), params.half_precision != 0u);
         vec2 global = nbuffer_global_decode(levels[g], levels[g + 1u]);
@@ -373,11 +383,11 @@ void bound_tile() {
     barrier();
 }
 
-// Lens sample s of this invocation's pixel, traced through the camera's layers.
-PrimaryHit trace_primary_sample(uvec2 pixel, uint s) {
+// Lens sample s of a pixel (`pixel_samples`), traced through the camera's layers.
+PrimaryHit trace_primary_sample(PixelSamples ps, uint s) {
     vec2 lens, image_point;
-    camera_sample(pixel, s, params.sample_count, lens, image_point);
-    return trace_lens_ray(lens, image_point, tile_bounds[sector_of(lens, clamp(params.sectors, 1u, 16u))]);
+    camera_sample(ps, s, lens, image_point);
+    return trace_lens_ray(lens, image_point, tile_bounds[sector_of(lens, clamp(SECTORS, 1u, 16u))]);
 }
 
 #endif

@@ -51,8 +51,9 @@ void main() {
     uint index = pixel.y * scene.image.x + pixel.x;
     vec4 sum = params.sample_begin == 0u ? vec4(0.0) : accum[index];
     uvec2 bits = uvec2(0u);
+    PixelSamples ps = pixel_samples(pixel, params.sample_count);
     for (uint s = params.sample_begin; s < params.sample_end; ++s) {
-        PrimaryHit h = trace_primary_sample(pixel, s);
+        PrimaryHit h = trace_primary_sample(ps, s);
         SpecularRays r;
         if (MARKING && specular_hit(h, r)) {
             mark_owner(bits, assign_cluster(h.surface.position, r.dir0));

@@ -60,9 +60,10 @@ void main() {
     if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) return;
     uint index = pixel.y * scene.image.x + pixel.x;
     vec4 sum = params.sample_begin == 0u ? vec4(0.0) : accum[index];
+    PixelSamples ps = pixel_samples(pixel, params.sample_count);
     for (uint s = params.sample_begin; s < params.sample_end; ++s) {
         vec2 lens, image_point;
-        camera_sample(pixel, s, params.sample_count, lens, image_point);
+        camera_sample(ps, s, lens, image_point);
         vec3 c = radiance(thin_lens_ray(lens, image_point));
         if (any(isnan(c)) || any(isinf(c))) {
             sum.a += 1.0;

@@ -40,6 +40,7 @@ void main() {
         }
         work.faces[f].clusters = k;
         work.faces[f].first = first;
+        face_first[f] = first;
         first += k;
         uint axes = poly == POLY_NONE ? FEATURES : 3u;
         uint axis = 0u;
@@ -56,6 +57,7 @@ void main() {
         work.faces[f].hi = max_float(work.faces[f].max_bits[axis]);
     }
     work.planned = first;
+    for (uint f = faces; f < 16u; ++f) face_first[f] = first;
     cluster_header.count = first;
     cluster_header.polyhedron = poly;
     cluster_header.scene_scale = scale;

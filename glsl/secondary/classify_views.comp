@@ -79,6 +79,15 @@ void eye() {
         ++next;
     }
     cluster_header.count = next;
+    // The clusters kept are still in face order: face f's begin after those of the faces
+    // before it.
+    for (uint f = 0u; f < 16u; ++f) {
+        uint before = 0u;
+        for (uint i = 0u; i < next; ++i) {
+            if (clusters[i].info.x < f) ++before;
+        }
+        face_first[f] = before;
+    }
 }
 
 void main() {

@@ -39,8 +39,9 @@ void main() {
         return;
     }
     vec4 sum = accum[index];
+    PixelSamples ps = pixel_samples(pixel, params.sample_count);
     for (uint s = params.sample_begin; s < params.sample_end; ++s) {
-        PrimaryHit h = trace_primary_sample(pixel, s);
+        PrimaryHit h = trace_primary_sample(ps, s);
         SpecularRays r;
         if (!specular_hit(h, r)) continue;
         vec3 col = vec3(0.0);

@@ -43,7 +43,6 @@ pub struct LayeredTraceParams {
     pub layers_per_pixel: u32,
     pub levels: u32,
     pub half_precision: u32,
-    pub sectors: u32,
     pub iterations: u32,
     pub max_steps: u32,
     pub thickness: f32,
@@ -71,7 +70,6 @@ impl LayeredTraceParams {
             layers_per_pixel: s.layers,
             levels,
             half_precision: s.nbuffer_half as u32,
-            sectors: s.sectors,
             iterations: s.narrowing_iterations,
             // A ray crosses at most width + height cells of the image.
             max_steps: layer_size.0 + layer_size.1 + 2,
@@ -116,7 +114,7 @@ impl TraceStats {
 }
 
 /// What a lens-ray pipeline (`primary/trace`, `secondary/trace`) is specialized for: the
-/// specialization constants 0 to 4 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
+/// specialization constants 0 to 5 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
 /// glsl/primary/trace.comp and glsl/secondary/cluster_trace.glsl. Each frame uses the variant of its settings and scene, whose
 /// kernel carries no code for the others.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -132,6 +130,8 @@ pub struct LensVariant {
     /// Secondary rays walk the cluster images over their depth pyramids (`HIERARCHICAL_WALK`),
     /// else pixel by pixel.
     pub hierarchical: bool,
+    /// Lens sectors sharing a footprint bound (`SECTORS`).
+    pub sectors: u32,
 }
 
 impl LensVariant {
@@ -142,17 +142,18 @@ impl LensVariant {
             hit_test: settings.layered.hit_test,
             marking,
             hierarchical: settings.secondary.hierarchical_walk,
+            sectors: settings.layered.sectors,
         }
     }
 
-    /// The values of constant_id 0 to 4.
-    pub fn constants(&self) -> [u32; 5] {
+    /// The values of constant_id 0 to 5.
+    pub fn constants(&self) -> [u32; 6] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors]
     }
 }
 
@@ -187,7 +188,7 @@ mod tests {
             "LayeredTraceParams",
             LayeredTraceParams,
             [
-                sample_begin, sample_end, sample_count, layers_per_pixel, levels, half_precision, sectors, iterations,
+                sample_begin, sample_end, sample_count, layers_per_pixel, levels, half_precision, iterations,
                 max_steps, thickness, layer_width, layer_height, margin, cluster, cluster_count, cluster_layers,
                 cluster_levels, cluster_size, _pad0, _pad1, _pad2
             ]

@@ -36,7 +36,7 @@ use ash::vk;
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
 
-use super::{ClusterHeader, ClusterInfo, ClusterSettings, GpuCluster, MAX_CLUSTERS, NO_CLUSTER, TABLE_BYTES};
+use super::{ClusterHeader, ClusterInfo, ClusterSettings, GpuCluster, CLUSTERS_OFFSET, MAX_CLUSTERS, NO_CLUSTER, TABLE_BYTES};
 use crate::error::{Error, Result};
 use crate::gpu_scene::SceneParams;
 use crate::primary::{Gpu, LayerImage};
@@ -186,7 +186,8 @@ fn parse_table(bytes: &[u8]) -> (ClusterHeader, Vec<GpuCluster>) {
     let header: ClusterHeader = bytemuck::pod_read_unaligned(&bytes[..16]);
     let n = header.count.min(MAX_CLUSTERS) as usize;
     let size = std::mem::size_of::<GpuCluster>();
-    let clusters = (0..n).map(|i| bytemuck::pod_read_unaligned(&bytes[16 + i * size..16 + (i + 1) * size])).collect();
+    let at = |i: usize| CLUSTERS_OFFSET as usize + i * size;
+    let clusters = (0..n).map(|i| bytemuck::pod_read_unaligned(&bytes[at(i)..at(i + 1)])).collect();
     (header, clusters)
 }
 

@@ -56,8 +56,12 @@ pub struct ClusterHeader {
     pub dir_weight: f32,
 }
 
-/// Bytes of the table buffer: the header, then `MAX_CLUSTERS` clusters.
-pub const TABLE_BYTES: u64 = 16 + MAX_CLUSTERS as u64 * std::mem::size_of::<GpuCluster>() as u64;
+/// Byte offset of the clusters in the table buffer: after the header and the 16 words of
+/// `face_first` (glsl/common/clusters.glsl).
+pub const CLUSTERS_OFFSET: u64 = 16 + 64;
+
+/// Bytes of the table buffer: the header, the faces' first clusters, then `MAX_CLUSTERS` clusters.
+pub const TABLE_BYTES: u64 = CLUSTERS_OFFSET + MAX_CLUSTERS as u64 * std::mem::size_of::<GpuCluster>() as u64;
 
 /// How specular directions are binned before k-means on position.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -353,7 +357,10 @@ mod tests {
         );
         let words = crate::vk::shaders::compile_with_names("secondary/classify_assign.comp").unwrap();
         let table = crate::vk::reflect::block_offsets(&words, "ClusterTable").unwrap();
-        assert_eq!(table, vec![("cluster_header".to_string(), 0), ("clusters".to_string(), 16)]);
+        assert_eq!(
+            table,
+            vec![("cluster_header".to_string(), 0), ("face_first".to_string(), 16), ("clusters".to_string(), CLUSTERS_OFFSET as u32)]
+        );
     }
 
     #[test]
