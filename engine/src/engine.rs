@@ -342,7 +342,7 @@ impl Engine {
                 (Some(_), Some(sf)) => Some(self.arena.bind(ctx, trace_pipeline, 2, &sf.set2())?),
                 (Some(_), None) => {
                     let stand_in = &frame_buffers[3];
-                    Some(self.arena.bind(ctx, trace_pipeline, 2, &[stand_in.info(); 5])?)
+                    Some(self.arena.bind(ctx, trace_pipeline, 2, &[stand_in.info(); primary::trace::CLUSTER_SET_BINDINGS])?)
                 }
             };
             let resolve_set = self.arena.bind(ctx, &self.passes.resolve, 0, &[accum.info()])?;

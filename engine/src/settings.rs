@@ -73,6 +73,10 @@ pub struct LayeredSettings {
     pub nbuffer_levels: u32,
 }
 
+fn default_ray_batch() -> u32 {
+    1 << 16
+}
+
 fn default_true() -> bool {
     true
 }
@@ -115,6 +119,11 @@ pub struct SecondarySettings {
     /// of the two: they find the same hits).
     #[serde(default = "default_true")]
     pub hierarchical_walk: bool,
+    /// Secondary rays a ray batch holds at most (each batch re-traces a range of a cluster's
+    /// marked pixels and samples, queues the rays the cluster owns, traces them, adds them up):
+    /// 64 bytes of device memory each, 4 MiB at the default; more means fewer submissions.
+    #[serde(default = "default_ray_batch")]
+    pub ray_batch: u32,
     /// Cull 1: the near plane at the cluster point closest to the virtual viewpoint.
     pub cull_near: bool,
     /// Cull 2: per pixel, fragments closer to the viewpoint than the cluster's own surface.
@@ -132,6 +141,7 @@ impl Default for SecondarySettings {
             image_size: 512,
             layers: 8,
             hierarchical_walk: true,
+            ray_batch: default_ray_batch(),
             cull_near: true,
             cull_surface: true,
             cull_normal_cone: true,
@@ -250,6 +260,10 @@ impl RenderSettings {
         }
         if ![1, 4, 16].contains(&l.sectors) {
             return Err(Error::Settings(format!("lens sectors {} must be 1, 4 or 16", l.sectors)));
+        }
+        // The batch's trace is one dispatch of 64-wide workgroups: within 65535 of them.
+        if !(2..=1 << 21).contains(&self.secondary.ray_batch) {
+            return Err(Error::Settings(format!("ray batch {} must be between 2 and {}", self.secondary.ray_batch, 1 << 21)));
         }
         if l.nbuffer_levels > 16 {
             return Err(Error::Settings(format!("N-buffer levels {} must be at most 16 (0: all)", l.nbuffer_levels)));

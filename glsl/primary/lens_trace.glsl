@@ -9,9 +9,8 @@
 #ifndef DOFRAY_LENS_TRACE_GLSL
 #define DOFRAY_LENS_TRACE_GLSL
 
-// Every pass that includes this file works by 8x8 screen tiles. Declared here, before any use of
-// gl_WorkGroupSize, which would otherwise read (1, 1, 1).
-layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+// The tile of `bound_tile` is the 8x8 screen tile of an 8x8 workgroup (LENS_TILE).
+#define LENS_TILE 8u
 
 #include "common/scene.glsl"
 #include "common/sampling.glsl"
@@ -71,9 +70,11 @@ layout(push_constant) uniform LayeredTraceParams {
     uint cluster_layers;
     uint cluster_levels;  // levels of its depth pyramid
     uint cluster_size;    // the cluster's layered image is cluster_size x cluster_size
-    uint _pad0;
-    uint _pad1;
-    uint _pad2;
+    // The secondary stage's ray batches (secondary/spawn.comp, trace.comp, gather.comp): the
+    // range of the cluster's marked pixels and the rays a batch holds at most.
+    uint marked_begin;
+    uint marked_end;
+    uint ray_capacity;
 } params;
 
 #define LAYER_SIZE ivec2(params.layer_width, params.layer_height)
@@ -369,15 +370,16 @@ PrimaryHit trace_lens_ray(vec2 lens, vec2 image_point, vec2 z_range) {
 // The lens rays' bound of this workgroup's tile, per lens sector (filled by `bound_tile`).
 shared vec2 tile_bounds[16];
 
-// Computes `tile_bounds` for the workgroup's tile; every invocation must call it.
+// Computes `tile_bounds` for the workgroup's tile (of an 8x8 workgroup, one invocation per
+// pixel); every invocation must call it.
 void bound_tile() {
-    uvec2 tile = gl_WorkGroupID.xy * gl_WorkGroupSize.xy;
+    uvec2 tile = gl_WorkGroupID.xy * LENS_TILE;
     uint sectors = clamp(SECTORS, 1u, 16u);
     if (gl_LocalInvocationIndex < sectors) {
         uint g = nbuffer_global_index(params.levels, uint(LAYER_SIZE.x * LAYER_SIZE.y), params.half_precision != 0u);
         vec2 global = nbuffer_global_decode(levels[g], levels[g + 1u]);
         vec2 tile_lo = vec2(tile) + float(params.margin);
-        vec2 tile_hi = min(vec2(tile + gl_WorkGroupSize.xy), vec2(scene.image.xy)) + float(params.margin);
+        vec2 tile_hi = min(vec2(tile + LENS_TILE), vec2(scene.image.xy)) + float(params.margin);
         tile_bounds[gl_LocalInvocationIndex] = narrow(tile_lo, tile_hi, sector_box(gl_LocalInvocationIndex, sectors), global);
     }
     barrier();

@@ -13,6 +13,9 @@
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 
+// One invocation per pixel, 8x8 workgroups: the tiles of `bound_tile` (primary/lens_trace.glsl).
+layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+
 #include "secondary/cluster_trace.glsl"
 
 // With the secondary stage on, specular hits are left to its clusters (this pass adds nothing
@@ -43,6 +46,11 @@ void mark_owner(inout uvec2 bits, uint owner) {
 
 void main() {
     bound_tile();
+    // The tile's bounds, for the secondary stage's re-traced lens rays (secondary/spawn.comp).
+    if (MARKING && gl_LocalInvocationIndex < SECTORS) {
+        uint tiles_x = (scene.image.x + LENS_TILE - 1u) / LENS_TILE;
+        tile_bound_buf[(gl_WorkGroupID.y * tiles_x + gl_WorkGroupID.x) * SECTORS + gl_LocalInvocationIndex] = tile_bounds[gl_LocalInvocationIndex];
+    }
     uvec2 pixel = gl_GlobalInvocationID.xy;
     if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) {
         flush_lens_tallies();

@@ -3,12 +3,16 @@
 // lens rays reach. Includes primary/lens_trace.glsl (the lens rays, their
 // parameters and the camera's layers in set 1) and declares set 2:
 //   0: the cluster table (common/clusters.glsl), 1: the cluster's layer texels,
-//   2: its depth pyramid, 3: per-pixel cluster marks, 4: secondary statistics.
-// Host side: engine/src/secondary/trace.rs.
+//   2: its depth pyramid, 3: per-pixel cluster marks, 4: secondary statistics,
+//   5: the primary trace's tile bounds, 6: the cluster's marked pixels,
+//   7: a batch of its secondary rays, 8: their results.
+// Every pass that includes it declares its own workgroup size. Host side:
+// engine/src/secondary/trace.rs.
 //
 // A secondary ray is a general ray, not one from the virtual viewpoint: it is clipped to the
 // cluster's frustum, projected to a segment of the cluster image along which 1/depth is affine,
-// bounded by narrowing over its depth pyramid, and walked with the same DDA and hit test as lens rays.
+// bounded by narrowing over its depth pyramid, and walked over the pyramid down to the pixels
+// whose layers it tests with the same hit test as lens rays.
 #ifndef DOFRAY_CLUSTER_TRACE_GLSL
 #define DOFRAY_CLUSTER_TRACE_GLSL
 
@@ -48,26 +52,39 @@ void flush_secondary_tallies() {
     if (stally_9 != 0u) atomicAdd(sstats[9], stally_9);
 }
 
+// The primary trace's footprint bounds of each 8x8 tile of the output and lens sector, entry
+// (tile row-major) * SECTORS + sector: what the re-traced lens rays of secondary/spawn.comp
+// start from, so that they find the primary trace's hits exactly.
+layout(std430, set = 2, binding = 5) buffer TileBounds { vec2 tile_bound_buf[]; };
+// The pixels marked for the cluster in turn (secondary/marked_pixels.comp): [0] their count,
+// then their pixel indices.
+layout(std430, set = 2, binding = 6) buffer MarkedPixels { uint marked_pixels[]; };
+// A batch of the cluster's secondary rays (secondary/spawn.comp appends them): where each
+// starts, its direction and its weight, and the slot of its radiance in `ray_results`.
+struct QueuedRay {
+    vec4 origin_slot;  // xyz: origin; w: slot, as bits
+    vec4 dir;
+    vec4 weight;
+};
+layout(std430, set = 2, binding = 7) buffer RayQueue {
+    uint queue_count;
+    uint _queue_pad0, _queue_pad1, _queue_pad2;
+    QueuedRay queue[];
+};
+// Per slot of the batch (marked pixel of the range, sample, ray of the sample): the ray's
+// weighted radiance, and w = 1 where the slot holds a ray of this cluster (0 otherwise).
+layout(std430, set = 2, binding = 8) buffer RayResults { vec4 ray_results[]; };
+
+// Slot of ray k of sample s of the i-th marked pixel of the batch.
+uint ray_slot(uint i, uint s, uint k) {
+    uint chunk = params.sample_end - params.sample_begin;
+    return ((i - params.marked_begin) * chunk + (s - params.sample_begin)) * (FRESNEL_PIPELINE ? 2u : 1u) + k;
+}
+
 // Secondary rays walk the cluster image hierarchically over its depth pyramid (the default) or
 // pixel by pixel (`SecondarySettings::hierarchical_walk`, for the test that both find the same
 // hits).
 layout(constant_id = 4) const bool HIERARCHICAL_WALK = true;
-
-// Whether any pixel of this workgroup's tile is marked for cluster c: a tile with none skips
-// its footprint bounds and its lens rays altogether (the per-cluster passes cover the image,
-// most of it unmarked). Every invocation must call it.
-shared uint tile_marked;
-bool tile_has_mark(uint c) {
-    if (gl_LocalInvocationIndex == 0u) tile_marked = 0u;
-    barrier();
-    uvec2 pixel = gl_GlobalInvocationID.xy;
-    if (pixel.x < scene.image.x && pixel.y < scene.image.y) {
-        uint index = pixel.y * scene.image.x + pixel.x;
-        if ((marks[2u * index + (c >> 5)] & (1u << (c & 31u))) != 0u) atomicOr(tile_marked, 1u);
-    }
-    barrier();
-    return tile_marked != 0u;
-}
 
 #define CLUSTER_SIZE int(params.cluster_size)
 

@@ -1,15 +1,14 @@
 #version 460
-// Pass `secondary/trace`: for cluster `params.cluster` in turn, the marked pixels' lens rays are
-// traced again through the camera's layers (storing 100 hits a pixel would not fit in memory);
-// each specular hit that this cluster owns sends its reflected or refracted ray against the
-// cluster's layered image, and the result, weighted, is added to the pixel. Diffuse secondary
-// hits take their shading, specular ones the environment in the reflected direction, misses the
-// environment (DESIGN.md's one-bounce rule). Recorded by engine/src/secondary/trace.rs.
-//
-// Every (pixel, sample) is added by exactly one cluster, in cluster order, by the invocation
-// that owns the pixel: the image is deterministic.
+// Pass `secondary/trace`: the second step of a ray batch of cluster `params.cluster` (the
+// paper's section 3.4): one invocation per secondary ray that secondary/spawn.comp queued,
+// traced against the cluster's layered image. A diffuse hit takes its shading, a specular one
+// the environment in the reflected direction, a miss the environment (the one-bounce rule);
+// the radiance, weighted, goes to the ray's slot for secondary/gather.comp. Recorded by
+// engine/src/secondary/trace.rs.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+
+layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 #include "secondary/cluster_trace.glsl"
 
@@ -25,38 +24,11 @@ vec3 secondary_radiance(vec3 o, vec3 d) {
 }
 
 void main() {
-    if (!tile_has_mark(params.cluster)) return;
-    bound_tile();
-    uvec2 pixel = gl_GlobalInvocationID.xy;
-    if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) {
-        flush_lens_tallies();
-        return;
+    uint q = gl_GlobalInvocationID.x;
+    if (q < min(queue_count, params.ray_capacity)) {
+        QueuedRay ray = queue[q];
+        vec3 col = ray.weight.xyz * secondary_radiance(ray.origin_slot.xyz, ray.dir.xyz);
+        ray_results[floatBitsToUint(ray.origin_slot.w)] = vec4(col, 1.0);
     }
-    uint index = pixel.y * scene.image.x + pixel.x;
-    uint c = params.cluster;
-    if ((marks[2u * index + (c >> 5)] & (1u << (c & 31u))) == 0u) {
-        flush_lens_tallies();
-        return;
-    }
-    vec4 sum = accum[index];
-    PixelSamples ps = pixel_samples(pixel, params.sample_count);
-    for (uint s = params.sample_begin; s < params.sample_end; ++s) {
-        PrimaryHit h = trace_primary_sample(ps, s);
-        SpecularRays r;
-        if (!specular_hit(h, r)) continue;
-        vec3 col = vec3(0.0);
-        for (uint i = 0u; i < ray_count(r); ++i) {
-            vec3 d = ray_dir(r, i);
-            if (assign_cluster(h.surface.position, d) != c) continue;
-            col += ray_weight(r, i, specular_weight(h.surface, materials[h.surface.material])) * secondary_radiance(offset_origin(h.surface, ray_through(r, i)), d);
-        }
-        if (any(isnan(col)) || any(isinf(col))) {
-            sum.a += 1.0;
-        } else {
-            sum.rgb += col;
-        }
-    }
-    accum[index] = sum;
-    flush_lens_tallies();
     flush_secondary_tallies();
 }

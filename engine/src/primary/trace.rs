@@ -33,7 +33,7 @@ pub fn layer_view(camera: &crate::scene::Camera, width: u32, height: u32, margin
     v
 }
 
-/// Mirrors `LayeredTraceParams` (push constants) in glsl/primary/trace.comp.
+/// Mirrors `LayeredTraceParams` (push constants) in glsl/primary/lens_trace.glsl.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub struct LayeredTraceParams {
@@ -55,9 +55,11 @@ pub struct LayeredTraceParams {
     pub cluster_layers: u32,
     pub cluster_levels: u32,
     pub cluster_size: u32,
-    pub _pad0: u32,
-    pub _pad1: u32,
-    pub _pad2: u32,
+    /// The secondary stage's ray batches: the range of the cluster's marked pixels, and the
+    /// rays a batch holds at most.
+    pub marked_begin: u32,
+    pub marked_end: u32,
+    pub ray_capacity: u32,
 }
 
 impl LayeredTraceParams {
@@ -157,16 +159,19 @@ impl LensVariant {
     }
 }
 
-/// The pipeline of one lens-ray pass (`name`) for `variant`. Set 2: the secondary stage's
-/// cluster bindings (secondary/cluster_trace.glsl).
-pub fn lens_pipeline(ctx: &Context, name: &str, variant: LensVariant) -> Result<ComputePipeline> {
+/// Bindings of set 2 of the lens-ray passes: the secondary stage's (secondary/cluster_trace.glsl).
+pub const CLUSTER_SET_BINDINGS: usize = 9;
+
+/// The pipeline of one lens-ray pass (`name`, whose workgroup is `local_size`) for `variant`.
+/// Set 2: the secondary stage's cluster bindings (secondary/cluster_trace.glsl).
+pub fn lens_pipeline(ctx: &Context, name: &str, variant: LensVariant, local_size: [u32; 3]) -> Result<ComputePipeline> {
     ComputePipeline::new_specialized(
         ctx,
         &PipelineDesc {
             name,
-            sets: &[crate::gpu_scene::SCENE_BINDINGS, &[Binding::Storage; 4], &[Binding::Storage; 5]],
+            sets: &[crate::gpu_scene::SCENE_BINDINGS, &[Binding::Storage; 4], &[Binding::Storage; CLUSTER_SET_BINDINGS]],
             push_constant_bytes: std::mem::size_of::<LayeredTraceParams>() as u32,
-            local_size: [8, 8, 1],
+            local_size,
         },
         &variant.constants(),
     )
@@ -174,7 +179,7 @@ pub fn lens_pipeline(ctx: &Context, name: &str, variant: LensVariant) -> Result<
 
 /// `primary/trace` for `variant`.
 pub fn pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    lens_pipeline(ctx, PASS, variant)
+    lens_pipeline(ctx, PASS, variant, [8, 8, 1])
 }
 
 #[cfg(test)]
@@ -190,7 +195,7 @@ mod tests {
             [
                 sample_begin, sample_end, sample_count, layers_per_pixel, levels, half_precision, iterations,
                 max_steps, thickness, layer_width, layer_height, margin, cluster, cluster_count, cluster_layers,
-                cluster_levels, cluster_size, _pad0, _pad1, _pad2
+                cluster_levels, cluster_size, marked_begin, marked_end, ray_capacity
             ]
         );
     }

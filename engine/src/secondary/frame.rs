@@ -9,7 +9,6 @@ use ash::vk;
 use crate::error::Result;
 use crate::primary::trace::{LayeredTraceParams, LensVariant};
 use crate::primary::{DepthBounds, Gpu, LayerImage, LayerSettings, PrimaryLayers, RasterView, ViewCulls};
-use crate::reference;
 use crate::secondary::classify::{Classification, Classifier};
 use crate::secondary::culls::{self, CullParams, CullStats};
 use crate::secondary::trace::{self as strace, SecondaryStats};
@@ -51,8 +50,11 @@ pub struct ClusterWork {
 /// The secondary stage's pipelines.
 pub struct SecondaryPasses {
     pub classifier: Classifier,
-    /// `secondary/trace`, one pipeline per `LensVariant` a frame asked for.
+    /// The ray batches' passes (`trace`), one pipeline per `LensVariant` a frame asked for.
+    marked: PipelineVariants<LensVariant>,
+    spawn: PipelineVariants<LensVariant>,
     trace: PipelineVariants<LensVariant>,
+    gather: PipelineVariants<LensVariant>,
     surface: ComputePipeline,
     arena: DescriptorArena,
 }
@@ -66,6 +68,10 @@ pub struct SecondaryFrame {
     stats: Buffer,
     surface: Buffer,
     readback: Buffer,
+    /// The primary trace's footprint bounds per 8x8 tile and lens sector.
+    tile_bounds: Buffer,
+    /// The ray batches' buffers (marked-pixel list, queue, results), while `run` traces.
+    batch: Option<[Buffer; 3]>,
     cluster_image: LayerImage,
 }
 
@@ -104,13 +110,22 @@ impl SecondaryPasses {
             }
         };
         let surface = made.pop().expect("one pipeline");
-        let trace = PipelineVariants::new(strace::trace_pipeline);
-        Ok(SecondaryPasses { classifier, trace, surface, arena })
+        Ok(SecondaryPasses {
+            classifier,
+            marked: PipelineVariants::new(strace::marked_pipeline),
+            spawn: PipelineVariants::new(strace::spawn_pipeline),
+            trace: PipelineVariants::new(strace::trace_pipeline),
+            gather: PipelineVariants::new(strace::gather_pipeline),
+            surface,
+            arena,
+        })
     }
 
     pub fn destroy(&mut self, ctx: &Context) {
         self.classifier.destroy(ctx);
-        self.trace.destroy(ctx);
+        for v in [&mut self.marked, &mut self.spawn, &mut self.trace, &mut self.gather] {
+            v.destroy(ctx);
+        }
         self.surface.destroy(ctx);
         self.arena.destroy(ctx);
     }
@@ -137,7 +152,9 @@ impl SecondaryPasses {
         let size = sec.image_size;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
         let mut made: Vec<Buffer> = Vec::new();
-        let specs: [(&str, u64, MemoryLocation, vk::BufferUsageFlags); 4] = [
+        let tiles = settings.width.div_ceil(8) as u64 * settings.height.div_ceil(8) as u64;
+        let specs: [(&str, u64, MemoryLocation, vk::BufferUsageFlags); 5] = [
+            ("secondary.tile_bounds", tiles * settings.layered.sectors as u64 * 8, MemoryLocation::GpuOnly, storage),
             ("secondary.marks", pixels * 8, MemoryLocation::GpuOnly, storage),
             ("secondary.trace_stats", (strace::STAT_WORDS * 4) as u64, MemoryLocation::GpuOnly, storage),
             ("secondary.surface_depth", size as u64 * size as u64 * 4, MemoryLocation::GpuOnly, storage),
@@ -178,11 +195,23 @@ impl SecondaryPasses {
                 return Err(e);
             }
         };
-        let readback = made.pop().expect("four buffers");
-        let surface = made.pop().expect("four buffers");
-        let stats = made.pop().expect("four buffers");
-        let marks = made.pop().expect("four buffers");
-        Ok(Some(SecondaryFrame { classification, per_cluster: Vec::new(), culls: CullStats::default(), marks, stats, surface, readback, cluster_image }))
+        let readback = made.pop().expect("five buffers");
+        let surface = made.pop().expect("five buffers");
+        let stats = made.pop().expect("five buffers");
+        let marks = made.pop().expect("five buffers");
+        let tile_bounds = made.pop().expect("five buffers");
+        Ok(Some(SecondaryFrame {
+            classification,
+            per_cluster: Vec::new(),
+            culls: CullStats::default(),
+            marks,
+            stats,
+            surface,
+            readback,
+            tile_bounds,
+            batch: None,
+            cluster_image,
+        }))
     }
 
     /// Builds and traces every cluster in turn (after the primary trace marked them). `trace_params` are the frame's
@@ -212,9 +241,35 @@ impl SecondaryPasses {
 
         let scene = gpu.scene.ok_or_else(|| crate::error::Error::Settings("no scene: call set_scene first".into()))?;
         let variant = LensVariant::new(settings, scene, false);
-        self.trace.ensure(ctx, variant)?;
-        // Marked pixels per cluster, to size each cluster's submissions by the pixels it traces.
+        for v in [&mut self.marked, &mut self.spawn, &mut self.trace, &mut self.gather] {
+            v.ensure(ctx, variant)?;
+        }
+        // Marked pixels per cluster, to size each cluster's batches by the pixels it traces.
         let marked = frame.read(gpu)?.marked_pixels;
+        let most = frame.classification.clusters.iter().enumerate().map(|(c, _)| marked.get(c).copied().unwrap_or(0)).max().unwrap_or(0);
+        let capacity = sec.ray_batch;
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
+        let mut batch: Vec<Buffer> = Vec::new();
+        for (name, bytes) in [
+            ("secondary.marked_pixels", (most as u64 + 1) * 4),
+            ("secondary.ray_queue", strace::QUEUE_HEADER_BYTES + capacity as u64 * strace::QUEUED_RAY_BYTES),
+            ("secondary.ray_results", capacity as u64 * strace::RESULT_BYTES),
+        ] {
+            match gpu.memory.create_buffer(ctx, name, bytes, storage, MemoryLocation::GpuOnly) {
+                Ok(b) => batch.push(b),
+                Err(e) => {
+                    for b in batch {
+                        gpu.memory.free(ctx, b);
+                    }
+                    return Err(e);
+                }
+            }
+        }
+        let results = batch.pop().expect("three buffers");
+        let queue = batch.pop().expect("three buffers");
+        let list = batch.pop().expect("three buffers");
+        frame.batch = Some([list, queue, results]);
+        let rays = if settings.glass == crate::settings::Glass::Fresnel { 2 } else { 1 };
         let size = frame.cluster_image.width;
         for (c, info) in frame.classification.clusters.clone().iter().enumerate() {
             let count = marked.get(c).copied().unwrap_or(0) as u64;
@@ -267,24 +322,58 @@ impl SecondaryPasses {
             work.fragments = st.fragments;
             work.layer_texels = st.layer_texels;
             work.build_ms += total_ms(&frame.cluster_image.timings);
-            let trace = self.trace.get(variant).expect("built before the clusters");
-            let trace_sets = [
-                self.arena.bind(ctx, trace, 0, scene_set_buffers)?,
-                self.arena.bind(ctx, trace, 1, camera_set)?,
-                self.arena.bind(ctx, trace, 2, &frame.set2())?,
+            let passes = [&self.marked, &self.spawn, &self.trace, &self.gather].map(|v| v.get(variant).expect("built before the clusters"));
+            let set2 = frame.set2();
+            // One layout serves the four passes: sets bound for one bind for all.
+            let sets = [
+                self.arena.bind(ctx, passes[0], 0, scene_set_buffers)?,
+                self.arena.bind(ctx, passes[0], 1, camera_set)?,
+                self.arena.bind(ctx, passes[0], 2, &set2)?,
             ];
-            for (begin, end) in reference::chunks(n, count, settings.rays_per_submission) {
+            let [list, queue, results] = frame.batch.as_ref().expect("allocated above");
+            let c_params = LayeredTraceParams { cluster: c as u32, ray_capacity: capacity, ..params };
+            for (k, b) in strace::batches(count as u32, n, rays, capacity, settings.rays_per_submission).into_iter().enumerate() {
+                let p = LayeredTraceParams {
+                    sample_begin: b.samples.0,
+                    sample_end: b.samples.1,
+                    marked_begin: b.pixels.0,
+                    marked_end: b.pixels.1,
+                    ..c_params
+                };
+                let pixels = b.pixels.1 - b.pixels.0;
+                let slots = pixels as u64 * (b.samples.1 - b.samples.0) as u64 * rays as u64;
                 let mut rec = gpu.commands.begin(ctx)?;
+                if k == 0 {
+                    rec.fill_range(list.raw, 0, 4, 0);
+                    rec.barrier();
+                    rec.begin_pass(strace::MARKED_PASS);
+                    rec.dispatch(passes[0], &sets, &c_params, [w, h, 1]);
+                    rec.end_pass();
+                }
+                rec.fill_range(queue.raw, 0, strace::QUEUE_HEADER_BYTES, 0);
+                rec.fill_range(results.raw, 0, slots * strace::RESULT_BYTES, 0);
+                rec.barrier();
+                rec.begin_pass(strace::SPAWN_PASS);
+                rec.dispatch(passes[1], &sets, &p, [pixels, 1, 1]);
+                rec.end_pass();
                 rec.barrier();
                 rec.begin_pass(strace::TRACE_PASS);
-                let p = LayeredTraceParams { sample_begin: begin, sample_end: end, cluster: c as u32, ..params };
-                rec.dispatch(trace, &trace_sets, &p, [w, h, 1]);
+                rec.dispatch(passes[2], &sets, &p, [slots as u32, 1, 1]);
+                rec.end_pass();
+                rec.barrier();
+                rec.begin_pass(strace::GATHER_PASS);
+                rec.dispatch(passes[3], &sets, &p, [pixels, 1, 1]);
                 rec.end_pass();
                 let t = gpu.commands.submit_and_wait(rec)?;
                 work.trace_ms += total_ms(&t);
                 merge_timings(timings, &t);
             }
             frame.per_cluster.push(work);
+        }
+        if let Some(b) = frame.batch.take() {
+            for buffer in b {
+                gpu.memory.free(ctx, buffer);
+            }
         }
         Ok(())
     }
@@ -310,11 +399,27 @@ fn rename(t: &[PassTiming], prefix: &str) -> Vec<PassTiming> {
 }
 
 impl SecondaryFrame {
-    /// Set 2 of the primary and secondary traces: cluster table, the cluster image's layers and
-    /// N-buffers, the marks, the statistics.
-    pub fn set2(&self) -> [vk::DescriptorBufferInfo; 5] {
+    /// Set 2 of the primary trace and the ray batches (glsl/secondary/cluster_trace.glsl): the
+    /// cluster table, the cluster image's layers and depth pyramid, the marks, the statistics,
+    /// the tile bounds, and the batches' marked-pixel list, queue and results (the marks stand in
+    /// for those three outside `run`: the primary trace does not read them).
+    pub fn set2(&self) -> [vk::DescriptorBufferInfo; crate::primary::trace::CLUSTER_SET_BINDINGS] {
         let image = &self.cluster_image;
-        [self.classification.table.info(), image.layers_info(), image.bounds_info(), self.marks.info(), self.stats.info()]
+        let [list, queue, results] = match &self.batch {
+            Some(b) => [b[0].info(), b[1].info(), b[2].info()],
+            None => [self.marks.info(); 3],
+        };
+        [
+            self.classification.table.info(),
+            image.layers_info(),
+            image.bounds_info(),
+            self.marks.info(),
+            self.stats.info(),
+            self.tile_bounds.info(),
+            list,
+            queue,
+            results,
+        ]
     }
 
     /// Records the clearing of the marks and statistics: before the frame's primary trace.
@@ -348,7 +453,7 @@ impl SecondaryFrame {
     }
 
     pub fn destroy(self, gpu: &mut Gpu) {
-        for b in [self.marks, self.stats, self.surface, self.readback] {
+        for b in [self.marks, self.stats, self.surface, self.readback, self.tile_bounds].into_iter().chain(self.batch.into_iter().flatten()) {
             gpu.memory.free(gpu.ctx, b);
         }
         self.cluster_image.destroy(gpu);

@@ -1,26 +1,73 @@
-//! Pass `secondary/trace` (glsl/secondary/trace.comp): the per-cluster half of the secondary
-//! stage (the paper's section 3.4, Fig. 4). Place in the frame: after the primary trace, which
-//! leaves specular hits to the clusters and marks the clusters each pixel's lens rays reach (the
-//! paper's extra marking pass, folded into it). Then, per cluster in turn, the cluster's layered
-//! image is built into buffers reused from one cluster to the next, and `trace` re-traces the
-//! marked pixels' lens rays and sends the secondary rays that the cluster owns against it. It
-//! shares the primary trace's push constants (`primary::trace::LayeredTraceParams`) and binds
-//! the cluster table, the cluster's layers and N-buffers, the marks and the statistics as set 2.
+//! Passes `secondary/marked_pixels`, `secondary/spawn`, `secondary/trace` and
+//! `secondary/gather` (glsl/secondary/): the per-cluster half of the secondary stage (the
+//! paper's section 3.4, Fig. 4). Place in the frame: after the primary trace, which leaves
+//! specular hits to the clusters, marks the clusters each pixel's lens rays reach (the paper's
+//! extra marking pass, folded into it) and keeps its tiles' footprint bounds. Then, per cluster
+//! in turn, once its layered image is built: `marked_pixels` lists the pixels marked for it, and
+//! ray batches follow, each over a range of those pixels and of the lens samples: `spawn`
+//! re-traces the lens rays and queues the secondary rays the cluster owns, `trace` traces the
+//! queue (every lane busy), `gather` adds each pixel's results in sample order. The passes share
+//! the primary trace's push constants (`primary::trace::LayeredTraceParams`) and set 2
+//! (glsl/secondary/cluster_trace.glsl).
 
 use crate::error::Result;
 use crate::primary::trace::{lens_pipeline, LensVariant};
 use crate::vk::{ComputePipeline, Context};
 
+pub const MARKED_PASS: &str = "secondary/marked_pixels";
+pub const SPAWN_PASS: &str = "secondary/spawn";
 pub const TRACE_PASS: &str = "secondary/trace";
+pub const GATHER_PASS: &str = "secondary/gather";
+
+/// Bytes of one queued secondary ray (`QueuedRay`: three vec4) and of the queue's header.
+pub const QUEUED_RAY_BYTES: u64 = 48;
+pub const QUEUE_HEADER_BYTES: u64 = 16;
+/// Bytes of one ray's result slot (a vec4).
+pub const RESULT_BYTES: u64 = 16;
+
+/// The four passes' pipelines for `variant` (its `marking` is unused by them: always false).
+pub fn marked_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+    lens_pipeline(ctx, MARKED_PASS, variant, [8, 8, 1])
+}
+
+pub fn spawn_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+    lens_pipeline(ctx, SPAWN_PASS, variant, [64, 1, 1])
+}
+
+pub fn trace_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+    lens_pipeline(ctx, TRACE_PASS, variant, [64, 1, 1])
+}
+
+pub fn gather_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+    lens_pipeline(ctx, GATHER_PASS, variant, [64, 1, 1])
+}
+
+/// One ray batch: marked pixels [pixels.0, pixels.1) of the cluster's list, lens samples
+/// [samples.0, samples.1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Batch {
+    pub pixels: (u32, u32),
+    pub samples: (u32, u32),
+}
+
+/// The batches of a cluster with `marked` pixels, `samples` lens samples and `rays` secondary
+/// rays a sample at most (2 with Fresnel glass): each holds at most `capacity` result slots and
+/// `max_lens_rays` lens rays; every pixel's samples come in order, each exactly once.
+pub fn batches(marked: u32, samples: u32, rays: u32, capacity: u32, max_lens_rays: u64) -> Vec<Batch> {
+    let pixels = marked.min((capacity / rays.max(1)).max(1)).max(1);
+    let chunk = ((capacity / (pixels * rays.max(1))) as u64).min(max_lens_rays / pixels as u64).clamp(1, samples.max(1) as u64) as u32;
+    let mut out = Vec::new();
+    for p0 in (0..marked).step_by(pixels as usize) {
+        for s0 in (0..samples).step_by(chunk as usize) {
+            out.push(Batch { pixels: (p0, (p0 + pixels).min(marked)), samples: (s0, (s0 + chunk).min(samples)) });
+        }
+    }
+    out
+}
 
 /// Words of `SecondaryStats` in glsl/secondary/cluster_trace.glsl: sixteen counters, then the
 /// marked pixels of each of up to 64 clusters.
 pub const STAT_WORDS: usize = 16 + 64;
-
-/// `secondary/trace` for `variant` (its `marking` is unused by this pass: always false).
-pub fn trace_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    lens_pipeline(ctx, TRACE_PASS, variant)
-}
 
 /// What the secondary passes counted over a frame.
 #[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
@@ -60,6 +107,36 @@ impl SecondaryStats {
             triangle_tests: w[8] as u64,
             pyramid_reads: w[9] as u64,
             marked_pixels: w[16..].to_vec(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn batches_cover_every_pixel_and_sample_once_within_the_capacity() {
+        for (marked, samples, rays, capacity, max) in [(2000, 100, 1, 65536, 1 << 20), (46_000, 100, 2, 65536, 1 << 20), (1, 1, 1, 4, 1), (70_000, 16, 2, 65536, 1000), (5, 7, 2, 3, 1 << 20)] {
+            let b = batches(marked, samples, rays, capacity, max);
+            let mut seen = vec![0u32; (marked * samples) as usize];
+            for x in &b {
+                let (p, s) = (x.pixels.1 - x.pixels.0, x.samples.1 - x.samples.0);
+                assert!(p >= 1 && s >= 1);
+                assert!(p * s * rays <= capacity.max(rays), "{x:?} over {capacity}");
+                for i in x.pixels.0..x.pixels.1 {
+                    for j in x.samples.0..x.samples.1 {
+                        seen[(i * samples + j) as usize] += 1;
+                    }
+                }
+            }
+            assert!(seen.iter().all(|&n| n == 1), "{marked} {samples} {rays} {capacity}");
+            // A pixel's samples come in order.
+            for w in b.windows(2) {
+                if w[0].pixels == w[1].pixels {
+                    assert_eq!(w[0].samples.1, w[1].samples.0);
+                }
+            }
         }
     }
 }

@@ -1,0 +1,45 @@
+#version 460
+// Pass `secondary/spawn`: the first step of a ray batch of cluster `params.cluster` (the
+// paper's Fig. 4: "re-trace the primary rays of the marked pixels, generate their secondary
+// rays"). One invocation per marked pixel of the batch's range traces the pixel's lens samples
+// of the batch again through the camera's layers (storing 100 hits a pixel would not fit in
+// memory), from the primary trace's own footprint bounds, so that it finds the same hits; each
+// specular hit whose reflected or refracted ray this cluster owns queues that ray, with its
+// weight and its result slot, for secondary/trace.comp. Queuing the rays rather than tracing
+// them here keeps every lane of the tracing pass busy: a marked pixel's samples mostly belong
+// to other clusters or none. Recorded by engine/src/secondary/trace.rs.
+#extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+
+layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
+
+#include "secondary/cluster_trace.glsl"
+
+void main() {
+    uint i = params.marked_begin + gl_GlobalInvocationID.x;
+    if (i >= min(params.marked_end, marked_pixels[0])) return;
+    uint index = marked_pixels[1u + i];
+    uvec2 pixel = uvec2(index % scene.image.x, index / scene.image.x);
+    uint tiles_x = (scene.image.x + LENS_TILE - 1u) / LENS_TILE;
+    uint bounds = ((pixel.y / LENS_TILE) * tiles_x + pixel.x / LENS_TILE) * SECTORS;
+    uint c = params.cluster;
+    PixelSamples ps = pixel_samples(pixel, params.sample_count);
+    for (uint s = params.sample_begin; s < params.sample_end; ++s) {
+        vec2 lens, image_point;
+        camera_sample(ps, s, lens, image_point);
+        PrimaryHit h = trace_lens_ray(lens, image_point, tile_bound_buf[bounds + sector_of(lens, clamp(SECTORS, 1u, 16u))]);
+        SpecularRays r;
+        if (!specular_hit(h, r)) continue;
+        vec3 w = specular_weight(h.surface, materials[h.surface.material]);
+        for (uint k = 0u; k < ray_count(r); ++k) {
+            vec3 d = ray_dir(r, k);
+            if (assign_cluster(h.surface.position, d) != c) continue;
+            uint q = atomicAdd(queue_count, 1u);
+            if (q < params.ray_capacity) {
+                queue[q] = QueuedRay(vec4(offset_origin(h.surface, ray_through(r, k)), uintBitsToFloat(ray_slot(i, s, k))), vec4(d, 0.0), vec4(ray_weight(r, k, w), 0.0));
+            }
+        }
+    }
+    flush_lens_tallies();
+    flush_secondary_tallies();
+}
