@@ -346,7 +346,15 @@ const FRAGMENT_COUNTS: usize = 10;
 const NBUFFER: usize = 11;
 const SMALL_RECORDS: usize = 12;
 const TEXEL_RANGE: usize = 13;
-const BUFFER_COUNT: usize = 14;
+const DISPATCH_ARGS: usize = 14;
+const BUFFER_COUNT: usize = 15;
+
+// Entries of DISPATCH_ARGS: the passes over the small records and over all setup records.
+const ARGS_SMALL: u32 = 0;
+const ARGS_RECORDS: u32 = 1;
+// STAT_* words of glsl/primary/raster_common.glsl that those passes count.
+const STAT_RECORDS_REQUESTED: u32 = 0;
+const STAT_SMALL_RECORDS: u32 = 9;
 
 struct BufferSpec {
     name: &'static str,
@@ -388,6 +396,12 @@ fn buffer_specs(s: &LayerSettings, width: u32, height: u32, records: u32, pairs:
         },
         gpu("small_records", records as u64 * 4),
         gpu("texel_range", if s.depth_bounds == DepthBounds::Pyramid { pixels * 8 } else { 16 }),
+        BufferSpec {
+            name: "dispatch_args",
+            bytes: 2 * crate::vk::indirect::ENTRY_BYTES,
+            usage: storage | vk::BufferUsageFlags::INDIRECT_BUFFER,
+            location: MemoryLocation::GpuOnly,
+        },
     ]
 }
 
@@ -488,7 +502,7 @@ impl LayerImage {
     /// N-buffers: at 800x600 with the default settings over 100K triangles, 15.3 MB of 49.9 MB.
     /// The next `render` allocates them again.
     pub fn release_build_buffers(&mut self, gpu: &mut Gpu) {
-        for which in [RECORDS, BINS, BIN_RANGE, PAIRS, PIXEL_RANGE, HISTOGRAM, FRAGMENT_COUNTS, SMALL_RECORDS, TEXEL_RANGE] {
+        for which in [RECORDS, BINS, BIN_RANGE, PAIRS, PIXEL_RANGE, HISTOGRAM, FRAGMENT_COUNTS, SMALL_RECORDS, TEXEL_RANGE, DISPATCH_ARGS] {
             if let Some(b) = self.buffers[which].take() {
                 gpu.memory.free(gpu.ctx, b);
             }
@@ -689,6 +703,7 @@ pub struct PrimaryLayers {
     peel: peel::PeelPasses,
     nbuffer: ComputePipeline,
     pyramid: ComputePipeline,
+    dispatch_args: ComputePipeline,
     arena: DescriptorArena,
 }
 
@@ -700,13 +715,15 @@ impl PrimaryLayers {
         let result = (|| {
             made.push(nbuffer::pipeline(ctx)?);
             made.push(pyramid::pipeline(ctx)?);
+            made.push(crate::vk::indirect::pipeline(ctx)?);
             DescriptorArena::new(ctx, 16)
         })();
         match result {
             Ok(arena) => {
-                let pyramid = made.pop().expect("two pipelines");
-                let nbuffer = made.pop().expect("two pipelines");
-                Ok(PrimaryLayers { raster, peel, nbuffer, pyramid, arena })
+                let dispatch_args = made.pop().expect("three pipelines");
+                let pyramid = made.pop().expect("three pipelines");
+                let nbuffer = made.pop().expect("three pipelines");
+                Ok(PrimaryLayers { raster, peel, nbuffer, pyramid, dispatch_args, arena })
             }
             Err(e) => {
                 for mut p in made {
@@ -725,6 +742,7 @@ impl PrimaryLayers {
         self.peel.destroy(ctx);
         self.nbuffer.destroy(ctx);
         self.pyramid.destroy(ctx);
+        self.dispatch_args.destroy(ctx);
         self.arena.destroy(ctx);
     }
 
@@ -901,6 +919,7 @@ impl PrimaryLayers {
         let (buckets, buckets_small) = (p.buckets(ranges), p.buckets_small(ranges));
         // One layout serves the four geometry pipelines: a set bound for one binds for all.
         let raster_set = self.arena.bind(ctx, histogram, 0, &raster_buffers)?;
+        let args_set = self.arena.bind(ctx, &self.dispatch_args, 0, &[i(STATS), i(DISPATCH_ARGS)])?;
         let bounds_set = match (s.depth_bounds, s.nbuffers_in_build) {
             (DepthBounds::NBuffers, true) => Some(self.arena.bind(ctx, &self.nbuffer, 0, &[i(LAYERS), i(NBUFFER), i(HISTOGRAM), i(STATS)])?),
             (DepthBounds::NBuffers, false) => None,
@@ -931,27 +950,31 @@ impl PrimaryLayers {
         rec.dispatch(&r.setup, &[scene_set, setup_set], &empty, [scene.triangle_count, 1, 1]);
         rec.end_pass();
         rec.barrier();
+        let cap = image.record_capacity;
+        let args = b(DISPATCH_ARGS);
+        crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_RECORDS_REQUESTED, cap, 64, ARGS_RECORDS);
+        crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_SMALL_RECORDS, cap, 64, ARGS_SMALL);
+        let at = |entry: u32| entry as u64 * crate::vk::indirect::ENTRY_BYTES;
         rec.begin_pass(raster::SCAN_PASS);
         rec.dispatch(&r.scan, &[scan_set], &empty, [1, 1, 1]);
         rec.end_pass();
         rec.barrier();
         rec.begin_pass(raster::SCATTER_PASS);
-        rec.dispatch(&r.scatter, &[scatter_set], &empty, [image.record_capacity, 1, 1]);
+        rec.dispatch_indirect(&r.scatter, &[scatter_set], &empty, args, at(ARGS_RECORDS));
         rec.end_pass();
         rec.barrier();
-        let small = [image.record_capacity, 1, 1];
         rec.begin_pass(peel::HISTOGRAM_PASS);
         rec.dispatch(histogram, &[raster_set], &empty, bins);
         rec.end_pass();
         rec.begin_pass(peel::HISTOGRAM_SMALL_PASS);
-        rec.dispatch(histogram_small, &[raster_set], &empty, small);
+        rec.dispatch_indirect(histogram_small, &[raster_set], &empty, args, at(ARGS_SMALL));
         rec.end_pass();
         rec.barrier();
         rec.begin_pass(peel::BUCKETS_PASS);
         rec.dispatch(buckets, &[raster_set], &empty, bins);
         rec.end_pass();
         rec.begin_pass(peel::BUCKETS_SMALL_PASS);
-        rec.dispatch(buckets_small, &[raster_set], &empty, small);
+        rec.dispatch_indirect(buckets_small, &[raster_set], &empty, args, at(ARGS_SMALL));
         rec.end_pass();
         rec.barrier();
         match (s.depth_bounds, bounds_set) {

@@ -56,6 +56,7 @@ pub struct SecondaryPasses {
     trace: PipelineVariants<LensVariant>,
     gather: PipelineVariants<LensVariant>,
     surface: ComputePipeline,
+    dispatch_args: ComputePipeline,
     arena: DescriptorArena,
 }
 
@@ -70,8 +71,9 @@ pub struct SecondaryFrame {
     readback: Buffer,
     /// The primary trace's footprint bounds per 8x8 tile and lens sector.
     tile_bounds: Buffer,
-    /// The ray batches' buffers (marked-pixel list, queue, results), while `run` traces.
-    batch: Option<[Buffer; 3]>,
+    /// The ray batches' buffers (marked-pixel list, queue, results, the trace's indirect
+    /// dispatch), while `run` traces.
+    batch: Option<[Buffer; 4]>,
     cluster_image: LayerImage,
 }
 
@@ -83,7 +85,7 @@ impl SecondaryPasses {
                 p.destroy(ctx);
             }
         };
-        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 1] = [&culls::surface_pipeline];
+        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 2] = [&culls::surface_pipeline, &crate::vk::indirect::pipeline];
         for build in builds {
             match build(ctx) {
                 Ok(p) => made.push(p),
@@ -109,7 +111,8 @@ impl SecondaryPasses {
                 return Err(e);
             }
         };
-        let surface = made.pop().expect("one pipeline");
+        let dispatch_args = made.pop().expect("two pipelines");
+        let surface = made.pop().expect("two pipelines");
         Ok(SecondaryPasses {
             classifier,
             marked: PipelineVariants::new(strace::marked_pipeline),
@@ -117,6 +120,7 @@ impl SecondaryPasses {
             trace: PipelineVariants::new(strace::trace_pipeline),
             gather: PipelineVariants::new(strace::gather_pipeline),
             surface,
+            dispatch_args,
             arena,
         })
     }
@@ -127,6 +131,7 @@ impl SecondaryPasses {
             v.destroy(ctx);
         }
         self.surface.destroy(ctx);
+        self.dispatch_args.destroy(ctx);
         self.arena.destroy(ctx);
     }
 
@@ -250,12 +255,13 @@ impl SecondaryPasses {
         let capacity = sec.ray_batch;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
         let mut batch: Vec<Buffer> = Vec::new();
-        for (name, bytes) in [
-            ("secondary.marked_pixels", (most as u64 + 1) * 4),
-            ("secondary.ray_queue", strace::QUEUE_HEADER_BYTES + capacity as u64 * strace::QUEUED_RAY_BYTES),
-            ("secondary.ray_results", capacity as u64 * strace::RESULT_BYTES),
+        for (name, bytes, usage) in [
+            ("secondary.marked_pixels", (most as u64 + 1) * 4, storage),
+            ("secondary.ray_queue", strace::QUEUE_HEADER_BYTES + capacity as u64 * strace::QUEUED_RAY_BYTES, storage),
+            ("secondary.ray_results", capacity as u64 * strace::RESULT_BYTES, storage),
+            ("secondary.trace_args", crate::vk::indirect::ENTRY_BYTES, storage | vk::BufferUsageFlags::INDIRECT_BUFFER),
         ] {
-            match gpu.memory.create_buffer(ctx, name, bytes, storage, MemoryLocation::GpuOnly) {
+            match gpu.memory.create_buffer(ctx, name, bytes, usage, MemoryLocation::GpuOnly) {
                 Ok(b) => batch.push(b),
                 Err(e) => {
                     for b in batch {
@@ -265,10 +271,11 @@ impl SecondaryPasses {
                 }
             }
         }
-        let results = batch.pop().expect("three buffers");
-        let queue = batch.pop().expect("three buffers");
-        let list = batch.pop().expect("three buffers");
-        frame.batch = Some([list, queue, results]);
+        let args = batch.pop().expect("four buffers");
+        let results = batch.pop().expect("four buffers");
+        let queue = batch.pop().expect("four buffers");
+        let list = batch.pop().expect("four buffers");
+        frame.batch = Some([list, queue, results, args]);
         let rays = if settings.glass == crate::settings::Glass::Fresnel { 2 } else { 1 };
         let size = frame.cluster_image.width;
         for (c, info) in frame.classification.clusters.clone().iter().enumerate() {
@@ -330,7 +337,8 @@ impl SecondaryPasses {
                 self.arena.bind(ctx, passes[0], 1, camera_set)?,
                 self.arena.bind(ctx, passes[0], 2, &set2)?,
             ];
-            let [list, queue, results] = frame.batch.as_ref().expect("allocated above");
+            let [list, queue, results, args] = frame.batch.as_ref().expect("allocated above");
+            let args_set = self.arena.bind(ctx, &self.dispatch_args, 0, &[queue.info(), args.info()])?;
             let c_params = LayeredTraceParams { cluster: c as u32, ray_capacity: capacity, ..params };
             for (k, b) in strace::batches(count as u32, n, rays, capacity, settings.rays_per_submission).into_iter().enumerate() {
                 let p = LayeredTraceParams {
@@ -357,8 +365,10 @@ impl SecondaryPasses {
                 rec.dispatch(passes[1], &sets, &p, [pixels, 1, 1]);
                 rec.end_pass();
                 rec.barrier();
+                // As many workgroups as rays were queued (word 0 of the queue).
+                crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, 0, capacity, 64, 0);
                 rec.begin_pass(strace::TRACE_PASS);
-                rec.dispatch(passes[2], &sets, &p, [slots as u32, 1, 1]);
+                rec.dispatch_indirect(passes[2], &sets, &p, args.raw, 0);
                 rec.end_pass();
                 rec.barrier();
                 rec.begin_pass(strace::GATHER_PASS);
@@ -406,7 +416,7 @@ impl SecondaryFrame {
     pub fn set2(&self) -> [vk::DescriptorBufferInfo; crate::primary::trace::CLUSTER_SET_BINDINGS] {
         let image = &self.cluster_image;
         let [list, queue, results] = match &self.batch {
-            Some(b) => [b[0].info(), b[1].info(), b[2].info()],
+            Some([l, q, r, _]) => [l.info(), q.info(), r.info()],
             None => [self.marks.info(); 3],
         };
         [

@@ -186,15 +186,47 @@ impl Recorder<'_> {
         }
     }
 
-    /// Makes earlier compute and transfer writes visible to later compute and transfer work.
+    /// Dispatches `pipeline` as `dispatch` does, with the workgroup counts read from `args` at
+    /// byte `offset` (a `VkDispatchIndirectCommand` written by an earlier pass, `indirect`): the
+    /// work a pass has is often known only on the device, and a dispatch sized for the most it
+    /// could have runs, on lavapipe, the whole kernel for every idle lane.
+    pub fn dispatch_indirect<T: bytemuck::Pod>(&self, pipeline: &ComputePipeline, sets: &[vk::DescriptorSet], constants: &T, args: vk::Buffer, offset: u64) {
+        let bytes = bytemuck::bytes_of(constants);
+        assert_eq!(
+            bytes.len() as u32,
+            pipeline.push_constant_bytes,
+            "push constants of {} are {} bytes, the pipeline declares {}",
+            pipeline.name,
+            bytes.len(),
+            pipeline.push_constant_bytes
+        );
+        let d = &self.ctx.device;
+        unsafe {
+            d.cmd_bind_pipeline(self.cb, vk::PipelineBindPoint::COMPUTE, pipeline.pipeline);
+            if !sets.is_empty() {
+                d.cmd_bind_descriptor_sets(self.cb, vk::PipelineBindPoint::COMPUTE, pipeline.layout, 0, sets, &[]);
+            }
+            if !bytes.is_empty() {
+                d.cmd_push_constants(self.cb, pipeline.layout, vk::ShaderStageFlags::COMPUTE, 0, bytes);
+            }
+            d.cmd_dispatch_indirect(self.cb, args, offset);
+        }
+    }
+
+    /// Makes earlier compute and transfer writes visible to later compute and transfer work and
+    /// to indirect dispatches.
     pub fn barrier(&self) {
         let stages = vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::TRANSFER;
         let mb = [vk::MemoryBarrier2::default()
             .src_stage_mask(stages)
             .src_access_mask(vk::AccessFlags2::SHADER_WRITE | vk::AccessFlags2::TRANSFER_WRITE)
-            .dst_stage_mask(stages)
+            .dst_stage_mask(stages | vk::PipelineStageFlags2::DRAW_INDIRECT)
             .dst_access_mask(
-                vk::AccessFlags2::SHADER_READ | vk::AccessFlags2::SHADER_WRITE | vk::AccessFlags2::TRANSFER_READ | vk::AccessFlags2::TRANSFER_WRITE,
+                vk::AccessFlags2::SHADER_READ
+                    | vk::AccessFlags2::SHADER_WRITE
+                    | vk::AccessFlags2::TRANSFER_READ
+                    | vk::AccessFlags2::TRANSFER_WRITE
+                    | vk::AccessFlags2::INDIRECT_COMMAND_READ,
             )];
         self.ctx.cmd_barrier2(self.cb, &vk::DependencyInfo::default().memory_barriers(&mb));
     }

@@ -5,6 +5,7 @@
 pub mod commands;
 pub mod context;
 pub mod glsl_compiler;
+pub mod indirect;
 pub mod memory;
 pub mod pipeline;
 pub mod reflect;

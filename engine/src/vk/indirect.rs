@@ -1,0 +1,58 @@
+//! Indirect dispatches sized on the device: pass `primary/dispatch_args`
+//! (glsl/primary/dispatch_args.comp) writes the workgroup counts of a pass over a number of
+//! items that an earlier pass counted (small triangles, setup records, queued rays), and
+//! `Recorder::dispatch_indirect` runs it. Place in the frame: between a pass that counts and the
+//! pass over what it counted.
+
+use ash::vk;
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc, Recorder};
+
+pub const PASS: &str = "primary/dispatch_args";
+
+/// Bytes of one `VkDispatchIndirectCommand` entry of an args buffer (x, y, z and a pad word).
+pub const ENTRY_BYTES: u64 = 16;
+
+/// Mirrors `DispatchArgsParams` (push constants) in glsl/primary/dispatch_args.comp.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct DispatchArgsParams {
+    pub count_word: u32,
+    pub capacity: u32,
+    pub group_size: u32,
+    pub entry: u32,
+}
+
+pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
+    ComputePipeline::new(
+        ctx,
+        &PipelineDesc {
+            name: PASS,
+            sets: &[&[Binding::Storage; 2]],
+            push_constant_bytes: std::mem::size_of::<DispatchArgsParams>() as u32,
+            local_size: [1, 1, 1],
+        },
+    )
+}
+
+/// Records the pass that writes entry `entry` of the args buffer of `set` (bound as
+/// counts, args) for `counts[count_word]` items (at most `capacity`) in workgroups of
+/// `group_size`, and the barrier after it.
+pub fn record(rec: &mut Recorder, pipeline: &ComputePipeline, set: vk::DescriptorSet, count_word: u32, capacity: u32, group_size: u32, entry: u32) {
+    rec.begin_pass(PASS);
+    rec.dispatch(pipeline, &[set], &DispatchArgsParams { count_word, capacity, group_size, entry }, [1, 1, 1]);
+    rec.end_pass();
+    rec.barrier();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_match_the_shader() {
+        crate::assert_block_layout!("primary/dispatch_args.comp", "DispatchArgsParams", DispatchArgsParams, [count_word, capacity, group_size, entry]);
+    }
+}
