@@ -44,6 +44,7 @@
 #define STAT_SMALL_RECORDS 9       // setup records rasterized over their own bounds (raster_small.glsl)
 #define STAT_CONE_CULLED 10        // triangles facing away from every ray of the view's cone (raster_setup.comp)
 #define STAT_SURFACE_CULLED 11     // fragments in front of the view's own surface (peel_fragment.glsl)
+#define STAT_TRIANGLES_KEPT 12     // triangles cull_triangles.comp passes on to the setup
 #define STAT_COUNT 16
 
 // raster.peel.z: drop fragments nearer than the view's own surface at their pixel (a virtual

@@ -1,6 +1,7 @@
 #version 460
 // Raster pass 1 of 4 (engine/src/primary/raster.rs): vertex transform and triangle setup, one
-// invocation per scene triangle (BVH order: the triangle id is its index here).
+// invocation per triangle that cull_triangles.comp kept (BVH order: the triangle id indexes the
+// scene's arrays), dispatched indirectly for as many.
 //
 // Each triangle goes to view space with linear depth (the distance along the view axis), is
 // clipped against the near plane and the four guard-band planes, snapped to fixed point and
@@ -26,6 +27,8 @@ layout(std430, set = 1, binding = 3) buffer BinRange { uint bin_range[]; };
 layout(std430, set = 1, binding = 4) buffer Stats { uint stats[]; };
 // Indices of the small setup records (extent_is_small), written up to the record capacity.
 layout(std430, set = 1, binding = 5) writeonly buffer SmallRecords { uint small_records[]; };
+// The triangles cull_triangles.comp kept, STAT_TRIANGLES_KEPT of them.
+layout(std430, set = 1, binding = 6) readonly buffer KeptTriangles { uint kept_triangles[]; };
 
 #define MAX_POLY 9
 
@@ -117,28 +120,9 @@ void emit(ivec2 a, ivec2 b, ivec2 c, float iza, float izb, float izc, uint tri) 
     bin_triangle(unpack_record(r0, r1, r2), small);
 }
 
-// Cull 3 of a virtual viewpoint (raster.cull): whether the triangle faces away from every ray
-// of the view's cone. Its geometric normal is turned to the side its vertex normals point to, as
-// shading.glsl's surface_at decides front and back; a degenerate triangle is never culled here.
-bool faces_away(uint tri) {
-    if (!(raster.cull.w < 2.0)) return false;
-    uvec4 t = triangles[tri];
-    vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
-    vec3 ng = cross(b - a, c - a);
-    if (!(dot(ng, ng) > 0.0)) return false;
-    ng = normalize(ng);
-    vec3 n = vertices[t.x].normal_v.xyz + vertices[t.y].normal_v.xyz + vertices[t.z].normal_v.xyz;
-    if (dot(ng, n) < 0.0) ng = -ng;
-    return dot(ng, raster.cull.xyz) > raster.cull.w;
-}
-
 void main() {
-    uint tri = gl_GlobalInvocationID.x;
-    if (tri >= raster.caps.z) return;
-    if (faces_away(tri)) {
-        atomicAdd(stats[STAT_CONE_CULLED], 1u);
-        return;
-    }
+    if (gl_GlobalInvocationID.x >= min(stats[STAT_TRIANGLES_KEPT], raster.caps.z)) return;
+    uint tri = kept_triangles[gl_GlobalInvocationID.x];
 
     vec3 poly[MAX_POLY];
     for (int i = 0; i < 3; ++i) {

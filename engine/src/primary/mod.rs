@@ -263,7 +263,7 @@ impl LayerSettings {
     pub fn memory_estimate(&self, width: u32, height: u32, triangles: u32) -> Vec<(&'static str, u64)> {
         let records = self.record_capacity_for(triangles);
         let pairs = self.pair_capacity_for(records, width, height);
-        buffer_specs(self, width, height, records, pairs).into_iter().map(|s| (s.name, s.bytes)).collect()
+        buffer_specs(self, width, height, triangles, records, pairs).into_iter().map(|s| (s.name, s.bytes)).collect()
     }
 }
 
@@ -347,14 +347,18 @@ const NBUFFER: usize = 11;
 const SMALL_RECORDS: usize = 12;
 const TEXEL_RANGE: usize = 13;
 const DISPATCH_ARGS: usize = 14;
-const BUFFER_COUNT: usize = 15;
+const KEPT_TRIANGLES: usize = 15;
+const BUFFER_COUNT: usize = 16;
 
-// Entries of DISPATCH_ARGS: the passes over the small records and over all setup records.
+// Entries of DISPATCH_ARGS: the passes over the small records, over all setup records, and
+// over the triangles the cull kept.
 const ARGS_SMALL: u32 = 0;
 const ARGS_RECORDS: u32 = 1;
+const ARGS_SETUP: u32 = 2;
 // STAT_* words of glsl/primary/raster_common.glsl that those passes count.
 const STAT_RECORDS_REQUESTED: u32 = 0;
 const STAT_SMALL_RECORDS: u32 = 9;
+const STAT_TRIANGLES_KEPT: u32 = 12;
 
 struct BufferSpec {
     name: &'static str,
@@ -363,7 +367,7 @@ struct BufferSpec {
     location: MemoryLocation,
 }
 
-fn buffer_specs(s: &LayerSettings, width: u32, height: u32, records: u32, pairs: u32) -> Vec<BufferSpec> {
+fn buffer_specs(s: &LayerSettings, width: u32, height: u32, triangles: u32, records: u32, pairs: u32) -> Vec<BufferSpec> {
     let pixels = width as u64 * height as u64;
     let bins = bins(width, height) as u64;
     let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
@@ -398,10 +402,11 @@ fn buffer_specs(s: &LayerSettings, width: u32, height: u32, records: u32, pairs:
         gpu("texel_range", if s.depth_bounds == DepthBounds::Pyramid { pixels * 8 } else { 16 }),
         BufferSpec {
             name: "dispatch_args",
-            bytes: 2 * crate::vk::indirect::ENTRY_BYTES,
+            bytes: 3 * crate::vk::indirect::ENTRY_BYTES,
             usage: storage | vk::BufferUsageFlags::INDIRECT_BUFFER,
             location: MemoryLocation::GpuOnly,
         },
+        gpu("kept_triangles", triangles.max(1) as u64 * 4),
     ]
 }
 
@@ -490,7 +495,7 @@ impl LayerImage {
 
     /// Creates buffer `which` at the size the settings and the current capacities give it.
     fn allocate(&mut self, gpu: &mut Gpu, which: usize) -> Result<()> {
-        let specs = buffer_specs(&self.settings, self.width, self.height, self.record_capacity, self.pair_capacity);
+        let specs = buffer_specs(&self.settings, self.width, self.height, self.triangle_count, self.record_capacity, self.pair_capacity);
         let spec = &specs[which];
         let name = format!("{}.{}", self.prefix, spec.name);
         self.buffers[which] = Some(gpu.memory.create_buffer(gpu.ctx, &name, spec.bytes, spec.usage, spec.location)?);
@@ -499,10 +504,10 @@ impl LayerImage {
 
     /// Frees the buffers that only a build needs (setup records, bins and their lists, the
     /// per-pixel depth range and histogram, the fragment counts), keeping the layers and the
-    /// N-buffers: at 800x600 with the default settings over 100K triangles, 15.3 MB of 49.9 MB.
+    /// N-buffers: at 800x600 with the default settings over 100K triangles, 15.7 MB of 50.3 MB.
     /// The next `render` allocates them again.
     pub fn release_build_buffers(&mut self, gpu: &mut Gpu) {
-        for which in [RECORDS, BINS, BIN_RANGE, PAIRS, PIXEL_RANGE, HISTOGRAM, FRAGMENT_COUNTS, SMALL_RECORDS, TEXEL_RANGE, DISPATCH_ARGS] {
+        for which in [RECORDS, BINS, BIN_RANGE, PAIRS, PIXEL_RANGE, HISTOGRAM, FRAGMENT_COUNTS, SMALL_RECORDS, TEXEL_RANGE, DISPATCH_ARGS, KEPT_TRIANGLES] {
             if let Some(b) = self.buffers[which].take() {
                 gpu.memory.free(gpu.ctx, b);
             }
@@ -894,7 +899,8 @@ impl PrimaryLayers {
         let r = &self.raster;
         let p = &self.peel;
         let scene_set = self.arena.bind(ctx, &r.setup, 0, &scene.buffers(false))?;
-        let setup_set = self.arena.bind(ctx, &r.setup, 1, &[i(PARAMS), i(RECORDS), i(BINS), i(BIN_RANGE), i(STATS), i(SMALL_RECORDS)])?;
+        let setup_set = self.arena.bind(ctx, &r.setup, 1, &[i(PARAMS), i(RECORDS), i(BINS), i(BIN_RANGE), i(STATS), i(SMALL_RECORDS), i(KEPT_TRIANGLES)])?;
+        let cull_set = self.arena.bind(ctx, &r.cull, 1, &[i(PARAMS), i(STATS), i(KEPT_TRIANGLES)])?;
         let scan_set = self.arena.bind(ctx, &r.scan, 0, &[i(PARAMS), i(BINS), i(STATS)])?;
         let scatter_set = self.arena.bind(ctx, &r.scatter, 0, &[i(PARAMS), i(RECORDS), i(BINS), i(PAIRS), i(STATS)])?;
         let raster_buffers = [
@@ -946,15 +952,20 @@ impl PrimaryLayers {
         rec.end_pass();
         rec.barrier();
         let empty = ();
+        let args = b(DISPATCH_ARGS);
+        let at = |entry: u32| entry as u64 * crate::vk::indirect::ENTRY_BYTES;
+        rec.begin_pass(raster::CULL_PASS);
+        rec.dispatch(&r.cull, &[scene_set, cull_set], &empty, [scene.triangle_count, 1, 1]);
+        rec.end_pass();
+        rec.barrier();
+        crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_TRIANGLES_KEPT, scene.triangle_count, 64, ARGS_SETUP);
         rec.begin_pass(raster::SETUP_PASS);
-        rec.dispatch(&r.setup, &[scene_set, setup_set], &empty, [scene.triangle_count, 1, 1]);
+        rec.dispatch_indirect(&r.setup, &[scene_set, setup_set], &empty, args, at(ARGS_SETUP));
         rec.end_pass();
         rec.barrier();
         let cap = image.record_capacity;
-        let args = b(DISPATCH_ARGS);
         crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_RECORDS_REQUESTED, cap, 64, ARGS_RECORDS);
         crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_SMALL_RECORDS, cap, 64, ARGS_SMALL);
-        let at = |entry: u32| entry as u64 * crate::vk::indirect::ENTRY_BYTES;
         rec.begin_pass(raster::SCAN_PASS);
         rec.dispatch(&r.scan, &[scan_set], &empty, [1, 1, 1]);
         rec.end_pass();
@@ -1015,12 +1026,13 @@ mod tests {
         assert_eq!(get("small_records"), 126_024 * 4);
         assert_eq!(get("pairs"), (2 * 126_024 + 4 * 1900) * 4);
         let total: u64 = m.iter().map(|(_, b)| b).sum();
-        let build_only: u64 = ["records", "small_records", "bins", "bin_range", "pairs", "pixel_range", "histogram", "fragment_counts", "texel_range"]
+        assert_eq!(get("kept_triangles"), 400_000);
+        let build_only: u64 = ["records", "small_records", "bins", "bin_range", "pairs", "pixel_range", "histogram", "fragment_counts", "texel_range", "dispatch_args", "kept_triangles"]
             .iter()
             .map(|n| get(n))
             .sum();
-        assert_eq!((total as f64 / 1e6 * 10.0).round() / 10.0, 49.9, "{m:?}");
-        assert_eq!((build_only as f64 / 1e6 * 10.0).round() / 10.0, 15.3);
+        assert_eq!((total as f64 / 1e6 * 10.0).round() / 10.0, 50.3, "{m:?}");
+        assert_eq!((build_only as f64 / 1e6 * 10.0).round() / 10.0, 15.7);
         // A cluster image at 512x512 with 8 layers and a pyramid: 1.4 MB of bounds, and the
         // conservative ranges (2 MB) only while it is built.
         let c = LayerSettings { layers: 8, depth_bounds: DepthBounds::Pyramid, ..Default::default() }.memory_estimate(512, 512, 0);

@@ -1,6 +1,6 @@
-//! The compute rasterizer: passes `primary/raster_setup`, `primary/bin_scan` and
-//! `primary/bin_scatter` (glsl/primary/), whose per-bin raster then runs inside the two peeling
-//! passes of `peel`.
+//! The compute rasterizer: passes `primary/cull_triangles`, `primary/raster_setup`,
+//! `primary/bin_scan` and `primary/bin_scatter` (glsl/primary/), whose rasters then run inside
+//! the two peeling passes of `peel`.
 //!
 //! Place in the frame: the first work of the primary stage, and of each cluster's virtual
 //! viewpoint later. Setup transforms every triangle to view space (linear depth), clips it against
@@ -28,6 +28,7 @@ use crate::gpu_scene::SCENE_BINDINGS;
 use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
 use bytemuck::{Pod, Zeroable};
 
+pub const CULL_PASS: &str = "primary/cull_triangles";
 pub const SETUP_PASS: &str = "primary/raster_setup";
 pub const SCAN_PASS: &str = "primary/bin_scan";
 pub const SCATTER_PASS: &str = "primary/bin_scatter";
@@ -74,6 +75,7 @@ pub struct RasterParams {
 pub const FLAG_CULL_SURFACE: u32 = 1;
 
 pub struct RasterPasses {
+    pub cull: ComputePipeline,
     pub setup: ComputePipeline,
     pub scan: ComputePipeline,
     pub scatter: ComputePipeline,
@@ -83,11 +85,13 @@ impl RasterPasses {
     pub fn new(ctx: &Context) -> Result<Self> {
         const U: Binding = Binding::Uniform;
         const S: Binding = Binding::Storage;
-        const SETUP: &[Binding] = &[U, S, S, S, S, S];
+        const CULL: &[Binding] = &[U, S, S];
+        const SETUP: &[Binding] = &[U, S, S, S, S, S, S];
         const SCAN: &[Binding] = &[U, S, S];
         const SCATTER: &[Binding] = &[U, S, S, S, S];
         let mut made: Vec<ComputePipeline> = Vec::new();
         let descs = [
+            PipelineDesc { name: CULL_PASS, sets: &[SCENE_BINDINGS, CULL], push_constant_bytes: 0, local_size: [64, 1, 1] },
             PipelineDesc { name: SETUP_PASS, sets: &[SCENE_BINDINGS, SETUP], push_constant_bytes: 0, local_size: [64, 1, 1] },
             PipelineDesc { name: SCAN_PASS, sets: &[SCAN], push_constant_bytes: 0, local_size: [256, 1, 1] },
             PipelineDesc { name: SCATTER_PASS, sets: &[SCATTER], push_constant_bytes: 0, local_size: [64, 1, 1] },
@@ -103,13 +107,15 @@ impl RasterPasses {
                 }
             }
         }
-        let scatter = made.pop().expect("three pipelines");
-        let scan = made.pop().expect("three pipelines");
-        let setup = made.pop().expect("three pipelines");
-        Ok(RasterPasses { setup, scan, scatter })
+        let scatter = made.pop().expect("four pipelines");
+        let scan = made.pop().expect("four pipelines");
+        let setup = made.pop().expect("four pipelines");
+        let cull = made.pop().expect("four pipelines");
+        Ok(RasterPasses { cull, setup, scan, scatter })
     }
 
     pub fn destroy(&mut self, ctx: &Context) {
+        self.cull.destroy(ctx);
         self.setup.destroy(ctx);
         self.scan.destroy(ctx);
         self.scatter.destroy(ctx);
@@ -130,7 +136,7 @@ mod tests {
     #[test]
     fn raster_params_match_the_shaders() {
         assert_eq!(std::mem::size_of::<RasterParams>(), 144);
-        for shader in ["primary/raster_setup.comp", "primary/peel_histogram.comp", "primary/peel_buckets_small.comp"] {
+        for shader in ["primary/cull_triangles.comp", "primary/raster_setup.comp", "primary/peel_histogram.comp", "primary/peel_buckets_small.comp"] {
             crate::assert_block_layout!(shader, "RasterParams", RasterParams, [eye, right, up, forward, guard, size, caps, peel, cull]);
         }
     }

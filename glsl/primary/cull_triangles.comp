@@ -1,0 +1,63 @@
+#version 460
+// Raster pass 0 (engine/src/primary/raster.rs): one invocation per scene triangle keeps those
+// that can cover a pixel of the view, so that the setup (raster_setup.comp, the costliest code
+// per triangle) runs for them alone, dispatched indirectly: a virtual viewpoint sees a part of
+// the scene, and on lavapipe a culled triangle in a dispatch still costs its whole setup. A
+// triangle goes when its three vertices lie behind the near plane, or beyond one side plane of
+// the image (widened by a pixel: a triangle beyond it covers no pixel centre, snapped or not),
+// or, for a virtual viewpoint's cull 3 (raster.cull), when it faces away from every ray of the
+// view's cone. What it keeps, the setup then treats as before.
+#extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+
+#define PRIMARY_SET 1
+#include "common/scene.glsl"
+#include "primary/raster_common.glsl"
+
+layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
+
+layout(std430, set = 1, binding = 1) buffer Stats { uint stats[]; };
+layout(std430, set = 1, binding = 2) writeonly buffer KeptTriangles { uint kept_triangles[]; };
+
+// Cull 3 of a virtual viewpoint: whether the triangle faces away from every ray of the view's
+// cone. Its geometric normal is turned to the side its vertex normals point to, as
+// shading.glsl's surface_at decides front and back; a degenerate triangle is never culled here.
+bool faces_away(uint tri, vec3 a, vec3 b, vec3 c) {
+    if (!(raster.cull.w < 2.0)) return false;
+    uvec4 t = triangles[tri];
+    vec3 ng = cross(b - a, c - a);
+    if (!(dot(ng, ng) > 0.0)) return false;
+    ng = normalize(ng);
+    vec3 n = vertices[t.x].normal_v.xyz + vertices[t.y].normal_v.xyz + vertices[t.z].normal_v.xyz;
+    if (dot(ng, n) < 0.0) ng = -ng;
+    return dot(ng, raster.cull.xyz) > raster.cull.w;
+}
+
+void main() {
+    uint tri = gl_GlobalInvocationID.x;
+    if (tri >= raster.caps.z) return;
+    vec3 p[3];
+    uint outside_all = 31u;
+    // The image's side slopes, a pixel wider.
+    float sx = raster.right.w * (1.0 + 2.0 / float(raster.size.x));
+    float sy = raster.up.w * (1.0 + 2.0 / float(raster.size.y));
+    for (int i = 0; i < 3; ++i) {
+        p[i] = tri_geometry[3u * tri + uint(i)].xyz;
+        vec3 d = p[i] - raster.eye.xyz;
+        vec3 v = vec3(dot(d, raster.right.xyz), dot(d, raster.up.xyz), dot(d, raster.forward.xyz));
+        uint mask = 0u;
+        if (v.z < raster.eye.w) mask |= 1u;
+        if (v.x > sx * v.z) mask |= 2u;
+        if (v.x < -sx * v.z) mask |= 4u;
+        if (v.y > sy * v.z) mask |= 8u;
+        if (v.y < -sy * v.z) mask |= 16u;
+        outside_all &= mask;
+    }
+    // A vertex that is not finite is left to the setup, which drops the triangle.
+    if (outside_all != 0u) return;
+    if (faces_away(tri, p[0], p[1], p[2])) {
+        atomicAdd(stats[STAT_CONE_CULLED], 1u);
+        return;
+    }
+    kept_triangles[atomicAdd(stats[STAT_TRIANGLES_KEPT], 1u)] = tri;
+}
