@@ -78,7 +78,8 @@ fn capped_nbuffer_levels_keep_the_bounds_and_the_memory_follows() {
     e.set_scene(&scene).unwrap();
     let mut frames = Vec::new();
     for nbuffer_levels in [0, 3, 1] {
-        let s = RenderSettings { layered: LayeredSettings { nbuffer_levels, ..LayeredSettings::default() }, ..layered(96, 72, 9) };
+        let l = LayeredSettings { nbuffer_levels, depth_bounds: dofray_engine::primary::DepthBounds::NBuffers, ..LayeredSettings::default() };
+        let s = RenderSettings { layered: l, ..layered(96, 72, 9) };
         let f = e.render(&scene.camera, &s, None).unwrap();
         assert_eq!(f.nonfinite_samples, 0);
         frames.push(f);

@@ -272,6 +272,7 @@ impl Engine {
                 subintervals: settings.layered.subintervals,
                 nbuffer_precision: if settings.layered.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
                 nbuffer_levels: primary::nbuffer::capped_levels(settings.layered.nbuffer_levels, view.width, view.height),
+                depth_bounds: settings.layered.depth_bounds,
                 ..LayerSettings::default()
             };
             let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };

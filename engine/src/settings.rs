@@ -71,6 +71,15 @@ pub struct LayeredSettings {
     /// less device memory (`dofray bench --preset memory`).
     #[serde(default = "default_nbuffer_levels")]
     pub nbuffer_levels: u32,
+    /// The depth bounds of the camera's layered image: a min/max pyramid of conservative ranges
+    /// (a third of a level's memory: 0.9 MB against 12.9 MB of N-buffers at 800x600), or
+    /// N-buffers (`nbuffer_levels`, `nbuffer_half`), whose bounds of a footprint are tighter.
+    #[serde(default = "default_camera_bounds")]
+    pub depth_bounds: crate::primary::DepthBounds,
+}
+
+fn default_camera_bounds() -> crate::primary::DepthBounds {
+    crate::primary::DepthBounds::Pyramid
 }
 
 fn default_ray_batch() -> u32 {
@@ -97,6 +106,7 @@ impl Default for LayeredSettings {
             subintervals: 128,
             guard_band: 0.08,
             nbuffer_levels: default_nbuffer_levels(),
+            depth_bounds: default_camera_bounds(),
         }
     }
 }

@@ -21,4 +21,35 @@ uvec2 pyramid_level_size(uvec2 size, uint level) {
 // The word offset of level `level` (a macro: GLSL cannot pass a buffer to a function).
 #define pyramid_level_offset(buf, level) (buf[level])
 
+// Defines the queries of a pyramid held in buffer array BUF over a WIDTH x HEIGHT image of
+// LEVELS levels (GLSL cannot pass a buffer to a function, so each pyramid gets its own):
+//   vec2 NAME_texel(uint k, ivec2 q): texel q of level k, as (min, max);
+//   vec2 NAME(ivec2 lo, ivec2 hi): the range over the pixel rectangle [lo, hi], from the texels
+//   of level k that cover it: at the level where the rectangle spans two blocks at most
+//   (hi - lo < 2^k), lowered by FINE, so that it reads up to (2^(FINE+1))^2 texels for a tighter
+//   cover (FINE 0: four reads, for a query per ray; 2: up to 64, for a query shared by a tile's
+//   rays). TALLY is a statement run at each texel read (a counter).
+#define DEFINE_PYRAMID_BOUNDS(NAME, BUF, WIDTH, HEIGHT, LEVELS, FINE, TALLY) \
+vec2 NAME##_texel(uint k, ivec2 q) { \
+    TALLY; \
+    uint w = (uint(WIDTH) + (1u << k) - 1u) >> k; \
+    return nbuffer_decode_f16(BUF[pyramid_level_offset(BUF, k) + uint(q.y) * w + uint(q.x)]); \
+} \
+vec2 NAME(ivec2 lo, ivec2 hi) { \
+    ivec2 last = ivec2(int(WIDTH) - 1, int(HEIGHT) - 1); \
+    lo = clamp(lo, ivec2(0), last); \
+    hi = clamp(hi, ivec2(0), last); \
+    int k = min(findMSB(uint(max(hi.x - lo.x, hi.y - lo.y))) + 1, int(LEVELS) - 1); \
+    k = max(k - int(FINE), 0); \
+    ivec2 a = lo >> k, b = hi >> k; \
+    vec2 r = vec2(PYRAMID_INF, -PYRAMID_INF); \
+    for (int y = a.y; y <= b.y; ++y) { \
+        for (int x = a.x; x <= b.x; ++x) { \
+            vec2 t = NAME##_texel(uint(k), ivec2(x, y)); \
+            r = vec2(min(r.x, t.x), max(r.y, t.y)); \
+        } \
+    } \
+    return r; \
+}
+
 #endif

@@ -18,6 +18,7 @@
 #include "common/shading.glsl"
 #include "common/bvh.glsl"
 #include "common/layers.glsl"
+#include "common/pyramid.glsl"
 
 layout(std430, set = 1, binding = 0) buffer Accum { vec4 accum[]; };
 layout(std430, set = 1, binding = 1) readonly buffer Layers { uint64_t layers[]; };
@@ -50,6 +51,9 @@ layout(constant_id = 2) const uint HIT_TEST = HIT_EXACT;
 // Angular sectors of the lens disk that share a footprint bound: 1, 4 or 16
 // (`LayeredSettings::sectors`).
 layout(constant_id = 5) const uint SECTORS = 4u;
+// The camera's layers keep a depth pyramid (`DepthBounds::Pyramid`, common/pyramid.glsl) in
+// `levels`, else N-buffers (common/layers.glsl).
+layout(constant_id = 6) const bool CAMERA_PYRAMID = true;
 
 layout(push_constant) uniform LayeredTraceParams {
     uint sample_begin;
@@ -88,9 +92,14 @@ vec2 level_texel(uint level, uint p) {
     return vec2(uintBitsToFloat(levels[i]), uintBitsToFloat(levels[i + 1u]));
 }
 
+// The tiles' footprint bounds are shared by their rays: read finely (up to 8 x 8 texels).
+DEFINE_PYRAMID_BOUNDS(camera_pyramid_bounds, levels, params.layer_width, params.layer_height, params.levels, 2, tally_7 += 1u)
+
 // Min and max layer depth over the pixel rectangle [lo, hi] (inclusive), from the N-buffers:
-// squares of the largest stored level that fits, anchored so that they cover the rectangle.
+// squares of the largest stored level that fits, anchored so that they cover the rectangle;
+// or the range of the depth pyramid's blocks that cover it.
 vec2 depth_bounds(ivec2 lo, ivec2 hi) {
+    if (CAMERA_PYRAMID) return camera_pyramid_bounds(lo, hi);
     ivec2 size = LAYER_SIZE;
     lo = clamp(lo, ivec2(0), size - 1);
     hi = clamp(hi, ivec2(0), size - 1);
@@ -377,7 +386,7 @@ void bound_tile() {
     uint sectors = clamp(SECTORS, 1u, 16u);
     if (gl_LocalInvocationIndex < sectors) {
         uint g = nbuffer_global_index(params.levels, uint(LAYER_SIZE.x * LAYER_SIZE.y), params.half_precision != 0u);
-        vec2 global = nbuffer_global_decode(levels[g], levels[g + 1u]);
+        vec2 global = CAMERA_PYRAMID ? camera_pyramid_bounds_texel(params.levels - 1u, ivec2(0)) : nbuffer_global_decode(levels[g], levels[g + 1u]);
         vec2 tile_lo = vec2(tile) + float(params.margin);
         vec2 tile_hi = min(vec2(tile + LENS_TILE), vec2(scene.image.xy)) + float(params.margin);
         tile_bounds[gl_LocalInvocationIndex] = narrow(tile_lo, tile_hi, sector_box(gl_LocalInvocationIndex, sectors), global);

@@ -88,26 +88,10 @@ layout(constant_id = 4) const bool HIERARCHICAL_WALK = true;
 
 #define CLUSTER_SIZE int(params.cluster_size)
 
-// Texel (x, y) of level k of the cluster image's depth pyramid.
-vec2 cluster_pyramid_texel(uint k, ivec2 q) {
-    stally_9 += 1u;
-    uint w = (params.cluster_size + (1u << k) - 1u) >> k;
-    return nbuffer_decode_f16(cluster_pyramid[pyramid_level_offset(cluster_pyramid, k) + uint(q.y) * w + uint(q.x)]);
-}
-
-// The range of every depth the cluster image's layers can be met at over the pixel rectangle
-// [lo, hi]: the 2 x 2 texels of the lowest pyramid level whose blocks cover it.
-vec2 cluster_depth_bounds(ivec2 lo, ivec2 hi) {
-    lo = clamp(lo, ivec2(0), ivec2(CLUSTER_SIZE - 1));
-    hi = clamp(hi, ivec2(0), ivec2(CLUSTER_SIZE - 1));
-    // At level k the rectangle spans two blocks at most once hi - lo < 2^k.
-    uint k = uint(findMSB(uint(max(hi.x - lo.x, hi.y - lo.y))) + 1);
-    k = min(k, params.cluster_levels - 1u);
-    ivec2 a = lo >> int(k), b = hi >> int(k);
-    vec2 t0 = cluster_pyramid_texel(k, a), t1 = cluster_pyramid_texel(k, ivec2(b.x, a.y));
-    vec2 t2 = cluster_pyramid_texel(k, ivec2(a.x, b.y)), t3 = cluster_pyramid_texel(k, b);
-    return vec2(min(min(t0.x, t1.x), min(t2.x, t3.x)), max(max(t0.y, t1.y), max(t2.y, t3.y)));
-}
+// cluster_pyramid_texel(k, q) and cluster_depth_bounds(lo, hi): the cluster image's depth
+// pyramid (common/pyramid.glsl), whose ranges hold every depth its layers can be met at.
+DEFINE_PYRAMID_BOUNDS(cluster_depth_bounds, cluster_pyramid, params.cluster_size, params.cluster_size, params.cluster_levels, 0, stally_9 += 1u)
+#define cluster_pyramid_texel cluster_depth_bounds_texel
 
 // The cluster's view of a world point: (x, y, depth) in its eye frame.
 vec3 cluster_view(Cluster c, vec3 p) {

@@ -129,6 +129,10 @@ struct RenderArgs {
     /// Layered tracer: most N-buffer levels of the camera's layered image (0: all it needs)
     #[arg(long)]
     nbuffer_levels: Option<u32>,
+    /// Layered tracer: the camera's depth bounds, "pyramid" (a min/max mip pyramid) or
+    /// "nbuffers" (full-resolution N-buffers, with --nbuffer-levels and --nbuffer-f32)
+    #[arg(long, default_value = "pyramid")]
+    depth_bounds: String,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -229,6 +233,7 @@ fn render(args: RenderArgs) -> CliResult {
             thickness: args.thickness,
             nbuffer_half: !args.nbuffer_f32,
             nbuffer_levels: args.nbuffer_levels.unwrap_or(LayeredSettings::default().nbuffer_levels),
+            depth_bounds: args.depth_bounds.parse()?,
             guard_band: args.guard_band,
             ..LayeredSettings::default()
         },

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
+use crate::primary::DepthBounds;
 use crate::secondary::Polyhedron;
 use crate::settings::{Glass, HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
 
@@ -279,17 +280,18 @@ impl Suite {
     }
 
     /// The frame's memory against its time and error: on each scene, the reference and the
-    /// layered frame with the camera's N-buffer levels all the image needs (0) and capped at
-    /// 7, 6, 5 (the default) and 4, and the guard band at 0.05 instead of 0.08, the secondary
-    /// stage on. The
-    /// report's peak bytes and per-buffer peaks tell what each setting saves.
+    /// layered frame with the camera's depth pyramid (the default), with N-buffers of all the
+    /// levels the image needs (0) and capped at 7, 6, 5 and 4, and the guard band at 0.05
+    /// instead of 0.08, the secondary stage on. The report's peak bytes and per-buffer peaks
+    /// tell what each setting saves.
     pub fn memory(scenes: &[PathBuf], size: (u32, u32), spp: u32) -> Suite {
         let d = LayeredSettings::default();
         let mut cases = Vec::new();
         for s in scenes {
             cases.push(Case { headline: true, ..reference_case(s, size, spp, false) });
-            let mut variants = vec![LayeredSettings { nbuffer_levels: 0, ..d.clone() }];
-            variants.extend([7, 6, 5, 4].map(|nbuffer_levels| LayeredSettings { nbuffer_levels, ..d.clone() }));
+            let nbuffers = LayeredSettings { depth_bounds: DepthBounds::NBuffers, ..d.clone() };
+            let mut variants = vec![LayeredSettings { nbuffer_levels: 0, ..nbuffers.clone() }];
+            variants.extend([7, 6, 5, 4].map(|nbuffer_levels| LayeredSettings { nbuffer_levels, ..nbuffers.clone() }));
             variants.push(LayeredSettings { guard_band: 0.05, ..d.clone() });
             for v in variants {
                 let headline = v == d;

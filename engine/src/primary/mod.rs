@@ -202,6 +202,17 @@ impl Default for LayerSettings {
     }
 }
 
+impl std::str::FromStr for DepthBounds {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "pyramid" => Ok(DepthBounds::Pyramid),
+            "nbuffers" => Ok(DepthBounds::NBuffers),
+            _ => Err(Error::Settings(format!("depth bounds \"{s}\" must be \"pyramid\" or \"nbuffers\""))),
+        }
+    }
+}
+
 /// Which depth bounds a layered image keeps (`LayerSettings::depth_bounds`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]

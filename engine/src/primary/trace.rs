@@ -116,7 +116,7 @@ impl TraceStats {
 }
 
 /// What a lens-ray pipeline (`primary/trace`, `secondary/trace`) is specialized for: the
-/// specialization constants 0 to 5 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
+/// specialization constants 0 to 6 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
 /// glsl/primary/trace.comp and glsl/secondary/cluster_trace.glsl. Each frame uses the variant of its settings and scene, whose
 /// kernel carries no code for the others.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -134,6 +134,8 @@ pub struct LensVariant {
     pub hierarchical: bool,
     /// Lens sectors sharing a footprint bound (`SECTORS`).
     pub sectors: u32,
+    /// The camera's layers keep a depth pyramid, not N-buffers (`CAMERA_PYRAMID`).
+    pub camera_pyramid: bool,
 }
 
 impl LensVariant {
@@ -145,17 +147,18 @@ impl LensVariant {
             marking,
             hierarchical: settings.secondary.hierarchical_walk,
             sectors: settings.layered.sectors,
+            camera_pyramid: settings.layered.depth_bounds == crate::primary::DepthBounds::Pyramid,
         }
     }
 
-    /// The values of constant_id 0 to 5.
-    pub fn constants(&self) -> [u32; 6] {
+    /// The values of constant_id 0 to 6.
+    pub fn constants(&self) -> [u32; 7] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32]
     }
 }
 
