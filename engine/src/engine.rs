@@ -380,10 +380,17 @@ impl Engine {
                     p(pixels * end as u64, total_rays);
                 }
             }
-            if let (Some(sf), Some(l)) = (secondary.as_mut(), layers.as_ref()) {
+            if let (Some(sf), Some(l)) = (secondary.as_mut(), layers.as_mut()) {
                 let margin = (l.width - w) / 2;
                 let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (0, n, n), l.levels, (l.width, l.height), margin);
-                let camera_set = [accum.info(), l.layers_info(), l.bounds_info(), frame_buffers[1].info()];
+                // The secondary stage's lens rays start from the primary trace's stored tile
+                // bounds: the camera's depth bounds go before the cluster images come (the
+                // layers stand in for them in the set).
+                {
+                    let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+                    l.release_bounds(&mut gpu);
+                }
+                let camera_set = [accum.info(), l.layers_info(), l.layers_info(), frame_buffers[1].info()];
                 let scene_buffers = scene.buffers(settings.all_diffuse);
                 let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
                 self.secondary.run(&mut gpu, &mut self.primary, sf, &scene_buffers, &camera_set, tp, settings, &mut timings)?;

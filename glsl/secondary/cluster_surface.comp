@@ -13,15 +13,9 @@
 
 layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
-// Mirrors `SpecularPixel` of glsl/secondary/classify.glsl (the classification writes them).
-struct SpecularPixelRecord {
-    vec3 position;
-    uint pixel;
-    vec3 direction;
-    uint state;  // bit 2 valid, bits 8-31 cluster
-};
-
-layout(std430, set = 0, binding = 1) readonly buffer SpecularPixels { SpecularPixelRecord records[]; };
+// The specular pixels' surface points and clusters (secondary/surface_points.comp): xyz the
+// point, w the cluster's index as bits.
+layout(std430, set = 0, binding = 1) readonly buffer SurfacePoints { vec4 points[]; };
 layout(std430, set = 0, binding = 2) buffer SurfaceDepth { uint surface_depth[]; };
 
 layout(push_constant) uniform CullParams {
@@ -34,10 +28,10 @@ layout(push_constant) uniform CullParams {
 void main() {
     uint i = gl_GlobalInvocationID.x;
     if (i >= params.records) return;
-    SpecularPixelRecord r = records[i];
-    if ((r.state & 4u) == 0u || (r.state >> 8) != params.cluster) return;
+    vec4 r = points[i];
+    if (floatBitsToUint(r.w) != params.cluster) return;
     Cluster c = clusters[params.cluster];
-    vec3 q = r.position - c.eye.xyz;
+    vec3 q = r.xyz - c.eye.xyz;
     float z = dot(q, c.forward.xyz);
     if (!(z > 0.0)) return;
     float t = c.forward.w;

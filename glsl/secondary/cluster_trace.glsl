@@ -26,7 +26,7 @@
 layout(std430, set = 2, binding = 1) readonly buffer ClusterLayers { uint64_t cluster_layers[]; };
 // The cluster image's depth pyramid (common/pyramid.glsl).
 layout(std430, set = 2, binding = 2) readonly buffer ClusterPyramid { uint cluster_pyramid[]; };
-// Two words per output pixel: bit c set when a lens ray of the pixel meets cluster c.
+// Per output pixel, mark_words() words: bit c set when a lens ray of the pixel meets cluster c.
 layout(std430, set = 2, binding = 3) buffer ClusterMarks { uint marks[]; };
 // [0] secondary rays, [1] hits, [2] misses, [3] rays outside the frustum, [4] steps of their
 // walks (pyramid blocks, or pixels of the unit walk), [5] specular hits owned by no cluster,
@@ -320,13 +320,25 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     return best;
 }
 
+// Words of marks per pixel: one for up to 32 clusters (the frames the paper's 20 to 30 make),
+// two for up to 64 (engine/src/secondary/frame.rs sizes the buffer the same way).
+uint mark_words() {
+    return min(cluster_header.count, MAX_CLUSTERS) > 32u ? 2u : 1u;
+}
+
+// Whether pixel `index` is marked for cluster c.
+bool marked_for(uint index, uint c) {
+    return (marks[mark_words() * index + (c >> 5)] & (1u << (c & 31u))) != 0u;
+}
+
 // Adds the clusters in `bits` to pixel `index`'s marks, counting each pixel once per cluster
 // when its bit is first set (marks persist over the submissions of a frame): the host sizes each
 // cluster's submissions by its marked pixels.
 void mark_clusters(uint index, uvec2 bits) {
-    uvec2 fresh = bits & ~uvec2(marks[2u * index], marks[2u * index + 1u]);
-    marks[2u * index] |= bits.x;
-    marks[2u * index + 1u] |= bits.y;
+    uint words = mark_words();
+    uvec2 fresh = bits & ~uvec2(marks[words * index], words > 1u ? marks[words * index + 1u] : 0u);
+    marks[words * index] |= bits.x;
+    if (words > 1u) marks[words * index + 1u] |= bits.y;
     for (uint w = 0u; w < 2u; ++w) {
         while (fresh[w] != 0u) {
             uint b = uint(findLSB(fresh[w]));

@@ -16,7 +16,7 @@ void main() {
     if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) return;
     uint index = pixel.y * scene.image.x + pixel.x;
     uint c = params.cluster;
-    if ((marks[2u * index + (c >> 5)] & (1u << (c & 31u))) != 0u) {
+    if (marked_for(index, c)) {
         uint k = atomicAdd(marked_pixels[0], 1u);
         marked_pixels[1u + k] = index;
     }

@@ -525,9 +525,9 @@ impl LayerImage {
         }
     }
 
-    /// Frees the N-buffers (an image built without them in its build: they come back with
-    /// `build_nbuffers`).
-    pub fn release_nbuffers(&mut self, gpu: &mut Gpu) {
+    /// Frees the depth bounds (N-buffers or pyramid), once no pass reads them: they come back
+    /// with the next `render` (or `build_nbuffers`).
+    pub fn release_bounds(&mut self, gpu: &mut Gpu) {
         if let Some(b) = self.buffers[NBUFFER].take() {
             gpu.memory.free(gpu.ctx, b);
         }

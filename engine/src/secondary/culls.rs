@@ -15,6 +15,36 @@ use crate::secondary::{ClusterInfo, CLUSTER_REFLECT};
 use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
 
 pub const SURFACE_PASS: &str = "secondary/cluster_surface";
+pub const POINTS_PASS: &str = "secondary/surface_points";
+
+/// Bytes of one surface point (glsl/secondary/surface_points.comp).
+pub const POINT_BYTES: u64 = 16;
+
+/// Workgroups along x of `secondary/surface_points`: rows of them, so that any number of
+/// records fits the dispatch limits.
+pub const ROW_GROUPS: u32 = 1024;
+
+/// Mirrors `SurfacePointsParams` in glsl/secondary/surface_points.comp.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct SurfacePointsParams {
+    pub records: u32,
+    pub row_groups: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+pub fn points_pipeline(ctx: &Context) -> Result<ComputePipeline> {
+    ComputePipeline::new(
+        ctx,
+        &PipelineDesc {
+            name: POINTS_PASS,
+            sets: &[&[Binding::Storage; 2]],
+            push_constant_bytes: std::mem::size_of::<SurfacePointsParams>() as u32,
+            local_size: [64, 1, 1],
+        },
+    )
+}
 
 /// Mirrors `CullParams` in glsl/secondary/cluster_surface.comp.
 #[repr(C)]
@@ -81,5 +111,6 @@ mod tests {
     #[test]
     fn push_constants_match_the_shaders() {
         crate::assert_block_layout!("secondary/cluster_surface.comp", "CullParams", CullParams, [cluster, size, records, _pad0]);
+        crate::assert_block_layout!("secondary/surface_points.comp", "SurfacePointsParams", SurfacePointsParams, [records, row_groups, _pad0, _pad1]);
     }
 }

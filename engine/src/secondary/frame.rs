@@ -56,6 +56,7 @@ pub struct SecondaryPasses {
     trace: PipelineVariants<LensVariant>,
     gather: PipelineVariants<LensVariant>,
     surface: ComputePipeline,
+    points: ComputePipeline,
     dispatch_args: ComputePipeline,
     arena: DescriptorArena,
 }
@@ -63,6 +64,8 @@ pub struct SecondaryPasses {
 /// The buffers of one frame's secondary stage.
 pub struct SecondaryFrame {
     pub classification: Classification,
+    /// The specular records' points and clusters, for cull 2 (`secondary/surface_points`).
+    surface_points: Option<Buffer>,
     per_cluster: Vec<ClusterWork>,
     culls: CullStats,
     marks: Buffer,
@@ -85,7 +88,7 @@ impl SecondaryPasses {
                 p.destroy(ctx);
             }
         };
-        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 2] = [&culls::surface_pipeline, &crate::vk::indirect::pipeline];
+        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 3] = [&culls::surface_pipeline, &culls::points_pipeline, &crate::vk::indirect::pipeline];
         for build in builds {
             match build(ctx) {
                 Ok(p) => made.push(p),
@@ -111,8 +114,9 @@ impl SecondaryPasses {
                 return Err(e);
             }
         };
-        let dispatch_args = made.pop().expect("two pipelines");
-        let surface = made.pop().expect("two pipelines");
+        let dispatch_args = made.pop().expect("three pipelines");
+        let points = made.pop().expect("three pipelines");
+        let surface = made.pop().expect("three pipelines");
         Ok(SecondaryPasses {
             classifier,
             marked: PipelineVariants::new(strace::marked_pipeline),
@@ -120,6 +124,7 @@ impl SecondaryPasses {
             trace: PipelineVariants::new(strace::trace_pipeline),
             gather: PipelineVariants::new(strace::gather_pipeline),
             surface,
+            points,
             dispatch_args,
             arena,
         })
@@ -131,6 +136,7 @@ impl SecondaryPasses {
             v.destroy(ctx);
         }
         self.surface.destroy(ctx);
+        self.points.destroy(ctx);
         self.dispatch_args.destroy(ctx);
         self.arena.destroy(ctx);
     }
@@ -147,12 +153,19 @@ impl SecondaryPasses {
     ) -> Result<Option<SecondaryFrame>> {
         let sec = &settings.secondary;
         let cs = ClusterSettings { keep_pixels: sec.cull_surface, ..sec.clusters.clone() };
-        let classification = self.classifier.classify(gpu, camera_layers, margin, settings.width, settings.height, &cs)?;
+        let mut classification = self.classifier.classify(gpu, camera_layers, margin, settings.width, settings.height, &cs)?;
         merge_timings(timings, &classification.timings);
         if classification.clusters.is_empty() {
             classification.destroy(gpu);
             return Ok(None);
         }
+        let mut surface_points = match self.surface_points(gpu, &mut classification, timings) {
+            Ok(p) => p,
+            Err(e) => {
+                classification.destroy(gpu);
+                return Err(e);
+            }
+        };
         let pixels = settings.width as u64 * settings.height as u64;
         let size = sec.image_size;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
@@ -160,7 +173,9 @@ impl SecondaryPasses {
         let tiles = settings.width.div_ceil(8) as u64 * settings.height.div_ceil(8) as u64;
         let specs: [(&str, u64, MemoryLocation, vk::BufferUsageFlags); 5] = [
             ("secondary.tile_bounds", tiles * settings.layered.sectors as u64 * 8, MemoryLocation::GpuOnly, storage),
-            ("secondary.marks", pixels * 8, MemoryLocation::GpuOnly, storage),
+            // One word a pixel for up to 32 clusters, two for more (mark_words in
+            // glsl/secondary/cluster_trace.glsl).
+            ("secondary.marks", pixels * 4 * if classification.clusters.len() > 32 { 2 } else { 1 }, MemoryLocation::GpuOnly, storage),
             ("secondary.trace_stats", (strace::STAT_WORDS * 4) as u64, MemoryLocation::GpuOnly, storage),
             ("secondary.surface_depth", size as u64 * size as u64 * 4, MemoryLocation::GpuOnly, storage),
             ("secondary.readback", (strace::STAT_WORDS * 4) as u64, MemoryLocation::GpuToCpu, vk::BufferUsageFlags::TRANSFER_DST),
@@ -169,7 +184,7 @@ impl SecondaryPasses {
             match gpu.memory.create_buffer(gpu.ctx, name, bytes, usage, location) {
                 Ok(b) => made.push(b),
                 Err(e) => {
-                    for b in made {
+                    for b in made.into_iter().chain(surface_points.take()) {
                         gpu.memory.free(gpu.ctx, b);
                     }
                     classification.destroy(gpu);
@@ -193,7 +208,7 @@ impl SecondaryPasses {
         }) {
             Ok(i) => i,
             Err(e) => {
-                for b in made {
+                for b in made.into_iter().chain(surface_points.take()) {
                     gpu.memory.free(gpu.ctx, b);
                 }
                 classification.destroy(gpu);
@@ -207,6 +222,7 @@ impl SecondaryPasses {
         let tile_bounds = made.pop().expect("five buffers");
         Ok(Some(SecondaryFrame {
             classification,
+            surface_points,
             per_cluster: Vec::new(),
             culls: CullStats::default(),
             marks,
@@ -217,6 +233,41 @@ impl SecondaryPasses {
             batch: None,
             cluster_image,
         }))
+    }
+
+    /// What cull 2 needs of the classification's records (their points and clusters, 16 bytes
+    /// each), the records themselves freed: `None` without them (cull 2 off).
+    fn surface_points(&mut self, gpu: &mut Gpu, classification: &mut Classification, timings: &mut Vec<PassTiming>) -> Result<Option<Buffer>> {
+        let Some(records) = classification.pixels.take() else { return Ok(None) };
+        let n = classification.total_pixels;
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
+        let result = (|| {
+            let points = gpu.memory.create_buffer(gpu.ctx, "secondary.surface_points", n.max(1) as u64 * culls::POINT_BYTES, storage, MemoryLocation::GpuOnly)?;
+            let run = (|| {
+                self.arena.reset(gpu.ctx)?;
+                let set = self.arena.bind(gpu.ctx, &self.points, 0, &[records.info(), points.info()])?;
+                let groups = n.div_ceil(64);
+                let rows = groups.div_ceil(culls::ROW_GROUPS).max(1);
+                let p = culls::SurfacePointsParams { records: n, row_groups: culls::ROW_GROUPS, ..Default::default() };
+                let mut rec = gpu.commands.begin(gpu.ctx)?;
+                rec.barrier();
+                rec.begin_pass(culls::POINTS_PASS);
+                rec.dispatch(&self.points, &[set], &p, [culls::ROW_GROUPS.min(groups.max(1)) * 64, rows, 1]);
+                rec.end_pass();
+                rec.barrier();
+                merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
+                Ok(())
+            })();
+            match run {
+                Ok(()) => Ok(points),
+                Err(e) => {
+                    gpu.memory.free(gpu.ctx, points);
+                    Err(e)
+                }
+            }
+        })();
+        gpu.memory.free(gpu.ctx, records);
+        result.map(Some)
     }
 
     /// Builds and traces every cluster in turn (after the primary trace marked them). `trace_params` are the frame's
@@ -253,29 +304,6 @@ impl SecondaryPasses {
         let marked = frame.read(gpu)?.marked_pixels;
         let most = frame.classification.clusters.iter().enumerate().map(|(c, _)| marked.get(c).copied().unwrap_or(0)).max().unwrap_or(0);
         let capacity = sec.ray_batch;
-        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
-        let mut batch: Vec<Buffer> = Vec::new();
-        for (name, bytes, usage) in [
-            ("secondary.marked_pixels", (most as u64 + 1) * 4, storage),
-            ("secondary.ray_queue", strace::QUEUE_HEADER_BYTES + capacity as u64 * strace::QUEUED_RAY_BYTES, storage),
-            ("secondary.ray_results", capacity as u64 * strace::RESULT_BYTES, storage),
-            ("secondary.trace_args", crate::vk::indirect::ENTRY_BYTES, storage | vk::BufferUsageFlags::INDIRECT_BUFFER),
-        ] {
-            match gpu.memory.create_buffer(ctx, name, bytes, usage, MemoryLocation::GpuOnly) {
-                Ok(b) => batch.push(b),
-                Err(e) => {
-                    for b in batch {
-                        gpu.memory.free(ctx, b);
-                    }
-                    return Err(e);
-                }
-            }
-        }
-        let args = batch.pop().expect("four buffers");
-        let results = batch.pop().expect("four buffers");
-        let queue = batch.pop().expect("four buffers");
-        let list = batch.pop().expect("four buffers");
-        frame.batch = Some([list, queue, results, args]);
         let rays = if settings.glass == crate::settings::Glass::Fresnel { 2 } else { 1 };
         let size = frame.cluster_image.width;
         for (c, info) in frame.classification.clusters.clone().iter().enumerate() {
@@ -300,7 +328,7 @@ impl SecondaryPasses {
             let mut work = ClusterWork::default();
             // Cull 2 needs the cluster's own surface in its view before the peeling.
             self.arena.reset(ctx)?;
-            let records = frame.classification.pixels.as_ref().filter(|_| sec.cull_surface);
+            let records = frame.surface_points.as_ref().filter(|_| sec.cull_surface);
             if let Some(r) = records {
                 let set = self.arena.bind(ctx, &self.surface, 0, &[frame.classification.table.info(), r.info(), frame.surface.info()])?;
                 let cp = CullParams { cluster: c as u32, size, records: frame.classification.total_pixels, ..Default::default() };
@@ -329,6 +357,9 @@ impl SecondaryPasses {
             work.fragments = st.fragments;
             work.layer_texels = st.layer_texels;
             work.build_ms += total_ms(&frame.cluster_image.timings);
+            // The batches' buffers come after the build's are gone and go before the next
+            // build, so that the two sets never add up.
+            frame.allocate_batch(gpu, most, capacity)?;
             let passes = [&self.marked, &self.spawn, &self.trace, &self.gather].map(|v| v.get(variant).expect("built before the clusters"));
             let set2 = frame.set2();
             // One layout serves the four passes: sets bound for one bind for all.
@@ -378,12 +409,8 @@ impl SecondaryPasses {
                 work.trace_ms += total_ms(&t);
                 merge_timings(timings, &t);
             }
+            frame.release_batch(gpu);
             frame.per_cluster.push(work);
-        }
-        if let Some(b) = frame.batch.take() {
-            for buffer in b {
-                gpu.memory.free(ctx, buffer);
-            }
         }
         Ok(())
     }
@@ -409,6 +436,41 @@ fn rename(t: &[PassTiming], prefix: &str) -> Vec<PassTiming> {
 }
 
 impl SecondaryFrame {
+    /// Allocates the ray batches' buffers: the marked-pixel list for up to `most` pixels, the
+    /// queue and results of `capacity` rays, the trace's indirect dispatch.
+    fn allocate_batch(&mut self, gpu: &mut Gpu, most: u32, capacity: u32) -> Result<()> {
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
+        let mut batch: Vec<Buffer> = Vec::new();
+        for (name, bytes, usage) in [
+            ("secondary.marked_pixels", (most as u64 + 1) * 4, storage),
+            ("secondary.ray_queue", strace::QUEUE_HEADER_BYTES + capacity as u64 * strace::QUEUED_RAY_BYTES, storage),
+            ("secondary.ray_results", capacity as u64 * strace::RESULT_BYTES, storage),
+            ("secondary.trace_args", crate::vk::indirect::ENTRY_BYTES, storage | vk::BufferUsageFlags::INDIRECT_BUFFER),
+        ] {
+            match gpu.memory.create_buffer(gpu.ctx, name, bytes, usage, MemoryLocation::GpuOnly) {
+                Ok(b) => batch.push(b),
+                Err(e) => {
+                    for b in batch {
+                        gpu.memory.free(gpu.ctx, b);
+                    }
+                    return Err(e);
+                }
+            }
+        }
+        let args = batch.pop().expect("four buffers");
+        let results = batch.pop().expect("four buffers");
+        let queue = batch.pop().expect("four buffers");
+        let list = batch.pop().expect("four buffers");
+        self.batch = Some([list, queue, results, args]);
+        Ok(())
+    }
+
+    fn release_batch(&mut self, gpu: &mut Gpu) {
+        for b in self.batch.take().into_iter().flatten() {
+            gpu.memory.free(gpu.ctx, b);
+        }
+    }
+
     /// Set 2 of the primary trace and the ray batches (glsl/secondary/cluster_trace.glsl): the
     /// cluster table, the cluster image's layers and depth pyramid, the marks, the statistics,
     /// the tile bounds, and the batches' marked-pixel list, queue and results (the marks stand in
@@ -463,7 +525,7 @@ impl SecondaryFrame {
     }
 
     pub fn destroy(self, gpu: &mut Gpu) {
-        for b in [self.marks, self.stats, self.surface, self.readback, self.tile_bounds].into_iter().chain(self.batch.into_iter().flatten()) {
+        for b in [self.marks, self.stats, self.surface, self.readback, self.tile_bounds].into_iter().chain(self.batch.into_iter().flatten()).chain(self.surface_points) {
             gpu.memory.free(gpu.ctx, b);
         }
         self.cluster_image.destroy(gpu);
