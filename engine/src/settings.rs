@@ -82,6 +82,10 @@ fn default_camera_bounds() -> crate::primary::DepthBounds {
     crate::primary::DepthBounds::Pyramid
 }
 
+fn default_cluster_subintervals() -> u32 {
+    64
+}
+
 fn default_ray_batch() -> u32 {
     1 << 16
 }
@@ -124,6 +128,12 @@ pub struct SecondarySettings {
     pub image_size: u32,
     /// Depth layers of each cluster's image: the paper's 8.
     pub layers: u32,
+    /// Occupancy-histogram subintervals per pixel of each cluster's image (as
+    /// `LayeredSettings::subintervals`): 64, 2 MiB at 512x512. A cluster's view holds few
+    /// surfaces a pixel; against 128 (400x300, 36 lens samples) the PSNR moved by -0.007 dB on
+    /// teapot_mirror and -0.03 dB on dragon_mirror.
+    #[serde(default = "default_cluster_subintervals")]
+    pub subintervals: u32,
     /// Secondary rays walk a cluster image hierarchically over its depth pyramid, skipping the
     /// blocks their depth span misses (Hi-Z tracing); off, pixel by pixel (for the comparison
     /// of the two: they find the same hits).
@@ -150,6 +160,7 @@ impl Default for SecondarySettings {
             clusters: crate::secondary::ClusterSettings::default(),
             image_size: 512,
             layers: 8,
+            subintervals: default_cluster_subintervals(),
             hierarchical_walk: true,
             ray_batch: default_ray_batch(),
             cull_near: true,

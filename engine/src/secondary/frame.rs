@@ -194,7 +194,7 @@ impl SecondaryPasses {
         }
         let ls = LayerSettings {
             layers: sec.layers,
-            subintervals: settings.layered.subintervals,
+            subintervals: sec.subintervals,
             depth_bounds: DepthBounds::Pyramid,
             record_capacity: Some(cluster_record_capacity(gpu.scene.map(|s| s.triangle_count).unwrap_or(0))),
             ..LayerSettings::default()
