@@ -128,8 +128,8 @@ fn json_report_has_every_documented_field_and_csv_the_same_rows() {
     let case_fields = [
         "label", "scene", "scene_file", "triangles", "width", "height", "lens_samples", "seed", "tracer", "all_diffuse", "pixel_filter",
         "headline", "layered", "status", "reason", "runs", "warmup", "wall_ms", "gpu_ms", "passes", "memory", "nonfinite_samples", "layer_collisions", "layer_fragments", "clusters",
-        "cull_cone_triangles", "cull_triangles", "cull_surface_fragments", "cull_fragments", "error",
-        "reference_key",
+        "cull_cone_triangles", "cull_triangles", "cull_surface_fragments", "cull_fragments", "counters", "error",
+        "reference_key", "speedup_vs_reference",
     ];
     for c in cases {
         keys(c, "case", &case_fields);

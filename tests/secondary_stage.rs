@@ -273,3 +273,59 @@ fn secondary_frames_do_not_depend_on_how_the_samples_are_split() {
     assert_eq!(sa.stats.rays, sb.stats.rays, "secondary rays traced");
     assert!(frame_bits(&a) == frame_bits(&b), "the split changed the image: {:.2} dB", psnr(&a, &b));
 }
+
+#[test]
+fn the_hierarchical_walk_finds_the_unit_walks_hits_on_the_bundled_scenes() {
+    // Walking a cluster image over its depth pyramid skips only blocks whose conservative
+    // range the ray's depth span misses: the pixels it tests are those of the unit walk where a
+    // hit can be, so both find the same hits. Each bundled scene with mirrors or glass, at a
+    // small size, both ways.
+    let mut e = engine();
+    for name in ["teapot_mirror.toml", "water.toml", "dragon_mirror.toml", "sphere_mirror.toml"] {
+        let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes").join(name)).unwrap();
+        e.set_scene(&scene).unwrap();
+        let s = settings(96, 72, 4);
+        let mut unit = s.clone();
+        unit.secondary.hierarchical_walk = false;
+        let h = e.render(&scene.camera, &s, None).unwrap();
+        let u = e.render(&scene.camera, &unit, None).unwrap();
+        let (hs, us) = (&h.secondary.as_ref().unwrap().stats, &u.secondary.as_ref().unwrap().stats);
+        eprintln!(
+            "{name}: {} rays, {} hits both ways; pixels tested {} hierarchical, {} unit; PSNR {:.1} dB",
+            hs.rays,
+            hs.hits,
+            hs.pixel_tests,
+            us.pixel_tests,
+            psnr(&h, &u)
+        );
+        assert!(hs.rays > 0, "{name}: no secondary rays");
+        assert_eq!((hs.rays, hs.hits, hs.misses), (us.rays, us.hits, us.misses), "{name}: the walks found different hits");
+        assert!(hs.pixel_tests < us.pixel_tests, "{name}: the hierarchical walk tested {} pixels, the unit walk {}", hs.pixel_tests, us.pixel_tests);
+        assert_eq!(frame_bits(&h), frame_bits(&u), "{name}: the two walks' images differ");
+    }
+    assert_silent(&e);
+}
+
+#[test]
+fn more_than_32_clusters_mark_their_pixels_in_two_words() {
+    // Up to 32 clusters, a pixel's marks take one word; past that, two (mark_words in
+    // glsl/secondary/cluster_trace.glsl). The frame with more than 32 clusters must still send
+    // every secondary ray through exactly one cluster: it stays as close to the reference as the
+    // frame of a few clusters.
+    let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes/teapot_mirror.toml")).unwrap();
+    let mut many = settings(96, 72, 9);
+    many.secondary.clusters.target_clusters = 48;
+    many.secondary.clusters.max_per_face = 5;
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let f = e.render(&scene.camera, &many, None).unwrap();
+    let few = e.render(&scene.camera, &settings(96, 72, 9), None).unwrap();
+    let reference = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..many.clone() }, None).unwrap();
+    assert_silent(&e);
+    let clusters = f.secondary.as_ref().unwrap().clusters.len();
+    assert!(clusters > 32, "the frame made {clusters} clusters");
+    assert_eq!(f.nonfinite_samples, 0);
+    let (p_many, p_few) = (psnr(&f, &reference), psnr(&few, &reference));
+    eprintln!("{clusters} clusters: {p_many:.2} dB; {} clusters: {p_few:.2} dB", few.secondary.as_ref().unwrap().clusters.len());
+    assert!(p_many > p_few - 1.5, "{clusters} clusters: {p_many:.2} dB against the reference, {p_few:.2} dB with few");
+}

@@ -227,6 +227,8 @@ pub fn run_with_progress(suite: &Suite, opts: &Options, progress: &mut dyn FnMut
 
     let validation_messages = engine.validation_messages();
     drop(engine);
+    let mut cases: Vec<CaseReport> = results.into_iter().map(|r| r.expect("every case ran")).collect();
+    report::fill_speedups(&mut cases);
     Ok(Report {
         schema: report::SCHEMA.into(),
         dofray_version: env!("CARGO_PKG_VERSION").into(),
@@ -238,7 +240,7 @@ pub fn run_with_progress(suite: &Suite, opts: &Options, progress: &mut dyn FnMut
         options: OptionsReport { runs: opts.runs, warmup: opts.warmup, validation: opts.validation, memory_budget_bytes: opts.memory_budget },
         cache: CacheReport { dir: cache.dir().display().to_string(), hits: cache.hits, misses: cache.misses, entries: cache.entries.clone() },
         scenes,
-        cases: results.into_iter().map(|r| r.expect("every case ran")).collect(),
+        cases,
         validation_messages,
     })
 }
@@ -321,8 +323,10 @@ fn blank_report(case: &Case, triangles: Option<u64>, opts: &Options) -> CaseRepo
         cull_triangles: None,
         cull_surface_fragments: None,
         cull_fragments: None,
+        counters: None,
         error: None,
         reference_key: None,
+        speedup_vs_reference: None,
     }
 }
 
@@ -382,6 +386,13 @@ fn measure(engine: &mut Engine, cache: &mut ReferenceCache, ctx: &CaseContext, c
         r.cull_triangles = Some(sec.culls.triangles);
         r.cull_surface_fragments = Some(sec.culls.culled_by_surface);
         r.cull_fragments = Some(sec.culls.fragments);
+    }
+    if last.trace_stats.is_some() || last.secondary.is_some() {
+        r.counters = Some(serde_json::json!({
+            "primary": last.trace_stats,
+            "secondary": last.secondary.as_ref().map(|s| &s.stats),
+            "per_cluster": last.secondary.as_ref().map(|s| &s.per_cluster),
+        }));
     }
 
     let ref_settings = case.reference_settings();

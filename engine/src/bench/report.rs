@@ -174,13 +174,33 @@ pub struct CaseReport {
     pub cull_triangles: Option<u64>,
     pub cull_surface_fragments: Option<u64>,
     pub cull_fragments: Option<u64>,
+    /// Layered cases: what the primary trace (`primary::trace::TraceStats`) and the secondary
+    /// stage (`secondary::trace::SecondaryStats`: rays, walk steps, pixels tested, texels read,
+    /// triangle tests, pyramid reads) counted in the last frame.
+    #[serde(default)]
+    pub counters: Option<serde_json::Value>,
     pub error: Option<ErrorFigures>,
     pub reference_key: Option<String>,
+    /// The wall-clock median of the reference case of this run at the same scene, size, lens
+    /// samples, seed, pixel filter, glass mode and diffuse setting over this case's: how many
+    /// times faster it is (absent where the run has no such reference).
+    #[serde(default)]
+    pub speedup_vs_reference: Option<f64>,
 }
 
 impl CaseReport {
     pub fn ok(&self) -> bool {
         self.status == "ok"
+    }
+
+    /// Whether `reference` is the reference tracer's case of the frame this case renders.
+    fn is_reference_of(&self, reference: &CaseReport) -> bool {
+        reference.tracer == "reference"
+            && reference.ok()
+            && (reference.scene_file.as_str(), reference.width, reference.height, reference.lens_samples, reference.seed)
+                == (self.scene_file.as_str(), self.width, self.height, self.lens_samples, self.seed)
+            && (reference.all_diffuse, reference.glass.as_str(), reference.pixel_filter.as_str())
+                == (self.all_diffuse, self.glass.as_str(), self.pixel_filter.as_str())
     }
 
     /// The time the plots use: the GPU time where the device has timestamps, else wall clock.
@@ -190,6 +210,27 @@ impl CaseReport {
             (_, Some(w)) => Some(w.median),
             _ => None,
         }
+    }
+}
+
+/// Fills each image-space case's `speedup_vs_reference` from the reference case of the same
+/// frame in `cases`, measured in the same run.
+pub fn fill_speedups(cases: &mut [CaseReport]) {
+    let speedups: Vec<Option<f64>> = cases
+        .iter()
+        .map(|c| {
+            if c.tracer == "reference" || !c.ok() {
+                return None;
+            }
+            let reference = cases.iter().find(|r| c.is_reference_of(r))?;
+            match (reference.wall_ms, c.wall_ms) {
+                (Some(r), Some(t)) if t.median > 0.0 => Some(r.median / t.median),
+                _ => None,
+            }
+        })
+        .collect();
+    for (c, s) in cases.iter_mut().zip(speedups) {
+        c.speedup_vs_reference = s;
     }
 }
 
@@ -265,6 +306,7 @@ pub const CSV_COLUMNS: &[&str] = &[
     "cull_triangles",
     "cull_surface_fragments",
     "cull_fragments",
+    "speedup_vs_reference",
     "rel_mse",
     "mse",
     "psnr",
@@ -351,6 +393,7 @@ impl Report {
                 c.cull_triangles.map(|n| n.to_string()).unwrap_or_default(),
                 c.cull_surface_fragments.map(|n| n.to_string()).unwrap_or_default(),
                 c.cull_fragments.map(|n| n.to_string()).unwrap_or_default(),
+                num(c.speedup_vs_reference),
                 num(e.map(|e| e.rel_mse)),
                 num(e.map(|e| e.mse)),
                 // Identical images: an infinite PSNR, which JSON writes as null.
@@ -388,8 +431,8 @@ impl Report {
         let scene_w = self.cases.iter().map(|c| c.scene.len()).max().unwrap_or(5).max(5);
         let _ = writeln!(
             s,
-            "{:<scene_w$}  {:<label_w$}  {:>9}  {:>4}  {:>10}  {:>10}  {:>8}  {:>7}  {:>6}  {:>6}  {:>9}",
-            "scene", "case", "size", "spp", "wall ms", "GPU ms", "peak MiB", "PSNR", "SSIM", "FLIP", "rel MSE"
+            "{:<scene_w$}  {:<label_w$}  {:>9}  {:>4}  {:>10}  {:>10}  {:>8}  {:>8}  {:>7}  {:>6}  {:>6}  {:>9}",
+            "scene", "case", "size", "spp", "wall ms", "GPU ms", "speed-up", "peak MiB", "PSNR", "SSIM", "FLIP", "rel MSE"
         );
         for c in &self.cases {
             let size = format!("{}x{}", c.width, c.height);
@@ -405,9 +448,10 @@ impl Report {
             };
             let _ = writeln!(
                 s,
-                "{head}  {:>10}  {:>10}  {:>8}  {:>7}  {:>6}  {:>6}  {:>9}",
+                "{head}  {:>10}  {:>10}  {:>8}  {:>8}  {:>7}  {:>6}  {:>6}  {:>9}",
                 f(c.wall_ms.map(|w| w.median), 2),
                 f(c.gpu_ms.map(|w| w.median), 2),
+                f(c.speedup_vs_reference, 2),
                 f(c.memory.as_ref().map(|m| mib(m.peak_bytes)), 2),
                 psnr,
                 ssim,
@@ -456,6 +500,30 @@ mod tests {
         assert_eq!(Stat::of(&[]), None);
         assert_eq!(Stat::of(&[3.0, 1.0, 2.0]), Some(Stat { median: 2.0, min: 1.0, max: 3.0 }));
         assert_eq!(Stat::of(&[4.0, 1.0, 2.0, 3.0]).unwrap().median, 2.5);
+    }
+
+    #[test]
+    fn speedups_come_from_the_reference_of_the_same_frame() {
+        let case = |tracer: &str, label: &str, wall: f64, spp: u32| {
+            let mut c: CaseReport = serde_json::from_value(serde_json::json!({
+                "label": label, "scene": "s", "scene_file": "s.toml", "triangles": null, "width": 8, "height": 6,
+                "lens_samples": spp, "seed": 0, "tracer": tracer, "all_diffuse": false, "glass": "refract",
+                "pixel_filter": "box", "headline": true, "layered": null, "status": "ok", "reason": null, "runs": 1,
+                "warmup": 0, "wall_ms": null, "gpu_ms": null, "passes": [], "memory": null, "nonfinite_samples": null,
+                "layer_collisions": null, "layer_fragments": null, "clusters": null, "cull_cone_triangles": null,
+                "cull_triangles": null, "cull_surface_fragments": null, "cull_fragments": null, "error": null,
+                "reference_key": null
+            }))
+            .unwrap();
+            c.wall_ms = Some(Stat { median: wall, min: wall, max: wall });
+            c
+        };
+        let mut cases = vec![case("reference", "reference", 300.0, 16), case("layered", "layered", 100.0, 16), case("layered", "layered", 50.0, 36)];
+        fill_speedups(&mut cases);
+        assert_eq!(cases[0].speedup_vs_reference, None);
+        assert_eq!(cases[1].speedup_vs_reference, Some(3.0));
+        // No reference at 36 samples in the run.
+        assert_eq!(cases[2].speedup_vs_reference, None);
     }
 
     #[test]
