@@ -6,7 +6,9 @@
 // triangle goes when its three vertices lie behind the near plane, or beyond one side plane of
 // the image (widened by a pixel: a triangle beyond it covers no pixel centre, snapped or not),
 // or, for a virtual viewpoint's cull 3 (raster.cull), when it faces away from every ray of the
-// view's cone. What it keeps, the setup then treats as before.
+// view's cone. What it keeps goes to one of two lists: the few triangles that cross the near
+// plane or the guard band to the setup pipeline that clips, the rest to the one without that
+// code.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 
@@ -37,27 +39,35 @@ void main() {
     uint tri = gl_GlobalInvocationID.x;
     if (tri >= raster.caps.z) return;
     vec3 p[3];
-    uint outside_all = 31u;
+    uint outside_all = 31u, beyond_side = 15u, clip_any = 0u, clip_all = 31u;
     // The image's side slopes, a pixel wider.
     float sx = raster.right.w * (1.0 + 2.0 / float(raster.size.x));
     float sy = raster.up.w * (1.0 + 2.0 / float(raster.size.y));
     for (int i = 0; i < 3; ++i) {
         p[i] = tri_geometry[3u * tri + uint(i)].xyz;
-        vec3 d = p[i] - raster.eye.xyz;
-        vec3 v = vec3(dot(d, raster.right.xyz), dot(d, raster.up.xyz), dot(d, raster.forward.xyz));
-        uint mask = 0u;
-        if (v.z < raster.eye.w) mask |= 1u;
-        if (v.x > sx * v.z) mask |= 2u;
-        if (v.x < -sx * v.z) mask |= 4u;
-        if (v.y > sy * v.z) mask |= 8u;
-        if (v.y < -sy * v.z) mask |= 16u;
-        outside_all &= mask;
+        vec3 v = view_vertex(p[i]);
+        uint side = 0u;
+        if (v.x > sx * v.z) side |= 1u;
+        if (v.x < -sx * v.z) side |= 2u;
+        if (v.y > sy * v.z) side |= 4u;
+        if (v.y < -sy * v.z) side |= 8u;
+        beyond_side &= side;
+        // The setup's own planes (near, guard band), computed as it computes them.
+        uint planes = outside_planes(v);
+        clip_any |= planes;
+        clip_all &= planes;
     }
     // A vertex that is not finite is left to the setup, which drops the triangle.
-    if (outside_all != 0u) return;
+    if (beyond_side != 0u || clip_all != 0u) return;
     if (faces_away(tri, p[0], p[1], p[2])) {
         atomicAdd(stats[STAT_CONE_CULLED], 1u);
         return;
     }
-    kept_triangles[atomicAdd(stats[STAT_TRIANGLES_KEPT], 1u)] = tri;
+    atomicAdd(stats[STAT_TRIANGLES_KEPT], 1u);
+    if (clip_any != 0u) {
+        // The clip list, from the buffer's end, for the setup pipeline with the clipping code.
+        kept_triangles[raster.caps.z - 1u - atomicAdd(stats[STAT_TRIANGLES_CLIPPED], 1u)] = tri;
+    } else {
+        kept_triangles[atomicAdd(stats[STAT_TRIANGLES_PLAIN], 1u)] = tri;
+    }
 }

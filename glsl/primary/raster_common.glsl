@@ -45,6 +45,8 @@
 #define STAT_CONE_CULLED 10        // triangles facing away from every ray of the view's cone (raster_setup.comp)
 #define STAT_SURFACE_CULLED 11     // fragments in front of the view's own surface (peel_fragment.glsl)
 #define STAT_TRIANGLES_KEPT 12     // triangles cull_triangles.comp passes on to the setup
+#define STAT_TRIANGLES_CLIPPED 13  // of those, the ones that cross the near plane or the guard band
+#define STAT_TRIANGLES_PLAIN 14    // and the others
 #define STAT_COUNT 16
 
 // raster.peel.z: drop fragments nearer than the view's own surface at their pixel (a virtual
@@ -141,6 +143,37 @@ uint depth_subinterval(uint bits, uint lo, uint hi, uint n) {
 
 bool extent_is_small(ivec2 mn, ivec2 mx) {
     return all(lessThanEqual(mx - mn, ivec2(SMALL_EXTENT)));
+}
+
+// Signed distance to clip plane `p` (inside when >= 0): 0 near, 1-4 the guard band.
+float plane_distance(int p, vec3 v) {
+    precise float d;
+    if (p == 0) d = v.z - raster.eye.w;
+    else if (p == 1) d = raster.guard.x * v.z + v.x;
+    else if (p == 2) d = raster.guard.x * v.z - v.x;
+    else if (p == 3) d = raster.guard.y * v.z + v.y;
+    else d = raster.guard.y * v.z - v.y;
+    return d;
+}
+
+// A vertex in view space (x right, y up, z the linear depth), as every pass that tests it
+// against the planes computes it, bit for bit.
+vec3 view_vertex(vec3 p) {
+    precise vec3 d = p - raster.eye.xyz;
+    precise vec3 v;
+    v.x = d.x * raster.right.x + d.y * raster.right.y + d.z * raster.right.z;
+    v.y = d.x * raster.up.x + d.y * raster.up.y + d.z * raster.up.z;
+    v.z = d.x * raster.forward.x + d.y * raster.forward.y + d.z * raster.forward.z;
+    return v;
+}
+
+// Planes 0 to 4 that v lies outside of, as bits.
+uint outside_planes(vec3 v) {
+    uint mask = 0u;
+    for (int p = 0; p < 5; ++p) {
+        if (plane_distance(p, v) < 0.0) mask |= 1u << p;
+    }
+    return mask;
 }
 
 // A setup record unpacked (raster_setup.comp writes it, bin_scatter.comp reads it back).

@@ -27,21 +27,11 @@ layout(std430, set = 1, binding = 3) buffer BinRange { uint bin_range[]; };
 layout(std430, set = 1, binding = 4) buffer Stats { uint stats[]; };
 // Indices of the small setup records (extent_is_small), written up to the record capacity.
 layout(std430, set = 1, binding = 5) writeonly buffer SmallRecords { uint small_records[]; };
-// The triangles cull_triangles.comp kept, STAT_TRIANGLES_KEPT of them.
+// The triangles cull_triangles.comp kept: STAT_TRIANGLES_PLAIN from the start, the
+// STAT_TRIANGLES_CLIPPED that need clipping from the end.
 layout(std430, set = 1, binding = 6) readonly buffer KeptTriangles { uint kept_triangles[]; };
 
 #define MAX_POLY 9
-
-// Signed distance to clip plane `p` (inside when >= 0): 0 near, 1-4 the guard band.
-float plane_distance(int p, vec3 v) {
-    precise float d;
-    if (p == 0) d = v.z - raster.eye.w;
-    else if (p == 1) d = raster.guard.x * v.z + v.x;
-    else if (p == 2) d = raster.guard.x * v.z - v.x;
-    else if (p == 3) d = raster.guard.y * v.z + v.y;
-    else d = raster.guard.y * v.z - v.y;
-    return d;
-}
 
 // The point where the edge between an inside and an outside vertex meets the plane, always
 // computed from the inside vertex, so that two triangles sharing the edge get the same bits.
@@ -120,29 +110,35 @@ void emit(ivec2 a, ivec2 b, ivec2 c, float iza, float izb, float izc, uint tri) 
     bin_triangle(unpack_record(r0, r1, r2), small);
 }
 
+// The pipeline for the triangles that cross the near plane or a guard-band plane (the clip
+// list of cull_triangles.comp), with the clipping code; the other one, for the rest (almost
+// every triangle), carries none of it: on lavapipe a kernel pays for the code compiled into
+// it, taken or not.
+layout(constant_id = 0) const bool CLIPPING = false;
+
 void main() {
-    if (gl_GlobalInvocationID.x >= min(stats[STAT_TRIANGLES_KEPT], raster.caps.z)) return;
-    uint tri = kept_triangles[gl_GlobalInvocationID.x];
+    uint count = CLIPPING ? stats[STAT_TRIANGLES_CLIPPED] : stats[STAT_TRIANGLES_PLAIN];
+    if (gl_GlobalInvocationID.x >= min(count, raster.caps.z)) return;
+    // The clip list fills the kept list's buffer from its end (cull_triangles.comp).
+    uint tri = kept_triangles[CLIPPING ? raster.caps.z - 1u - gl_GlobalInvocationID.x : gl_GlobalInvocationID.x];
 
     vec3 poly[MAX_POLY];
     for (int i = 0; i < 3; ++i) {
-        precise vec3 d = tri_geometry[3u * tri + uint(i)].xyz - raster.eye.xyz;
-        precise vec3 v;
-        v.x = d.x * raster.right.x + d.y * raster.right.y + d.z * raster.right.z;
-        v.y = d.x * raster.up.x + d.y * raster.up.y + d.z * raster.up.z;
-        v.z = d.x * raster.forward.x + d.y * raster.forward.y + d.z * raster.forward.z;
+        vec3 v = view_vertex(tri_geometry[3u * tri + uint(i)].xyz);
         if (any(isnan(v)) || any(isinf(v))) return;
         poly[i] = v;
+    }
+    if (!CLIPPING) {
+        // Inside every plane (cull_triangles.comp computed the same distances).
+        emit(snap(poly[0]), snap(poly[1]), snap(poly[2]), 1.0 / poly[0].z, 1.0 / poly[1].z, 1.0 / poly[2].z, tri);
+        return;
     }
 
     // Which planes each vertex is outside of.
     uint outside_any = 0u;
     uint outside_all = 31u;
     for (int i = 0; i < 3; ++i) {
-        uint mask = 0u;
-        for (int p = 0; p < 5; ++p) {
-            if (plane_distance(p, poly[i]) < 0.0) mask |= 1u << p;
-        }
+        uint mask = outside_planes(poly[i]);
         outside_any |= mask;
         outside_all &= mask;
     }

@@ -366,10 +366,12 @@ const BUFFER_COUNT: usize = 16;
 const ARGS_SMALL: u32 = 0;
 const ARGS_RECORDS: u32 = 1;
 const ARGS_SETUP: u32 = 2;
+const ARGS_SETUP_CLIPPING: u32 = 3;
 // STAT_* words of glsl/primary/raster_common.glsl that those passes count.
 const STAT_RECORDS_REQUESTED: u32 = 0;
 const STAT_SMALL_RECORDS: u32 = 9;
-const STAT_TRIANGLES_KEPT: u32 = 12;
+const STAT_TRIANGLES_CLIPPED: u32 = 13;
+const STAT_TRIANGLES_PLAIN: u32 = 14;
 
 struct BufferSpec {
     name: &'static str,
@@ -413,7 +415,7 @@ fn buffer_specs(s: &LayerSettings, width: u32, height: u32, triangles: u32, reco
         gpu("texel_range", if s.depth_bounds == DepthBounds::Pyramid { pixels * 8 } else { 16 }),
         BufferSpec {
             name: "dispatch_args",
-            bytes: 3 * crate::vk::indirect::ENTRY_BYTES,
+            bytes: 4 * crate::vk::indirect::ENTRY_BYTES,
             usage: storage | vk::BufferUsageFlags::INDIRECT_BUFFER,
             location: MemoryLocation::GpuOnly,
         },
@@ -969,9 +971,11 @@ impl PrimaryLayers {
         rec.dispatch(&r.cull, &[scene_set, cull_set], &empty, [scene.triangle_count, 1, 1]);
         rec.end_pass();
         rec.barrier();
-        crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_TRIANGLES_KEPT, scene.triangle_count, 64, ARGS_SETUP);
+        crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_TRIANGLES_PLAIN, scene.triangle_count, 64, ARGS_SETUP);
+        crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_TRIANGLES_CLIPPED, scene.triangle_count, 64, ARGS_SETUP_CLIPPING);
         rec.begin_pass(raster::SETUP_PASS);
         rec.dispatch_indirect(&r.setup, &[scene_set, setup_set], &empty, args, at(ARGS_SETUP));
+        rec.dispatch_indirect(&r.setup_clipping, &[scene_set, setup_set], &empty, args, at(ARGS_SETUP_CLIPPING));
         rec.end_pass();
         rec.barrier();
         let cap = image.record_capacity;

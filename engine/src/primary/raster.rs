@@ -76,7 +76,9 @@ pub const FLAG_CULL_SURFACE: u32 = 1;
 
 pub struct RasterPasses {
     pub cull: ComputePipeline,
+    /// The setup without and with the clipping code (`CLIPPING` in raster_setup.comp).
     pub setup: ComputePipeline,
+    pub setup_clipping: ComputePipeline,
     pub scan: ComputePipeline,
     pub scatter: ComputePipeline,
 }
@@ -96,7 +98,7 @@ impl RasterPasses {
             PipelineDesc { name: SCAN_PASS, sets: &[SCAN], push_constant_bytes: 0, local_size: [256, 1, 1] },
             PipelineDesc { name: SCATTER_PASS, sets: &[SCATTER], push_constant_bytes: 0, local_size: [64, 1, 1] },
         ];
-        for desc in &descs {
+        for (k, desc) in descs.iter().enumerate() {
             match ComputePipeline::new(ctx, desc) {
                 Ok(p) => made.push(p),
                 Err(e) => {
@@ -106,17 +108,31 @@ impl RasterPasses {
                     return Err(e);
                 }
             }
+            // The setup twice: without the clipping code, then with it.
+            if k == 1 {
+                match ComputePipeline::new_specialized(ctx, desc, &[1]) {
+                    Ok(p) => made.push(p),
+                    Err(e) => {
+                        for mut p in made {
+                            p.destroy(ctx);
+                        }
+                        return Err(e);
+                    }
+                }
+            }
         }
-        let scatter = made.pop().expect("four pipelines");
-        let scan = made.pop().expect("four pipelines");
-        let setup = made.pop().expect("four pipelines");
-        let cull = made.pop().expect("four pipelines");
-        Ok(RasterPasses { cull, setup, scan, scatter })
+        let scatter = made.pop().expect("five pipelines");
+        let scan = made.pop().expect("five pipelines");
+        let setup_clipping = made.pop().expect("five pipelines");
+        let setup = made.pop().expect("five pipelines");
+        let cull = made.pop().expect("five pipelines");
+        Ok(RasterPasses { cull, setup, setup_clipping, scan, scatter })
     }
 
     pub fn destroy(&mut self, ctx: &Context) {
         self.cull.destroy(ctx);
         self.setup.destroy(ctx);
+        self.setup_clipping.destroy(ctx);
         self.scan.destroy(ctx);
         self.scatter.destroy(ctx);
     }
