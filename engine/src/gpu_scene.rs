@@ -86,6 +86,10 @@ pub struct GpuScene {
     /// that have specular materials.
     pub materials_diffuse: Option<Buffer>,
     pub tri_geometry: Buffer,
+    /// Per run of `CHUNK_TRIANGLES` consecutive triangles of the BVH order (neighbours in
+    /// space), their bounding box (min, max as two vec4): what the rasterizer's first cull
+    /// tests a whole run by (glsl/primary/cull_chunks.comp).
+    pub chunk_bounds: Buffer,
     pub bvh_nodes: Buffer,
     pub texture_info: Buffer,
     pub texels: Buffer,
@@ -121,10 +125,39 @@ impl GpuScene {
         if let Some(b) = self.materials_diffuse {
             memory.free(ctx, b);
         }
-        for b in [self.vertices, self.triangles, self.materials, self.tri_geometry, self.bvh_nodes, self.texture_info, self.texels, self.params] {
+        for b in [self.vertices, self.triangles, self.materials, self.tri_geometry, self.chunk_bounds, self.bvh_nodes, self.texture_info, self.texels, self.params] {
             memory.free(ctx, b);
         }
     }
+}
+
+/// Triangles a chunk of `GpuScene::chunk_bounds` holds: one workgroup of the cull.
+pub const CHUNK_TRIANGLES: usize = 64;
+
+/// The bounding box of each run of `CHUNK_TRIANGLES` triangles of `geometry` (BVH order), as
+/// (min, max) vec4 pairs; a chunk with a non-finite vertex gets an infinite box (never culled,
+/// the setup drops the triangle).
+fn chunk_bounds(geometry: &[[Vec3; 3]]) -> Vec<[f32; 4]> {
+    let mut out = Vec::with_capacity(geometry.len().div_ceil(CHUNK_TRIANGLES) * 2);
+    for chunk in geometry.chunks(CHUNK_TRIANGLES) {
+        let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+        for p in chunk.iter().flatten() {
+            if !p.is_finite() {
+                lo = Vec3::splat(f32::NEG_INFINITY);
+                hi = Vec3::splat(f32::INFINITY);
+                break;
+            }
+            lo = lo.min(*p);
+            hi = hi.max(*p);
+        }
+        out.push(lo.extend(0.0).into());
+        out.push(hi.extend(0.0).into());
+    }
+    if out.is_empty() {
+        out.push([0.0; 4]);
+        out.push([0.0; 4]);
+    }
+    out
 }
 
 /// Builds the BVH and the device arrays; `upload` copies host bytes into a new named
@@ -190,6 +223,7 @@ pub fn build(
         None
     };
     let tri_geometry = upload(ctx, memory, "scene.tri_geometry", bytemuck::cast_slice(&tri_geometry))?;
+    let chunk_bounds = upload(ctx, memory, "scene.chunk_bounds", bytemuck::cast_slice(&chunk_bounds(&geometry)))?;
     let bvh_nodes = upload(ctx, memory, "scene.bvh_nodes", bytemuck::cast_slice(&bvh.nodes))?;
     let texture_info = upload(ctx, memory, "scene.texture_info", bytemuck::cast_slice(&infos))?;
     let texels_buf = upload(ctx, memory, "scene.texels", bytemuck::cast_slice(&pack_texels(&texels)))?;
@@ -206,6 +240,7 @@ pub fn build(
         materials,
         materials_diffuse,
         tri_geometry,
+        chunk_bounds,
         bvh_nodes,
         texture_info,
         texels: texels_buf,

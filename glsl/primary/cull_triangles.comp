@@ -1,5 +1,6 @@
 #version 460
-// Raster pass 0 (engine/src/primary/raster.rs): one invocation per scene triangle keeps those
+// Raster pass 0b (engine/src/primary/raster.rs): one invocation per triangle of the chunks that
+// cull_chunks.comp kept (a workgroup a chunk, dispatched indirectly) keeps those
 // that can cover a pixel of the view, so that the setup (raster_setup.comp, the costliest code
 // per triangle) runs for them alone, dispatched indirectly: a virtual viewpoint sees a part of
 // the scene, and on lavapipe a culled triangle in a dispatch still costs its whole setup. A
@@ -20,6 +21,8 @@ layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 layout(std430, set = 1, binding = 1) buffer Stats { uint stats[]; };
 layout(std430, set = 1, binding = 2) writeonly buffer KeptTriangles { uint kept_triangles[]; };
+// The chunks of 64 triangles cull_chunks.comp kept: one workgroup each.
+layout(std430, set = 1, binding = 3) readonly buffer KeptChunks { uint kept_chunks[]; };
 
 // Cull 3 of a virtual viewpoint: whether the triangle faces away from every ray of the view's
 // cone. Its geometric normal is turned to the side its vertex normals point to, as
@@ -36,7 +39,7 @@ bool faces_away(uint tri, vec3 a, vec3 b, vec3 c) {
 }
 
 void main() {
-    uint tri = gl_GlobalInvocationID.x;
+    uint tri = kept_chunks[gl_WorkGroupID.x] * 64u + gl_LocalInvocationIndex;
     if (tri >= raster.caps.z) return;
     vec3 p[3];
     uint outside_all = 31u, beyond_side = 15u, clip_any = 0u, clip_all = 31u;

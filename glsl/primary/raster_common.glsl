@@ -47,6 +47,7 @@
 #define STAT_TRIANGLES_KEPT 12     // triangles cull_triangles.comp passes on to the setup
 #define STAT_TRIANGLES_CLIPPED 13  // of those, the ones that cross the near plane or the guard band
 #define STAT_TRIANGLES_PLAIN 14    // and the others
+#define STAT_CHUNKS_KEPT 15        // chunks of 64 triangles cull_chunks.comp kept
 #define STAT_COUNT 16
 
 // raster.peel.z: drop fragments nearer than the view's own surface at their pixel (a virtual

@@ -278,6 +278,11 @@ impl LayerSettings {
     }
 }
 
+/// Chunks of `gpu_scene::CHUNK_TRIANGLES` triangles of a scene of `triangles`.
+fn chunks(triangles: u32) -> u32 {
+    triangles.div_ceil(crate::gpu_scene::CHUNK_TRIANGLES as u32)
+}
+
 fn bins(width: u32, height: u32) -> u32 {
     width.div_ceil(raster::BIN_SIZE) * height.div_ceil(raster::BIN_SIZE)
 }
@@ -359,7 +364,8 @@ const SMALL_RECORDS: usize = 12;
 const TEXEL_RANGE: usize = 13;
 const DISPATCH_ARGS: usize = 14;
 const KEPT_TRIANGLES: usize = 15;
-const BUFFER_COUNT: usize = 16;
+const KEPT_CHUNKS: usize = 16;
+const BUFFER_COUNT: usize = 17;
 
 // Entries of DISPATCH_ARGS: the passes over the small records, over all setup records, and
 // over the triangles the cull kept.
@@ -367,11 +373,13 @@ const ARGS_SMALL: u32 = 0;
 const ARGS_RECORDS: u32 = 1;
 const ARGS_SETUP: u32 = 2;
 const ARGS_SETUP_CLIPPING: u32 = 3;
+const ARGS_CHUNKS: u32 = 4;
 // STAT_* words of glsl/primary/raster_common.glsl that those passes count.
 const STAT_RECORDS_REQUESTED: u32 = 0;
 const STAT_SMALL_RECORDS: u32 = 9;
 const STAT_TRIANGLES_CLIPPED: u32 = 13;
 const STAT_TRIANGLES_PLAIN: u32 = 14;
+const STAT_CHUNKS_KEPT: u32 = 15;
 
 struct BufferSpec {
     name: &'static str,
@@ -415,11 +423,12 @@ fn buffer_specs(s: &LayerSettings, width: u32, height: u32, triangles: u32, reco
         gpu("texel_range", if s.depth_bounds == DepthBounds::Pyramid { pixels * 8 } else { 16 }),
         BufferSpec {
             name: "dispatch_args",
-            bytes: 4 * crate::vk::indirect::ENTRY_BYTES,
+            bytes: 5 * crate::vk::indirect::ENTRY_BYTES,
             usage: storage | vk::BufferUsageFlags::INDIRECT_BUFFER,
             location: MemoryLocation::GpuOnly,
         },
         gpu("kept_triangles", triangles.max(1) as u64 * 4),
+        gpu("kept_chunks", chunks(triangles).max(1) as u64 * 4),
     ]
 }
 
@@ -520,7 +529,7 @@ impl LayerImage {
     /// N-buffers: at 800x600 with the default settings over 100K triangles, 15.7 MB of 50.3 MB.
     /// The next `render` allocates them again.
     pub fn release_build_buffers(&mut self, gpu: &mut Gpu) {
-        for which in [RECORDS, BINS, BIN_RANGE, PAIRS, PIXEL_RANGE, HISTOGRAM, FRAGMENT_COUNTS, SMALL_RECORDS, TEXEL_RANGE, DISPATCH_ARGS, KEPT_TRIANGLES] {
+        for which in [RECORDS, BINS, BIN_RANGE, PAIRS, PIXEL_RANGE, HISTOGRAM, FRAGMENT_COUNTS, SMALL_RECORDS, TEXEL_RANGE, DISPATCH_ARGS, KEPT_TRIANGLES, KEPT_CHUNKS] {
             if let Some(b) = self.buffers[which].take() {
                 gpu.memory.free(gpu.ctx, b);
             }
@@ -913,7 +922,8 @@ impl PrimaryLayers {
         let p = &self.peel;
         let scene_set = self.arena.bind(ctx, &r.setup, 0, &scene.buffers(false))?;
         let setup_set = self.arena.bind(ctx, &r.setup, 1, &[i(PARAMS), i(RECORDS), i(BINS), i(BIN_RANGE), i(STATS), i(SMALL_RECORDS), i(KEPT_TRIANGLES)])?;
-        let cull_set = self.arena.bind(ctx, &r.cull, 1, &[i(PARAMS), i(STATS), i(KEPT_TRIANGLES)])?;
+        let cull_set = self.arena.bind(ctx, &r.cull, 1, &[i(PARAMS), i(STATS), i(KEPT_TRIANGLES), i(KEPT_CHUNKS)])?;
+        let chunk_set = self.arena.bind(ctx, &r.cull_chunks, 0, &[i(PARAMS), i(STATS), scene.chunk_bounds.info(), i(KEPT_CHUNKS)])?;
         let scan_set = self.arena.bind(ctx, &r.scan, 0, &[i(PARAMS), i(BINS), i(STATS)])?;
         let scatter_set = self.arena.bind(ctx, &r.scatter, 0, &[i(PARAMS), i(RECORDS), i(BINS), i(PAIRS), i(STATS)])?;
         let raster_buffers = [
@@ -967,8 +977,14 @@ impl PrimaryLayers {
         let empty = ();
         let args = b(DISPATCH_ARGS);
         let at = |entry: u32| entry as u64 * crate::vk::indirect::ENTRY_BYTES;
+        let n_chunks = chunks(scene.triangle_count);
+        rec.begin_pass(raster::CHUNK_CULL_PASS);
+        rec.dispatch(&r.cull_chunks, &[chunk_set], &raster::CullChunksParams { chunks: n_chunks, _pad: [0; 3] }, [n_chunks, 1, 1]);
+        rec.end_pass();
+        rec.barrier();
+        crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_CHUNKS_KEPT, n_chunks, 1, ARGS_CHUNKS);
         rec.begin_pass(raster::CULL_PASS);
-        rec.dispatch(&r.cull, &[scene_set, cull_set], &empty, [scene.triangle_count, 1, 1]);
+        rec.dispatch_indirect(&r.cull, &[scene_set, cull_set], &empty, args, at(ARGS_CHUNKS));
         rec.end_pass();
         rec.barrier();
         crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_TRIANGLES_PLAIN, scene.triangle_count, 64, ARGS_SETUP);

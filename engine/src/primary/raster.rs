@@ -28,7 +28,16 @@ use crate::gpu_scene::SCENE_BINDINGS;
 use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
 use bytemuck::{Pod, Zeroable};
 
+pub const CHUNK_CULL_PASS: &str = "primary/cull_chunks";
 pub const CULL_PASS: &str = "primary/cull_triangles";
+
+/// Mirrors `CullChunksParams` (push constants) in glsl/primary/cull_chunks.comp.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct CullChunksParams {
+    pub chunks: u32,
+    pub _pad: [u32; 3],
+}
 pub const SETUP_PASS: &str = "primary/raster_setup";
 pub const SCAN_PASS: &str = "primary/bin_scan";
 pub const SCATTER_PASS: &str = "primary/bin_scatter";
@@ -75,6 +84,7 @@ pub struct RasterParams {
 pub const FLAG_CULL_SURFACE: u32 = 1;
 
 pub struct RasterPasses {
+    pub cull_chunks: ComputePipeline,
     pub cull: ComputePipeline,
     /// The setup without and with the clipping code (`CLIPPING` in raster_setup.comp).
     pub setup: ComputePipeline,
@@ -87,12 +97,14 @@ impl RasterPasses {
     pub fn new(ctx: &Context) -> Result<Self> {
         const U: Binding = Binding::Uniform;
         const S: Binding = Binding::Storage;
-        const CULL: &[Binding] = &[U, S, S];
+        const CHUNKS: &[Binding] = &[U, S, S, S];
+        const CULL: &[Binding] = &[U, S, S, S];
         const SETUP: &[Binding] = &[U, S, S, S, S, S, S];
         const SCAN: &[Binding] = &[U, S, S];
         const SCATTER: &[Binding] = &[U, S, S, S, S];
         let mut made: Vec<ComputePipeline> = Vec::new();
         let descs = [
+            PipelineDesc { name: CHUNK_CULL_PASS, sets: &[CHUNKS], push_constant_bytes: std::mem::size_of::<CullChunksParams>() as u32, local_size: [64, 1, 1] },
             PipelineDesc { name: CULL_PASS, sets: &[SCENE_BINDINGS, CULL], push_constant_bytes: 0, local_size: [64, 1, 1] },
             PipelineDesc { name: SETUP_PASS, sets: &[SCENE_BINDINGS, SETUP], push_constant_bytes: 0, local_size: [64, 1, 1] },
             PipelineDesc { name: SCAN_PASS, sets: &[SCAN], push_constant_bytes: 0, local_size: [256, 1, 1] },
@@ -109,7 +121,7 @@ impl RasterPasses {
                 }
             }
             // The setup twice: without the clipping code, then with it.
-            if k == 1 {
+            if k == 2 {
                 match ComputePipeline::new_specialized(ctx, desc, &[1]) {
                     Ok(p) => made.push(p),
                     Err(e) => {
@@ -121,15 +133,17 @@ impl RasterPasses {
                 }
             }
         }
-        let scatter = made.pop().expect("five pipelines");
-        let scan = made.pop().expect("five pipelines");
-        let setup_clipping = made.pop().expect("five pipelines");
-        let setup = made.pop().expect("five pipelines");
-        let cull = made.pop().expect("five pipelines");
-        Ok(RasterPasses { cull, setup, setup_clipping, scan, scatter })
+        let scatter = made.pop().expect("six pipelines");
+        let scan = made.pop().expect("six pipelines");
+        let setup_clipping = made.pop().expect("six pipelines");
+        let setup = made.pop().expect("six pipelines");
+        let cull = made.pop().expect("six pipelines");
+        let cull_chunks = made.pop().expect("six pipelines");
+        Ok(RasterPasses { cull_chunks, cull, setup, setup_clipping, scan, scatter })
     }
 
     pub fn destroy(&mut self, ctx: &Context) {
+        self.cull_chunks.destroy(ctx);
         self.cull.destroy(ctx);
         self.setup.destroy(ctx);
         self.setup_clipping.destroy(ctx);
@@ -152,7 +166,7 @@ mod tests {
     #[test]
     fn raster_params_match_the_shaders() {
         assert_eq!(std::mem::size_of::<RasterParams>(), 144);
-        for shader in ["primary/cull_triangles.comp", "primary/raster_setup.comp", "primary/peel_histogram.comp", "primary/peel_buckets_small.comp"] {
+        for shader in ["primary/cull_chunks.comp", "primary/cull_triangles.comp", "primary/raster_setup.comp", "primary/peel_histogram.comp", "primary/peel_buckets_small.comp"] {
             crate::assert_block_layout!(shader, "RasterParams", RasterParams, [eye, right, up, forward, guard, size, caps, peel, cull]);
         }
     }
