@@ -13,6 +13,7 @@
 //! # Ok::<(), dofray_engine::Error>(())
 //! ```
 
+#[cfg(feature = "bench")]
 pub mod bench;
 pub mod bvh;
 pub mod engine;
@@ -21,6 +22,7 @@ pub mod export;
 pub mod gpu_scene;
 pub mod image_io;
 pub mod primary;
+#[cfg(feature = "bench")]
 pub mod metrics;
 pub mod reference;
 pub mod resolve;
