@@ -4,6 +4,9 @@
 
 #[path = "src/vk/glsl_compiler.rs"]
 mod glsl_compiler;
+#[path = "src/vk/spirv_interface.rs"]
+#[allow(dead_code)]
+mod spirv_interface;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -27,6 +30,7 @@ fn main() {
     let root = manifest.join("../glsl");
     println!("cargo:rerun-if-changed={}", root.display());
     println!("cargo:rerun-if-changed=src/vk/glsl_compiler.rs");
+    println!("cargo:rerun-if-changed=src/vk/spirv_interface.rs");
     let mut files = BTreeMap::new();
     collect(&root, &root, &mut files);
     for p in files.values() {
@@ -44,6 +48,7 @@ fn main() {
     code.push_str("];\n\n/// (path under glsl/, SPIR-V bytes) of every compute shader.\n");
     code.push_str("pub static SPIRV_MODULES: &[(&str, &[u8])] = &[\n");
     let mut errors = Vec::new();
+    let mut interfaces = String::new();
     for (rel, p) in files.iter().filter(|(r, _)| r.ends_with(".comp")) {
         let source = std::fs::read_to_string(p).unwrap();
         match glsl_compiler::compile_compute(rel, &source, &read, &[], true) {
@@ -55,7 +60,25 @@ fn main() {
             }
             Err(e) => errors.push(format!("glsl/{rel}:\n{e}")),
         }
+        // The interface from the unoptimised module, where no declared binding is stripped:
+        // every pass that shares a header declares the same sets.
+        match glsl_compiler::compile_compute(rel, &source, &read, &[], false).and_then(|w| spirv_interface::reflect(&w)) {
+            Ok(i) => {
+                let kind = |k: &Option<spirv_interface::BindingKind>| match k {
+                    None => 0u8,
+                    Some(spirv_interface::BindingKind::Storage) => 1,
+                    Some(spirv_interface::BindingKind::Uniform) => 2,
+                };
+                let sets: Vec<String> = i.sets.iter().map(|s| format!("&{:?}", s.iter().map(kind).collect::<Vec<u8>>())).collect();
+                writeln!(interfaces, "    ({rel:?}, &[{}], {:?}, {}),", sets.join(", "), i.local_size, i.push_constant_bytes).unwrap();
+            }
+            Err(e) => errors.push(format!("glsl/{rel}: interface: {e}")),
+        }
     }
+    code.push_str("];\n");
+    code.push_str("\n/// (path under glsl/, binding kinds per set (0 none, 1 storage, 2 uniform), local size,\n/// push-constant bytes) of every compute shader, reflected from its SPIR-V.\n");
+    code.push_str("pub static INTERFACES: &[(&str, &[&[u8]], [u32; 3], u32)] = &[\n");
+    code.push_str(&interfaces);
     code.push_str("];\n");
     if !errors.is_empty() {
         panic!("shader compilation failed:\n{}", errors.join("\n"));

@@ -12,19 +12,7 @@ use glam::Vec3;
 use crate::bvh::{self, Bvh};
 use crate::error::{Error, Result};
 use crate::scene::{Environment, Material, MaterialKind, Scene};
-use crate::vk::{Binding, Buffer, Context, Memory, MemoryLocation};
-
-/// Bindings of set 0, in order (see `glsl/common/scene.glsl`).
-pub const SCENE_BINDINGS: &[Binding] = &[
-    Binding::Storage, // vertices
-    Binding::Storage, // triangles
-    Binding::Storage, // materials
-    Binding::Storage, // tri_geometry
-    Binding::Storage, // bvh_nodes
-    Binding::Storage, // texture_info
-    Binding::Storage, // texels
-    Binding::Uniform, // SceneParams
-];
+use crate::vk::{Buffer, Context, Memory, MemoryLocation};
 
 pub const MAX_LIGHTS: usize = 4;
 /// Bits of `SceneParams::counts[3]`, as `FLAG_*` in `glsl/common/scene.glsl`.

@@ -6,7 +6,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+use crate::vk::{ComputePipeline, Context};
 
 pub const PASS: &str = "resolve/resolve";
 
@@ -20,13 +20,5 @@ pub struct ResolveParams {
 }
 
 pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
-    ComputePipeline::new(
-        ctx,
-        &PipelineDesc {
-            name: PASS,
-            sets: &[&[Binding::Storage]],
-            push_constant_bytes: std::mem::size_of::<ResolveParams>() as u32,
-            local_size: [64, 1, 1],
-        },
-    )
+    ComputePipeline::new::<ResolveParams>(ctx, PASS)
 }

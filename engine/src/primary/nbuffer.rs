@@ -15,7 +15,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+use crate::vk::{ComputePipeline, Context};
 
 pub const PASS: &str = "primary/nbuffer";
 
@@ -84,15 +84,7 @@ pub fn decode_global(words: [u32; 2]) -> [f32; 2] {
 }
 
 pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
-    ComputePipeline::new(
-        ctx,
-        &PipelineDesc {
-            name: PASS,
-            sets: &[&[Binding::Storage; 4]],
-            push_constant_bytes: std::mem::size_of::<NBufferParams>() as u32,
-            local_size: [8, 8, 1],
-        },
-    )
+    ComputePipeline::new::<NBufferParams>(ctx, PASS)
 }
 
 /// Decodes one level read back from the device into (min, max) pairs.

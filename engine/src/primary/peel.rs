@@ -17,7 +17,7 @@
 //! They are equal runs of float bit patterns, uniform in log depth to within a factor of two.
 
 use crate::error::Result;
-use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc, PipelineVariants};
+use crate::vk::{ComputePipeline, Context, PipelineVariants};
 
 pub const HISTOGRAM_PASS: &str = "primary/peel_histogram";
 pub const HISTOGRAM_SMALL_PASS: &str = "primary/peel_histogram_small";
@@ -41,16 +41,10 @@ pub struct PeelPasses {
     buckets_small: PipelineVariants<bool>,
 }
 
-/// Bindings of the geometry passes (glsl/primary/peel_common.glsl): params, records, bins, bin
-/// depth ranges, pairs, stats, pixel ranges, histogram, layers, fragment counts, small records,
-/// the view's surface depth (cull 2), the conservative depth ranges (pyramid images).
-const RASTER_BINDINGS: &[Binding] = &[Binding::Uniform, S, S, S, S, S, S, S, S, S, S, S, S];
-const S: Binding = Binding::Storage;
-
 /// A geometry pass's pipeline with its specialization constants 0 (`PEEL_DEBUG`) and 1
 /// (`PEEL_RANGES`).
-fn geometry_pipeline(ctx: &Context, name: &str, local_size: [u32; 3], debug: bool, ranges: bool) -> Result<ComputePipeline> {
-    ComputePipeline::new_specialized(ctx, &PipelineDesc { name, sets: &[RASTER_BINDINGS], push_constant_bytes: 0, local_size }, &[debug as u32, ranges as u32])
+fn geometry_pipeline(ctx: &Context, name: &str, debug: bool, ranges: bool) -> Result<ComputePipeline> {
+    ComputePipeline::new_specialized::<()>(ctx, name, &[debug as u32, ranges as u32])
 }
 
 impl PeelPasses {
@@ -58,10 +52,10 @@ impl PeelPasses {
     /// first use (`ensure`).
     pub fn new() -> Self {
         PeelPasses {
-            histogram: PipelineVariants::new(|c, d| geometry_pipeline(c, HISTOGRAM_PASS, [16, 16, 1], d, false)),
-            histogram_small: PipelineVariants::new(|c, d| geometry_pipeline(c, HISTOGRAM_SMALL_PASS, [64, 1, 1], d, false)),
-            buckets: PipelineVariants::new(|c, r| geometry_pipeline(c, BUCKETS_PASS, [16, 16, 1], false, r)),
-            buckets_small: PipelineVariants::new(|c, r| geometry_pipeline(c, BUCKETS_SMALL_PASS, [64, 1, 1], false, r)),
+            histogram: PipelineVariants::new(|c, d| geometry_pipeline(c, HISTOGRAM_PASS, d, false)),
+            histogram_small: PipelineVariants::new(|c, d| geometry_pipeline(c, HISTOGRAM_SMALL_PASS, d, false)),
+            buckets: PipelineVariants::new(|c, r| geometry_pipeline(c, BUCKETS_PASS, false, r)),
+            buckets_small: PipelineVariants::new(|c, r| geometry_pipeline(c, BUCKETS_SMALL_PASS, false, r)),
         }
     }
 

@@ -13,7 +13,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+use crate::vk::{ComputePipeline, Context};
 
 pub const PASS: &str = "primary/depth_pyramid";
 
@@ -65,15 +65,7 @@ pub fn bytes(width: u32, height: u32) -> u64 {
 }
 
 pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
-    ComputePipeline::new(
-        ctx,
-        &PipelineDesc {
-            name: PASS,
-            sets: &[&[Binding::Storage; 5]],
-            push_constant_bytes: std::mem::size_of::<PyramidParams>() as u32,
-            local_size: [8, 8, 1],
-        },
-    )
+    ComputePipeline::new::<PyramidParams>(ctx, PASS)
 }
 
 #[cfg(test)]

@@ -24,8 +24,7 @@
 //! same bits.
 
 use crate::error::Result;
-use crate::gpu_scene::SCENE_BINDINGS;
-use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+use crate::vk::{ComputePipeline, Context};
 use bytemuck::{Pod, Zeroable};
 
 pub const CHUNK_CULL_PASS: &str = "primary/cull_chunks";
@@ -95,41 +94,24 @@ pub struct RasterPasses {
 
 impl RasterPasses {
     pub fn new(ctx: &Context) -> Result<Self> {
-        const U: Binding = Binding::Uniform;
-        const S: Binding = Binding::Storage;
-        const CHUNKS: &[Binding] = &[U, S, S, S];
-        const CULL: &[Binding] = &[U, S, S, S];
-        const SETUP: &[Binding] = &[U, S, S, S, S, S, S];
-        const SCAN: &[Binding] = &[U, S, S];
-        const SCATTER: &[Binding] = &[U, S, S, S, S];
         let mut made: Vec<ComputePipeline> = Vec::new();
-        let descs = [
-            PipelineDesc { name: CHUNK_CULL_PASS, sets: &[CHUNKS], push_constant_bytes: std::mem::size_of::<CullChunksParams>() as u32, local_size: [64, 1, 1] },
-            PipelineDesc { name: CULL_PASS, sets: &[SCENE_BINDINGS, CULL], push_constant_bytes: 0, local_size: [64, 1, 1] },
-            PipelineDesc { name: SETUP_PASS, sets: &[SCENE_BINDINGS, SETUP], push_constant_bytes: 0, local_size: [64, 1, 1] },
-            PipelineDesc { name: SCAN_PASS, sets: &[SCAN], push_constant_bytes: 0, local_size: [256, 1, 1] },
-            PipelineDesc { name: SCATTER_PASS, sets: &[SCATTER], push_constant_bytes: 0, local_size: [64, 1, 1] },
+        let builds: [&dyn Fn() -> Result<ComputePipeline>; 6] = [
+            &|| ComputePipeline::new::<CullChunksParams>(ctx, CHUNK_CULL_PASS),
+            &|| ComputePipeline::new::<()>(ctx, CULL_PASS),
+            // The setup twice: without the clipping code, then with it.
+            &|| ComputePipeline::new::<()>(ctx, SETUP_PASS),
+            &|| ComputePipeline::new_specialized::<()>(ctx, SETUP_PASS, &[1]),
+            &|| ComputePipeline::new::<()>(ctx, SCAN_PASS),
+            &|| ComputePipeline::new::<()>(ctx, SCATTER_PASS),
         ];
-        for (k, desc) in descs.iter().enumerate() {
-            match ComputePipeline::new(ctx, desc) {
+        for build in builds {
+            match build() {
                 Ok(p) => made.push(p),
                 Err(e) => {
                     for mut p in made {
                         p.destroy(ctx);
                     }
                     return Err(e);
-                }
-            }
-            // The setup twice: without the clipping code, then with it.
-            if k == 2 {
-                match ComputePipeline::new_specialized(ctx, desc, &[1]) {
-                    Ok(p) => made.push(p),
-                    Err(e) => {
-                        for mut p in made {
-                            p.destroy(ctx);
-                        }
-                        return Err(e);
-                    }
                 }
             }
         }

@@ -7,7 +7,7 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
 use crate::settings::{HitTest, LayeredSettings};
-use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+use crate::vk::{ComputePipeline, Context};
 
 pub const PASS: &str = "primary/trace";
 
@@ -165,24 +165,15 @@ impl LensVariant {
 /// Bindings of set 2 of the lens-ray passes: the secondary stage's (secondary/cluster_trace.glsl).
 pub const CLUSTER_SET_BINDINGS: usize = 9;
 
-/// The pipeline of one lens-ray pass (`name`, whose workgroup is `local_size`) for `variant`.
+/// The pipeline of one lens-ray pass (`name`) for `variant`.
 /// Set 2: the secondary stage's cluster bindings (secondary/cluster_trace.glsl).
-pub fn lens_pipeline(ctx: &Context, name: &str, variant: LensVariant, local_size: [u32; 3]) -> Result<ComputePipeline> {
-    ComputePipeline::new_specialized(
-        ctx,
-        &PipelineDesc {
-            name,
-            sets: &[crate::gpu_scene::SCENE_BINDINGS, &[Binding::Storage; 4], &[Binding::Storage; CLUSTER_SET_BINDINGS]],
-            push_constant_bytes: std::mem::size_of::<LayeredTraceParams>() as u32,
-            local_size,
-        },
-        &variant.constants(),
-    )
+pub fn lens_pipeline(ctx: &Context, name: &str, variant: LensVariant) -> Result<ComputePipeline> {
+    ComputePipeline::new_specialized::<LayeredTraceParams>(ctx, name, &variant.constants())
 }
 
 /// `primary/trace` for `variant`.
 pub fn pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    lens_pipeline(ctx, PASS, variant, [8, 8, 1])
+    lens_pipeline(ctx, PASS, variant)
 }
 
 #[cfg(test)]

@@ -8,7 +8,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+use crate::vk::{ComputePipeline, Context};
 
 pub const PASS: &str = "reference/trace";
 
@@ -23,15 +23,7 @@ pub struct TraceParams {
 }
 
 pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
-    ComputePipeline::new(
-        ctx,
-        &PipelineDesc {
-            name: PASS,
-            sets: &[crate::gpu_scene::SCENE_BINDINGS, &[Binding::Storage]],
-            push_constant_bytes: std::mem::size_of::<TraceParams>() as u32,
-            local_size: [8, 8, 1],
-        },
-    )
+    ComputePipeline::new::<TraceParams>(ctx, PASS)
 }
 
 /// Splits `samples` lens samples per pixel into chunks of at most `max_rays` rays over a frame

@@ -42,7 +42,7 @@ use crate::gpu_scene::SceneParams;
 use crate::primary::{Gpu, LayerImage};
 use crate::vk::commands::{merge_timings, Recorder};
 use crate::vk::pipeline::DescriptorArena;
-use crate::vk::{Binding, Buffer, ComputePipeline, Context, MemoryLocation, PassTiming, PipelineDesc};
+use crate::vk::{Buffer, ComputePipeline, Context, MemoryLocation, PassTiming};
 
 pub const SPECULAR_PASS: &str = "secondary/specular_pixels";
 /// The same pipeline in count mode (the first submission), timed apart.
@@ -219,30 +219,13 @@ pub struct Classifier {
     arena: DescriptorArena,
 }
 
-/// Set 1 of every classification pass: camera layers, records, work, table.
-const SET1: &[Binding] = &[Binding::Storage; 4];
 
 impl Classifier {
     pub fn new(ctx: &Context) -> Result<Self> {
-        let specs: [(&str, [u32; 3]); 8] = [
-            (SPECULAR_PASS, [8, 8, 1]),
-            (PLAN_PASS, [1, 1, 1]),
-            (HISTOGRAM_PASS, [64, 1, 1]),
-            (INIT_PASS, [16, 1, 1]),
-            (ASSIGN_PASS, [64, 1, 1]),
-            (UPDATE_PASS, [64, 1, 1]),
-            (VIEWS_PASS, [64, 1, 1]),
-            (EXTENT_PASS, [64, 1, 1]),
-        ];
+        let specs = [SPECULAR_PASS, PLAN_PASS, HISTOGRAM_PASS, INIT_PASS, ASSIGN_PASS, UPDATE_PASS, VIEWS_PASS, EXTENT_PASS];
         let mut made: Vec<ComputePipeline> = Vec::new();
-        for (name, local_size) in specs {
-            let desc = PipelineDesc {
-                name,
-                sets: &[crate::gpu_scene::SCENE_BINDINGS, SET1],
-                push_constant_bytes: std::mem::size_of::<ClassifyParams>() as u32,
-                local_size,
-            };
-            match ComputePipeline::new(ctx, &desc) {
+        for name in specs {
+            match ComputePipeline::new::<ClassifyParams>(ctx, name) {
                 Ok(p) => made.push(p),
                 Err(e) => {
                     for p in &mut made {

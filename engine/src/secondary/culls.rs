@@ -12,7 +12,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::error::Result;
 use crate::primary::LayerStats;
 use crate::secondary::{ClusterInfo, CLUSTER_REFLECT};
-use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc};
+use crate::vk::{ComputePipeline, Context};
 
 pub const SURFACE_PASS: &str = "secondary/cluster_surface";
 pub const POINTS_PASS: &str = "secondary/surface_points";
@@ -35,15 +35,7 @@ pub struct SurfacePointsParams {
 }
 
 pub fn points_pipeline(ctx: &Context) -> Result<ComputePipeline> {
-    ComputePipeline::new(
-        ctx,
-        &PipelineDesc {
-            name: POINTS_PASS,
-            sets: &[&[Binding::Storage; 2]],
-            push_constant_bytes: std::mem::size_of::<SurfacePointsParams>() as u32,
-            local_size: [64, 1, 1],
-        },
-    )
+    ComputePipeline::new::<SurfacePointsParams>(ctx, POINTS_PASS)
 }
 
 /// Mirrors `CullParams` in glsl/secondary/cluster_surface.comp.
@@ -93,15 +85,7 @@ pub fn cone_cull(c: &ClusterInfo) -> Option<(glam::Vec3, f32)> {
 }
 
 pub fn surface_pipeline(ctx: &Context) -> Result<ComputePipeline> {
-    ComputePipeline::new(
-        ctx,
-        &PipelineDesc {
-            name: SURFACE_PASS,
-            sets: &[&[Binding::Storage; 3]],
-            push_constant_bytes: std::mem::size_of::<CullParams>() as u32,
-            local_size: [64, 1, 1],
-        },
-    )
+    ComputePipeline::new::<CullParams>(ctx, SURFACE_PASS)
 }
 
 #[cfg(test)]

@@ -27,19 +27,19 @@ pub const RESULT_BYTES: u64 = 16;
 
 /// The four passes' pipelines for `variant` (its `marking` is unused by them: always false).
 pub fn marked_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    lens_pipeline(ctx, MARKED_PASS, variant, [8, 8, 1])
+    lens_pipeline(ctx, MARKED_PASS, variant)
 }
 
 pub fn spawn_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    lens_pipeline(ctx, SPAWN_PASS, variant, [64, 1, 1])
+    lens_pipeline(ctx, SPAWN_PASS, variant)
 }
 
 pub fn trace_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    lens_pipeline(ctx, TRACE_PASS, variant, [64, 1, 1])
+    lens_pipeline(ctx, TRACE_PASS, variant)
 }
 
 pub fn gather_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    lens_pipeline(ctx, GATHER_PASS, variant, [64, 1, 1])
+    lens_pipeline(ctx, GATHER_PASS, variant)
 }
 
 /// One ray batch: marked pixels [pixels.0, pixels.1) of the cluster's list, lens samples

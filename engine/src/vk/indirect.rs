@@ -8,7 +8,7 @@ use ash::vk;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::vk::{Binding, ComputePipeline, Context, PipelineDesc, Recorder};
+use crate::vk::{ComputePipeline, Context, Recorder};
 
 pub const PASS: &str = "primary/dispatch_args";
 
@@ -26,15 +26,7 @@ pub struct DispatchArgsParams {
 }
 
 pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
-    ComputePipeline::new(
-        ctx,
-        &PipelineDesc {
-            name: PASS,
-            sets: &[&[Binding::Storage; 2]],
-            push_constant_bytes: std::mem::size_of::<DispatchArgsParams>() as u32,
-            local_size: [1, 1, 1],
-        },
-    )
+    ComputePipeline::new::<DispatchArgsParams>(ctx, PASS)
 }
 
 /// Records the pass that writes entry `entry` of the args buffer of `set` (bound as

@@ -10,8 +10,9 @@ pub mod memory;
 pub mod pipeline;
 pub mod reflect;
 pub mod shaders;
+pub mod spirv_interface;
 
 pub use commands::{PassTiming, Recorder};
 pub use context::{Context, ContextDesc, DeviceInfo, DeviceSelector, ValidationLog};
 pub use memory::{Buffer, Memory, MemoryLocation, MemoryReport};
-pub use pipeline::{Binding, ComputePipeline, PipelineDesc, PipelineVariants};
+pub use pipeline::{Binding, ComputePipeline, PipelineVariants};

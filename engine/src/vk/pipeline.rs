@@ -1,40 +1,26 @@
 //! Compute pipelines and their descriptor sets.
 //!
-//! Every pass declares its bindings in Rust (set 0 is the scene, `gpu_scene::SCENE_BINDINGS`;
-//! set 1 the pass's own buffers) and the size of its push constants; `dispatch` checks the
-//! constants' size against that declaration, so a host struct out of step with its shader is an
-//! error at the call, not a silent misread.
+//! A pass is its shader: `ComputePipeline::new::<P>(ctx, name)` builds the pipeline of
+//! `glsl/<name>.comp` from the interface build.rs reflected from its SPIR-V (the sets and the
+//! kinds of their bindings, the workgroup size, the push-constant size), and checks the host's
+//! push-constant type `P` against that size, so that a host struct out of step with its shader
+//! is an error when the pipeline is made, not a silent misread. Passes that include the same
+//! headers declare the same sets, so a set bound for one binds for all of them.
 
 use ash::vk;
 
 use crate::error::{Error, Result, VkContext};
+use crate::vk::spirv_interface::{BindingKind, Interface};
 use crate::vk::{shaders, Context};
 
 /// One binding of a descriptor set.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Binding {
-    Storage,
-    Uniform,
-}
+pub type Binding = BindingKind;
 
-impl Binding {
-    fn ty(self) -> vk::DescriptorType {
-        match self {
-            Binding::Storage => vk::DescriptorType::STORAGE_BUFFER,
-            Binding::Uniform => vk::DescriptorType::UNIFORM_BUFFER,
-        }
+fn descriptor_type(b: Binding) -> vk::DescriptorType {
+    match b {
+        Binding::Storage => vk::DescriptorType::STORAGE_BUFFER,
+        Binding::Uniform => vk::DescriptorType::UNIFORM_BUFFER,
     }
-}
-
-/// What a pass needs: its shader, its sets' bindings and its push-constant size.
-pub struct PipelineDesc<'a> {
-    /// The pass's name: its shader is `glsl/<name>.comp`; the name is also its debug label and
-    /// its row in the timing report.
-    pub name: &'a str,
-    pub sets: &'a [&'a [Binding]],
-    pub push_constant_bytes: u32,
-    /// The shader's `local_size_x/y/z`, to turn invocation counts into workgroup counts.
-    pub local_size: [u32; 3],
 }
 
 pub struct ComputePipeline {
@@ -42,28 +28,36 @@ pub struct ComputePipeline {
     pub pipeline: vk::Pipeline,
     pub layout: vk::PipelineLayout,
     pub set_layouts: Vec<vk::DescriptorSetLayout>,
-    pub sets: Vec<Vec<Binding>>,
+    /// Per set, the kind of each binding (`None` where the shader declares none).
+    pub sets: Vec<Vec<Option<Binding>>>,
     pub push_constant_bytes: u32,
     pub local_size: [u32; 3],
 }
 
 impl ComputePipeline {
-    pub fn new(ctx: &Context, desc: &PipelineDesc) -> Result<Self> {
-        Self::new_specialized(ctx, desc, &[])
+    /// The pipeline of pass `name` (`glsl/<name>.comp`), whose push constants are a `P` (`()`
+    /// for none).
+    pub fn new<P: bytemuck::Pod>(ctx: &Context, name: &str) -> Result<Self> {
+        Self::new_specialized::<P>(ctx, name, &[])
     }
 
-    /// A pipeline with specialization constants `constants[i]` for `constant_id = i` (32 bits
+    /// The same with specialization constants `constants[i]` for `constant_id = i` (32 bits
     /// each; a bool is 0 or 1).
-    pub fn new_specialized(ctx: &Context, desc: &PipelineDesc, constants: &[u32]) -> Result<Self> {
-        let code = shaders::spirv(&format!("{}.comp", desc.name))?;
-        Self::build(ctx, desc, &code, constants)
+    pub fn new_specialized<P: bytemuck::Pod>(ctx: &Context, name: &str, constants: &[u32]) -> Result<Self> {
+        let path = format!("{name}.comp");
+        let interface = shaders::interface(&path)?;
+        let bytes = std::mem::size_of::<P>() as u32;
+        if bytes != interface.push_constant_bytes {
+            return Err(Error::Shader {
+                file: path,
+                message: format!("the host's push constants are {bytes} bytes, the shader's block {}", interface.push_constant_bytes),
+            });
+        }
+        let code = shaders::spirv(&path)?;
+        Self::build(ctx, name, &interface, &code, constants)
     }
 
-    pub fn from_spirv(ctx: &Context, desc: &PipelineDesc, code: &[u32]) -> Result<Self> {
-        Self::build(ctx, desc, code, &[])
-    }
-
-    fn build(ctx: &Context, desc: &PipelineDesc, code: &[u32], constants: &[u32]) -> Result<Self> {
+    fn build(ctx: &Context, name: &str, interface: &Interface, code: &[u32], constants: &[u32]) -> Result<Self> {
         let d = &ctx.device;
         let mut set_layouts = Vec::new();
         let cleanup = |set_layouts: &[vk::DescriptorSetLayout]| unsafe {
@@ -71,14 +65,15 @@ impl ComputePipeline {
                 d.destroy_descriptor_set_layout(l, None);
             }
         };
-        for bindings in desc.sets {
+        for bindings in &interface.sets {
             let b: Vec<vk::DescriptorSetLayoutBinding> = bindings
                 .iter()
                 .enumerate()
+                .filter_map(|(i, b)| b.map(|b| (i, b)))
                 .map(|(i, b)| {
                     vk::DescriptorSetLayoutBinding::default()
                         .binding(i as u32)
-                        .descriptor_type(b.ty())
+                        .descriptor_type(descriptor_type(b))
                         .descriptor_count(1)
                         .stage_flags(vk::ShaderStageFlags::COMPUTE)
                 })
@@ -91,9 +86,9 @@ impl ComputePipeline {
                 }
             }
         }
-        let ranges = [vk::PushConstantRange { stage_flags: vk::ShaderStageFlags::COMPUTE, offset: 0, size: desc.push_constant_bytes }];
+        let ranges = [vk::PushConstantRange { stage_flags: vk::ShaderStageFlags::COMPUTE, offset: 0, size: interface.push_constant_bytes }];
         let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts);
-        if desc.push_constant_bytes > 0 {
+        if interface.push_constant_bytes > 0 {
             layout_info = layout_info.push_constant_ranges(&ranges);
         }
         let layout = match unsafe { d.create_pipeline_layout(&layout_info, None) } {
@@ -130,15 +125,15 @@ impl ComputePipeline {
                 return Err(Error::Vulkan { call: "vkCreateComputePipelines", result: e });
             }
         };
-        ctx.set_name(pipeline, desc.name);
+        ctx.set_name(pipeline, name);
         Ok(ComputePipeline {
-            name: desc.name.to_string(),
+            name: name.to_string(),
             pipeline,
             layout,
             set_layouts,
-            sets: desc.sets.iter().map(|s| s.to_vec()).collect(),
-            push_constant_bytes: desc.push_constant_bytes,
-            local_size: desc.local_size,
+            sets: interface.sets.clone(),
+            push_constant_bytes: interface.push_constant_bytes,
+            local_size: interface.local_size,
         })
     }
 
@@ -227,9 +222,8 @@ impl DescriptorArena {
         let writes: Vec<vk::WriteDescriptorSet> = infos
             .iter()
             .enumerate()
-            .map(|(i, info)| {
-                vk::WriteDescriptorSet::default().dst_set(ds).dst_binding(i as u32).descriptor_type(kinds[i].ty()).buffer_info(info)
-            })
+            .filter_map(|(i, info)| kinds[i].map(|k| (i, k, info)))
+            .map(|(i, k, info)| vk::WriteDescriptorSet::default().dst_set(ds).dst_binding(i as u32).descriptor_type(descriptor_type(k)).buffer_info(info))
             .collect();
         unsafe { ctx.device.update_descriptor_sets(&writes, &[]) };
         Ok(ds)

@@ -18,6 +18,22 @@ pub fn spirv(path: &str) -> Result<Vec<u32>> {
         .map_err(|e| Error::Shader { file: path.into(), message: format!("embedded SPIR-V is malformed: {e}") })
 }
 
+/// The interface of a compute shader built in (`spirv_interface`), as build.rs reflected it
+/// from its unoptimised module.
+pub fn interface(path: &str) -> Result<crate::vk::spirv_interface::Interface> {
+    use crate::vk::spirv_interface::{BindingKind, Interface};
+    let (_, sets, local_size, push) = INTERFACES
+        .iter()
+        .find(|(p, ..)| *p == path)
+        .ok_or_else(|| Error::Shader { file: path.into(), message: "no such shader is built into the library".into() })?;
+    let kind = |k: &u8| match k {
+        1 => Some(BindingKind::Storage),
+        2 => Some(BindingKind::Uniform),
+        _ => None,
+    };
+    Ok(Interface { sets: sets.iter().map(|s| s.iter().map(kind).collect()).collect(), local_size: *local_size, push_constant_bytes: *push })
+}
+
 /// Paths under `glsl/` of every compute shader built in.
 pub fn compute_shaders() -> impl Iterator<Item = &'static str> {
     SPIRV_MODULES.iter().map(|(p, _)| *p)
