@@ -340,10 +340,10 @@ impl Engine {
             // Set 2 of the layered trace: the clusters it marks, or stand-ins it never reads.
             let cluster_set = match (&layers, &secondary) {
                 (None, _) => None,
-                (Some(_), Some(sf)) => Some(self.arena.bind(ctx, trace_pipeline, 2, &sf.set2())?),
+                (Some(_), Some(sf)) => Some(self.arena.bind(ctx, trace_pipeline, 2, &sf.marks_set())?),
                 (Some(_), None) => {
                     let stand_in = &frame_buffers[3];
-                    Some(self.arena.bind(ctx, trace_pipeline, 2, &[stand_in.info(); primary::trace::CLUSTER_SET_BINDINGS])?)
+                    Some(self.arena.bind(ctx, trace_pipeline, 2, &[stand_in.info(); primary::trace::MARKS_SET_BINDINGS])?)
                 }
             };
             let resolve_set = self.arena.bind(ctx, &self.passes.resolve, 0, &[accum.info()])?;

@@ -68,17 +68,11 @@ layout(push_constant) uniform LayeredTraceParams {
     uint layer_width;     // the layered image: the output plus a guard band on every side
     uint layer_height;
     uint margin;          // guard band, pixels
-    // The secondary stage (glsl/secondary/): the cluster in turn and its layered image.
-    uint cluster;
-    uint cluster_count;
-    uint cluster_layers;
-    uint cluster_levels;  // levels of its depth pyramid
-    uint cluster_size;    // the cluster's layered image is cluster_size x cluster_size
-    // The secondary stage's ray batches (secondary/spawn.comp, trace.comp, gather.comp): the
-    // range of the cluster's marked pixels and the rays a batch holds at most.
-    uint marked_begin;
-    uint marked_end;
-    uint ray_capacity;
+    // A pass that adds its own fields after these (the secondary stage's,
+    // secondary/cluster_trace.glsl) defines LENS_PARAMS_MORE before including this file.
+#ifdef LENS_PARAMS_MORE
+    LENS_PARAMS_MORE
+#endif
 } params;
 
 #define LAYER_SIZE ivec2(params.layer_width, params.layer_height)
@@ -399,6 +393,18 @@ PrimaryHit trace_primary_sample(PixelSamples ps, uint s) {
     vec2 lens, image_point;
     camera_sample(ps, s, lens, image_point);
     return trace_lens_ray(lens, image_point, tile_bounds[sector_of(lens, clamp(SECTORS, 1u, 16u))]);
+}
+
+// The specular rays of a lens ray's hit, when it met a specular surface. Each ray belongs to
+// the cluster of its own direction (assign_cluster with the hit point), so the two rays of a
+// Fresnel glass hit may belong to different clusters.
+bool specular_hit(PrimaryHit h, out SpecularRays r) {
+    r.count = 0u;
+    if (!h.hit) return false;
+    Material m = materials[h.surface.material];
+    if (!is_specular(m)) return false;
+    r = specular_rays(h.surface, m, h.ray.dir);
+    return true;
 }
 
 #endif

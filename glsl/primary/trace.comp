@@ -5,7 +5,7 @@
 // own limitation, with the secondary stage off) or are left to the secondary stage's clusters.
 // With the secondary stage on, this pass also marks, per output pixel, the clusters that own
 // its lens rays' specular hits (the paper's "another pass only for all primary rays", folded
-// into this one, which finds the same hits). Set 2 (secondary/cluster_trace.glsl) is bound to
+// into this one, which finds the same hits). Set 2, the marks (common/marks.glsl), is bound to
 // stand-in buffers when the stage is off; they are never read then.
 //
 // The lens samples are those of the reference tracer (same sampler, same seeds, same camera), so
@@ -16,7 +16,8 @@
 // One invocation per pixel, 8x8 workgroups: the tiles of `bound_tile` (primary/lens_trace.glsl).
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
-#include "secondary/cluster_trace.glsl"
+#include "primary/lens_trace.glsl"
+#include "common/marks.glsl"
 
 // With the secondary stage on, specular hits are left to its clusters (this pass adds nothing
 // for them) and the clusters they reach are marked; off, the pipeline is built without that
@@ -35,14 +36,6 @@ vec3 shade_primary(PrimaryHit h) {
     return c;
 }
 
-// Sets cluster `owner`'s bit, or counts a specular hit that no cluster owns.
-void mark_owner(inout uvec2 bits, uint owner) {
-    if (owner < 64u) {
-        bits[owner >> 5] |= 1u << (owner & 31u);
-    } else {
-        stally_5 += 1u;
-    }
-}
 
 void main() {
     bound_tile();
@@ -78,5 +71,4 @@ void main() {
     accum[index] = sum;
     if (MARKING) mark_clusters(index, bits);
     flush_lens_tallies();
-    flush_secondary_tallies();
 }

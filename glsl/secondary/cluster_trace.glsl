@@ -1,10 +1,9 @@
 // Secondary rays against one cluster's layered image (the paper's sections 3.3-3.4): shared by
-// the passes of the secondary stage and by the primary trace, which marks the clusters its
-// lens rays reach. Includes primary/lens_trace.glsl (the lens rays, their
-// parameters and the camera's layers in set 1) and declares set 2:
-//   0: the cluster table (common/clusters.glsl), 1: the cluster's layer texels,
-//   2: its depth pyramid, 3: per-pixel cluster marks, 4: secondary statistics,
-//   5: the primary trace's tile bounds, 6: the cluster's marked pixels,
+// the passes of the secondary stage (glsl/secondary/: marked_pixels, spawn, trace, gather).
+// Includes primary/lens_trace.glsl (the lens rays, their parameters, to which it adds the
+// cluster's, and the camera's layers in set 1) and common/marks.glsl (set 2, bindings 0 to 3),
+// and declares the rest of set 2:
+//   4: the cluster's layer texels, 5: its depth pyramid, 6: its marked pixels,
 //   7: a batch of its secondary rays, 8: their results.
 // Every pass that includes it declares its own workgroup size. Host side:
 // engine/src/secondary/trace.rs.
@@ -16,24 +15,29 @@
 #ifndef DOFRAY_CLUSTER_TRACE_GLSL
 #define DOFRAY_CLUSTER_TRACE_GLSL
 
-#include "primary/lens_trace.glsl"
+// The secondary stage's push constants after the lens rays' (host: `ClusterTraceParams`).
+#define LENS_PARAMS_MORE \
+    uint cluster;         /* the cluster in turn */ \
+    uint cluster_count; \
+    uint cluster_layers; \
+    uint cluster_levels;  /* levels of its depth pyramid */ \
+    uint cluster_size;    /* its layered image is cluster_size x cluster_size */ \
+    uint marked_begin;    /* the batch's range of the cluster's marked pixels */ \
+    uint marked_end; \
+    uint ray_capacity;    /* rays a batch holds at most */
 
-#define CLUSTERS_SET 2
-#define CLUSTERS_BINDING 0
-#include "common/clusters.glsl"
+#include "primary/lens_trace.glsl"
+#include "common/marks.glsl"
 #include "common/pyramid.glsl"
 
-layout(std430, set = 2, binding = 1) readonly buffer ClusterLayers { uint64_t cluster_layers[]; };
+layout(std430, set = 2, binding = 4) readonly buffer ClusterLayers { uint64_t cluster_layers[]; };
 // The cluster image's depth pyramid (common/pyramid.glsl).
-layout(std430, set = 2, binding = 2) readonly buffer ClusterPyramid { uint cluster_pyramid[]; };
-// Per output pixel, mark_words() words: bit c set when a lens ray of the pixel meets cluster c.
-layout(std430, set = 2, binding = 3) buffer ClusterMarks { uint marks[]; };
-// [0] secondary rays, [1] hits, [2] misses, [3] rays outside the frustum, [4] steps of their
-// walks (pyramid blocks, or pixels of the unit walk), [5] specular hits owned by no cluster,
-// [6] pixels whose layers were tested, [7] layer texels read, [8] exact triangle tests,
-// [9] pyramid texels read, [16 + c] pixels marked for cluster c.
-layout(std430, set = 2, binding = 4) buffer SecondaryStats { uint sstats[]; };
-#define STAT_MARKED 16u
+layout(std430, set = 2, binding = 5) readonly buffer ClusterPyramid { uint cluster_pyramid[]; };
+
+// The secondary rays' counters in `sstats` (common/marks.glsl): [0] rays, [1] hits, [2] misses,
+// [3] rays outside the frustum, [4] steps of their walks (pyramid blocks, or pixels of the unit
+// walk), [5] unused, [6] pixels whose layers were tested, [7] layer texels read, [8] exact
+// triangle tests, [9] pyramid texels read, [10] unused.
 
 // Counters [0, 10) tallied per invocation, added once (flush_secondary_tallies), as the lens
 // rays' (primary/lens_trace.glsl).
@@ -52,10 +56,6 @@ void flush_secondary_tallies() {
     if (stally_9 != 0u) atomicAdd(sstats[9], stally_9);
 }
 
-// The primary trace's footprint bounds of each 8x8 tile of the output and lens sector, entry
-// (tile row-major) * SECTORS + sector: what the re-traced lens rays of secondary/spawn.comp
-// start from, so that they find the primary trace's hits exactly.
-layout(std430, set = 2, binding = 5) buffer TileBounds { vec2 tile_bound_buf[]; };
 // The pixels marked for the cluster in turn (secondary/marked_pixels.comp): [0] their count,
 // then their pixel indices.
 layout(std430, set = 2, binding = 6) buffer MarkedPixels { uint marked_pixels[]; };
@@ -318,46 +318,6 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     stally_6 += tests;
     if (hit) stally_1 += 1u; else stally_2 += 1u;
     return best;
-}
-
-// Words of marks per pixel: one for up to 32 clusters (the frames the paper's 20 to 30 make),
-// two for up to 64 (engine/src/secondary/frame.rs sizes the buffer the same way).
-uint mark_words() {
-    return min(cluster_header.count, MAX_CLUSTERS) > 32u ? 2u : 1u;
-}
-
-// Whether pixel `index` is marked for cluster c.
-bool marked_for(uint index, uint c) {
-    return (marks[mark_words() * index + (c >> 5)] & (1u << (c & 31u))) != 0u;
-}
-
-// Adds the clusters in `bits` to pixel `index`'s marks, counting each pixel once per cluster
-// when its bit is first set (marks persist over the submissions of a frame): the host sizes each
-// cluster's submissions by its marked pixels.
-void mark_clusters(uint index, uvec2 bits) {
-    uint words = mark_words();
-    uvec2 fresh = bits & ~uvec2(marks[words * index], words > 1u ? marks[words * index + 1u] : 0u);
-    marks[words * index] |= bits.x;
-    if (words > 1u) marks[words * index + 1u] |= bits.y;
-    for (uint w = 0u; w < 2u; ++w) {
-        while (fresh[w] != 0u) {
-            uint b = uint(findLSB(fresh[w]));
-            fresh[w] &= fresh[w] - 1u;
-            atomicAdd(sstats[STAT_MARKED + 32u * w + b], 1u);
-        }
-    }
-}
-
-// The specular rays of a lens ray's hit, when it met a specular surface. Each ray belongs to
-// the cluster of its own direction (assign_cluster with the hit point), so the two rays of a
-// Fresnel glass hit may belong to different clusters.
-bool specular_hit(PrimaryHit h, out SpecularRays r) {
-    r.count = 0u;
-    if (!h.hit) return false;
-    Material m = materials[h.surface.material];
-    if (!is_specular(m)) return false;
-    r = specular_rays(h.surface, m, h.ray.dir);
-    return true;
 }
 
 #endif

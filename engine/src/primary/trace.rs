@@ -49,17 +49,6 @@ pub struct LayeredTraceParams {
     pub layer_width: u32,
     pub layer_height: u32,
     pub margin: u32,
-    /// The secondary stage: the cluster in turn and its layered image.
-    pub cluster: u32,
-    pub cluster_count: u32,
-    pub cluster_layers: u32,
-    pub cluster_levels: u32,
-    pub cluster_size: u32,
-    /// The secondary stage's ray batches: the range of the cluster's marked pixels, and the
-    /// rays a batch holds at most.
-    pub marked_begin: u32,
-    pub marked_end: u32,
-    pub ray_capacity: u32,
 }
 
 impl LayeredTraceParams {
@@ -162,18 +151,12 @@ impl LensVariant {
     }
 }
 
-/// Bindings of set 2 of the lens-ray passes: the secondary stage's (secondary/cluster_trace.glsl).
-pub const CLUSTER_SET_BINDINGS: usize = 9;
-
-/// The pipeline of one lens-ray pass (`name`) for `variant`.
-/// Set 2: the secondary stage's cluster bindings (secondary/cluster_trace.glsl).
-pub fn lens_pipeline(ctx: &Context, name: &str, variant: LensVariant) -> Result<ComputePipeline> {
-    ComputePipeline::new_specialized::<LayeredTraceParams>(ctx, name, &variant.constants())
-}
+/// Bindings of set 2 of the primary trace: the marks (glsl/common/marks.glsl).
+pub const MARKS_SET_BINDINGS: usize = 4;
 
 /// `primary/trace` for `variant`.
 pub fn pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    lens_pipeline(ctx, PASS, variant)
+    ComputePipeline::new_specialized::<LayeredTraceParams>(ctx, PASS, &variant.constants())
 }
 
 #[cfg(test)]
@@ -186,11 +169,7 @@ mod tests {
             "primary/trace.comp",
             "LayeredTraceParams",
             LayeredTraceParams,
-            [
-                sample_begin, sample_end, sample_count, layers_per_pixel, levels, half_precision, iterations,
-                max_steps, thickness, layer_width, layer_height, margin, cluster, cluster_count, cluster_layers,
-                cluster_levels, cluster_size, marked_begin, marked_end, ray_capacity
-            ]
+            [sample_begin, sample_end, sample_count, layers_per_pixel, levels, half_precision, iterations, max_steps, thickness, layer_width, layer_height, margin]
         );
     }
 }

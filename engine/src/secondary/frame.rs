@@ -8,6 +8,7 @@ use ash::vk;
 
 use crate::error::Result;
 use crate::primary::trace::{LayeredTraceParams, LensVariant};
+use crate::secondary::trace::ClusterTraceParams;
 use crate::primary::{DepthBounds, Gpu, LayerImage, LayerSettings, PrimaryLayers, RasterView, ViewCulls};
 use crate::secondary::classify::{Classification, Classifier};
 use crate::secondary::culls::{self, CullParams, CullStats};
@@ -289,11 +290,14 @@ impl SecondaryPasses {
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
         let sec = &settings.secondary;
         let image = &frame.cluster_image;
-        let mut params = trace_params;
-        params.cluster_count = frame.classification.clusters.len() as u32;
-        params.cluster_layers = image.settings.layers;
-        params.cluster_levels = image.levels;
-        params.cluster_size = image.width;
+        let params = ClusterTraceParams {
+            lens: trace_params,
+            cluster_count: frame.classification.clusters.len() as u32,
+            cluster_layers: image.settings.layers,
+            cluster_levels: image.levels,
+            cluster_size: image.width,
+            ..ClusterTraceParams::default()
+        };
 
         let scene = gpu.scene.ok_or_else(|| crate::error::Error::Settings("no scene: call set_scene first".into()))?;
         let variant = LensVariant::new(settings, scene, false);
@@ -361,7 +365,7 @@ impl SecondaryPasses {
             // build, so that the two sets never add up.
             frame.allocate_batch(gpu, most, capacity)?;
             let passes = [&self.marked, &self.spawn, &self.trace, &self.gather].map(|v| v.get(variant).expect("built before the clusters"));
-            let set2 = frame.set2();
+            let set2 = frame.batch_set();
             // One layout serves the four passes: sets bound for one bind for all.
             let sets = [
                 self.arena.bind(ctx, passes[0], 0, scene_set_buffers)?,
@@ -370,11 +374,10 @@ impl SecondaryPasses {
             ];
             let [list, queue, results, args] = frame.batch.as_ref().expect("allocated above");
             let args_set = self.arena.bind(ctx, &self.dispatch_args, 0, &[queue.info(), args.info()])?;
-            let c_params = LayeredTraceParams { cluster: c as u32, ray_capacity: capacity, ..params };
+            let c_params = ClusterTraceParams { cluster: c as u32, ray_capacity: capacity, ..params };
             for (k, b) in strace::batches(count as u32, n, rays, capacity, settings.rays_per_submission).into_iter().enumerate() {
-                let p = LayeredTraceParams {
-                    sample_begin: b.samples.0,
-                    sample_end: b.samples.1,
+                let p = ClusterTraceParams {
+                    lens: LayeredTraceParams { sample_begin: b.samples.0, sample_end: b.samples.1, ..c_params.lens },
                     marked_begin: b.pixels.0,
                     marked_end: b.pixels.1,
                     ..c_params
@@ -471,27 +474,20 @@ impl SecondaryFrame {
         }
     }
 
-    /// Set 2 of the primary trace and the ray batches (glsl/secondary/cluster_trace.glsl): the
-    /// cluster table, the cluster image's layers and depth pyramid, the marks, the statistics,
-    /// the tile bounds, and the batches' marked-pixel list, queue and results (the marks stand in
-    /// for those three outside `run`: the primary trace does not read them).
-    pub fn set2(&self) -> [vk::DescriptorBufferInfo; crate::primary::trace::CLUSTER_SET_BINDINGS] {
+    /// Set 2 of the primary trace: the marks (glsl/common/marks.glsl): the cluster table, the
+    /// marks, the secondary counters, the tile bounds.
+    pub fn marks_set(&self) -> [vk::DescriptorBufferInfo; crate::primary::trace::MARKS_SET_BINDINGS] {
+        [self.classification.table.info(), self.marks.info(), self.stats.info(), self.tile_bounds.info()]
+    }
+
+    /// Set 2 of the ray batches (glsl/secondary/cluster_trace.glsl): the marks' four, the
+    /// cluster image's layers and depth pyramid, the batches' marked-pixel list, queue and
+    /// results.
+    fn batch_set(&self) -> [vk::DescriptorBufferInfo; strace::SET2_BINDINGS] {
         let image = &self.cluster_image;
-        let [list, queue, results] = match &self.batch {
-            Some([l, q, r, _]) => [l.info(), q.info(), r.info()],
-            None => [self.marks.info(); 3],
-        };
-        [
-            self.classification.table.info(),
-            image.layers_info(),
-            image.bounds_info(),
-            self.marks.info(),
-            self.stats.info(),
-            self.tile_bounds.info(),
-            list,
-            queue,
-            results,
-        ]
+        let [list, queue, results, _] = self.batch.as_ref().expect("allocated before binding");
+        let [table, marks, stats, tiles] = self.marks_set();
+        [table, marks, stats, tiles, image.layers_info(), image.bounds_info(), list.info(), queue.info(), results.info()]
     }
 
     /// Records the clearing of the marks and statistics: before the frame's primary trace.

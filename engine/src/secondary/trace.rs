@@ -7,12 +7,42 @@
 //! ray batches follow, each over a range of those pixels and of the lens samples: `spawn`
 //! re-traces the lens rays and queues the secondary rays the cluster owns, `trace` traces the
 //! queue (every lane busy), `gather` adds each pixel's results in sample order. The passes share
-//! the primary trace's push constants (`primary::trace::LayeredTraceParams`) and set 2
+//! their push constants (`ClusterTraceParams`: the lens rays' and the cluster's) and set 2
 //! (glsl/secondary/cluster_trace.glsl).
 
+use bytemuck::{Pod, Zeroable};
+
 use crate::error::Result;
-use crate::primary::trace::{lens_pipeline, LensVariant};
+use crate::primary::trace::{LayeredTraceParams, LensVariant};
 use crate::vk::{ComputePipeline, Context};
+
+/// Mirrors the push constants of glsl/secondary/cluster_trace.glsl: the lens rays'
+/// (`LayeredTraceParams`, which they re-trace), then the cluster's (`LENS_PARAMS_MORE`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct ClusterTraceParams {
+    pub lens: LayeredTraceParams,
+    /// The cluster in turn, of `cluster_count`.
+    pub cluster: u32,
+    pub cluster_count: u32,
+    /// Its layered image: layers a pixel, depth-pyramid levels, side.
+    pub cluster_layers: u32,
+    pub cluster_levels: u32,
+    pub cluster_size: u32,
+    /// The batch's range of the cluster's marked pixels.
+    pub marked_begin: u32,
+    pub marked_end: u32,
+    /// Rays a batch holds at most (`SecondarySettings::ray_batch`).
+    pub ray_capacity: u32,
+}
+
+/// Bindings of set 2 of the secondary passes: the marks' four (glsl/common/marks.glsl), then the
+/// cluster image's layers and pyramid, the marked-pixel list, the ray queue and the results.
+pub const SET2_BINDINGS: usize = 9;
+
+fn pipeline(ctx: &Context, name: &str, variant: LensVariant) -> Result<ComputePipeline> {
+    ComputePipeline::new_specialized::<ClusterTraceParams>(ctx, name, &variant.constants())
+}
 
 pub const MARKED_PASS: &str = "secondary/marked_pixels";
 pub const SPAWN_PASS: &str = "secondary/spawn";
@@ -27,19 +57,19 @@ pub const RESULT_BYTES: u64 = 16;
 
 /// The four passes' pipelines for `variant` (its `marking` is unused by them: always false).
 pub fn marked_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    lens_pipeline(ctx, MARKED_PASS, variant)
+    pipeline(ctx, MARKED_PASS, variant)
 }
 
 pub fn spawn_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    lens_pipeline(ctx, SPAWN_PASS, variant)
+    pipeline(ctx, SPAWN_PASS, variant)
 }
 
 pub fn trace_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    lens_pipeline(ctx, TRACE_PASS, variant)
+    pipeline(ctx, TRACE_PASS, variant)
 }
 
 pub fn gather_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    lens_pipeline(ctx, GATHER_PASS, variant)
+    pipeline(ctx, GATHER_PASS, variant)
 }
 
 /// One ray batch: marked pixels [pixels.0, pixels.1) of the cluster's list, lens samples
@@ -138,5 +168,38 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn push_constants_match_the_shaders() {
+        let words = crate::vk::shaders::compile_with_names("secondary/trace.comp").unwrap();
+        let got = crate::vk::reflect::block_offsets(&words, "LayeredTraceParams").unwrap();
+        let lens = std::mem::offset_of!(ClusterTraceParams, lens) as u32;
+        let l = |o: usize| lens + o as u32;
+        use std::mem::offset_of as off;
+        let want: Vec<(&str, u32)> = vec![
+            ("sample_begin", l(off!(LayeredTraceParams, sample_begin))),
+            ("sample_end", l(off!(LayeredTraceParams, sample_end))),
+            ("sample_count", l(off!(LayeredTraceParams, sample_count))),
+            ("layers_per_pixel", l(off!(LayeredTraceParams, layers_per_pixel))),
+            ("levels", l(off!(LayeredTraceParams, levels))),
+            ("half_precision", l(off!(LayeredTraceParams, half_precision))),
+            ("iterations", l(off!(LayeredTraceParams, iterations))),
+            ("max_steps", l(off!(LayeredTraceParams, max_steps))),
+            ("thickness", l(off!(LayeredTraceParams, thickness))),
+            ("layer_width", l(off!(LayeredTraceParams, layer_width))),
+            ("layer_height", l(off!(LayeredTraceParams, layer_height))),
+            ("margin", l(off!(LayeredTraceParams, margin))),
+            ("cluster", off!(ClusterTraceParams, cluster) as u32),
+            ("cluster_count", off!(ClusterTraceParams, cluster_count) as u32),
+            ("cluster_layers", off!(ClusterTraceParams, cluster_layers) as u32),
+            ("cluster_levels", off!(ClusterTraceParams, cluster_levels) as u32),
+            ("cluster_size", off!(ClusterTraceParams, cluster_size) as u32),
+            ("marked_begin", off!(ClusterTraceParams, marked_begin) as u32),
+            ("marked_end", off!(ClusterTraceParams, marked_end) as u32),
+            ("ray_capacity", off!(ClusterTraceParams, ray_capacity) as u32),
+        ];
+        let got: Vec<(&str, u32)> = got.iter().map(|(n, o)| (n.as_str(), *o)).collect();
+        assert_eq!(got, want);
     }
 }
