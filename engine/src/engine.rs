@@ -168,7 +168,11 @@ impl Engine {
     }
 
     /// Builds the BVH and uploads the scene, replacing any previous one.
+    /// The scene is checked first (`scene::validate`): a scene built through the API with an
+    /// index out of range or an absurd value is refused with an error, and the current scene
+    /// is kept.
     pub fn set_scene(&mut self, scene: &Scene) -> Result<()> {
+        crate::scene::validate::validate_scene(scene, std::path::Path::new("<scene given to set_scene>"))?;
         if let Some(old) = self.scene.take() {
             old.destroy(&self.ctx, &mut self.memory);
         }
@@ -207,16 +211,7 @@ impl Engine {
     fn scene_params(&self, camera: &Camera, settings: &RenderSettings, focus: f32) -> Result<SceneParams> {
         let scene = self.scene.as_ref().ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?;
         let radius = camera.aperture.radius();
-        let values = [camera.position, camera.forward, camera.up];
-        if values.iter().any(|v| !v.is_finite()) || !camera.yfov.is_finite() || !radius.is_finite() {
-            return Err(Error::Settings("camera has a non-finite position, direction, fov or aperture".into()));
-        }
-        if !(camera.yfov > 0.0 && camera.yfov < std::f32::consts::PI) {
-            return Err(Error::Settings(format!("field of view {} degrees must lie in (0, 180)", camera.yfov.to_degrees())));
-        }
-        if radius < 0.0 {
-            return Err(Error::Settings(format!("aperture radius {radius} must not be negative")));
-        }
+        crate::scene::validate::validate_camera(camera).map_err(Error::Settings)?;
         if !(focus.is_finite() && focus > 0.0) {
             return Err(Error::Settings(format!("focus distance {focus} must be positive and finite")));
         }

@@ -34,6 +34,9 @@ pub enum Error {
     #[error("validation layer reported {count} message(s); first: {first}")]
     Validation { count: usize, first: String },
 
+    #[error("image input {path}: {message}")]
+    Input { path: String, message: String },
+
     #[error("image output {path}: {message}")]
     Output { path: String, message: String },
 

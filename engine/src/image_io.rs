@@ -37,17 +37,95 @@ pub fn write_exr_image(path: &Path, img: &Image) -> Result<()> {
     .map_err(|e| out_err(path, e))
 }
 
-/// Reads the first RGB(A) layer of an EXR file as linear RGB.
+/// Largest EXR file read by [`read_exr`], bytes.
+pub const MAX_EXR_BYTES: u64 = 2 << 30;
+/// Most pixels of an image read by [`read_exr`] (8192 x 8192: 768 MiB as RGB f32). Beyond it,
+/// [`read_exr_limited`] (`dofray compare --max-pixels`) takes another limit.
+pub const MAX_EXR_PIXELS: u64 = 8192 * 8192;
+
+fn in_err(path: &Path, message: impl std::fmt::Display) -> Error {
+    Error::Input { path: path.display().to_string(), message: message.to_string() }
+}
+
+/// Reads the first RGB(A) layer of an EXR file as linear RGB, within [`MAX_EXR_BYTES`] and
+/// [`MAX_EXR_PIXELS`].
 pub fn read_exr(path: &Path) -> Result<Image> {
-    use exr::prelude::read_first_rgba_layer_from_file;
-    let image = read_first_rgba_layer_from_file(
-        path,
-        |resolution, _| (resolution.width(), vec![[0f32; 3]; resolution.width() * resolution.height()]),
-        |(w, px), pos, (r, g, b, _a): (f32, f32, f32, f32)| px[pos.y() * *w + pos.x()] = [r, g, b],
-    )
-    .map_err(|e| out_err(path, e))?;
+    read_exr_limited(path, MAX_EXR_PIXELS)
+}
+
+/// [`read_exr`] with another pixel limit. Only a regular file is read (not a FIFO or device),
+/// and no more than [`MAX_EXR_BYTES`] of it whatever length the OS reports.
+pub fn read_exr_limited(path: &Path, max_pixels: u64) -> Result<Image> {
+    let bytes = crate::scene::files::read_capped(path, MAX_EXR_BYTES).map_err(|e| in_err(path, e))?;
+    let (w, h, rgba) = decode_exr_rgba(&bytes, max_pixels).map_err(|m| in_err(path, m))?;
+    Ok(Image { width: w as u32, height: h as u32, pixels: rgba.into_iter().map(|[r, g, b, _]| [r, g, b]).collect() })
+}
+
+/// Width and height of the first layer of EXR bytes, from the headers alone, after checking
+/// every layer's size against `max_pixels`: nothing is allocated for the pixels before this.
+pub fn exr_size(bytes: &[u8], max_pixels: u64) -> std::result::Result<(usize, usize), String> {
+    use std::panic::{catch_unwind, AssertUnwindSafe};
+    let meta = catch_unwind(AssertUnwindSafe(|| exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(bytes), false)))
+        .map_err(|_| "the EXR reader panicked on the headers (corrupt file?)".to_string())?
+        .map_err(|e| format!("EXR headers: {e}"))?;
+    let mut first = None;
+    let mut total = 0u64;
+    for header in meta.headers.iter() {
+        let (w, h) = (header.layer_size.width() as u64, header.layer_size.height() as u64);
+        if w == 0 || h == 0 {
+            return Err(format!("an EXR layer of {w} x {h} pixels"));
+        }
+        total = total.saturating_add(w.saturating_mul(h));
+        if total > max_pixels {
+            return Err(format!(
+                "the EXR's layers hold {total} pixels or more, over the limit of {max_pixels} (image_io::MAX_EXR_PIXELS; `dofray compare --max-pixels` raises it)"
+            ));
+        }
+        first.get_or_insert((w as usize, h as usize));
+    }
+    first.ok_or_else(|| "an EXR file with no layer".to_string())
+}
+
+/// Decodes the first RGB(A) layer of EXR bytes (largest resolution level) to RGBA f32, row
+/// major, top row first; a missing alpha reads as 1. The sizes are checked from the headers
+/// first ([`exr_size`]), and a panic in the decoder becomes an error.
+pub fn decode_exr_rgba(bytes: &[u8], max_pixels: u64) -> std::result::Result<(usize, usize, Vec<[f32; 4]>), String> {
+    use exr::prelude::{ReadChannels, ReadLayers};
+    use std::panic::{catch_unwind, AssertUnwindSafe};
+    exr_size(bytes, max_pixels)?;
+    struct Pixels {
+        width: usize,
+        texels: Vec<[f32; 4]>,
+    }
+    let image = catch_unwind(AssertUnwindSafe(|| {
+        exr::prelude::read()
+            .no_deep_data()
+            .largest_resolution_level()
+            .rgba_channels(
+                move |size: exr::math::Vec2<usize>, _: &exr::image::RgbaChannels| {
+                    // The layer read is one of those checked above; the guard keeps an
+                    // inconsistent file from allocating past the limit all the same.
+                    let n = if (size.width() as u64).saturating_mul(size.height() as u64) <= max_pixels { size.width() * size.height() } else { 0 };
+                    Pixels { width: size.width(), texels: vec![[0.0; 4]; n] }
+                },
+                |px: &mut Pixels, pos: exr::math::Vec2<usize>, (r, g, b, a): (f32, f32, f32, f32)| {
+                    if let Some(t) = px.texels.get_mut(pos.y() * px.width + pos.x()) {
+                        *t = [r, g, b, a];
+                    }
+                },
+            )
+            .first_valid_layer()
+            .all_attributes()
+            .from_buffered(std::io::Cursor::new(bytes))
+    }))
+    .map_err(|_| "the EXR reader panicked (corrupt file?)".to_string())?
+    .map_err(|e| format!("EXR: {e}"))?;
     let size = image.layer_data.size;
-    Ok(self::Image { width: size.width() as u32, height: size.height() as u32, pixels: image.layer_data.channel_data.pixels.1 })
+    let texels = image.layer_data.channel_data.pixels.texels;
+    if texels.len() != size.width() * size.height() {
+        return Err(format!("an EXR layer of {} x {} pixels over the limit of {max_pixels}", size.width(), size.height()));
+    }
+    Ok((size.width(), size.height(), texels))
 }
 
 /// sRGB transfer function of a linear value clamped to [0, 1].

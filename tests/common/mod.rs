@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests: an engine with the validation layer on (any message
 //! fails the test), scenes written as TOML text, and small image measurements.
 
+pub mod hostile;
+
 use std::path::{Path, PathBuf};
 
 use dofray_engine::image_io::{self, Image};

@@ -95,8 +95,11 @@ use serde::Deserialize;
 use thiserror::Error;
 
 use super::camera::{Aperture, Camera, Focus};
-use super::gltf_import::{import_gltf, GltfCamera};
-use super::mesh::{Budget, MeshData, MAX_TRIANGLES, MAX_VERTICES};
+use super::files::{read_file, resolve_named};
+use super::gltf_import::{import_gltf_charged, GltfCamera};
+use super::mesh::{
+    Budget, MeshData, MAX_APERTURE_RADIUS, MAX_COORDINATE, MAX_IOR, MAX_RADIANCE, MAX_SCALE, MAX_TRIANGLES, MAX_VERTICES,
+};
 use super::shapes;
 use super::textures::{checker, checker_size, load_exr};
 use super::{DirectionalLight, Environment, MaterialKind, Scene};
@@ -104,7 +107,7 @@ use super::{DirectionalLight, Environment, MaterialKind, Scene};
 /// Most directional lights a scene may have (the shaders' light array).
 pub const MAX_LIGHTS: usize = 4;
 /// Largest scene description read, bytes (a scene file is a few kilobytes).
-const MAX_SCENE_FILE_BYTES: u64 = 16 << 20;
+const MAX_SCENE_FILE_BYTES: usize = 16 << 20;
 /// Largest subdivision count of a plane or heightfield, and segment count of a sphere.
 const MAX_SUBDIVISIONS: u32 = 4096;
 
@@ -135,6 +138,12 @@ pub enum SceneError {
     /// A position, normal, texture coordinate, transform, factor or texel is NaN or infinite.
     #[error("{}: {what} is not finite (NaN or infinity)", path.display())]
     NonFinite { path: PathBuf, what: String },
+
+    /// A file or URI that may not be read: outside the directory of the file that names it
+    /// (absolute, `..`, a symbolic link out), or not a regular file (a FIFO, a device, a
+    /// directory).
+    #[error("{}: '{uri}' is not read: {message}", path.display())]
+    Forbidden { path: PathBuf, uri: String, message: String },
 
     /// A glTF buffer is absent, unreadable or shorter than it declares.
     #[error("{}: buffer {buffer}: {message}", path.display())]
@@ -285,24 +294,28 @@ struct CheckerDesc {
 
 // --- Loading ----------------------------------------------------------------------------------
 
-/// Loads a scene file and everything it names.
+/// Loads a scene file and everything it names, within the default [`Budget`].
 pub fn load_scene(path: &Path) -> Result<Scene, SceneError> {
-    let io = |source| SceneError::Io { path: path.to_owned(), source };
-    let len = std::fs::metadata(path).map_err(io)?.len();
-    if len > MAX_SCENE_FILE_BYTES {
-        return Err(SceneError::TooLarge {
-            path: path.to_owned(),
-            message: format!("a scene file of {len} bytes (the limit is {MAX_SCENE_FILE_BYTES})"),
-        });
-    }
-    let text = std::fs::read_to_string(path).map_err(io)?;
-    let base_dir = path.parent().unwrap_or(Path::new("."));
-    Loader { file: path, base_dir }.load(&text)
+    load_scene_with_budget(path, &Budget::default())
 }
 
-/// Parses scene text; the paths it names are resolved against `base_dir`.
+/// [`load_scene`] within other limits (for trusted files larger than the defaults allow).
+pub fn load_scene_with_budget(path: &Path, budget: &Budget) -> Result<Scene, SceneError> {
+    let mut budget = *budget;
+    let mut scene_budget = Budget { file_bytes: budget.file_bytes.min(MAX_SCENE_FILE_BYTES), ..budget };
+    let bytes = read_file(path, &mut scene_budget)?;
+    budget.file_bytes -= bytes.len();
+    let text = String::from_utf8(bytes).map_err(|e| SceneError::Io {
+        path: path.to_owned(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidData, format!("not UTF-8: {e}")),
+    })?;
+    let base_dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    Loader { file: path, base_dir }.load(&text, budget)
+}
+
+/// Parses scene text; the paths it names are resolved against `base_dir` and must lie inside it.
 pub fn parse_scene(text: &str, base_dir: &Path) -> Result<Scene, SceneError> {
-    Loader { file: Path::new("<scene text>"), base_dir }.load(text)
+    Loader { file: Path::new("<scene text>"), base_dir }.load(text, Budget::default())
 }
 
 struct Loader<'a> {
@@ -311,31 +324,31 @@ struct Loader<'a> {
     base_dir: &'a Path,
 }
 
-/// Checks that every component is finite (and, with `non_negative`, at least 0).
-fn check_vec(v: &[f32], non_negative: bool) -> bool {
-    v.iter().all(|c| c.is_finite() && (!non_negative || *c >= 0.0))
+/// Checks that every component is finite and at most `max` in magnitude (and, with
+/// `non_negative`, at least 0).
+fn check_vec(v: &[f32], non_negative: bool, max: f32) -> bool {
+    v.iter().all(|c| c.is_finite() && c.abs() <= max && (!non_negative || *c >= 0.0))
 }
-
 impl Loader<'_> {
     fn invalid(&self, message: impl std::fmt::Display) -> SceneError {
         SceneError::Invalid(format!("{}: {message}", self.file.display()))
     }
 
     fn color(&self, what: &str, c: [f32; 3]) -> Result<Vec3, SceneError> {
-        if !check_vec(&c, true) {
-            return Err(self.invalid(format_args!("{what} must be finite and non-negative, got {c:?}")));
+        if !check_vec(&c, true, MAX_RADIANCE) {
+            return Err(self.invalid(format_args!("{what} must be finite, non-negative and at most {MAX_RADIANCE}, got {c:?}")));
         }
         Ok(Vec3::from(c))
     }
 
     fn point(&self, what: &str, p: [f32; 3]) -> Result<Vec3, SceneError> {
-        if !check_vec(&p, false) {
-            return Err(self.invalid(format_args!("{what} must be finite, got {p:?}")));
+        if !check_vec(&p, false, MAX_COORDINATE) {
+            return Err(self.invalid(format_args!("{what} must be finite and within ±{MAX_COORDINATE}, got {p:?}")));
         }
         Ok(Vec3::from(p))
     }
 
-    fn load(&self, text: &str) -> Result<Scene, SceneError> {
+    fn load(&self, text: &str, mut budget: Budget) -> Result<Scene, SceneError> {
         let desc: SceneDesc = toml::from_str(text).map_err(|e| {
             let (line, column) = match e.span() {
                 Some(span) => {
@@ -349,14 +362,12 @@ impl Loader<'_> {
             SceneError::Parse { path: self.file.to_owned(), line, column, message: e.message().trim().to_owned() }
         })?;
 
-        let mut budget = Budget::default();
         let mut all = MeshData::default();
         // glTF cameras of each object, world space, for `gltf_camera`.
         let mut cameras: Vec<Vec<GltfCamera>> = Vec::with_capacity(desc.object.len());
         for (i, obj) in desc.object.iter().enumerate() {
-            let (mesh, cams) = self.object(i, obj, &budget)?;
-            budget.charge(mesh.vertices.len(), mesh.triangles.len());
-            budget.texels = budget.texels.saturating_sub(mesh.texel_count());
+            // Charges what it makes to `budget` as it goes.
+            let (mesh, cams) = self.object(i, obj, &mut budget)?;
             all.append(mesh);
             cameras.push(cams);
         }
@@ -364,7 +375,7 @@ impl Loader<'_> {
         debug_assert!(all.triangles.len() <= MAX_TRIANGLES && all.vertices.len() <= MAX_VERTICES);
 
         let camera = self.camera(&desc.camera, &desc.object, &cameras)?;
-        let environment = self.environment(desc.environment.as_ref())?;
+        let environment = self.environment(desc.environment.as_ref(), &mut budget)?;
         if desc.light.len() > MAX_LIGHTS {
             return Err(self.invalid(format_args!(
                 "{} lights given; at most {MAX_LIGHTS} directional lights are supported",
@@ -382,7 +393,7 @@ impl Loader<'_> {
         }
         let ambient = self.color("ambient", desc.ambient.unwrap_or([0.1; 3]))?;
 
-        Ok(Scene {
+        let scene = Scene {
             vertices: all.vertices,
             triangles: all.triangles,
             materials: all.materials,
@@ -391,12 +402,22 @@ impl Loader<'_> {
             environment,
             lights,
             ambient,
-        })
+        };
+        // What the engine checks of every scene, here too: a value that the checks above let
+        // through (a glTF's emissive strength of 1e30, an EXR texel of 6e4 is fine, 3e38 not)
+        // is named against its file instead of failing at `set_scene`.
+        super::validate::validate_scene(&scene, self.file)?;
+        Ok(scene)
     }
 
     /// One `[[object]]`: its geometry in world space with its material override applied, and
     /// its glTF cameras (world space) if it is a file.
-    fn object(&self, i: usize, obj: &ObjectDesc, budget: &Budget) -> Result<(MeshData, Vec<GltfCamera>), SceneError> {
+    fn object(
+        &self,
+        i: usize,
+        obj: &ObjectDesc,
+        budget: &mut Budget,
+    ) -> Result<(MeshData, Vec<GltfCamera>), SceneError> {
         let label = match (&obj.name, &obj.file, obj.shape) {
             (Some(n), _, _) => format!("object {i} ('{n}')"),
             (None, Some(f), _) => format!("object {i} ({f})"),
@@ -411,10 +432,25 @@ impl Loader<'_> {
             (None, None) => return Err(self.invalid(format_args!("{label}: needs `file` (a glTF) or `shape`"))),
             (Some(file), None) => {
                 self.reject_shape_keys(&label, obj, &[])?;
-                let imported = import_gltf(&self.base_dir.join(file), budget)?;
+                let path = resolve_named(self.file, self.base_dir, file)?;
+                let imported = import_gltf_charged(&path, budget)?;
+                // A file of points and lines alone would render an empty scene without a word.
+                if imported.mesh.triangles.is_empty() && imported.cameras.is_empty() {
+                    return Err(SceneError::Unsupported {
+                        path,
+                        message: format!(
+                            "{label}: the file has no triangles to render ({} primitives skipped: points, lines or no POSITION)",
+                            imported.skipped_primitives
+                        ),
+                    });
+                }
                 (imported.mesh, imported.cameras)
             }
-            (None, Some(shape)) => (self.shape(&label, shape, obj, budget)?, Vec::new()),
+            (None, Some(shape)) => {
+                let mesh = self.shape(&label, shape, obj, budget)?;
+                budget.charge(mesh.vertices.len(), mesh.triangles.len());
+                (mesh, Vec::new())
+            }
         };
         if let Some(m) = &obj.material {
             self.override_materials(&label, m, &mut mesh, budget)?;
@@ -431,6 +467,12 @@ impl Loader<'_> {
                 what: format!("{label}: vertex {v} after the object transform"),
             });
         }
+        if let Some(v) = mesh.first_beyond(MAX_COORDINATE) {
+            return Err(self.invalid(format_args!(
+                "{label}: vertex {v} lies at {:?} after the object transform, beyond ±{MAX_COORDINATE} m",
+                &mesh.vertices[v].pos_u[..3]
+            )));
+        }
         Ok((mesh, cameras))
     }
 
@@ -442,8 +484,8 @@ impl Loader<'_> {
             Some(ScaleDesc::Uniform(s)) => Vec3::splat(s),
             Some(ScaleDesc::PerAxis(s)) => Vec3::from(s),
         };
-        if !s.is_finite() || s.abs().min_element() < 1e-12 {
-            return Err(self.invalid(format_args!("{label}: scale must be finite and non-zero, got {s}")));
+        if !s.is_finite() || s.abs().min_element() < 1e-12 || s.abs().max_element() > MAX_SCALE {
+            return Err(self.invalid(format_args!("{label}: scale must be finite, non-zero and at most {MAX_SCALE}, got {s}")));
         }
         let rotation = Quat::from_rotation_z(r.z.to_radians())
             * Quat::from_rotation_y(r.y.to_radians())
@@ -555,13 +597,13 @@ impl Loader<'_> {
         label: &str,
         m: &MaterialDesc,
         mesh: &mut MeshData,
-        budget: &Budget,
+        budget: &mut Budget,
     ) -> Result<(), SceneError> {
         let base_color = m.base_color.map(|c| self.color(&format!("{label}: material base_color"), c)).transpose()?;
         let emission = m.emission.map(|c| self.color(&format!("{label}: material emission"), c)).transpose()?;
         if let Some(ior) = m.ior {
-            if !(ior.is_finite() && ior >= 1.0) {
-                return Err(self.invalid(format_args!("{label}: material ior must be finite and >= 1, got {ior}")));
+            if !(ior.is_finite() && (1.0..=MAX_IOR).contains(&ior)) {
+                return Err(self.invalid(format_args!("{label}: material ior must be in [1, {MAX_IOR}], got {ior}")));
             }
         }
         let texture = match &m.checker {
@@ -576,12 +618,9 @@ impl Loader<'_> {
                 let a = self.color(&format!("{label}: checker color_a"), c.color_a.unwrap_or([0.8; 3]))?;
                 let b = self.color(&format!("{label}: checker color_b"), c.color_b.unwrap_or([0.2; 3]))?;
                 let texels = (checker_size(squares) as usize).pow(2);
-                if texels > budget.texels.saturating_sub(mesh.texel_count()) {
-                    return Err(SceneError::TooLarge {
-                        path: self.file.to_owned(),
-                        message: format!("{label}: a checker texture more would exceed the scene's texture budget"),
-                    });
-                }
+                budget
+                    .take("texels", texels, &format!("{label}: a checker texture's texels"))
+                    .map_err(|message| SceneError::TooLarge { path: self.file.to_owned(), message })?;
                 mesh.textures.push(checker(squares, a, b));
                 Some(mesh.textures.len() as u32 - 1)
             }
@@ -661,8 +700,8 @@ impl Loader<'_> {
                 return Err(self.invalid("camera: give aperture_radius or f_number + focal_length_mm, not both"));
             }
             (Some(r), None, None) => {
-                if !(r.is_finite() && r >= 0.0) {
-                    return Err(self.invalid(format_args!("camera: aperture_radius must be finite and >= 0, got {r}")));
+                if !(r.is_finite() && (0.0..=MAX_APERTURE_RADIUS).contains(&r)) {
+                    return Err(self.invalid(format_args!("camera: aperture_radius must be in [0, {MAX_APERTURE_RADIUS}] m, got {r}")));
                 }
                 Aperture::Radius(r)
             }
@@ -673,7 +712,14 @@ impl Loader<'_> {
                 if !(f.is_finite() && f > 0.0) {
                     return Err(self.invalid(format_args!("camera: focal_length_mm must be finite and > 0, got {f}")));
                 }
-                Aperture::FNumber { f_number: n, focal_length: f / 1000.0 }
+                let a = Aperture::FNumber { f_number: n, focal_length: f / 1000.0 };
+                if !(a.radius() <= MAX_APERTURE_RADIUS) {
+                    return Err(self.invalid(format_args!(
+                        "camera: f_number {n} and focal_length_mm {f} make a lens radius of {} m, over {MAX_APERTURE_RADIUS} m",
+                        a.radius()
+                    )));
+                }
+                a
             }
             (None, Some(_), None) | (None, None, Some(_)) => {
                 return Err(self.invalid("camera: f_number and focal_length_mm go together"));
@@ -684,8 +730,8 @@ impl Loader<'_> {
         camera.focus = match (c.focus_distance, c.focus_pixel) {
             (Some(_), Some(_)) => return Err(self.invalid("camera: give focus_distance or focus_pixel, not both")),
             (Some(d), None) => {
-                if !(d.is_finite() && d > 0.0) {
-                    return Err(self.invalid(format_args!("camera: focus_distance must be finite and > 0, got {d}")));
+                if !(d.is_finite() && d > 0.0 && d <= MAX_COORDINATE) {
+                    return Err(self.invalid(format_args!("camera: focus_distance must be in (0, {MAX_COORDINATE}] m, got {d}")));
                 }
                 Focus::Distance(d)
             }
@@ -769,7 +815,7 @@ impl Loader<'_> {
         Ok(Camera { position, forward, up, yfov, aperture: Aperture::Radius(0.0), focus: Focus::Distance(1.0) })
     }
 
-    fn environment(&self, e: Option<&EnvironmentDesc>) -> Result<Environment, SceneError> {
+    fn environment(&self, e: Option<&EnvironmentDesc>, budget: &mut Budget) -> Result<Environment, SceneError> {
         let Some(e) = e else {
             return Ok(Environment::Gradient {
                 zenith: Vec3::new(0.25, 0.45, 0.85),
@@ -810,10 +856,10 @@ impl Loader<'_> {
             },
             EnvironmentKind::Latlong => {
                 let scale = e.scale.unwrap_or(1.0);
-                if !(scale.is_finite() && scale >= 0.0) {
-                    return Err(self.invalid(format_args!("environment: scale must be finite and >= 0, got {scale}")));
+                if !(scale.is_finite() && (0.0..=MAX_RADIANCE).contains(&scale)) {
+                    return Err(self.invalid(format_args!("environment: scale must be in [0, {MAX_RADIANCE}], got {scale}")));
                 }
-                let (width, height, texels) = load_exr(&self.base_dir.join(e.file.as_ref().unwrap()))?;
+                let (width, height, texels) = load_exr(&resolve_named(self.file, self.base_dir, e.file.as_ref().unwrap())?, budget)?;
                 Environment::LatLong { width, height, texels, scale }
             }
         })

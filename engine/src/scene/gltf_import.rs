@@ -37,6 +37,14 @@
 //! requires disjoint trees). The accessor reader is our own, not the crate's, because the crate's
 //! reader slices without bounds checks. As a last line of defence the whole import runs under
 //! `catch_unwind`, turning any panic left in third-party code into a [`SceneError::Gltf`].
+//!
+//! Files and URIs: only regular files inside the directory of the glTF file are read (after
+//! following symbolic links; `super::files`), `data:` URIs are decoded only within the byte
+//! budget, and every read stops at the byte budget whatever length the OS reports. Every count
+//! (bytes, nodes visited, mesh instances, primitives looked at, accessor elements, zero-filled
+//! elements, triangles, vertices, texels from the image header) is charged to the [`Budget`]
+//! before the work it causes; each refusal names the `Budget` field that would have to be
+//! raised.
 
 use std::collections::HashMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -48,12 +56,10 @@ use gltf::accessor::{DataType, Dimensions};
 use gltf::mesh::Mode;
 
 use super::file::SceneError;
-use super::mesh::{smooth_normals, vertex, Budget, MeshData};
-use super::textures::decode_image;
+use super::files::{read_capped, read_file, resolve_inside, ReadError, ResolveError};
+use super::mesh::{over_budget, smooth_normals, vertex, Budget, MeshData};
+use super::textures::{decode_image, image_dimensions};
 use super::{Material, MaterialKind, Triangle};
-
-/// Largest glTF/GLB file or external buffer/image file read, bytes.
-pub const MAX_FILE_BYTES: u64 = 2 << 30;
 /// Deepest node nesting accepted (real files rarely exceed 20).
 pub const MAX_NODE_DEPTH: usize = 256;
 
@@ -98,17 +104,14 @@ pub struct ImportedGltf {
 /// directory. `budget` is what the scene may still hold: counts over it are refused with
 /// [`SceneError::TooLarge`] before anything is allocated for them.
 pub fn import_gltf(path: &Path, budget: &Budget) -> Result<ImportedGltf, SceneError> {
-    let io = |source| SceneError::Io { path: path.to_owned(), source };
-    let len = std::fs::metadata(path).map_err(io)?.len();
-    if len > MAX_FILE_BYTES {
-        return Err(SceneError::TooLarge {
-            path: path.to_owned(),
-            message: format!("the file is {len} bytes, over the limit of {MAX_FILE_BYTES}"),
-        });
-    }
-    let bytes = std::fs::read(path).map_err(io)?;
-    let base = path.parent().unwrap_or(Path::new("."));
-    import_gltf_bytes(&bytes, Some(base), path, budget)
+    import_gltf_charged(path, &mut budget.clone())
+}
+
+/// [`import_gltf`], charging what the file used to `budget` (the scene loader's running total).
+pub fn import_gltf_charged(path: &Path, budget: &mut Budget) -> Result<ImportedGltf, SceneError> {
+    let bytes = read_file(path, budget)?;
+    let base = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    import_bytes_charged(&bytes, Some(base), path, budget)
 }
 
 /// Imports glTF or GLB bytes. External files are resolved relative to `base_dir`; with `None`,
@@ -120,8 +123,20 @@ pub fn import_gltf_bytes(
     path: &Path,
     budget: &Budget,
 ) -> Result<ImportedGltf, SceneError> {
-    match catch_unwind(AssertUnwindSafe(|| run_import(bytes, base_dir, path, budget))) {
-        Ok(result) => result,
+    import_bytes_charged(bytes, base_dir, path, &mut budget.clone())
+}
+
+fn import_bytes_charged(
+    bytes: &[u8],
+    base_dir: Option<&Path>,
+    path: &Path,
+    budget: &mut Budget,
+) -> Result<ImportedGltf, SceneError> {
+    match catch_unwind(AssertUnwindSafe(|| run_import(bytes, base_dir, path, *budget))) {
+        Ok(result) => result.map(|(out, left)| {
+            *budget = left;
+            out
+        }),
         Err(payload) => {
             let what = payload
                 .downcast_ref::<&str>()
@@ -148,6 +163,12 @@ struct Importer<'a> {
     path: &'a Path,
     base_dir: Option<&'a Path>,
     doc: &'a gltf::Document,
+    /// The document's nodes, meshes, materials and images by index: the gltf crate's iterators
+    /// find element i in O(i), which over a hostile file's million nodes is quadratic.
+    nodes: Vec<gltf::Node<'a>>,
+    meshes: Vec<gltf::Mesh<'a>>,
+    doc_materials: Vec<gltf::Material<'a>>,
+    images: Vec<gltf::Image<'a>>,
     buffers: Vec<Vec<u8>>,
     budget: Budget,
     out: ImportedGltf,
@@ -158,7 +179,12 @@ struct Importer<'a> {
     primitives: HashMap<(usize, usize, u32), Rc<Primitive>>,
 }
 
-fn run_import(bytes: &[u8], base_dir: Option<&Path>, path: &Path, budget: &Budget) -> Result<ImportedGltf, SceneError> {
+fn run_import(
+    bytes: &[u8],
+    base_dir: Option<&Path>,
+    path: &Path,
+    budget: Budget,
+) -> Result<(ImportedGltf, Budget), SceneError> {
     let gltf_err = |message: String| SceneError::Gltf { path: path.to_owned(), message };
     if bytes.starts_with(b"glTF") {
         check_glb_header(bytes).map_err(gltf_err)?;
@@ -170,8 +196,12 @@ fn run_import(bytes: &[u8], base_dir: Option<&Path>, path: &Path, budget: &Budge
         path,
         base_dir,
         doc: &document,
+        nodes: document.nodes().collect(),
+        meshes: document.meshes().collect(),
+        doc_materials: document.materials().collect(),
+        images: document.images().collect(),
         buffers: Vec::new(),
-        budget: *budget,
+        budget,
         out: ImportedGltf::default(),
         materials: HashMap::new(),
         textures: HashMap::new(),
@@ -180,7 +210,7 @@ fn run_import(bytes: &[u8], base_dir: Option<&Path>, path: &Path, budget: &Budge
     importer.load_buffers(blob)?;
     importer.check_views()?;
     importer.walk_nodes()?;
-    Ok(importer.out)
+    Ok((importer.out, importer.budget))
 }
 
 impl<'a> Importer<'a> {
@@ -192,6 +222,82 @@ impl<'a> Importer<'a> {
         SceneError::TooLarge { path: self.path.to_owned(), message }
     }
 
+    /// Takes `n` from the budget's `field`, or a [`SceneError::TooLarge`] naming it.
+    fn take(&mut self, field: &'static str, n: usize, what: &str) -> Result<(), SceneError> {
+        let path = self.path;
+        self.budget.take(field, n, what).map_err(|message| SceneError::TooLarge { path: path.to_owned(), message })
+    }
+
+    /// The bytes a buffer or image URI names: a base64 `data:` URI, or a relative path
+    /// (percent-decoded) inside the glTF's directory. Other schemes (http:, file:, ...) are
+    /// refused. Charged to the byte budget; decoded or read only within it.
+    fn read_uri(&mut self, uri: &str) -> Result<Vec<u8>, UriError> {
+        if let Some(rest) = uri.strip_prefix("data:") {
+            let Some((_, data)) = rest.split_once(";base64,") else {
+                return Err(UriError::Unsupported("data URI without base64 encoding".into()));
+            };
+            // 4 characters make 3 bytes: refused from the length, before decoding.
+            let decoded = data.len() / 4 * 3 + 2;
+            if decoded.min(data.len()) > self.budget.file_bytes {
+                return Err(UriError::TooLarge(over_budget(
+                    "a data URI of about that many bytes",
+                    decoded,
+                    self.budget.file_bytes,
+                    "file_bytes",
+                )));
+            }
+            let bytes = base64_decode(data).ok_or_else(|| UriError::Invalid("malformed base64 in data URI".into()))?;
+            if bytes.len() > self.budget.file_bytes {
+                return Err(UriError::TooLarge(over_budget("a data URI", bytes.len(), self.budget.file_bytes, "file_bytes")));
+            }
+            self.budget.file_bytes -= bytes.len();
+            return Ok(bytes);
+        }
+        // A scheme is letters, digits, '+', '-', '.' before the first ':' (RFC 3986).
+        if let Some((scheme, _)) = uri.split_once(':') {
+            if !scheme.is_empty() && scheme.chars().all(|c| c.is_ascii_alphanumeric() || "+-.".contains(c)) {
+                return Err(UriError::Unsupported(format!("URI scheme '{scheme}:' (only relative paths and data URIs)")));
+            }
+        }
+        let Some(base) = self.base_dir else {
+            return Err(UriError::Unsupported(format!("external file '{uri}' with no directory to resolve it in")));
+        };
+        let rel = percent_decode(uri)
+            .ok_or_else(|| UriError::Invalid(format!("malformed percent-encoding in URI '{uri}'")))?;
+        let file = match resolve_inside(base, &rel) {
+            Ok(f) => f,
+            Err(ResolveError::Refused(m)) => return Err(UriError::Forbidden(m)),
+            Err(ResolveError::Io(f, e)) => return Err(UriError::Io(f, e)),
+        };
+        let cap = self.budget.file_bytes;
+        let bytes = read_capped(&file, cap as u64).map_err(|e| match e {
+            ReadError::Io(e) => UriError::Io(file.clone(), e),
+            e @ ReadError::NotRegular(_) => UriError::Forbidden(format!("{}: {e}", file.display())),
+            ReadError::TooLarge(_) => UriError::TooLarge(over_budget(&file.display().to_string(), cap + 1, cap, "file_bytes")),
+        })?;
+        self.budget.file_bytes -= bytes.len();
+        Ok(bytes)
+    }
+
+    /// The error for a URI that could not be read, naming the URI and what holds it.
+    /// `buffer`: the buffer's index, for a buffer's URI (a missing file is a missing buffer).
+    fn uri_error(&self, e: UriError, uri: &str, what: &str, buffer: Option<usize>) -> SceneError {
+        let path = self.path.to_owned();
+        // A data URI is named by its start only.
+        let shown: String =
+            if uri.starts_with("data:") { format!("{}...", uri.chars().take(40).collect::<String>()) } else { uri.to_owned() };
+        match e {
+            UriError::Io(file, source) => match buffer {
+                Some(buffer) => SceneError::MissingBuffer { path, buffer, message: format!("cannot read {}: {source}", file.display()) },
+                None => SceneError::Io { path: file, source },
+            },
+            UriError::Forbidden(m) => SceneError::Forbidden { path, uri: shown, message: format!("{what}: {m}") },
+            UriError::TooLarge(m) => SceneError::TooLarge { path, message: format!("{what} ({shown}): {m}") },
+            UriError::Unsupported(m) => SceneError::Unsupported { path, message: format!("{what}: {m}") },
+            UriError::Invalid(m) => SceneError::Gltf { path, message: format!("{what}: {m}") },
+        }
+    }
+
     fn load_buffers(&mut self, mut blob: Option<Vec<u8>>) -> Result<(), SceneError> {
         let path = self.path;
         for buffer in self.doc.buffers() {
@@ -201,23 +307,9 @@ impl<'a> Importer<'a> {
                 gltf::buffer::Source::Bin => blob.take().ok_or_else(|| {
                     missing("refers to the GLB BIN chunk, which is absent (or already used by another buffer)".into())
                 })?,
-                gltf::buffer::Source::Uri(uri) => match read_uri(uri, self.base_dir) {
-                    Ok(data) => data,
-                    Err(UriError::Io(file, e)) => return Err(missing(format!("cannot read {}: {e}", file.display()))),
-                    Err(UriError::TooLarge(file, n)) => {
-                        return Err(self.too_large(format!(
-                            "buffer {index}: {} is {n} bytes, over the limit of {MAX_FILE_BYTES}",
-                            file.display()
-                        )))
-                    }
-                    Err(UriError::Unsupported(m)) => {
-                        return Err(SceneError::Unsupported {
-                            path: path.to_owned(),
-                            message: format!("buffer {index}: {m}"),
-                        })
-                    }
-                    Err(UriError::Invalid(m)) => return Err(missing(m)),
-                },
+                gltf::buffer::Source::Uri(uri) => {
+                    self.read_uri(uri).map_err(|e| self.uri_error(e, uri, &format!("buffer {index}"), Some(index)))?
+                }
             };
             if data.len() < buffer.length() {
                 return Err(missing(format!(
@@ -255,7 +347,7 @@ impl<'a> Importer<'a> {
     }
 
     fn walk_nodes(&mut self) -> Result<(), SceneError> {
-        let node_count = self.doc.nodes().len();
+        let node_count = self.nodes.len();
         let root_sets: Vec<Vec<usize>> = if let Some(scene) = self.doc.default_scene() {
             vec![scene.nodes().map(|n| n.index()).collect()]
         } else if self.doc.scenes().len() > 0 {
@@ -263,30 +355,35 @@ impl<'a> Importer<'a> {
         } else {
             // No scene at all: every node that is nobody's child is a root.
             let mut is_child = vec![false; node_count];
-            for n in self.doc.nodes() {
+            for n in &self.nodes {
                 for c in n.children() {
                     is_child[c.index()] = true;
                 }
             }
             vec![(0..node_count).filter(|&i| !is_child[i]).collect()]
         };
-        for roots in root_sets {
+        // `visited[i] == s + 1`: node i was reached in scene s. One array for all scenes, so
+        // that a file of millions of scenes does not allocate one per scene.
+        let mut visited = vec![0u32; node_count];
+        for (s, roots) in root_sets.iter().enumerate() {
+            let stamp = u32::try_from(s + 1).map_err(|_| self.gltf_err("more than 2^32 scenes".into()))?;
             // A node reached twice within one scene is either a cycle or a child shared by two
             // parents; both are invalid glTF, and both could make a traversal loop forever or
             // grow exponentially, so both are refused.
-            let mut visited = vec![false; node_count];
             let mut stack: Vec<(usize, Mat4, usize)> = roots.iter().rev().map(|&i| (i, Mat4::IDENTITY, 0)).collect();
             while let Some((index, parent, depth)) = stack.pop() {
-                if visited[index] {
+                if visited[index] == stamp {
                     return Err(self.gltf_err(format!(
                         "node {index} is reached twice: the node hierarchy has a cycle or a shared child (glTF requires disjoint trees)"
                     )));
                 }
-                visited[index] = true;
+                visited[index] = stamp;
                 if depth > MAX_NODE_DEPTH {
                     return Err(self.gltf_err(format!("node hierarchy deeper than {MAX_NODE_DEPTH} levels")));
                 }
-                let node = self.doc.nodes().nth(index).expect("validated node index");
+                // Every visit is work: charged before it is done.
+                self.take("nodes", 1, "nodes visited")?;
+                let node = self.nodes[index].clone();
                 let local = Mat4::from_cols_array_2d(&node.transform().matrix());
                 if !local.is_finite() {
                     return Err(SceneError::NonFinite {
@@ -296,6 +393,7 @@ impl<'a> Importer<'a> {
                 }
                 let world = parent * local;
                 if let Some(mesh) = node.mesh() {
+                    self.take("instances", 1, "mesh instances")?;
                     self.add_mesh_instance(mesh.index(), world)?;
                 }
                 if let Some(camera) = node.camera() {
@@ -311,9 +409,8 @@ impl<'a> Importer<'a> {
                         aspect_ratio,
                     });
                 }
-                let children: Vec<usize> = node.children().map(|c| c.index()).collect();
-                for c in children.into_iter().rev() {
-                    stack.push((c, world, depth + 1));
+                for c in node.children().collect::<Vec<_>>().into_iter().rev() {
+                    stack.push((c.index(), world, depth + 1));
                 }
             }
         }
@@ -321,10 +418,12 @@ impl<'a> Importer<'a> {
     }
 
     fn add_mesh_instance(&mut self, mesh_index: usize, world: Mat4) -> Result<(), SceneError> {
-        let mesh = self.doc.meshes().nth(mesh_index).expect("validated mesh index");
-        let prims: Vec<_> = mesh.primitives().collect();
+        let mesh = self.meshes[mesh_index].clone();
         let mesh_name = mesh.name().map(|n| format!(" ('{n}')")).unwrap_or_default();
-        for prim in prims {
+        // Every primitive is looked at, skipped or not: all are charged before the loop.
+        let prim_count = mesh.primitives().len();
+        self.take("primitives", prim_count, &format!("mesh {mesh_index}{mesh_name}: primitives looked at"))?;
+        for prim in mesh.primitives() {
             let what = format!("mesh {mesh_index}{mesh_name} primitive {}", prim.index());
             match prim.mode() {
                 Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan => {}
@@ -339,21 +438,41 @@ impl<'a> Importer<'a> {
             };
             let material_index = prim.material().index();
             let material = self.material(material_index)?;
-            let uv_set = self
-                .doc
-                .materials()
-                .nth(material_index.unwrap_or(usize::MAX))
+            let uv_set = material_index
+                .and_then(|i| self.doc_materials.get(i))
                 .and_then(|m| m.pbr_metallic_roughness().base_color_texture().map(|t| t.tex_coord()));
             let key = (mesh_index, prim.index(), uv_set.unwrap_or(0));
             let geometry = match self.primitives.get(&key) {
                 Some(g) => g.clone(),
                 None => {
+                    self.charge_accessors(&prim, uv_set.unwrap_or(0), &what)?;
                     let g = Rc::new(self.read_primitive(&prim, &positions, uv_set.unwrap_or(0), &what)?);
                     self.primitives.insert(key, g.clone());
                     g
                 }
             };
             self.append_instance(&geometry, world, material, &what)?;
+        }
+        Ok(())
+    }
+
+    /// Charges the elements of every accessor [`Self::read_primitive`] will read, and refuses
+    /// an accessor without a buffer view (zero-filled) that declares more than the budget's
+    /// `zero_filled`.
+    fn charge_accessors(&mut self, prim: &gltf::Primitive, uv_set: u32, what: &str) -> Result<(), SceneError> {
+        let semantics = [gltf::Semantic::Positions, gltf::Semantic::Normals, gltf::Semantic::TexCoords(uv_set)];
+        let accessors = semantics.iter().filter_map(|s| prim.get(s)).chain(prim.indices());
+        for acc in accessors.collect::<Vec<_>>() {
+            if acc.view().is_none() && acc.count() > self.budget.zero_filled {
+                return Err(self.too_large(format!(
+                    "{what}: accessor {} has no buffer view and declares {} elements (all zeros); at most {} are read \
+                     (Budget::zero_filled; raise it through scene::file::load_scene_with_budget if the file is trusted)",
+                    acc.index(),
+                    acc.count(),
+                    self.budget.zero_filled
+                )));
+            }
+            self.take("accessor_elements", acc.count(), &format!("{what}: accessor {} elements", acc.index()))?;
         }
         Ok(())
     }
@@ -440,6 +559,18 @@ impl<'a> Importer<'a> {
                 Vec::new()
             }
         };
+        // Counted from the corners before the list is built.
+        let triangle_count = match prim.mode() {
+            Mode::Triangles => corner_count / 3,
+            _ => corner_count.saturating_sub(2),
+        };
+        if triangle_count > self.budget.triangles {
+            return Err(self.too_large(format!(
+                "{what}: {triangle_count} triangles would exceed the limit (Budget::triangles, {} left of it); \
+                 raise Budget::triangles through scene::file::load_scene_with_budget if the file is trusted",
+                self.budget.triangles
+            )));
+        }
         let corner = |i: usize| if corners.is_empty() { i as u32 } else { corners[i] };
         let triangles: Vec<[u32; 3]> = match prim.mode() {
             Mode::Triangles => {
@@ -466,14 +597,6 @@ impl<'a> Importer<'a> {
             }
             _ => unreachable!("non-triangle modes are skipped by the caller"),
         };
-        if triangles.len() > self.budget.triangles {
-            return Err(self.too_large(format!(
-                "{what}: {} triangles exceed the scene limit of {}",
-                triangles.len(),
-                super::mesh::MAX_TRIANGLES
-            )));
-        }
-
         let normals = match attribute(gltf::Semantic::Normals, Dimensions::Vec3, "NORMAL")? {
             Some(flat) => {
                 let mut normals: Vec<Vec3> = flat.chunks_exact(3).map(Vec3::from_slice).collect();
@@ -709,7 +832,7 @@ impl<'a> Importer<'a> {
             // hence diffuse.
             None => Material::diffuse(Vec3::ONE),
             Some(i) => {
-                let m = self.doc.materials().nth(i).expect("validated material index");
+                let m = self.doc_materials[i].clone();
                 self.convert_material(&m)?
             }
         };
@@ -768,40 +891,26 @@ impl<'a> Importer<'a> {
             return Ok(t);
         }
         let what = format!("image {image_index} (base colour of {material})");
-        let image = self.doc.images().nth(image_index).expect("validated image index");
+        let image = self.images[image_index].clone();
         let (bytes, file): (Vec<u8>, PathBuf) = match image.source() {
             gltf::image::Source::View { view, .. } => (self.view_bytes(&view).to_vec(), self.path.to_owned()),
-            gltf::image::Source::Uri { uri, .. } => match read_uri(uri, self.base_dir) {
-                Ok(b) => {
-                    let file = if uri.starts_with("data:") {
-                        self.path.to_owned()
-                    } else {
-                        self.base_dir
-                            .map_or_else(|| PathBuf::from(uri), |b| b.join(percent_decode(uri).unwrap_or_default()))
-                    };
-                    (b, file)
-                }
-                Err(UriError::Io(file, source)) => return Err(SceneError::Io { path: file, source }),
-                Err(UriError::TooLarge(file, n)) => {
-                    return Err(self.too_large(format!(
-                        "{what}: {} is {n} bytes, over the limit of {MAX_FILE_BYTES}",
-                        file.display()
-                    )))
-                }
-                Err(UriError::Unsupported(m)) => {
-                    return Err(SceneError::Unsupported { path: self.path.to_owned(), message: format!("{what}: {m}") })
-                }
-                Err(UriError::Invalid(m)) => return Err(self.gltf_err(format!("{what}: {m}"))),
-            },
+            gltf::image::Source::Uri { uri, .. } => {
+                let bytes = self.read_uri(uri).map_err(|e| self.uri_error(e, uri, &what, None))?;
+                let file = match (uri.starts_with("data:"), self.base_dir) {
+                    (false, Some(b)) => b.join(percent_decode(uri).unwrap_or_default()),
+                    _ => self.path.to_owned(),
+                };
+                (bytes, file)
+            }
         };
+        // The texel budget is charged from the header's size, before anything is decoded.
+        let (w, h) = image_dimensions(&bytes, &file, &what)?;
+        let texels = w as usize * h as usize;
+        self.take("texels", texels, &format!("{what}: {w} x {h} texels"))?;
         let texture = decode_image(&bytes, true, &file, &what)?;
-        if texture.texels.len() > self.budget.texels {
-            return Err(self.too_large(format!(
-                "{what}: {} x {} texels exceed what is left of the scene's texture budget",
-                texture.width, texture.height
-            )));
+        if texture.texels.len() > texels {
+            return Err(self.gltf_err(format!("{what}: decodes to more texels than its header declares")));
         }
-        self.budget.texels -= texture.texels.len();
         let out = self.out.mesh.textures.len() as u32;
         self.out.mesh.textures.push(texture);
         self.textures.insert(image_index, out);
@@ -878,38 +987,14 @@ fn map_gltf_error(e: gltf::Error, path: &Path) -> SceneError {
 }
 
 enum UriError {
+    /// Missing or unreadable (a file inside the directory).
     Io(PathBuf, std::io::Error),
-    TooLarge(PathBuf, u64),
+    /// Outside the directory, or not a regular file.
+    Forbidden(String),
+    /// Over the byte budget (the message names it).
+    TooLarge(String),
     Unsupported(String),
     Invalid(String),
-}
-
-/// Reads the bytes a buffer or image URI names: a base64 `data:` URI, or a relative path
-/// (percent-decoded) resolved against `base_dir`. Other schemes (http:, file:, ...) are refused.
-fn read_uri(uri: &str, base_dir: Option<&Path>) -> Result<Vec<u8>, UriError> {
-    if let Some(rest) = uri.strip_prefix("data:") {
-        let Some((_, data)) = rest.split_once(";base64,") else {
-            return Err(UriError::Unsupported("data URI without base64 encoding".into()));
-        };
-        return base64_decode(data).ok_or_else(|| UriError::Invalid("malformed base64 in data URI".into()));
-    }
-    // A scheme is letters, digits, '+', '-', '.' before the first ':' (RFC 3986).
-    if let Some((scheme, _)) = uri.split_once(':') {
-        if !scheme.is_empty() && scheme.chars().all(|c| c.is_ascii_alphanumeric() || "+-.".contains(c)) {
-            return Err(UriError::Unsupported(format!("URI scheme '{scheme}:' (only relative paths and data URIs)")));
-        }
-    }
-    let Some(base) = base_dir else {
-        return Err(UriError::Unsupported(format!("external file '{uri}' with no directory to resolve it in")));
-    };
-    let rel =
-        percent_decode(uri).ok_or_else(|| UriError::Invalid(format!("malformed percent-encoding in URI '{uri}'")))?;
-    let file = base.join(rel);
-    let len = std::fs::metadata(&file).map_err(|e| UriError::Io(file.clone(), e))?.len();
-    if len > MAX_FILE_BYTES {
-        return Err(UriError::TooLarge(file, len));
-    }
-    std::fs::read(&file).map_err(|e| UriError::Io(file, e))
 }
 
 /// Percent-decoding of a relative URI; `None` for a bad escape or a result that is not UTF-8.

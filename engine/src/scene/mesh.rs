@@ -20,19 +20,79 @@ pub const MAX_TEXTURE_SIZE: u32 = 8192;
 /// Most texels over all textures of a scene (16 bytes each as linear RGBA f32: 2 GiB at the cap).
 pub const MAX_TOTAL_TEXELS: usize = 2 * 8192 * 8192;
 
+/// Largest absolute value of a world-space coordinate, metres (a translate, a camera position,
+/// a focus distance, a vertex after its transforms): scenes are metres to kilometres across,
+/// and beyond this the f32 arithmetic of the tracers loses every digit a pixel needs.
+pub const MAX_COORDINATE: f32 = 1e6;
+/// Largest lens radius, metres.
+pub const MAX_APERTURE_RADIUS: f32 = 1e3;
+/// Largest colour component (albedo, emission, light, ambient, environment, its scale): well
+/// past any real radiance, far enough from f32::MAX that sums over lens samples stay finite.
+pub const MAX_RADIANCE: f32 = 1e6;
+/// Largest index of refraction (diamond is 2.4).
+pub const MAX_IOR: f32 = 100.0;
+/// Largest component of an object's scale.
+pub const MAX_SCALE: f32 = 1e6;
+
+/// Most bytes read from files and `data:` URIs for one scene (scene file, glTF files, their
+/// buffers and images, the environment map), in all.
+pub const MAX_FILE_BYTES: usize = 2 << 30;
+/// Most glTF nodes visited for one scene, over all its files and scenes.
+pub const MAX_NODES: usize = 1_000_000;
+/// Most glTF primitives looked at, over every instance of every mesh: skipped ones (points,
+/// lines, no POSITION) count too, since looking at them is work.
+pub const MAX_PRIMITIVES: usize = 1_000_000;
+/// Most mesh instances (nodes with a mesh) of one scene.
+pub const MAX_INSTANCES: usize = 1_000_000;
+/// Most accessor elements read for one scene, every attribute and index accessor counted.
+pub const MAX_ACCESSOR_ELEMENTS: usize = 256_000_000;
+/// Most elements an accessor without a buffer view (all zeros, sparse values aside) may declare:
+/// such an accessor costs nothing in the file, so it could otherwise make a file of a few
+/// hundred bytes declare millions of vertices.
+pub const MAX_ZERO_FILLED: usize = 1 << 20;
+
 /// How much of the scene-wide limits is still free; loaders check their counts against it
-/// before allocating and charge what they produce.
+/// before the work or allocation they cause, and charge what they use. Every field is a limit
+/// a caller may raise: start from `Budget::default()` and pass it to
+/// [`load_scene_with_budget`](super::file::load_scene_with_budget) or
+/// [`import_gltf`](super::gltf_import::import_gltf); the error that refuses a count names the
+/// field.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Budget {
     pub triangles: usize,
     pub vertices: usize,
     pub texels: usize,
+    pub file_bytes: usize,
+    pub nodes: usize,
+    pub primitives: usize,
+    pub instances: usize,
+    pub accessor_elements: usize,
+    pub zero_filled: usize,
 }
 
 impl Default for Budget {
     fn default() -> Self {
-        Budget { triangles: MAX_TRIANGLES, vertices: MAX_VERTICES, texels: MAX_TOTAL_TEXELS }
+        Budget {
+            triangles: MAX_TRIANGLES,
+            vertices: MAX_VERTICES,
+            texels: MAX_TOTAL_TEXELS,
+            file_bytes: MAX_FILE_BYTES,
+            nodes: MAX_NODES,
+            primitives: MAX_PRIMITIVES,
+            instances: MAX_INSTANCES,
+            accessor_elements: MAX_ACCESSOR_ELEMENTS,
+            zero_filled: MAX_ZERO_FILLED,
+        }
     }
+}
+
+/// A count over what is left of one of the [`Budget`]'s limits: names the limit and how to
+/// raise it.
+pub fn over_budget(what: &str, count: usize, left: usize, field: &str) -> String {
+    format!(
+        "{what}: {count} more would exceed the limit (Budget::{field}, {left} left of it); \
+         raise Budget::{field} through scene::file::load_scene_with_budget if the file is trusted"
+    )
 }
 
 impl Budget {
@@ -44,6 +104,24 @@ impl Budget {
     pub fn charge(&mut self, vertices: usize, triangles: usize) {
         self.vertices = self.vertices.saturating_sub(vertices);
         self.triangles = self.triangles.saturating_sub(triangles);
+    }
+
+    /// Takes `n` from the limit `field` names, or says why it cannot.
+    pub fn take(&mut self, field: &'static str, n: usize, what: &str) -> Result<(), String> {
+        let left = match field {
+            "file_bytes" => &mut self.file_bytes,
+            "nodes" => &mut self.nodes,
+            "primitives" => &mut self.primitives,
+            "instances" => &mut self.instances,
+            "accessor_elements" => &mut self.accessor_elements,
+            "texels" => &mut self.texels,
+            _ => unreachable!("no budget field {field}"),
+        };
+        if n > *left {
+            return Err(over_budget(what, n, *left, field));
+        }
+        *left -= n;
+        Ok(())
     }
 }
 
@@ -106,6 +184,11 @@ impl MeshData {
     /// Index of the first vertex with a NaN or infinite component (position, normal or uv).
     pub fn first_non_finite(&self) -> Option<usize> {
         self.vertices.iter().position(|v| v.pos_u.iter().chain(&v.normal_v).any(|c| !c.is_finite()))
+    }
+
+    /// Index of the first vertex with a position component beyond ±`max`.
+    pub fn first_beyond(&self, max: f32) -> Option<usize> {
+        self.vertices.iter().position(|v| v.pos_u[..3].iter().any(|c| c.abs() > max))
     }
 
     /// Texels over all textures.

@@ -10,10 +10,12 @@
 
 pub mod camera;
 pub mod file;
+pub mod files;
 pub mod gltf_import;
 pub mod mesh;
 pub mod shapes;
 pub mod textures;
+pub mod validate;
 #[cfg(test)]
 mod test_util;
 

@@ -12,7 +12,8 @@ use std::path::Path;
 use glam::Vec3;
 
 use super::file::SceneError;
-use super::mesh::MAX_TEXTURE_SIZE;
+use super::files::read_file;
+use super::mesh::{Budget, MAX_TEXTURE_SIZE};
 use super::Texture;
 
 /// sRGB transfer function to linear (IEC 61966-2-1).
@@ -49,10 +50,15 @@ pub fn checker_size(squares: u32) -> u32 {
     (512u32.div_ceil(squares).max(1) * squares).min(MAX_TEXTURE_SIZE)
 }
 
-/// Decodes a PNG or JPEG (format guessed from its bytes) to linear RGBA f32. `srgb` says
-/// whether the colour channels are sRGB-encoded (glTF base colour textures are); alpha is always
-/// linear. `path` and `what` only name the image in errors.
-pub fn decode_image(bytes: &[u8], srgb: bool, path: &Path, what: &str) -> Result<Texture, SceneError> {
+/// The format of a PNG or JPEG and its width and height, from its header alone: what the
+/// loaders charge to the texel budget before anything is decoded.
+pub fn image_dimensions(bytes: &[u8], path: &Path, what: &str) -> Result<(u32, u32), SceneError> {
+    let (format, (w, h)) = header(bytes, path, what)?;
+    let _ = format;
+    Ok((w, h))
+}
+
+fn header(bytes: &[u8], path: &Path, what: &str) -> Result<(image::ImageFormat, (u32, u32)), SceneError> {
     let err = |message: String| SceneError::Image { path: path.to_owned(), what: what.to_owned(), message };
     let format = image::guess_format(bytes).map_err(|e| err(e.to_string()))?;
     if !matches!(format, image::ImageFormat::Png | image::ImageFormat::Jpeg) {
@@ -61,22 +67,31 @@ pub fn decode_image(bytes: &[u8], srgb: bool, path: &Path, what: &str) -> Result
             message: format!("{what}: only PNG and JPEG images are supported, not {format:?}"),
         });
     }
-    let reader = || {
-        let mut r = image::ImageReader::new(Cursor::new(bytes));
-        r.set_format(format);
-        r
-    };
-    // Read the size from the header first, so that an absurd size is refused before anything
-    // is allocated for it.
-    let (w, h) = catch_unwind(AssertUnwindSafe(|| reader().into_dimensions()))
+    let mut r = image::ImageReader::new(Cursor::new(bytes));
+    r.set_format(format);
+    let (w, h) = catch_unwind(AssertUnwindSafe(|| r.into_dimensions()))
         .map_err(|_| err("the image decoder panicked (corrupt image?)".into()))?
         .map_err(|e| err(e.to_string()))?;
     check_size(w, h, path, what)?;
+    Ok((format, (w, h)))
+}
+
+/// Decodes a PNG or JPEG (format guessed from its bytes) to linear RGBA f32. `srgb` says
+/// whether the colour channels are sRGB-encoded (glTF base colour textures are); alpha is always
+/// linear. `path` and `what` only name the image in errors.
+pub fn decode_image(bytes: &[u8], srgb: bool, path: &Path, what: &str) -> Result<Texture, SceneError> {
+    let err = |message: String| SceneError::Image { path: path.to_owned(), what: what.to_owned(), message };
+    // Read the size from the header first, so that an absurd size is refused before anything
+    // is allocated for it.
+    let (format, (w, h)) = header(bytes, path, what)?;
     let mut limits = image::Limits::default();
-    limits.max_image_width = Some(MAX_TEXTURE_SIZE);
-    limits.max_image_height = Some(MAX_TEXTURE_SIZE);
-    limits.max_alloc = Some(2 * 16 * u64::from(MAX_TEXTURE_SIZE) * u64::from(MAX_TEXTURE_SIZE));
-    let mut reader = reader();
+    limits.max_image_width = Some(w);
+    limits.max_image_height = Some(h);
+    // The decoder's own buffers: at most 16 bytes a pixel (RGBA f32) of the declared size, plus
+    // slack for its line buffers.
+    limits.max_alloc = Some(16 * u64::from(w) * u64::from(h) + (1 << 20));
+    let mut reader = image::ImageReader::new(Cursor::new(bytes));
+    reader.set_format(format);
     reader.limits(limits);
     // The decoders are third-party code fed with untrusted bytes: a panic becomes an error.
     let decoded = catch_unwind(AssertUnwindSafe(|| reader.decode()))
@@ -150,41 +165,23 @@ fn check_size(w: u32, h: u32, path: &Path, what: &str) -> Result<(), SceneError>
 /// largest resolution level, as linear f32 (row 0 at the top, v = 0, the zenith). A missing
 /// alpha channel reads as 1. Negative radiance (which some filters leave behind) is clamped to
 /// zero; NaN or infinite texels are an error rather than a NaN that would spread over the image.
-pub fn load_exr(path: &Path) -> Result<(u32, u32, Vec<[f32; 4]>), SceneError> {
+/// The file is read within the budget's bytes and its size, from the headers, charged to its
+/// texels before any pixel is decoded.
+pub fn load_exr(path: &Path, budget: &mut Budget) -> Result<(u32, u32, Vec<[f32; 4]>), SceneError> {
     let what = "environment map";
-    let err = |message: String| SceneError::Image { path: path.to_owned(), what: what.to_owned(), message };
-    if let Err(e) = std::fs::metadata(path) {
-        return Err(SceneError::Io { path: path.to_owned(), source: e });
-    }
-    // Check every layer's size from the headers before any pixel is allocated.
-    let meta = catch_unwind(AssertUnwindSafe(|| exr::meta::MetaData::read_from_file(path, false)))
-        .map_err(|_| err("the EXR reader panicked (corrupt file?)".into()))?
-        .map_err(|e| err(e.to_string()))?;
-    for header in meta.headers.iter() {
-        let (w, h) = (header.layer_size.width(), header.layer_size.height());
-        check_size(u32::try_from(w).unwrap_or(u32::MAX), u32::try_from(h).unwrap_or(u32::MAX), path, what)?;
-    }
-    struct Pixels {
-        width: usize,
-        texels: Vec<[f32; 4]>,
-    }
-    let image = catch_unwind(AssertUnwindSafe(|| {
-        exr::prelude::read_first_rgba_layer_from_file(
-            path,
-            |size, _| Pixels { width: size.width(), texels: vec![[0.0; 4]; size.width() * size.height()] },
-            |px: &mut Pixels, pos, (r, g, b, a): (f32, f32, f32, f32)| {
-                px.texels[pos.y() * px.width + pos.x()] = [r, g, b, a];
-            },
-        )
-    }))
-    .map_err(|_| err("the EXR reader panicked (corrupt file?)".into()))?
-    .map_err(|e| err(e.to_string()))?;
-    let size = image.layer_data.size;
-    let mut texels = image.layer_data.channel_data.pixels.texels;
+    let bytes = read_file(path, budget)?;
+    let (w, h) = crate::image_io::exr_size(&bytes, MAX_EXR_PIXELS)
+        .map_err(|message| SceneError::Image { path: path.to_owned(), what: what.to_owned(), message })?;
+    check_size(u32::try_from(w).unwrap_or(u32::MAX), u32::try_from(h).unwrap_or(u32::MAX), path, what)?;
+    budget
+        .take("texels", w * h, &format!("{what}: {w} x {h} texels"))
+        .map_err(|message| SceneError::TooLarge { path: path.to_owned(), message })?;
+    let (width, height, mut texels) = crate::image_io::decode_exr_rgba(&bytes, (w * h) as u64)
+        .map_err(|message| SceneError::Image { path: path.to_owned(), what: what.to_owned(), message })?;
     if let Some(i) = texels.iter().position(|t| t.iter().any(|c| !c.is_finite())) {
         return Err(SceneError::NonFinite {
             path: path.to_owned(),
-            what: format!("{what} texel ({}, {})", i % size.width(), i / size.width()),
+            what: format!("{what} texel ({}, {})", i % width, i / width),
         });
     }
     for t in &mut texels {
@@ -192,8 +189,11 @@ pub fn load_exr(path: &Path) -> Result<(u32, u32, Vec<[f32; 4]>), SceneError> {
             *c = c.max(0.0);
         }
     }
-    Ok((size.width() as u32, size.height() as u32, texels))
+    Ok((width as u32, height as u32, texels))
 }
+
+/// Most pixels of an environment map: the texture size limit squared.
+const MAX_EXR_PIXELS: u64 = MAX_TEXTURE_SIZE as u64 * MAX_TEXTURE_SIZE as u64;
 
 #[cfg(test)]
 mod tests {
@@ -273,6 +273,7 @@ mod tests {
     fn reads_exr_environment() {
         let path = std::env::temp_dir().join(format!("dofray_env_{}.exr", std::process::id()));
         exr::prelude::write_rgba_file(&path, 4, 2, |x, y| (x as f32, y as f32, -1.0f32, 1.0f32)).unwrap();
+        let load_exr = |p: &Path| load_exr(p, &mut Budget::default());
         let (w, h, t) = load_exr(&path).unwrap();
         assert_eq!((w, h), (4, 2));
         assert_eq!(t[4 + 3], [3.0, 1.0, 0.0, 1.0]);
