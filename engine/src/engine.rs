@@ -23,7 +23,9 @@ pub struct EngineDesc {
     /// Khronos validation layer on, every warning and error recorded (`validation_messages`).
     pub validation: bool,
     pub device: DeviceSelector,
-    /// Device memory budget in bytes; `None` for no limit.
+    /// Device memory budget in bytes; `None` for the device's default
+    /// (`vk::memory::default_budget`: 3/4 of its largest device-local heap). Every buffer is
+    /// checked against it before it is allocated.
     pub memory_budget: Option<u64>,
 }
 
@@ -155,6 +157,12 @@ impl Engine {
 
     pub fn memory_report(&self) -> MemoryReport {
         self.memory.report()
+    }
+
+    /// How long one submission may run before `render` fails with `Error::Timeout` naming its
+    /// passes (default `vk::commands::DEFAULT_FENCE_TIMEOUT`, 120 s).
+    pub fn set_fence_timeout(&mut self, timeout: std::time::Duration) {
+        self.commands.set_timeout(timeout);
     }
 
     pub fn set_memory_budget(&mut self, budget: Option<u64>) {
@@ -405,7 +413,7 @@ impl Engine {
             rec.barrier();
             rec.begin_pass(resolve::PASS);
             let rp = resolve::ResolveParams { pixel_count: pixels as u32, sample_count: n, _pad: [0; 2] };
-            rec.dispatch(&self.passes.resolve, &[resolve_set], &rp, [pixels as u32, 1, 1]);
+            rec.dispatch_linear(&self.passes.resolve, &[resolve_set], &rp, pixels);
             rec.end_pass();
             rec.barrier();
             rec.copy_buffer(accum.raw, readback.raw, pixels * 16);

@@ -22,7 +22,7 @@ pub enum Error {
     #[error("Vulkan call {call} failed: {result}")]
     Vulkan { call: &'static str, result: ash::vk::Result },
 
-    #[error("device memory budget exceeded: allocating {name} ({requested} bytes) would bring the total to {would_be} bytes, over the budget of {budget} bytes")]
+    #[error("device memory budget exceeded: allocating {name} ({requested} bytes) would bring the total to {would_be} bytes, over the budget of {budget} bytes (the frame does not fit: render it smaller, or raise the budget with --budget-mib / EngineDesc::memory_budget, which defaults to 3/4 of the device's largest memory heap)")]
     Budget { name: String, requested: u64, would_be: u64, budget: u64 },
 
     #[error("device memory allocation for {name}: {message}")]
@@ -39,6 +39,12 @@ pub enum Error {
 
     #[error("image output {path}: {message}")]
     Output { path: String, message: String },
+
+    #[error("GPU work did not finish within {seconds} s (passes: {passes}); Engine::set_fence_timeout raises the limit. The engine cannot be used further")]
+    Timeout { passes: String, seconds: f64 },
+
+    #[error("device limit: {0}")]
+    DeviceLimit(String),
 
     #[error("export: {0}")]
     Export(String),

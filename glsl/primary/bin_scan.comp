@@ -2,7 +2,7 @@
 // Raster pass 2 of 4 (engine/src/primary/raster.rs): an exclusive prefix sum of the bins' pair
 // counts, so that each bin's list of setup records is contiguous in `pairs`. One workgroup walks
 // the bins 256 at a time (about 1900 bins at 800x600: eight rounds). Also records the total number
-// of pairs asked for, which the host compares with the pair capacity.
+// of pairs asked for, which the host compares with the pair capacity (0xFFFFFFFF: 2^32 or more).
 #extension GL_GOOGLE_include_directive : require
 
 #include "primary/raster_common.glsl"
@@ -13,6 +13,16 @@ layout(std430, set = 0, binding = 1) buffer Bins { uvec4 bins[]; };
 layout(std430, set = 0, binding = 2) buffer Stats { uint stats[]; };
 
 shared uint s_sum[256];
+
+// The sums saturate at 0xFFFFFFFF instead of wrapping: records x bins covered can pass 2^32
+// (many large triangles over a big image), and a wrapped `first` would send raster_bins.glsl
+// reading past the pairs buffer. A saturated total is the overflow flag: it is over any pair
+// capacity, so the host grows the buffer or fails with an error, and every bin's range is
+// clamped to the capacity where it is read.
+uint sat_add(uint a, uint b) {
+    uint s = a + b;
+    return s < a ? 0xFFFFFFFFu : s;
+}
 
 void main() {
     uint lid = gl_LocalInvocationID.x;
@@ -26,15 +36,18 @@ void main() {
         for (uint offset = 1u; offset < 256u; offset <<= 1) {
             uint v = lid >= offset ? s_sum[lid - offset] : 0u;
             barrier();
-            s_sum[lid] += v;
+            s_sum[lid] = sat_add(s_sum[lid], v);
             barrier();
         }
-        uint first = running + s_sum[lid] - c;
+        // Exclusive sum within the round; a saturated inclusive sum stays saturated.
+        uint inclusive = s_sum[lid];
+        uint exclusive = inclusive == 0xFFFFFFFFu ? inclusive : inclusive - c;
+        uint first = sat_add(running, exclusive);
         if (i < bin_count) {
             bins[i].y = first;
             bins[i].z = first;
         }
-        running += s_sum[255];
+        running = sat_add(running, s_sum[255]);
         barrier();
     }
     if (lid == 0u) stats[STAT_PAIRS_REQUESTED] = running;

@@ -28,8 +28,12 @@ void main() {
             uvec2 hi = min(uvec2(bx, by) * uint(BIN_SIZE) + uint(BIN_SIZE - 1), t.box_max);
             vec2 inv;
             if (!rect_overlaps(t, lo, hi, inv)) continue;
-            uint slot = atomicAdd(bins[by * raster.size.z + bx].z, 1u);
-            if (slot < raster.caps.y) pairs[slot] = r;
+            uint bin = by * raster.size.z + bx;
+            uint slot = atomicAdd(bins[bin].z, 1u);
+            // A cursor that started saturated (bin_scan.comp) wraps past 0xFFFFFFFF to small
+            // slots of other bins: only slots of the bin's own range, under the capacity, are
+            // written. (Such a build has overflowed and is grown or refused by the host.)
+            if (slot < raster.caps.y && slot >= bins[bin].y) pairs[slot] = r;
         }
     }
 }

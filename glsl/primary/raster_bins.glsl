@@ -44,8 +44,11 @@ void main() {
     clear_tallies();
 
     uvec4 b = bins[bin];
+    // bin_scan.comp saturates its sums rather than wrap: b.y + b.x may not be summed plainly
+    // either (it would wrap below `first` and make `count` huge).
     uint first = min(b.y, raster.caps.y);
-    uint last = min(b.y + b.x, raster.caps.y);
+    uint end = b.y + b.x;
+    uint last = min(end < b.y ? 0xFFFFFFFFu : end, raster.caps.y);
     uint count = last - first;
     uint range_lo = bin_range[2u * bin];
     uint range_hi = ~bin_range[2u * bin + 1u];

@@ -17,7 +17,9 @@ layout(push_constant) uniform ResolveParams {
 } params;
 
 void main() {
-    uint i = gl_GlobalInvocationID.x;
+    // A 2D grid of 64-wide groups (Recorder::dispatch_linear): a 4K frame's pixels need more
+    // groups than maxComputeWorkGroupCount[0] (65535 on lavapipe) allows in one row.
+    uint i = gl_GlobalInvocationID.y * gl_NumWorkGroups.x * gl_WorkGroupSize.x + gl_GlobalInvocationID.x;
     if (i >= params.pixel_count) return;
     vec4 a = accum[i];
     float n = float(max(params.sample_count, 1u));

@@ -32,7 +32,9 @@ layout(push_constant) uniform CullParams {
 } params;
 
 void main() {
-    uint i = gl_GlobalInvocationID.x;
+    // A 2D grid of 64-wide groups (Recorder::dispatch_linear): a frame's specular records can
+    // need more groups than maxComputeWorkGroupCount[0] allows in one row.
+    uint i = gl_GlobalInvocationID.y * gl_NumWorkGroups.x * gl_WorkGroupSize.x + gl_GlobalInvocationID.x;
     if (i >= params.records) return;
     SpecularPixelRecord r = records[i];
     if ((r.state & 4u) == 0u || (r.state >> 8) != params.cluster) return;

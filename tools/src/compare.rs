@@ -39,6 +39,9 @@ pub struct CompareArgs {
     /// Fail (exit 1) when the mean FLIP error is above this.
     #[arg(long, value_name = "F")]
     pub max_flip: Option<f64>,
+    /// Largest image read, in pixels (a crafted header cannot make the reader allocate more).
+    #[arg(long, value_name = "N", default_value_t = image_io::MAX_EXR_PIXELS)]
+    pub max_pixels: u64,
 }
 
 /// Runs the command and turns its outcome into the documented exit status.
@@ -90,8 +93,8 @@ fn print_table(args: &CompareArgs, c: &Comparison) {
 
 /// The failed thresholds (empty: passed), or an error.
 fn compare(args: &CompareArgs) -> Result<Vec<String>, Box<dyn std::error::Error>> {
-    let test = image_io::read_exr(&args.test)?;
-    let reference = image_io::read_exr(&args.reference)?;
+    let test = image_io::read_exr_limited(&args.test, args.max_pixels)?;
+    let reference = image_io::read_exr_limited(&args.reference, args.max_pixels)?;
     let c = metrics::compare(&test, &reference)?;
     let thresholds = Thresholds { max_rel_mse: args.max_rel_mse, min_psnr: args.min_psnr, min_ssim: args.min_ssim, max_flip: args.max_flip };
     let failures = thresholds.failures(&c);

@@ -62,8 +62,8 @@ struct RenderArgs {
     spp: u32,
     #[arg(long, default_value = "800x600", value_parser = parse_size)]
     size: (u32, u32),
-    /// Output EXR; the PNG goes beside it.
-    #[arg(short, long, default_value = "out/render.exr")]
+    /// Output EXR (the name must end in .exr); the PNG goes beside it.
+    #[arg(short, long, default_value = "out/render.exr", value_parser = parse_output)]
     output: PathBuf,
     /// Device index or part of its name (see `dofray devices`).
     #[arg(long)]
@@ -83,8 +83,8 @@ struct RenderArgs {
     /// Sample pixel centres instead of box-filtering over each pixel.
     #[arg(long)]
     pixel_center: bool,
-    /// Device memory budget in MiB.
-    #[arg(long)]
+    /// Device memory budget in MiB (default: 3/4 of the device's largest memory heap).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=MAX_BUDGET_MIB))]
     budget_mib: Option<u64>,
     /// Frames rendered and thrown away first, so that the reported frame is a warm one: the
     /// first use of each pipeline pays for its shader's JIT compilation on lavapipe.
@@ -129,6 +129,19 @@ struct RenderArgs {
     /// Layered tracer: most N-buffer levels of the camera's layered image (0: all it needs)
     #[arg(long)]
     nbuffer_levels: Option<u32>,
+}
+
+/// Largest `--budget-mib`: 2^40 MiB (an exbibyte), so that the bytes fit in 64 bits with room.
+const MAX_BUDGET_MIB: u64 = 1 << 40;
+
+/// `-o`: an EXR name. The PNG is written beside it with the extension replaced, so any other
+/// extension would have the PNG overwrite the EXR (`-o x.png`).
+fn parse_output(s: &str) -> Result<PathBuf, String> {
+    let p = PathBuf::from(s);
+    match p.extension().and_then(|e| e.to_str()) {
+        Some(e) if e.eq_ignore_ascii_case("exr") => Ok(p),
+        _ => Err(format!("{s:?} must end in .exr (the tone-mapped PNG is written beside it, with .png)")),
+    }
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -257,7 +270,7 @@ fn render(args: RenderArgs) -> CliResult {
     let mut engine = Engine::new(&EngineDesc {
         validation: args.validate,
         device,
-        memory_budget: args.budget_mib.map(|m| m << 20),
+        memory_budget: args.budget_mib.map(dofray_engine::vk::memory::mib_to_bytes).transpose()?,
     })?;
     eprintln!("device: {} ({})", engine.device_info().name, engine.device_info().driver);
     engine.set_scene(&scene)?;
@@ -271,6 +284,22 @@ fn render(args: RenderArgs) -> CliResult {
     let mut progress = |done: u64, total: u64| bar.set_position(done * 100 / total.max(1));
     let frame = engine.render(&scene.camera, &settings, Some(&mut progress))?;
     bar.finish_and_clear();
+    // A frame the validation layer complained about, or with non-finite samples, is not
+    // written: an error exit must not leave a plausible-looking image behind.
+    let messages = engine.validation_messages();
+    if !messages.is_empty() {
+        for m in &messages {
+            eprintln!("validation: {m}");
+        }
+        return Err(format!("the validation layer reported {} message(s); nothing was written", messages.len()).into());
+    }
+    if frame.nonfinite_samples > 0 {
+        return Err(format!(
+            "{} lens samples had non-finite radiance (NaN or infinity); nothing was written",
+            frame.nonfinite_samples
+        )
+        .into());
+    }
     if let Some(dir) = args.output.parent() {
         if !dir.as_os_str().is_empty() {
             std::fs::create_dir_all(dir)?;
@@ -349,15 +378,5 @@ fn render(args: RenderArgs) -> CliResult {
         );
     }
     println!("wrote {} and {}", args.output.display(), png.display());
-    if frame.nonfinite_samples > 0 {
-        eprintln!("warning: {} lens samples had non-finite radiance", frame.nonfinite_samples);
-    }
-    let messages = engine.validation_messages();
-    if !messages.is_empty() {
-        for m in &messages {
-            eprintln!("validation: {m}");
-        }
-        return Ok(ExitCode::FAILURE);
-    }
     Ok(ExitCode::SUCCESS)
 }

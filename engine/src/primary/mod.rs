@@ -776,6 +776,15 @@ impl PrimaryLayers {
                 break;
             }
             let st = image.stats;
+            // bin_scan.comp saturates the pair count at u32::MAX: 2^32 pairs or more, beyond
+            // any buffer the device can bind (4 bytes each).
+            if st.pairs == u32::MAX {
+                return Err(Error::Settings(format!(
+                    "the layered image of {}x{} needs 2^32 or more (triangle, bin) pairs ({} triangles set up): \
+                     render it smaller, or with fewer or smaller triangles",
+                    image.width, image.height, st.records
+                )));
+            }
             let records = st.records.max(image.record_capacity);
             let records = records.saturating_add(records / 8);
             // Pairs were counted for the records that fit only: scale them to all that were asked.

@@ -58,7 +58,7 @@ use gltf::mesh::Mode;
 use super::file::SceneError;
 use super::files::{read_capped, read_file, resolve_inside, ReadError, ResolveError};
 use super::mesh::{over_budget, smooth_normals, vertex, Budget, MeshData};
-use super::textures::{decode_image, image_dimensions};
+use super::textures::decode_base_color;
 use super::{Material, MaterialKind, Triangle};
 /// Deepest node nesting accepted (real files rarely exceed 20).
 pub const MAX_NODE_DEPTH: usize = 256;
@@ -904,13 +904,7 @@ impl<'a> Importer<'a> {
             }
         };
         // The texel budget is charged from the header's size, before anything is decoded.
-        let (w, h) = image_dimensions(&bytes, &file, &what)?;
-        let texels = w as usize * h as usize;
-        self.take("texels", texels, &format!("{what}: {w} x {h} texels"))?;
-        let texture = decode_image(&bytes, true, &file, &what)?;
-        if texture.texels.len() > texels {
-            return Err(self.gltf_err(format!("{what}: decodes to more texels than its header declares")));
-        }
+        let texture = decode_base_color(&bytes, &file, &what, &mut self.budget)?;
         let out = self.out.mesh.textures.len() as u32;
         self.out.mesh.textures.push(texture);
         self.textures.insert(image_index, out);

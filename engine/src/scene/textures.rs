@@ -50,6 +50,25 @@ pub fn checker_size(squares: u32) -> u32 {
     (512u32.div_ceil(squares).max(1) * squares).min(MAX_TEXTURE_SIZE)
 }
 
+/// Decodes a base colour texture (sRGB PNG or JPEG) as the glTF importer does: the size from the
+/// header charged to the budget's texels first, then the decode under limits from that size.
+pub fn decode_base_color(bytes: &[u8], path: &Path, what: &str, budget: &mut Budget) -> Result<Texture, SceneError> {
+    let (w, h) = image_dimensions(bytes, path, what)?;
+    let texels = w as usize * h as usize;
+    budget
+        .take("texels", texels, &format!("{what}: {w} x {h} texels"))
+        .map_err(|message| SceneError::TooLarge { path: path.to_owned(), message })?;
+    let texture = decode_image(bytes, true, path, what)?;
+    if texture.texels.len() != texels {
+        return Err(SceneError::Image {
+            path: path.to_owned(),
+            what: what.to_owned(),
+            message: format!("decodes to {} x {} texels, not the {w} x {h} of its header", texture.width, texture.height),
+        });
+    }
+    Ok(texture)
+}
+
 /// The format of a PNG or JPEG and its width and height, from its header alone: what the
 /// loaders charge to the texel budget before anything is decoded.
 pub fn image_dimensions(bytes: &[u8], path: &Path, what: &str) -> Result<(u32, u32), SceneError> {

@@ -302,7 +302,7 @@ impl SecondaryPasses {
                 rec.begin_pass(culls::SURFACE_PASS);
                 rec.fill(frame.surface.raw, u32::MAX);
                 rec.barrier();
-                rec.dispatch(&self.surface, &[set], &cp, [cp.records, 1, 1]);
+                rec.dispatch_linear(&self.surface, &[set], &cp, cp.records.into());
                 rec.end_pass();
                 rec.barrier();
                 let t = gpu.commands.submit_and_wait(rec)?;

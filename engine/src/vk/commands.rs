@@ -7,7 +7,7 @@
 
 use ash::vk;
 
-use crate::error::{Result, VkContext};
+use crate::error::{Error, Result, VkContext};
 use crate::vk::{ComputePipeline, Context};
 
 /// GPU time of one named pass (summed over every time it ran in a frame).
@@ -34,12 +34,31 @@ pub fn merge_timings(total: &mut Vec<PassTiming>, t: &[PassTiming]) {
 
 const MAX_QUERIES: u32 = 256;
 
+/// Workgroups (x, y) covering `count` invocations of `local` each, with x at most `max_x`; y
+/// saturates at u32::MAX (which `dispatch` then refuses as over the limit).
+pub fn linear_grid(count: u64, local: u32, max_x: u32) -> [u32; 2] {
+    let groups = count.div_ceil(local.max(1) as u64).max(1);
+    let x = groups.min(max_x.max(1) as u64);
+    let y = groups.div_ceil(x);
+    [x as u32, u32::try_from(y).unwrap_or(u32::MAX)]
+}
+
+/// How long a submission may run before `submit_and_wait` gives up on it: far past any
+/// submission of the bundled scenes (each under a few seconds on lavapipe, whose frames are
+/// split so that no dispatch runs long), short enough that a pathological scene on a device
+/// without a watchdog (lavapipe) ends in an error instead of a silent hang.
+pub const DEFAULT_FENCE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(120);
+
 /// A command pool, one reusable command buffer, a timestamp query pool and a fence.
 pub struct Commands {
     pool: vk::CommandPool,
     cb: vk::CommandBuffer,
     queries: vk::QueryPool,
     fence: vk::Fence,
+    timeout: std::cell::Cell<std::time::Duration>,
+    /// Set when a submission timed out: its command buffer may still be running, so neither it
+    /// nor the fence may be reused.
+    timed_out: std::cell::Cell<bool>,
 }
 
 /// One command buffer being recorded.
@@ -50,6 +69,10 @@ pub struct Recorder<'a> {
     passes: Vec<(String, u32)>,
     open: Option<(String, u32)>,
     next_query: u32,
+    /// Every pass begun, for the error of a timeout (`passes` holds only the timed ones).
+    names: Vec<String>,
+    /// A dispatch over the device's workgroup-count limit: refused at submission, not sent.
+    over_limit: std::cell::RefCell<Option<String>>,
 }
 
 impl Commands {
@@ -75,10 +98,31 @@ impl Commands {
         }
         .vk("vkCreateQueryPool")?;
         let fence = unsafe { d.create_fence(&vk::FenceCreateInfo::default(), None) }.vk("vkCreateFence")?;
-        Ok(Commands { pool, cb, queries, fence })
+        Ok(Commands {
+            pool,
+            cb,
+            queries,
+            fence,
+            timeout: std::cell::Cell::new(DEFAULT_FENCE_TIMEOUT),
+            timed_out: std::cell::Cell::new(false),
+        })
+    }
+
+    /// How long a submission may run before it fails with `Error::Timeout`.
+    pub fn set_timeout(&self, timeout: std::time::Duration) {
+        self.timeout.set(timeout);
+    }
+
+    pub fn timeout(&self) -> std::time::Duration {
+        self.timeout.get()
     }
 
     pub fn begin<'a>(&self, ctx: &'a Context) -> Result<Recorder<'a>> {
+        if self.timed_out.get() {
+            return Err(Error::Settings(
+                "an earlier submission timed out and may still be running: this engine cannot record more work; create a new one".into(),
+            ));
+        }
         unsafe {
             ctx.device.reset_command_buffer(self.cb, vk::CommandBufferResetFlags::empty()).vk("vkResetCommandBuffer")?;
             ctx.device
@@ -88,7 +132,16 @@ impl Commands {
                 ctx.device.cmd_reset_query_pool(self.cb, self.queries, 0, MAX_QUERIES);
             }
         }
-        Ok(Recorder { ctx, cb: self.cb, queries: self.queries, passes: Vec::new(), open: None, next_query: 0 })
+        Ok(Recorder {
+            ctx,
+            cb: self.cb,
+            queries: self.queries,
+            passes: Vec::new(),
+            open: None,
+            next_query: 0,
+            names: Vec::new(),
+            over_limit: std::cell::RefCell::new(None),
+        })
     }
 
     /// Ends, submits and waits for the recording; returns the GPU time of each pass.
@@ -97,12 +150,28 @@ impl Commands {
         assert!(rec.open.is_none(), "pass {:?} was begun and not ended", rec.open);
         unsafe {
             ctx.device.end_command_buffer(rec.cb).vk("vkEndCommandBuffer")?;
+            if let Some(message) = rec.over_limit.borrow_mut().take() {
+                return Err(Error::DeviceLimit(message));
+            }
             let cbs = [rec.cb];
             let submit = [vk::SubmitInfo::default().command_buffers(&cbs)];
             ctx.device.queue_submit(ctx.queue, &submit, self.fence).vk("vkQueueSubmit")?;
-            let waited = ctx.device.wait_for_fences(&[self.fence], true, u64::MAX).vk("vkWaitForFences");
+            let timeout = self.timeout.get();
+            let nanos = u64::try_from(timeout.as_nanos()).unwrap_or(u64::MAX);
+            match ctx.device.wait_for_fences(&[self.fence], true, nanos) {
+                Ok(()) => {}
+                Err(vk::Result::TIMEOUT) => {
+                    self.timed_out.set(true);
+                    let mut names = rec.names.clone();
+                    names.dedup();
+                    return Err(Error::Timeout { passes: names.join(", "), seconds: timeout.as_secs_f64() });
+                }
+                Err(result) => {
+                    let _ = ctx.device.reset_fences(&[self.fence]);
+                    return Err(Error::Vulkan { call: "vkWaitForFences", result });
+                }
+            }
             ctx.device.reset_fences(&[self.fence]).vk("vkResetFences")?;
-            waited?;
         }
         let Some(period) = ctx.timestamp_period_ns else {
             return Ok(rec.passes.iter().map(|(n, _)| PassTiming { name: n.clone(), ms: f64::NAN, count: 1 }).collect());
@@ -147,6 +216,7 @@ impl Recorder<'_> {
             unsafe { self.ctx.device.cmd_write_timestamp(self.cb, vk::PipelineStageFlags::TOP_OF_PIPE, self.queries, q) };
         }
         self.open = Some((name.to_string(), q));
+        self.names.push(name.to_string());
     }
 
     pub fn end_pass(&mut self) {
@@ -174,6 +244,18 @@ impl Recorder<'_> {
         );
         let d = &self.ctx.device;
         let g = pipeline.groups_for(invocations);
+        // A dispatch beyond maxComputeWorkGroupCount is undefined behaviour on the device: it is
+        // not recorded, and the submission fails with an error naming it (every pass sizes its
+        // grids within the limit; this is the net under them).
+        let max = self.ctx.limits.max_compute_work_group_count;
+        if (0..3).any(|i| g[i] > max[i]) {
+            let pass = self.open.as_ref().map_or("?", |(n, _)| n.as_str());
+            self.over_limit.borrow_mut().get_or_insert(format!(
+                "pass {pass}: {} dispatches {g:?} workgroups, over the device's maxComputeWorkGroupCount {max:?}",
+                pipeline.name
+            ));
+            return;
+        }
         unsafe {
             d.cmd_bind_pipeline(self.cb, vk::PipelineBindPoint::COMPUTE, pipeline.pipeline);
             if !sets.is_empty() {
@@ -184,6 +266,16 @@ impl Recorder<'_> {
             }
             d.cmd_dispatch(self.cb, g[0], g[1], g[2]);
         }
+    }
+
+    /// Dispatches `count` invocations of a one-dimensional pass as a 2D grid of workgroups, so
+    /// that a count past `maxComputeWorkGroupCount[0]` x the workgroup size (65535 x 64 on
+    /// lavapipe: a 4K frame's pixels) still fits: the shader takes its index as
+    /// `gl_GlobalInvocationID.y * gl_NumWorkGroups.x * gl_WorkGroupSize.x + gl_GlobalInvocationID.x`
+    /// and returns past `count`.
+    pub fn dispatch_linear<T: bytemuck::Pod>(&self, pipeline: &ComputePipeline, sets: &[vk::DescriptorSet], constants: &T, count: u64) {
+        let [gx, gy] = linear_grid(count, pipeline.local_size[0], self.ctx.limits.max_compute_work_group_count[0]);
+        self.dispatch(pipeline, sets, constants, [gx.saturating_mul(pipeline.local_size[0]), gy, 1]);
     }
 
     /// Makes earlier compute and transfer writes visible to later compute and transfer work.
@@ -226,5 +318,21 @@ impl Recorder<'_> {
     /// Fills `size` bytes at `offset` (both multiples of 4) with `value`.
     pub fn fill_range(&self, buffer: vk::Buffer, offset: u64, size: u64, value: u32) {
         unsafe { self.ctx.device.cmd_fill_buffer(self.cb, buffer, offset, size, value) };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::linear_grid;
+
+    #[test]
+    fn linear_grids_stay_within_the_limit_and_cover_the_count() {
+        for (count, local, max) in [(0u64, 64u32, 65535u32), (1, 64, 65535), (3840 * 2160, 64, 65535), (u32::MAX as u64 * 3, 64, 65535), (100, 64, 1)] {
+            let [x, y] = linear_grid(count, local, max);
+            assert!(x >= 1 && x <= max, "{count}: {x}");
+            assert!(x as u64 * y as u64 * local as u64 >= count, "{count}: {x} x {y} groups of {local}");
+            // No whole row of groups to spare.
+            assert!((x as u64 * (y as u64 - 1)) * (local as u64) < count.max(1), "{count}: {x} x {y}");
+        }
     }
 }

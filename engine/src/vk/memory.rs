@@ -4,6 +4,10 @@
 //! peak bytes per name and in total, and a request that would take the total over the budget
 //! fails with `Error::Budget` before any device memory is touched, so an over-budget frame is an
 //! error the caller can handle, never a device loss.
+//!
+//! The budget is never unlimited: without one given, it is [`default_budget`], a share of the
+//! device's largest device-local heap, so that a frame too large for the device fails with an
+//! error that names the buffer instead of exhausting the machine (lavapipe's heap is host RAM).
 
 use std::collections::BTreeMap;
 
@@ -52,6 +56,32 @@ pub struct MemoryReport {
     pub budget_bytes: Option<u64>,
 }
 
+/// Share of the largest device-local heap the default budget takes (the rest is left to the
+/// driver, the application and, on lavapipe, the host).
+const DEFAULT_HEAP_SHARE: (u64, u64) = (3, 4);
+
+/// The budget used when none is given: 3/4 of the largest device-local memory heap (of the
+/// largest heap where none is device-local).
+pub fn default_budget(ctx: &Context) -> u64 {
+    let props = unsafe { ctx.instance.get_physical_device_memory_properties(ctx.physical_device) };
+    let heaps = &props.memory_heaps[..props.memory_heap_count as usize];
+    let largest = |local: bool| {
+        heaps
+            .iter()
+            .filter(|h| !local || h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+            .map(|h| h.size)
+            .max()
+    };
+    let heap = largest(true).or_else(|| largest(false)).unwrap_or(0);
+    heap / DEFAULT_HEAP_SHARE.1 * DEFAULT_HEAP_SHARE.0
+}
+
+/// MiB to bytes, refusing a count whose bytes do not fit in 64 bits (`m << 20` would wrap).
+pub fn mib_to_bytes(mib: u64) -> Result<u64> {
+    mib.checked_mul(1 << 20)
+        .ok_or_else(|| Error::Settings(format!("a memory budget of {mib} MiB does not fit in 64 bits of bytes")))
+}
+
 pub struct Memory {
     allocator: Option<Allocator>,
     current_by_name: BTreeMap<String, u64>,
@@ -59,11 +89,15 @@ pub struct Memory {
     at_peak_by_name: BTreeMap<String, u64>,
     current: u64,
     peak: u64,
-    budget: Option<u64>,
+    budget: u64,
+    /// What `None` means: [`default_budget`] of this device.
+    default_budget: u64,
 }
 
 impl Memory {
+    /// `budget`: bytes, or `None` for [`default_budget`].
     pub fn new(ctx: &Context, budget: Option<u64>) -> Result<Self> {
+        let default_budget = default_budget(ctx);
         let allocator = Allocator::new(&AllocatorCreateDesc {
             instance: ctx.instance.clone(),
             device: ctx.device.clone(),
@@ -80,12 +114,14 @@ impl Memory {
             at_peak_by_name: BTreeMap::new(),
             current: 0,
             peak: 0,
-            budget,
+            budget: budget.unwrap_or(default_budget),
+            default_budget,
         })
     }
 
+    /// Bytes, or `None` for the device's default.
     pub fn set_budget(&mut self, budget: Option<u64>) {
-        self.budget = budget;
+        self.budget = budget.unwrap_or(self.default_budget);
     }
 
     /// Creates a named buffer. Fails with `Error::Budget` when it would exceed the budget.
@@ -112,12 +148,10 @@ impl Memory {
         let info = vk::BufferCreateInfo::default().size(size).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
         let raw = unsafe { ctx.device.create_buffer(&info, None) }.vk("vkCreateBuffer")?;
         let requirements = unsafe { ctx.device.get_buffer_memory_requirements(raw) };
-        let would_be = self.current + requirements.size;
-        if let Some(budget) = self.budget {
-            if would_be > budget {
-                unsafe { ctx.device.destroy_buffer(raw, None) };
-                return Err(Error::Budget { name: name.into(), requested: requirements.size, would_be, budget });
-            }
+        let would_be = self.current.saturating_add(requirements.size);
+        if would_be > self.budget {
+            unsafe { ctx.device.destroy_buffer(raw, None) };
+            return Err(Error::Budget { name: name.into(), requested: requirements.size, would_be, budget: self.budget });
         }
         let allocator = self.allocator.as_mut().expect("allocator lives as long as Memory");
         let allocation = allocator.allocate(&AllocationCreateDesc {
@@ -181,7 +215,7 @@ impl Memory {
             peak_by_name: self.peak_by_name.clone(),
             current_by_name: self.current_by_name.clone(),
             at_peak_by_name: self.at_peak_by_name.clone(),
-            budget_bytes: self.budget,
+            budget_bytes: Some(self.budget),
         }
     }
 

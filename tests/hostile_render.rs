@@ -1,0 +1,150 @@
+//! Hostile settings and scenes given to the engine (issue 10): dispatches within the device's
+//! limits at 4K, a `Scene` built through the API with bad indices or absurd values, an absurd
+//! camera, the memory budget's default and overflow, the fence timeout. Validation on.
+
+use dofray_engine::scene::{Aperture, Material, Triangle};
+use dofray_engine::{Error, RenderSettings, Tracer};
+use dofray_tests::*;
+
+/// A mirror floor under a camera looking down at it: every pixel of the frame is a mirror
+/// pixel (a specular record), whose reflection shows a lit sphere and the sky.
+const MIRROR_FLOOR: &str = r#"
+[camera]
+position = [0, 1, 0.2]
+target = [0, 0, 0]
+yfov_degrees = 60
+aperture_radius = 0.01
+[[object]]
+shape = "plane"
+size = [40, 40]
+material = { kind = "mirror", base_color = [0.9, 0.9, 0.9] }
+[[object]]
+shape = "sphere"
+radius = 0.2
+translate = [0, 1.5, 0]
+[[light]]
+direction = [0.3, 1, 0.2]
+"#;
+
+#[test]
+fn a_4k_frame_of_mirror_stays_within_the_dispatch_limits_in_both_tracers() {
+    let scene = parse(MIRROR_FLOOR);
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let mut s = RenderSettings { width: 3840, height: 2160, lens_samples: 1, ..RenderSettings::default() };
+    // The secondary stage small (2 clusters of 64x64): the dispatches under test are the
+    // frame-sized ones, the resolve and the pass over the specular records.
+    s.secondary.clusters.target_clusters = 2;
+    s.secondary.image_size = 64;
+    // The camera's occupancy histogram at 128 subintervals (16 bytes a pixel) is over
+    // lavapipe's maxStorageBufferRange at 4K: 32 of them, and no guard band, fit.
+    // The same for the layers themselves (8 bytes a texel): one layer.
+    s.layered.subintervals = 32;
+    s.layered.guard_band = 0.0;
+    s.layered.layers = 1;
+    s.layered.nbuffer_levels = 2;
+    let layered_primary = RenderSettings { tracer: Tracer::Layered, secondary: dofray_engine::SecondarySettings { enabled: false, ..s.secondary.clone() }, ..s.clone() };
+    for (what, settings) in [("reference", RenderSettings { tracer: Tracer::Reference, ..s.clone() }), ("layered, primary rays", layered_primary)] {
+        let f = e.render(&scene.camera, &settings, None).unwrap_or_else(|e| panic!("{what}: {e}"));
+        assert_eq!(f.nonfinite_samples, 0);
+        // The resolve reached the last pixel (8.3M pixels: 129600 groups of 64, past the
+        // 65535 of one row): it is the floor's reflection of the sky, not the zeros of an
+        // unresolved accumulation.
+        let last = pixel(&f, 3839, 2159);
+        assert!(last.iter().all(|c| *c > 0.0), "{what}: last pixel {last:?}");
+    }
+    // With the secondary stage, every pixel is a specular record (32 bytes each): on a device
+    // whose maxStorageBufferRange holds them it renders, within the dispatch limits; on
+    // lavapipe (128 MiB) the records' buffer is refused, cleanly, before anything is recorded.
+    match e.render(&scene.camera, &RenderSettings { tracer: Tracer::Layered, ..s.clone() }, None) {
+        Ok(f) => {
+            assert_eq!(f.nonfinite_samples, 0);
+            let sec = f.secondary.as_ref().expect("the mirror is seen");
+            assert!(sec.specular_pixels as u64 >= 3840 * 2160, "{} specular records", sec.specular_pixels);
+        }
+        Err(err) => assert!(matches!(&err, Error::Allocation { message, .. } if message.contains("maxStorageBufferRange")), "{err}"),
+    }
+    assert_silent(&e);
+}
+
+#[test]
+fn a_scene_built_through_the_api_is_checked_at_set_scene() {
+    let good = parse(MIRROR_FLOOR);
+    let mut e = engine();
+    e.set_scene(&good).unwrap();
+    type Break = fn(&mut dofray_engine::scene::Scene);
+    let cases: [(&str, Break); 9] = [
+        ("material index", |s| s.triangles[0].material = 99),
+        ("vertex index", |s| s.triangles[0] = Triangle { v: [0, 1, 1 << 30], material: 0 }),
+        ("texture index", |s| s.materials[0].base_color_texture = 7),
+        ("not finite", |s| s.vertices[0].pos_u[0] = f32::NAN),
+        ("beyond", |s| s.vertices[0].pos_u[1] = 3e38),
+        ("base colour", |s| s.materials[0].base_color = [3e38, 0.0, 0.0, 1.0]),
+        ("kind", |s| s.materials[0].kind = 17),
+        ("holds", |s| s.textures.push(dofray_engine::scene::Texture { width: 4, height: 4, texels: vec![[0.0; 4]; 3] })),
+        ("aperture", |s| s.camera.aperture = Aperture::Radius(3e38)),
+    ];
+    for (what, break_it) in cases {
+        let mut bad = good.clone();
+        break_it(&mut bad);
+        let err = e.set_scene(&bad).expect_err(what);
+        assert!(matches!(err, Error::Scene(_)), "{what}: {err}");
+        assert!(err.to_string().contains(what), "{what}: {err}");
+    }
+    // Refused scenes leave the engine as it was: the good scene still renders.
+    let f = e.render(&good.camera, &settings(32, 24, 1), None).unwrap();
+    assert_eq!(f.nonfinite_samples, 0);
+    // Materials keep their texture sentinel valid.
+    assert_eq!(good.materials[0].base_color_texture, Material::NO_TEXTURE);
+    assert_silent(&e);
+}
+
+#[test]
+fn an_absurd_camera_is_a_settings_error() {
+    let scene = parse(MIRROR_FLOOR);
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let s = settings(32, 24, 1);
+    let mut cam = scene.camera;
+    cam.aperture = Aperture::Radius(3e38);
+    let err = e.render(&cam, &s, None).unwrap_err();
+    assert!(matches!(&err, Error::Settings(m) if m.contains("aperture")), "{err}");
+    let mut cam = scene.camera;
+    cam.position.x = 1e30;
+    assert!(matches!(e.render(&cam, &s, None), Err(Error::Settings(_))));
+    assert!(e.render(&scene.camera, &s, None).is_ok());
+    assert_silent(&e);
+}
+
+#[test]
+fn the_memory_budget_defaults_to_the_device_heap_and_names_the_flag() {
+    let scene = parse(MIRROR_FLOOR);
+    let mut e = engine();
+    let budget = e.memory_report().budget_bytes.expect("a budget always applies");
+    assert!(budget > 64 << 20, "default budget {budget}");
+    e.set_scene(&scene).unwrap();
+    e.set_memory_budget(Some(e.memory_report().current_bytes + 4096));
+    let err = e.render(&scene.camera, &settings(64, 48, 1), None).unwrap_err();
+    assert!(matches!(err, Error::Budget { .. }), "{err}");
+    assert!(err.to_string().contains("--budget-mib"), "{err}");
+    e.set_memory_budget(None);
+    assert_eq!(e.memory_report().budget_bytes, Some(budget));
+    assert!(e.render(&scene.camera, &settings(64, 48, 1), None).is_ok());
+    assert!(dofray_engine::vk::memory::mib_to_bytes(u64::MAX >> 10).is_err(), "MiB to bytes must not wrap");
+    assert_eq!(dofray_engine::vk::memory::mib_to_bytes(3).unwrap(), 3 << 20);
+    assert_silent(&e);
+}
+
+#[test]
+fn a_submission_past_the_fence_timeout_is_an_error_naming_its_pass() {
+    // A frame that cannot finish in a millisecond on lavapipe.
+    let scene = parse(MIRROR_FLOOR);
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    e.set_fence_timeout(std::time::Duration::from_micros(1));
+    let err = e.render(&scene.camera, &settings(512, 512, 64), None).unwrap_err();
+    assert!(matches!(&err, Error::Timeout { passes, .. } if passes.contains("reference/trace")), "{err}");
+    assert!(err.to_string().contains("set_fence_timeout"), "{err}");
+    // The engine refuses further work rather than reuse a command buffer still running.
+    assert!(e.render(&scene.camera, &settings(8, 8, 1), None).is_err());
+}
