@@ -148,3 +148,28 @@ fn a_submission_past_the_fence_timeout_is_an_error_naming_its_pass() {
     // The engine refuses further work rather than reuse a command buffer still running.
     assert!(e.render(&scene.camera, &settings(8, 8, 1), None).is_err());
 }
+
+#[test]
+fn the_pair_count_saturates_past_2_pow_32_instead_of_wrapping() {
+    // bin_scan.comp over bins of 3 x 2^30 pairs and more: the prefix sums pass 2^32. Before,
+    // they wrapped (the third bin's first pair at 2^31, the total 2^31 + 5), and raster_bins
+    // then read from a wrapped range; now they saturate at u32::MAX, the overflow flag the host
+    // refuses. (Billions of real pairs, many instances of a quad over a big image, take minutes
+    // on lavapipe; the scan alone takes the same arithmetic.)
+    let mut e = engine();
+    let mut gpu = e.gpu();
+    let mut primary = dofray_engine::primary::PrimaryLayers::new(gpu.ctx).unwrap();
+    let big = 3 << 30;
+    let mut counts = vec![1u32, big, big, 5, 2];
+    counts.extend(std::iter::repeat_n(7, 600)); // more than one round of 256 bins
+    let (firsts, total) = primary.scan_bin_counts(&mut gpu, &counts).unwrap();
+    assert_eq!(&firsts[..4], &[0, 1, 1 + big, u32::MAX]);
+    assert!(firsts[4..].iter().all(|&f| f == u32::MAX), "every bin after the overflow is saturated");
+    assert_eq!(total, u32::MAX, "the total saturates: the overflow flag");
+    // Below 2^32 the scan is exact.
+    let (firsts, total) = primary.scan_bin_counts(&mut gpu, &[3, 0, 5, 1 << 31]).unwrap();
+    assert_eq!((firsts, total), (vec![0, 3, 3, 8], 8 + (1 << 31)));
+    primary.destroy(gpu.ctx);
+    drop(gpu);
+    assert_silent(&e);
+}

@@ -90,7 +90,7 @@ row() {
     local said
     said=$(grep -v -E '^(device:|validation:)' "$out" | grep -m1 . | sed "s|$dir|DIR|g; s/|/\\\\|/g" | cut -c1-220)
     [ -z "$said" ] && said=$(grep -m1 -E '^wrote' "$out.stdout" | sed "s|$dir|DIR|g")
-    read -r secs kib <"$t" || true
+    read -r secs kib < <(tail -n 1 "$t") || true
     local cmd="${*:2}"
     cmd=$(echo "$cmd" | sed "s|$dir|DIR|g; s|$dofray|dofray|g")
     printf '| %s | `dofray %s` | %s | %s | %s | %s |\n' "$what" "$cmd" "$said" "$code" "$secs" "$(( ${kib:-0} / 1024 ))"
@@ -113,7 +113,7 @@ row "scale = 1e19" "$dofray" "${r[@]}" "$s/scale.toml"
 row "-o x.png" "$dofray" render --size 64x48 --spp 1 -o "$dir/x.png" "$s/mirror.toml"
 row "--budget-mib 0" "$dofray" "${r[@]}" --budget-mib 0 "$s/mirror.toml"
 row "--budget-mib 2^60" "$dofray" "${r[@]}" --budget-mib 1152921504606846976 "$s/mirror.toml"
-row "--budget-mib 1 (the frame does not fit)" "$dofray" "${r[@]}" --budget-mib 1 "$s/mirror.toml"
+row "--budget-mib 1 (an 800x600 frame does not fit)" "$dofray" render --size 800x600 --spp 1 -o "$dir/o.exr" --budget-mib 1 "$s/mirror.toml"
 row "EXR header claiming 10^12 pixels" "$dofray" compare "$dir/huge.exr" "$dir/tiny.exr"
 row "EXR: a FIFO" "$dofray" compare "$dir/fifo.exr" "$dir/tiny.exr"
 row "4K mirror frame, validation on" "$dofray" render --size 3840x2160 --spp 1 --validate -o "$dir/o.exr" "$s/mirror.toml"

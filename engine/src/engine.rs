@@ -492,6 +492,13 @@ fn upload_buffer(ctx: &Context, memory: &mut Memory, commands: &Commands, name: 
 impl Drop for Engine {
     fn drop(&mut self) {
         let ctx = &self.ctx;
+        // A submission timed out and may still be running (lavapipe has no watchdog): nothing
+        // it might use is destroyed, everything is leaked (Error::Timeout says the engine is
+        // done); waiting here would be the very hang the timeout exists to avoid.
+        if ctx.is_abandoned() {
+            self.memory.abandon();
+            return;
+        }
         unsafe {
             let _ = ctx.device.device_wait_idle();
         }

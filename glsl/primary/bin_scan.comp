@@ -39,9 +39,9 @@ void main() {
             s_sum[lid] = sat_add(s_sum[lid], v);
             barrier();
         }
-        // Exclusive sum within the round; a saturated inclusive sum stays saturated.
-        uint inclusive = s_sum[lid];
-        uint exclusive = inclusive == 0xFFFFFFFFu ? inclusive : inclusive - c;
+        // Exclusive sum within the round: the inclusive sum of the lane before (saturated only
+        // where the true sum is 2^32 - 1 or more; subtracting `c` from a saturated sum would not be).
+        uint exclusive = lid > 0u ? s_sum[lid - 1u] : 0u;
         uint first = sat_add(running, exclusive);
         if (i < bin_count) {
             bins[i].y = first;

@@ -800,6 +800,45 @@ impl PrimaryLayers {
         Ok(())
     }
 
+    /// Runs `primary/bin_scan` alone over bins holding `counts` pairs each; returns each bin's
+    /// first pair and the total (u32::MAX: 2^32 or more, the overflow flag). For tests of the
+    /// scan's arithmetic past 2^32 pairs, which a real build reaches only with billions of
+    /// (triangle, bin) pairs (minutes on lavapipe).
+    pub fn scan_bin_counts(&mut self, gpu: &mut Gpu, counts: &[u32]) -> Result<(Vec<u32>, u32)> {
+        let ctx = gpu.ctx;
+        let n = counts.len() as u32;
+        let params = RasterParams { size: [n * raster::BIN_SIZE, raster::BIN_SIZE, n, 1], ..Default::default() };
+        let host = MemoryLocation::CpuToGpu;
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        let mut made: Vec<Buffer> = Vec::new();
+        let result = (|| -> Result<(Vec<u32>, u32)> {
+            made.push(gpu.memory.create_buffer(ctx, "test.scan_params", 256, vk::BufferUsageFlags::UNIFORM_BUFFER, host)?);
+            made.push(gpu.memory.create_buffer(ctx, "test.scan_bins", n as u64 * raster::BIN_BYTES, storage, MemoryLocation::GpuToCpu)?);
+            made.push(gpu.memory.create_buffer(ctx, "test.scan_stats", 64 * 4, storage, MemoryLocation::GpuToCpu)?);
+            made[0].mapped_mut().expect("host-visible")[..std::mem::size_of::<RasterParams>()].copy_from_slice(bytemuck::bytes_of(&params));
+            let words: Vec<u32> = counts.iter().flat_map(|&c| [c, 0, 0, 0]).collect();
+            made[1].mapped_mut().expect("host-visible")[..words.len() * 4].copy_from_slice(bytemuck::cast_slice(&words));
+            made[2].mapped_mut().expect("host-visible").fill(0);
+            self.arena.reset(ctx)?;
+            let set = self.arena.bind(ctx, &self.raster.scan, 0, &[made[0].info(), made[1].info(), made[2].info()])?;
+            let mut rec = gpu.commands.begin(ctx)?;
+            rec.barrier();
+            rec.begin_pass(raster::SCAN_PASS);
+            rec.dispatch(&self.raster.scan, &[set], &(), [1, 1, 1]);
+            rec.end_pass();
+            rec.barrier_to_host();
+            gpu.commands.submit_and_wait(rec)?;
+            let bins: &[u32] = bytemuck::cast_slice(&made[1].mapped().expect("host-visible")[..words.len() * 4]);
+            let firsts = bins.chunks_exact(4).map(|b| b[1]).collect();
+            let stats: &[u32] = bytemuck::cast_slice(&made[2].mapped().expect("host-visible")[..64 * 4]);
+            Ok((firsts, stats[1]))
+        })();
+        for b in made {
+            gpu.memory.free(ctx, b);
+        }
+        result
+    }
+
     /// Builds the N-buffers of `image` from the layer texels it holds (after `upload_layers`).
     pub fn build_nbuffers(&mut self, gpu: &mut Gpu, image: &mut LayerImage) -> Result<()> {
         if image.settings.depth_bounds != DepthBounds::NBuffers {

@@ -162,6 +162,7 @@ impl Commands {
                 Ok(()) => {}
                 Err(vk::Result::TIMEOUT) => {
                     self.timed_out.set(true);
+                    ctx.abandoned.store(true, std::sync::atomic::Ordering::Relaxed);
                     let mut names = rec.names.clone();
                     names.dedup();
                     return Err(Error::Timeout { passes: names.join(", "), seconds: timeout.as_secs_f64() });
@@ -192,6 +193,9 @@ impl Commands {
     }
 
     pub fn destroy(&mut self, ctx: &Context) {
+        if ctx.is_abandoned() {
+            return;
+        }
         unsafe {
             ctx.device.destroy_fence(self.fence, None);
             ctx.device.destroy_query_pool(self.queries, None);

@@ -98,6 +98,10 @@ struct Debug {
 
 /// Instance, device, queue and the few properties the passes need.
 pub struct Context {
+    /// Set when a submission timed out and may still be running: from then on nothing the
+    /// device might be using is destroyed (buffers, memory, pipelines, the device itself are
+    /// leaked instead), since destroying it under a running command buffer crashes the driver.
+    pub abandoned: std::sync::atomic::AtomicBool,
     pub entry: ash::Entry,
     pub instance: ash::Instance,
     pub physical_device: vk::PhysicalDevice,
@@ -387,6 +391,7 @@ impl Context {
         };
         let debug_utils = debug_utils.then(|| ash::ext::debug_utils::Device::new(&instance, &device));
         Context {
+            abandoned: std::sync::atomic::AtomicBool::new(false),
             entry,
             instance,
             physical_device,
@@ -456,9 +461,18 @@ impl Context {
     }
 }
 
+impl Context {
+    /// Whether a timed-out submission may still be running (see `abandoned`).
+    pub fn is_abandoned(&self) -> bool {
+        self.abandoned.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
 impl Drop for Context {
     fn drop(&mut self) {
-        if !self.owned {
+        // A timed-out submission may still be running: the device and instance are leaked
+        // rather than destroyed under it.
+        if !self.owned || self.is_abandoned() {
             return;
         }
         unsafe {

@@ -188,9 +188,15 @@ impl Memory {
     }
 
     pub fn free(&mut self, ctx: &Context, mut buffer: Buffer) {
-        unsafe { ctx.device.destroy_buffer(buffer.raw, None) };
-        if let (Some(a), Some(allocator)) = (buffer.allocation.take(), self.allocator.as_mut()) {
-            let _ = allocator.free(a);
+        // After a timed-out submission the buffer may still be in use by the device: it is
+        // leaked, not destroyed (the count still drops, so that the error paths balance).
+        if ctx.is_abandoned() {
+            std::mem::forget(buffer.allocation.take());
+        } else {
+            unsafe { ctx.device.destroy_buffer(buffer.raw, None) };
+            if let (Some(a), Some(allocator)) = (buffer.allocation.take(), self.allocator.as_mut()) {
+                let _ = allocator.free(a);
+            }
         }
         self.current -= buffer.charged;
         if let Some(c) = self.current_by_name.get_mut(&buffer.name) {
@@ -222,5 +228,11 @@ impl Memory {
     /// Drops the allocator: call after every buffer is freed and before the device goes.
     pub fn destroy(&mut self) {
         self.allocator = None;
+    }
+
+    /// Leaks the allocator's device memory instead of freeing it (after a timed-out submission
+    /// that may still be using it).
+    pub fn abandon(&mut self) {
+        std::mem::forget(self.allocator.take());
     }
 }
