@@ -173,3 +173,35 @@ fn the_pair_count_saturates_past_2_pow_32_instead_of_wrapping() {
     drop(gpu);
     assert_silent(&e);
 }
+
+#[test]
+fn costly_rays_get_smaller_submissions_and_the_same_image() {
+    // 20000 instances of one quad, stacked: every reference ray tests all 40000 triangles, so a
+    // frame of 2^20 rays would be one submission of 4 * 10^10 tests. Submissions are sized by
+    // the BVH's expected cost per ray instead: bands of rows, each pixel's samples in order.
+    let dir = dofray_tests::hostile::scratch_dir("stack");
+    let mut j = dofray_tests::hostile::quad_json();
+    let bin = dofray_tests::hostile::quad_bin();
+    j["buffers"][0]["uri"] = serde_json::json!(format!("data:application/octet-stream;base64,{}", dofray_tests::hostile::base64(&bin)));
+    let n = 20000;
+    j["nodes"] = serde_json::json!(vec![serde_json::json!({ "mesh": 0 }); n]);
+    j["scenes"] = serde_json::json!([{ "nodes": (0..n).collect::<Vec<_>>() }]);
+    std::fs::write(dir.join("stack.gltf"), j.to_string()).unwrap();
+    let text = "[camera]\nposition = [0.5, 0.6, 0.5]\ntarget = [0.5, 0, 0.5]\nup = [0, 0, -1]\nyfov_degrees = 60\n\
+                [[object]]\nfile = \"stack.gltf\"\n";
+    let scene = dofray_engine::scene::file::parse_scene(text, &dir).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let s = RenderSettings { width: 64, height: 48, lens_samples: 2, ..RenderSettings::default() };
+    let a = e.render(&scene.camera, &s, None).unwrap();
+    let count = |f: &dofray_engine::Frame| f.timings.iter().find(|t| t.name == "reference/trace").map_or(0, |t| t.count);
+    // 2^28 / (3 x 40000) = 2236 rays: 34 rows of 64, two bands a sample, two samples.
+    assert_eq!(count(&a), 4, "{:?}", a.timings);
+    // One row a submission gives the same bits.
+    let b = e.render(&scene.camera, &RenderSettings { rays_per_submission: 64, ..s.clone() }, None).unwrap();
+    assert_eq!(count(&b), 2 * 48);
+    assert_eq!(frame_bits(&a), frame_bits(&b));
+    assert_eq!(a.nonfinite_samples, 0);
+    assert_silent(&e);
+}

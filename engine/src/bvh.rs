@@ -413,6 +413,32 @@ impl Bvh {
         self.order.iter().flat_map(|&i| tris[i as usize].map(|p| p.extend(0.0).to_array())).collect()
     }
 
+    /// Expected node visits and triangle tests of a ray through the root's box, by the surface
+    /// area heuristic (each node's share of the root's area, times its cost): about the depth of
+    /// the tree for a well-built one, about N for N triangles stacked where no split separates
+    /// them. What the reference tracer sizes its submissions by.
+    pub fn expected_cost(&self) -> f64 {
+        let area = |n: &BvhNode| {
+            let d = [0, 1, 2].map(|i| (n.bmax[i] - n.bmin[i]).max(0.0) as f64);
+            d[0] * d[1] + d[1] * d[2] + d[2] * d[0]
+        };
+        let Some(root) = self.nodes.first() else { return 1.0 };
+        let root_area = area(root);
+        if !(root_area > 0.0 && root_area.is_finite()) {
+            // A flat or degenerate scene: every ray may meet every triangle.
+            return self.nodes.iter().map(|n| n.count as f64).sum::<f64>().max(1.0);
+        }
+        let cost: f64 = self
+            .nodes
+            .iter()
+            .map(|n| {
+                let share = (area(n) / root_area).min(1.0);
+                share * if n.is_leaf() { COST_INTERSECT as f64 * n.count as f64 } else { COST_TRAVERSAL as f64 }
+            })
+            .sum();
+        cost.max(1.0)
+    }
+
     pub fn is_empty(&self) -> bool {
         self.order.is_empty()
     }

@@ -350,9 +350,19 @@ impl Engine {
             };
             let resolve_set = self.arena.bind(ctx, &self.passes.resolve, 0, &[accum.info()])?;
 
-            let chunks = reference::chunks(n, pixels, settings.rays_per_submission);
+            // The reference tracer's submissions are bounded by what their rays may cost (a lens
+            // sample sends at most 3 rays: camera, and reflected + refracted at Fresnel glass),
+            // not by their count alone; the layered trace's by rays.
+            let submissions: Vec<reference::Submission> = match &layers {
+                None => reference::submissions(n, w, h, settings.rays_per_submission, 3.0 * scene.bvh.expected_cost()),
+                Some(_) => reference::chunks(n, pixels, settings.rays_per_submission)
+                    .into_iter()
+                    .map(|samples| reference::Submission { samples, rows: (0, h) })
+                    .collect(),
+            };
             let total_rays = pixels * n as u64;
-            for (i, (begin, end)) in chunks.into_iter().enumerate() {
+            for (i, sub) in submissions.into_iter().enumerate() {
+                let (begin, end) = sub.samples;
                 let mut rec = self.commands.begin(ctx)?;
                 if i == 0 {
                     if layers.is_some() {
@@ -366,8 +376,8 @@ impl Engine {
                 rec.begin_pass(trace_pass);
                 match &layers {
                     None => {
-                        let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, _pad: 0 };
-                        rec.dispatch(trace_pipeline, &[scene_set, pass_set], &tp, [w, h, 1]);
+                        let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, row_begin: sub.rows.0 };
+                        rec.dispatch(trace_pipeline, &[scene_set, pass_set], &tp, [w, sub.rows.1 - sub.rows.0, 1]);
                     }
                     Some(l) => {
                         let margin = (l.width - w) / 2;
@@ -379,7 +389,7 @@ impl Engine {
                 rec.end_pass();
                 merge_timings(&mut timings, &self.commands.submit_and_wait(rec)?);
                 if let Some(p) = progress.as_deref_mut() {
-                    p(pixels * end as u64, total_rays);
+                    p(pixels * begin as u64 + w as u64 * sub.rows.1 as u64 * (end - begin) as u64, total_rays);
                 }
             }
             if let (Some(sf), Some(l)) = (secondary.as_mut(), layers.as_ref()) {

@@ -21,7 +21,7 @@ layout(push_constant) uniform TraceParams {
     uint sample_begin;
     uint sample_end;
     uint sample_count;  // total lens samples per pixel
-    uint _pad;
+    uint row_begin;     // first image row of this dispatch (a band of rows when rays are costly)
 } params;
 
 const float T_MAX = 3.0e38;
@@ -56,7 +56,7 @@ vec3 radiance(Ray ray) {
 }
 
 void main() {
-    uvec2 pixel = gl_GlobalInvocationID.xy;
+    uvec2 pixel = gl_GlobalInvocationID.xy + uvec2(0u, params.row_begin);
     if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) return;
     uint index = pixel.y * scene.image.x + pixel.x;
     vec4 sum = params.sample_begin == 0u ? vec4(0.0) : accum[index];

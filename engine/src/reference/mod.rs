@@ -19,7 +19,45 @@ pub struct TraceParams {
     pub sample_begin: u32,
     pub sample_end: u32,
     pub sample_count: u32,
-    pub _pad: u32,
+    /// First image row of the dispatch (`Submission::rows`).
+    pub row_begin: u32,
+}
+
+/// Ray-triangle tests (and node visits) one submission may be expected to cost: about what
+/// `RenderSettings::rays_per_submission` (2^20) rays cost in a scene of 256 expected tests per
+/// ray, several times the bundled scenes' (which therefore split as before). A scene whose rays
+/// cost more (a stack of thousands of overlapping triangles makes every ray test them all) gets
+/// fewer rays per submission, down to bands of image rows, so that no submission runs long
+/// enough to reach the fence timeout or a driver watchdog.
+pub const TESTS_PER_SUBMISSION: f64 = (1u64 << 28) as f64;
+
+/// One submission of the reference trace: samples [begin, end) of rows [row_begin, row_end).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Submission {
+    pub samples: (u32, u32),
+    pub rows: (u32, u32),
+}
+
+/// The submissions of a frame of `width` x `height` pixels and `samples` lens samples, each of
+/// at most `max_rays` rays and `TESTS_PER_SUBMISSION / cost_per_ray` rays (`cost_per_ray`: the
+/// BVH's expected tests per ray, `Bvh::expected_cost`, times the rays a lens sample may send).
+/// Every pixel gets its samples in order (bands of rows within one sample), so that the image is
+/// the same bits however the frame is split.
+pub fn submissions(samples: u32, width: u32, height: u32, max_rays: u64, cost_per_ray: f64) -> Vec<Submission> {
+    let pixels = width as u64 * height as u64;
+    let by_cost = (TESTS_PER_SUBMISSION / cost_per_ray.max(1.0)).max(1.0) as u64;
+    let rays = max_rays.min(by_cost).max(1);
+    if rays >= pixels {
+        return chunks(samples, pixels, rays).into_iter().map(|s| Submission { samples: s, rows: (0, height) }).collect();
+    }
+    let rows = (rays / width.max(1) as u64).clamp(1, height as u64) as u32;
+    let mut out = Vec::new();
+    for s in 0..samples {
+        for r in (0..height).step_by(rows as usize) {
+            out.push(Submission { samples: (s, s + 1), rows: (r, (r + rows).min(height)) });
+        }
+    }
+    out
 }
 
 pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
@@ -44,6 +82,22 @@ pub fn chunks(samples: u32, pixels: u64, max_rays: u64) -> Vec<(u32, u32)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn costly_rays_split_into_bands_of_rows_in_sample_order() {
+        // Cheap rays: whole frames of samples, as `chunks`.
+        let s = submissions(16, 100, 50, 1 << 20, 30.0);
+        assert_eq!(s, vec![Submission { samples: (0, 16), rows: (0, 50) }]);
+        // Rays costing 2^20 tests each: 256 rays a submission, 2 rows of 100 pixels.
+        let s = submissions(3, 100, 5, 1 << 20, (1u64 << 20) as f64);
+        assert_eq!(s.len(), 3 * 3);
+        assert_eq!(s[0], Submission { samples: (0, 1), rows: (0, 2) });
+        assert_eq!(s[2], Submission { samples: (0, 1), rows: (4, 5) });
+        assert_eq!(s[3], Submission { samples: (1, 2), rows: (0, 2) });
+        // At worst one row a submission.
+        let s = submissions(1, 100, 5, 1 << 20, 1e30);
+        assert_eq!(s.len(), 5);
+    }
 
     #[test]
     fn chunks_cover_every_sample_once() {
