@@ -557,9 +557,9 @@ fn exact_cover(view: &RasterView, g: &[Vec3; 3], px: f64, py: f64) -> Option<(bo
 
 #[test]
 fn one_huge_triangle_covers_the_screen_once() {
-    // Front-facing at depth 5, its vertices ten million metres out: far beyond the guard band.
+    // Front-facing at depth 5, its vertices nine hundred kilometres out (the scene limit is a thousand): far beyond the guard band.
     let view = front_view(0.1);
-    let big = vec![[vec3(-1e7, -1e7, -5.0), vec3(1e7, -1e7, -5.0), vec3(0.0, 1e7, -5.0)]];
+    let big = vec![[vec3(-9e5, -9e5, -5.0), vec3(9e5, -9e5, -5.0), vec3(0.0, 9e5, -5.0)]];
     let out = build(&scene_of(&big), &view, &counting());
     assert_matches_cpu(&out, &view, "huge front triangle");
     assert!(out.counts.as_ref().unwrap().iter().all(|&c| c == 1));

@@ -23,7 +23,9 @@ pub struct EngineDesc {
     /// Khronos validation layer on, every warning and error recorded (`validation_messages`).
     pub validation: bool,
     pub device: DeviceSelector,
-    /// Device memory budget in bytes; `None` for no limit.
+    /// Device memory budget in bytes; `None` for the device's default
+    /// (`vk::memory::default_budget`: 3/4 of its largest device-local heap). Every buffer is
+    /// checked against it before it is allocated.
     pub memory_budget: Option<u64>,
 }
 
@@ -157,6 +159,12 @@ impl Engine {
         self.memory.report()
     }
 
+    /// How long one submission may run before `render` fails with `Error::Timeout` naming its
+    /// passes (default `vk::commands::DEFAULT_FENCE_TIMEOUT`, 120 s).
+    pub fn set_fence_timeout(&mut self, timeout: std::time::Duration) {
+        self.commands.set_timeout(timeout);
+    }
+
     pub fn set_memory_budget(&mut self, budget: Option<u64>) {
         self.memory.set_budget(budget);
     }
@@ -168,7 +176,11 @@ impl Engine {
     }
 
     /// Builds the BVH and uploads the scene, replacing any previous one.
+    /// The scene is checked first (`scene::validate`): a scene built through the API with an
+    /// index out of range or an absurd value is refused with an error, and the current scene
+    /// is kept.
     pub fn set_scene(&mut self, scene: &Scene) -> Result<()> {
+        crate::scene::validate::validate_scene(scene, std::path::Path::new("<scene given to set_scene>"))?;
         if let Some(old) = self.scene.take() {
             old.destroy(&self.ctx, &mut self.memory);
         }
@@ -207,16 +219,7 @@ impl Engine {
     fn scene_params(&self, camera: &Camera, settings: &RenderSettings, focus: f32) -> Result<SceneParams> {
         let scene = self.scene.as_ref().ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?;
         let radius = camera.aperture.radius();
-        let values = [camera.position, camera.forward, camera.up];
-        if values.iter().any(|v| !v.is_finite()) || !camera.yfov.is_finite() || !radius.is_finite() {
-            return Err(Error::Settings("camera has a non-finite position, direction, fov or aperture".into()));
-        }
-        if !(camera.yfov > 0.0 && camera.yfov < std::f32::consts::PI) {
-            return Err(Error::Settings(format!("field of view {} degrees must lie in (0, 180)", camera.yfov.to_degrees())));
-        }
-        if radius < 0.0 {
-            return Err(Error::Settings(format!("aperture radius {radius} must not be negative")));
-        }
+        crate::scene::validate::validate_camera(camera).map_err(Error::Settings)?;
         if !(focus.is_finite() && focus > 0.0) {
             return Err(Error::Settings(format!("focus distance {focus} must be positive and finite")));
         }
@@ -348,9 +351,19 @@ impl Engine {
             };
             let resolve_set = self.arena.bind(ctx, &self.passes.resolve, 0, &[accum.info()])?;
 
-            let chunks = reference::chunks(n, pixels, settings.rays_per_submission);
+            // The reference tracer's submissions are bounded by what their rays may cost (a lens
+            // sample sends at most 3 rays: camera, and reflected + refracted at Fresnel glass),
+            // not by their count alone; the layered trace's by rays.
+            let submissions: Vec<reference::Submission> = match &layers {
+                None => reference::submissions(n, w, h, settings.rays_per_submission, 3.0 * scene.bvh.expected_cost()),
+                Some(_) => reference::chunks(n, pixels, settings.rays_per_submission)
+                    .into_iter()
+                    .map(|samples| reference::Submission { samples, rows: (0, h) })
+                    .collect(),
+            };
             let total_rays = pixels * n as u64;
-            for (i, (begin, end)) in chunks.into_iter().enumerate() {
+            for (i, sub) in submissions.into_iter().enumerate() {
+                let (begin, end) = sub.samples;
                 let mut rec = self.commands.begin(ctx)?;
                 if i == 0 {
                     if layers.is_some() {
@@ -364,8 +377,8 @@ impl Engine {
                 rec.begin_pass(trace_pass);
                 match &layers {
                     None => {
-                        let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, _pad: 0 };
-                        rec.dispatch(trace_pipeline, &[scene_set, pass_set], &tp, [w, h, 1]);
+                        let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, row_begin: sub.rows.0 };
+                        rec.dispatch(trace_pipeline, &[scene_set, pass_set], &tp, [w, sub.rows.1 - sub.rows.0, 1]);
                     }
                     Some(l) => {
                         let margin = (l.width - w) / 2;
@@ -377,7 +390,7 @@ impl Engine {
                 rec.end_pass();
                 merge_timings(&mut timings, &self.commands.submit_and_wait(rec)?);
                 if let Some(p) = progress.as_deref_mut() {
-                    p(pixels * end as u64, total_rays);
+                    p(pixels * begin as u64 + w as u64 * sub.rows.1 as u64 * (end - begin) as u64, total_rays);
                 }
             }
             if let (Some(sf), Some(l)) = (secondary.as_mut(), layers.as_mut()) {
@@ -418,7 +431,7 @@ impl Engine {
             rec.barrier();
             rec.begin_pass(resolve::PASS);
             let rp = resolve::ResolveParams { pixel_count: pixels as u32, sample_count: n, _pad: [0; 2] };
-            rec.dispatch(&self.passes.resolve, &[resolve_set], &rp, [pixels as u32, 1, 1]);
+            rec.dispatch_linear(&self.passes.resolve, &[resolve_set], &rp, pixels);
             rec.end_pass();
             rec.barrier();
             rec.copy_buffer(accum.raw, readback.raw, pixels * 16);
@@ -497,6 +510,13 @@ fn upload_buffer(ctx: &Context, memory: &mut Memory, commands: &Commands, name: 
 impl Drop for Engine {
     fn drop(&mut self) {
         let ctx = &self.ctx;
+        // A submission timed out and may still be running (lavapipe has no watchdog): nothing
+        // it might use is destroyed, everything is leaked (Error::Timeout says the engine is
+        // done); waiting here would be the very hang the timeout exists to avoid.
+        if ctx.is_abandoned() {
+            self.memory.abandon();
+            return;
+        }
         unsafe {
             let _ = ctx.device.device_wait_idle();
         }

@@ -26,7 +26,9 @@ layout(push_constant) uniform CullParams {
 } params;
 
 void main() {
-    uint i = gl_GlobalInvocationID.x;
+    // A 2D grid of 64-wide groups (Recorder::dispatch_linear): a frame's specular records can
+    // need more groups than maxComputeWorkGroupCount[0] allows in one row.
+    uint i = gl_GlobalInvocationID.y * gl_NumWorkGroups.x * gl_WorkGroupSize.x + gl_GlobalInvocationID.x;
     if (i >= params.records) return;
     vec4 r = points[i];
     if (floatBitsToUint(r.w) != params.cluster) return;
