@@ -28,7 +28,10 @@ bin_dir="$CARGO_TARGET_DIR/$TRIPLE/release"
 build() {
     # --target: the flags reach the fuzzed code only, not build scripts (the engine's embeds
     # the shaders with glslang at build time).
-    RUSTFLAGS="$COVERAGE" cargo build --release --target "$TRIPLE" --manifest-path "$manifest" --bins
+    # The targets only: the seed maker has no libFuzzer to resolve the coverage hooks.
+    local bins=()
+    for t in $TARGETS; do bins+=(--bin "$t"); done
+    RUSTFLAGS="$COVERAGE" cargo build --release --target "$TRIPLE" --manifest-path "$manifest" "${bins[@]}"
 }
 
 # A single target's run: libFuzzer's own flags after the runs; the seeds and the corpus so far.

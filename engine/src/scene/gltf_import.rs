@@ -397,6 +397,17 @@ impl<'a> Importer<'a> {
                     self.add_mesh_instance(mesh.index(), world)?;
                 }
                 if let Some(camera) = node.camera() {
+                    // The gltf crate's `Camera::projection` unwraps the object its type names,
+                    // which its validator requires only one of the two of to be there.
+                    let cj = &self.doc.as_json().cameras[camera.index()];
+                    let present = match cj.type_ {
+                        gltf::json::validation::Checked::Valid(gltf::json::camera::Type::Perspective) => cj.perspective.is_some(),
+                        gltf::json::validation::Checked::Valid(gltf::json::camera::Type::Orthographic) => cj.orthographic.is_some(),
+                        gltf::json::validation::Checked::Invalid => false,
+                    };
+                    if !present {
+                        return Err(self.gltf_err(format!("camera {}: its type's projection object is missing", camera.index())));
+                    }
                     let (yfov, aspect_ratio) = match camera.projection() {
                         gltf::camera::Projection::Perspective(p) => (Some(p.yfov()), p.aspect_ratio()),
                         gltf::camera::Projection::Orthographic(_) => (None, None),
@@ -892,6 +903,15 @@ impl<'a> Importer<'a> {
         }
         let what = format!("image {image_index} (base colour of {material})");
         let image = self.images[image_index].clone();
+        // The gltf crate's `Image::source` unwraps what its validator does not require: an
+        // image with neither `uri` nor `bufferView`, or a `bufferView` without `mimeType`
+        // (found by fuzzing, tests/fuzz_regressions/gltf_import/).
+        let json = &self.doc.as_json().images[image_index];
+        match (&json.uri, &json.buffer_view, &json.mime_type) {
+            (None, None, _) => return Err(self.gltf_err(format!("{what}: has neither a uri nor a bufferView"))),
+            (_, Some(_), None) => return Err(self.gltf_err(format!("{what}: a bufferView image needs a mimeType"))),
+            _ => {}
+        }
         let (bytes, file): (Vec<u8>, PathBuf) = match image.source() {
             gltf::image::Source::View { view, .. } => (self.view_bytes(&view).to_vec(), self.path.to_owned()),
             gltf::image::Source::Uri { uri, .. } => {
