@@ -76,3 +76,44 @@ fn exr_compare_inputs() {
         }
     }
 }
+
+/// Found by fuzzing: EXR files of a few hundred bytes whose headers, read leniently, declare
+/// tiles of millions of pixels on a layer of 8 x 4 made the decoder allocate half a gigabyte to
+/// two gigabytes. They are refused from the headers, before anything is allocated for pixels.
+#[test]
+fn exr_headers_declaring_huge_tiles_are_refused() {
+    let dir = repo_root().join("tests/fuzz_regressions/exr_compare");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let p = entry.unwrap().path();
+        let bytes = std::fs::read(&p).unwrap();
+        let e = image_io::decode_exr_rgba(&bytes, image_io::MAX_EXR_PIXELS).unwrap_err();
+        clean(&p, &e);
+        seen += 1;
+    }
+    assert!(seen >= 2);
+    let p = dir.join("small_file_declaring_the_pixel_limit.exr");
+    let e = image_io::exr_size(&std::fs::read(&p).unwrap(), image_io::MAX_EXR_PIXELS).unwrap_err();
+    assert!(e.contains("tiles of 973078592 x 64"), "{e}");
+}
+
+/// A file cut short after its headers: the chunk offset tables the headers declare do not fit
+/// in what is left, which the headers alone show.
+#[test]
+fn exr_cut_short_after_its_headers_is_refused_from_them() {
+    let dir = tempfile_dir("exr_cut_short");
+    let path = dir.join("tall.exr");
+    let img = image_io::Image { width: 1, height: 16384, pixels: vec![[0.5, 0.25, 1.0]; 16384] };
+    image_io::write_exr_image(&path, &img).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    assert!(image_io::decode_exr_rgba(&bytes, image_io::MAX_EXR_PIXELS).is_ok());
+    let cut = &bytes[..600.min(bytes.len())];
+    let e = image_io::exr_size(cut, image_io::MAX_EXR_PIXELS).unwrap_err();
+    assert!(e.contains("truncated EXR"), "{e}");
+}
+
+fn tempfile_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dofray_{name}_{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}

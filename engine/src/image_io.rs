@@ -43,6 +43,9 @@ pub const MAX_EXR_BYTES: u64 = 2 << 30;
 /// [`read_exr_limited`] (`dofray compare --max-pixels`) takes another limit.
 pub const MAX_EXR_PIXELS: u64 = 8192 * 8192;
 
+/// Largest side of an EXR tile read, unless the layer itself is larger.
+const MAX_EXR_TILE_SIDE: u64 = 1024;
+
 fn in_err(path: &Path, message: impl std::fmt::Display) -> Error {
     Error::Input { path: path.display().to_string(), message: message.to_string() }
 }
@@ -70,10 +73,27 @@ pub fn exr_size(bytes: &[u8], max_pixels: u64) -> std::result::Result<(usize, us
         .map_err(|e| format!("EXR headers: {e}"))?;
     let mut first = None;
     let mut total = 0u64;
+    // Every chunk of every part has an 8-byte entry in the offset tables after the headers, so a
+    // file shorter than its tables is truncated: refused here, before a decoder allocates the
+    // pixels its headers declare (a few hundred bytes can declare the whole pixel limit).
+    let table_bytes = meta.headers.iter().fold(0u64, |n, h| n.saturating_add((h.chunk_count as u64).saturating_mul(8)));
+    if table_bytes > bytes.len() as u64 {
+        return Err(format!(
+            "a truncated EXR: its headers declare {table_bytes} bytes of chunk offset tables, more than the file's {} bytes",
+            bytes.len()
+        ));
+    }
     for header in meta.headers.iter() {
         let (w, h) = (header.layer_size.width() as u64, header.layer_size.height() as u64);
         if w == 0 || h == 0 {
             return Err(format!("an EXR layer of {w} x {h} pixels"));
+        }
+        // The decoder sizes its buffers by the tile, not by the part of it inside the layer.
+        if let exr::meta::BlockDescription::Tiles(t) = header.blocks {
+            let (tw, th) = (t.tile_size.width() as u64, t.tile_size.height() as u64);
+            if tw > w.max(MAX_EXR_TILE_SIDE) || th > h.max(MAX_EXR_TILE_SIDE) {
+                return Err(format!("EXR tiles of {tw} x {th} pixels on a layer of {w} x {h}: a tile larger than its layer and than {MAX_EXR_TILE_SIDE} pixels a side"));
+            }
         }
         total = total.saturating_add(w.saturating_mul(h));
         if total > max_pixels {
@@ -116,6 +136,9 @@ pub fn decode_exr_rgba(bytes: &[u8], max_pixels: u64) -> std::result::Result<(us
             )
             .first_valid_layer()
             .all_attributes()
+            // Strict about the headers: a corrupted header read leniently goes on to decode
+            // chunks sized by fields that no valid file has.
+            .pedantic()
             .from_buffered(std::io::Cursor::new(bytes))
     }))
     .map_err(|_| "the EXR reader panicked (corrupt file?)".to_string())?
