@@ -51,7 +51,7 @@ fn main() {
     let mut interfaces = String::new();
     for (rel, p) in files.iter().filter(|(r, _)| r.ends_with(".comp")) {
         let source = std::fs::read_to_string(p).unwrap();
-        match glsl_compiler::compile_compute(rel, &source, &read, &[], true) {
+        match glsl_compiler::compile_compute(rel, &source, &read, true) {
             Ok(words) => {
                 let spv = out_dir.join(rel.replace('/', "__") + ".spv");
                 let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
@@ -62,7 +62,7 @@ fn main() {
         }
         // The interface from the unoptimised module, where no declared binding is stripped:
         // every pass that shares a header declares the same sets.
-        match glsl_compiler::compile_compute(rel, &source, &read, &[], false).and_then(|w| spirv_interface::reflect(&w)) {
+        match glsl_compiler::compile_compute(rel, &source, &read, false).and_then(|w| spirv_interface::reflect(&w)) {
             Ok(i) => {
                 let kind = |k: &Option<spirv_interface::BindingKind>| match k {
                     None => 0u8,

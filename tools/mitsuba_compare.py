@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Render a dofray Mitsuba export with Mitsuba 3 and compare it with our EXR.
 
-Where it fits: the independent check of the reference tracer (DESIGN.md). `dofray export-mitsuba`
+Where it fits: the independent check of the reference tracer (engine/ARCHITECTURE.md). `dofray export-mitsuba`
 (engine/src/export/mitsuba.rs) writes EXPORT_DIR/scene.xml with PLY meshes; this script renders
 it, and prints relMSE and PSNR between our image (a) and Mitsuba's (b), both linear RGB:
 

@@ -365,11 +365,6 @@ fn graft(nodes: &mut Vec<BvhNode>, at: usize, tri_offset: u32, sub: Subtree) {
     nodes.extend(it.map(fix));
 }
 
-/// Builds the hierarchy over `tris` (scene order); the same as `Bvh::build`.
-pub fn build(tris: &[[Vec3; 3]]) -> Bvh {
-    Bvh::build(tris)
-}
-
 impl Bvh {
     /// Builds the hierarchy over `tris` (scene order). Degenerate (zero-area) triangles are kept:
     /// they are never hit, but they stay in `order`, so BVH positions map one to one onto the
@@ -395,12 +390,6 @@ impl Bvh {
         let sub = build_subtree(&mut prims, 0, threads);
         let order = prims.iter().map(|p| p.index).collect();
         Bvh { nodes: sub.nodes, order }
-    }
-
-    /// Builds over the scene's triangles.
-    pub fn for_scene(scene: &crate::scene::Scene) -> Bvh {
-        let tris: Vec<[Vec3; 3]> = (0..scene.triangles.len()).map(|t| scene.triangle_positions(t)).collect();
-        Bvh::build(&tris)
     }
 
     /// `tris` (scene order) permuted into BVH order, as `intersect` and `tri_geometry[]` expect.

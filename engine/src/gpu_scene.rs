@@ -9,7 +9,7 @@ use ash::vk;
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
 
-use crate::bvh::{self, Bvh};
+use crate::bvh::Bvh;
 use crate::error::{Error, Result};
 use crate::scene::{Environment, Material, MaterialKind, Scene};
 use crate::vk::{Buffer, Context, Memory, MemoryLocation};
@@ -160,7 +160,7 @@ pub fn build(
         return Err(Error::Settings(format!("{} directional lights; the engine supports {MAX_LIGHTS}", scene.lights.len())));
     }
     let tris: Vec<[Vec3; 3]> = (0..scene.triangles.len()).map(|t| scene.triangle_positions(t)).collect();
-    let bvh = bvh::build(&tris);
+    let bvh = Bvh::build(&tris);
     let geometry = bvh.ordered_geometry(&tris);
     let triangles: Vec<_> = bvh.order.iter().map(|&i| scene.triangles[i as usize]).collect();
     let tri_geometry: Vec<[f32; 4]> = geometry.iter().flat_map(|t| t.map(|p| [p.x, p.y, p.z, 0.0])).collect();

@@ -1,4 +1,4 @@
-// The shading model of DESIGN.md, shared by the reference and the image-space tracers: diffuse
+// The shading model of engine/ARCHITECTURE.md, shared by the reference and the image-space tracers: diffuse
 // (ambient + n.l, no shadows), unlit, emission; mirror and refractor directions; the environment.
 // Requires common/scene.glsl and common/sampling.glsl.
 #ifndef DOFRAY_SHADING_GLSL
@@ -93,7 +93,7 @@ vec3 albedo(Material m, vec2 uv) {
     return c;
 }
 
-// Diffuse and unlit shading of a surface point (DESIGN.md): no shadows.
+// Diffuse and unlit shading of a surface point (engine/ARCHITECTURE.md): no shadows.
 vec3 shade_diffuse(Surface s, Material m) {
     vec3 a = albedo(m, s.uv);
     if (m.kind == MATERIAL_UNLIT) return a + m.emission.rgb;
@@ -128,8 +128,9 @@ float fresnel_dielectric(float cos_i, float eta) {
 
 // Whether this pipeline can see Fresnel glass at all. The pipelines of the lens-ray loops
 // (primary/trace, secondary/trace) are built with it false for frames without the Fresnel mode,
-// so that the driver folds the second ray away: its code alone, never run, made primary/trace
-// 25% slower on lavapipe (teapot, 800x600). Other passes keep the default and read the flag.
+// so that the driver folds the second ray away: on a device that runs both sides of a branch
+// (lavapipe), code that is never run still costs its time. Other passes keep the default and
+// read the flag.
 layout(constant_id = 0) const bool FRESNEL_PIPELINE = true;
 
 // The rays a specular surface sends, one or two: a mirror reflects; a refractor refracts (the

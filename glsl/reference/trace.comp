@@ -1,7 +1,7 @@
 #version 460
 // Reference tracer (ground truth): every lens sample of every pixel traced against the scene's
 // BVH with exact intersections, through the same camera, sampler and shading as the image-space
-// tracer, with DESIGN.md's one-bounce rule. Recorded by engine/src/reference/mod.rs; one
+// tracer, with the one-bounce rule of engine/ARCHITECTURE.md. Recorded by engine/src/reference/mod.rs; one
 // dispatch covers samples [sample_begin, sample_end) of every pixel, adding them to `accum` in
 // sample order so that a render is bit-for-bit repeatable however it is split.
 #extension GL_GOOGLE_include_directive : require
@@ -26,7 +26,7 @@ layout(push_constant) uniform TraceParams {
 
 const float T_MAX = 3.0e38;
 
-// Radiance of a specular ray leaving a surface: DESIGN.md's one-bounce rule.
+// Radiance of a specular ray leaving a surface: the one-bounce rule (engine/ARCHITECTURE.md).
 vec3 secondary_radiance(vec3 o, vec3 d) {
     RayHit hit;
     if (!bvh_closest_hit(o, d, 0.0, T_MAX, hit)) return env_radiance(d);

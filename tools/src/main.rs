@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use dofray_engine::vk::{context, shaders, DeviceSelector};
+use dofray_engine::primary::DepthBounds;
 use dofray_engine::{image_io, scene, Engine, EngineDesc, Glass, HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
 
 #[derive(Parser)]
@@ -55,8 +56,9 @@ enum Command {
 struct RenderArgs {
     /// Scene file (TOML); the bundled mirror-teapot scene when omitted.
     scene: Option<PathBuf>,
-    #[arg(long, default_value = "reference")]
-    tracer: String,
+    /// Tracer: the BVH reference or the paper's layered method.
+    #[arg(long, value_enum, default_value_t = TracerArg::Reference)]
+    tracer: TracerArg,
     /// Lens samples per pixel.
     #[arg(long, default_value_t = 100)]
     spp: u32,
@@ -74,10 +76,10 @@ struct RenderArgs {
     /// Render mirrors and refractors as diffuse.
     #[arg(long)]
     all_diffuse: bool,
-    /// Refractors: "refract" (the paper: the refracted ray alone) or "fresnel" (reflected and
-    /// refracted rays weighted by the Fresnel reflectance)
-    #[arg(long, default_value = "refract")]
-    glass: String,
+    /// Refractors: the refracted ray alone (the paper), or reflected and refracted rays weighted
+    /// by the Fresnel reflectance.
+    #[arg(long, value_enum, default_value_t = GlassArg::Refract)]
+    glass: GlassArg,
     #[arg(long, default_value_t = 0)]
     seed: u32,
     /// Sample pixel centres instead of box-filtering over each pixel.
@@ -99,9 +101,9 @@ struct RenderArgs {
     /// Layered tracer: footprint narrowing iterations.
     #[arg(long, default_value_t = LayeredSettings::default().narrowing_iterations)]
     narrowing: u32,
-    /// Layered tracer: hit test, "exact" (stored triangle), "neighbours" (also the neighbouring texels' triangles) or "depth" (sampled depth).
-    #[arg(long, default_value = "exact")]
-    hit_test: String,
+    /// Layered tracer: how a lens ray meets a layer texel.
+    #[arg(long, value_enum, default_value_t = HitTestArg::Exact)]
+    hit_test: HitTestArg,
     /// Layered tracer: depth-rule slack, in units of the ray's depth span over a pixel.
     #[arg(long, default_value_t = LayeredSettings::default().thickness)]
     thickness: f32,
@@ -120,19 +122,69 @@ struct RenderArgs {
     /// Secondary stage: clusters in all (1 to 3 a face).
     #[arg(long, default_value_t = SecondarySettings::default().clusters.target_clusters)]
     clusters: u32,
-    /// Secondary stage: culls to apply, comma-separated from near,surface,cone ("none" for none).
-    #[arg(long, default_value = "near,surface,cone")]
-    culls: String,
+    /// Secondary stage: culls to apply, comma-separated ("none" for none).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "near,surface,cone")]
+    culls: Vec<CullArg>,
     /// Layered tracer: N-buffers in f32 instead of f16 (rounded outward).
     #[arg(long)]
     nbuffer_f32: bool,
     /// Layered tracer: most N-buffer levels of the camera's layered image (0: all it needs)
     #[arg(long)]
     nbuffer_levels: Option<u32>,
-    /// Layered tracer: the camera's depth bounds, "pyramid" (a min/max mip pyramid) or
-    /// "nbuffers" (full-resolution N-buffers, with --nbuffer-levels and --nbuffer-f32)
-    #[arg(long, default_value = "pyramid")]
-    depth_bounds: String,
+    /// Layered tracer: the camera's depth bounds.
+    #[arg(long, value_enum, default_value_t = DepthBoundsArg::Pyramid)]
+    depth_bounds: DepthBoundsArg,
+}
+
+/// `--tracer`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum TracerArg {
+    /// The BVH ray tracer: the ground truth.
+    Reference,
+    /// Lens rays against layered images (the image-space method).
+    Layered,
+}
+
+/// `--glass`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum GlassArg {
+    /// The refracted ray alone (reflected under total internal reflection).
+    Refract,
+    /// Both rays, weighted by the Fresnel reflectance.
+    Fresnel,
+}
+
+/// `--hit-test`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum HitTestArg {
+    /// The triangle stored in the texel.
+    Exact,
+    /// Also the neighbouring texels' triangles.
+    Neighbours,
+    /// The sampled depth alone.
+    Depth,
+}
+
+/// `--culls`.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum CullArg {
+    /// Cull 1: what lies before the cluster's near plane.
+    Near,
+    /// Cull 2: what lies behind the cluster's own surface.
+    Surface,
+    /// Cull 3: triangles outside the cone of the cluster's normals.
+    Cone,
+    /// No cull.
+    None,
+}
+
+/// `--depth-bounds`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum DepthBoundsArg {
+    /// A min/max mip pyramid over each pixel's conservative depth range.
+    Pyramid,
+    /// Full-resolution N-buffers (with --nbuffer-levels and --nbuffer-f32).
+    Nbuffers,
 }
 
 /// Largest `--budget-mib`: 2^40 MiB (an exbibyte), so that the bytes fit in 64 bits with room.
@@ -228,42 +280,45 @@ fn render(args: RenderArgs) -> CliResult {
         width: args.size.0,
         height: args.size.1,
         lens_samples: args.spp,
-        tracer: args.tracer.parse::<Tracer>()?,
+        tracer: match args.tracer {
+            TracerArg::Reference => Tracer::Reference,
+            TracerArg::Layered => Tracer::Layered,
+        },
         seed: args.seed,
         pixel_filter: if args.pixel_center { PixelFilter::Center } else { PixelFilter::Box },
         all_diffuse: args.all_diffuse,
-        glass: args.glass.parse::<Glass>()?,
+        glass: match args.glass {
+            GlassArg::Refract => Glass::Refract,
+            GlassArg::Fresnel => Glass::Fresnel,
+        },
         layered: LayeredSettings {
             layers: args.layers,
             sectors: args.sectors,
             narrowing_iterations: args.narrowing,
-            hit_test: match args.hit_test.as_str() {
-                "exact" => HitTest::Exact,
-                "depth" => HitTest::Depth,
-                "neighbours" => HitTest::Neighbours,
-                other => return Err(format!("unknown hit test {other:?}: expected \"exact\", \"neighbours\" or \"depth\"").into()),
+            hit_test: match args.hit_test {
+                HitTestArg::Exact => HitTest::Exact,
+                HitTestArg::Neighbours => HitTest::Neighbours,
+                HitTestArg::Depth => HitTest::Depth,
             },
             thickness: args.thickness,
             nbuffer_half: !args.nbuffer_f32,
             nbuffer_levels: args.nbuffer_levels.unwrap_or(LayeredSettings::default().nbuffer_levels),
-            depth_bounds: args.depth_bounds.parse()?,
+            depth_bounds: match args.depth_bounds {
+                DepthBoundsArg::Pyramid => DepthBounds::Pyramid,
+                DepthBoundsArg::Nbuffers => DepthBounds::NBuffers,
+            },
             guard_band: args.guard_band,
             ..LayeredSettings::default()
         },
         secondary: {
-            let culls: Vec<&str> = args.culls.split(',').map(str::trim).collect();
-            for c in &culls {
-                if !["near", "surface", "cone", "none", ""].contains(c) {
-                    return Err(format!("unknown cull {c:?}: expected near, surface, cone or none").into());
-                }
-            }
+            let culls = &args.culls;
             let mut s = SecondarySettings {
                 enabled: !args.no_secondary,
                 hierarchical_walk: !args.unit_walk,
                 image_size: args.cluster_size,
-                cull_near: culls.contains(&"near"),
-                cull_surface: culls.contains(&"surface"),
-                cull_normal_cone: culls.contains(&"cone"),
+                cull_near: culls.contains(&CullArg::Near),
+                cull_surface: culls.contains(&CullArg::Surface),
+                cull_normal_cone: culls.contains(&CullArg::Cone),
                 ..SecondarySettings::default()
             };
             s.clusters.target_clusters = args.clusters;

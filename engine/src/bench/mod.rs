@@ -21,10 +21,10 @@
 //! wall-clock time of `Engine::render`. Peak device memory, in total and per buffer name, is the
 //! engine's tracked peak during the last timed frame (it includes the scene's own buffers).
 //!
-//! A case that does not render (the engine refuses its settings, e.g. `Tracer::Layered` before
-//! that tracer exists, or a device error) is reported as `skipped` with the error as its reason,
-//! and the run goes on. So is a layered case whose frame shows no pass outside `reference/` and
-//! `resolve/`: the engine would have drawn it with the reference tracer.
+//! A case that does not render (the engine refuses its settings, its frame exceeds the memory
+//! budget, or a device error) is reported as `skipped` with the error as its reason, and the run
+//! goes on. So is a layered case whose frame shows no pass outside `reference/` and `resolve/`,
+//! so that a figure labelled layered is never the reference tracer's.
 //!
 //! Each non-reference case is compared (`metrics::compare(test, reference)`, first timed frame)
 //! with the reference tracer's image at the same scene, size, lens samples, seed, pixel filter

@@ -2,7 +2,7 @@
 //! material, EXR bitmaps for textures and the environment.
 //!
 //! Place in the frame: outside it. This is the independent check of the reference tracer named
-//! in DESIGN.md: `tools/mitsuba_compare.py` renders the export and compares it with our EXR
+//! in engine/ARCHITECTURE.md: `tools/mitsuba_compare.py` renders the export and compares it with our EXR
 //! (both linear RGB).
 //!
 //! What matches our shading exactly (up to Monte Carlo noise), and what cannot:
@@ -18,7 +18,7 @@
 //!   flipped copy just behind it (`write_mesh`), so that it emits on both sides for any viewer.
 //! - Mirrors: `twosided` `conductor` with `material="none"` and `specular_reflectance` = base
 //!   colour (x texture). Exact for one bounce. A mirror seen in a mirror takes the environment in
-//!   our rule (DESIGN.md); Mitsuba traces on (max_depth > 2) or returns black (max_depth = 2).
+//!   our rule (engine/ARCHITECTURE.md, "One bounce"); Mitsuba traces on (max_depth > 2) or returns black (max_depth = 2).
 //! - Refractors: `dielectric` with `int_ior` = ior, `ext_ior` = 1. Not our rule: Mitsuba
 //!   weights reflection and refraction by Fresnel and refracts at every interface (max_depth
 //!   must be at least 3 to see through a solid); ours takes the refracted ray's radiance once.
@@ -36,9 +36,8 @@
 //!   gradient is tabulated per row (1024 x 512).
 //! - Base colour alpha is ignored (as in our shading).
 //!
-//! Checked: the reference tracer (lavapipe) against Mitsuba 3.9 `llvm_ad_rgb` on an unlit
-//! thin-lens scene (checker plane, mirror sphere, box, emissive sphere, gradient sky) at
-//! 200 x 150: relMSE 2e-4, PSNR 44 dB, that is, noise.
+//! `tools/mitsuba_check.sh` renders an export with Mitsuba 3 (`llvm_ad_rgb`) and bounds its
+//! difference from the reference tracer; the README gives the figures.
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -114,7 +113,7 @@ impl Value {
     }
 }
 
-/// Writes scene.xml, mesh_<material>.ply and the EXR files into `dir` (created if missing).
+/// Writes `scene.xml`, `mesh_<material>.ply` and the EXR files into `dir` (created if missing).
 pub fn export_mitsuba(scene: &Scene, opts: &MitsubaOptions, dir: &Path) -> Result<(), Error> {
     if opts.width == 0 || opts.height == 0 || opts.spp == 0 || opts.max_depth == 0 {
         return Err(export_err(format!(

@@ -1,5 +1,5 @@
 //! The primary stage's layered image: a compute rasterizer, adaptive bucket depth peeling and
-//! N-buffers (DESIGN.md, frame steps 1 and 2; ALGORITHMS.md sections 1 to 3).
+//! N-buffers (engine/ARCHITECTURE.md, "The layered frame"; Lee et al. 2010).
 //!
 //! Place in the frame: first. `PrimaryLayers::build` rasterizes the scene from a `RasterView`
 //! (the camera, or later a cluster's virtual viewpoint) into `LayerImage`: per pixel the first K

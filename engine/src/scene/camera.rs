@@ -1,4 +1,4 @@
-//! The thin-lens camera of DESIGN.md (pbrt-v4 / Mitsuba 3 conventions).
+//! The thin-lens camera (pbrt-v4 / Mitsuba 3 conventions; engine/ARCHITECTURE.md, "Conventions").
 
 use glam::Vec3;
 

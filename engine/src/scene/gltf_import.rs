@@ -3,7 +3,7 @@
 //! Place in the frame: upstream of everything. The scene file (`file`) calls [`import_gltf`] for
 //! each `file = "..."` object; an application that hands over a glTF directly can call it too.
 //! The result is flat triangle soup in the file's world space (every mesh instance baked with its
-//! node's world transform), the materials mapped to DESIGN.md's shading model, base colour
+//! node's world transform), the materials mapped to the shading model of engine/ARCHITECTURE.md, base colour
 //! textures decoded to linear RGBA f32, and the file's cameras.
 //!
 //! What is read:

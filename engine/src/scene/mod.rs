@@ -44,7 +44,7 @@ pub struct Triangle {
     pub material: u32,
 }
 
-/// How a surface scatters, after DESIGN.md's shading model.
+/// How a surface scatters, after the shading model of engine/ARCHITECTURE.md.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(u32)]
 pub enum MaterialKind {
@@ -145,7 +145,7 @@ pub struct Scene {
     pub camera: Camera,
     pub environment: Environment,
     pub lights: Vec<DirectionalLight>,
-    /// Ambient term of the diffuse shading (DESIGN.md), linear RGB.
+    /// Ambient term of the diffuse shading (engine/ARCHITECTURE.md), linear RGB.
     pub ambient: Vec3,
 }
 

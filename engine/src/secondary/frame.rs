@@ -1,4 +1,4 @@
-//! The secondary stage of one frame (the paper's Fig. 4; DESIGN.md frame steps 4 and 5): classify
+//! The secondary stage of one frame (the paper's Fig. 4; engine/ARCHITECTURE.md): classify
 //! the camera's specular pixels, mark the clusters each pixel's lens rays reach, then per cluster
 //! in turn build its compact layered image (near-plane cull, peeling, culls 2 and 3, N-buffers)
 //! into buffers reused from one cluster to the next, and trace its secondary rays. A frame with

@@ -1,6 +1,6 @@
 //! The secondary stage: one bounce of reflection or refraction seen through the thin lens, traced
 //! against layered images from virtual viewpoints, one per cluster of specular pixels (the
-//! paper's sections 3.2 to 3.4; DESIGN.md, frame steps 4 and 5).
+//! paper's sections 3.2 to 3.4; engine/ARCHITECTURE.md).
 //!
 //! Place in the frame: after the primary layers. `classify` finds the specular pixels of the
 //! camera's layer 0, bins them by the polyhedron face of their specular direction, runs k-means

@@ -1,6 +1,6 @@
 //! GLSL to SPIR-V through glslang (the `shaderc` crate). Shared by `build.rs`, which embeds the
-//! SPIR-V of every pass at build time, and by the engine at run time (`validate-shaders`,
-//! reloading): one set of options, so that both produce the same modules.
+//! SPIR-V of every pass at build time, and by the engine at run time (`validate-shaders`): one
+//! set of options, so that both produce the same modules.
 //!
 //! Depends on `shaderc` and `std` only, because build.rs includes this file by path.
 
@@ -14,7 +14,6 @@ pub fn compile_compute(
     rel_path: &str,
     source: &str,
     read: &dyn Fn(&str) -> Option<String>,
-    defines: &[(&str, &str)],
     optimize: bool,
 ) -> Result<Vec<u32>, String> {
     let compiler = shaderc::Compiler::new().map_err(|e| format!("cannot create glslang compiler: {e}"))?;
@@ -25,9 +24,6 @@ pub fn compile_compute(
     // Unoptimised modules keep their debug names: the layout tests read block members by name.
     options.set_optimization_level(if optimize { shaderc::OptimizationLevel::Performance } else { shaderc::OptimizationLevel::Zero });
     options.set_warnings_as_errors();
-    for (name, value) in defines {
-        options.add_macro_definition(name, Some(value));
-    }
     options.set_include_callback(|requested, kind, requester, _depth| {
         let requester_dir = Path::new(requester).parent().map(Path::to_path_buf).unwrap_or_default();
         let mut candidates: Vec<PathBuf> = Vec::new();

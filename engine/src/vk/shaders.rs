@@ -86,7 +86,7 @@ fn walk(dir: &Path, root: &Path, out: &mut Vec<String>) {
 /// Compiles one compute shader of a source tree at run time; errors name the file and line.
 pub fn compile(tree: &SourceTree, rel: &str) -> Result<Vec<u32>> {
     let source = tree.read(rel).ok_or_else(|| Error::Shader { file: rel.into(), message: "not found".into() })?;
-    super::glsl_compiler::compile_compute(rel, &source, &|k| tree.read(k), &[], true)
+    super::glsl_compiler::compile_compute(rel, &source, &|k| tree.read(k), true)
         .map_err(|message| Error::Shader { file: rel.into(), message })
 }
 
@@ -95,7 +95,7 @@ pub fn compile(tree: &SourceTree, rel: &str) -> Result<Vec<u32>> {
 pub fn compile_with_names(rel: &str) -> Result<Vec<u32>> {
     let tree = SourceTree::Embedded;
     let source = tree.read(rel).ok_or_else(|| Error::Shader { file: rel.into(), message: "not found".into() })?;
-    super::glsl_compiler::compile_compute(rel, &source, &|k| tree.read(k), &[], false)
+    super::glsl_compiler::compile_compute(rel, &source, &|k| tree.read(k), false)
         .map_err(|message| Error::Shader { file: rel.into(), message })
 }
 
