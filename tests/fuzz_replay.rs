@@ -117,3 +117,14 @@ fn tempfile_dir(name: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// A header claiming 10^12 pixels is refused from the headers, naming the limit and the flag
+/// that raises it, before anything is allocated.
+#[test]
+fn exr_header_claiming_more_pixels_than_the_limit_names_the_limit() {
+    let p = repo_root().join("tools/fuzz/seeds/exr_compare/claims_1e12_pixels.exr");
+    let bytes = std::fs::read(&p).unwrap();
+    let e = image_io::exr_size(&bytes, image_io::MAX_EXR_PIXELS).unwrap_err();
+    assert!(e.contains("pixels or more, over the limit of 67108864") && e.contains("--max-pixels"), "{e}");
+    assert!(image_io::decode_exr_rgba(&bytes, image_io::MAX_EXR_PIXELS).is_err());
+}

@@ -73,16 +73,6 @@ pub fn exr_size(bytes: &[u8], max_pixels: u64) -> std::result::Result<(usize, us
         .map_err(|e| format!("EXR headers: {e}"))?;
     let mut first = None;
     let mut total = 0u64;
-    // Every chunk of every part has an 8-byte entry in the offset tables after the headers, so a
-    // file shorter than its tables is truncated: refused here, before a decoder allocates the
-    // pixels its headers declare (a few hundred bytes can declare the whole pixel limit).
-    let table_bytes = meta.headers.iter().fold(0u64, |n, h| n.saturating_add((h.chunk_count as u64).saturating_mul(8)));
-    if table_bytes > bytes.len() as u64 {
-        return Err(format!(
-            "a truncated EXR: its headers declare {table_bytes} bytes of chunk offset tables, more than the file's {} bytes",
-            bytes.len()
-        ));
-    }
     for header in meta.headers.iter() {
         let (w, h) = (header.layer_size.width() as u64, header.layer_size.height() as u64);
         if w == 0 || h == 0 {
@@ -102,6 +92,16 @@ pub fn exr_size(bytes: &[u8], max_pixels: u64) -> std::result::Result<(usize, us
             ));
         }
         first.get_or_insert((w as usize, h as usize));
+    }
+    // Every chunk of every part has an 8-byte entry in the offset tables after the headers, so a
+    // file shorter than its tables is truncated: refused here, before a decoder allocates the
+    // pixels its headers declare (a few hundred bytes can declare the whole pixel limit).
+    let table_bytes = meta.headers.iter().fold(0u64, |n, h| n.saturating_add((h.chunk_count as u64).saturating_mul(8)));
+    if table_bytes > bytes.len() as u64 {
+        return Err(format!(
+            "a truncated EXR: its headers declare {table_bytes} bytes of chunk offset tables, more than the file's {} bytes",
+            bytes.len()
+        ));
     }
     first.ok_or_else(|| "an EXR file with no layer".to_string())
 }
