@@ -69,6 +69,8 @@ pub struct Engine {
     commands: Commands,
     scene: Option<GpuScene>,
     memory: Memory,
+    /// The sums of a `lens_sample_range` frame, kept for the range that continues it.
+    carried: Option<Buffer>,
     // Last: dropped after everything above has been destroyed.
     ctx: Context,
 }
@@ -139,7 +141,7 @@ impl Engine {
         let resolve = made.pop().expect("two pipelines");
         let reference_trace = made.pop().expect("two pipelines");
         let layered_trace = PipelineVariants::new(primary::trace::pipeline);
-        Ok(Engine { passes: Passes { reference_trace, layered_trace, resolve }, primary, secondary, arena, commands, scene: None, memory, ctx })
+        Ok(Engine { passes: Passes { reference_trace, layered_trace, resolve }, primary, secondary, arena, commands, scene: None, memory, carried: None, ctx })
     }
 
     pub fn device_info(&self) -> &DeviceInfo {
@@ -263,6 +265,7 @@ impl Engine {
         self.memory.reset_peaks();
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
         let pixels = w as u64 * h as u64;
+        let (first, last) = settings.lens_sample_range.unwrap_or((0, n));
 
         let mut timings = Vec::new();
         // The camera's layered image, for the image-space tracer.
@@ -320,7 +323,14 @@ impl Engine {
             };
             // Indices into frame_buffers: 0 accum; with the layers 1 stats, 2 stats readback, 3
             // the stand-in set 2 (secondary stage off); the readback comes last (see below).
-            frame_buffers.push(self.memory.create_buffer(ctx, accum_name, pixels * 16, storage, MemoryLocation::GpuOnly)?);
+            match self.carried.take() {
+                Some(b) if first > 0 && b.size == pixels * 16 => frame_buffers.push(b),
+                _ if first > 0 => return Err(Error::Settings(format!("lens sample range from {first}: no sums of this size carried"))),
+                old => {
+                    old.into_iter().for_each(|b| self.memory.free(ctx, b));
+                    frame_buffers.push(self.memory.create_buffer(ctx, accum_name, pixels * 16, storage, MemoryLocation::GpuOnly)?);
+                }
+            }
             if layers.is_some() {
                 let stat_bytes = (primary::trace::STAT_WORDS * 4) as u64;
                 frame_buffers.push(self.memory.create_buffer(ctx, "primary.trace_stats", stat_bytes, storage, MemoryLocation::GpuOnly)?);
@@ -361,6 +371,7 @@ impl Engine {
                     .map(|samples| reference::Submission { samples, rows: (0, h) })
                     .collect(),
             };
+            let submissions = submissions.into_iter().filter(|s| s.samples.1 > first && s.samples.0 < last).map(|s| reference::Submission { samples: (s.samples.0.max(first), s.samples.1.min(last)), ..s });
             let total_rays = pixels * n as u64;
             for (i, sub) in submissions.into_iter().enumerate() {
                 let (begin, end) = sub.samples;
@@ -395,7 +406,7 @@ impl Engine {
             }
             if let (Some(sf), Some(l)) = (secondary.as_mut(), layers.as_mut()) {
                 let margin = (l.width - w) / 2;
-                let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (0, n, n), l.levels, (l.width, l.height), margin);
+                let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (first, last, n), l.levels, (l.width, l.height), margin);
                 // The secondary stage's lens rays start from the primary trace's stored tile
                 // bounds: the camera's depth bounds go before the cluster images come (the
                 // layers stand in for them in the set).
@@ -430,7 +441,7 @@ impl Engine {
             let mut rec = self.commands.begin(ctx)?;
             rec.barrier();
             rec.begin_pass(resolve::PASS);
-            let rp = resolve::ResolveParams { pixel_count: pixels as u32, sample_count: n, _pad: [0; 2] };
+            let rp = resolve::ResolveParams { pixel_count: pixels as u32, sample_count: if last < n { 1 } else { n }, _pad: [0; 2] };
             rec.dispatch_linear(&self.passes.resolve, &[resolve_set], &rp, pixels);
             rec.end_pass();
             rec.barrier();
@@ -461,6 +472,9 @@ impl Engine {
                 secondary: secondary_report,
             })
         })();
+        if settings.lens_sample_range.is_some_and(|(_, e)| e < n) && result.is_ok() {
+            self.carried = Some(frame_buffers.remove(0));
+        }
         for b in frame_buffers {
             self.memory.free(ctx, b);
         }
@@ -529,6 +543,9 @@ impl Drop for Engine {
         self.commands.destroy(ctx);
         if let Some(s) = self.scene.take() {
             s.destroy(ctx, &mut self.memory);
+        }
+        if let Some(b) = self.carried.take() {
+            self.memory.free(ctx, b);
         }
         self.memory.destroy();
     }

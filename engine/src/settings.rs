@@ -236,6 +236,14 @@ pub struct RenderSettings {
     pub rays_per_submission: u64,
     pub layered: LayeredSettings,
     pub secondary: SecondarySettings,
+    /// Progressive rendering (`dofray view`): trace only lens samples [begin, end) of the
+    /// `lens_samples` (the sampler's strata stay those of all `lens_samples`), adding them to the
+    /// sums the engine kept from the call that ended at `begin` (`begin` 0: from zero). A range
+    /// ending before `lens_samples` returns the per-pixel sums (not divided); the one ending at
+    /// `lens_samples` returns the mean, the same bits as one call without a range. `None`: all
+    /// samples at once, as before. Not part of a saved configuration.
+    #[serde(skip)]
+    pub lens_sample_range: Option<(u32, u32)>,
 }
 
 impl Default for RenderSettings {
@@ -252,6 +260,7 @@ impl Default for RenderSettings {
             rays_per_submission: 1 << 20,
             layered: LayeredSettings::default(),
             secondary: SecondarySettings::default(),
+            lens_sample_range: None,
         }
     }
 }
@@ -271,6 +280,11 @@ impl RenderSettings {
         }
         if self.lens_samples == 0 || self.lens_samples > MAX_LENS_SAMPLES {
             return Err(Error::Settings(format!("lens samples {} must be between 1 and {MAX_LENS_SAMPLES}", self.lens_samples)));
+        }
+        if let Some((b, e)) = self.lens_sample_range {
+            if !(b < e && e <= self.lens_samples) {
+                return Err(Error::Settings(format!("lens sample range [{b}, {e}) must be non-empty and within the {} lens samples", self.lens_samples)));
+            }
         }
         if self.rays_per_submission == 0 {
             return Err(Error::Settings("rays_per_submission must be positive".into()));

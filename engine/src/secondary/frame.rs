@@ -375,7 +375,12 @@ impl SecondaryPasses {
             let [list, queue, results, args] = frame.batch.as_ref().expect("allocated above");
             let args_set = self.arena.bind(ctx, &self.dispatch_args, 0, &[queue.info(), args.info()])?;
             let c_params = ClusterTraceParams { cluster: c as u32, ray_capacity: capacity, ..params };
-            for (k, b) in strace::batches(count as u32, n, rays, capacity, settings.rays_per_submission).into_iter().enumerate() {
+            // A progressive frame's range of lens samples (`RenderSettings::lens_sample_range`).
+            let (first, last) = settings.lens_sample_range.unwrap_or((0, n));
+            let ranged = strace::batches(count as u32, last - first, rays, capacity, settings.rays_per_submission)
+                .into_iter()
+                .map(|b| strace::Batch { samples: (b.samples.0 + first, b.samples.1 + first), ..b });
+            for (k, b) in ranged.enumerate() {
                 let p = ClusterTraceParams {
                     lens: LayeredTraceParams { sample_begin: b.samples.0, sample_end: b.samples.1, ..c_params.lens },
                     marked_begin: b.pixels.0,
