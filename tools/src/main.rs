@@ -1,7 +1,8 @@
-//! `dofray`: the command-line program over the engine.
+//! `dofray`: the command-line program over the engine (`view`, the interactive window, in view/).
 
 mod bench;
 mod compare;
+mod view;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -21,6 +22,8 @@ struct Cli {
 enum Command {
     /// Render a scene to a linear EXR and a tone-mapped PNG beside it.
     Render(RenderArgs),
+    /// A window where depth of field is explored live: click to focus, orbit, aperture, tracer (keys: --help).
+    View(view::ViewArgs),
     /// List the Vulkan devices the loader sees.
     Devices,
     /// Time a suite of cases (per-pass GPU time, memory, error against the reference); write a table, JSON, CSV and plots.
@@ -71,6 +74,10 @@ struct RenderArgs {
     /// Khronos validation layer on; any message makes the command fail.
     #[arg(long)]
     validate: bool,
+    /// Focus distance along the view axis, metres, instead of the scene's (the value `dofray view`
+    /// prints after a click reproduces its view).
+    #[arg(long)]
+    focus: Option<f32>,
     /// Render mirrors and refractors as diffuse.
     #[arg(long)]
     all_diffuse: bool,
@@ -148,7 +155,7 @@ fn parse_output(s: &str) -> Result<PathBuf, String> {
     }
 }
 
-fn parse_size(s: &str) -> Result<(u32, u32), String> {
+pub(crate) fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s.split_once('x').ok_or_else(|| format!("size {s:?} must look like 800x600"))?;
     let w = w.parse::<u32>().map_err(|e| format!("width in {s:?}: {e}"))?;
     let h = h.parse::<u32>().map_err(|e| format!("height in {s:?}: {e}"))?;
@@ -156,7 +163,7 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 }
 
 /// The bundled default scene: relative to the working directory, else to the source tree.
-fn default_scene() -> PathBuf {
+pub(crate) fn default_scene() -> PathBuf {
     let local = PathBuf::from("scenes/teapot_mirror.toml");
     if local.exists() {
         return local;
@@ -168,6 +175,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(args) => render(args),
+        Command::View(args) => view::run(args),
         Command::Devices => devices(),
         Command::Bench(args) => bench::run(args),
         Command::Compare(args) => Ok(compare::run(&args)),
@@ -223,7 +231,10 @@ fn export_mitsuba(scene_path: &Path, out: &Path, size: (u32, u32), spp: u32, unl
 
 fn render(args: RenderArgs) -> CliResult {
     let scene_path = args.scene.clone().unwrap_or_else(default_scene);
-    let scene = scene::file::load_scene(&scene_path)?;
+    let mut scene = scene::file::load_scene(&scene_path)?;
+    if let Some(d) = args.focus {
+        scene.camera.focus = scene::Focus::Distance(d);
+    }
     let settings = RenderSettings {
         width: args.size.0,
         height: args.size.1,

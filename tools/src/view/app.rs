@@ -1,0 +1,458 @@
+//! The viewer's event loop (winit): opens the window, makes the `Gpu` and the `Swapchain` on it,
+//! and each turn of the loop feeds due script events and window input through `controls`, renders
+//! the next batch of lens samples (`progressive`), composes the tone-mapped image with its
+//! readout, and presents it. Place: the top of `dofray view`; owns the teardown order (swapchain,
+//! engine and device, window).
+
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use dofray_engine::image_io;
+use dofray_engine::scene::{self, Camera, Focus, Scene};
+use dofray_engine::{Glass, RenderSettings, Tracer};
+use winit::application::ApplicationHandler;
+use winit::dpi::PhysicalSize;
+use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
+use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
+use winit::keyboard::{Key, NamedKey};
+use winit::window::{Window, WindowId};
+
+use super::controls::{self, Action, Gesture, Input, Mouse};
+use super::gpu::Gpu;
+use super::progressive::Progressive;
+use super::readout;
+use super::script::{self, Script};
+use super::swapchain::{Presented, Swapchain};
+use super::ViewArgs;
+
+type Failure = Box<dyn std::error::Error>;
+
+struct Live {
+    // Dropped in this order after `Swapchain::destroy`: the engine and device, then the window.
+    swapchain: Swapchain,
+    gpu: Gpu,
+    window: Window,
+}
+
+struct App {
+    args: ViewArgs,
+    scene: Scene,
+    settings: RenderSettings,
+    camera: Camera,
+    focus: f32,
+    autofocus: bool,
+    progressive: Progressive,
+    mouse: Mouse,
+    script: Option<Script>,
+    live: Option<Live>,
+    device_name: String,
+    frame: u64,
+    started: Instant,
+    last_present: Option<Instant>,
+    fps: f64,
+    help: bool,
+    minimized: bool,
+    quit: bool,
+    cursor: (f32, f32),
+    note: String,
+    pending_restart: Vec<String>,
+    /// What the window shows now (8-bit sRGB, the swapchain's extent).
+    shown: (u32, u32, Vec<u8>),
+    saves: u32,
+    validation_messages: usize,
+    error: Option<String>,
+}
+
+pub fn run(args: ViewArgs) -> Result<ExitCode, Failure> {
+    let scene_path = args.scene.clone().unwrap_or_else(crate::default_scene);
+    let scene = scene::file::load_scene(&scene_path)?;
+    let settings = RenderSettings {
+        width: args.size.0,
+        height: args.size.1,
+        lens_samples: args.spp,
+        tracer: args.tracer.parse::<Tracer>()?,
+        seed: args.seed,
+        all_diffuse: args.all_diffuse,
+        glass: args.glass.parse::<Glass>()?,
+        ..RenderSettings::default()
+    };
+    settings.validate()?;
+    let script = args.script.as_deref().map(script::load).transpose()?;
+    let event_loop = EventLoop::new().map_err(|e| format!("cannot open a window (is DISPLAY set to a running X server?): {e}"))?;
+    event_loop.set_control_flow(ControlFlow::Poll);
+    let mut app = App {
+        camera: scene.camera,
+        focus: 1.0,
+        autofocus: false,
+        progressive: Progressive::new(args.spp, args.target_ms, args.batch),
+        mouse: Mouse::default(),
+        script,
+        live: None,
+        device_name: String::new(),
+        frame: 0,
+        started: Instant::now(),
+        last_present: None,
+        fps: 0.0,
+        help: false,
+        minimized: false,
+        quit: false,
+        cursor: (0.0, 0.0),
+        note: String::new(),
+        pending_restart: Vec::new(),
+        shown: (0, 0, Vec::new()),
+        saves: 0,
+        validation_messages: 0,
+        error: None,
+        args,
+        scene,
+        settings,
+    };
+    event_loop.run_app(&mut app)?;
+    if let Some(e) = app.error {
+        return Err(e.into());
+    }
+    if app.validation_messages > 0 {
+        return Err(format!("the validation layer reported {} message(s)", app.validation_messages).into());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+impl App {
+    fn start(&mut self, el: &ActiveEventLoop) -> Result<(), Failure> {
+        let attrs = Window::default_attributes()
+            .with_title("dofray view")
+            .with_inner_size(PhysicalSize::new(self.args.size.0, self.args.size.1));
+        let window = el.create_window(attrs)?;
+        let mut gpu = Gpu::new(&window, self.args.validate, self.args.device.as_deref())?;
+        self.device_name = gpu.engine().device_info().name.clone();
+        println!("device: {}", self.device_name);
+        gpu.engine().set_scene(&self.scene)?;
+        // The scene's focus, resolved as `render` resolves it at the window's size.
+        self.focus = match self.scene.camera.focus {
+            Focus::Distance(d) => d,
+            Focus::Pixel { x, y } => gpu.engine().depth_at_pixel(&self.scene.camera, self.settings.width, self.settings.height, x, y)?,
+        };
+        let size = window.inner_size();
+        let swapchain = Swapchain::new(&gpu, (size.width, size.height))?;
+        self.live = Some(Live { swapchain, gpu, window });
+        Ok(())
+    }
+
+    fn restart(&mut self, reason: impl Into<String>) {
+        self.pending_restart.push(reason.into());
+    }
+
+    fn refocus_centre(&mut self) {
+        let (w, h) = (self.settings.width, self.settings.height);
+        self.focus_at(w as f32 * 0.5, h as f32 * 0.5, "autofocus");
+    }
+
+    /// Focus on the surface seen through window pixel (x, y); the sky keeps the focus.
+    fn focus_at(&mut self, x: f32, y: f32, what: &str) {
+        let Some(live) = self.live.as_mut() else { return };
+        let (w, h) = (self.settings.width, self.settings.height);
+        match live.gpu.engine().depth_at_pixel(&self.camera, w, h, x, y) {
+            Ok(d) => {
+                self.focus = d;
+                self.note = format!("{what}: ({x}, {y}) at {d:.3} m");
+                println!("focus: {what} at ({x}, {y}) depth {d:?}");
+                self.restart("focus");
+            }
+            Err(_) => {
+                self.note = format!("{what}: ({x}, {y}) sees the sky; focus kept at {:.3} m", self.focus);
+                println!("focus: {what} at ({x}, {y}) sees no surface; kept {:?}", self.focus);
+            }
+        }
+    }
+
+    fn input(&mut self, input: Input, el: &ActiveEventLoop) -> Result<(), Failure> {
+        match input {
+            Input::Press { .. } | Input::Move { .. } | Input::Release { .. } | Input::Wheel(_) => {
+                if let Input::Move { x, y } = input {
+                    self.cursor = (x, y);
+                }
+                match self.mouse.handle(&input, &mut self.camera, self.focus, self.settings.height) {
+                    Some(Gesture::Click(x, y)) => self.focus_at(x, y, "click"),
+                    Some(Gesture::Moved) => {
+                        self.restart("camera");
+                        if self.autofocus {
+                            self.refocus_centre();
+                        }
+                    }
+                    None => {}
+                }
+            }
+            Input::Key(k) => match controls::action(&k) {
+                Some(Action::ApertureHalve) | Some(Action::ApertureDouble) => {
+                    let f = if controls::action(&k) == Some(Action::ApertureHalve) { 0.5 } else { 2.0 };
+                    controls::scale_aperture(&mut self.camera.aperture, f);
+                    self.restart("aperture");
+                }
+                Some(Action::Autofocus) => {
+                    self.autofocus = !self.autofocus;
+                    if self.autofocus {
+                        self.refocus_centre();
+                    }
+                }
+                Some(Action::Tracer) => {
+                    self.settings.tracer = if self.settings.tracer == Tracer::Reference { Tracer::Layered } else { Tracer::Reference };
+                    self.restart(format!("tracer {}", readout::tracer_name(self.settings.tracer)));
+                }
+                Some(Action::Glass) => {
+                    self.settings.glass = if self.settings.glass == Glass::Refract { Glass::Fresnel } else { Glass::Refract };
+                    self.restart(format!("glass {}", self.settings.glass.name()));
+                }
+                Some(Action::Diffuse) => {
+                    self.settings.all_diffuse = !self.settings.all_diffuse;
+                    self.restart(format!("all-diffuse {}", if self.settings.all_diffuse { "on" } else { "off" }));
+                }
+                Some(Action::Save) => self.save()?,
+                Some(Action::Help) => self.help = !self.help,
+                Some(Action::Quit) => self.quit = true,
+                None => {}
+            },
+            Input::Resize(w, h) => {
+                if let Some(live) = &self.live {
+                    let _ = live.window.request_inner_size(PhysicalSize::new(w, h));
+                }
+            }
+            Input::Minimize => {
+                if let Some(live) = &self.live {
+                    live.window.set_minimized(true);
+                }
+                // Without a window manager (Xvfb) nothing iconifies the window: the viewer stops
+                // rendering and presenting all the same, as for a zero extent.
+                self.minimized = true;
+                println!("minimized");
+            }
+            Input::Restore => {
+                if let Some(live) = &self.live {
+                    live.window.set_minimized(false);
+                }
+                self.minimized = false;
+                println!("restored");
+            }
+            Input::Screenshot(p) => self.screenshot(&p)?,
+        }
+        let _ = el;
+        Ok(())
+    }
+
+    fn save(&mut self) -> Result<(), Failure> {
+        let Some(img) = self.progressive.image() else { return Ok(()) };
+        std::fs::create_dir_all(&self.args.save_dir)?;
+        let exr = self.args.save_dir.join(format!("view-{}.exr", self.saves));
+        self.saves += 1;
+        image_io::write_exr_image(&exr, &img)?;
+        image_io::write_png(&exr.with_extension("png"), &img)?;
+        self.note = format!("saved {} ({} samples)", exr.display(), self.progressive.done);
+        println!("saved: {} and .png ({} samples)", exr.display(), self.progressive.done);
+        Ok(())
+    }
+
+    /// What the window shows to `path` (PNG) and the linear accumulation beside it (.exr).
+    fn screenshot(&mut self, path: &Path) -> Result<(), Failure> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        let (w, h, rgb) = &self.shown;
+        if rgb.is_empty() {
+            return Err("screenshot: nothing has been shown yet".into());
+        }
+        image_io::write_png_rgb8(path, *w, *h, rgb)?;
+        if let Some(img) = self.progressive.image() {
+            image_io::write_exr_image(&path.with_extension("exr"), &img)?;
+        }
+        println!("screenshot: {} ({} samples)", path.display(), self.progressive.done);
+        Ok(())
+    }
+
+    /// One turn of the loop: due events, a batch, a present.
+    fn step(&mut self, el: &ActiveEventLoop) -> Result<(), Failure> {
+        let ms = self.started.elapsed().as_secs_f64() * 1e3;
+        if let Some(s) = self.script.as_mut() {
+            for input in s.due(self.frame, ms) {
+                self.input(input, el)?;
+            }
+        }
+        let ended = self.quit
+            || self.args.frames.is_some_and(|f| self.frame >= f)
+            || self.args.exit_after.is_some_and(|s| ms >= s * 1e3);
+        if ended {
+            if let Some(p) = self.args.screenshot.clone() {
+                self.screenshot(&p)?;
+            }
+            el.exit();
+            return Ok(());
+        }
+        self.frame += 1;
+        let live = self.live.as_mut().expect("started");
+        let extent = live.swapchain.extent;
+        if self.minimized || extent.width == 0 || extent.height == 0 {
+            std::thread::sleep(Duration::from_millis(20));
+            return Ok(());
+        }
+        if (extent.width, extent.height) != (self.settings.width, self.settings.height) {
+            self.settings.width = extent.width;
+            self.settings.height = extent.height;
+            self.pending_restart.push(format!("size {}x{}", extent.width, extent.height));
+        }
+        if !self.pending_restart.is_empty() {
+            let reasons = std::mem::take(&mut self.pending_restart);
+            self.progressive.restart(&reasons.join(", "));
+            println!("{}", readout::status_line(&self.progressive));
+        }
+        if let Some(range) = self.progressive.next_range() {
+            let mut settings = self.settings.clone();
+            settings.lens_sample_range = Some(range);
+            let camera = Camera { focus: Focus::Distance(self.focus), ..self.camera };
+            let frame = live.gpu.engine().render(&camera, &settings, None)?;
+            self.progressive.finish(range, frame);
+            if self.progressive.converged() {
+                println!("converged: {} samples, {:.2} s after the restart", self.progressive.done, self.started.elapsed().as_secs_f64());
+            }
+        } else {
+            std::thread::sleep(Duration::from_millis(15));
+        }
+        self.compose();
+        let live = self.live.as_mut().expect("started");
+        let size = live.window.inner_size();
+        match live.swapchain.present(&live.gpu, &self.shown.2, (size.width, size.height))? {
+            Presented::Shown => {
+                let now = Instant::now();
+                if let Some(t) = self.last_present {
+                    self.fps = 1.0 / now.duration_since(t).as_secs_f64().max(1e-6);
+                }
+                self.last_present = Some(now);
+            }
+            Presented::Recreated | Presented::Hidden => {}
+        }
+        self.validation_messages = live.gpu.validation_messages();
+        Ok(())
+    }
+
+    /// The tone-mapped accumulation at the swapchain's extent, with the readout over it.
+    fn compose(&mut self) {
+        let live = self.live.as_ref().expect("started");
+        let (w, h) = (live.swapchain.extent.width as usize, live.swapchain.extent.height as usize);
+        let mut rgb = vec![0u8; w * h * 3];
+        if let Some(img) = self.progressive.image() {
+            let src = image_io::tonemap_srgb8(&img);
+            let (iw, ih) = (img.width as usize, img.height as usize);
+            for y in 0..h.min(ih) {
+                let n = w.min(iw) * 3;
+                rgb[y * w * 3..y * w * 3 + n].copy_from_slice(&src[y * iw * 3..y * iw * 3 + n]);
+            }
+        }
+        if !self.args.no_readout {
+            let view = readout::View {
+                progressive: &self.progressive,
+                focus: self.focus,
+                aperture: self.camera.aperture,
+                autofocus: self.autofocus,
+                tracer: self.settings.tracer,
+                glass: self.settings.glass,
+                all_diffuse: self.settings.all_diffuse,
+                device: &self.device_name,
+                fps: self.fps,
+                note: &self.note,
+            };
+            let mut lines = readout::lines(&view);
+            if self.help {
+                lines.push(String::new());
+                lines.extend(super::BINDINGS.iter().map(|(k, what)| format!("{k:<11} {what}")));
+            } else {
+                lines.push("H: keys".into());
+            }
+            super::font::draw_lines(&mut rgb, w, h, 4, 4, &lines);
+        }
+        self.shown = (w as u32, h as u32, rgb);
+    }
+
+    fn teardown(&mut self) {
+        if let Some(mut live) = self.live.take() {
+            self.validation_messages = live.gpu.validation_messages();
+            live.swapchain.destroy(&live.gpu);
+            let Live { gpu, window, .. } = live;
+            drop(gpu);
+            self.validation_messages = self.validation_messages.max(0);
+            drop(window);
+        }
+    }
+
+    fn fail(&mut self, el: &ActiveEventLoop, e: Failure) {
+        if self.error.is_none() {
+            self.error = Some(e.to_string());
+        }
+        el.exit();
+    }
+}
+
+impl ApplicationHandler for App {
+    fn resumed(&mut self, el: &ActiveEventLoop) {
+        if self.live.is_none() && self.error.is_none() {
+            if let Err(e) = self.start(el) {
+                self.fail(el, e);
+            }
+        }
+    }
+
+    fn window_event(&mut self, el: &ActiveEventLoop, _id: WindowId, event: WindowEvent) {
+        let input = match event {
+            WindowEvent::CloseRequested => {
+                self.quit = true;
+                None
+            }
+            WindowEvent::Resized(size) => {
+                let mut failed = None;
+                if let Some(live) = self.live.as_mut() {
+                    failed = live.swapchain.recreate(&live.gpu, (size.width, size.height)).err();
+                    println!("resized: {}x{}", live.swapchain.extent.width, live.swapchain.extent.height);
+                }
+                if let Some(e) = failed {
+                    self.fail(el, e.into());
+                }
+                None
+            }
+            WindowEvent::CursorMoved { position, .. } => Some(Input::Move { x: position.x as f32, y: position.y as f32 }),
+            WindowEvent::MouseInput { state, button, .. } => {
+                let right = match button {
+                    MouseButton::Left => false,
+                    MouseButton::Right => true,
+                    _ => return,
+                };
+                let (x, y) = self.cursor;
+                Some(if state == ElementState::Pressed { Input::Press { right, x, y } } else { Input::Release { right, x, y } })
+            }
+            WindowEvent::MouseWheel { delta, .. } => Some(Input::Wheel(match delta {
+                MouseScrollDelta::LineDelta(_, y) => y,
+                MouseScrollDelta::PixelDelta(p) => p.y as f32 / 50.0,
+            })),
+            WindowEvent::KeyboardInput { event, .. } if event.state == ElementState::Pressed && !event.repeat => match event.logical_key {
+                Key::Character(s) => Some(Input::Key(s.to_string())),
+                Key::Named(NamedKey::Escape) => Some(Input::Key("escape".into())),
+                _ => None,
+            },
+            _ => None,
+        };
+        if let Some(i) = input {
+            if let Err(e) = self.input(i, el) {
+                self.fail(el, e);
+            }
+        }
+    }
+
+    fn about_to_wait(&mut self, el: &ActiveEventLoop) {
+        if self.live.is_none() || self.error.is_some() {
+            return;
+        }
+        if let Err(e) = self.step(el) {
+            self.fail(el, e);
+        }
+    }
+
+    fn exiting(&mut self, _el: &ActiveEventLoop) {
+        self.teardown();
+    }
+}
