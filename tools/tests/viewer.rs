@@ -171,3 +171,53 @@ fn a_click_focuses_and_the_converged_window_equals_render_reference() {
 fn a_click_focuses_and_the_converged_window_equals_render_layered() {
     same_view_rendered("layered");
 }
+
+#[test]
+fn resize_and_minimize_in_the_middle_of_accumulation_restart_at_the_new_size() {
+    let Some(x) = xvfb(2) else { return };
+    let d = scratch("resize");
+    let shot = d.join("shot.png");
+    // 12 samples in batches of 2: the resize comes after the first batch, the minimize two
+    // batches into the new size's accumulation; nothing is rendered until the restore.
+    let stdout = view(
+        &x,
+        &d,
+        "f2 resize 192 144\nf5 minimize\nf9 restore\n",
+        &["--size", "160x120", "--spp", "12", "--batch", "2", "--frames", "24", "--screenshot", shot.to_str().unwrap()],
+    );
+    for want in ["resized: 192x144", "samples 0/12  (restarted: size 192x144)", "minimized", "restored", "converged: 12 samples", "(12 samples)"] {
+        assert!(stdout.contains(want), "no {want:?} in:\n{stdout}");
+    }
+    let after_resize = &stdout[stdout.find("restarted: size").unwrap()..];
+    let (min, restore) = (after_resize.find("minimized").unwrap(), after_resize.find("restored").unwrap());
+    assert!(!after_resize[..min].contains("converged"), "the minimize came after convergence:\n{stdout}");
+    assert!(!after_resize[min..restore].contains("converged"), "rendered while minimized:\n{stdout}");
+    let (w, h, _) = read_png(&shot);
+    assert_eq!((w, h), (192, 144));
+    let exr = image_io::read_exr(&shot.with_extension("exr")).unwrap();
+    assert_eq!((exr.width, exr.height), (192, 144));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn switching_tracer_and_glass_restarts_and_the_readout_says_so() {
+    let Some(x) = xvfb(3) else { return };
+    let d = scratch("switch");
+    let shot = d.join("shot.png");
+    let plain = d.join("plain.png");
+    let args = ["--size", "96x72", "--spp", "4", "--batch", "2", "--frames", "12"];
+    let script = "f3 key t\nf7 key g\n";
+    let stdout = view(&x, &d, script, &[&args[..], &["--screenshot", shot.to_str().unwrap()]].concat());
+    // The readout's first line, printed as drawn at each restart.
+    for want in ["samples 0/4  (restarted: tracer layered)", "samples 0/4  (restarted: glass fresnel)"] {
+        assert!(stdout.contains(want), "no {want:?} in:\n{stdout}");
+    }
+    assert_eq!(stdout.matches("converged: 4 samples").count(), 3, "{stdout}");
+    // The readout is in the screenshot: the same run without it differs in the text's corner only.
+    view(&x, &d, script, &[&args[..], &["--no-readout", "--screenshot", plain.to_str().unwrap()]].concat());
+    let ((w, _, a), (_, _, b)) = (read_png(&shot), read_png(&plain));
+    let w = w as usize;
+    let differs = |y0: usize, y1: usize| (y0..y1).any(|y| a[y * w * 3..(y + 1) * w * 3] != b[y * w * 3..(y + 1) * w * 3]);
+    assert!(differs(0, 12), "no readout drawn in the first text line");
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -49,6 +49,8 @@ struct App {
     device_name: String,
     frame: u64,
     started: Instant,
+    /// When the accumulation last started again.
+    restarted: Instant,
     last_present: Option<Instant>,
     fps: f64,
     help: bool,
@@ -92,6 +94,7 @@ pub fn run(args: ViewArgs) -> Result<ExitCode, Failure> {
         device_name: String::new(),
         frame: 0,
         started: Instant::now(),
+        restarted: Instant::now(),
         last_present: None,
         fps: 0.0,
         help: false,
@@ -140,7 +143,10 @@ impl App {
     }
 
     fn restart(&mut self, reason: impl Into<String>) {
-        self.pending_restart.push(reason.into());
+        let reason = reason.into();
+        if !self.pending_restart.contains(&reason) {
+            self.pending_restart.push(reason);
+        }
     }
 
     fn refocus_centre(&mut self) {
@@ -287,8 +293,7 @@ impl App {
             return Ok(());
         }
         self.frame += 1;
-        let live = self.live.as_mut().expect("started");
-        let extent = live.swapchain.extent;
+        let extent = self.live.as_ref().expect("started").swapchain.extent;
         if self.minimized || extent.width == 0 || extent.height == 0 {
             std::thread::sleep(Duration::from_millis(20));
             return Ok(());
@@ -296,13 +301,15 @@ impl App {
         if (extent.width, extent.height) != (self.settings.width, self.settings.height) {
             self.settings.width = extent.width;
             self.settings.height = extent.height;
-            self.pending_restart.push(format!("size {}x{}", extent.width, extent.height));
+            self.restart(format!("size {}x{}", extent.width, extent.height));
         }
         if !self.pending_restart.is_empty() {
             let reasons = std::mem::take(&mut self.pending_restart);
             self.progressive.restart(&reasons.join(", "));
+            self.restarted = Instant::now();
             println!("{}", readout::status_line(&self.progressive));
         }
+        let live = self.live.as_mut().expect("started");
         if let Some(range) = self.progressive.next_range() {
             let mut settings = self.settings.clone();
             settings.lens_sample_range = Some(range);
@@ -310,7 +317,7 @@ impl App {
             let frame = live.gpu.engine().render(&camera, &settings, None)?;
             self.progressive.finish(range, frame);
             if self.progressive.converged() {
-                println!("converged: {} samples, {:.2} s after the restart", self.progressive.done, self.started.elapsed().as_secs_f64());
+                println!("converged: {} samples, {:.2} s after the restart", self.progressive.done, self.restarted.elapsed().as_secs_f64());
             }
         } else {
             std::thread::sleep(Duration::from_millis(15));
