@@ -62,6 +62,10 @@ struct App {
     /// What the window shows now (8-bit sRGB, the swapchain's extent).
     shown: (u32, u32, Vec<u8>),
     saves: u32,
+    /// For the summary at exit: frames presented, lens samples rendered, seconds in `render`.
+    presented: u64,
+    samples_rendered: u64,
+    render_seconds: f64,
     validation_messages: usize,
     error: Option<String>,
 }
@@ -105,6 +109,9 @@ pub fn run(args: ViewArgs) -> Result<ExitCode, Failure> {
         pending_restart: Vec::new(),
         shown: (0, 0, Vec::new()),
         saves: 0,
+        presented: 0,
+        samples_rendered: 0,
+        render_seconds: 0.0,
         validation_messages: 0,
         error: None,
         args,
@@ -289,6 +296,19 @@ impl App {
             if let Some(p) = self.args.screenshot.clone() {
                 self.screenshot(&p)?;
             }
+            let secs = ms / 1e3;
+            let pixels = self.settings.width as f64 * self.settings.height as f64;
+            println!(
+                "summary: {} frames presented in {secs:.2} s ({:.2} fps); {} lens samples a pixel rendered in {:.2} s of batches ({:.2} spp/s, {:.2} M lens rays/s) at {}x{}",
+                self.presented,
+                self.presented as f64 / secs.max(1e-9),
+                self.samples_rendered,
+                self.render_seconds,
+                self.samples_rendered as f64 / self.render_seconds.max(1e-9),
+                self.samples_rendered as f64 * pixels / self.render_seconds.max(1e-9) / 1e6,
+                self.settings.width,
+                self.settings.height
+            );
             el.exit();
             return Ok(());
         }
@@ -315,6 +335,8 @@ impl App {
             settings.lens_sample_range = Some(range);
             let camera = Camera { focus: Focus::Distance(self.focus), ..self.camera };
             let frame = live.gpu.engine().render(&camera, &settings, None)?;
+            self.samples_rendered += (range.1 - range.0) as u64;
+            self.render_seconds += frame.wall_seconds;
             self.progressive.finish(range, frame);
             if self.progressive.converged() {
                 println!("converged: {} samples, {:.2} s after the restart", self.progressive.done, self.restarted.elapsed().as_secs_f64());
@@ -327,6 +349,7 @@ impl App {
         let size = live.window.inner_size();
         match live.swapchain.present(&live.gpu, &self.shown.2, (size.width, size.height))? {
             Presented::Shown => {
+                self.presented += 1;
                 let now = Instant::now();
                 if let Some(t) = self.last_present {
                     self.fps = 1.0 / now.duration_since(t).as_secs_f64().max(1e-6);
