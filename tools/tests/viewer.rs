@@ -105,18 +105,21 @@ fn clicked_depth(stdout: &str) -> f32 {
     line.rsplit(' ').next().unwrap().parse().unwrap()
 }
 
-fn same_view_rendered(tracer: &str) {
-    let Some(x) = xvfb(if tracer == "reference" { 0 } else { 1 }) else { return };
-    let d = scratch(tracer);
+/// `present`: the present pass's path, "copy" (the host's tone map, the PNG's own bytes) or
+/// "compute" (the shader's tone map, within one step of 255).
+fn same_view_rendered(tracer: &str, present: &str, tag: u32) {
+    let Some(x) = xvfb(tag) else { return };
+    let d = scratch(&format!("{tracer}_{present}"));
     let shot = d.join("shot.png");
     // A click on the teapot, then the 8 samples in batches of 3 (3 + 3 + 2), then the screenshot.
     let stdout = view(
         &x,
         &d,
         "f1 click 80 62\n",
-        &["--size", "160x120", "--spp", "8", "--batch", "3", "--tracer", tracer, "--no-readout", "--frames", "8", "--screenshot", shot.to_str().unwrap()],
+        &["--size", "160x120", "--spp", "8", "--batch", "3", "--tracer", tracer, "--present", present, "--no-readout", "--frames", "8", "--screenshot", shot.to_str().unwrap()],
     );
     assert!(stdout.contains("converged: 8 samples"), "{stdout}");
+    assert!(stdout.contains(&format!("present: {present}")), "{stdout}");
     assert!(stdout.contains("screenshot:") && stdout.contains("(8 samples)"), "{stdout}");
     // The focus is the depth `depth_at_pixel` reports for the clicked pixel.
     let focus = clicked_depth(&stdout);
@@ -152,24 +155,29 @@ fn same_view_rendered(tracer: &str) {
     }
     assert!(worst <= 1e-5, "largest relative difference {worst} ({tracer})");
     // What the window showed is the tone-mapped PNG `render` writes (within one step of 255
-    // where the linear values differ by rounding).
+    // where the linear values differ by rounding or the GPU's pow rounds otherwise).
     let (sw, sh, shown) = read_png(&shot);
     let (rw, rh, rendered) = read_png(&render.with_extension("png"));
     assert_eq!((sw, sh), (rw, rh));
     let steps = shown.iter().zip(&rendered).map(|(s, r)| s.abs_diff(*r)).max().unwrap_or(0);
-    assert!(steps <= if exact { 0 } else { 1 }, "the shown image differs from the rendered PNG by {steps}/255 ({tracer})");
-    println!("{tracer}: focus {focus} (depth_at_pixel {expected}); largest relative difference from `dofray render` {worst:e}, PNG {steps}/255");
+    assert!(steps <= if exact && present == "copy" { 0 } else { 1 }, "the shown image differs from the rendered PNG by {steps}/255 ({tracer}, {present})");
+    println!("{tracer}, present {present}: focus {focus} (depth_at_pixel {expected}); largest relative difference from `dofray render` {worst:e}, PNG {steps}/255");
     let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
 fn a_click_focuses_and_the_converged_window_equals_render_reference() {
-    same_view_rendered("reference");
+    same_view_rendered("reference", "copy", 0);
+}
+
+#[test]
+fn the_compute_present_pass_shows_the_render_within_a_step() {
+    same_view_rendered("reference", "compute", 4);
 }
 
 #[test]
 fn a_click_focuses_and_the_converged_window_equals_render_layered() {
-    same_view_rendered("layered");
+    same_view_rendered("layered", "compute", 1);
 }
 
 #[test]

@@ -18,12 +18,13 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
 use winit::keyboard::{Key, NamedKey};
 use winit::window::{Window, WindowId};
 
+use super::compose::Composed;
 use super::controls::{self, Action, Gesture, Input, Mouse};
 use super::gpu::Gpu;
 use super::progressive::Progressive;
 use super::readout;
 use super::script::{self, Script};
-use super::swapchain::{Presented, Swapchain};
+use super::swapchain::{self, Presented, Swapchain};
 use super::ViewArgs;
 
 type Failure = Box<dyn std::error::Error>;
@@ -85,6 +86,7 @@ pub fn run(args: ViewArgs) -> Result<ExitCode, Failure> {
     };
     settings.validate()?;
     let script = args.script.as_deref().map(script::load).transpose()?;
+    args.present.parse::<swapchain::Path>()?;
     let event_loop = EventLoop::new().map_err(|e| format!("cannot open a window (is DISPLAY set to a running X server?): {e}"))?;
     event_loop.set_control_flow(ControlFlow::Poll);
     let mut app = App {
@@ -144,7 +146,8 @@ impl App {
             Focus::Pixel { x, y } => gpu.engine().depth_at_pixel(&self.scene.camera, self.settings.width, self.settings.height, x, y)?,
         };
         let size = window.inner_size();
-        let swapchain = Swapchain::new(&gpu, (size.width, size.height))?;
+        let path: swapchain::Path = self.args.present.parse()?;
+        let swapchain = Swapchain::new(&gpu, (size.width, size.height), path)?;
         self.live = Some(Live { swapchain, gpu, window });
         Ok(())
     }
@@ -344,10 +347,16 @@ impl App {
         } else {
             std::thread::sleep(Duration::from_millis(15));
         }
-        self.compose();
+        let composed = self.compose();
+        // Screenshots save what was presented: read back where the path is compute (the copy
+        // path's bytes are the host's own).
+        let capture = live_uses_compute(&self.live) && (self.args.screenshot.is_some() || self.script.is_some());
         let live = self.live.as_mut().expect("started");
         let size = live.window.inner_size();
-        match live.swapchain.present(&live.gpu, &self.shown.2, (size.width, size.height))? {
+        let (presented, captured) = live.swapchain.present(&live.gpu, &composed, (size.width, size.height), capture)?;
+        let (w, h) = (composed.width, composed.height);
+        self.shown = (w, h, captured.unwrap_or_else(|| composed.rgb8()));
+        match presented {
             Presented::Shown => {
                 self.presented += 1;
                 let now = Instant::now();
@@ -362,18 +371,13 @@ impl App {
         Ok(())
     }
 
-    /// The tone-mapped accumulation at the swapchain's extent, with the readout over it.
-    fn compose(&mut self) {
+    /// The accumulation's mean at the swapchain's extent, with the readout's mask over it.
+    fn compose(&self) -> Composed {
         let live = self.live.as_ref().expect("started");
         let (w, h) = (live.swapchain.extent.width as usize, live.swapchain.extent.height as usize);
-        let mut rgb = vec![0u8; w * h * 3];
+        let mut composed = Composed::new(w as u32, h as u32);
         if let Some(img) = self.progressive.image() {
-            let src = image_io::tonemap_srgb8(&img);
-            let (iw, ih) = (img.width as usize, img.height as usize);
-            for y in 0..h.min(ih) {
-                let n = w.min(iw) * 3;
-                rgb[y * w * 3..y * w * 3 + n].copy_from_slice(&src[y * iw * 3..y * iw * 3 + n]);
-            }
+            composed.put_image(img.width, img.height, &img.pixels);
         }
         if !self.args.no_readout {
             let view = readout::View {
@@ -395,9 +399,9 @@ impl App {
             } else {
                 lines.push("H: keys".into());
             }
-            super::font::draw_lines(&mut rgb, w, h, 4, 4, &lines);
+            super::font::draw_lines(&mut composed.mask, w, h, 4, 4, &lines);
         }
-        self.shown = (w as u32, h as u32, rgb);
+        composed
     }
 
     fn teardown(&mut self) {
@@ -417,6 +421,10 @@ impl App {
         }
         el.exit();
     }
+}
+
+fn live_uses_compute(live: &Option<Live>) -> bool {
+    live.as_ref().is_some_and(|l| l.swapchain.uses_compute)
 }
 
 impl ApplicationHandler for App {

@@ -29,6 +29,9 @@ pub struct Gpu {
     pub surface_loader: ash::khr::surface::Instance,
     pub surface: vk::SurfaceKHR,
     debug: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT, *const Mutex<Vec<String>>)>,
+    /// `shaderStorageImageWriteWithoutFormat` is on: the compute present path may write the
+    /// swapchain's BGRA images.
+    pub storage_without_format: bool,
     /// Validation messages (warnings and errors), printed to stderr as they come.
     pub log: Log,
 }
@@ -93,11 +96,11 @@ impl Gpu {
         let surface_loader = ash::khr::surface::Instance::new(&entry, &instance);
         let surface = unsafe { ash_window::create_surface(&entry, &instance, display, window.window_handle()?.as_raw(), None) }.map_err(vkerr("create_surface"))?;
         let base = Base { instance, debug, surface_loader, surface };
-        let made = (|| -> Result<(vk::PhysicalDevice, u32, ash::Device), Box<dyn std::error::Error>> {
+        let made = (|| -> Result<(vk::PhysicalDevice, u32, (ash::Device, bool)), Box<dyn std::error::Error>> {
             let (pd, family) = pick_device(&base, device)?;
             Ok((pd, family, create_device(&base.instance, pd, family)?))
         })();
-        let (physical_device, queue_family, device) = match made {
+        let (physical_device, queue_family, (device, storage_without_format)) = match made {
             Ok(m) => m,
             Err(e) => {
                 base.destroy();
@@ -115,7 +118,7 @@ impl Gpu {
         };
         let queue = unsafe { device.get_device_queue(queue_family, 0) };
         let Base { instance, debug, surface_loader, surface } = base;
-        Ok(Gpu { engine: Some(engine), entry, instance, physical_device, device, queue, queue_family, surface_loader, surface, debug, log })
+        Ok(Gpu { engine: Some(engine), entry, instance, physical_device, device, queue, queue_family, surface_loader, surface, debug, storage_without_format, log })
     }
 
     pub fn engine(&mut self) -> &mut Engine {
@@ -181,14 +184,16 @@ fn pick_device(base: &Base, wanted: Option<&str>) -> Result<(vk::PhysicalDevice,
     })
 }
 
-/// The device with VK_KHR_swapchain and what `Context::from_external` requires of it.
-fn create_device(instance: &ash::Instance, pd: vk::PhysicalDevice, family: u32) -> Result<ash::Device, Error> {
+/// The device with VK_KHR_swapchain and what `Context::from_external` requires of it (and
+/// storage image writes without a format, where the device has them: the compute present path).
+fn create_device(instance: &ash::Instance, pd: vk::PhysicalDevice, family: u32) -> Result<(ash::Device, bool), Error> {
     let props = unsafe { instance.get_physical_device_properties(pd) };
+    let without_format = unsafe { instance.get_physical_device_features(pd) }.shader_storage_image_write_without_format == vk::TRUE;
     let priorities = [1.0f32];
     let queue_info = [vk::DeviceQueueCreateInfo::default().queue_family_index(family).queue_priorities(&priorities)];
     let mut f12 = vk::PhysicalDeviceVulkan12Features::default().shader_buffer_int64_atomics(true);
     let mut s2 = vk::PhysicalDeviceSynchronization2Features::default().synchronization2(true);
-    let features = vk::PhysicalDeviceFeatures::default().shader_int64(true);
+    let features = vk::PhysicalDeviceFeatures::default().shader_int64(true).shader_storage_image_write_without_format(without_format);
     let mut exts: Vec<*const i8> = vec![ash::khr::swapchain::NAME.as_ptr()];
     if props.api_version < vk::API_VERSION_1_3 {
         exts.push(ash::khr::synchronization2::NAME.as_ptr());
@@ -199,7 +204,7 @@ fn create_device(instance: &ash::Instance, pd: vk::PhysicalDevice, family: u32) 
         .enabled_extension_names(&exts)
         .push_next(&mut f12)
         .push_next(&mut s2);
-    unsafe { instance.create_device(pd, &info, None) }.map_err(vkerr("vkCreateDevice"))
+    unsafe { instance.create_device(pd, &info, None) }.map(|d| (d, without_format)).map_err(vkerr("vkCreateDevice"))
 }
 
 impl Drop for Gpu {

@@ -1,16 +1,20 @@
 //! `dofray view`: a window on the engine's device where depth of field is explored live.
 //!
 //! Place: the tools crate (the engine has no window dependency). `gpu` makes the instance, the
-//! surface and the device the engine renders on (`Engine::from_external`), `swapchain` presents,
+//! surface and the device the engine renders on (`Engine::from_external`), `swapchain` presents
+//! (`present_compute` and `present.comp` its compute path, `host_buffer` its buffers),
 //! `progressive` slices the lens samples into batches, `controls` turns input into camera and
-//! setting changes, `readout`/`font` draw the text, `script` replays timed input, `app` is the
-//! winit event loop that ties them together.
+//! setting changes, `compose` holds a frame's image and readout mask, `readout`/`font` make the
+//! text, `script` replays timed input, `app` is the winit event loop that ties them together.
 
 mod app;
+mod compose;
 mod controls;
 mod font;
 mod glyphs;
 mod gpu;
+mod host_buffer;
+mod present_compute;
 mod progressive;
 mod readout;
 mod script;
@@ -102,6 +106,11 @@ pub struct ViewArgs {
     /// Where S writes its files.
     #[arg(long, default_value = "out")]
     pub save_dir: PathBuf,
+    /// Present pass: "compute" (tone-maps into the swapchain image as a storage image), "copy"
+    /// (tone-mapped on the host, copied from a buffer), or "auto" (compute where the surface
+    /// allows storage use).
+    #[arg(long, default_value = "auto")]
+    pub present: String,
     /// No readout drawn over the image.
     #[arg(long)]
     pub no_readout: bool,

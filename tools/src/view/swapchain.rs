@@ -1,15 +1,38 @@
-//! The present pass: the swapchain of the window's surface, and each frame's copy of the composed
-//! 8-bit image (tone-mapped accumulation plus readout, made on the host) from a host-visible
-//! buffer into the acquired swapchain image, which is then presented. Place: after the batch of
-//! lens samples, once a frame. Handles out-of-date and suboptimal swapchains (recreated at the
-//! surface's current extent) and zero extents (a minimized window: nothing is presented).
-//!
-//! The copy path works on every surface (transfer-destination use is all it asks); a compute
-//! pass writing the swapchain image as a storage image is not implemented.
+//! The present pass: the swapchain of the window's surface, and each frame's tone-mapped image
+//! with its readout written into the acquired swapchain image, which is then presented. Two
+//! paths: compute (`present_compute`: the shader tone-maps into the image as a storage image)
+//! where the surface allows storage use, else copy (the host tone-maps, `compose::rgb8`, and the
+//! bytes are copied from a host-visible buffer). A capture copies the presented image back for
+//! screenshots. Place: after the batch of lens samples, once a frame. Handles out-of-date and
+//! suboptimal swapchains (recreated at the surface's current extent) and zero extents (a
+//! minimized window: nothing is presented).
 
 use ash::vk;
 
+use super::compose::Composed;
 use super::gpu::Gpu;
+use super::host_buffer::HostBuffer;
+use super::present_compute::{self, ComputePresent};
+
+/// Which path `--present` asks for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Path {
+    Auto,
+    Copy,
+    Compute,
+}
+
+impl std::str::FromStr for Path {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(Path::Auto),
+            "copy" => Ok(Path::Copy),
+            "compute" => Ok(Path::Compute),
+            _ => Err(format!("present path {s:?} must be auto, copy or compute")),
+        }
+    }
+}
 
 pub enum Presented {
     Shown,
@@ -25,10 +48,14 @@ pub struct Swapchain {
     images: Vec<vk::Image>,
     pub extent: vk::Extent2D,
     pub format: vk::Format,
-    staging: vk::Buffer,
-    staging_memory: vk::DeviceMemory,
-    staging_ptr: *mut u8,
-    staging_size: u64,
+    /// The copy path's texels.
+    staging: Option<HostBuffer>,
+    /// Where a capture lands (surfaces whose images can be transfer sources).
+    readback: Option<HostBuffer>,
+    wanted_path: Path,
+    /// The compute path, where this swapchain's images allow it.
+    compute: Option<ComputePresent>,
+    pub uses_compute: bool,
     pool: vk::CommandPool,
     cmd: vk::CommandBuffer,
     acquired: vk::Semaphore,
@@ -44,7 +71,7 @@ fn check(call: &'static str) -> impl Fn(vk::Result) -> dofray_engine::Error {
 type R<T> = Result<T, dofray_engine::Error>;
 
 impl Swapchain {
-    pub fn new(gpu: &Gpu, wanted: (u32, u32)) -> R<Swapchain> {
+    pub fn new(gpu: &Gpu, wanted: (u32, u32), path: Path) -> R<Swapchain> {
         let d = &gpu.device;
         let loader = ash::khr::swapchain::Device::new(&gpu.instance, d);
         let pool = unsafe { d.create_command_pool(&vk::CommandPoolCreateInfo::default().queue_family_index(gpu.queue_family).flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER), None) }
@@ -58,10 +85,11 @@ impl Swapchain {
             images: Vec::new(),
             extent: vk::Extent2D { width: 0, height: 0 },
             format: vk::Format::B8G8R8A8_UNORM,
-            staging: vk::Buffer::null(),
-            staging_memory: vk::DeviceMemory::null(),
-            staging_ptr: std::ptr::null_mut(),
-            staging_size: 0,
+            staging: None,
+            readback: None,
+            wanted_path: path,
+            compute: None,
+            uses_compute: false,
             pool,
             cmd,
             acquired,
@@ -123,9 +151,23 @@ impl Swapchain {
             .present_mode(vk::PresentModeKHR::FIFO)
             .clipped(true)
             .old_swapchain(old);
-        if !caps.supported_usage_flags.contains(vk::ImageUsageFlags::TRANSFER_DST) {
-            return Err(dofray_engine::Error::NoDevice("the surface's images cannot be transfer destinations".into()));
+        let compute = self.wanted_path != Path::Copy && present_compute::supported(gpu, &caps, format.format);
+        if self.wanted_path == Path::Compute && !compute {
+            return Err(dofray_engine::Error::NoDevice(format!("--present compute: the surface's {:?} images cannot be storage images here", format.format)));
         }
+        if !compute && !caps.supported_usage_flags.contains(vk::ImageUsageFlags::TRANSFER_DST) {
+            return Err(dofray_engine::Error::NoDevice("the surface's images can be neither storage images nor transfer destinations".into()));
+        }
+        let capture = caps.supported_usage_flags.contains(vk::ImageUsageFlags::TRANSFER_SRC);
+        let mut usage = if compute { vk::ImageUsageFlags::STORAGE } else { vk::ImageUsageFlags::TRANSFER_DST };
+        if capture {
+            usage |= vk::ImageUsageFlags::TRANSFER_SRC;
+        }
+        let info = info.image_usage(usage);
+        if compute != self.uses_compute || old == vk::SwapchainKHR::null() {
+            println!("present: {}", if compute { "compute (storage image)" } else { "copy (from a host buffer)" });
+        }
+        self.uses_compute = compute;
         let created = unsafe { self.loader.create_swapchain(&info, None) };
         if old != vk::SwapchainKHR::null() {
             unsafe { self.loader.destroy_swapchain(old, None) };
@@ -136,21 +178,19 @@ impl Swapchain {
         for _ in &self.images {
             self.copied.push(unsafe { d.create_semaphore(&vk::SemaphoreCreateInfo::default(), None) }.map_err(check("vkCreateSemaphore"))?);
         }
-        // The staging buffer: one 4-byte texel a pixel, host-visible and coherent.
+        // One 4-byte texel a pixel, host-visible and coherent.
         let size = extent.width as u64 * extent.height as u64 * 4;
-        let buffer = unsafe { d.create_buffer(&vk::BufferCreateInfo::default().size(size).usage(vk::BufferUsageFlags::TRANSFER_SRC), None) }.map_err(check("vkCreateBuffer"))?;
-        self.staging = buffer;
-        let req = unsafe { d.get_buffer_memory_requirements(buffer) };
-        let mem_props = unsafe { gpu.instance.get_physical_device_memory_properties(gpu.physical_device) };
-        let wanted_flags = vk::MemoryPropertyFlags::HOST_VISIBLE | vk::MemoryPropertyFlags::HOST_COHERENT;
-        let type_index = (0..mem_props.memory_type_count)
-            .find(|&i| req.memory_type_bits & (1 << i) != 0 && mem_props.memory_types[i as usize].property_flags.contains(wanted_flags))
-            .ok_or_else(|| dofray_engine::Error::NoDevice("no host-visible coherent memory for the present buffer".into()))?;
-        let memory = unsafe { d.allocate_memory(&vk::MemoryAllocateInfo::default().allocation_size(req.size).memory_type_index(type_index), None) }.map_err(check("vkAllocateMemory"))?;
-        self.staging_memory = memory;
-        unsafe { d.bind_buffer_memory(buffer, memory, 0) }.map_err(check("vkBindBufferMemory"))?;
-        self.staging_ptr = unsafe { d.map_memory(memory, 0, size, vk::MemoryMapFlags::empty()) }.map_err(check("vkMapMemory"))? as *mut u8;
-        self.staging_size = size;
+        if compute {
+            if self.compute.is_none() {
+                self.compute = Some(ComputePresent::new(gpu)?);
+            }
+            self.compute.as_mut().expect("made above").bind_images(gpu, &self.images, format.format, extent)?;
+        } else {
+            self.staging = Some(HostBuffer::new(&gpu.instance, gpu.physical_device, d, size, vk::BufferUsageFlags::TRANSFER_SRC)?);
+        }
+        if capture {
+            self.readback = Some(HostBuffer::new(&gpu.instance, gpu.physical_device, d, size, vk::BufferUsageFlags::TRANSFER_DST)?);
+        }
         Ok(())
     }
 
@@ -160,23 +200,29 @@ impl Swapchain {
             for s in self.copied.drain(..) {
                 d.destroy_semaphore(s, None);
             }
-            if self.staging != vk::Buffer::null() {
-                d.destroy_buffer(self.staging, None);
-                d.free_memory(self.staging_memory, None);
-            }
+        }
+        if let Some(c) = self.compute.as_mut() {
+            c.release_images(gpu);
+        }
+        if let Some(b) = self.staging.take() {
+            b.destroy(d);
+        }
+        if let Some(b) = self.readback.take() {
+            b.destroy(d);
         }
         self.images.clear();
-        self.staging = vk::Buffer::null();
-        self.staging_memory = vk::DeviceMemory::null();
-        self.staging_ptr = std::ptr::null_mut();
-        self.staging_size = 0;
     }
 
-    /// Shows `rgb` (8-bit sRGB, `extent` pixels, row-major): acquire, copy, present.
-    pub fn present(&mut self, gpu: &Gpu, rgb: &[u8], wanted: (u32, u32)) -> R<Presented> {
+    /// Shows `frame` (at this swapchain's extent): acquire, the compute pass or the copy,
+    /// present. With `capture`, also returns the presented pixels (8-bit RGB) where the surface
+    /// lets its images be copied from (`None` otherwise).
+    pub fn present(&mut self, gpu: &Gpu, frame: &Composed, wanted: (u32, u32), capture: bool) -> R<(Presented, Option<Vec<u8>>)> {
         if self.swapchain == vk::SwapchainKHR::null() {
             self.recreate(gpu, wanted)?;
-            return Ok(if self.swapchain == vk::SwapchainKHR::null() { Presented::Hidden } else { Presented::Recreated });
+            return Ok((if self.swapchain == vk::SwapchainKHR::null() { Presented::Hidden } else { Presented::Recreated }, None));
+        }
+        if (frame.width, frame.height) != (self.extent.width, self.extent.height) {
+            return Ok((Presented::Recreated, None));
         }
         let d = &gpu.device;
         unsafe { d.wait_for_fences(&[self.fence], true, u64::MAX) }.map_err(check("vkWaitForFences"))?;
@@ -184,66 +230,87 @@ impl Swapchain {
             Ok((i, _suboptimal)) => i,
             Err(vk::Result::ERROR_OUT_OF_DATE_KHR) => {
                 self.recreate(gpu, wanted)?;
-                return Ok(Presented::Recreated);
+                return Ok((Presented::Recreated, None));
             }
             Err(e) => return Err(check("vkAcquireNextImageKHR")(e)),
         };
         unsafe { d.reset_fences(&[self.fence]) }.map_err(check("vkResetFences"))?;
-        // The texels, in the swapchain format's byte order.
-        let n = (self.extent.width * self.extent.height) as usize;
-        let out = unsafe { std::slice::from_raw_parts_mut(self.staging_ptr, n * 4) };
         let bgr = matches!(self.format, vk::Format::B8G8R8A8_UNORM | vk::Format::B8G8R8A8_SRGB);
-        for (o, p) in out.chunks_exact_mut(4).zip(rgb.chunks_exact(3)) {
-            if bgr {
-                o.copy_from_slice(&[p[2], p[1], p[0], 255]);
-            } else {
-                o.copy_from_slice(&[p[0], p[1], p[2], 255]);
-            }
-        }
         let image = self.images[index as usize];
         let range = vk::ImageSubresourceRange::default().aspect_mask(vk::ImageAspectFlags::COLOR).level_count(1).layer_count(1);
+        let barrier = |src: vk::AccessFlags, dst: vk::AccessFlags, old: vk::ImageLayout, new: vk::ImageLayout| {
+            vk::ImageMemoryBarrier::default()
+                .src_access_mask(src)
+                .dst_access_mask(dst)
+                .old_layout(old)
+                .new_layout(new)
+                .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .image(image)
+                .subresource_range(range)
+        };
+        let capture = capture && self.readback.is_some();
         unsafe {
             d.reset_command_buffer(self.cmd, vk::CommandBufferResetFlags::empty()).map_err(check("vkResetCommandBuffer"))?;
             d.begin_command_buffer(self.cmd, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT)).map_err(check("vkBeginCommandBuffer"))?;
-            let to_dst = vk::ImageMemoryBarrier::default()
-                .src_access_mask(vk::AccessFlags::empty())
-                .dst_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-                .old_layout(vk::ImageLayout::UNDEFINED)
-                .new_layout(vk::ImageLayout::TRANSFER_DST_OPTIMAL)
-                .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-                .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-                .image(image)
-                .subresource_range(range);
-            d.cmd_pipeline_barrier(self.cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::TRANSFER, vk::DependencyFlags::empty(), &[], &[], &[to_dst]);
-            let region = vk::BufferImageCopy::default()
-                .image_subresource(vk::ImageSubresourceLayers::default().aspect_mask(vk::ImageAspectFlags::COLOR).layer_count(1))
-                .image_extent(vk::Extent3D { width: self.extent.width, height: self.extent.height, depth: 1 });
-            d.cmd_copy_buffer_to_image(self.cmd, self.staging, image, vk::ImageLayout::TRANSFER_DST_OPTIMAL, &[region]);
-            let to_present = vk::ImageMemoryBarrier::default()
-                .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-                .dst_access_mask(vk::AccessFlags::empty())
-                .old_layout(vk::ImageLayout::TRANSFER_DST_OPTIMAL)
-                .new_layout(vk::ImageLayout::PRESENT_SRC_KHR)
-                .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-                .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-                .image(image)
-                .subresource_range(range);
-            d.cmd_pipeline_barrier(self.cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::BOTTOM_OF_PIPE, vk::DependencyFlags::empty(), &[], &[], &[to_present]);
+            // The image written, in `layout`, by `stage` with `access`.
+            let (layout, stage, access) = if let Some(c) = self.compute.as_mut().filter(|_| self.uses_compute) {
+                c.upload(&frame.linear, &frame.mask);
+                c.record(d, self.cmd, image, index as usize, self.extent);
+                (vk::ImageLayout::GENERAL, vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_WRITE)
+            } else {
+                let staging = self.staging.as_mut().expect("the copy path has its buffer");
+                let out = staging.bytes();
+                for (o, p) in out.chunks_exact_mut(4).zip(frame.rgb8().chunks_exact(3)) {
+                    o.copy_from_slice(&if bgr { [p[2], p[1], p[0], 255] } else { [p[0], p[1], p[2], 255] });
+                }
+                let to_dst = barrier(vk::AccessFlags::empty(), vk::AccessFlags::TRANSFER_WRITE, vk::ImageLayout::UNDEFINED, vk::ImageLayout::TRANSFER_DST_OPTIMAL);
+                d.cmd_pipeline_barrier(self.cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::TRANSFER, vk::DependencyFlags::empty(), &[], &[], &[to_dst]);
+                let region = vk::BufferImageCopy::default()
+                    .image_subresource(vk::ImageSubresourceLayers::default().aspect_mask(vk::ImageAspectFlags::COLOR).layer_count(1))
+                    .image_extent(vk::Extent3D { width: self.extent.width, height: self.extent.height, depth: 1 });
+                d.cmd_copy_buffer_to_image(self.cmd, staging.buffer, image, vk::ImageLayout::TRANSFER_DST_OPTIMAL, &[region]);
+                (vk::ImageLayout::TRANSFER_DST_OPTIMAL, vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_WRITE)
+            };
+            let (layout, stage, access) = if capture {
+                let to_src = barrier(access, vk::AccessFlags::TRANSFER_READ, layout, vk::ImageLayout::TRANSFER_SRC_OPTIMAL);
+                d.cmd_pipeline_barrier(self.cmd, stage, vk::PipelineStageFlags::TRANSFER, vk::DependencyFlags::empty(), &[], &[], &[to_src]);
+                let region = vk::BufferImageCopy::default()
+                    .image_subresource(vk::ImageSubresourceLayers::default().aspect_mask(vk::ImageAspectFlags::COLOR).layer_count(1))
+                    .image_extent(vk::Extent3D { width: self.extent.width, height: self.extent.height, depth: 1 });
+                let readback = self.readback.as_ref().expect("checked").buffer;
+                d.cmd_copy_image_to_buffer(self.cmd, image, vk::ImageLayout::TRANSFER_SRC_OPTIMAL, readback, &[region]);
+                let to_host = vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::TRANSFER_WRITE).dst_access_mask(vk::AccessFlags::HOST_READ);
+                d.cmd_pipeline_barrier(self.cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::HOST, vk::DependencyFlags::empty(), &[to_host], &[], &[]);
+                (vk::ImageLayout::TRANSFER_SRC_OPTIMAL, vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_READ)
+            } else {
+                (layout, stage, access)
+            };
+            let to_present = barrier(access, vk::AccessFlags::empty(), layout, vk::ImageLayout::PRESENT_SRC_KHR);
+            d.cmd_pipeline_barrier(self.cmd, stage, vk::PipelineStageFlags::BOTTOM_OF_PIPE, vk::DependencyFlags::empty(), &[], &[], &[to_present]);
             d.end_command_buffer(self.cmd).map_err(check("vkEndCommandBuffer"))?;
             let waits = [self.acquired];
-            let stages = [vk::PipelineStageFlags::TRANSFER];
+            let stages = [if self.uses_compute { vk::PipelineStageFlags::COMPUTE_SHADER } else { vk::PipelineStageFlags::TRANSFER }];
             let signals = [self.copied[index as usize]];
             let cmds = [self.cmd];
             let submit = vk::SubmitInfo::default().wait_semaphores(&waits).wait_dst_stage_mask(&stages).command_buffers(&cmds).signal_semaphores(&signals);
             d.queue_submit(gpu.queue, &[submit], self.fence).map_err(check("vkQueueSubmit"))?;
+            let captured = if capture {
+                d.wait_for_fences(&[self.fence], true, u64::MAX).map_err(check("vkWaitForFences"))?;
+                let texels = self.readback.as_mut().expect("checked").bytes();
+                let n = (self.extent.width * self.extent.height) as usize;
+                Some(texels[..n * 4].chunks_exact(4).flat_map(|t| if bgr { [t[2], t[1], t[0]] } else { [t[0], t[1], t[2]] }).collect())
+            } else {
+                None
+            };
             let swapchains = [self.swapchain];
             let indices = [index];
             let info = vk::PresentInfoKHR::default().wait_semaphores(&signals).swapchains(&swapchains).image_indices(&indices);
             match self.loader.queue_present(gpu.queue, &info) {
-                Ok(false) => Ok(Presented::Shown),
+                Ok(false) => Ok((Presented::Shown, captured)),
                 Ok(true) | Err(vk::Result::ERROR_OUT_OF_DATE_KHR) => {
                     self.recreate(gpu, wanted)?;
-                    Ok(Presented::Shown)
+                    Ok((Presented::Shown, captured))
                 }
                 Err(e) => Err(check("vkQueuePresentKHR")(e)),
             }
@@ -256,6 +323,9 @@ impl Swapchain {
             let _ = d.device_wait_idle();
         }
         self.destroy_images(gpu);
+        if let Some(mut c) = self.compute.take() {
+            c.destroy(gpu);
+        }
         unsafe {
             if self.swapchain != vk::SwapchainKHR::null() {
                 self.loader.destroy_swapchain(self.swapchain, None);
