@@ -34,7 +34,7 @@ pub const BINDINGS: &[(&str, &str)] = &[
     ("G", "glass: refract <-> fresnel"),
     ("D", "all-diffuse materials (toggle)"),
     ("S", "save the accumulation (EXR and PNG)"),
-    ("H", "show / hide this list"),
+    ("H", "show / hide the key list"),
     ("Esc", "quit"),
 ];
 
@@ -62,6 +62,7 @@ screenshot PATH. `#` starts a comment.";
 pub struct ViewArgs {
     /// Scene file (TOML); the bundled mirror-teapot scene when omitted.
     pub scene: Option<PathBuf>,
+    /// "reference" or "layered" (T switches).
     #[arg(long, default_value = "reference")]
     pub tracer: String,
     /// Lens samples per pixel the accumulation ends at (the image then equals `dofray render --spp N`).
@@ -114,6 +115,17 @@ pub struct ViewArgs {
     /// No readout drawn over the image.
     #[arg(long)]
     pub no_readout: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn every_binding_is_in_the_help_text() {
+        for (key, what) in super::BINDINGS {
+            let line = super::AFTER_HELP.lines().find(|l| l.trim_start().starts_with(key)).unwrap_or_else(|| panic!("{key} not in --help"));
+            assert!(line.contains(&what[..what.len().min(20)]), "{line:?} against {what:?}");
+        }
+    }
 }
 
 pub fn run(args: ViewArgs) -> Result<std::process::ExitCode, Box<dyn std::error::Error>> {
