@@ -229,3 +229,18 @@ fn switching_tracer_and_glass_restarts_and_the_readout_says_so() {
     assert!(differs(0, 12), "no readout drawn in the first text line");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn gestures_restart_a_click_on_the_sky_keeps_the_focus_and_keys_act() {
+    let Some(x) = xvfb(5) else { return };
+    let d = scratch("gestures");
+    let saves = d.join("saves");
+    let script = "f1 click 3 3\nf2 drag left 10 10 40 10\nf4 wheel 1\nf6 drag right 10 10 20 20\nf8 key s\nf9 key f\nf10 key ]\nf11 key h\n";
+    let stdout = view(&x, &d, script, &["--size", "96x72", "--spp", "2", "--batch", "2", "--frames", "14", "--save-dir", saves.to_str().unwrap()]);
+    assert!(stdout.contains("focus: click at (3, 3) sees no surface; kept"), "{stdout}");
+    assert!(stdout.matches("(restarted: camera)").count() >= 3, "{stdout}");
+    assert!(stdout.contains("focus: autofocus at (48, 36) depth"), "{stdout}");
+    assert!(stdout.contains("(restarted: aperture)"), "{stdout}");
+    assert!(saves.join("view-0.exr").is_file() && saves.join("view-0.png").is_file(), "{stdout}");
+    let _ = std::fs::remove_dir_all(&d);
+}

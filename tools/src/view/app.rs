@@ -182,7 +182,7 @@ impl App {
         }
     }
 
-    fn input(&mut self, input: Input, el: &ActiveEventLoop) -> Result<(), Failure> {
+    fn input(&mut self, input: Input) -> Result<(), Failure> {
         match input {
             Input::Press { .. } | Input::Move { .. } | Input::Release { .. } | Input::Wheel(_) => {
                 if let Input::Move { x, y } = input {
@@ -251,7 +251,6 @@ impl App {
             }
             Input::Screenshot(p) => self.screenshot(&p)?,
         }
-        let _ = el;
         Ok(())
     }
 
@@ -289,7 +288,7 @@ impl App {
         let ms = self.started.elapsed().as_secs_f64() * 1e3;
         if let Some(s) = self.script.as_mut() {
             for input in s.due(self.frame, ms) {
-                self.input(input, el)?;
+                self.input(input)?;
             }
         }
         let ended = self.quit
@@ -406,11 +405,12 @@ impl App {
 
     fn teardown(&mut self) {
         if let Some(mut live) = self.live.take() {
-            self.validation_messages = live.gpu.validation_messages();
+            // Counted after the teardown too: a leak is reported when the device goes.
+            let log = live.gpu.log.clone();
             live.swapchain.destroy(&live.gpu);
             let Live { gpu, window, .. } = live;
             drop(gpu);
-            self.validation_messages = self.validation_messages.max(0);
+            self.validation_messages = log.lock().map(|l| l.len()).unwrap_or(0);
             drop(window);
         }
     }
@@ -475,7 +475,7 @@ impl ApplicationHandler for App {
             _ => None,
         };
         if let Some(i) = input {
-            if let Err(e) = self.input(i, el) {
+            if let Err(e) = self.input(i) {
                 self.fail(el, e);
             }
         }
