@@ -15,7 +15,7 @@ use crate::settings::{Glass, PixelFilter, RenderSettings, Tracer};
 use crate::vk::commands::{merge_timings, Commands};
 use crate::vk::pipeline::DescriptorArena;
 use crate::vk::{Buffer, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming, PipelineVariants};
-use crate::{reference, resolve};
+use crate::{progressive, reference, resolve};
 
 /// How to create an engine on a device of its own choosing.
 #[derive(Clone, Debug, Default)]
@@ -323,14 +323,7 @@ impl Engine {
             };
             // Indices into frame_buffers: 0 accum; with the layers 1 stats, 2 stats readback, 3
             // the stand-in set 2 (secondary stage off); the readback comes last (see below).
-            match self.carried.take() {
-                Some(b) if first > 0 && b.size == pixels * 16 => frame_buffers.push(b),
-                _ if first > 0 => return Err(Error::Settings(format!("lens sample range from {first}: no sums of this size carried"))),
-                old => {
-                    old.into_iter().for_each(|b| self.memory.free(ctx, b));
-                    frame_buffers.push(self.memory.create_buffer(ctx, accum_name, pixels * 16, storage, MemoryLocation::GpuOnly)?);
-                }
-            }
+            frame_buffers.push(progressive::accumulation(&mut self.carried, &mut self.memory, ctx, first, accum_name, pixels * 16, storage)?);
             if layers.is_some() {
                 let stat_bytes = (primary::trace::STAT_WORDS * 4) as u64;
                 frame_buffers.push(self.memory.create_buffer(ctx, "primary.trace_stats", stat_bytes, storage, MemoryLocation::GpuOnly)?);
@@ -371,7 +364,7 @@ impl Engine {
                     .map(|samples| reference::Submission { samples, rows: (0, h) })
                     .collect(),
             };
-            let submissions = submissions.into_iter().filter(|s| s.samples.1 > first && s.samples.0 < last).map(|s| reference::Submission { samples: (s.samples.0.max(first), s.samples.1.min(last)), ..s });
+            let submissions = progressive::in_range(submissions, first, last);
             let total_rays = pixels * n as u64;
             for (i, sub) in submissions.into_iter().enumerate() {
                 let (begin, end) = sub.samples;
@@ -441,7 +434,7 @@ impl Engine {
             let mut rec = self.commands.begin(ctx)?;
             rec.barrier();
             rec.begin_pass(resolve::PASS);
-            let rp = resolve::ResolveParams { pixel_count: pixels as u32, sample_count: if last < n { 1 } else { n }, _pad: [0; 2] };
+            let rp = resolve::ResolveParams { pixel_count: pixels as u32, sample_count: progressive::resolve_divisor(last, n), _pad: [0; 2] };
             rec.dispatch_linear(&self.passes.resolve, &[resolve_set], &rp, pixels);
             rec.end_pass();
             rec.barrier();
@@ -472,7 +465,7 @@ impl Engine {
                 secondary: secondary_report,
             })
         })();
-        if settings.lens_sample_range.is_some_and(|(_, e)| e < n) && result.is_ok() {
+        if progressive::carries(settings.lens_sample_range, n) && result.is_ok() {
             self.carried = Some(frame_buffers.remove(0));
         }
         for b in frame_buffers {

@@ -22,6 +22,7 @@ pub mod export;
 pub mod gpu_scene;
 pub mod image_io;
 pub mod primary;
+mod progressive;
 #[cfg(feature = "bench")]
 pub mod metrics;
 pub mod reference;

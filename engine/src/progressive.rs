@@ -1,0 +1,74 @@
+//! Progressive rendering (`RenderSettings::lens_sample_range`, used by `dofray view`): what
+//! `Engine::render` does differently for a range of lens samples, kept here so that the frame's
+//! code in engine.rs changes by a line at each place. A range [first, last) of the
+//! `lens_samples` traces only those samples (the sampler's strata stay those of all of them),
+//! adding them to the per-pixel sums the engine carried from the range that ended at `first`; a
+//! range ending before `lens_samples` resolves to the sums (divided by 1: exact), and its
+//! accumulation buffer is carried to the next range; the last one resolves to the mean.
+
+use ash::vk;
+
+use crate::error::{Error, Result};
+use crate::reference::Submission;
+use crate::vk::{Buffer, Context, Memory, MemoryLocation};
+
+/// The frame's accumulation buffer: the carried sums when `first > 0` (which must be there, and
+/// of this size), else a new buffer (any carried one freed).
+pub(crate) fn accumulation(carried: &mut Option<Buffer>, memory: &mut Memory, ctx: &Context, first: u32, name: &str, bytes: u64, usage: vk::BufferUsageFlags) -> Result<Buffer> {
+    match carried.take() {
+        Some(b) if first > 0 && b.size == bytes => Ok(b),
+        _ if first > 0 => Err(Error::Settings(format!("lens sample range from {first}: no sums of this frame's size were carried"))),
+        old => {
+            if let Some(b) = old {
+                memory.free(ctx, b);
+            }
+            memory.create_buffer(ctx, name, bytes, usage, MemoryLocation::GpuOnly)
+        }
+    }
+}
+
+/// The submissions of a whole frame cut to the samples [first, last).
+pub(crate) fn in_range(submissions: Vec<Submission>, first: u32, last: u32) -> Vec<Submission> {
+    submissions
+        .into_iter()
+        .filter(|s| s.samples.1 > first && s.samples.0 < last)
+        .map(|s| Submission { samples: (s.samples.0.max(first), s.samples.1.min(last)), ..s })
+        .collect()
+}
+
+/// What the resolve divides by: 1 (the sums) before the last range, the sample count at it.
+pub(crate) fn resolve_divisor(last: u32, lens_samples: u32) -> u32 {
+    if last < lens_samples {
+        1
+    } else {
+        lens_samples
+    }
+}
+
+/// Whether the frame's accumulation is carried to the next range.
+pub(crate) fn carries(range: Option<(u32, u32)>, lens_samples: u32) -> bool {
+    range.is_some_and(|(_, last)| last < lens_samples)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_cut_the_submissions_and_keep_their_rows() {
+        let subs = vec![
+            Submission { samples: (0, 4), rows: (0, 10) },
+            Submission { samples: (4, 8), rows: (0, 10) },
+            Submission { samples: (8, 9), rows: (0, 5) },
+            Submission { samples: (8, 9), rows: (5, 10) },
+        ];
+        let cut = in_range(subs.clone(), 3, 9);
+        assert_eq!(cut[0], Submission { samples: (3, 4), rows: (0, 10) });
+        assert_eq!(cut.len(), 4);
+        assert_eq!(in_range(subs.clone(), 0, 9), subs);
+        assert_eq!(in_range(subs, 4, 8), vec![Submission { samples: (4, 8), rows: (0, 10) }]);
+        assert_eq!(resolve_divisor(5, 9), 1);
+        assert_eq!(resolve_divisor(9, 9), 9);
+        assert!(carries(Some((0, 5)), 9) && !carries(Some((5, 9)), 9) && !carries(None, 9));
+    }
+}
