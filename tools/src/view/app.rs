@@ -60,8 +60,10 @@ struct App {
     cursor: (f32, f32),
     note: String,
     pending_restart: Vec<String>,
-    /// What the window shows now (8-bit sRGB, the swapchain's extent).
-    shown: (u32, u32, Vec<u8>),
+    /// What the window shows now: the presented bytes read back, or the frame they came from.
+    shown: Option<Shown>,
+    /// Something changed since the last present (input, a resize): present even when converged.
+    dirty: bool,
     saves: u32,
     /// For the summary at exit: frames presented, lens samples rendered, seconds in `render`.
     presented: u64,
@@ -109,7 +111,8 @@ pub fn run(args: ViewArgs) -> Result<ExitCode, Failure> {
         cursor: (0.0, 0.0),
         note: String::new(),
         pending_restart: Vec::new(),
-        shown: (0, 0, Vec::new()),
+        shown: None,
+        dirty: true,
         saves: 0,
         presented: 0,
         samples_rendered: 0,
@@ -183,6 +186,7 @@ impl App {
     }
 
     fn input(&mut self, input: Input) -> Result<(), Failure> {
+        self.dirty = true;
         match input {
             Input::Press { .. } | Input::Move { .. } | Input::Release { .. } | Input::Wheel(_) => {
                 if let Input::Move { x, y } = input {
@@ -271,11 +275,11 @@ impl App {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
         }
-        let (w, h, rgb) = &self.shown;
-        if rgb.is_empty() {
-            return Err("screenshot: nothing has been shown yet".into());
+        match &self.shown {
+            None => return Err("screenshot: nothing has been shown yet".into()),
+            Some(Shown::Bytes(w, h, rgb)) => image_io::write_png_rgb8(path, *w, *h, rgb)?,
+            Some(Shown::Frame(c)) => image_io::write_png_rgb8(path, c.width, c.height, &c.rgb8())?,
         }
-        image_io::write_png_rgb8(path, *w, *h, rgb)?;
         if let Some(img) = self.progressive.image() {
             image_io::write_exr_image(&path.with_extension("exr"), &img)?;
         }
@@ -332,6 +336,7 @@ impl App {
             println!("{}", readout::status_line(&self.progressive));
         }
         let live = self.live.as_mut().expect("started");
+        let rendered = self.progressive.next_range().is_some();
         if let Some(range) = self.progressive.next_range() {
             let mut settings = self.settings.clone();
             settings.lens_sample_range = Some(range);
@@ -345,6 +350,10 @@ impl App {
             }
         } else {
             std::thread::sleep(Duration::from_millis(15));
+            // Converged and nothing new: the window keeps showing the last image.
+            if !self.dirty {
+                return Ok(());
+            }
         }
         let composed = self.compose();
         // Screenshots save what was presented: read back where the path is compute (the copy
@@ -353,13 +362,17 @@ impl App {
         let live = self.live.as_mut().expect("started");
         let size = live.window.inner_size();
         let (presented, captured) = live.swapchain.present(&live.gpu, &composed, (size.width, size.height), capture)?;
-        let (w, h) = (composed.width, composed.height);
-        self.shown = (w, h, captured.unwrap_or_else(|| composed.rgb8()));
+        self.shown = Some(match captured {
+            Some(rgb) => Shown::Bytes(composed.width, composed.height, rgb),
+            None => Shown::Frame(composed),
+        });
         match presented {
             Presented::Shown => {
                 self.presented += 1;
+                self.dirty = false;
+                // Frames a second while refining: presents that came with a batch.
                 let now = Instant::now();
-                if let Some(t) = self.last_present {
+                if let (Some(t), true) = (self.last_present, rendered) {
                     self.fps = 1.0 / now.duration_since(t).as_secs_f64().max(1e-6);
                 }
                 self.last_present = Some(now);
@@ -423,6 +436,14 @@ impl App {
     }
 }
 
+/// What a screenshot saves.
+enum Shown {
+    /// The presented image, read back (compute path): 8-bit RGB.
+    Bytes(u32, u32, Vec<u8>),
+    /// The frame the copy path presented (its bytes are `Composed::rgb8`).
+    Frame(Composed),
+}
+
 fn live_uses_compute(live: &Option<Live>) -> bool {
     live.as_ref().is_some_and(|l| l.swapchain.uses_compute)
 }
@@ -444,6 +465,7 @@ impl ApplicationHandler for App {
             }
             WindowEvent::Resized(size) => {
                 let mut failed = None;
+                self.dirty = true;
                 if let Some(live) = self.live.as_mut() {
                     failed = live.swapchain.recreate(&live.gpu, (size.width, size.height)).err();
                     println!("resized: {}x{}", live.swapchain.extent.width, live.swapchain.extent.height);
