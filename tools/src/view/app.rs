@@ -204,9 +204,8 @@ impl App {
                 }
             }
             Input::Key(k) => match controls::action(&k) {
-                Some(Action::ApertureHalve) | Some(Action::ApertureDouble) => {
-                    let f = if controls::action(&k) == Some(Action::ApertureHalve) { 0.5 } else { 2.0 };
-                    controls::scale_aperture(&mut self.camera.aperture, f);
+                Some(a @ (Action::ApertureHalve | Action::ApertureDouble)) => {
+                    controls::scale_aperture(&mut self.camera.aperture, if a == Action::ApertureHalve { 0.5 } else { 2.0 });
                     self.restart("aperture");
                 }
                 Some(Action::Autofocus) => {
