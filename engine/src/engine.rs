@@ -15,7 +15,7 @@ use crate::settings::{Glass, PixelFilter, RenderSettings, Tracer};
 use crate::vk::commands::{merge_timings, Commands};
 use crate::vk::pipeline::DescriptorArena;
 use crate::vk::{Buffer, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming, PipelineVariants};
-use crate::{reference, resolve};
+use crate::{progressive, reference, resolve};
 
 /// How to create an engine on a device of its own choosing.
 #[derive(Clone, Debug, Default)]
@@ -69,6 +69,8 @@ pub struct Engine {
     commands: Commands,
     scene: Option<GpuScene>,
     memory: Memory,
+    /// The sums of a `lens_sample_range` frame, kept for the range that continues it.
+    carried: Option<Buffer>,
     // Last: dropped after everything above has been destroyed.
     ctx: Context,
 }
@@ -139,7 +141,7 @@ impl Engine {
         let resolve = made.pop().expect("two pipelines");
         let reference_trace = made.pop().expect("two pipelines");
         let layered_trace = PipelineVariants::new(primary::trace::pipeline);
-        Ok(Engine { passes: Passes { reference_trace, layered_trace, resolve }, primary, secondary, arena, commands, scene: None, memory, ctx })
+        Ok(Engine { passes: Passes { reference_trace, layered_trace, resolve }, primary, secondary, arena, commands, scene: None, memory, carried: None, ctx })
     }
 
     pub fn device_info(&self) -> &DeviceInfo {
@@ -263,6 +265,7 @@ impl Engine {
         self.memory.reset_peaks();
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
         let pixels = w as u64 * h as u64;
+        let (first, last) = settings.lens_sample_range.unwrap_or((0, n));
 
         let mut timings = Vec::new();
         // The camera's layered image, for the image-space tracer.
@@ -320,7 +323,7 @@ impl Engine {
             };
             // Indices into frame_buffers: 0 accum; with the layers 1 stats, 2 stats readback, 3
             // the stand-in set 2 (secondary stage off); the readback comes last (see below).
-            frame_buffers.push(self.memory.create_buffer(ctx, accum_name, pixels * 16, storage, MemoryLocation::GpuOnly)?);
+            frame_buffers.push(progressive::accumulation(&mut self.carried, &mut self.memory, ctx, first, accum_name, pixels * 16, storage)?);
             if layers.is_some() {
                 let stat_bytes = (primary::trace::STAT_WORDS * 4) as u64;
                 frame_buffers.push(self.memory.create_buffer(ctx, "primary.trace_stats", stat_bytes, storage, MemoryLocation::GpuOnly)?);
@@ -361,6 +364,7 @@ impl Engine {
                     .map(|samples| reference::Submission { samples, rows: (0, h) })
                     .collect(),
             };
+            let submissions = progressive::in_range(submissions, first, last);
             let total_rays = pixels * n as u64;
             for (i, sub) in submissions.into_iter().enumerate() {
                 let (begin, end) = sub.samples;
@@ -395,7 +399,7 @@ impl Engine {
             }
             if let (Some(sf), Some(l)) = (secondary.as_mut(), layers.as_mut()) {
                 let margin = (l.width - w) / 2;
-                let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (0, n, n), l.levels, (l.width, l.height), margin);
+                let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (first, last, n), l.levels, (l.width, l.height), margin);
                 // The secondary stage's lens rays start from the primary trace's stored tile
                 // bounds: the camera's depth bounds go before the cluster images come (the
                 // layers stand in for them in the set).
@@ -430,7 +434,7 @@ impl Engine {
             let mut rec = self.commands.begin(ctx)?;
             rec.barrier();
             rec.begin_pass(resolve::PASS);
-            let rp = resolve::ResolveParams { pixel_count: pixels as u32, sample_count: n, _pad: [0; 2] };
+            let rp = resolve::ResolveParams { pixel_count: pixels as u32, sample_count: progressive::resolve_divisor(last, n), _pad: [0; 2] };
             rec.dispatch_linear(&self.passes.resolve, &[resolve_set], &rp, pixels);
             rec.end_pass();
             rec.barrier();
@@ -461,6 +465,9 @@ impl Engine {
                 secondary: secondary_report,
             })
         })();
+        if progressive::carries(settings.lens_sample_range, n) && result.is_ok() {
+            self.carried = Some(frame_buffers.remove(0));
+        }
         for b in frame_buffers {
             self.memory.free(ctx, b);
         }
@@ -529,6 +536,9 @@ impl Drop for Engine {
         self.commands.destroy(ctx);
         if let Some(s) = self.scene.take() {
             s.destroy(ctx, &mut self.memory);
+        }
+        if let Some(b) = self.carried.take() {
+            self.memory.free(ctx, b);
         }
         self.memory.destroy();
     }

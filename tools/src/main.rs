@@ -1,15 +1,17 @@
-//! `dofray`: the command-line program over the engine.
+//! `dofray`: the command-line program over the engine (`view`, the interactive window, in view/).
 
 mod bench;
 mod compare;
+mod value_args;
+mod view;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use dofray_engine::vk::{context, shaders, DeviceSelector};
-use dofray_engine::primary::DepthBounds;
-use dofray_engine::{image_io, scene, Engine, EngineDesc, Glass, HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
+use value_args::{CullArg, DepthBoundsArg, GlassArg, HitTestArg, TracerArg};
+use dofray_engine::{image_io, scene, Engine, EngineDesc, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings};
 
 #[derive(Parser)]
 #[command(name = "dofray", version, about = "Depth of field through mirrors and glass, on Vulkan compute")]
@@ -22,6 +24,8 @@ struct Cli {
 enum Command {
     /// Render a scene to a linear EXR and a tone-mapped PNG beside it.
     Render(RenderArgs),
+    /// A window where depth of field is explored live: click to focus, orbit, aperture, tracer (keys: --help).
+    View(view::ViewArgs),
     /// List the Vulkan devices the loader sees.
     Devices,
     /// Time a suite of cases (per-pass GPU time, memory, error against the reference); write a table, JSON, CSV and plots.
@@ -73,6 +77,10 @@ struct RenderArgs {
     /// Khronos validation layer on; any message makes the command fail.
     #[arg(long)]
     validate: bool,
+    /// Focus distance along the view axis, metres, instead of the scene's (the value `dofray view`
+    /// prints after a click reproduces its view).
+    #[arg(long)]
+    focus: Option<f32>,
     /// Render mirrors and refractors as diffuse.
     #[arg(long)]
     all_diffuse: bool,
@@ -136,56 +144,6 @@ struct RenderArgs {
     depth_bounds: DepthBoundsArg,
 }
 
-/// `--tracer`.
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum TracerArg {
-    /// The BVH ray tracer: the ground truth.
-    Reference,
-    /// Lens rays against layered images (the image-space method).
-    Layered,
-}
-
-/// `--glass`.
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum GlassArg {
-    /// The refracted ray alone (reflected under total internal reflection).
-    Refract,
-    /// Both rays, weighted by the Fresnel reflectance.
-    Fresnel,
-}
-
-/// `--hit-test`.
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum HitTestArg {
-    /// The triangle stored in the texel.
-    Exact,
-    /// Also the neighbouring texels' triangles.
-    Neighbours,
-    /// The sampled depth alone.
-    Depth,
-}
-
-/// `--culls`.
-#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum CullArg {
-    /// Cull 1: what lies before the cluster's near plane.
-    Near,
-    /// Cull 2: what lies behind the cluster's own surface.
-    Surface,
-    /// Cull 3: triangles outside the cone of the cluster's normals.
-    Cone,
-    /// No cull.
-    None,
-}
-
-/// `--depth-bounds`.
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum DepthBoundsArg {
-    /// A min/max mip pyramid over each pixel's conservative depth range.
-    Pyramid,
-    /// Full-resolution N-buffers (with --nbuffer-levels and --nbuffer-f32).
-    Nbuffers,
-}
 
 /// Largest `--budget-mib`: 2^40 MiB (an exbibyte), so that the bytes fit in 64 bits with room.
 const MAX_BUDGET_MIB: u64 = 1 << 40;
@@ -200,7 +158,7 @@ fn parse_output(s: &str) -> Result<PathBuf, String> {
     }
 }
 
-fn parse_size(s: &str) -> Result<(u32, u32), String> {
+pub(crate) fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s.split_once('x').ok_or_else(|| format!("size {s:?} must look like 800x600"))?;
     let w = w.parse::<u32>().map_err(|e| format!("width in {s:?}: {e}"))?;
     let h = h.parse::<u32>().map_err(|e| format!("height in {s:?}: {e}"))?;
@@ -208,7 +166,7 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 }
 
 /// The bundled default scene: relative to the working directory, else to the source tree.
-fn default_scene() -> PathBuf {
+pub(crate) fn default_scene() -> PathBuf {
     let local = PathBuf::from("scenes/teapot_mirror.toml");
     if local.exists() {
         return local;
@@ -220,6 +178,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(args) => render(args),
+        Command::View(args) => view::run(args),
         Command::Devices => devices(),
         Command::Bench(args) => bench::run(args),
         Command::Compare(args) => Ok(compare::run(&args)),
@@ -275,38 +234,28 @@ fn export_mitsuba(scene_path: &Path, out: &Path, size: (u32, u32), spp: u32, unl
 
 fn render(args: RenderArgs) -> CliResult {
     let scene_path = args.scene.clone().unwrap_or_else(default_scene);
-    let scene = scene::file::load_scene(&scene_path)?;
+    let mut scene = scene::file::load_scene(&scene_path)?;
+    if let Some(d) = args.focus {
+        scene.camera.focus = scene::Focus::Distance(d);
+    }
     let settings = RenderSettings {
         width: args.size.0,
         height: args.size.1,
         lens_samples: args.spp,
-        tracer: match args.tracer {
-            TracerArg::Reference => Tracer::Reference,
-            TracerArg::Layered => Tracer::Layered,
-        },
+        tracer: args.tracer.into(),
         seed: args.seed,
         pixel_filter: if args.pixel_center { PixelFilter::Center } else { PixelFilter::Box },
         all_diffuse: args.all_diffuse,
-        glass: match args.glass {
-            GlassArg::Refract => Glass::Refract,
-            GlassArg::Fresnel => Glass::Fresnel,
-        },
+        glass: args.glass.into(),
         layered: LayeredSettings {
             layers: args.layers,
             sectors: args.sectors,
             narrowing_iterations: args.narrowing,
-            hit_test: match args.hit_test {
-                HitTestArg::Exact => HitTest::Exact,
-                HitTestArg::Neighbours => HitTest::Neighbours,
-                HitTestArg::Depth => HitTest::Depth,
-            },
+            hit_test: args.hit_test.into(),
             thickness: args.thickness,
             nbuffer_half: !args.nbuffer_f32,
             nbuffer_levels: args.nbuffer_levels.unwrap_or(LayeredSettings::default().nbuffer_levels),
-            depth_bounds: match args.depth_bounds {
-                DepthBoundsArg::Pyramid => DepthBounds::Pyramid,
-                DepthBoundsArg::Nbuffers => DepthBounds::NBuffers,
-            },
+            depth_bounds: args.depth_bounds.into(),
             guard_band: args.guard_band,
             ..LayeredSettings::default()
         },
