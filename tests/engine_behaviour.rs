@@ -45,6 +45,17 @@ fn bundled_scenes_render_without_nan_or_validation_messages() {
 }
 
 #[test]
+fn a_call_out_of_order_is_a_usage_error_not_a_settings_error() {
+    // Bad input (the settings) and a bad call (no scene yet) are told apart by the variant.
+    let mut e = engine();
+    let s = RenderSettings { width: 8, height: 8, lens_samples: 1, ..RenderSettings::default() };
+    let camera = bundled("teapot_mirror.toml").camera;
+    assert!(matches!(e.render(&camera, &s, None), Err(Error::Usage(m)) if m.contains("set_scene")));
+    assert!(matches!(e.render(&camera, &RenderSettings { width: 0, ..s }, None), Err(Error::Settings(_))));
+    assert_silent(&e);
+}
+
+#[test]
 fn bad_settings_are_errors_and_the_engine_goes_on() {
     let scene = bundled("sphere_mirror.toml");
     let mut e = engine();

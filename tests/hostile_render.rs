@@ -146,7 +146,7 @@ fn a_submission_past_the_fence_timeout_is_an_error_naming_its_pass() {
     assert!(matches!(&err, Error::Timeout { passes, .. } if passes.contains("reference/trace")), "{err}");
     assert!(err.to_string().contains("set_fence_timeout"), "{err}");
     // The engine refuses further work rather than reuse a command buffer still running.
-    assert!(e.render(&scene.camera, &settings(8, 8, 1), None).is_err());
+    assert!(matches!(e.render(&scene.camera, &settings(8, 8, 1), None), Err(Error::Usage(_))));
 }
 
 #[test]

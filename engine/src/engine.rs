@@ -199,7 +199,7 @@ impl Engine {
     /// The view-axis depth of the surface seen through image point (x, y) by the pinhole
     /// camera, for autofocus.
     pub fn depth_at_pixel(&self, camera: &Camera, width: u32, height: u32, x: f32, y: f32) -> Result<f32> {
-        let scene = self.scene.as_ref().ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?;
+        let scene = self.scene.as_ref().ok_or_else(|| Error::Usage("no scene: call set_scene first".into()))?;
         if !(x >= 0.0 && y >= 0.0 && x <= width as f32 && y <= height as f32) {
             return Err(Error::Settings(format!("autofocus pixel ({x}, {y}) lies outside the {width}x{height} image")));
         }
@@ -217,7 +217,7 @@ impl Engine {
     }
 
     fn scene_params(&self, camera: &Camera, settings: &RenderSettings, focus: f32) -> Result<SceneParams> {
-        let scene = self.scene.as_ref().ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?;
+        let scene = self.scene.as_ref().ok_or_else(|| Error::Usage("no scene: call set_scene first".into()))?;
         let radius = camera.aperture.radius();
         crate::scene::validate::validate_camera(camera).map_err(Error::Settings)?;
         if !(focus.is_finite() && focus > 0.0) {

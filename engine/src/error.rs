@@ -10,8 +10,18 @@ pub enum Error {
     #[error("scene: {0}")]
     Scene(#[from] SceneError),
 
+    /// The user's input is invalid: render settings, a camera, a scene value, a file's
+    /// contents. Fix the input and call again.
     #[error("invalid settings: {0}")]
     Settings(String),
+
+    /// The call itself is wrong, whatever the input: a method called in the wrong state (no
+    /// scene set, a buffer read after it was released, an engine used after a timeout) or with
+    /// arguments that do not fit the object it is called on (a view of another size than its
+    /// image, texels of the wrong count). A program that gets this has a bug to fix, not an
+    /// input to change.
+    #[error("API misuse: {0}")]
+    Usage(String),
 
     #[error("Vulkan loader: {0}")]
     Loader(String),

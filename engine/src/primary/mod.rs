@@ -562,7 +562,7 @@ impl LayerImage {
     fn buffer(&self, which: usize) -> Result<&Buffer> {
         self.buffers[which]
             .as_ref()
-            .ok_or_else(|| Error::Settings(format!("{}: buffer {which} was released with the build buffers", self.prefix)))
+            .ok_or_else(|| Error::Usage(format!("{}: buffer {which} was released with the build buffers", self.prefix)))
     }
 
     fn pixels(&self) -> u64 {
@@ -625,7 +625,7 @@ impl LayerImage {
     fn write(&self, gpu: &mut Gpu, which: usize, bytes: &[u8]) -> Result<()> {
         let dst = self.buffer(which)?;
         if bytes.len() as u64 > dst.size {
-            return Err(Error::Settings(format!("{} bytes do not fit {} ({} bytes)", bytes.len(), dst.name, dst.size)));
+            return Err(Error::Usage(format!("{} bytes do not fit {} ({} bytes)", bytes.len(), dst.name, dst.size)));
         }
         let dst = dst.raw;
         let name = format!("{}.staging", self.prefix);
@@ -659,7 +659,7 @@ impl LayerImage {
     pub fn upload_layers(&self, gpu: &mut Gpu, texels: &[u64]) -> Result<()> {
         let want = self.pixels() * self.settings.layers as u64;
         if texels.len() as u64 != want {
-            return Err(Error::Settings(format!("{} layer texels given, the image has {want}", texels.len())));
+            return Err(Error::Usage(format!("{} layer texels given, the image has {want}", texels.len())));
         }
         self.write(gpu, LAYERS, bytemuck::cast_slice(texels))
     }
@@ -668,7 +668,7 @@ impl LayerImage {
     /// layers); `None` where no fragment fell (needs `LayerSettings::debug_buffers`).
     pub fn read_pixel_range(&self, gpu: &mut Gpu) -> Result<Vec<Option<[f32; 2]>>> {
         if !self.settings.debug_buffers {
-            return Err(Error::Settings("pixel depth ranges were not enabled in the layer settings".into()));
+            return Err(Error::Usage("pixel depth ranges were not enabled in the layer settings".into()));
         }
         let bytes = self.read(gpu, PIXEL_RANGE, 0, self.pixels() * 8)?;
         let words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes);
@@ -678,7 +678,7 @@ impl LayerImage {
     /// Fragments per pixel of the last build (needs `LayerSettings::debug_buffers`).
     pub fn read_fragment_counts(&self, gpu: &mut Gpu) -> Result<Vec<u32>> {
         if !self.settings.debug_buffers {
-            return Err(Error::Settings("fragment counts were not enabled in the layer settings".into()));
+            return Err(Error::Usage("fragment counts were not enabled in the layer settings".into()));
         }
         let bytes = self.read(gpu, FRAGMENT_COUNTS, 0, self.pixels() * 4)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
@@ -694,10 +694,10 @@ impl LayerImage {
     /// N-buffer level `level`: (min, max) per pixel, (+inf, -inf) where the window is empty.
     pub fn read_nbuffer_level(&self, gpu: &mut Gpu, level: u32) -> Result<Vec<[f32; 2]>> {
         if self.settings.depth_bounds != DepthBounds::NBuffers {
-            return Err(Error::Settings("the image keeps a depth pyramid, not N-buffers".into()));
+            return Err(Error::Usage("the image keeps a depth pyramid, not N-buffers".into()));
         }
         if level >= self.levels {
-            return Err(Error::Settings(format!("N-buffer level {level} out of range: the image has {}", self.levels)));
+            return Err(Error::Usage(format!("N-buffer level {level} out of range: the image has {}", self.levels)));
         }
         let texel = self.settings.nbuffer_precision.texel_bytes();
         let size = self.pixels() * texel;
@@ -709,7 +709,7 @@ impl LayerImage {
     /// (+inf, -inf) where the block is empty.
     pub fn read_pyramid(&self, gpu: &mut Gpu) -> Result<Vec<Vec<[f32; 2]>>> {
         if self.settings.depth_bounds != DepthBounds::Pyramid {
-            return Err(Error::Settings("the image keeps N-buffers, not a depth pyramid".into()));
+            return Err(Error::Usage("the image keeps N-buffers, not a depth pyramid".into()));
         }
         let bytes = self.read(gpu, NBUFFER, 0, pyramid::bytes(self.width, self.height))?;
         let words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes);
@@ -777,7 +777,7 @@ impl PrimaryLayers {
     /// `primary.*`.
     pub fn build(&mut self, gpu: &mut Gpu, view: &RasterView, settings: &LayerSettings) -> Result<LayerImage> {
         view.validate()?;
-        let triangles = gpu.scene.ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?.triangle_count;
+        let triangles = gpu.scene.ok_or_else(|| Error::Usage("no scene: call set_scene first".into()))?.triangle_count;
         let mut image = LayerImage::new(gpu, "primary", view.width, view.height, settings, triangles)?;
         match self.render(gpu, view, &mut image) {
             Ok(()) => Ok(image),
@@ -796,9 +796,9 @@ impl PrimaryLayers {
     /// `render` with a virtual viewpoint's culls.
     pub fn render_culled(&mut self, gpu: &mut Gpu, view: &RasterView, image: &mut LayerImage, culls: &ViewCulls) -> Result<()> {
         view.validate()?;
-        let scene = gpu.scene.ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?;
+        let scene = gpu.scene.ok_or_else(|| Error::Usage("no scene: call set_scene first".into()))?;
         if (view.width, view.height) != (image.width, image.height) || scene.triangle_count != image.triangle_count {
-            return Err(Error::Settings(format!(
+            return Err(Error::Usage(format!(
                 "layer image is {}x{} for {} triangles; the view is {}x{} and the scene has {}",
                 image.width, image.height, image.triangle_count, view.width, view.height, scene.triangle_count
             )));
@@ -887,7 +887,7 @@ impl PrimaryLayers {
     /// Builds the N-buffers of `image` from the layer texels it holds (after `upload_layers`).
     pub fn build_nbuffers(&mut self, gpu: &mut Gpu, image: &mut LayerImage) -> Result<()> {
         if image.settings.depth_bounds != DepthBounds::NBuffers {
-            return Err(Error::Settings("the image keeps a depth pyramid, built with its layers".into()));
+            return Err(Error::Usage("the image keeps a depth pyramid, built with its layers".into()));
         }
         image.allocate_nbuffers(gpu)?;
         self.arena.reset(gpu.ctx)?;

@@ -163,7 +163,7 @@ impl Classification {
             if self.total_pixels == 0 {
                 return Ok(Vec::new());
             }
-            return Err(Error::Settings("the specular pixels were not kept: set ClusterSettings::keep_pixels".into()));
+            return Err(Error::Usage("the specular pixels were not kept: set ClusterSettings::keep_pixels".into()));
         };
         let bytes = self.total_pixels as u64 * std::mem::size_of::<SpecularPixel>() as u64;
         Ok(bytemuck::pod_collect_to_vec(&read_buffer(gpu, b.raw, bytes)?))
@@ -290,16 +290,16 @@ impl Classifier {
         settings: &ClusterSettings,
     ) -> Result<Classification> {
         settings.validate()?;
-        let scene = gpu.scene.ok_or_else(|| Error::Settings("no scene: call set_scene first".into()))?;
+        let scene = gpu.scene.ok_or_else(|| Error::Usage("no scene: call set_scene first".into()))?;
         if camera_layers.width != width + 2 * margin || camera_layers.height != height + 2 * margin {
-            return Err(Error::Settings(format!(
+            return Err(Error::Usage(format!(
                 "classification: a {}x{} layered image is not a {width}x{height} output with a guard band of {margin}",
                 camera_layers.width, camera_layers.height
             )));
         }
         let params: SceneParams = bytemuck::pod_read_unaligned(scene.params.mapped().expect("params are host-visible"));
         if params.image[0] != width || params.image[1] != height {
-            return Err(Error::Settings(format!(
+            return Err(Error::Usage(format!(
                 "classification of a {width}x{height} output, but the scene parameters are for {}x{}: fill them for this frame first",
                 params.image[0], params.image[1]
             )));

@@ -299,7 +299,7 @@ impl SecondaryPasses {
             ..ClusterTraceParams::default()
         };
 
-        let scene = gpu.scene.ok_or_else(|| crate::error::Error::Settings("no scene: call set_scene first".into()))?;
+        let scene = gpu.scene.ok_or_else(|| crate::error::Error::Usage("no scene: call set_scene first".into()))?;
         let variant = LensVariant::new(settings, scene, false);
         for v in [&mut self.marked, &mut self.spawn, &mut self.trace, &mut self.gather] {
             v.ensure(ctx, variant)?;

@@ -119,7 +119,7 @@ impl Commands {
 
     pub fn begin<'a>(&self, ctx: &'a Context) -> Result<Recorder<'a>> {
         if self.timed_out.get() {
-            return Err(Error::Settings(
+            return Err(Error::Usage(
                 "an earlier submission timed out and may still be running: this engine cannot record more work; create a new one".into(),
             ));
         }
