@@ -9,7 +9,8 @@ use ash::vk;
 use crate::error::{Error, Result};
 use crate::gpu_scene::{self, GpuScene, SceneParams, FLAG_FRESNEL, FLAG_PIXEL_CENTER};
 use crate::scene::{Camera, Focus, Scene};
-use crate::primary::{self, Gpu, LayerSettings, NBufferPrecision, PrimaryLayers};
+use crate::gpu::Gpu;
+use crate::primary::{self, LayerSettings, NBufferPrecision, PrimaryLayers};
 use crate::secondary::frame::{SecondaryFrame, SecondaryPasses, SecondaryReport};
 use crate::settings::{Glass, PixelFilter, RenderSettings, Tracer};
 use crate::vk::commands::{merge_timings, Commands};
@@ -171,8 +172,8 @@ impl Engine {
 
     /// Borrowed access to the device, memory, command recording and scene, for stages that own
     /// their passes outside this file (`crate::primary`).
-    pub fn gpu(&mut self) -> crate::primary::Gpu<'_> {
-        crate::primary::Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() }
+    pub fn gpu(&mut self) -> Gpu<'_> {
+        Gpu::new(&self.ctx, &mut self.memory, &self.commands, self.scene.as_ref())
     }
 
     /// Builds the BVH and uploads the scene, replacing any previous one.
@@ -278,7 +279,7 @@ impl Engine {
                 depth_bounds: settings.layered.depth_bounds,
                 ..LayerSettings::default()
             };
-            let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+            let mut gpu = Gpu::new(&self.ctx, &mut self.memory, &self.commands, self.scene.as_ref());
             let mut image = self.primary.build(&mut gpu, &view, &ls)?;
             merge_timings(&mut timings, &image.timings);
             // Only the layers and N-buffers are read from here on: the build's records, bins,
@@ -288,7 +289,7 @@ impl Engine {
             let specular = self.scene.as_ref().is_some_and(|s| s.materials_diffuse.is_some()) && !settings.all_diffuse;
             if settings.secondary.enabled && specular {
                 let margin = (image.width - w) / 2;
-                let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+                let mut gpu = Gpu::new(&self.ctx, &mut self.memory, &self.commands, self.scene.as_ref());
                 match self.secondary.prepare(&mut gpu, &image, margin, settings, &mut timings) {
                     Ok(f) => secondary = f,
                     Err(e) => {
@@ -301,7 +302,7 @@ impl Engine {
         }
         let variant = primary::trace::LensVariant::new(settings, self.scene.as_ref().expect("checked by prepare_frame_params"), secondary.is_some());
         if let Err(e) = self.passes.layered_trace.ensure(&self.ctx, variant) {
-            let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+            let mut gpu = Gpu::new(&self.ctx, &mut self.memory, &self.commands, self.scene.as_ref());
             if let Some(sf) = secondary {
                 sf.destroy(&mut gpu);
             }
@@ -400,19 +401,19 @@ impl Engine {
                 // bounds: the camera's depth bounds go before the cluster images come (the
                 // layers stand in for them in the set).
                 {
-                    let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+                    let mut gpu = Gpu::new(ctx, &mut self.memory, &self.commands, self.scene.as_ref());
                     l.release_bounds(&mut gpu);
                 }
                 let camera_set = [accum.info(), l.layers_info(), l.layers_info(), frame_buffers[1].info()];
                 let scene_buffers = scene.buffers(settings.all_diffuse);
-                let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+                let mut gpu = Gpu::new(ctx, &mut self.memory, &self.commands, self.scene.as_ref());
                 self.secondary.run(&mut gpu, &mut self.primary, sf, &scene_buffers, &camera_set, tp, settings, &mut timings)?;
             }
             // What the secondary stage and the layers have to say, read before they go: the
             // readback is allocated after them, so that it never adds to the frame's peak.
             let secondary_report = match secondary.take() {
                 Some(sf) => {
-                    let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+                    let mut gpu = Gpu::new(ctx, &mut self.memory, &self.commands, self.scene.as_ref());
                     let report = sf.report(&mut gpu);
                     sf.destroy(&mut gpu);
                     Some(report?)
@@ -421,7 +422,7 @@ impl Engine {
             };
             let layer_stats = layers.as_ref().map(|l| l.stats);
             if let Some(l) = layers.take() {
-                let mut gpu = Gpu { ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+                let mut gpu = Gpu::new(ctx, &mut self.memory, &self.commands, self.scene.as_ref());
                 l.destroy(&mut gpu);
             }
             let readback = self.memory.create_buffer(ctx, "readback", pixels * 16, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
@@ -464,7 +465,7 @@ impl Engine {
         for b in frame_buffers {
             self.memory.free(ctx, b);
         }
-        let mut gpu = Gpu { ctx: &self.ctx, memory: &mut self.memory, commands: &self.commands, scene: self.scene.as_ref() };
+        let mut gpu = Gpu::new(&self.ctx, &mut self.memory, &self.commands, self.scene.as_ref());
         if let Some(sf) = secondary {
             sf.destroy(&mut gpu);
         }

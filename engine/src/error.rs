@@ -3,7 +3,7 @@
 
 use thiserror::Error;
 
-pub use crate::scene::file::SceneError;
+pub use crate::scene::SceneError;
 
 #[derive(Debug, Error)]
 pub enum Error {

@@ -19,6 +19,7 @@ pub mod bvh;
 pub mod engine;
 pub mod error;
 pub mod export;
+pub mod gpu;
 pub mod gpu_scene;
 pub mod image_io;
 pub mod primary;

@@ -75,11 +75,11 @@ pub struct LayeredSettings {
     /// (a third of a level's memory: 0.9 MB against 12.9 MB of N-buffers at 800x600), or
     /// N-buffers (`nbuffer_levels`, `nbuffer_half`), whose bounds of a footprint are tighter.
     #[serde(default = "default_camera_bounds")]
-    pub depth_bounds: crate::primary::DepthBounds,
+    pub depth_bounds: DepthBounds,
 }
 
-fn default_camera_bounds() -> crate::primary::DepthBounds {
-    crate::primary::DepthBounds::Pyramid
+fn default_camera_bounds() -> DepthBounds {
+    DepthBounds::Pyramid
 }
 
 fn default_cluster_subintervals() -> u32 {
@@ -123,7 +123,7 @@ pub struct SecondarySettings {
     /// environment in their specular direction (Lee et al.'s limitation).
     pub enabled: bool,
     /// Classification: polyhedron, clusters, k-means, the virtual viewpoints' field of view.
-    pub clusters: crate::secondary::ClusterSettings,
+    pub clusters: ClusterSettings,
     /// Side of each cluster's square layered image: the paper's 512.
     pub image_size: u32,
     /// Depth layers of each cluster's image: the paper's 8.
@@ -157,7 +157,7 @@ impl Default for SecondarySettings {
     fn default() -> Self {
         SecondarySettings {
             enabled: true,
-            clusters: crate::secondary::ClusterSettings::default(),
+            clusters: ClusterSettings::default(),
             image_size: 512,
             layers: 8,
             subintervals: default_cluster_subintervals(),
@@ -304,6 +304,119 @@ impl RenderSettings {
         }
         if !(l.thickness.is_finite() && l.thickness >= 0.0) {
             return Err(Error::Settings(format!("thickness {} must be finite and non-negative", l.thickness)));
+        }
+        Ok(())
+    }
+}
+
+
+// --- The stages' own settings, here so that no stage and this file import from each other ----
+
+/// Which depth bounds a layered image keeps (`LayerSettings::depth_bounds`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DepthBounds {
+    /// Full-resolution N-buffer levels over the layer texels' depths (`nbuffer`).
+    #[default]
+    NBuffers,
+    /// A min/max pyramid over each pixel's conservative depth range (`pyramid`).
+    Pyramid,
+}
+
+impl std::str::FromStr for DepthBounds {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "pyramid" => Ok(DepthBounds::Pyramid),
+            "nbuffers" => Ok(DepthBounds::NBuffers),
+            _ => Err(Error::Settings(format!("depth bounds \"{s}\" must be \"pyramid\" or \"nbuffers\""))),
+        }
+    }
+}
+
+/// Clusters a table holds at most (`MAX_CLUSTERS` in glsl/common/clusters.glsl).
+pub const MAX_CLUSTERS: u32 = 64;
+
+/// How specular directions are binned before k-means on position.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Polyhedron {
+    /// The 12 faces of the regular dodecahedron: the paper's choice (Table 1).
+    #[default]
+    Dodecahedron,
+    /// The 6 faces of the cube: the paper's Table 1 comparison.
+    Hexahedron,
+    /// No binning: one k-means over position and direction (the paper's Fig. 2 comparison).
+    None,
+}
+
+impl std::str::FromStr for Polyhedron {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "dodecahedron" | "12" => Ok(Polyhedron::Dodecahedron),
+            "hexahedron" | "cube" | "6" => Ok(Polyhedron::Hexahedron),
+            "none" | "kmeans" => Ok(Polyhedron::None),
+            _ => Err(Error::Settings(format!("unknown polyhedron {s:?}: expected \"dodecahedron\", \"hexahedron\" or \"none\""))),
+        }
+    }
+}
+
+/// How the specular pixels are classified and the virtual viewpoints placed. Defaults are the
+/// paper's where it gives them.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ClusterSettings {
+    /// Binning of the specular directions: the dodecahedron, the paper's best (Table 1).
+    pub polyhedron: Polyhedron,
+    /// Target clusters in all, T: 20, the paper's best trade-off (Table 1, 12/20). A face with n
+    /// of N pixels gets clamp(round(n T / N), 1, max_per_face) clusters; POLY_NONE gets T.
+    pub target_clusters: u32,
+    /// Most k-means clusters a face: the paper's 1 to 3.
+    pub max_per_face: u32,
+    /// Lloyd iterations at most (fewer when an assignment changes nothing): 8 settle the
+    /// separable sets of a frame; each is two passes over the specular pixels.
+    pub iterations: u32,
+    /// Field of view of the virtual viewpoints' square frustum: the paper's 80 degrees.
+    pub fov_degrees: f32,
+    /// POLY_NONE only: weight of |d - d_c|^2 against |p - c|^2 / scene_scale^2, where
+    /// scene_scale is the diagonal of the specular pixels' bounds: 1, equal footing.
+    pub dir_weight: f32,
+    /// Keep the specular pixel records (`Classification::pixels`) for inspection; off in a frame
+    /// (they are only needed while classifying).
+    pub keep_pixels: bool,
+}
+
+impl Default for ClusterSettings {
+    fn default() -> Self {
+        ClusterSettings {
+            polyhedron: Polyhedron::Dodecahedron,
+            target_clusters: 20,
+            max_per_face: 3,
+            iterations: 8,
+            fov_degrees: 80.0,
+            dir_weight: 1.0,
+            keep_pixels: false,
+        }
+    }
+}
+
+impl ClusterSettings {
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Settings(format!("cluster settings: {m}")));
+        if self.target_clusters == 0 || self.target_clusters > MAX_CLUSTERS {
+            return bad(format!("target clusters {} must be between 1 and {MAX_CLUSTERS}", self.target_clusters));
+        }
+        if self.max_per_face == 0 || self.max_per_face * 12 > MAX_CLUSTERS {
+            return bad(format!("clusters a face {} must be between 1 and {}", self.max_per_face, MAX_CLUSTERS / 12));
+        }
+        if self.iterations > 64 {
+            return bad(format!("k-means iterations {} must be at most 64", self.iterations));
+        }
+        if !(self.fov_degrees.is_finite() && self.fov_degrees > 1.0 && self.fov_degrees < 170.0) {
+            return bad(format!("virtual viewpoint field of view {} degrees must lie in (1, 170)", self.fov_degrees));
+        }
+        if !(self.dir_weight.is_finite() && self.dir_weight >= 0.0) {
+            return bad(format!("direction weight {} must be finite and non-negative", self.dir_weight));
         }
         Ok(())
     }

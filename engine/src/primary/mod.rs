@@ -33,21 +33,15 @@ use glam::Vec3;
 use crate::error::{Error, Result};
 use crate::gpu_scene::GpuScene;
 use crate::scene::Camera;
+pub use crate::settings::DepthBounds;
 use crate::settings::MAX_IMAGE_SIDE;
-use crate::vk::commands::{merge_timings, Commands, Recorder};
+use crate::vk::commands::{merge_timings, Recorder};
 use crate::vk::pipeline::DescriptorArena;
-use crate::vk::{Buffer, ComputePipeline, Context, Memory, MemoryLocation, PassTiming};
+use crate::vk::{Buffer, ComputePipeline, Context, MemoryLocation, PassTiming};
 
+pub use crate::gpu::Gpu;
 pub use nbuffer::NBufferPrecision;
 pub use raster::RasterParams;
-
-/// Borrowed access to the engine's device objects (`Engine::gpu`).
-pub struct Gpu<'a> {
-    pub ctx: &'a Context,
-    pub memory: &'a mut Memory,
-    pub commands: &'a Commands,
-    pub scene: Option<&'a GpuScene>,
-}
 
 /// Near plane of the camera's layered image: Mitsuba's default `near_clip` (1 cm).
 pub const DEFAULT_NEAR: f32 = 0.01;
@@ -200,28 +194,6 @@ impl Default for LayerSettings {
             depth_bounds: DepthBounds::NBuffers,
         }
     }
-}
-
-impl std::str::FromStr for DepthBounds {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "pyramid" => Ok(DepthBounds::Pyramid),
-            "nbuffers" => Ok(DepthBounds::NBuffers),
-            _ => Err(Error::Settings(format!("depth bounds \"{s}\" must be \"pyramid\" or \"nbuffers\""))),
-        }
-    }
-}
-
-/// Which depth bounds a layered image keeps (`LayerSettings::depth_bounds`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum DepthBounds {
-    /// Full-resolution N-buffer levels over the layer texels' depths (`nbuffer`).
-    #[default]
-    NBuffers,
-    /// A min/max pyramid over each pixel's conservative depth range (`pyramid`).
-    Pyramid,
 }
 
 const MAX_SUBINTERVALS: u32 = 2048;

@@ -88,11 +88,10 @@
 //! maps up to 8192 x 8192 ([`super::mesh`]). Beyond them loading fails with
 //! [`SceneError::TooLarge`] before the memory is allocated.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use glam::{Mat4, Quat, Vec2, Vec3};
 use serde::Deserialize;
-use thiserror::Error;
 
 use super::camera::{Aperture, Camera, Focus};
 use super::files::{read_file, resolve_named};
@@ -104,68 +103,12 @@ use super::shapes;
 use super::textures::{checker, checker_size, load_exr};
 use super::{DirectionalLight, Environment, MaterialKind, Scene};
 
-/// Most directional lights a scene may have (the shaders' light array).
-pub const MAX_LIGHTS: usize = 4;
+pub use super::error::SceneError;
+pub use super::mesh::MAX_LIGHTS;
 /// Largest scene description read, bytes (a scene file is a few kilobytes).
 const MAX_SCENE_FILE_BYTES: usize = 16 << 20;
 /// Largest subdivision count of a plane or heightfield, and segment count of a sphere.
 const MAX_SUBDIVISIONS: u32 = 4096;
-
-/// Why a scene (or one of the files it names) could not be loaded. Every variant names the file
-/// concerned, and says what in it is wrong.
-#[derive(Debug, Error)]
-pub enum SceneError {
-    /// A file could not be read (missing, unreadable, not UTF-8 for a scene file).
-    #[error("cannot read {}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-
-    /// The scene file is not valid TOML, or does not match the format (unknown key, wrong type).
-    #[error("{}:{line}:{column}: {message}", path.display())]
-    Parse { path: PathBuf, line: usize, column: usize, message: String },
-
-    /// A glTF file is malformed (container, JSON, validation, structure).
-    #[error("{}: invalid glTF: {message}", path.display())]
-    Gltf { path: PathBuf, message: String },
-
-    /// An index (vertex index, sparse element index) points past the end of what it indexes.
-    #[error("{}: {what} {index} is out of range (there are {count})", path.display())]
-    InvalidIndex { path: PathBuf, what: String, index: u64, count: u64 },
-
-    /// A position, normal, texture coordinate, transform, factor or texel is NaN or infinite.
-    #[error("{}: {what} is not finite (NaN or infinity)", path.display())]
-    NonFinite { path: PathBuf, what: String },
-
-    /// A file or URI that may not be read: outside the directory of the file that names it
-    /// (absolute, `..`, a symbolic link out), or not a regular file (a FIFO, a device, a
-    /// directory).
-    #[error("{}: '{uri}' is not read: {message}", path.display())]
-    Forbidden { path: PathBuf, uri: String, message: String },
-
-    /// A glTF buffer is absent, unreadable or shorter than it declares.
-    #[error("{}: buffer {buffer}: {message}", path.display())]
-    MissingBuffer { path: PathBuf, buffer: usize, message: String },
-
-    /// A size over the limits, or data that does not fit the buffer it claims to be in.
-    #[error("{}: too large: {message}", path.display())]
-    TooLarge { path: PathBuf, message: String },
-
-    /// Valid input that this engine does not handle (an extension, a scheme, a projection).
-    #[error("{}: unsupported: {message}", path.display())]
-    Unsupported { path: PathBuf, message: String },
-
-    /// An image (glTF texture, environment map) could not be decoded.
-    #[error("{}: {what}: {message}", path.display())]
-    Image { path: PathBuf, what: String, message: String },
-
-    /// A setting of the scene file is out of range or inconsistent (the message names the file
-    /// and the setting).
-    #[error("{0}")]
-    Invalid(String),
-}
 
 // --- The file format, as serde reads it -------------------------------------------------------
 
@@ -869,6 +812,7 @@ impl Loader<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::PathBuf;
     use crate::scene::test_util::{temp_dir, Doc};
     use crate::scene::{Material, Texture};
     use glam::Vec4;

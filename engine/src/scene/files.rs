@@ -16,7 +16,7 @@
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use super::file::SceneError;
+use super::error::SceneError;
 use super::mesh::{over_budget, Budget};
 
 /// Why a named file was not read.

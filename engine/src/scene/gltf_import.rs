@@ -55,7 +55,7 @@ use glam::{Mat4, Vec3};
 use gltf::accessor::{DataType, Dimensions};
 use gltf::mesh::Mode;
 
-use super::file::SceneError;
+use super::error::SceneError;
 use super::files::{read_capped, read_file, resolve_inside, ReadError, ResolveError};
 use super::mesh::{over_budget, smooth_normals, vertex, Budget, MeshData};
 use super::textures::decode_base_color;

@@ -12,6 +12,8 @@ use glam::{Mat3, Mat4, Vec3, Vec4};
 use super::{Material, Texture, Triangle, Vertex};
 
 /// Most triangles a whole scene may hold (the GPU buffers and the BVH build scale with it).
+/// Most directional lights a scene may have (the shaders' light array).
+pub const MAX_LIGHTS: usize = 4;
 pub const MAX_TRIANGLES: usize = 20_000_000;
 /// Most vertices a whole scene may hold (32 bytes each: 1 GiB at the cap).
 pub const MAX_VERTICES: usize = 32_000_000;

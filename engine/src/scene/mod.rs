@@ -9,6 +9,7 @@
 //! Every array here is exactly what the shaders read: nothing a scene does not use is stored.
 
 pub mod camera;
+pub mod error;
 pub mod file;
 pub mod files;
 pub mod gltf_import;
@@ -20,7 +21,8 @@ pub mod validate;
 mod test_util;
 
 pub use camera::{Aperture, Camera, Focus};
-pub use file::{load_scene, parse_scene, SceneError};
+pub use error::SceneError;
+pub use file::{load_scene, parse_scene};
 
 use bytemuck::{Pod, Zeroable};
 use glam::{Vec3, Vec4};

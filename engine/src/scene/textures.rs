@@ -11,7 +11,7 @@ use std::path::Path;
 
 use glam::Vec3;
 
-use super::file::SceneError;
+use super::error::SceneError;
 use super::files::read_file;
 use super::mesh::{Budget, MAX_TEXTURE_SIZE};
 use super::Texture;

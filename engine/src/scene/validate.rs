@@ -10,7 +10,8 @@ use std::path::PathBuf;
 use glam::Vec3;
 
 use super::camera::Camera;
-use super::file::{SceneError, MAX_LIGHTS};
+use super::error::SceneError;
+use super::mesh::MAX_LIGHTS;
 use super::mesh::{
     MAX_APERTURE_RADIUS, MAX_COORDINATE, MAX_IOR, MAX_RADIANCE, MAX_TEXTURE_SIZE, MAX_TOTAL_TEXELS, MAX_TRIANGLES,
     MAX_VERTICES,

@@ -16,15 +16,13 @@ pub mod trace;
 use bytemuck::{Pod, Zeroable};
 use glam::{Vec3, Vec4};
 
-use crate::error::{Error, Result};
+pub use crate::settings::{ClusterSettings, Polyhedron, MAX_CLUSTERS};
 
 pub const POLY_DODECAHEDRON: u32 = 0;
 pub const POLY_HEXAHEDRON: u32 = 1;
 pub const POLY_NONE: u32 = 2;
 pub const CLUSTER_REFLECT: u32 = 1;
 pub const CLUSTER_REFRACT: u32 = 2;
-/// Clusters a table holds at most (`MAX_CLUSTERS` in clusters.glsl).
-pub const MAX_CLUSTERS: u32 = 64;
 pub const NO_CLUSTER: u32 = u32::MAX;
 
 /// Mirrors `Cluster` (std430, 112 bytes) in glsl/common/clusters.glsl.
@@ -63,19 +61,6 @@ pub const CLUSTERS_OFFSET: u64 = 16 + 64;
 /// Bytes of the table buffer: the header, the faces' first clusters, then `MAX_CLUSTERS` clusters.
 pub const TABLE_BYTES: u64 = CLUSTERS_OFFSET + MAX_CLUSTERS as u64 * std::mem::size_of::<GpuCluster>() as u64;
 
-/// How specular directions are binned before k-means on position.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Polyhedron {
-    /// The 12 faces of the regular dodecahedron: the paper's choice (Table 1).
-    #[default]
-    Dodecahedron,
-    /// The 6 faces of the cube: the paper's Table 1 comparison.
-    Hexahedron,
-    /// No binning: one k-means over position and direction (the paper's Fig. 2 comparison).
-    None,
-}
-
 impl Polyhedron {
     pub fn code(self) -> u32 {
         match self {
@@ -107,18 +92,6 @@ impl Polyhedron {
             Polyhedron::Dodecahedron => &DODECA_NORMALS,
             Polyhedron::Hexahedron => &HEXA_NORMALS,
             Polyhedron::None => &[],
-        }
-    }
-}
-
-impl std::str::FromStr for Polyhedron {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "dodecahedron" | "12" => Ok(Polyhedron::Dodecahedron),
-            "hexahedron" | "cube" | "6" => Ok(Polyhedron::Hexahedron),
-            "none" | "kmeans" => Ok(Polyhedron::None),
-            _ => Err(Error::Settings(format!("unknown polyhedron {s:?}: expected \"dodecahedron\", \"hexahedron\" or \"none\""))),
         }
     }
 }
@@ -272,66 +245,6 @@ impl ClusterInfo {
         let q = p - self.eye;
         let z = q.dot(self.forward);
         (q.dot(self.right) / (z * self.tan_half_fov), q.dot(self.up) / (z * self.tan_half_fov), z)
-    }
-}
-
-/// How the specular pixels are classified and the virtual viewpoints placed. Defaults are the
-/// paper's where it gives them.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct ClusterSettings {
-    /// Binning of the specular directions: the dodecahedron, the paper's best (Table 1).
-    pub polyhedron: Polyhedron,
-    /// Target clusters in all, T: 20, the paper's best trade-off (Table 1, 12/20). A face with n
-    /// of N pixels gets clamp(round(n T / N), 1, max_per_face) clusters; POLY_NONE gets T.
-    pub target_clusters: u32,
-    /// Most k-means clusters a face: the paper's 1 to 3.
-    pub max_per_face: u32,
-    /// Lloyd iterations at most (fewer when an assignment changes nothing): 8 settle the
-    /// separable sets of a frame; each is two passes over the specular pixels.
-    pub iterations: u32,
-    /// Field of view of the virtual viewpoints' square frustum: the paper's 80 degrees.
-    pub fov_degrees: f32,
-    /// POLY_NONE only: weight of |d - d_c|^2 against |p - c|^2 / scene_scale^2, where
-    /// scene_scale is the diagonal of the specular pixels' bounds: 1, equal footing.
-    pub dir_weight: f32,
-    /// Keep the specular pixel records (`Classification::pixels`) for inspection; off in a frame
-    /// (they are only needed while classifying).
-    pub keep_pixels: bool,
-}
-
-impl Default for ClusterSettings {
-    fn default() -> Self {
-        ClusterSettings {
-            polyhedron: Polyhedron::Dodecahedron,
-            target_clusters: 20,
-            max_per_face: 3,
-            iterations: 8,
-            fov_degrees: 80.0,
-            dir_weight: 1.0,
-            keep_pixels: false,
-        }
-    }
-}
-
-impl ClusterSettings {
-    pub fn validate(&self) -> Result<()> {
-        let bad = |m: String| Err(Error::Settings(format!("cluster settings: {m}")));
-        if self.target_clusters == 0 || self.target_clusters > MAX_CLUSTERS {
-            return bad(format!("target clusters {} must be between 1 and {MAX_CLUSTERS}", self.target_clusters));
-        }
-        if self.max_per_face == 0 || self.max_per_face * 12 > MAX_CLUSTERS {
-            return bad(format!("clusters a face {} must be between 1 and {}", self.max_per_face, MAX_CLUSTERS / 12));
-        }
-        if self.iterations > 64 {
-            return bad(format!("k-means iterations {} must be at most 64", self.iterations));
-        }
-        if !(self.fov_degrees.is_finite() && self.fov_degrees > 1.0 && self.fov_degrees < 170.0) {
-            return bad(format!("virtual viewpoint field of view {} degrees must lie in (1, 170)", self.fov_degrees));
-        }
-        if !(self.dir_weight.is_finite() && self.dir_weight >= 0.0) {
-            return bad(format!("direction weight {} must be finite and non-negative", self.dir_weight));
-        }
-        Ok(())
     }
 }
 
