@@ -76,10 +76,10 @@ fn classify_on(e: &mut Engine, scene: &Scene, w: u32, h: u32, cs: &ClusterSettin
         camera: scene.camera.position,
         layer_timings,
     };
-    c.destroy(&mut gpu);
-    image.destroy(&mut gpu);
-    classifier.destroy(gpu.ctx);
-    primary.destroy(gpu.ctx);
+    drop(c);
+    drop(image);
+    drop(classifier);
+    drop(primary);
     assert_eq!(e.memory_report().current_bytes, before, "classification and layers free every buffer");
     assert_silent(e);
     check(&run);

@@ -156,7 +156,7 @@ fn the_pair_count_saturates_past_2_pow_32_instead_of_wrapping() {
     // then read from a wrapped range; now they saturate at u32::MAX, the overflow flag the host
     // refuses. (Billions of real pairs, many instances of a quad over a big image, take minutes
     // on lavapipe; the scan alone takes the same arithmetic.)
-    let mut e = engine();
+    let e = engine();
     let mut gpu = e.gpu();
     let mut primary = dofray_engine::primary::PrimaryLayers::new(gpu.ctx).unwrap();
     let big = 3 << 30;
@@ -169,7 +169,7 @@ fn the_pair_count_saturates_past_2_pow_32_instead_of_wrapping() {
     // Below 2^32 the scan is exact.
     let (firsts, total) = primary.scan_bin_counts(&mut gpu, &[3, 0, 5, 1 << 31]).unwrap();
     assert_eq!((firsts, total), (vec![0, 3, 3, 8], 8 + (1 << 31)));
-    primary.destroy(gpu.ctx);
+    drop(primary);
     drop(gpu);
     assert_silent(&e);
 }

@@ -114,8 +114,8 @@ fn build_with(engine: &mut Engine, scene: &Scene, view: &RasterView, settings: &
         order: gpu.scene.unwrap().bvh.order.clone(),
         memory: image.memory(),
     };
-    image.destroy(&mut gpu);
-    primary.destroy(gpu.ctx);
+    drop(image);
+    drop(primary);
     assert_consistent(&out);
     out
 }
@@ -715,7 +715,7 @@ fn rebuilds_are_identical_and_build_buffers_can_be_released() {
         assert_eq!(image.read_layers(&mut gpu).unwrap().texels, first, "a second build differs");
         assert_eq!(image.stats, stats);
         let held: u64 = image.memory().iter().map(|(_, b)| b).sum();
-        image.release_build_buffers(&mut gpu);
+        image.release_build_buffers();
         let kept: u64 = image.memory().iter().map(|(_, b)| b).sum();
         assert!(image.memory().iter().all(|(n, _)| !n.ends_with(".histogram") && !n.ends_with(".records")));
         assert!(kept < held);
@@ -726,10 +726,10 @@ fn rebuilds_are_identical_and_build_buffers_can_be_released() {
         assert_eq!(levels(&image, &mut gpu), first_levels);
         // A view of another size does not fit the image.
         assert!(primary.render(&mut gpu, &RasterView { width: 95, ..view }, &mut image).is_err());
-        image.destroy(&mut gpu);
-        primary.destroy(gpu.ctx);
+        drop(image);
+        drop(primary);
     }
-    assert_eq!(e.memory_report().current_bytes, before, "destroy frees every buffer");
+    assert_eq!(e.memory_report().current_bytes, before, "dropping the image frees every buffer");
     assert_silent(&e);
 }
 
@@ -762,7 +762,7 @@ fn empty_scenes_and_bad_settings() {
         ] {
             assert!(matches!(primary.build(&mut gpu, &bad_view, &LayerSettings::default()), Err(dofray_engine::Error::Settings(_))));
         }
-        primary.destroy(gpu.ctx);
+        drop(primary);
     }
     assert_eq!(e.memory_report().current_bytes, before, "refused builds must free what they took");
     assert_silent(&e);
@@ -784,8 +784,8 @@ fn bundled_scene_layer_zero_is_what_the_bvh_sees() {
     let layers = image.read_layers(&mut gpu).unwrap();
     let stats = image.stats;
     println!("{stats:?}\n{:#?}", image.timings);
-    image.destroy(&mut gpu);
-    primary.destroy(gpu.ctx);
+    drop(image);
+    drop(primary);
     let gs = gpu.scene.unwrap();
     let (forward, right, up) = view.basis();
     let (mut same, mut depth_off, mut coverage_off, mut seen) = (0, 0, 0, 0);
@@ -871,7 +871,7 @@ fn half_outward(x: f32, up: bool) -> f32 {
 
 #[test]
 fn nbuffer_levels_equal_brute_force_min_max() {
-    let mut e = engine();
+    let e = engine();
     let mut rng = Rng(3);
     for &(width, height, layers) in &[(37u32, 23u32, 4u32), (128, 96, 4), (64, 9, 8)] {
         // Random layers: each pixel keeps 0 to `layers` surfaces, nearest first, a tenth of the
@@ -896,8 +896,8 @@ fn nbuffer_levels_equal_brute_force_min_max() {
             primary.build_nbuffers(&mut gpu, &mut image).unwrap();
             assert_eq!(image.levels, nbuffer::full_levels(width, height));
             let got: Vec<Vec<[f32; 2]>> = (0..image.levels).map(|l| image.read_nbuffer_level(&mut gpu, l).unwrap()).collect();
-            image.destroy(&mut gpu);
-            primary.destroy(gpu.ctx);
+            drop(image);
+            drop(primary);
             let base: Vec<[f32; 2]> = match precision {
                 NBufferPrecision::F32 => level0.clone(),
                 NBufferPrecision::F16 => level0.iter().map(|v| [half_outward(v[0], false), half_outward(v[1], true)]).collect(),
@@ -960,7 +960,7 @@ fn report_bundled_scenes_at_800x600() {
         }
         let total: u64 = image.memory().iter().map(|(_, b)| b).sum();
         println!("  memory {:.1} MB: {:?}", total as f64 / 1e6, image.memory());
-        image.destroy(&mut gpu);
+        drop(image);
         for subintervals in [32, 64, 256, 512, 1024] {
             let image = primary.build(&mut gpu, &view, &LayerSettings { subintervals, ..Default::default() }).unwrap();
             let s = image.stats;
@@ -970,9 +970,9 @@ fn report_bundled_scenes_at_800x600() {
                 100.0 * s.collisions as f64 / s.fragments as f64,
                 s.truncated_pixels
             );
-            image.destroy(&mut gpu);
+            drop(image);
         }
-        primary.destroy(gpu.ctx);
+        drop(primary);
     }
     assert_silent(&e);
 }

@@ -1,21 +1,29 @@
 //! The engine: a Vulkan context, the compiled passes, the scene on the device, and `render`.
 //!
-//! Drop order (explicit in `Drop`): wait for the device, destroy pipelines, descriptor pool and
-//! command pool, free every buffer, drop the allocator; the context (device, messenger,
-//! instance) goes last, as the final field.
+//! Place in the frame: on top. `render` runs the frame's steps in order, each a method below
+//! named for its step of the paper's Fig. 4: the camera's layered image with its depth bounds
+//! (primary layers, N-buffers), the classification of its specular pixels, the primary trace
+//! (which also marks the clusters each lens ray reaches, so the classification runs first),
+//! per cluster its layered image and trace, the resolve, the readback and the statistics. A
+//! frame's buffers live in `FrameBuffers` and the stages' frame objects, and are freed when they
+//! drop, however the frame ends.
+//!
+//! Ownership: every GPU object frees itself when dropped and keeps a `Context` handle, so the
+//! device goes last whatever the order; `Drop` for the engine only waits for the device first.
 
 use ash::vk;
 
 use crate::error::{Error, Result};
-use crate::gpu_scene::{self, GpuScene, SceneParams, FLAG_FRESNEL, FLAG_PIXEL_CENTER};
-use crate::scene::{Camera, Focus, Scene};
 use crate::gpu::Gpu;
-use crate::primary::{self, LayerSettings, NBufferPrecision, PrimaryLayers};
+use crate::gpu_scene::{self, GpuScene, SceneParams, FLAG_FRESNEL, FLAG_PIXEL_CENTER};
+use crate::primary::trace::{LayeredTraceParams, LensVariant, TraceStats};
+use crate::primary::{self, LayerImage, LayerSettings, LayerStats, PrimaryLayers};
+use crate::scene::{Camera, Focus, Scene};
 use crate::secondary::frame::{SecondaryFrame, SecondaryPasses, SecondaryReport};
 use crate::settings::{Glass, PixelFilter, RenderSettings, Tracer};
 use crate::vk::commands::{merge_timings, Commands};
 use crate::vk::pipeline::DescriptorArena;
-use crate::vk::{Buffer, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming, PipelineVariants};
+use crate::vk::{transfer, Buffer, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming, PipelineVariants};
 use crate::{reference, resolve};
 
 /// How to create an engine on a device of its own choosing.
@@ -48,9 +56,9 @@ pub struct Frame {
     /// Wall-clock time of the whole render on the host, seconds.
     pub wall_seconds: f64,
     /// What building the camera's layered image counted (layered tracer only).
-    pub layer_stats: Option<primary::LayerStats>,
+    pub layer_stats: Option<LayerStats>,
     /// What the layered trace pass counted (layered tracer only).
-    pub trace_stats: Option<primary::trace::TraceStats>,
+    pub trace_stats: Option<TraceStats>,
     /// What the secondary stage did (layered tracer, scenes with specular materials).
     pub secondary: Option<SecondaryReport>,
 }
@@ -58,7 +66,7 @@ pub struct Frame {
 struct Passes {
     reference_trace: ComputePipeline,
     /// `primary/trace`, one pipeline per `LensVariant` a frame asked for.
-    layered_trace: PipelineVariants<primary::trace::LensVariant>,
+    layered_trace: PipelineVariants<LensVariant>,
     resolve: ComputePipeline,
 }
 
@@ -70,8 +78,45 @@ pub struct Engine {
     commands: Commands,
     scene: Option<GpuScene>,
     memory: Memory,
-    // Last: dropped after everything above has been destroyed.
     ctx: Context,
+}
+
+/// The buffers of one frame that the engine itself owns, by name; freed when dropped.
+struct FrameBuffers {
+    /// Per pixel, the radiance summed over its lens samples and the count of non-finite ones.
+    accum: Buffer,
+    /// The layered trace's own (layered tracer only).
+    layered: Option<LayeredTraceBuffers>,
+}
+
+struct LayeredTraceBuffers {
+    /// The primary trace's counters (`TraceStats`), and their host-visible copy.
+    stats: Buffer,
+    stats_readback: Buffer,
+    /// Set 2 of the primary trace when the secondary stage is off: the marks' bindings, which
+    /// the trace then never reads, all pointed at this.
+    no_clusters: Option<Buffer>,
+}
+
+/// The camera's layered image and the secondary stage's frame, while a frame of the layered
+/// tracer runs.
+struct LayeredFrame {
+    layers: LayerImage,
+    /// `None`: no secondary stage (off, no specular material, or no specular pixel in view).
+    secondary: Option<SecondaryFrame>,
+}
+
+impl LayeredFrame {
+    /// The guard band of the camera's layered image.
+    fn margin(&self, width: u32) -> u32 {
+        (self.layers.width - width) / 2
+    }
+
+    /// The primary trace's parameters for lens samples [begin, end) of `count`.
+    fn trace_params(&self, settings: &RenderSettings, (begin, end): (u32, u32)) -> LayeredTraceParams {
+        let l = &self.layers;
+        LayeredTraceParams::new(&settings.layered, (begin, end, settings.lens_samples), l.levels, (l.width, l.height), self.margin(settings.width))
+    }
 }
 
 impl Engine {
@@ -99,48 +144,21 @@ impl Engine {
     }
 
     fn with_context(ctx: Context, budget: Option<u64>) -> Result<Self> {
-        let memory = Memory::new(&ctx, budget)?;
-        // If a later step fails, everything made so far is destroyed here, so that nothing is
-        // left alive when the context destroys the device.
-        let mut arena = DescriptorArena::new(&ctx, 64)?;
-        let mut commands = match Commands::new(&ctx) {
-            Ok(c) => c,
-            Err(e) => {
-                arena.destroy(&ctx);
-                return Err(e);
-            }
-        };
-        let mut made: Vec<ComputePipeline> = Vec::new();
-        let mut fail = |made: &mut Vec<ComputePipeline>, e: Error| {
-            for p in made.iter_mut() {
-                p.destroy(&ctx);
-            }
-            commands.destroy(&ctx);
-            arena.destroy(&ctx);
-            e
-        };
-        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 2] = [&reference::pipeline, &resolve::pipeline];
-        for build in builds {
-            match build(&ctx) {
-                Ok(p) => made.push(p),
-                Err(e) => return Err(fail(&mut made, e)),
-            }
-        }
-        let mut primary = match PrimaryLayers::new(&ctx) {
-            Ok(p) => p,
-            Err(e) => return Err(fail(&mut made, e)),
-        };
-        let secondary = match SecondaryPasses::new(&ctx) {
-            Ok(s) => s,
-            Err(e) => {
-                primary.destroy(&ctx);
-                return Err(fail(&mut made, e));
-            }
-        };
-        let resolve = made.pop().expect("two pipelines");
-        let reference_trace = made.pop().expect("two pipelines");
-        let layered_trace = PipelineVariants::new(primary::trace::pipeline);
-        Ok(Engine { passes: Passes { reference_trace, layered_trace, resolve }, primary, secondary, arena, commands, scene: None, memory, ctx })
+        // What is made before a step fails is dropped with its owner.
+        Ok(Engine {
+            passes: Passes {
+                reference_trace: reference::pipeline(&ctx)?,
+                layered_trace: PipelineVariants::new(primary::trace::pipeline),
+                resolve: resolve::pipeline(&ctx)?,
+            },
+            primary: PrimaryLayers::new(&ctx)?,
+            secondary: SecondaryPasses::new(&ctx)?,
+            arena: DescriptorArena::new(&ctx, 64)?,
+            commands: Commands::new(&ctx)?,
+            scene: None,
+            memory: Memory::new(&ctx, budget)?,
+            ctx,
+        })
     }
 
     pub fn device_info(&self) -> &DeviceInfo {
@@ -172,8 +190,8 @@ impl Engine {
 
     /// Borrowed access to the device, memory, command recording and scene, for stages that own
     /// their passes outside this file (`crate::primary`).
-    pub fn gpu(&mut self) -> Gpu<'_> {
-        Gpu::new(&self.ctx, &mut self.memory, &self.commands, self.scene.as_ref())
+    pub fn gpu(&self) -> Gpu<'_> {
+        Gpu::new(&self.ctx, &self.memory, &self.commands, self.scene.as_ref())
     }
 
     /// Builds the BVH and uploads the scene, replacing any previous one.
@@ -182,12 +200,11 @@ impl Engine {
     /// is kept.
     pub fn set_scene(&mut self, scene: &Scene) -> Result<()> {
         crate::scene::validate::validate_scene(scene, std::path::Path::new("<scene given to set_scene>"))?;
-        if let Some(old) = self.scene.take() {
-            old.destroy(&self.ctx, &mut self.memory);
-        }
-        let commands = &self.commands;
-        let mut upload = |ctx: &Context, memory: &mut Memory, name: &str, bytes: &[u8]| upload_buffer(ctx, memory, commands, name, bytes);
-        self.scene = Some(gpu_scene::build(scene, &self.ctx, &mut self.memory, &mut upload)?);
+        // The old scene's buffers go before the new one's come.
+        self.scene = None;
+        let (ctx, memory, commands) = (&self.ctx, &self.memory, &self.commands);
+        let mut upload = |name: &str, bytes: &[u8]| transfer::upload(ctx, memory, commands, name, bytes);
+        self.scene = Some(gpu_scene::build(scene, memory, &mut upload)?);
         Ok(())
     }
 
@@ -258,279 +275,238 @@ impl Engine {
 
     /// Renders the current scene from `camera`. `progress`, if given, is called after each
     /// submission with (lens rays done, lens rays in all).
-    pub fn render(&mut self, camera: &Camera, settings: &RenderSettings, mut progress: Option<&mut dyn FnMut(u64, u64)>) -> Result<Frame> {
+    pub fn render(&mut self, camera: &Camera, settings: &RenderSettings, progress: Option<&mut dyn FnMut(u64, u64)>) -> Result<Frame> {
         let started = std::time::Instant::now();
         let focus = self.prepare_frame_params(camera, settings)?;
         self.memory.reset_peaks();
+        let mut timings = Vec::new();
+        let mut layered = match settings.tracer {
+            Tracer::Reference => None,
+            Tracer::Layered => {
+                let layers = self.camera_layers(camera, settings, &mut timings)?;
+                let secondary = self.classify(&layers, settings, &mut timings)?;
+                Some(LayeredFrame { layers, secondary })
+            }
+        };
+        let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
+        let variant = LensVariant::new(settings, scene, layered.as_ref().is_some_and(|l| l.secondary.is_some()));
+        self.passes.layered_trace.ensure(&self.ctx, variant)?;
+        let buffers = self.frame_buffers(settings, layered.as_ref())?;
+        self.primary_trace(settings, variant, &buffers, layered.as_ref(), progress, &mut timings)?;
+        if let Some(l) = layered.as_mut() {
+            self.cluster_trace(settings, &buffers, l, &mut timings)?;
+        }
+        // What the secondary stage and the layers have to say, read before they go: the
+        // readback is allocated after them, so that it never adds to the frame's peak.
+        let secondary = match layered.as_mut().and_then(|l| l.secondary.take()) {
+            Some(sf) => Some(sf.report(&mut self.gpu())?),
+            None => None,
+        };
+        let layer_stats = layered.take().map(|l| l.layers.stats);
+        let readback = self.resolve_and_read_back(settings, &buffers, &mut timings)?;
+        let (pixels, nonfinite_samples) = decode_pixels(&readback);
+        let trace_stats = buffers.layered.as_ref().map(|t| {
+            TraceStats::from_words(bytemuck::cast_slice(t.stats_readback.mapped().expect("readback is host-visible")))
+        });
+        Ok(Frame {
+            width: settings.width,
+            height: settings.height,
+            pixels,
+            nonfinite_samples,
+            timings,
+            // Taken while the frame's buffers (and the readback) are still held.
+            memory: self.memory.report(),
+            focus_distance: focus,
+            wall_seconds: started.elapsed().as_secs_f64(),
+            layer_stats,
+            trace_stats,
+            secondary,
+        })
+    }
+
+    /// Primary layers and N-buffers: the camera's guard-banded layered image with its depth
+    /// bounds; only the layers and the bounds are read from here on, so the build's records,
+    /// bins, histogram and depth ranges go before the secondary stage allocates its own.
+    fn camera_layers(&mut self, camera: &Camera, settings: &RenderSettings, timings: &mut Vec<PassTiming>) -> Result<LayerImage> {
+        let (w, h) = (settings.width, settings.height);
+        let view = primary::trace::layer_view(camera, w, h, primary::trace::guard_band(&settings.layered, w, h));
+        let ls = LayerSettings::for_camera(&settings.layered, view.width, view.height);
+        let mut gpu = Gpu::new(&self.ctx, &self.memory, &self.commands, self.scene.as_ref());
+        let mut image = self.primary.build(&mut gpu, &view, &ls)?;
+        merge_timings(timings, &image.timings);
+        image.release_build_buffers();
+        Ok(image)
+    }
+
+    /// Classification: the camera's specular pixels in clusters and the secondary stage's
+    /// buffers, for scenes with mirrors or glass seen as such; `None` without any.
+    fn classify(&mut self, layers: &LayerImage, settings: &RenderSettings, timings: &mut Vec<PassTiming>) -> Result<Option<SecondaryFrame>> {
+        let specular = self.scene.as_ref().is_some_and(|s| s.materials_diffuse.is_some()) && !settings.all_diffuse;
+        if !(settings.secondary.enabled && specular) {
+            return Ok(None);
+        }
+        let margin = (layers.width - settings.width) / 2;
+        let mut gpu = Gpu::new(&self.ctx, &self.memory, &self.commands, self.scene.as_ref());
+        self.secondary.prepare(&mut gpu, layers, margin, settings, timings)
+    }
+
+    /// The frame's own buffers: the accumulation, and with the layers the trace's counters
+    /// (and the stand-in of set 2 when there is no secondary stage).
+    fn frame_buffers(&self, settings: &RenderSettings, layered: Option<&LayeredFrame>) -> Result<FrameBuffers> {
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
+        let pixels = settings.width as u64 * settings.height as u64;
+        let accum_name = if layered.is_some() { "primary.accum" } else { "reference.accum" };
+        let accum = self.memory.create_buffer(accum_name, pixels * 16, storage, MemoryLocation::GpuOnly)?;
+        let layered = match layered {
+            None => None,
+            Some(l) => {
+                let stat_bytes = (primary::trace::STAT_WORDS * 4) as u64;
+                let stats = self.memory.create_buffer("primary.trace_stats", stat_bytes, storage, MemoryLocation::GpuOnly)?;
+                let stats_readback =
+                    self.memory.create_buffer("primary.trace_stats_readback", stat_bytes, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
+                let no_clusters = match l.secondary {
+                    None => Some(self.memory.create_buffer("primary.no_clusters", 256, storage, MemoryLocation::GpuOnly)?),
+                    Some(_) => None,
+                };
+                Some(LayeredTraceBuffers { stats, stats_readback, no_clusters })
+            }
+        };
+        Ok(FrameBuffers { accum, layered })
+    }
+
+    /// Primary trace: every lens sample of every pixel, through the reference tracer's BVH or
+    /// against the camera's layered image (marking the clusters its specular hits reach), in
+    /// submissions of bounded cost.
+    fn primary_trace(
+        &self,
+        settings: &RenderSettings,
+        variant: LensVariant,
+        buffers: &FrameBuffers,
+        layered: Option<&LayeredFrame>,
+        mut progress: Option<&mut dyn FnMut(u64, u64)>,
+        timings: &mut Vec<PassTiming>,
+    ) -> Result<()> {
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
         let pixels = w as u64 * h as u64;
-
-        let mut timings = Vec::new();
-        // The camera's layered image, for the image-space tracer.
-        let mut layers = None;
-        let mut secondary: Option<SecondaryFrame> = None;
-        if settings.tracer == Tracer::Layered {
-            let view = primary::trace::layer_view(camera, w, h, primary::trace::guard_band(&settings.layered, w, h));
-            let ls = LayerSettings {
-                layers: settings.layered.layers,
-                subintervals: settings.layered.subintervals,
-                nbuffer_precision: if settings.layered.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
-                nbuffer_levels: primary::nbuffer::capped_levels(settings.layered.nbuffer_levels, view.width, view.height),
-                depth_bounds: settings.layered.depth_bounds,
-                ..LayerSettings::default()
-            };
-            let mut gpu = Gpu::new(&self.ctx, &mut self.memory, &self.commands, self.scene.as_ref());
-            let mut image = self.primary.build(&mut gpu, &view, &ls)?;
-            merge_timings(&mut timings, &image.timings);
-            // Only the layers and N-buffers are read from here on: the build's records, bins,
-            // histogram and depth ranges go before the secondary stage allocates its own.
-            image.release_build_buffers(&mut gpu);
-            // The secondary stage, for scenes with mirrors or glass seen as such.
-            let specular = self.scene.as_ref().is_some_and(|s| s.materials_diffuse.is_some()) && !settings.all_diffuse;
-            if settings.secondary.enabled && specular {
-                let margin = (image.width - w) / 2;
-                let mut gpu = Gpu::new(&self.ctx, &mut self.memory, &self.commands, self.scene.as_ref());
-                match self.secondary.prepare(&mut gpu, &image, margin, settings, &mut timings) {
-                    Ok(f) => secondary = f,
-                    Err(e) => {
-                        image.destroy(&mut gpu);
-                        return Err(e);
-                    }
-                }
+        let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
+        let (pipeline, pass) = match layered {
+            None => (&self.passes.reference_trace, reference::PASS),
+            Some(_) => (self.passes.layered_trace.get(variant).expect("ensured by render"), primary::trace::PASS),
+        };
+        let accum = &buffers.accum;
+        self.arena.reset()?;
+        let scene_set = self.arena.bind(pipeline, 0, &scene.buffers(settings.all_diffuse))?;
+        let sets = match (layered, &buffers.layered) {
+            (Some(l), Some(t)) => {
+                let pass_set = self.arena.bind(pipeline, 1, &[accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info()])?;
+                // Set 2: the clusters it marks, or stand-ins it never reads.
+                let cluster_set = match (&l.secondary, &t.no_clusters) {
+                    (Some(sf), _) => self.arena.bind(pipeline, 2, &sf.marks_set())?,
+                    (None, Some(stand_in)) => self.arena.bind(pipeline, 2, &[stand_in.info(); primary::trace::MARKS_SET_BINDINGS])?,
+                    (None, None) => unreachable!("a stand-in is allocated without a secondary stage"),
+                };
+                vec![scene_set, pass_set, cluster_set]
             }
-            layers = Some(image);
-        }
-        let variant = primary::trace::LensVariant::new(settings, self.scene.as_ref().expect("checked by prepare_frame_params"), secondary.is_some());
-        if let Err(e) = self.passes.layered_trace.ensure(&self.ctx, variant) {
-            let mut gpu = Gpu::new(&self.ctx, &mut self.memory, &self.commands, self.scene.as_ref());
-            if let Some(sf) = secondary {
-                sf.destroy(&mut gpu);
+            _ => vec![scene_set, self.arena.bind(pipeline, 1, &[accum.info()])?],
+        };
+        // The reference tracer's submissions are bounded by what their rays may cost (a lens
+        // sample sends at most 3 rays: camera, and reflected + refracted at Fresnel glass),
+        // not by their count alone; the layered trace's by rays.
+        let submissions: Vec<reference::Submission> = match layered {
+            None => reference::submissions(n, w, h, settings.rays_per_submission, 3.0 * scene.bvh.expected_cost()),
+            Some(_) => reference::chunks(n, pixels, settings.rays_per_submission)
+                .into_iter()
+                .map(|samples| reference::Submission { samples, rows: (0, h) })
+                .collect(),
+        };
+        let total_rays = pixels * n as u64;
+        for (i, sub) in submissions.into_iter().enumerate() {
+            let (begin, end) = sub.samples;
+            let mut rec = self.commands.begin(&self.ctx)?;
+            if i == 0 {
+                if let Some(t) = &buffers.layered {
+                    rec.fill(t.stats.raw, 0);
+                }
+                if let Some(sf) = layered.and_then(|l| l.secondary.as_ref()) {
+                    sf.record_clear(&rec);
+                }
+                rec.barrier();
             }
-            if let Some(l) = layers {
-                l.destroy(&mut gpu);
+            rec.begin_pass(pass);
+            match layered {
+                None => {
+                    let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, row_begin: sub.rows.0 };
+                    rec.dispatch(pipeline, &sets, &tp, [w, sub.rows.1 - sub.rows.0, 1]);
+                }
+                Some(l) => rec.dispatch(pipeline, &sets, &l.trace_params(settings, (begin, end)), [w, h, 1]),
             }
-            return Err(e);
-        }
-        let ctx = &self.ctx;
-        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
-        let mut frame_buffers: Vec<Buffer> = Vec::new();
-        let result = (|| -> Result<Frame> {
-            let (accum_name, trace_pipeline, trace_pass) = match settings.tracer {
-                Tracer::Reference => ("reference.accum", &self.passes.reference_trace, reference::PASS),
-                Tracer::Layered => ("primary.accum", self.passes.layered_trace.get(variant).expect("built above"), primary::trace::PASS),
-            };
-            // Indices into frame_buffers: 0 accum; with the layers 1 stats, 2 stats readback, 3
-            // the stand-in set 2 (secondary stage off); the readback comes last (see below).
-            frame_buffers.push(self.memory.create_buffer(ctx, accum_name, pixels * 16, storage, MemoryLocation::GpuOnly)?);
-            if layers.is_some() {
-                let stat_bytes = (primary::trace::STAT_WORDS * 4) as u64;
-                frame_buffers.push(self.memory.create_buffer(ctx, "primary.trace_stats", stat_bytes, storage, MemoryLocation::GpuOnly)?);
-                frame_buffers.push(self.memory.create_buffer(ctx, "primary.trace_stats_readback", stat_bytes, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?);
-                if secondary.is_none() {
-                    frame_buffers.push(self.memory.create_buffer(ctx, "primary.no_clusters", 256, storage, MemoryLocation::GpuOnly)?);
-                }
-            }
-            let accum = &frame_buffers[0];
-            self.arena.reset(ctx)?;
-            let scene = self.scene.as_ref().expect("checked");
-            let scene_set = self.arena.bind(ctx, trace_pipeline, 0, &scene.buffers(settings.all_diffuse))?;
-            let pass_set = match &layers {
-                None => self.arena.bind(ctx, trace_pipeline, 1, &[accum.info()])?,
-                Some(l) => {
-                    let stats = &frame_buffers[1];
-                    self.arena.bind(ctx, trace_pipeline, 1, &[accum.info(), l.layers_info(), l.bounds_info(), stats.info()])?
-                }
-            };
-            // Set 2 of the layered trace: the clusters it marks, or stand-ins it never reads.
-            let cluster_set = match (&layers, &secondary) {
-                (None, _) => None,
-                (Some(_), Some(sf)) => Some(self.arena.bind(ctx, trace_pipeline, 2, &sf.marks_set())?),
-                (Some(_), None) => {
-                    let stand_in = &frame_buffers[3];
-                    Some(self.arena.bind(ctx, trace_pipeline, 2, &[stand_in.info(); primary::trace::MARKS_SET_BINDINGS])?)
-                }
-            };
-            let resolve_set = self.arena.bind(ctx, &self.passes.resolve, 0, &[accum.info()])?;
-
-            // The reference tracer's submissions are bounded by what their rays may cost (a lens
-            // sample sends at most 3 rays: camera, and reflected + refracted at Fresnel glass),
-            // not by their count alone; the layered trace's by rays.
-            let submissions: Vec<reference::Submission> = match &layers {
-                None => reference::submissions(n, w, h, settings.rays_per_submission, 3.0 * scene.bvh.expected_cost()),
-                Some(_) => reference::chunks(n, pixels, settings.rays_per_submission)
-                    .into_iter()
-                    .map(|samples| reference::Submission { samples, rows: (0, h) })
-                    .collect(),
-            };
-            let total_rays = pixels * n as u64;
-            for (i, sub) in submissions.into_iter().enumerate() {
-                let (begin, end) = sub.samples;
-                let mut rec = self.commands.begin(ctx)?;
-                if i == 0 {
-                    if layers.is_some() {
-                        rec.fill(frame_buffers[1].raw, 0);
-                    }
-                    if let Some(sf) = &secondary {
-                        sf.record_clear(&rec);
-                    }
-                    rec.barrier();
-                }
-                rec.begin_pass(trace_pass);
-                match &layers {
-                    None => {
-                        let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, row_begin: sub.rows.0 };
-                        rec.dispatch(trace_pipeline, &[scene_set, pass_set], &tp, [w, sub.rows.1 - sub.rows.0, 1]);
-                    }
-                    Some(l) => {
-                        let margin = (l.width - w) / 2;
-                        let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (begin, end, n), l.levels, (l.width, l.height), margin);
-                        let sets = [scene_set, pass_set, cluster_set.expect("bound with the layers")];
-                        rec.dispatch(trace_pipeline, &sets, &tp, [w, h, 1]);
-                    }
-                }
-                rec.end_pass();
-                merge_timings(&mut timings, &self.commands.submit_and_wait(rec)?);
-                if let Some(p) = progress.as_deref_mut() {
-                    p(pixels * begin as u64 + w as u64 * sub.rows.1 as u64 * (end - begin) as u64, total_rays);
-                }
-            }
-            if let (Some(sf), Some(l)) = (secondary.as_mut(), layers.as_mut()) {
-                let margin = (l.width - w) / 2;
-                let tp = primary::trace::LayeredTraceParams::new(&settings.layered, (0, n, n), l.levels, (l.width, l.height), margin);
-                // The secondary stage's lens rays start from the primary trace's stored tile
-                // bounds: the camera's depth bounds go before the cluster images come (the
-                // layers stand in for them in the set).
-                {
-                    let mut gpu = Gpu::new(ctx, &mut self.memory, &self.commands, self.scene.as_ref());
-                    l.release_bounds(&mut gpu);
-                }
-                let camera_set = [accum.info(), l.layers_info(), l.layers_info(), frame_buffers[1].info()];
-                let scene_buffers = scene.buffers(settings.all_diffuse);
-                let mut gpu = Gpu::new(ctx, &mut self.memory, &self.commands, self.scene.as_ref());
-                self.secondary.run(&mut gpu, &mut self.primary, sf, &scene_buffers, &camera_set, tp, settings, &mut timings)?;
-            }
-            // What the secondary stage and the layers have to say, read before they go: the
-            // readback is allocated after them, so that it never adds to the frame's peak.
-            let secondary_report = match secondary.take() {
-                Some(sf) => {
-                    let mut gpu = Gpu::new(ctx, &mut self.memory, &self.commands, self.scene.as_ref());
-                    let report = sf.report(&mut gpu);
-                    sf.destroy(&mut gpu);
-                    Some(report?)
-                }
-                None => None,
-            };
-            let layer_stats = layers.as_ref().map(|l| l.stats);
-            if let Some(l) = layers.take() {
-                let mut gpu = Gpu::new(ctx, &mut self.memory, &self.commands, self.scene.as_ref());
-                l.destroy(&mut gpu);
-            }
-            let readback = self.memory.create_buffer(ctx, "readback", pixels * 16, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
-            frame_buffers.push(readback);
-            let (accum, readback) = (&frame_buffers[0], frame_buffers.last().expect("just pushed"));
-            let mut rec = self.commands.begin(ctx)?;
-            rec.barrier();
-            rec.begin_pass(resolve::PASS);
-            let rp = resolve::ResolveParams { pixel_count: pixels as u32, sample_count: n, _pad: [0; 2] };
-            rec.dispatch_linear(&self.passes.resolve, &[resolve_set], &rp, pixels);
             rec.end_pass();
-            rec.barrier();
-            rec.copy_buffer(accum.raw, readback.raw, pixels * 16);
-            if layer_stats.is_some() {
-                rec.copy_buffer(frame_buffers[1].raw, frame_buffers[2].raw, (primary::trace::STAT_WORDS * 4) as u64);
+            merge_timings(timings, &self.commands.submit_and_wait(rec)?);
+            if let Some(p) = progress.as_deref_mut() {
+                p(pixels * begin as u64 + w as u64 * sub.rows.1 as u64 * (end - begin) as u64, total_rays);
             }
-            rec.barrier_to_host();
-            merge_timings(&mut timings, &self.commands.submit_and_wait(rec)?);
+        }
+        Ok(())
+    }
 
-            let raw: &[[f32; 4]] = bytemuck::cast_slice(readback.mapped().expect("readback is host-visible"));
-            let nonfinite_samples = raw.iter().map(|p| p[3] as u64).sum();
-            let trace_stats = layer_stats.map(|_| {
-                let words: &[u32] = bytemuck::cast_slice(frame_buffers[2].mapped().expect("host-visible"));
-                primary::trace::TraceStats::from_words(words)
-            });
-            Ok(Frame {
-                width: w,
-                height: h,
-                pixels: raw.iter().map(|p| [p[0], p[1], p[2]]).collect(),
-                nonfinite_samples,
-                timings: std::mem::take(&mut timings),
-                memory: self.memory.report(),
-                focus_distance: focus,
-                wall_seconds: started.elapsed().as_secs_f64(),
-                layer_stats,
-                trace_stats,
-                secondary: secondary_report,
-            })
-        })();
-        for b in frame_buffers {
-            self.memory.free(ctx, b);
+    /// Per-cluster images and trace: each marked cluster's layered image, then its secondary
+    /// rays, gathered into the accumulation (a frame without a secondary stage skips this).
+    fn cluster_trace(&mut self, settings: &RenderSettings, buffers: &FrameBuffers, layered: &mut LayeredFrame, timings: &mut Vec<PassTiming>) -> Result<()> {
+        let (Some(sf), Some(t)) = (layered.secondary.as_mut(), &buffers.layered) else { return Ok(()) };
+        let l = &mut layered.layers;
+        let margin = (l.width - settings.width) / 2;
+        let n = settings.lens_samples;
+        let tp = LayeredTraceParams::new(&settings.layered, (0, n, n), l.levels, (l.width, l.height), margin);
+        // The secondary stage's lens rays start from the primary trace's stored tile bounds:
+        // the camera's depth bounds go before the cluster images come (the layers stand in for
+        // them in the set).
+        l.release_bounds();
+        let camera_set = [buffers.accum.info(), l.layers_info(), l.layers_info(), t.stats.info()];
+        let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
+        let scene_buffers = scene.buffers(settings.all_diffuse);
+        let mut gpu = Gpu::new(&self.ctx, &self.memory, &self.commands, Some(scene));
+        self.secondary.run(&mut gpu, &mut self.primary, sf, &scene_buffers, &camera_set, tp, settings, timings)
+    }
+
+    /// Resolve and readback: the accumulation divided by the sample count, copied to the host
+    /// with the primary trace's counters.
+    fn resolve_and_read_back(&self, settings: &RenderSettings, buffers: &FrameBuffers, timings: &mut Vec<PassTiming>) -> Result<Buffer> {
+        let pixels = settings.width as u64 * settings.height as u64;
+        let resolve_set = self.arena.bind(&self.passes.resolve, 0, &[buffers.accum.info()])?;
+        let readback = self.memory.create_buffer("readback", pixels * 16, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
+        let mut rec = self.commands.begin(&self.ctx)?;
+        rec.barrier();
+        rec.begin_pass(resolve::PASS);
+        let rp = resolve::ResolveParams { pixel_count: pixels as u32, sample_count: settings.lens_samples, _pad: [0; 2] };
+        rec.dispatch_linear(&self.passes.resolve, &[resolve_set], &rp, pixels);
+        rec.end_pass();
+        rec.barrier();
+        rec.copy_buffer(buffers.accum.raw, 0, readback.raw, 0, pixels * 16);
+        if let Some(t) = &buffers.layered {
+            rec.copy_buffer(t.stats.raw, 0, t.stats_readback.raw, 0, (primary::trace::STAT_WORDS * 4) as u64);
         }
-        let mut gpu = Gpu::new(&self.ctx, &mut self.memory, &self.commands, self.scene.as_ref());
-        if let Some(sf) = secondary {
-            sf.destroy(&mut gpu);
-        }
-        if let Some(l) = layers {
-            l.destroy(&mut gpu);
-        }
-        result
+        rec.barrier_to_host();
+        merge_timings(timings, &self.commands.submit_and_wait(rec)?);
+        Ok(readback)
     }
 }
 
-/// Copies `bytes` into a new device-local storage buffer through a staging buffer.
-fn upload_buffer(ctx: &Context, memory: &mut Memory, commands: &Commands, name: &str, bytes: &[u8]) -> Result<Buffer> {
-    let usage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
-    let buffer = memory.create_buffer(ctx, name, bytes.len() as u64, usage, MemoryLocation::GpuOnly)?;
-    if bytes.is_empty() {
-        return Ok(buffer);
-    }
-    let staging_name = format!("{name}.staging");
-    let mut staging = match memory.create_buffer(ctx, &staging_name, bytes.len() as u64, vk::BufferUsageFlags::TRANSFER_SRC, MemoryLocation::CpuToGpu) {
-        Ok(s) => s,
-        Err(e) => {
-            memory.free(ctx, buffer);
-            return Err(e);
-        }
-    };
-    staging.mapped_mut().expect("staging is host-visible")[..bytes.len()].copy_from_slice(bytes);
-    let result = (|| {
-        let rec = commands.begin(ctx)?;
-        rec.copy_buffer(staging.raw, buffer.raw, bytes.len() as u64);
-        rec.barrier();
-        commands.submit_and_wait(rec)
-    })();
-    memory.free(ctx, staging);
-    match result {
-        Ok(_) => Ok(buffer),
-        Err(e) => {
-            memory.free(ctx, buffer);
-            Err(e)
-        }
-    }
+/// Statistics: the resolved pixels and the count of non-finite lens samples, from the readback.
+fn decode_pixels(readback: &Buffer) -> (Vec<[f32; 3]>, u64) {
+    let raw: &[[f32; 4]] = bytemuck::cast_slice(readback.mapped().expect("readback is host-visible"));
+    (raw.iter().map(|p| [p[0], p[1], p[2]]).collect(), raw.iter().map(|p| p[3] as u64).sum())
 }
 
 impl Drop for Engine {
     fn drop(&mut self) {
-        let ctx = &self.ctx;
-        // A submission timed out and may still be running (lavapipe has no watchdog): nothing
-        // it might use is destroyed, everything is leaked (Error::Timeout says the engine is
-        // done); waiting here would be the very hang the timeout exists to avoid.
-        if ctx.is_abandoned() {
-            self.memory.abandon();
-            return;
+        // A submission timed out and may still be running (lavapipe has no watchdog): every
+        // owner leaks what it holds instead (`Context::is_abandoned`; Error::Timeout says the
+        // engine is done); waiting here would be the very hang the timeout exists to avoid.
+        if !self.ctx.is_abandoned() {
+            unsafe {
+                let _ = self.ctx.device.device_wait_idle();
+            }
         }
-        unsafe {
-            let _ = ctx.device.device_wait_idle();
-        }
-        self.passes.reference_trace.destroy(ctx);
-        self.passes.layered_trace.destroy(ctx);
-        self.passes.resolve.destroy(ctx);
-        self.primary.destroy(ctx);
-        self.secondary.destroy(ctx);
-        self.arena.destroy(ctx);
-        self.commands.destroy(ctx);
-        if let Some(s) = self.scene.take() {
-            s.destroy(ctx, &mut self.memory);
-        }
-        self.memory.destroy();
+        // The fields drop next, each freeing its own objects.
     }
 }

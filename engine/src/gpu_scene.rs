@@ -12,7 +12,7 @@ use glam::Vec3;
 use crate::bvh::{self, Bvh};
 use crate::error::{Error, Result};
 use crate::scene::{Environment, Material, MaterialKind, Scene};
-use crate::vk::{Buffer, Context, Memory, MemoryLocation};
+use crate::vk::{Buffer, Memory, MemoryLocation};
 
 pub const MAX_LIGHTS: usize = 4;
 /// Bits of `SceneParams::counts[3]`, as `FLAG_*` in `glsl/common/scene.glsl`.
@@ -108,15 +108,6 @@ impl GpuScene {
             self.params.info(),
         ]
     }
-
-    pub fn destroy(self, ctx: &Context, memory: &mut Memory) {
-        if let Some(b) = self.materials_diffuse {
-            memory.free(ctx, b);
-        }
-        for b in [self.vertices, self.triangles, self.materials, self.tri_geometry, self.chunk_bounds, self.bvh_nodes, self.texture_info, self.texels, self.params] {
-            memory.free(ctx, b);
-        }
-    }
 }
 
 /// Triangles a chunk of `GpuScene::chunk_bounds` holds: one workgroup of the cull.
@@ -150,12 +141,7 @@ fn chunk_bounds(geometry: &[[Vec3; 3]]) -> Vec<[f32; 4]> {
 
 /// Builds the BVH and the device arrays; `upload` copies host bytes into a new named
 /// device-local buffer.
-pub fn build(
-    scene: &Scene,
-    ctx: &Context,
-    memory: &mut Memory,
-    upload: &mut dyn FnMut(&Context, &mut Memory, &str, &[u8]) -> Result<Buffer>,
-) -> Result<GpuScene> {
+pub fn build(scene: &Scene, memory: &Memory, upload: &mut dyn FnMut(&str, &[u8]) -> Result<Buffer>) -> Result<GpuScene> {
     if scene.lights.len() > MAX_LIGHTS {
         return Err(Error::Settings(format!("{} directional lights; the engine supports {MAX_LIGHTS}", scene.lights.len())));
     }
@@ -197,27 +183,25 @@ pub fn build(
     }
     p.counts = [scene.lights.len() as u32, triangles.len() as u32, bvh.nodes.len() as u32, 0];
 
-    let vertices = upload(ctx, memory, "scene.vertices", bytemuck::cast_slice(&scene.vertices))?;
-    let triangles_buf = upload(ctx, memory, "scene.triangles", bytemuck::cast_slice(&triangles))?;
-    let materials = upload(ctx, memory, "scene.materials", bytemuck::cast_slice(&scene.materials))?;
+    let vertices = upload("scene.vertices", bytemuck::cast_slice(&scene.vertices))?;
+    let triangles_buf = upload("scene.triangles", bytemuck::cast_slice(&triangles))?;
+    let materials = upload("scene.materials", bytemuck::cast_slice(&scene.materials))?;
     let materials_diffuse = if scene.has_specular() {
         let diffuse: Vec<Material> = scene
             .materials
             .iter()
             .map(|m| if m.is_specular() { Material { kind: MaterialKind::Diffuse as u32, ..*m } } else { *m })
             .collect();
-        Some(upload(ctx, memory, "scene.materials_diffuse", bytemuck::cast_slice(&diffuse))?)
+        Some(upload("scene.materials_diffuse", bytemuck::cast_slice(&diffuse))?)
     } else {
         None
     };
-    let tri_geometry = upload(ctx, memory, "scene.tri_geometry", bytemuck::cast_slice(&tri_geometry))?;
-    let chunk_bounds = upload(ctx, memory, "scene.chunk_bounds", bytemuck::cast_slice(&chunk_bounds(&geometry)))?;
-    let bvh_nodes = upload(ctx, memory, "scene.bvh_nodes", bytemuck::cast_slice(&bvh.nodes))?;
-    let texture_info = upload(ctx, memory, "scene.texture_info", bytemuck::cast_slice(&infos))?;
-    let texels_buf = upload(ctx, memory, "scene.texels", bytemuck::cast_slice(&pack_texels(&texels)))?;
-    let params = memory.create_buffer(
-        ctx,
-        "scene.params",
+    let tri_geometry = upload("scene.tri_geometry", bytemuck::cast_slice(&tri_geometry))?;
+    let chunk_bounds = upload("scene.chunk_bounds", bytemuck::cast_slice(&chunk_bounds(&geometry)))?;
+    let bvh_nodes = upload("scene.bvh_nodes", bytemuck::cast_slice(&bvh.nodes))?;
+    let texture_info = upload("scene.texture_info", bytemuck::cast_slice(&infos))?;
+    let texels_buf = upload("scene.texels", bytemuck::cast_slice(&pack_texels(&texels)))?;
+    let params = memory.create_buffer("scene.params",
         std::mem::size_of::<SceneParams>() as u64,
         vk::BufferUsageFlags::UNIFORM_BUFFER,
         MemoryLocation::CpuToGpu,

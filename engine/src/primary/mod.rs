@@ -18,7 +18,7 @@
 //! | `primary/depth_pyramid` | `pyramid` | a cluster image's depth bounds: conservative ranges, then 2x2 reductions |
 //!
 //! Every buffer is allocated through `crate::vk::Memory` under a name `<prefix>.<buffer>` and
-//! freed by `LayerImage::destroy`. Bounded buffers (setup records, bin pairs) count what did not
+//! freed when the `LayerImage` drops (or before, by `release_build_buffers` and `release_bounds`). Bounded buffers (setup records, bin pairs) count what did not
 //! fit; `build` grows them and runs again when that happens (`LayerSettings::grow_on_overflow`).
 
 pub mod nbuffer;
@@ -34,7 +34,7 @@ use crate::error::{Error, Result};
 use crate::gpu_scene::GpuScene;
 use crate::scene::Camera;
 pub use crate::settings::DepthBounds;
-use crate::settings::MAX_IMAGE_SIDE;
+use crate::settings::{LayeredSettings, MAX_IMAGE_SIDE};
 use crate::vk::commands::{merge_timings, Recorder};
 use crate::vk::pipeline::DescriptorArena;
 use crate::vk::{Buffer, ComputePipeline, Context, MemoryLocation, PassTiming};
@@ -200,6 +200,19 @@ const MAX_SUBINTERVALS: u32 = 2048;
 const DEFAULT_MAX_RECORDS: u64 = 1 << 19;
 
 impl LayerSettings {
+    /// The camera's layered image of a frame of the layered tracer, at the guard-banded size
+    /// `width` x `height`.
+    pub fn for_camera(s: &LayeredSettings, width: u32, height: u32) -> Self {
+        LayerSettings {
+            layers: s.layers,
+            subintervals: s.subintervals,
+            nbuffer_precision: if s.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
+            nbuffer_levels: nbuffer::capped_levels(s.nbuffer_levels, width, height),
+            depth_bounds: s.depth_bounds,
+            ..LayerSettings::default()
+        }
+    }
+
     pub fn validate(&self, width: u32, height: u32) -> Result<()> {
         let bad = |m: String| Err(Error::Settings(format!("layer settings: {m}")));
         if self.layers == 0 || self.layers > peel::MAX_LAYERS {
@@ -469,10 +482,7 @@ impl LayerImage {
             buffers: Vec::new(),
         };
         image.buffers = (0..BUFFER_COUNT).map(|_| None).collect();
-        if let Err(e) = image.allocate_missing(gpu) {
-            image.destroy(gpu);
-            return Err(e);
-        }
+        image.allocate_missing(gpu)?;
         Ok(image)
     }
 
@@ -492,7 +502,7 @@ impl LayerImage {
         let specs = buffer_specs(&self.settings, self.width, self.height, self.triangle_count, self.record_capacity, self.pair_capacity);
         let spec = &specs[which];
         let name = format!("{}.{}", self.prefix, spec.name);
-        self.buffers[which] = Some(gpu.memory.create_buffer(gpu.ctx, &name, spec.bytes, spec.usage, spec.location)?);
+        self.buffers[which] = Some(gpu.memory.create_buffer(&name, spec.bytes, spec.usage, spec.location)?);
         Ok(())
     }
 
@@ -500,20 +510,16 @@ impl LayerImage {
     /// per-pixel depth range and histogram, the fragment counts), keeping the layers and the
     /// N-buffers: at 800x600 with the default settings over 100K triangles, 15.7 MB of 50.3 MB.
     /// The next `render` allocates them again.
-    pub fn release_build_buffers(&mut self, gpu: &mut Gpu) {
+    pub fn release_build_buffers(&mut self) {
         for which in [RECORDS, BINS, BIN_RANGE, PAIRS, PIXEL_RANGE, HISTOGRAM, FRAGMENT_COUNTS, SMALL_RECORDS, TEXEL_RANGE, DISPATCH_ARGS, KEPT_TRIANGLES, KEPT_CHUNKS] {
-            if let Some(b) = self.buffers[which].take() {
-                gpu.memory.free(gpu.ctx, b);
-            }
+            self.buffers[which] = None;
         }
     }
 
     /// Frees the depth bounds (N-buffers or pyramid), once no pass reads them: they come back
     /// with the next `render` (or `build_nbuffers`).
-    pub fn release_bounds(&mut self, gpu: &mut Gpu) {
-        if let Some(b) = self.buffers[NBUFFER].take() {
-            gpu.memory.free(gpu.ctx, b);
-        }
+    pub fn release_bounds(&mut self) {
+        self.buffers[NBUFFER] = None;
     }
 
     /// Allocates the N-buffers if they are not there.
@@ -522,13 +528,6 @@ impl LayerImage {
             self.allocate(gpu, NBUFFER)?;
         }
         Ok(())
-    }
-
-    /// Frees every buffer.
-    pub fn destroy(mut self, gpu: &mut Gpu) {
-        for b in self.buffers.drain(..).flatten() {
-            gpu.memory.free(gpu.ctx, b);
-        }
     }
 
     fn buffer(&self, which: usize) -> Result<&Buffer> {
@@ -552,9 +551,8 @@ impl LayerImage {
         self.record_capacity = records;
         self.pair_capacity = pairs;
         for which in [RECORDS, PAIRS, SMALL_RECORDS] {
-            if let Some(old) = self.buffers[which].take() {
-                gpu.memory.free(gpu.ctx, old);
-            }
+            // Dropped before its successor is allocated.
+            self.buffers[which] = None;
             self.allocate(gpu, which)?;
         }
         Ok(())
@@ -577,42 +575,12 @@ impl LayerImage {
 
     /// Copies `bytes` from `offset` of buffer `which` to the host.
     fn read(&self, gpu: &mut Gpu, which: usize, offset: u64, bytes: u64) -> Result<Vec<u8>> {
-        let src = self.buffer(which)?.raw;
-        let name = format!("{}.readback", self.prefix);
-        let readback = gpu.memory.create_buffer(gpu.ctx, &name, bytes, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
-        let result = (|| {
-            let rec = gpu.commands.begin(gpu.ctx)?;
-            rec.barrier();
-            let region = [vk::BufferCopy { src_offset: offset, dst_offset: 0, size: bytes }];
-            unsafe { gpu.ctx.device.cmd_copy_buffer(rec.cb, src, readback.raw, &region) };
-            rec.barrier_to_host();
-            gpu.commands.submit_and_wait(rec)?;
-            Ok(readback.mapped().expect("readback is host-visible")[..bytes as usize].to_vec())
-        })();
-        gpu.memory.free(gpu.ctx, readback);
-        result
+        gpu.read(self.buffer(which)?, offset, bytes, &format!("{}.readback", self.prefix))
     }
 
     /// Copies host bytes into buffer `which` through a staging buffer.
     fn write(&self, gpu: &mut Gpu, which: usize, bytes: &[u8]) -> Result<()> {
-        let dst = self.buffer(which)?;
-        if bytes.len() as u64 > dst.size {
-            return Err(Error::Usage(format!("{} bytes do not fit {} ({} bytes)", bytes.len(), dst.name, dst.size)));
-        }
-        let dst = dst.raw;
-        let name = format!("{}.staging", self.prefix);
-        let mut staging =
-            gpu.memory.create_buffer(gpu.ctx, &name, bytes.len() as u64, vk::BufferUsageFlags::TRANSFER_SRC, MemoryLocation::CpuToGpu)?;
-        staging.mapped_mut().expect("staging is host-visible")[..bytes.len()].copy_from_slice(bytes);
-        let result = (|| {
-            let rec = gpu.commands.begin(gpu.ctx)?;
-            rec.barrier();
-            rec.copy_buffer(staging.raw, dst, bytes.len() as u64);
-            rec.barrier();
-            gpu.commands.submit_and_wait(rec).map(|_| ())
-        })();
-        gpu.memory.free(gpu.ctx, staging);
-        result
+        gpu.write(self.buffer(which)?, 0, bytes, &format!("{}.staging", self.prefix))
     }
 
     /// Every layer texel, read back.
@@ -708,41 +676,14 @@ pub struct PrimaryLayers {
 
 impl PrimaryLayers {
     pub fn new(ctx: &Context) -> Result<Self> {
-        let mut raster = raster::RasterPasses::new(ctx)?;
-        let mut peel = peel::PeelPasses::new();
-        let mut made: Vec<ComputePipeline> = Vec::new();
-        let result = (|| {
-            made.push(nbuffer::pipeline(ctx)?);
-            made.push(pyramid::pipeline(ctx)?);
-            made.push(crate::vk::indirect::pipeline(ctx)?);
-            DescriptorArena::new(ctx, 16)
-        })();
-        match result {
-            Ok(arena) => {
-                let dispatch_args = made.pop().expect("three pipelines");
-                let pyramid = made.pop().expect("three pipelines");
-                let nbuffer = made.pop().expect("three pipelines");
-                Ok(PrimaryLayers { raster, peel, nbuffer, pyramid, dispatch_args, arena })
-            }
-            Err(e) => {
-                for mut p in made {
-                    p.destroy(ctx);
-                }
-                raster.destroy(ctx);
-                peel.destroy(ctx);
-                Err(e)
-            }
-        }
-    }
-
-    /// Destroys the pipelines and the descriptor pool (call before the engine goes).
-    pub fn destroy(&mut self, ctx: &Context) {
-        self.raster.destroy(ctx);
-        self.peel.destroy(ctx);
-        self.nbuffer.destroy(ctx);
-        self.pyramid.destroy(ctx);
-        self.dispatch_args.destroy(ctx);
-        self.arena.destroy(ctx);
+        Ok(PrimaryLayers {
+            raster: raster::RasterPasses::new(ctx)?,
+            peel: peel::PeelPasses::new(),
+            nbuffer: nbuffer::pipeline(ctx)?,
+            pyramid: pyramid::pipeline(ctx)?,
+            dispatch_args: crate::vk::indirect::pipeline(ctx)?,
+            arena: DescriptorArena::new(ctx, 16)?,
+        })
     }
 
     /// Builds the layered image of the engine's scene seen from `view`, in new buffers named
@@ -751,13 +692,8 @@ impl PrimaryLayers {
         view.validate()?;
         let triangles = gpu.scene.ok_or_else(|| Error::Usage("no scene: call set_scene first".into()))?.triangle_count;
         let mut image = LayerImage::new(gpu, "primary", view.width, view.height, settings, triangles)?;
-        match self.render(gpu, view, &mut image) {
-            Ok(()) => Ok(image),
-            Err(e) => {
-                image.destroy(gpu);
-                Err(e)
-            }
-        }
+        self.render(gpu, view, &mut image)?;
+        Ok(image)
     }
 
     /// Rebuilds `image` (same size and settings, its buffers reused) from `view`.
@@ -827,33 +763,26 @@ impl PrimaryLayers {
         let params = RasterParams { size: [n * raster::BIN_SIZE, raster::BIN_SIZE, n, 1], ..Default::default() };
         let host = MemoryLocation::CpuToGpu;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
-        let mut made: Vec<Buffer> = Vec::new();
-        let result = (|| -> Result<(Vec<u32>, u32)> {
-            made.push(gpu.memory.create_buffer(ctx, "test.scan_params", 256, vk::BufferUsageFlags::UNIFORM_BUFFER, host)?);
-            made.push(gpu.memory.create_buffer(ctx, "test.scan_bins", n as u64 * raster::BIN_BYTES, storage, MemoryLocation::GpuToCpu)?);
-            made.push(gpu.memory.create_buffer(ctx, "test.scan_stats", 64 * 4, storage, MemoryLocation::GpuToCpu)?);
-            made[0].mapped_mut().expect("host-visible")[..std::mem::size_of::<RasterParams>()].copy_from_slice(bytemuck::bytes_of(&params));
-            let words: Vec<u32> = counts.iter().flat_map(|&c| [c, 0, 0, 0]).collect();
-            made[1].mapped_mut().expect("host-visible")[..words.len() * 4].copy_from_slice(bytemuck::cast_slice(&words));
-            made[2].mapped_mut().expect("host-visible").fill(0);
-            self.arena.reset(ctx)?;
-            let set = self.arena.bind(ctx, &self.raster.scan, 0, &[made[0].info(), made[1].info(), made[2].info()])?;
-            let mut rec = gpu.commands.begin(ctx)?;
-            rec.barrier();
-            rec.begin_pass(raster::SCAN_PASS);
-            rec.dispatch(&self.raster.scan, &[set], &(), [1, 1, 1]);
-            rec.end_pass();
-            rec.barrier_to_host();
-            gpu.commands.submit_and_wait(rec)?;
-            let bins: &[u32] = bytemuck::cast_slice(&made[1].mapped().expect("host-visible")[..words.len() * 4]);
-            let firsts = bins.chunks_exact(4).map(|b| b[1]).collect();
-            let stats: &[u32] = bytemuck::cast_slice(&made[2].mapped().expect("host-visible")[..64 * 4]);
-            Ok((firsts, stats[1]))
-        })();
-        for b in made {
-            gpu.memory.free(ctx, b);
-        }
-        result
+        let mut scan_params = gpu.memory.create_buffer("test.scan_params", 256, vk::BufferUsageFlags::UNIFORM_BUFFER, host)?;
+        let mut scan_bins = gpu.memory.create_buffer("test.scan_bins", n as u64 * raster::BIN_BYTES, storage, MemoryLocation::GpuToCpu)?;
+        let mut scan_stats = gpu.memory.create_buffer("test.scan_stats", 64 * 4, storage, MemoryLocation::GpuToCpu)?;
+        scan_params.mapped_mut().expect("host-visible")[..std::mem::size_of::<RasterParams>()].copy_from_slice(bytemuck::bytes_of(&params));
+        let words: Vec<u32> = counts.iter().flat_map(|&c| [c, 0, 0, 0]).collect();
+        scan_bins.mapped_mut().expect("host-visible")[..words.len() * 4].copy_from_slice(bytemuck::cast_slice(&words));
+        scan_stats.mapped_mut().expect("host-visible").fill(0);
+        self.arena.reset()?;
+        let set = self.arena.bind(&self.raster.scan, 0, &[scan_params.info(), scan_bins.info(), scan_stats.info()])?;
+        let mut rec = gpu.commands.begin(ctx)?;
+        rec.barrier();
+        rec.begin_pass(raster::SCAN_PASS);
+        rec.dispatch(&self.raster.scan, &[set], &(), [1, 1, 1]);
+        rec.end_pass();
+        rec.barrier_to_host();
+        gpu.commands.submit_and_wait(rec)?;
+        let bins: &[u32] = bytemuck::cast_slice(&scan_bins.mapped().expect("host-visible")[..words.len() * 4]);
+        let firsts = bins.chunks_exact(4).map(|b| b[1]).collect();
+        let stats: &[u32] = bytemuck::cast_slice(&scan_stats.mapped().expect("host-visible")[..64 * 4]);
+        Ok((firsts, stats[1]))
     }
 
     /// Builds the N-buffers of `image` from the layer texels it holds (after `upload_layers`).
@@ -862,10 +791,10 @@ impl PrimaryLayers {
             return Err(Error::Usage("the image keeps a depth pyramid, built with its layers".into()));
         }
         image.allocate_nbuffers(gpu)?;
-        self.arena.reset(gpu.ctx)?;
+        self.arena.reset()?;
         // Without the build's histogram, level 0 tallies nothing (any buffer stands in).
         let histogram = image.buffers[HISTOGRAM].as_ref().map(|b| b.info());
-        let set = self.arena.bind(gpu.ctx, &self.nbuffer, 0, &[image.info(LAYERS), image.info(NBUFFER), histogram.unwrap_or_else(|| image.info(LAYERS)), image.info(STATS)])?;
+        let set = self.arena.bind(&self.nbuffer, 0, &[image.info(LAYERS), image.info(NBUFFER), histogram.unwrap_or_else(|| image.info(LAYERS)), image.info(STATS)])?;
         let mut rec = gpu.commands.begin(gpu.ctx)?;
         rec.barrier();
         self.record_nbuffers(&mut rec, image, set, histogram.is_some());
@@ -936,16 +865,16 @@ impl PrimaryLayers {
             [..std::mem::size_of::<RasterParams>()]
             .copy_from_slice(bytemuck::bytes_of(&params));
 
-        self.arena.reset(ctx)?;
+        self.arena.reset()?;
         let i = |w| image.info(w);
         let r = &self.raster;
         let p = &self.peel;
-        let scene_set = self.arena.bind(ctx, &r.setup, 0, &scene.buffers(false))?;
-        let setup_set = self.arena.bind(ctx, &r.setup, 1, &[i(PARAMS), i(RECORDS), i(BINS), i(BIN_RANGE), i(STATS), i(SMALL_RECORDS), i(KEPT_TRIANGLES)])?;
-        let cull_set = self.arena.bind(ctx, &r.cull, 1, &[i(PARAMS), i(STATS), i(KEPT_TRIANGLES), i(KEPT_CHUNKS)])?;
-        let chunk_set = self.arena.bind(ctx, &r.cull_chunks, 0, &[i(PARAMS), i(STATS), scene.chunk_bounds.info(), i(KEPT_CHUNKS)])?;
-        let scan_set = self.arena.bind(ctx, &r.scan, 0, &[i(PARAMS), i(BINS), i(STATS)])?;
-        let scatter_set = self.arena.bind(ctx, &r.scatter, 0, &[i(PARAMS), i(RECORDS), i(BINS), i(PAIRS), i(STATS)])?;
+        let scene_set = self.arena.bind(&r.setup, 0, &scene.buffers(false))?;
+        let setup_set = self.arena.bind(&r.setup, 1, &[i(PARAMS), i(RECORDS), i(BINS), i(BIN_RANGE), i(STATS), i(SMALL_RECORDS), i(KEPT_TRIANGLES)])?;
+        let cull_set = self.arena.bind(&r.cull, 1, &[i(PARAMS), i(STATS), i(KEPT_TRIANGLES), i(KEPT_CHUNKS)])?;
+        let chunk_set = self.arena.bind(&r.cull_chunks, 0, &[i(PARAMS), i(STATS), scene.chunk_bounds.info(), i(KEPT_CHUNKS)])?;
+        let scan_set = self.arena.bind(&r.scan, 0, &[i(PARAMS), i(BINS), i(STATS)])?;
+        let scatter_set = self.arena.bind(&r.scatter, 0, &[i(PARAMS), i(RECORDS), i(BINS), i(PAIRS), i(STATS)])?;
         let raster_buffers = [
             i(PARAMS),
             i(RECORDS),
@@ -967,12 +896,12 @@ impl PrimaryLayers {
         let (histogram, histogram_small) = (p.histogram(debug), p.histogram_small(debug));
         let (buckets, buckets_small) = (p.buckets(ranges), p.buckets_small(ranges));
         // One layout serves the four geometry pipelines: a set bound for one binds for all.
-        let raster_set = self.arena.bind(ctx, histogram, 0, &raster_buffers)?;
-        let args_set = self.arena.bind(ctx, &self.dispatch_args, 0, &[i(STATS), i(DISPATCH_ARGS)])?;
+        let raster_set = self.arena.bind(histogram, 0, &raster_buffers)?;
+        let args_set = self.arena.bind(&self.dispatch_args, 0, &[i(STATS), i(DISPATCH_ARGS)])?;
         let bounds_set = match (s.depth_bounds, s.nbuffers_in_build) {
-            (DepthBounds::NBuffers, true) => Some(self.arena.bind(ctx, &self.nbuffer, 0, &[i(LAYERS), i(NBUFFER), i(HISTOGRAM), i(STATS)])?),
+            (DepthBounds::NBuffers, true) => Some(self.arena.bind(&self.nbuffer, 0, &[i(LAYERS), i(NBUFFER), i(HISTOGRAM), i(STATS)])?),
             (DepthBounds::NBuffers, false) => None,
-            (DepthBounds::Pyramid, _) => Some(self.arena.bind(ctx, &self.pyramid, 0, &[i(LAYERS), i(NBUFFER), i(TEXEL_RANGE), i(HISTOGRAM), i(STATS)])?),
+            (DepthBounds::Pyramid, _) => Some(self.arena.bind(&self.pyramid, 0, &[i(LAYERS), i(NBUFFER), i(TEXEL_RANGE), i(HISTOGRAM), i(STATS)])?),
         };
 
         let bins = [params.size[2] * raster::BIN_SIZE, params.size[3] * raster::BIN_SIZE, 1];
@@ -1044,7 +973,7 @@ impl PrimaryLayers {
             (DepthBounds::Pyramid, Some(set)) => self.record_pyramid(&mut rec, image, set),
             _ => {}
         }
-        rec.copy_buffer(b(STATS), b(STATS_READBACK), STAT_WORDS * 4);
+        rec.copy_buffer(b(STATS), 0, b(STATS_READBACK), 0, STAT_WORDS * 4);
         rec.barrier_to_host();
         let timings = gpu.commands.submit_and_wait(rec)?;
 

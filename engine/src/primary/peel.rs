@@ -87,13 +87,6 @@ impl PeelPasses {
     pub fn buckets_small(&self, ranges: bool) -> &ComputePipeline {
         self.buckets_small.get(ranges).expect("ensured before recording")
     }
-
-    pub fn destroy(&mut self, ctx: &Context) {
-        self.histogram.destroy(ctx);
-        self.histogram_small.destroy(ctx);
-        self.buckets.destroy(ctx);
-        self.buckets_small.destroy(ctx);
-    }
 }
 
 impl Default for PeelPasses {

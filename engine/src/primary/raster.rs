@@ -94,43 +94,15 @@ pub struct RasterPasses {
 
 impl RasterPasses {
     pub fn new(ctx: &Context) -> Result<Self> {
-        let mut made: Vec<ComputePipeline> = Vec::new();
-        let builds: [&dyn Fn() -> Result<ComputePipeline>; 6] = [
-            &|| ComputePipeline::new::<CullChunksParams>(ctx, CHUNK_CULL_PASS),
-            &|| ComputePipeline::new::<()>(ctx, CULL_PASS),
+        Ok(RasterPasses {
+            cull_chunks: ComputePipeline::new::<CullChunksParams>(ctx, CHUNK_CULL_PASS)?,
+            cull: ComputePipeline::new::<()>(ctx, CULL_PASS)?,
             // The setup twice: without the clipping code, then with it.
-            &|| ComputePipeline::new::<()>(ctx, SETUP_PASS),
-            &|| ComputePipeline::new_specialized::<()>(ctx, SETUP_PASS, &[1]),
-            &|| ComputePipeline::new::<()>(ctx, SCAN_PASS),
-            &|| ComputePipeline::new::<()>(ctx, SCATTER_PASS),
-        ];
-        for build in builds {
-            match build() {
-                Ok(p) => made.push(p),
-                Err(e) => {
-                    for mut p in made {
-                        p.destroy(ctx);
-                    }
-                    return Err(e);
-                }
-            }
-        }
-        let scatter = made.pop().expect("six pipelines");
-        let scan = made.pop().expect("six pipelines");
-        let setup_clipping = made.pop().expect("six pipelines");
-        let setup = made.pop().expect("six pipelines");
-        let cull = made.pop().expect("six pipelines");
-        let cull_chunks = made.pop().expect("six pipelines");
-        Ok(RasterPasses { cull_chunks, cull, setup, setup_clipping, scan, scatter })
-    }
-
-    pub fn destroy(&mut self, ctx: &Context) {
-        self.cull_chunks.destroy(ctx);
-        self.cull.destroy(ctx);
-        self.setup.destroy(ctx);
-        self.setup_clipping.destroy(ctx);
-        self.scan.destroy(ctx);
-        self.scatter.destroy(ctx);
+            setup: ComputePipeline::new::<()>(ctx, SETUP_PASS)?,
+            setup_clipping: ComputePipeline::new_specialized::<()>(ctx, SETUP_PASS, &[1])?,
+            scan: ComputePipeline::new::<()>(ctx, SCAN_PASS)?,
+            scatter: ComputePipeline::new::<()>(ctx, SCATTER_PASS)?,
+        })
     }
 }
 

@@ -167,19 +167,12 @@ impl Classification {
             return Err(Error::Usage("the specular pixels were not kept: set ClusterSettings::keep_pixels".into()));
         };
         let bytes = self.total_pixels as u64 * std::mem::size_of::<SpecularPixel>() as u64;
-        Ok(bytemuck::pod_collect_to_vec(&read_buffer(gpu, b.raw, bytes)?))
+        Ok(bytemuck::pod_collect_to_vec(&gpu.read(b, 0, bytes, READBACK)?))
     }
 
     /// The table as the GPU holds it now (header and the clusters in use).
     pub fn read_table(&self, gpu: &mut Gpu) -> Result<(ClusterHeader, Vec<GpuCluster>)> {
-        Ok(parse_table(&read_buffer(gpu, self.table.raw, TABLE_BYTES)?))
-    }
-
-    pub fn destroy(self, gpu: &mut Gpu) {
-        gpu.memory.free(gpu.ctx, self.table);
-        if let Some(p) = self.pixels {
-            gpu.memory.free(gpu.ctx, p);
-        }
+        Ok(parse_table(&gpu.read(&self.table, 0, TABLE_BYTES, READBACK)?))
     }
 }
 
@@ -192,20 +185,8 @@ fn parse_table(bytes: &[u8]) -> (ClusterHeader, Vec<GpuCluster>) {
     (header, clusters)
 }
 
-fn read_buffer(gpu: &mut Gpu, src: vk::Buffer, bytes: u64) -> Result<Vec<u8>> {
-    let readback =
-        gpu.memory.create_buffer(gpu.ctx, "secondary.classify_readback", bytes, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
-    let result = (|| {
-        let rec = gpu.commands.begin(gpu.ctx)?;
-        rec.barrier();
-        rec.copy_buffer(src, readback.raw, bytes);
-        rec.barrier_to_host();
-        gpu.commands.submit_and_wait(rec)?;
-        Ok(readback.mapped().expect("readback is host-visible")[..bytes as usize].to_vec())
-    })();
-    gpu.memory.free(gpu.ctx, readback);
-    result
-}
+/// The name of the classification's readback buffers.
+const READBACK: &str = "secondary.classify_readback";
 
 /// The classification's pipelines and the descriptor pool they bind from.
 pub struct Classifier {
@@ -223,57 +204,18 @@ pub struct Classifier {
 
 impl Classifier {
     pub fn new(ctx: &Context) -> Result<Self> {
-        let specs = [SPECULAR_PASS, PLAN_PASS, HISTOGRAM_PASS, INIT_PASS, ASSIGN_PASS, UPDATE_PASS, VIEWS_PASS, EXTENT_PASS];
-        let mut made: Vec<ComputePipeline> = Vec::new();
-        for name in specs {
-            match ComputePipeline::new::<ClassifyParams>(ctx, name) {
-                Ok(p) => made.push(p),
-                Err(e) => {
-                    for p in &mut made {
-                        p.destroy(ctx);
-                    }
-                    return Err(e);
-                }
-            }
-        }
-        let arena = match DescriptorArena::new(ctx, 4) {
-            Ok(a) => a,
-            Err(e) => {
-                for p in &mut made {
-                    p.destroy(ctx);
-                }
-                return Err(e);
-            }
-        };
-        let mut it = made.into_iter();
-        let mut next = || it.next().expect("eight pipelines");
+        let pipeline = |name| ComputePipeline::new::<ClassifyParams>(ctx, name);
         Ok(Classifier {
-            specular: next(),
-            plan: next(),
-            histogram: next(),
-            init: next(),
-            assign: next(),
-            update: next(),
-            views: next(),
-            extent: next(),
-            arena,
+            specular: pipeline(SPECULAR_PASS)?,
+            plan: pipeline(PLAN_PASS)?,
+            histogram: pipeline(HISTOGRAM_PASS)?,
+            init: pipeline(INIT_PASS)?,
+            assign: pipeline(ASSIGN_PASS)?,
+            update: pipeline(UPDATE_PASS)?,
+            views: pipeline(VIEWS_PASS)?,
+            extent: pipeline(EXTENT_PASS)?,
+            arena: DescriptorArena::new(ctx, 4)?,
         })
-    }
-
-    pub fn destroy(&mut self, ctx: &Context) {
-        for p in [
-            &mut self.specular,
-            &mut self.plan,
-            &mut self.histogram,
-            &mut self.init,
-            &mut self.assign,
-            &mut self.update,
-            &mut self.views,
-            &mut self.extent,
-        ] {
-            p.destroy(ctx);
-        }
-        self.arena.destroy(ctx);
     }
 
     /// Classifies the specular pixels of `camera_layers` (the camera's guard-banded layered
@@ -306,35 +248,13 @@ impl Classifier {
             )));
         }
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
-        let table = gpu.memory.create_buffer(gpu.ctx, "secondary.cluster_table", TABLE_BYTES, storage, MemoryLocation::GpuOnly)?;
-        let mut temporaries: Vec<Buffer> = Vec::new();
-        let mut pixels: Option<Buffer> = None;
-        let result = self.run(gpu, camera_layers, margin, width, height, settings, &table, &mut pixels, &mut temporaries);
-        for b in temporaries {
-            gpu.memory.free(gpu.ctx, b);
-        }
-        match result {
-            Ok(parts) => {
-                let pixels = match pixels {
-                    Some(p) if !settings.keep_pixels => {
-                        gpu.memory.free(gpu.ctx, p);
-                        None
-                    }
-                    p => p,
-                };
-                Ok(Classification::from_parts(parts, table, pixels))
-            }
-            Err(e) => {
-                if let Some(p) = pixels {
-                    gpu.memory.free(gpu.ctx, p);
-                }
-                gpu.memory.free(gpu.ctx, table);
-                Err(e)
-            }
-        }
+        let table = gpu.memory.create_buffer("secondary.cluster_table", TABLE_BYTES, storage, MemoryLocation::GpuOnly)?;
+        let (parts, pixels) = self.run(gpu, camera_layers, margin, width, height, settings, &table)?;
+        Ok(Classification::from_parts(parts, table, pixels.filter(|_| settings.keep_pixels)))
     }
 
-    /// The two submissions; the buffers it allocates go to `temporaries` or `pixels`.
+    /// The two submissions; returns with them the specular pixel records (none when there are
+    /// no specular pixels). Its other buffers are freed when it returns.
     #[allow(clippy::too_many_arguments)]
     fn run(
         &mut self,
@@ -345,21 +265,12 @@ impl Classifier {
         height: u32,
         settings: &ClusterSettings,
         table: &Buffer,
-        pixels: &mut Option<Buffer>,
-        temporaries: &mut Vec<Buffer>,
-    ) -> Result<ClassificationParts> {
+    ) -> Result<(ClassificationParts, Option<Buffer>)> {
         let ctx = gpu.ctx;
         let scene = gpu.scene.expect("checked by classify");
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
-        temporaries.push(gpu.memory.create_buffer(ctx, "secondary.classify_work", WORK_BYTES, storage, MemoryLocation::GpuOnly)?);
-        temporaries.push(gpu.memory.create_buffer(
-            ctx,
-            "secondary.classify_readback",
-            TABLE_BYTES + WORK_HEADER_BYTES,
-            vk::BufferUsageFlags::TRANSFER_DST,
-            MemoryLocation::GpuToCpu,
-        )?);
-        let (work, readback) = (&temporaries[0], &temporaries[1]);
+        let work = gpu.memory.create_buffer("secondary.classify_work", WORK_BYTES, storage, MemoryLocation::GpuOnly)?;
+        let readback = gpu.memory.create_buffer(READBACK, TABLE_BYTES + WORK_HEADER_BYTES, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
 
         let mut p = ClassifyParams {
             width,
@@ -381,34 +292,31 @@ impl Classifier {
         let mut timings = Vec::new();
 
         // Submission 1: count the specular pixels.
-        self.arena.reset(ctx)?;
-        let scene_set = self.arena.bind(ctx, &self.specular, 0, &scene.buffers(false))?;
+        self.arena.reset()?;
+        let scene_set = self.arena.bind(&self.specular, 0, &scene.buffers(false))?;
         // No records yet: the work buffer stands in for them (count mode does not touch them).
-        let count_set = self.arena.bind(ctx, &self.specular, 1, &[camera_layers.layers_info(), work.info(), work.info(), table.info()])?;
+        let count_set = self.arena.bind(&self.specular, 1, &[camera_layers.layers_info(), work.info(), work.info(), table.info()])?;
         let mut rec = gpu.commands.begin(ctx)?;
         rec.fill(work.raw, 0);
         rec.fill(table.raw, 0);
-        unsafe { ctx.device.cmd_update_buffer(rec.cb, table.raw, 0, bytemuck::bytes_of(&header)) };
+        rec.update(table.raw, 0, bytemuck::bytes_of(&header));
         rec.barrier();
         rec.begin_pass(COUNT_PASS);
         rec.dispatch(&self.specular, &[scene_set, count_set], &p, [width, height, 1]);
         rec.end_pass();
         rec.barrier();
-        copy(&rec, work.raw, 0, readback.raw, TABLE_BYTES, WORK_HEADER_BYTES);
+        rec.copy_buffer(work.raw, 0, readback.raw, TABLE_BYTES, WORK_HEADER_BYTES);
         rec.barrier_to_host();
         merge_timings(&mut timings, &gpu.commands.submit_and_wait(rec)?);
         let words: [u32; 8] = bytemuck::pod_read_unaligned(&readback.mapped().expect("host-visible")[TABLE_BYTES as usize..][..32]);
         let total = words[0];
         if total == 0 {
-            return Ok(ClassificationParts::empty(header, timings));
+            return Ok((ClassificationParts::empty(header, timings), None));
         }
 
         // Submission 2: everything else.
-        let records = gpu.memory.create_buffer(ctx, "secondary.specular_pixels", total as u64 * 32, storage, MemoryLocation::GpuOnly)?;
-        let records_info = records.info();
-        let records_raw = records.raw;
-        *pixels = Some(records);
-        let set = self.arena.bind(ctx, &self.specular, 1, &[camera_layers.layers_info(), records_info, work.info(), table.info()])?;
+        let records = gpu.memory.create_buffer("secondary.specular_pixels", total as u64 * 32, storage, MemoryLocation::GpuOnly)?;
+        let set = self.arena.bind(&self.specular, 1, &[camera_layers.layers_info(), records.info(), work.info(), table.info()])?;
         let sets = [scene_set, set];
         p.point_count = total;
         let groups = total.div_ceil(64);
@@ -417,7 +325,7 @@ impl Classifier {
         let per_point = [p.row_groups * 64, groups.div_ceil(p.row_groups), 1];
         let mut rec = gpu.commands.begin(ctx)?;
         rec.fill(work.raw, 0);
-        rec.fill(records_raw, 0);
+        rec.fill(records.raw, 0);
         rec.barrier();
         let pass = |rec: &mut Recorder, name: &str, pipeline: &ComputePipeline, params: &ClassifyParams, invocations: [u32; 3]| {
             rec.begin_pass(name);
@@ -437,15 +345,15 @@ impl Classifier {
         pass(&mut rec, VIEWS_PASS, &self.views, &ClassifyParams { mode: MODE_BASIS, ..p }, [64, 1, 1]);
         pass(&mut rec, EXTENT_PASS, &self.extent, &p, per_point);
         pass(&mut rec, VIEWS_PASS, &self.views, &ClassifyParams { mode: MODE_EYE, ..p }, [64, 1, 1]);
-        copy(&rec, table.raw, 0, readback.raw, 0, TABLE_BYTES);
-        copy(&rec, work.raw, 0, readback.raw, TABLE_BYTES, WORK_HEADER_BYTES);
+        rec.copy_buffer(table.raw, 0, readback.raw, 0, TABLE_BYTES);
+        rec.copy_buffer(work.raw, 0, readback.raw, TABLE_BYTES, WORK_HEADER_BYTES);
         rec.barrier_to_host();
         merge_timings(&mut timings, &gpu.commands.submit_and_wait(rec)?);
 
         let bytes = readback.mapped().expect("host-visible");
         let (header, raw) = parse_table(&bytes[..TABLE_BYTES as usize]);
         let words: [u32; 8] = bytemuck::pod_read_unaligned(&bytes[TABLE_BYTES as usize..][..32]);
-        Ok(ClassificationParts {
+        let parts = ClassificationParts {
             header,
             clusters: raw.iter().map(ClusterInfo::from).collect(),
             raw,
@@ -453,7 +361,8 @@ impl Classifier {
             total_pixels: words[0],
             iterations: words[4],
             timings,
-        })
+        };
+        Ok((parts, Some(records)))
     }
 }
 
@@ -488,11 +397,6 @@ impl Classification {
             timings: parts.timings,
         }
     }
-}
-
-fn copy(rec: &Recorder, src: vk::Buffer, src_offset: u64, dst: vk::Buffer, dst_offset: u64, bytes: u64) {
-    let region = [vk::BufferCopy { src_offset, dst_offset, size: bytes }];
-    unsafe { rec.ctx.device.cmd_copy_buffer(rec.cb, src, dst, &region) };
 }
 
 #[cfg(test)]

@@ -77,71 +77,36 @@ pub struct SecondaryFrame {
     readback: Buffer,
     /// The primary trace's footprint bounds per 8x8 tile and lens sector.
     tile_bounds: Buffer,
-    /// The ray batches' buffers (marked-pixel list, queue, results, the trace's indirect
-    /// dispatch), while `run` traces.
-    batch: Option<[Buffer; 4]>,
+    /// The ray batches' buffers, while `run` traces a cluster.
+    batch: Option<RayBatch>,
     cluster_image: LayerImage,
+}
+
+/// The buffers of one cluster's ray batches.
+struct RayBatch {
+    /// The marked pixels of the cluster (a count, then their indices).
+    marked_pixels: Buffer,
+    /// The rays the spawn pass queued (a header, then the rays).
+    queue: Buffer,
+    /// Each queued ray's radiance, for the gather pass.
+    results: Buffer,
+    /// The trace's indirect dispatch.
+    args: Buffer,
 }
 
 impl SecondaryPasses {
     pub fn new(ctx: &Context) -> Result<Self> {
-        let mut made: Vec<ComputePipeline> = Vec::new();
-        let cleanup = |made: &mut Vec<ComputePipeline>| {
-            for p in made.iter_mut() {
-                p.destroy(ctx);
-            }
-        };
-        let builds: [&dyn Fn(&Context) -> Result<ComputePipeline>; 3] = [&culls::surface_pipeline, &culls::points_pipeline, &crate::vk::indirect::pipeline];
-        for build in builds {
-            match build(ctx) {
-                Ok(p) => made.push(p),
-                Err(e) => {
-                    cleanup(&mut made);
-                    return Err(e);
-                }
-            }
-        }
-        let classifier = match Classifier::new(ctx) {
-            Ok(c) => c,
-            Err(e) => {
-                cleanup(&mut made);
-                return Err(e);
-            }
-        };
-        let arena = match DescriptorArena::new(ctx, 16) {
-            Ok(a) => a,
-            Err(e) => {
-                cleanup(&mut made);
-                let mut c = classifier;
-                c.destroy(ctx);
-                return Err(e);
-            }
-        };
-        let dispatch_args = made.pop().expect("three pipelines");
-        let points = made.pop().expect("three pipelines");
-        let surface = made.pop().expect("three pipelines");
         Ok(SecondaryPasses {
-            classifier,
+            classifier: Classifier::new(ctx)?,
             marked: PipelineVariants::new(strace::marked_pipeline),
             spawn: PipelineVariants::new(strace::spawn_pipeline),
             trace: PipelineVariants::new(strace::trace_pipeline),
             gather: PipelineVariants::new(strace::gather_pipeline),
-            surface,
-            points,
-            dispatch_args,
-            arena,
+            surface: culls::surface_pipeline(ctx)?,
+            points: culls::points_pipeline(ctx)?,
+            dispatch_args: crate::vk::indirect::pipeline(ctx)?,
+            arena: DescriptorArena::new(ctx, 16)?,
         })
-    }
-
-    pub fn destroy(&mut self, ctx: &Context) {
-        self.classifier.destroy(ctx);
-        for v in [&mut self.marked, &mut self.spawn, &mut self.trace, &mut self.gather] {
-            v.destroy(ctx);
-        }
-        self.surface.destroy(ctx);
-        self.points.destroy(ctx);
-        self.dispatch_args.destroy(ctx);
-        self.arena.destroy(ctx);
     }
 
     /// Classifies the frame's specular pixels and allocates the stage's buffers; `None` when the
@@ -159,42 +124,26 @@ impl SecondaryPasses {
         let mut classification = self.classifier.classify(gpu, camera_layers, margin, settings.width, settings.height, &cs)?;
         merge_timings(timings, &classification.timings);
         if classification.clusters.is_empty() {
-            classification.destroy(gpu);
             return Ok(None);
         }
-        let mut surface_points = match self.surface_points(gpu, &mut classification, timings) {
-            Ok(p) => p,
-            Err(e) => {
-                classification.destroy(gpu);
-                return Err(e);
-            }
-        };
+        let surface_points = self.surface_points(gpu, &mut classification, timings)?;
         let pixels = settings.width as u64 * settings.height as u64;
         let size = sec.image_size;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
-        let mut made: Vec<Buffer> = Vec::new();
         let tiles = settings.width.div_ceil(8) as u64 * settings.height.div_ceil(8) as u64;
-        let specs: [(&str, u64, MemoryLocation, vk::BufferUsageFlags); 5] = [
-            ("secondary.tile_bounds", tiles * settings.layered.sectors as u64 * 8, MemoryLocation::GpuOnly, storage),
-            // One word a pixel for up to 32 clusters, two for more (mark_words in
-            // glsl/secondary/cluster_trace.glsl).
-            ("secondary.marks", pixels * 4 * if classification.clusters.len() > 32 { 2 } else { 1 }, MemoryLocation::GpuOnly, storage),
-            ("secondary.trace_stats", (strace::STAT_WORDS * 4) as u64, MemoryLocation::GpuOnly, storage),
-            ("secondary.surface_depth", size as u64 * size as u64 * 4, MemoryLocation::GpuOnly, storage),
-            ("secondary.readback", (strace::STAT_WORDS * 4) as u64, MemoryLocation::GpuToCpu, vk::BufferUsageFlags::TRANSFER_DST),
-        ];
-        for (name, bytes, location, usage) in specs {
-            match gpu.memory.create_buffer(gpu.ctx, name, bytes, usage, location) {
-                Ok(b) => made.push(b),
-                Err(e) => {
-                    for b in made.into_iter().chain(surface_points.take()) {
-                        gpu.memory.free(gpu.ctx, b);
-                    }
-                    classification.destroy(gpu);
-                    return Err(e);
-                }
-            }
-        }
+        let buffer = |name: &str, bytes: u64| gpu.memory.create_buffer(name, bytes, storage, MemoryLocation::GpuOnly);
+        let tile_bounds = buffer("secondary.tile_bounds", tiles * settings.layered.sectors as u64 * 8)?;
+        // One word a pixel for up to 32 clusters, two for more (mark_words in
+        // glsl/common/marks.glsl).
+        let marks = buffer("secondary.marks", pixels * 4 * if classification.clusters.len() > 32 { 2 } else { 1 })?;
+        let stats = buffer("secondary.trace_stats", (strace::STAT_WORDS * 4) as u64)?;
+        let surface = buffer("secondary.surface_depth", size as u64 * size as u64 * 4)?;
+        let readback = gpu.memory.create_buffer(
+            "secondary.readback",
+            (strace::STAT_WORDS * 4) as u64,
+            vk::BufferUsageFlags::TRANSFER_DST,
+            MemoryLocation::GpuToCpu,
+        )?;
         let ls = LayerSettings {
             layers: sec.layers,
             subintervals: sec.subintervals,
@@ -205,24 +154,8 @@ impl SecondaryPasses {
         let triangles = gpu.scene.map(|s| s.triangle_count).unwrap_or(0);
         // The image holds its layers and depth pyramid between clusters; its build buffers come
         // and go around each cluster's build (`run`).
-        let cluster_image = match LayerImage::new(gpu, "secondary.cluster", size, size, &ls, triangles).map(|mut i| {
-            i.release_build_buffers(gpu);
-            i
-        }) {
-            Ok(i) => i,
-            Err(e) => {
-                for b in made.into_iter().chain(surface_points.take()) {
-                    gpu.memory.free(gpu.ctx, b);
-                }
-                classification.destroy(gpu);
-                return Err(e);
-            }
-        };
-        let readback = made.pop().expect("five buffers");
-        let surface = made.pop().expect("five buffers");
-        let stats = made.pop().expect("five buffers");
-        let marks = made.pop().expect("five buffers");
-        let tile_bounds = made.pop().expect("five buffers");
+        let mut cluster_image = LayerImage::new(gpu, "secondary.cluster", size, size, &ls, triangles)?;
+        cluster_image.release_build_buffers();
         Ok(Some(SecondaryFrame {
             classification,
             surface_points,
@@ -244,33 +177,22 @@ impl SecondaryPasses {
         let Some(records) = classification.pixels.take() else { return Ok(None) };
         let n = classification.total_pixels;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
-        let result = (|| {
-            let points = gpu.memory.create_buffer(gpu.ctx, "secondary.surface_points", n.max(1) as u64 * culls::POINT_BYTES, storage, MemoryLocation::GpuOnly)?;
-            let run = (|| {
-                self.arena.reset(gpu.ctx)?;
-                let set = self.arena.bind(gpu.ctx, &self.points, 0, &[records.info(), points.info()])?;
-                let groups = n.div_ceil(64);
-                let rows = groups.div_ceil(culls::ROW_GROUPS).max(1);
-                let p = culls::SurfacePointsParams { records: n, row_groups: culls::ROW_GROUPS, ..Default::default() };
-                let mut rec = gpu.commands.begin(gpu.ctx)?;
-                rec.barrier();
-                rec.begin_pass(culls::POINTS_PASS);
-                rec.dispatch(&self.points, &[set], &p, [culls::ROW_GROUPS.min(groups.max(1)) * 64, rows, 1]);
-                rec.end_pass();
-                rec.barrier();
-                merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
-                Ok(())
-            })();
-            match run {
-                Ok(()) => Ok(points),
-                Err(e) => {
-                    gpu.memory.free(gpu.ctx, points);
-                    Err(e)
-                }
-            }
-        })();
-        gpu.memory.free(gpu.ctx, records);
-        result.map(Some)
+        let points = gpu.memory.create_buffer("secondary.surface_points", n.max(1) as u64 * culls::POINT_BYTES, storage, MemoryLocation::GpuOnly)?;
+        self.arena.reset()?;
+        let set = self.arena.bind(&self.points, 0, &[records.info(), points.info()])?;
+        let groups = n.div_ceil(64);
+        let rows = groups.div_ceil(culls::ROW_GROUPS).max(1);
+        let p = culls::SurfacePointsParams { records: n, row_groups: culls::ROW_GROUPS, ..Default::default() };
+        let mut rec = gpu.commands.begin(gpu.ctx)?;
+        rec.barrier();
+        rec.begin_pass(culls::POINTS_PASS);
+        rec.dispatch(&self.points, &[set], &p, [culls::ROW_GROUPS.min(groups.max(1)) * 64, rows, 1]);
+        rec.end_pass();
+        rec.barrier();
+        merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
+        // The records go here, once their points are taken.
+        drop(records);
+        Ok(Some(points))
     }
 
     /// Builds and traces every cluster in turn (after the primary trace marked them). `trace_params` are the frame's
@@ -333,10 +255,10 @@ impl SecondaryPasses {
             };
             let mut work = ClusterWork::default();
             // Cull 2 needs the cluster's own surface in its view before the peeling.
-            self.arena.reset(ctx)?;
+            self.arena.reset()?;
             let records = frame.surface_points.as_ref().filter(|_| sec.cull_surface);
             if let Some(r) = records {
-                let set = self.arena.bind(ctx, &self.surface, 0, &[frame.classification.table.info(), r.info(), frame.surface.info()])?;
+                let set = self.arena.bind(&self.surface, 0, &[frame.classification.table.info(), r.info(), frame.surface.info()])?;
                 let cp = CullParams { cluster: c as u32, size, records: frame.classification.total_pixels, ..Default::default() };
                 let mut rec = gpu.commands.begin(ctx)?;
                 rec.barrier();
@@ -355,7 +277,7 @@ impl SecondaryPasses {
                 surface: records.map(|_| frame.surface.info()),
             };
             primary.render_culled(gpu, &view, &mut frame.cluster_image, &view_culls)?;
-            frame.cluster_image.release_build_buffers(gpu);
+            frame.cluster_image.release_build_buffers();
             merge_timings(timings, &rename(&frame.cluster_image.timings, "secondary/layers"));
             let st = frame.cluster_image.stats;
             frame.culls.add(&st, gpu.scene.map(|s| s.triangle_count).unwrap_or(0));
@@ -370,12 +292,13 @@ impl SecondaryPasses {
             let set2 = frame.batch_set();
             // One layout serves the four passes: sets bound for one bind for all.
             let sets = [
-                self.arena.bind(ctx, passes[0], 0, scene_set_buffers)?,
-                self.arena.bind(ctx, passes[0], 1, camera_set)?,
-                self.arena.bind(ctx, passes[0], 2, &set2)?,
+                self.arena.bind(passes[0], 0, scene_set_buffers)?,
+                self.arena.bind(passes[0], 1, camera_set)?,
+                self.arena.bind(passes[0], 2, &set2)?,
             ];
-            let [list, queue, results, args] = frame.batch.as_ref().expect("allocated above");
-            let args_set = self.arena.bind(ctx, &self.dispatch_args, 0, &[queue.info(), args.info()])?;
+            let batch = frame.batch.as_ref().expect("allocated above");
+            let (list, queue, results, args) = (&batch.marked_pixels, &batch.queue, &batch.results, &batch.args);
+            let args_set = self.arena.bind(&self.dispatch_args, 0, &[queue.info(), args.info()])?;
             let c_params = ClusterTraceParams { cluster: c as u32, ray_capacity: capacity, ..params };
             for (k, b) in strace::batches(count as u32, n, rays, capacity, settings.rays_per_submission).into_iter().enumerate() {
                 let p = ClusterTraceParams {
@@ -414,7 +337,7 @@ impl SecondaryPasses {
                 work.trace_ms += total_ms(&t);
                 merge_timings(timings, &t);
             }
-            frame.release_batch(gpu);
+            frame.batch = None;
             frame.per_cluster.push(work);
         }
         Ok(())
@@ -445,35 +368,14 @@ impl SecondaryFrame {
     /// queue and results of `capacity` rays, the trace's indirect dispatch.
     fn allocate_batch(&mut self, gpu: &mut Gpu, most: u32, capacity: u32) -> Result<()> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
-        let mut batch: Vec<Buffer> = Vec::new();
-        for (name, bytes, usage) in [
-            ("secondary.marked_pixels", (most as u64 + 1) * 4, storage),
-            ("secondary.ray_queue", strace::QUEUE_HEADER_BYTES + capacity as u64 * strace::QUEUED_RAY_BYTES, storage),
-            ("secondary.ray_results", capacity as u64 * strace::RESULT_BYTES, storage),
-            ("secondary.trace_args", crate::vk::indirect::ENTRY_BYTES, storage | vk::BufferUsageFlags::INDIRECT_BUFFER),
-        ] {
-            match gpu.memory.create_buffer(gpu.ctx, name, bytes, usage, MemoryLocation::GpuOnly) {
-                Ok(b) => batch.push(b),
-                Err(e) => {
-                    for b in batch {
-                        gpu.memory.free(gpu.ctx, b);
-                    }
-                    return Err(e);
-                }
-            }
-        }
-        let args = batch.pop().expect("four buffers");
-        let results = batch.pop().expect("four buffers");
-        let queue = batch.pop().expect("four buffers");
-        let list = batch.pop().expect("four buffers");
-        self.batch = Some([list, queue, results, args]);
+        let buffer = |name: &str, bytes: u64, usage| gpu.memory.create_buffer(name, bytes, usage, MemoryLocation::GpuOnly);
+        self.batch = Some(RayBatch {
+            marked_pixels: buffer("secondary.marked_pixels", (most as u64 + 1) * 4, storage)?,
+            queue: buffer("secondary.ray_queue", strace::QUEUE_HEADER_BYTES + capacity as u64 * strace::QUEUED_RAY_BYTES, storage)?,
+            results: buffer("secondary.ray_results", capacity as u64 * strace::RESULT_BYTES, storage)?,
+            args: buffer("secondary.trace_args", crate::vk::indirect::ENTRY_BYTES, storage | vk::BufferUsageFlags::INDIRECT_BUFFER)?,
+        });
         Ok(())
-    }
-
-    fn release_batch(&mut self, gpu: &mut Gpu) {
-        for b in self.batch.take().into_iter().flatten() {
-            gpu.memory.free(gpu.ctx, b);
-        }
     }
 
     /// Set 2 of the primary trace: the marks (glsl/common/marks.glsl): the cluster table, the
@@ -487,9 +389,9 @@ impl SecondaryFrame {
     /// results.
     fn batch_set(&self) -> [vk::DescriptorBufferInfo; strace::SET2_BINDINGS] {
         let image = &self.cluster_image;
-        let [list, queue, results, _] = self.batch.as_ref().expect("allocated before binding");
+        let batch = self.batch.as_ref().expect("allocated before binding");
         let [table, marks, stats, tiles] = self.marks_set();
-        [table, marks, stats, tiles, image.layers_info(), image.bounds_info(), list.info(), queue.info(), results.info()]
+        [table, marks, stats, tiles, image.layers_info(), image.bounds_info(), batch.marked_pixels.info(), batch.queue.info(), batch.results.info()]
     }
 
     /// Records the clearing of the marks and statistics: before the frame's primary trace.
@@ -512,21 +414,10 @@ impl SecondaryFrame {
     }
 
     fn read(&self, gpu: &mut Gpu) -> Result<SecondaryStats> {
-        let stat_bytes = (strace::STAT_WORDS * 4) as u64;
-        let rec = gpu.commands.begin(gpu.ctx)?;
-        rec.barrier();
-        rec.copy_buffer(self.stats.raw, self.readback.raw, stat_bytes);
-        rec.barrier_to_host();
-        gpu.commands.submit_and_wait(rec)?;
+        // Into the frame's own readback buffer, allocated with the stage's others: the report
+        // comes when the frame's memory is at its fullest.
+        gpu.read_into(&self.stats, 0, &self.readback, (strace::STAT_WORDS * 4) as u64)?;
         let words: &[u32] = bytemuck::cast_slice(self.readback.mapped().expect("readback is host-visible"));
         Ok(SecondaryStats::from_words(&words[..strace::STAT_WORDS]))
-    }
-
-    pub fn destroy(self, gpu: &mut Gpu) {
-        for b in [self.marks, self.stats, self.surface, self.readback, self.tile_bounds].into_iter().chain(self.batch.into_iter().flatten()).chain(self.surface_points) {
-            gpu.memory.free(gpu.ctx, b);
-        }
-        self.cluster_image.destroy(gpu);
-        self.classification.destroy(gpu);
     }
 }

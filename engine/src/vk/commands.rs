@@ -59,6 +59,7 @@ pub struct Commands {
     /// Set when a submission timed out: its command buffer may still be running, so neither it
     /// nor the fence may be reused.
     timed_out: std::cell::Cell<bool>,
+    ctx: Context,
 }
 
 /// One command buffer being recorded.
@@ -78,7 +79,18 @@ pub struct Recorder<'a> {
 impl Commands {
     pub fn new(ctx: &Context) -> Result<Self> {
         let d = &ctx.device;
-        let pool = unsafe {
+        // Filled in as each object is made: on an early return, `Drop` destroys what exists
+        // (destroying a null handle is a no-op; the command buffer goes with its pool).
+        let mut c = Commands {
+            pool: vk::CommandPool::null(),
+            cb: vk::CommandBuffer::null(),
+            queries: vk::QueryPool::null(),
+            fence: vk::Fence::null(),
+            timeout: std::cell::Cell::new(DEFAULT_FENCE_TIMEOUT),
+            timed_out: std::cell::Cell::new(false),
+            ctx: ctx.clone(),
+        };
+        c.pool = unsafe {
             d.create_command_pool(
                 &vk::CommandPoolCreateInfo::default()
                     .queue_family_index(ctx.queue_family)
@@ -87,25 +99,18 @@ impl Commands {
             )
         }
         .vk("vkCreateCommandPool")?;
-        let cb = unsafe {
+        c.cb = unsafe {
             d.allocate_command_buffers(
-                &vk::CommandBufferAllocateInfo::default().command_pool(pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1),
+                &vk::CommandBufferAllocateInfo::default().command_pool(c.pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1),
             )
         }
         .vk("vkAllocateCommandBuffers")?[0];
-        let queries = unsafe {
+        c.queries = unsafe {
             d.create_query_pool(&vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(MAX_QUERIES), None)
         }
         .vk("vkCreateQueryPool")?;
-        let fence = unsafe { d.create_fence(&vk::FenceCreateInfo::default(), None) }.vk("vkCreateFence")?;
-        Ok(Commands {
-            pool,
-            cb,
-            queries,
-            fence,
-            timeout: std::cell::Cell::new(DEFAULT_FENCE_TIMEOUT),
-            timed_out: std::cell::Cell::new(false),
-        })
+        c.fence = unsafe { d.create_fence(&vk::FenceCreateInfo::default(), None) }.vk("vkCreateFence")?;
+        Ok(c)
     }
 
     /// How long a submission may run before it fails with `Error::Timeout`.
@@ -192,7 +197,11 @@ impl Commands {
         Ok(out)
     }
 
-    pub fn destroy(&mut self, ctx: &Context) {
+}
+
+impl Drop for Commands {
+    fn drop(&mut self) {
+        let ctx = &self.ctx;
         if ctx.is_abandoned() {
             return;
         }
@@ -337,8 +346,9 @@ impl Recorder<'_> {
         self.ctx.cmd_barrier2(self.cb, &vk::DependencyInfo::default().memory_barriers(&mb));
     }
 
-    pub fn copy_buffer(&self, src: vk::Buffer, dst: vk::Buffer, bytes: u64) {
-        let region = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size: bytes }];
+    /// Copies `bytes` from byte `src_offset` of `src` to byte `dst_offset` of `dst`.
+    pub fn copy_buffer(&self, src: vk::Buffer, src_offset: u64, dst: vk::Buffer, dst_offset: u64, bytes: u64) {
+        let region = [vk::BufferCopy { src_offset, dst_offset, size: bytes }];
         unsafe { self.ctx.device.cmd_copy_buffer(self.cb, src, dst, &region) };
     }
 

@@ -3,10 +3,11 @@
 //! Place in the frame: under everything. `Context::new` creates its own instance (with the
 //! Khronos validation layer and a debug messenger when asked) and picks a device;
 //! `Context::from_external` wraps an application's own instance and device without taking
-//! ownership. Drop order: the engine destroys pipelines and buffers, then the allocator, and only
-//! then this context, which destroys the device, the messenger and the instance, in that order.
+//! ownership. Drop order: every buffer, pipeline and pool keeps a `Context` handle, so the device,
+//! the messenger and the instance (in that order) are destroyed when the last of them is gone.
 
 use std::ffi::{c_void, CStr, CString};
+use std::rc::Rc;
 use std::sync::{Arc, Mutex};
 
 use ash::vk;
@@ -96,8 +97,23 @@ struct Debug {
     log_ptr: *const Mutex<Vec<String>>,
 }
 
-/// Instance, device, queue and the few properties the passes need.
-pub struct Context {
+/// Instance, device, queue and the few properties the passes need: a shared handle. Every GPU
+/// object (buffer, pipeline, descriptor pool, command pool) keeps a clone, so that the device
+/// and instance are destroyed only after the last object made on them is gone, whatever the
+/// order in which their owners drop. Clones are cheap (a reference count); the engine is
+/// single-threaded, so the count is not atomic.
+#[derive(Clone)]
+pub struct Context(Rc<ContextInner>);
+
+impl std::ops::Deref for Context {
+    type Target = ContextInner;
+    fn deref(&self) -> &ContextInner {
+        &self.0
+    }
+}
+
+/// What a [`Context`] shares: its fields are read through the handle (`ctx.device`).
+pub struct ContextInner {
     /// Set when a submission timed out and may still be running: from then on nothing the
     /// device might be using is destroyed (buffers, memory, pipelines, the device itself are
     /// leaked instead), since destroying it under a running command buffer crashes the driver.
@@ -282,7 +298,7 @@ impl Context {
                 let mut ctx = Self::assemble(entry, instance, pd, device, family, info, debug_utils, true);
                 ctx.debug = debug;
                 ctx.validation = log;
-                Ok(ctx)
+                Ok(Context(Rc::new(ctx)))
             }
             Err(e) => {
                 unsafe {
@@ -377,7 +393,7 @@ impl Context {
         info: DeviceInfo,
         debug_utils: bool,
         owned: bool,
-    ) -> Self {
+    ) -> ContextInner {
         let props = unsafe { instance.get_physical_device_properties(physical_device) };
         let families = unsafe { instance.get_physical_device_queue_family_properties(physical_device) };
         let valid_bits = families.get(queue_family as usize).map(|f| f.timestamp_valid_bits).unwrap_or(0);
@@ -390,7 +406,7 @@ impl Context {
             Sync2::Khr(ash::khr::synchronization2::Device::new(&instance, &device))
         };
         let debug_utils = debug_utils.then(|| ash::ext::debug_utils::Device::new(&instance, &device));
-        Context {
+        ContextInner {
             abandoned: std::sync::atomic::AtomicBool::new(false),
             entry,
             instance,
@@ -432,8 +448,11 @@ impl Context {
             return Err(Error::NoDevice(format!("queue family {queue_family} has no compute queue (family {found} has)")));
         }
         let info = describe(&instance, 0, physical_device);
-        Ok(Self::assemble(entry, instance, physical_device, device, queue_family, info, debug_utils, false))
+        Ok(Context(Rc::new(Self::assemble(entry, instance, physical_device, device, queue_family, info, debug_utils, false))))
     }
+}
+
+impl ContextInner {
 
     /// `vkCmdPipelineBarrier2`, through the core or the KHR entry point.
     pub fn cmd_barrier2(&self, cb: vk::CommandBuffer, dep: &vk::DependencyInfo) {
@@ -461,14 +480,14 @@ impl Context {
     }
 }
 
-impl Context {
+impl ContextInner {
     /// Whether a timed-out submission may still be running (see `abandoned`).
     pub fn is_abandoned(&self) -> bool {
         self.abandoned.load(std::sync::atomic::Ordering::Relaxed)
     }
 }
 
-impl Drop for Context {
+impl Drop for ContextInner {
     fn drop(&mut self) {
         // A timed-out submission may still be running: the device and instance are leaked
         // rather than destroyed under it.

@@ -1,6 +1,7 @@
 //! Device memory: every buffer is named, counted and checked against a budget.
 //!
-//! Place in the frame: each stage allocates its buffers here. The engine reports current and
+//! Place in the frame: each stage allocates its buffers here, and a buffer gives its memory back
+//! when it is dropped. The engine reports current and
 //! peak bytes per name and in total, and a request that would take the total over the budget
 //! fails with `Error::Budget` before any device memory is touched, so an over-budget frame is an
 //! error the caller can handle, never a device loss.
@@ -9,7 +10,9 @@
 //! device's largest device-local heap, so that a frame too large for the device fails with an
 //! error that names the buffer instead of exhausting the machine (lavapipe's heap is host RAM).
 
+use std::cell::RefCell;
 use std::collections::BTreeMap;
+use std::rc::Rc;
 
 use ash::vk;
 use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme, Allocator, AllocatorCreateDesc};
@@ -18,7 +21,9 @@ pub use gpu_allocator::MemoryLocation;
 use crate::error::{Error, Result, VkContext};
 use crate::vk::Context;
 
-/// A buffer and its memory. Destroy it through `Memory::free` (the engine does, for its own).
+/// A buffer and its memory. Dropping it destroys the buffer and gives its bytes back to the
+/// [`Memory`] that made it (which it keeps alive), so that no path, early returns included,
+/// leaks one or frees one twice.
 pub struct Buffer {
     pub raw: vk::Buffer,
     pub size: u64,
@@ -27,6 +32,7 @@ pub struct Buffer {
     allocation: Option<Allocation>,
     /// Bytes charged against the budget (the allocation's size, alignment included).
     charged: u64,
+    ledger: Rc<RefCell<Ledger>>,
 }
 
 impl Buffer {
@@ -40,6 +46,23 @@ impl Buffer {
     }
     pub fn info(&self) -> vk::DescriptorBufferInfo {
         vk::DescriptorBufferInfo { buffer: self.raw, offset: 0, range: vk::WHOLE_SIZE }
+    }
+}
+
+impl Drop for Buffer {
+    fn drop(&mut self) {
+        let mut ledger = self.ledger.borrow_mut();
+        // After a timed-out submission the buffer may still be in use by the device: it is
+        // leaked, not destroyed (the count still drops, so that the error paths balance).
+        if ledger.ctx.is_abandoned() {
+            std::mem::forget(self.allocation.take());
+        } else {
+            unsafe { ledger.ctx.device.destroy_buffer(self.raw, None) };
+            if let (Some(a), Some(allocator)) = (self.allocation.take(), ledger.allocator.as_mut()) {
+                let _ = allocator.free(a);
+            }
+        }
+        ledger.release(&self.name, self.charged);
     }
 }
 
@@ -82,7 +105,9 @@ pub fn mib_to_bytes(mib: u64) -> Result<u64> {
         .ok_or_else(|| Error::Settings(format!("a memory budget of {mib} MiB does not fit in 64 bits of bytes")))
 }
 
-pub struct Memory {
+/// The allocator and the budget's accounting, shared by the [`Memory`] handle and every
+/// [`Buffer`] it made: the allocator goes (before the device) when the last of them does.
+struct Ledger {
     allocator: Option<Allocator>,
     current_by_name: BTreeMap<String, u64>,
     peak_by_name: BTreeMap<String, u64>,
@@ -92,6 +117,48 @@ pub struct Memory {
     budget: u64,
     /// What `None` means: [`default_budget`] of this device.
     default_budget: u64,
+    ctx: Context,
+}
+
+impl Ledger {
+    fn charge(&mut self, name: &str, charged: u64) {
+        self.current += charged;
+        let cur = self.current_by_name.entry(name.to_string()).or_insert(0);
+        *cur += charged;
+        let peak = self.peak_by_name.entry(name.to_string()).or_insert(0);
+        *peak = (*peak).max(*cur);
+        if self.current > self.peak {
+            self.peak = self.current;
+            self.at_peak_by_name = self.current_by_name.clone();
+        }
+    }
+
+    fn release(&mut self, name: &str, charged: u64) {
+        self.current -= charged;
+        if let Some(c) = self.current_by_name.get_mut(name) {
+            *c -= charged;
+            if *c == 0 {
+                self.current_by_name.remove(name);
+            }
+        }
+    }
+}
+
+impl Drop for Ledger {
+    fn drop(&mut self) {
+        // After a timed-out submission the device may still use the memory: leaked, not freed.
+        if self.ctx.is_abandoned() {
+            std::mem::forget(self.allocator.take());
+        }
+        // Otherwise the allocator drops here, before `ctx` (and so before the device).
+        self.allocator = None;
+    }
+}
+
+/// The engine's device memory: a handle on the shared allocator and budget (clones share them).
+#[derive(Clone)]
+pub struct Memory {
+    ledger: Rc<RefCell<Ledger>>,
 }
 
 impl Memory {
@@ -107,7 +174,7 @@ impl Memory {
             allocation_sizes: Default::default(),
         })
         .map_err(|e| Error::Allocation { name: "allocator".into(), message: e.to_string() })?;
-        Ok(Memory {
+        let ledger = Ledger {
             allocator: Some(allocator),
             current_by_name: BTreeMap::new(),
             peak_by_name: BTreeMap::new(),
@@ -116,23 +183,22 @@ impl Memory {
             peak: 0,
             budget: budget.unwrap_or(default_budget),
             default_budget,
-        })
+            ctx: ctx.clone(),
+        };
+        Ok(Memory { ledger: Rc::new(RefCell::new(ledger)) })
     }
 
     /// Bytes, or `None` for the device's default.
-    pub fn set_budget(&mut self, budget: Option<u64>) {
-        self.budget = budget.unwrap_or(self.default_budget);
+    pub fn set_budget(&self, budget: Option<u64>) {
+        let mut l = self.ledger.borrow_mut();
+        l.budget = budget.unwrap_or(l.default_budget);
     }
 
     /// Creates a named buffer. Fails with `Error::Budget` when it would exceed the budget.
-    pub fn create_buffer(
-        &mut self,
-        ctx: &Context,
-        name: &str,
-        size: u64,
-        usage: vk::BufferUsageFlags,
-        location: MemoryLocation,
-    ) -> Result<Buffer> {
+    pub fn create_buffer(&self, name: &str, size: u64, usage: vk::BufferUsageFlags, location: MemoryLocation) -> Result<Buffer> {
+        let mut ledger = self.ledger.borrow_mut();
+        let l = &mut *ledger;
+        let ctx = &l.ctx;
         // Zero-sized buffers are invalid in Vulkan; an empty array still gets a minimal buffer so
         // that its binding is valid.
         let size = size.max(16);
@@ -148,12 +214,12 @@ impl Memory {
         let info = vk::BufferCreateInfo::default().size(size).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
         let raw = unsafe { ctx.device.create_buffer(&info, None) }.vk("vkCreateBuffer")?;
         let requirements = unsafe { ctx.device.get_buffer_memory_requirements(raw) };
-        let would_be = self.current.saturating_add(requirements.size);
-        if would_be > self.budget {
+        let would_be = l.current.saturating_add(requirements.size);
+        if would_be > l.budget {
             unsafe { ctx.device.destroy_buffer(raw, None) };
-            return Err(Error::Budget { name: name.into(), requested: requirements.size, would_be, budget: self.budget });
+            return Err(Error::Budget { name: name.into(), requested: requirements.size, would_be, budget: l.budget });
         }
-        let allocator = self.allocator.as_mut().expect("allocator lives as long as Memory");
+        let allocator = l.allocator.as_mut().expect("allocator lives as long as the ledger");
         let allocation = allocator.allocate(&AllocationCreateDesc {
             name,
             requirements,
@@ -174,65 +240,35 @@ impl Memory {
             return Err(Error::Vulkan { call: "vkBindBufferMemory", result: e });
         }
         ctx.set_name(raw, name);
-        let charged = requirements.size;
-        self.current = would_be;
-        let cur = self.current_by_name.entry(name.to_string()).or_insert(0);
-        *cur += charged;
-        let peak = self.peak_by_name.entry(name.to_string()).or_insert(0);
-        *peak = (*peak).max(*cur);
-        if self.current > self.peak {
-            self.peak = self.current;
-            self.at_peak_by_name = self.current_by_name.clone();
-        }
-        Ok(Buffer { raw, size, name: name.to_string(), location, allocation: Some(allocation), charged })
-    }
-
-    pub fn free(&mut self, ctx: &Context, mut buffer: Buffer) {
-        // After a timed-out submission the buffer may still be in use by the device: it is
-        // leaked, not destroyed (the count still drops, so that the error paths balance).
-        if ctx.is_abandoned() {
-            std::mem::forget(buffer.allocation.take());
-        } else {
-            unsafe { ctx.device.destroy_buffer(buffer.raw, None) };
-            if let (Some(a), Some(allocator)) = (buffer.allocation.take(), self.allocator.as_mut()) {
-                let _ = allocator.free(a);
-            }
-        }
-        self.current -= buffer.charged;
-        if let Some(c) = self.current_by_name.get_mut(&buffer.name) {
-            *c -= buffer.charged;
-            if *c == 0 {
-                self.current_by_name.remove(&buffer.name);
-            }
-        }
+        l.charge(name, requirements.size);
+        Ok(Buffer {
+            raw,
+            size,
+            name: name.to_string(),
+            location,
+            allocation: Some(allocation),
+            charged: requirements.size,
+            ledger: self.ledger.clone(),
+        })
     }
 
     /// Forgets the peaks (a new frame or a new measurement starts).
-    pub fn reset_peaks(&mut self) {
-        self.peak = self.current;
-        self.peak_by_name = self.current_by_name.clone();
-        self.at_peak_by_name = self.current_by_name.clone();
+    pub fn reset_peaks(&self) {
+        let mut l = self.ledger.borrow_mut();
+        l.peak = l.current;
+        l.peak_by_name = l.current_by_name.clone();
+        l.at_peak_by_name = l.current_by_name.clone();
     }
 
     pub fn report(&self) -> MemoryReport {
+        let l = self.ledger.borrow();
         MemoryReport {
-            current_bytes: self.current,
-            peak_bytes: self.peak,
-            peak_by_name: self.peak_by_name.clone(),
-            current_by_name: self.current_by_name.clone(),
-            at_peak_by_name: self.at_peak_by_name.clone(),
-            budget_bytes: Some(self.budget),
+            current_bytes: l.current,
+            peak_bytes: l.peak,
+            peak_by_name: l.peak_by_name.clone(),
+            current_by_name: l.current_by_name.clone(),
+            at_peak_by_name: l.at_peak_by_name.clone(),
+            budget_bytes: Some(l.budget),
         }
-    }
-
-    /// Drops the allocator: call after every buffer is freed and before the device goes.
-    pub fn destroy(&mut self) {
-        self.allocator = None;
-    }
-
-    /// Leaks the allocator's device memory instead of freeing it (after a timed-out submission
-    /// that may still be using it).
-    pub fn abandon(&mut self) {
-        std::mem::forget(self.allocator.take());
     }
 }

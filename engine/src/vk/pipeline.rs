@@ -23,6 +23,7 @@ fn descriptor_type(b: Binding) -> vk::DescriptorType {
     }
 }
 
+/// A compute pipeline, its layout and set layouts: destroyed when dropped.
 pub struct ComputePipeline {
     pub name: String,
     pub pipeline: vk::Pipeline,
@@ -32,6 +33,7 @@ pub struct ComputePipeline {
     pub sets: Vec<Vec<Option<Binding>>>,
     pub push_constant_bytes: u32,
     pub local_size: [u32; 3],
+    ctx: Context,
 }
 
 impl ComputePipeline {
@@ -59,11 +61,17 @@ impl ComputePipeline {
 
     fn build(ctx: &Context, name: &str, interface: &Interface, code: &[u32], constants: &[u32]) -> Result<Self> {
         let d = &ctx.device;
-        let mut set_layouts = Vec::new();
-        let cleanup = |set_layouts: &[vk::DescriptorSetLayout]| unsafe {
-            for &l in set_layouts {
-                d.destroy_descriptor_set_layout(l, None);
-            }
+        // Filled in as each object is made: on an early return, `Drop` destroys what exists
+        // (destroying a null handle is a no-op).
+        let mut p = ComputePipeline {
+            name: name.to_string(),
+            pipeline: vk::Pipeline::null(),
+            layout: vk::PipelineLayout::null(),
+            set_layouts: Vec::new(),
+            sets: interface.sets.clone(),
+            push_constant_bytes: interface.push_constant_bytes,
+            local_size: interface.local_size,
+            ctx: ctx.clone(),
         };
         for bindings in &interface.sets {
             let b: Vec<vk::DescriptorSetLayoutBinding> = bindings
@@ -78,34 +86,17 @@ impl ComputePipeline {
                         .stage_flags(vk::ShaderStageFlags::COMPUTE)
                 })
                 .collect();
-            match unsafe { d.create_descriptor_set_layout(&vk::DescriptorSetLayoutCreateInfo::default().bindings(&b), None) } {
-                Ok(l) => set_layouts.push(l),
-                Err(e) => {
-                    cleanup(&set_layouts);
-                    return Err(Error::Vulkan { call: "vkCreateDescriptorSetLayout", result: e });
-                }
-            }
+            let layout = unsafe { d.create_descriptor_set_layout(&vk::DescriptorSetLayoutCreateInfo::default().bindings(&b), None) }
+                .vk("vkCreateDescriptorSetLayout")?;
+            p.set_layouts.push(layout);
         }
         let ranges = [vk::PushConstantRange { stage_flags: vk::ShaderStageFlags::COMPUTE, offset: 0, size: interface.push_constant_bytes }];
-        let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts);
+        let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&p.set_layouts);
         if interface.push_constant_bytes > 0 {
             layout_info = layout_info.push_constant_ranges(&ranges);
         }
-        let layout = match unsafe { d.create_pipeline_layout(&layout_info, None) } {
-            Ok(l) => l,
-            Err(e) => {
-                cleanup(&set_layouts);
-                return Err(Error::Vulkan { call: "vkCreatePipelineLayout", result: e });
-            }
-        };
-        let module = match unsafe { d.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(code), None) } {
-            Ok(m) => m,
-            Err(e) => {
-                unsafe { d.destroy_pipeline_layout(layout, None) };
-                cleanup(&set_layouts);
-                return Err(Error::Vulkan { call: "vkCreateShaderModule", result: e });
-            }
-        };
+        p.layout = unsafe { d.create_pipeline_layout(&layout_info, None) }.vk("vkCreatePipelineLayout")?;
+        let module = unsafe { d.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(code), None) }.vk("vkCreateShaderModule")?;
         let entries: Vec<vk::SpecializationMapEntry> =
             (0..constants.len() as u32).map(|i| vk::SpecializationMapEntry { constant_id: i, offset: 4 * i, size: 4 }).collect();
         let data: &[u8] = bytemuck::cast_slice(constants);
@@ -114,27 +105,12 @@ impl ComputePipeline {
         if !constants.is_empty() {
             stage = stage.specialization_info(&specialization);
         }
-        let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout)];
+        let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(p.layout)];
         let pipeline = unsafe { d.create_compute_pipelines(vk::PipelineCache::null(), &info, None) };
         unsafe { d.destroy_shader_module(module, None) };
-        let pipeline = match pipeline {
-            Ok(p) => p[0],
-            Err((_, e)) => {
-                unsafe { d.destroy_pipeline_layout(layout, None) };
-                cleanup(&set_layouts);
-                return Err(Error::Vulkan { call: "vkCreateComputePipelines", result: e });
-            }
-        };
-        ctx.set_name(pipeline, name);
-        Ok(ComputePipeline {
-            name: name.to_string(),
-            pipeline,
-            layout,
-            set_layouts,
-            sets: interface.sets.clone(),
-            push_constant_bytes: interface.push_constant_bytes,
-            local_size: interface.local_size,
-        })
+        p.pipeline = pipeline.map_err(|(_, e)| Error::Vulkan { call: "vkCreateComputePipelines", result: e })?[0];
+        ctx.set_name(p.pipeline, name);
+        Ok(p)
     }
 
     /// Workgroups needed to cover `invocations` threads in each dimension.
@@ -142,15 +118,22 @@ impl ComputePipeline {
         [0, 1, 2].map(|i| invocations[i].div_ceil(self.local_size[i]).max(1))
     }
 
-    pub fn destroy(&mut self, ctx: &Context) {
+}
+
+impl Drop for ComputePipeline {
+    fn drop(&mut self) {
+        // After a timed-out submission the device may still run it: leaked, not destroyed.
+        if self.ctx.is_abandoned() {
+            return;
+        }
+        let d = &self.ctx.device;
         unsafe {
-            ctx.device.destroy_pipeline(self.pipeline, None);
-            ctx.device.destroy_pipeline_layout(self.layout, None);
+            d.destroy_pipeline(self.pipeline, None);
+            d.destroy_pipeline_layout(self.layout, None);
             for &l in &self.set_layouts {
-                ctx.device.destroy_descriptor_set_layout(l, None);
+                d.destroy_descriptor_set_layout(l, None);
             }
         }
-        self.set_layouts.clear();
     }
 }
 
@@ -181,18 +164,13 @@ impl<K: Copy + PartialEq> PipelineVariants<K> {
     pub fn get(&self, key: K) -> Option<&ComputePipeline> {
         self.built.iter().find(|(k, _)| *k == key).map(|(_, p)| p)
     }
-
-    pub fn destroy(&mut self, ctx: &Context) {
-        for (_, p) in &mut self.built {
-            p.destroy(ctx);
-        }
-        self.built.clear();
-    }
 }
 
-/// A pool from which each frame allocates its descriptor sets; reset as a whole between frames.
+/// A pool from which each frame allocates its descriptor sets; reset as a whole between frames,
+/// destroyed when dropped.
 pub struct DescriptorArena {
     pool: vk::DescriptorPool,
+    ctx: Context,
 }
 
 impl DescriptorArena {
@@ -203,11 +181,11 @@ impl DescriptorArena {
         ];
         let info = vk::DescriptorPoolCreateInfo::default().max_sets(max_sets).pool_sizes(&sizes);
         let pool = unsafe { ctx.device.create_descriptor_pool(&info, None) }.vk("vkCreateDescriptorPool")?;
-        Ok(DescriptorArena { pool })
+        Ok(DescriptorArena { pool, ctx: ctx.clone() })
     }
 
     /// Allocates set `set` of `pipeline` and points its bindings at `buffers`, in binding order.
-    pub fn bind(&self, ctx: &Context, pipeline: &ComputePipeline, set: usize, buffers: &[vk::DescriptorBufferInfo]) -> Result<vk::DescriptorSet> {
+    pub fn bind(&self, pipeline: &ComputePipeline, set: usize, buffers: &[vk::DescriptorBufferInfo]) -> Result<vk::DescriptorSet> {
         let kinds = &pipeline.sets[set];
         if kinds.len() != buffers.len() {
             return Err(Error::Shader {
@@ -215,8 +193,9 @@ impl DescriptorArena {
                 message: format!("set {set} declares {} bindings but {} buffers were given", kinds.len(), buffers.len()),
             });
         }
+        let d = &self.ctx.device;
         let layouts = [pipeline.set_layouts[set]];
-        let ds = unsafe { ctx.device.allocate_descriptor_sets(&vk::DescriptorSetAllocateInfo::default().descriptor_pool(self.pool).set_layouts(&layouts)) }
+        let ds = unsafe { d.allocate_descriptor_sets(&vk::DescriptorSetAllocateInfo::default().descriptor_pool(self.pool).set_layouts(&layouts)) }
             .vk("vkAllocateDescriptorSets")?[0];
         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers.iter().map(|b| [*b]).collect();
         let writes: Vec<vk::WriteDescriptorSet> = infos
@@ -225,15 +204,19 @@ impl DescriptorArena {
             .filter_map(|(i, info)| kinds[i].map(|k| (i, k, info)))
             .map(|(i, k, info)| vk::WriteDescriptorSet::default().dst_set(ds).dst_binding(i as u32).descriptor_type(descriptor_type(k)).buffer_info(info))
             .collect();
-        unsafe { ctx.device.update_descriptor_sets(&writes, &[]) };
+        unsafe { d.update_descriptor_sets(&writes, &[]) };
         Ok(ds)
     }
 
-    pub fn reset(&self, ctx: &Context) -> Result<()> {
-        unsafe { ctx.device.reset_descriptor_pool(self.pool, vk::DescriptorPoolResetFlags::empty()) }.vk("vkResetDescriptorPool")
+    pub fn reset(&self) -> Result<()> {
+        unsafe { self.ctx.device.reset_descriptor_pool(self.pool, vk::DescriptorPoolResetFlags::empty()) }.vk("vkResetDescriptorPool")
     }
+}
 
-    pub fn destroy(&mut self, ctx: &Context) {
-        unsafe { ctx.device.destroy_descriptor_pool(self.pool, None) };
+impl Drop for DescriptorArena {
+    fn drop(&mut self) {
+        if !self.ctx.is_abandoned() {
+            unsafe { self.ctx.device.destroy_descriptor_pool(self.pool, None) };
+        }
     }
 }
