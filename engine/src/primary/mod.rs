@@ -17,9 +17,11 @@
 //! | `primary/nbuffer` | `nbuffer` | the camera's depth bounds: level 0 from the layers, then one dispatch per level |
 //! | `primary/depth_pyramid` | `pyramid` | a cluster image's depth bounds: conservative ranges, then 2x2 reductions |
 //!
-//! Every buffer is allocated through `crate::vk::Memory` under a name `<prefix>.<buffer>` and
-//! freed when the `LayerImage` drops (or before, by `release_build_buffers` and `release_bounds`). Bounded buffers (setup records, bin pairs) count what did not
-//! fit; `build` grows them and runs again when that happens (`LayerSettings::grow_on_overflow`).
+//! Every buffer (`LayerBuffer`) is allocated through `crate::vk::Memory` under a name
+//! `<prefix>.<buffer>` and freed when the `LayerImage` drops (or before, by
+//! `release_build_buffers` and `release_bounds`). Bounded buffers (setup records, bin pairs)
+//! count what did not fit; `build` grows them and runs again when that happens
+//! (`LayerSettings::grow_on_overflow`).
 
 pub mod nbuffer;
 pub mod peel;
@@ -259,7 +261,7 @@ impl LayerSettings {
     pub fn memory_estimate(&self, width: u32, height: u32, triangles: u32) -> Vec<(&'static str, u64)> {
         let records = self.record_capacity_for(triangles);
         let pairs = self.pair_capacity_for(records, width, height);
-        buffer_specs(self, width, height, triangles, records, pairs).into_iter().map(|s| (s.name, s.bytes)).collect()
+        LayerBuffer::ALL.iter().map(|&w| buffer_spec(w, self, width, height, triangles, records, pairs)).map(|s| (s.name, s.bytes)).collect()
     }
 }
 
@@ -332,27 +334,53 @@ impl LayerStats {
 
 const STAT_WORDS: u64 = 16;
 
-// Indices of the buffers in `LayerImage::buffers`.
-const PARAMS: usize = 0;
-const RECORDS: usize = 1;
-const BINS: usize = 2;
-const BIN_RANGE: usize = 3;
-const PAIRS: usize = 4;
-const STATS: usize = 5;
-const STATS_READBACK: usize = 6;
-const PIXEL_RANGE: usize = 7;
-const HISTOGRAM: usize = 8;
-const LAYERS: usize = 9;
-const FRAGMENT_COUNTS: usize = 10;
-const NBUFFER: usize = 11;
-const SMALL_RECORDS: usize = 12;
-const TEXEL_RANGE: usize = 13;
-const DISPATCH_ARGS: usize = 14;
-const KEPT_TRIANGLES: usize = 15;
-const KEPT_CHUNKS: usize = 16;
-const BUFFER_COUNT: usize = 17;
+/// The buffers of a layered image, by name: `LayerImage` holds one slot of each, in this order
+/// (the order they are allocated in).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum LayerBuffer {
+    Params,
+    Records,
+    Bins,
+    BinRange,
+    Pairs,
+    Stats,
+    StatsReadback,
+    PixelRange,
+    Histogram,
+    Layers,
+    FragmentCounts,
+    Bounds,
+    SmallRecords,
+    TexelRange,
+    DispatchArgs,
+    KeptTriangles,
+    KeptChunks,
+}
 
-// Entries of DISPATCH_ARGS: the passes over the small records, over all setup records, and
+use LayerBuffer as B;
+
+/// One slot per `LayerBuffer`; `None` before it is made and once it is released.
+#[derive(Default)]
+struct LayerBuffers([Option<Buffer>; 17]);
+
+impl std::ops::Index<LayerBuffer> for LayerBuffers {
+    type Output = Option<Buffer>;
+    fn index(&self, which: LayerBuffer) -> &Option<Buffer> {
+        &self.0[which as usize]
+    }
+}
+
+impl std::ops::IndexMut<LayerBuffer> for LayerBuffers {
+    fn index_mut(&mut self, which: LayerBuffer) -> &mut Option<Buffer> {
+        &mut self.0[which as usize]
+    }
+}
+
+impl LayerBuffer {
+    const ALL: [LayerBuffer; 17] = [B::Params, B::Records, B::Bins, B::BinRange, B::Pairs, B::Stats, B::StatsReadback, B::PixelRange, B::Histogram, B::Layers, B::FragmentCounts, B::Bounds, B::SmallRecords, B::TexelRange, B::DispatchArgs, B::KeptTriangles, B::KeptChunks];
+}
+
+// Entries of the dispatch_args buffer: the passes over the small records, over all setup records, and
 // over the triangles the cull kept.
 const ARGS_SMALL: u32 = 0;
 const ARGS_RECORDS: u32 = 1;
@@ -373,48 +401,49 @@ struct BufferSpec {
     location: MemoryLocation,
 }
 
-fn buffer_specs(s: &LayerSettings, width: u32, height: u32, triangles: u32, records: u32, pairs: u32) -> Vec<BufferSpec> {
+/// How buffer `which` of a layered image is made at the given settings and capacities.
+fn buffer_spec(which: LayerBuffer, s: &LayerSettings, width: u32, height: u32, triangles: u32, records: u32, pairs: u32) -> BufferSpec {
     let pixels = width as u64 * height as u64;
     let bins = bins(width, height) as u64;
     let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
     let gpu = |name, bytes| BufferSpec { name, bytes, usage: storage, location: MemoryLocation::GpuOnly };
-    vec![
-        BufferSpec {
+    match which {
+        B::Params => BufferSpec {
             name: "params",
             bytes: std::mem::size_of::<RasterParams>() as u64,
             usage: vk::BufferUsageFlags::UNIFORM_BUFFER,
             location: MemoryLocation::CpuToGpu,
         },
-        gpu("records", records as u64 * raster::RECORD_BYTES),
-        gpu("bins", bins * raster::BIN_BYTES),
-        gpu("bin_range", bins * raster::BIN_RANGE_BYTES),
-        gpu("pairs", pairs as u64 * 4),
-        gpu("stats", STAT_WORDS * 4),
-        BufferSpec {
+        B::Records => gpu("records", records as u64 * raster::RECORD_BYTES),
+        B::Bins => gpu("bins", bins * raster::BIN_BYTES),
+        B::BinRange => gpu("bin_range", bins * raster::BIN_RANGE_BYTES),
+        B::Pairs => gpu("pairs", pairs as u64 * 4),
+        B::Stats => gpu("stats", STAT_WORDS * 4),
+        B::StatsReadback => BufferSpec {
             name: "stats_readback",
             bytes: STAT_WORDS * 4,
             usage: vk::BufferUsageFlags::TRANSFER_DST,
             location: MemoryLocation::GpuToCpu,
         },
-        gpu("pixel_range", if s.debug_buffers { pixels * 8 } else { 16 }),
-        gpu("histogram", pixels * 4 * peel::histogram_words(s.subintervals) as u64),
-        gpu("layers", pixels * s.layers as u64 * peel::TEXEL_BYTES),
-        gpu("fragment_counts", if s.debug_buffers { pixels * 4 } else { 16 }),
-        match s.depth_bounds {
+        B::PixelRange => gpu("pixel_range", if s.debug_buffers { pixels * 8 } else { 16 }),
+        B::Histogram => gpu("histogram", pixels * 4 * peel::histogram_words(s.subintervals) as u64),
+        B::Layers => gpu("layers", pixels * s.layers as u64 * peel::TEXEL_BYTES),
+        B::FragmentCounts => gpu("fragment_counts", if s.debug_buffers { pixels * 4 } else { 16 }),
+        B::Bounds => match s.depth_bounds {
             DepthBounds::NBuffers => gpu("nbuffer", nbuffer::global_offset(s.levels(width, height), pixels, s.nbuffer_precision) + nbuffer::GLOBAL_BYTES),
             DepthBounds::Pyramid => gpu("pyramid", pyramid::bytes(width, height)),
         },
-        gpu("small_records", records as u64 * 4),
-        gpu("texel_range", if s.depth_bounds == DepthBounds::Pyramid { pixels * 8 } else { 16 }),
-        BufferSpec {
+        B::SmallRecords => gpu("small_records", records as u64 * 4),
+        B::TexelRange => gpu("texel_range", if s.depth_bounds == DepthBounds::Pyramid { pixels * 8 } else { 16 }),
+        B::DispatchArgs => BufferSpec {
             name: "dispatch_args",
             bytes: 5 * crate::vk::indirect::ENTRY_BYTES,
             usage: storage | vk::BufferUsageFlags::INDIRECT_BUFFER,
             location: MemoryLocation::GpuOnly,
         },
-        gpu("kept_triangles", triangles.max(1) as u64 * 4),
-        gpu("kept_chunks", chunks(triangles).max(1) as u64 * 4),
-    ]
+        B::KeptTriangles => gpu("kept_triangles", triangles.max(1) as u64 * 4),
+        B::KeptChunks => gpu("kept_chunks", chunks(triangles).max(1) as u64 * 4),
+    }
 }
 
 /// The layers of every pixel, read back: `layers` texels per pixel, nearest first.
@@ -457,8 +486,8 @@ pub struct LayerImage {
     pub stats: LayerStats,
     /// GPU time per pass of the last build (all attempts).
     pub timings: Vec<PassTiming>,
-    /// By the indices above; `None` once released (`release_build_buffers`).
-    buffers: Vec<Option<Buffer>>,
+    /// By name (`LayerBuffer`); `None` once released (`release_build_buffers`).
+    buffers: LayerBuffers,
 }
 
 impl LayerImage {
@@ -479,9 +508,8 @@ impl LayerImage {
             pair_capacity,
             stats: LayerStats::default(),
             timings: Vec::new(),
-            buffers: Vec::new(),
+            buffers: LayerBuffers::default(),
         };
-        image.buffers = (0..BUFFER_COUNT).map(|_| None).collect();
         image.allocate_missing(gpu)?;
         Ok(image)
     }
@@ -489,8 +517,8 @@ impl LayerImage {
     /// Creates every buffer that is not there (all of them at first; the build-only ones after
     /// `release_build_buffers`).
     fn allocate_missing(&mut self, gpu: &mut Gpu) -> Result<()> {
-        for which in 0..BUFFER_COUNT {
-            if self.buffers[which].is_none() && (which != NBUFFER || self.settings.bounds_in_build()) {
+        for which in LayerBuffer::ALL {
+            if self.buffers[which].is_none() && (which != B::Bounds || self.settings.bounds_in_build()) {
                 self.allocate(gpu, which)?;
             }
         }
@@ -498,9 +526,8 @@ impl LayerImage {
     }
 
     /// Creates buffer `which` at the size the settings and the current capacities give it.
-    fn allocate(&mut self, gpu: &mut Gpu, which: usize) -> Result<()> {
-        let specs = buffer_specs(&self.settings, self.width, self.height, self.triangle_count, self.record_capacity, self.pair_capacity);
-        let spec = &specs[which];
+    fn allocate(&mut self, gpu: &mut Gpu, which: LayerBuffer) -> Result<()> {
+        let spec = buffer_spec(which, &self.settings, self.width, self.height, self.triangle_count, self.record_capacity, self.pair_capacity);
         let name = format!("{}.{}", self.prefix, spec.name);
         self.buffers[which] = Some(gpu.memory.create_buffer(&name, spec.bytes, spec.usage, spec.location)?);
         Ok(())
@@ -511,7 +538,7 @@ impl LayerImage {
     /// N-buffers: at 800x600 with the default settings over 100K triangles, 15.7 MB of 50.3 MB.
     /// The next `render` allocates them again.
     pub fn release_build_buffers(&mut self) {
-        for which in [RECORDS, BINS, BIN_RANGE, PAIRS, PIXEL_RANGE, HISTOGRAM, FRAGMENT_COUNTS, SMALL_RECORDS, TEXEL_RANGE, DISPATCH_ARGS, KEPT_TRIANGLES, KEPT_CHUNKS] {
+        for which in [B::Records, B::Bins, B::BinRange, B::Pairs, B::PixelRange, B::Histogram, B::FragmentCounts, B::SmallRecords, B::TexelRange, B::DispatchArgs, B::KeptTriangles, B::KeptChunks] {
             self.buffers[which] = None;
         }
     }
@@ -519,21 +546,21 @@ impl LayerImage {
     /// Frees the depth bounds (N-buffers or pyramid), once no pass reads them: they come back
     /// with the next `render` (or `build_nbuffers`).
     pub fn release_bounds(&mut self) {
-        self.buffers[NBUFFER] = None;
+        self.buffers[B::Bounds] = None;
     }
 
     /// Allocates the N-buffers if they are not there.
     pub(crate) fn allocate_nbuffers(&mut self, gpu: &mut Gpu) -> Result<()> {
-        if self.buffers[NBUFFER].is_none() {
-            self.allocate(gpu, NBUFFER)?;
+        if self.buffers[B::Bounds].is_none() {
+            self.allocate(gpu, B::Bounds)?;
         }
         Ok(())
     }
 
-    fn buffer(&self, which: usize) -> Result<&Buffer> {
+    fn buffer(&self, which: LayerBuffer) -> Result<&Buffer> {
         self.buffers[which]
             .as_ref()
-            .ok_or_else(|| Error::Usage(format!("{}: buffer {which} was released with the build buffers", self.prefix)))
+            .ok_or_else(|| Error::Usage(format!("{}: buffer {which:?} was released with the build buffers", self.prefix)))
     }
 
     fn pixels(&self) -> u64 {
@@ -542,7 +569,7 @@ impl LayerImage {
 
     /// (name, bytes) of each buffer.
     pub fn memory(&self) -> Vec<(String, u64)> {
-        self.buffers.iter().flatten().map(|b| (b.name.clone(), b.size)).collect()
+        self.buffers.0.iter().flatten().map(|b| (b.name.clone(), b.size)).collect()
     }
 
     /// Replaces the record and pair buffers with larger ones.
@@ -550,7 +577,7 @@ impl LayerImage {
     fn grow(&mut self, gpu: &mut Gpu, records: u32, pairs: u32) -> Result<()> {
         self.record_capacity = records;
         self.pair_capacity = pairs;
-        for which in [RECORDS, PAIRS, SMALL_RECORDS] {
+        for which in [B::Records, B::Pairs, B::SmallRecords] {
             // Dropped before its successor is allocated.
             self.buffers[which] = None;
             self.allocate(gpu, which)?;
@@ -558,34 +585,34 @@ impl LayerImage {
         Ok(())
     }
 
-    fn info(&self, which: usize) -> vk::DescriptorBufferInfo {
+    fn info(&self, which: LayerBuffer) -> vk::DescriptorBufferInfo {
         self.buffers[which].as_ref().expect("allocated before recording").info()
     }
 
     /// The layer texels, for the passes that trace against them (`trace`).
     pub fn layers_info(&self) -> vk::DescriptorBufferInfo {
-        self.info(LAYERS)
+        self.info(B::Layers)
     }
 
     /// The depth bounds (N-buffer levels or pyramid), for the passes that bound footprints with
     /// them (`trace`).
     pub fn bounds_info(&self) -> vk::DescriptorBufferInfo {
-        self.info(NBUFFER)
+        self.info(B::Bounds)
     }
 
     /// Copies `bytes` from `offset` of buffer `which` to the host.
-    fn read(&self, gpu: &mut Gpu, which: usize, offset: u64, bytes: u64) -> Result<Vec<u8>> {
+    fn read(&self, gpu: &mut Gpu, which: LayerBuffer, offset: u64, bytes: u64) -> Result<Vec<u8>> {
         gpu.read(self.buffer(which)?, offset, bytes, &format!("{}.readback", self.prefix))
     }
 
     /// Copies host bytes into buffer `which` through a staging buffer.
-    fn write(&self, gpu: &mut Gpu, which: usize, bytes: &[u8]) -> Result<()> {
+    fn write(&self, gpu: &mut Gpu, which: LayerBuffer, bytes: &[u8]) -> Result<()> {
         gpu.write(self.buffer(which)?, 0, bytes, &format!("{}.staging", self.prefix))
     }
 
     /// Every layer texel, read back.
     pub fn read_layers(&self, gpu: &mut Gpu) -> Result<LayerTexels> {
-        let bytes = self.read(gpu, LAYERS, 0, self.pixels() * self.settings.layers as u64 * peel::TEXEL_BYTES)?;
+        let bytes = self.read(gpu, B::Layers, 0, self.pixels() * self.settings.layers as u64 * peel::TEXEL_BYTES)?;
         Ok(LayerTexels {
             width: self.width,
             height: self.height,
@@ -601,7 +628,7 @@ impl LayerImage {
         if texels.len() as u64 != want {
             return Err(Error::Usage(format!("{} layer texels given, the image has {want}", texels.len())));
         }
-        self.write(gpu, LAYERS, bytemuck::cast_slice(texels))
+        self.write(gpu, B::Layers, bytemuck::cast_slice(texels))
     }
 
     /// Per pixel, (nearest, farthest) depth of all its fragments (also those behind the kept
@@ -610,7 +637,7 @@ impl LayerImage {
         if !self.settings.debug_buffers {
             return Err(Error::Usage("pixel depth ranges were not enabled in the layer settings".into()));
         }
-        let bytes = self.read(gpu, PIXEL_RANGE, 0, self.pixels() * 8)?;
+        let bytes = self.read(gpu, B::PixelRange, 0, self.pixels() * 8)?;
         let words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes);
         Ok(words.chunks_exact(2).map(|w| (w[0] != u32::MAX).then(|| [f32::from_bits(w[0]), f32::from_bits(!w[1])])).collect())
     }
@@ -620,14 +647,14 @@ impl LayerImage {
         if !self.settings.debug_buffers {
             return Err(Error::Usage("fragment counts were not enabled in the layer settings".into()));
         }
-        let bytes = self.read(gpu, FRAGMENT_COUNTS, 0, self.pixels() * 4)?;
+        let bytes = self.read(gpu, B::FragmentCounts, 0, self.pixels() * 4)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
 
     /// The occupancy histogram of each pixel (`subintervals / 32` words).
     pub fn read_histogram(&self, gpu: &mut Gpu) -> Result<Vec<u32>> {
         let words = peel::histogram_words(self.settings.subintervals) as u64;
-        let bytes = self.read(gpu, HISTOGRAM, 0, self.pixels() * words * 4)?;
+        let bytes = self.read(gpu, B::Histogram, 0, self.pixels() * words * 4)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
 
@@ -641,7 +668,7 @@ impl LayerImage {
         }
         let texel = self.settings.nbuffer_precision.texel_bytes();
         let size = self.pixels() * texel;
-        let bytes = self.read(gpu, NBUFFER, level as u64 * size, size)?;
+        let bytes = self.read(gpu, B::Bounds, level as u64 * size, size)?;
         Ok(nbuffer::decode_level(&bytemuck::pod_collect_to_vec(&bytes), self.settings.nbuffer_precision))
     }
 
@@ -651,7 +678,7 @@ impl LayerImage {
         if self.settings.depth_bounds != DepthBounds::Pyramid {
             return Err(Error::Usage("the image keeps N-buffers, not a depth pyramid".into()));
         }
-        let bytes = self.read(gpu, NBUFFER, 0, pyramid::bytes(self.width, self.height))?;
+        let bytes = self.read(gpu, B::Bounds, 0, pyramid::bytes(self.width, self.height))?;
         let words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes);
         let header = pyramid::header(self.width, self.height);
         Ok((0..self.levels)
@@ -793,8 +820,8 @@ impl PrimaryLayers {
         image.allocate_nbuffers(gpu)?;
         self.arena.reset()?;
         // Without the build's histogram, level 0 tallies nothing (any buffer stands in).
-        let histogram = image.buffers[HISTOGRAM].as_ref().map(|b| b.info());
-        let set = self.arena.bind(&self.nbuffer, 0, &[image.info(LAYERS), image.info(NBUFFER), histogram.unwrap_or_else(|| image.info(LAYERS)), image.info(STATS)])?;
+        let histogram = image.buffers[B::Histogram].as_ref().map(|b| b.info());
+        let set = self.arena.bind(&self.nbuffer, 0, &[image.info(B::Layers), image.info(B::Bounds), histogram.unwrap_or_else(|| image.info(B::Layers)), image.info(B::Stats)])?;
         let mut rec = gpu.commands.begin(gpu.ctx)?;
         rec.barrier();
         self.record_nbuffers(&mut rec, image, set, histogram.is_some());
@@ -803,7 +830,7 @@ impl PrimaryLayers {
     }
 
     fn record_pyramid(&self, rec: &mut Recorder, image: &LayerImage, set: vk::DescriptorSet) {
-        let levels = image.buffers[NBUFFER].as_ref().expect("allocated before recording").raw;
+        let levels = image.buffers[B::Bounds].as_ref().expect("allocated before recording").raw;
         rec.update(levels, 0, bytemuck::cast_slice(&pyramid::header(image.width, image.height)));
         rec.barrier();
         for level in 0..image.levels {
@@ -829,7 +856,7 @@ impl PrimaryLayers {
         // The global bound starts empty; level 0 gathers it.
         let pixels = image.width as u64 * image.height as u64;
         let global = nbuffer::global_offset(image.levels, pixels, image.settings.nbuffer_precision);
-        let levels = image.buffers[NBUFFER].as_ref().expect("allocated before recording").raw;
+        let levels = image.buffers[B::Bounds].as_ref().expect("allocated before recording").raw;
         rec.fill_range(levels, global, nbuffer::GLOBAL_BYTES, u32::MAX);
         rec.barrier();
         for level in 0..image.levels {
@@ -861,7 +888,7 @@ impl PrimaryLayers {
         if let Some((axis, threshold)) = culls.cone {
             params.cull = axis.extend(threshold).into();
         }
-        image.buffers[PARAMS].as_mut().expect("params are kept").mapped_mut().expect("params are host-visible")
+        image.buffers[B::Params].as_mut().expect("params are kept").mapped_mut().expect("params are host-visible")
             [..std::mem::size_of::<RasterParams>()]
             .copy_from_slice(bytemuck::bytes_of(&params));
 
@@ -870,26 +897,26 @@ impl PrimaryLayers {
         let r = &self.raster;
         let p = &self.peel;
         let scene_set = self.arena.bind(&r.setup, 0, &scene.buffers(false))?;
-        let setup_set = self.arena.bind(&r.setup, 1, &[i(PARAMS), i(RECORDS), i(BINS), i(BIN_RANGE), i(STATS), i(SMALL_RECORDS), i(KEPT_TRIANGLES)])?;
-        let cull_set = self.arena.bind(&r.cull, 1, &[i(PARAMS), i(STATS), i(KEPT_TRIANGLES), i(KEPT_CHUNKS)])?;
-        let chunk_set = self.arena.bind(&r.cull_chunks, 0, &[i(PARAMS), i(STATS), scene.chunk_bounds.info(), i(KEPT_CHUNKS)])?;
-        let scan_set = self.arena.bind(&r.scan, 0, &[i(PARAMS), i(BINS), i(STATS)])?;
-        let scatter_set = self.arena.bind(&r.scatter, 0, &[i(PARAMS), i(RECORDS), i(BINS), i(PAIRS), i(STATS)])?;
+        let setup_set = self.arena.bind(&r.setup, 1, &[i(B::Params), i(B::Records), i(B::Bins), i(B::BinRange), i(B::Stats), i(B::SmallRecords), i(B::KeptTriangles)])?;
+        let cull_set = self.arena.bind(&r.cull, 1, &[i(B::Params), i(B::Stats), i(B::KeptTriangles), i(B::KeptChunks)])?;
+        let chunk_set = self.arena.bind(&r.cull_chunks, 0, &[i(B::Params), i(B::Stats), scene.chunk_bounds.info(), i(B::KeptChunks)])?;
+        let scan_set = self.arena.bind(&r.scan, 0, &[i(B::Params), i(B::Bins), i(B::Stats)])?;
+        let scatter_set = self.arena.bind(&r.scatter, 0, &[i(B::Params), i(B::Records), i(B::Bins), i(B::Pairs), i(B::Stats)])?;
         let raster_buffers = [
-            i(PARAMS),
-            i(RECORDS),
-            i(BINS),
-            i(BIN_RANGE),
-            i(PAIRS),
-            i(STATS),
-            i(PIXEL_RANGE),
-            i(HISTOGRAM),
-            i(LAYERS),
-            i(FRAGMENT_COUNTS),
-            i(SMALL_RECORDS),
+            i(B::Params),
+            i(B::Records),
+            i(B::Bins),
+            i(B::BinRange),
+            i(B::Pairs),
+            i(B::Stats),
+            i(B::PixelRange),
+            i(B::Histogram),
+            i(B::Layers),
+            i(B::FragmentCounts),
+            i(B::SmallRecords),
             // Read only with FLAG_CULL_SURFACE: any buffer stands in without.
-            culls.surface.unwrap_or_else(|| i(SMALL_RECORDS)),
-            i(TEXEL_RANGE),
+            culls.surface.unwrap_or_else(|| i(B::SmallRecords)),
+            i(B::TexelRange),
         ];
         let debug = s.debug_buffers;
         let ranges = s.depth_bounds == DepthBounds::Pyramid;
@@ -897,34 +924,34 @@ impl PrimaryLayers {
         let (buckets, buckets_small) = (p.buckets(ranges), p.buckets_small(ranges));
         // One layout serves the four geometry pipelines: a set bound for one binds for all.
         let raster_set = self.arena.bind(histogram, 0, &raster_buffers)?;
-        let args_set = self.arena.bind(&self.dispatch_args, 0, &[i(STATS), i(DISPATCH_ARGS)])?;
+        let args_set = self.arena.bind(&self.dispatch_args, 0, &[i(B::Stats), i(B::DispatchArgs)])?;
         let bounds_set = match (s.depth_bounds, s.nbuffers_in_build) {
-            (DepthBounds::NBuffers, true) => Some(self.arena.bind(&self.nbuffer, 0, &[i(LAYERS), i(NBUFFER), i(HISTOGRAM), i(STATS)])?),
+            (DepthBounds::NBuffers, true) => Some(self.arena.bind(&self.nbuffer, 0, &[i(B::Layers), i(B::Bounds), i(B::Histogram), i(B::Stats)])?),
             (DepthBounds::NBuffers, false) => None,
-            (DepthBounds::Pyramid, _) => Some(self.arena.bind(&self.pyramid, 0, &[i(LAYERS), i(NBUFFER), i(TEXEL_RANGE), i(HISTOGRAM), i(STATS)])?),
+            (DepthBounds::Pyramid, _) => Some(self.arena.bind(&self.pyramid, 0, &[i(B::Layers), i(B::Bounds), i(B::TexelRange), i(B::Histogram), i(B::Stats)])?),
         };
 
         let bins = [params.size[2] * raster::BIN_SIZE, params.size[3] * raster::BIN_SIZE, 1];
         let mut rec = gpu.commands.begin(ctx)?;
         rec.barrier();
         rec.begin_pass(CLEAR_PASS);
-        let b = |w: usize| image.buffers[w].as_ref().expect("allocated before recording").raw;
+        let b = |w: LayerBuffer| image.buffers[w].as_ref().expect("allocated before recording").raw;
         for (which, value) in [
-            (STATS, 0),
-            (BINS, 0),
-            (BIN_RANGE, u32::MAX),
-            (PIXEL_RANGE, u32::MAX),
-            (HISTOGRAM, 0),
-            (LAYERS, u32::MAX),
-            (FRAGMENT_COUNTS, 0),
-            (TEXEL_RANGE, u32::MAX),
+            (B::Stats, 0),
+            (B::Bins, 0),
+            (B::BinRange, u32::MAX),
+            (B::PixelRange, u32::MAX),
+            (B::Histogram, 0),
+            (B::Layers, u32::MAX),
+            (B::FragmentCounts, 0),
+            (B::TexelRange, u32::MAX),
         ] {
             rec.fill(b(which), value);
         }
         rec.end_pass();
         rec.barrier();
         let empty = ();
-        let args = b(DISPATCH_ARGS);
+        let args = b(B::DispatchArgs);
         let at = |entry: u32| entry as u64 * crate::vk::indirect::ENTRY_BYTES;
         let n_chunks = chunks(scene.triangle_count);
         rec.begin_pass(raster::CHUNK_CULL_PASS);
@@ -973,11 +1000,11 @@ impl PrimaryLayers {
             (DepthBounds::Pyramid, Some(set)) => self.record_pyramid(&mut rec, image, set),
             _ => {}
         }
-        rec.copy_buffer(b(STATS), 0, b(STATS_READBACK), 0, STAT_WORDS * 4);
+        rec.copy_buffer(b(B::Stats), 0, b(B::StatsReadback), 0, STAT_WORDS * 4);
         rec.barrier_to_host();
         let timings = gpu.commands.submit_and_wait(rec)?;
 
-        let readback = image.buffers[STATS_READBACK].as_ref().expect("kept");
+        let readback = image.buffers[B::StatsReadback].as_ref().expect("kept");
         let words: Vec<u32> = bytemuck::pod_collect_to_vec(readback.mapped().expect("readback is host-visible"));
         image.stats =
             LayerStats { record_capacity: image.record_capacity, pair_capacity: image.pair_capacity, ..LayerStats::from_words(&words) };
