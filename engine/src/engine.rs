@@ -23,7 +23,7 @@ use crate::secondary::frame::{SecondaryFrame, SecondaryPasses, SecondaryReport};
 use crate::settings::{Glass, PixelFilter, RenderSettings, Tracer};
 use crate::vk::commands::{merge_timings, Commands};
 use crate::vk::pipeline::DescriptorArena;
-use crate::vk::{transfer, Buffer, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming, PipelineVariants};
+use crate::vk::{transfer, Buffer, Grid, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming, PipelineVariants};
 use crate::{reference, resolve};
 
 /// How to create an engine on a device of its own choosing.
@@ -432,15 +432,13 @@ impl Engine {
                 }
                 rec.barrier();
             }
-            rec.begin_pass(pass);
             match layered {
                 None => {
                     let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, row_begin: sub.rows.0 };
-                    rec.dispatch(pipeline, &sets, &tp, [w, sub.rows.1 - sub.rows.0, 1]);
+                    rec.pass_without_barrier(pass, pipeline, &sets, &tp, Grid::Threads([w, sub.rows.1 - sub.rows.0, 1]));
                 }
-                Some(l) => rec.dispatch(pipeline, &sets, &l.trace_params(settings, (begin, end)), [w, h, 1]),
+                Some(l) => rec.pass_without_barrier(pass, pipeline, &sets, &l.trace_params(settings, (begin, end)), Grid::Threads([w, h, 1])),
             }
-            rec.end_pass();
             merge_timings(timings, &self.commands.submit_and_wait(rec)?);
             if let Some(p) = progress.as_deref_mut() {
                 p(pixels * begin as u64 + w as u64 * sub.rows.1 as u64 * (end - begin) as u64, total_rays);
@@ -476,11 +474,8 @@ impl Engine {
         let readback = self.memory.create_buffer("readback", pixels * 16, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
         let mut rec = self.commands.begin(&self.ctx)?;
         rec.barrier();
-        rec.begin_pass(resolve::PASS);
         let rp = resolve::ResolveParams { pixel_count: pixels as u32, sample_count: settings.lens_samples, _pad: [0; 2] };
-        rec.dispatch_linear(&self.passes.resolve, &[resolve_set], &rp, pixels);
-        rec.end_pass();
-        rec.barrier();
+        rec.pass(resolve::PASS, &self.passes.resolve, &[resolve_set], &rp, Grid::Linear(pixels));
         rec.copy_buffer(buffers.accum.raw, 0, readback.raw, 0, pixels * 16);
         if let Some(t) = &buffers.layered {
             rec.copy_buffer(t.stats.raw, 0, t.stats_readback.raw, 0, (primary::trace::STAT_WORDS * 4) as u64);

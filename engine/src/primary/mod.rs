@@ -39,7 +39,7 @@ pub use crate::settings::DepthBounds;
 use crate::settings::{LayeredSettings, MAX_IMAGE_SIDE};
 use crate::vk::commands::{merge_timings, Recorder};
 use crate::vk::pipeline::DescriptorArena;
-use crate::vk::{Buffer, ComputePipeline, Context, MemoryLocation, PassTiming};
+use crate::vk::{Buffer, ComputePipeline, Grid, Context, MemoryLocation, PassTiming};
 
 pub use crate::gpu::Gpu;
 pub use nbuffer::NBufferPrecision;
@@ -801,9 +801,7 @@ impl PrimaryLayers {
         let set = self.arena.bind(&self.raster.scan, 0, &[scan_params.info(), scan_bins.info(), scan_stats.info()])?;
         let mut rec = gpu.commands.begin(ctx)?;
         rec.barrier();
-        rec.begin_pass(raster::SCAN_PASS);
-        rec.dispatch(&self.raster.scan, &[set], &(), [1, 1, 1]);
-        rec.end_pass();
+        rec.pass_without_barrier(raster::SCAN_PASS, &self.raster.scan, &[set], &(), Grid::Threads([1, 1, 1]));
         rec.barrier_to_host();
         gpu.commands.submit_and_wait(rec)?;
         let bins: &[u32] = bytemuck::cast_slice(&scan_bins.mapped().expect("host-visible")[..words.len() * 4]);
@@ -834,7 +832,6 @@ impl PrimaryLayers {
         rec.update(levels, 0, bytemuck::cast_slice(&pyramid::header(image.width, image.height)));
         rec.barrier();
         for level in 0..image.levels {
-            rec.begin_pass(pyramid::PASS);
             let p = pyramid::PyramidParams {
                 width: image.width,
                 height: image.height,
@@ -846,9 +843,7 @@ impl PrimaryLayers {
                 _pad1: 0,
             };
             let (w, h) = pyramid::level_size(image.width, image.height, level);
-            rec.dispatch(&self.pyramid, &[set], &p, [w, h, 1]);
-            rec.end_pass();
-            rec.barrier();
+            rec.pass(pyramid::PASS, &self.pyramid, &[set], &p, Grid::Threads([w, h, 1]));
         }
     }
 
@@ -860,7 +855,6 @@ impl PrimaryLayers {
         rec.fill_range(levels, global, nbuffer::GLOBAL_BYTES, u32::MAX);
         rec.barrier();
         for level in 0..image.levels {
-            rec.begin_pass(nbuffer::PASS);
             let p = nbuffer::NBufferParams {
                 width: image.width,
                 height: image.height,
@@ -871,9 +865,7 @@ impl PrimaryLayers {
                 histogram_words: if with_histogram && level == 0 { peel::histogram_words(image.settings.subintervals) } else { 0 },
                 _pad2: 0,
             };
-            rec.dispatch(&self.nbuffer, &[set], &p, [image.width, image.height, 1]);
-            rec.end_pass();
-            rec.barrier();
+            rec.pass(nbuffer::PASS, &self.nbuffer, &[set], &p, Grid::Threads([image.width, image.height, 1]));
         }
     }
 
@@ -954,15 +946,9 @@ impl PrimaryLayers {
         let args = b(B::DispatchArgs);
         let at = |entry: u32| entry as u64 * crate::vk::indirect::ENTRY_BYTES;
         let n_chunks = chunks(scene.triangle_count);
-        rec.begin_pass(raster::CHUNK_CULL_PASS);
-        rec.dispatch(&r.cull_chunks, &[chunk_set], &raster::CullChunksParams { chunks: n_chunks, _pad: [0; 3] }, [n_chunks, 1, 1]);
-        rec.end_pass();
-        rec.barrier();
+        rec.pass(raster::CHUNK_CULL_PASS, &r.cull_chunks, &[chunk_set], &raster::CullChunksParams { chunks: n_chunks, _pad: [0; 3] }, Grid::Threads([n_chunks, 1, 1]));
         crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_CHUNKS_KEPT, n_chunks, 1, ARGS_CHUNKS);
-        rec.begin_pass(raster::CULL_PASS);
-        rec.dispatch_indirect(&r.cull, &[scene_set, cull_set], &empty, args, at(ARGS_CHUNKS));
-        rec.end_pass();
-        rec.barrier();
+        rec.pass(raster::CULL_PASS, &r.cull, &[scene_set, cull_set], &empty, Grid::Indirect(args, at(ARGS_CHUNKS)));
         crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_TRIANGLES_PLAIN, scene.triangle_count, 64, ARGS_SETUP);
         crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_TRIANGLES_CLIPPED, scene.triangle_count, 64, ARGS_SETUP_CLIPPING);
         rec.begin_pass(raster::SETUP_PASS);
@@ -973,28 +959,12 @@ impl PrimaryLayers {
         let cap = image.record_capacity;
         crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_RECORDS_REQUESTED, cap, 64, ARGS_RECORDS);
         crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_SMALL_RECORDS, cap, 64, ARGS_SMALL);
-        rec.begin_pass(raster::SCAN_PASS);
-        rec.dispatch(&r.scan, &[scan_set], &empty, [1, 1, 1]);
-        rec.end_pass();
-        rec.barrier();
-        rec.begin_pass(raster::SCATTER_PASS);
-        rec.dispatch_indirect(&r.scatter, &[scatter_set], &empty, args, at(ARGS_RECORDS));
-        rec.end_pass();
-        rec.barrier();
-        rec.begin_pass(peel::HISTOGRAM_PASS);
-        rec.dispatch(histogram, &[raster_set], &empty, bins);
-        rec.end_pass();
-        rec.begin_pass(peel::HISTOGRAM_SMALL_PASS);
-        rec.dispatch_indirect(histogram_small, &[raster_set], &empty, args, at(ARGS_SMALL));
-        rec.end_pass();
-        rec.barrier();
-        rec.begin_pass(peel::BUCKETS_PASS);
-        rec.dispatch(buckets, &[raster_set], &empty, bins);
-        rec.end_pass();
-        rec.begin_pass(peel::BUCKETS_SMALL_PASS);
-        rec.dispatch_indirect(buckets_small, &[raster_set], &empty, args, at(ARGS_SMALL));
-        rec.end_pass();
-        rec.barrier();
+        rec.pass(raster::SCAN_PASS, &r.scan, &[scan_set], &empty, Grid::Threads([1, 1, 1]));
+        rec.pass(raster::SCATTER_PASS, &r.scatter, &[scatter_set], &empty, Grid::Indirect(args, at(ARGS_RECORDS)));
+        rec.pass_without_barrier(peel::HISTOGRAM_PASS, histogram, &[raster_set], &empty, Grid::Threads(bins));
+        rec.pass(peel::HISTOGRAM_SMALL_PASS, histogram_small, &[raster_set], &empty, Grid::Indirect(args, at(ARGS_SMALL)));
+        rec.pass_without_barrier(peel::BUCKETS_PASS, buckets, &[raster_set], &empty, Grid::Threads(bins));
+        rec.pass(peel::BUCKETS_SMALL_PASS, buckets_small, &[raster_set], &empty, Grid::Indirect(args, at(ARGS_SMALL)));
         match (s.depth_bounds, bounds_set) {
             (DepthBounds::NBuffers, Some(set)) => self.record_nbuffers(&mut rec, image, set, true),
             (DepthBounds::Pyramid, Some(set)) => self.record_pyramid(&mut rec, image, set),

@@ -43,7 +43,7 @@ use crate::gpu::Gpu;
 use crate::primary::LayerImage;
 use crate::vk::commands::{merge_timings, Recorder};
 use crate::vk::pipeline::DescriptorArena;
-use crate::vk::{Buffer, ComputePipeline, Context, MemoryLocation, PassTiming};
+use crate::vk::{Buffer, ComputePipeline, Grid, Context, MemoryLocation, PassTiming};
 
 pub const SPECULAR_PASS: &str = "secondary/specular_pixels";
 /// The same pipeline in count mode (the first submission), timed apart.
@@ -301,10 +301,7 @@ impl Classifier {
         rec.fill(table.raw, 0);
         rec.update(table.raw, 0, bytemuck::bytes_of(&header));
         rec.barrier();
-        rec.begin_pass(COUNT_PASS);
-        rec.dispatch(&self.specular, &[scene_set, count_set], &p, [width, height, 1]);
-        rec.end_pass();
-        rec.barrier();
+        rec.pass(COUNT_PASS, &self.specular, &[scene_set, count_set], &p, Grid::Threads([width, height, 1]));
         rec.copy_buffer(work.raw, 0, readback.raw, TABLE_BYTES, WORK_HEADER_BYTES);
         rec.barrier_to_host();
         merge_timings(&mut timings, &gpu.commands.submit_and_wait(rec)?);
@@ -328,10 +325,7 @@ impl Classifier {
         rec.fill(records.raw, 0);
         rec.barrier();
         let pass = |rec: &mut Recorder, name: &str, pipeline: &ComputePipeline, params: &ClassifyParams, invocations: [u32; 3]| {
-            rec.begin_pass(name);
-            rec.dispatch(pipeline, &sets, params, invocations);
-            rec.end_pass();
-            rec.barrier();
+            rec.pass(name, pipeline, &sets, params, Grid::Threads(invocations));
         };
         pass(&mut rec, SPECULAR_PASS, &self.specular, &ClassifyParams { mode: MODE_WRITE, ..p }, [width, height, 1]);
         pass(&mut rec, PLAN_PASS, &self.plan, &p, [1, 1, 1]);

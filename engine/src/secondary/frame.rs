@@ -19,7 +19,7 @@ use crate::secondary::{ClusterInfo, ClusterSettings};
 use crate::settings::RenderSettings;
 use crate::vk::commands::merge_timings;
 use crate::vk::pipeline::DescriptorArena;
-use crate::vk::{Buffer, ComputePipeline, Context, MemoryLocation, PassTiming, PipelineVariants};
+use crate::vk::{Buffer, ComputePipeline, Grid, Context, MemoryLocation, PassTiming, PipelineVariants};
 
 /// What the secondary stage did in a frame.
 #[derive(Clone, Debug, Default)]
@@ -185,10 +185,7 @@ impl SecondaryPasses {
         let p = culls::SurfacePointsParams { records: n, row_groups: culls::ROW_GROUPS, ..Default::default() };
         let mut rec = gpu.commands.begin(gpu.ctx)?;
         rec.barrier();
-        rec.begin_pass(culls::POINTS_PASS);
-        rec.dispatch(&self.points, &[set], &p, [culls::ROW_GROUPS.min(groups.max(1)) * 64, rows, 1]);
-        rec.end_pass();
-        rec.barrier();
+        rec.pass(culls::POINTS_PASS, &self.points, &[set], &p, Grid::Threads([culls::ROW_GROUPS.min(groups.max(1)) * 64, rows, 1]));
         merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
         // The records go here, once their points are taken.
         drop(records);
@@ -313,26 +310,16 @@ impl SecondaryPasses {
                 if k == 0 {
                     rec.fill_range(list.raw, 0, 4, 0);
                     rec.barrier();
-                    rec.begin_pass(strace::MARKED_PASS);
-                    rec.dispatch(passes[0], &sets, &c_params, [w, h, 1]);
-                    rec.end_pass();
+                    rec.pass_without_barrier(strace::MARKED_PASS, passes[0], &sets, &c_params, Grid::Threads([w, h, 1]));
                 }
                 rec.fill_range(queue.raw, 0, strace::QUEUE_HEADER_BYTES, 0);
                 rec.fill_range(results.raw, 0, slots * strace::RESULT_BYTES, 0);
                 rec.barrier();
-                rec.begin_pass(strace::SPAWN_PASS);
-                rec.dispatch(passes[1], &sets, &p, [pixels, 1, 1]);
-                rec.end_pass();
-                rec.barrier();
+                rec.pass(strace::SPAWN_PASS, passes[1], &sets, &p, Grid::Threads([pixels, 1, 1]));
                 // As many workgroups as rays were queued (word 0 of the queue).
                 crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, 0, capacity, 64, 0);
-                rec.begin_pass(strace::TRACE_PASS);
-                rec.dispatch_indirect(passes[2], &sets, &p, args.raw, 0);
-                rec.end_pass();
-                rec.barrier();
-                rec.begin_pass(strace::GATHER_PASS);
-                rec.dispatch(passes[3], &sets, &p, [pixels, 1, 1]);
-                rec.end_pass();
+                rec.pass(strace::TRACE_PASS, passes[2], &sets, &p, Grid::Indirect(args.raw, 0));
+                rec.pass_without_barrier(strace::GATHER_PASS, passes[3], &sets, &p, Grid::Threads([pixels, 1, 1]));
                 let t = gpu.commands.submit_and_wait(rec)?;
                 work.trace_ms += total_ms(&t);
                 merge_timings(timings, &t);

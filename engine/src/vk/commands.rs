@@ -1,7 +1,8 @@
 //! Recording and submitting command buffers.
 //!
-//! Every pass is recorded between `begin_pass` and `end_pass`, which put a debug label and a
-//! timestamp pair around it; after the submission completes, `Commands::submit_and_wait` turns
+//! Every pass is recorded between `begin_pass` and `end_pass` (`pass` does the three steps and
+//! the barrier after them for a pass of one dispatch), which put a debug label and a timestamp
+//! pair around it; after the submission completes, `Commands::submit_and_wait` turns
 //! the timestamps into per-pass GPU times. Barriers are synchronization2 only, through the two
 //! helpers here: compute-to-compute and transfer/compute hand-offs.
 
@@ -213,7 +214,36 @@ impl Drop for Commands {
     }
 }
 
+/// How many workgroups a pass dispatches (`Recorder::pass`).
+pub enum Grid {
+    /// Enough to cover these invocations in each dimension (`Recorder::dispatch`).
+    Threads([u32; 3]),
+    /// `count` invocations of a one-dimensional pass (`Recorder::dispatch_linear`).
+    Linear(u64),
+    /// The counts an earlier pass wrote at byte `offset` of the buffer (`Recorder::dispatch_indirect`).
+    Indirect(vk::Buffer, u64),
+}
+
 impl Recorder<'_> {
+    /// One timed pass of one dispatch: `begin_pass(name)`, the dispatch, `end_pass`, then a
+    /// `barrier`, so that the next pass sees what it wrote.
+    pub fn pass<T: bytemuck::Pod>(&mut self, name: &str, pipeline: &ComputePipeline, sets: &[vk::DescriptorSet], constants: &T, grid: Grid) {
+        self.pass_without_barrier(name, pipeline, sets, constants, grid);
+        self.barrier();
+    }
+
+    /// `pass` without the barrier: for a pass whose writes the next one does not read (the two
+    /// run side by side), or the last of a submission.
+    pub fn pass_without_barrier<T: bytemuck::Pod>(&mut self, name: &str, pipeline: &ComputePipeline, sets: &[vk::DescriptorSet], constants: &T, grid: Grid) {
+        self.begin_pass(name);
+        match grid {
+            Grid::Threads(invocations) => self.dispatch(pipeline, sets, constants, invocations),
+            Grid::Linear(count) => self.dispatch_linear(pipeline, sets, constants, count),
+            Grid::Indirect(args, offset) => self.dispatch_indirect(pipeline, sets, constants, args, offset),
+        }
+        self.end_pass();
+    }
+
     /// Opens a named pass: a debug label and its first timestamp.
     pub fn begin_pass(&mut self, name: &str) {
         assert!(self.open.is_none(), "pass {name} begun inside {:?}", self.open);

@@ -8,7 +8,7 @@ use ash::vk;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::vk::{ComputePipeline, Context, Recorder};
+use crate::vk::{ComputePipeline, Context, Grid, Recorder};
 
 pub const PASS: &str = "primary/dispatch_args";
 
@@ -33,10 +33,7 @@ pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
 /// counts, args) for `counts[count_word]` items (at most `capacity`) in workgroups of
 /// `group_size`, and the barrier after it.
 pub fn record(rec: &mut Recorder, pipeline: &ComputePipeline, set: vk::DescriptorSet, count_word: u32, capacity: u32, group_size: u32, entry: u32) {
-    rec.begin_pass(PASS);
-    rec.dispatch(pipeline, &[set], &DispatchArgsParams { count_word, capacity, group_size, entry }, [1, 1, 1]);
-    rec.end_pass();
-    rec.barrier();
+    rec.pass(PASS, pipeline, &[set], &DispatchArgsParams { count_word, capacity, group_size, entry }, Grid::Threads([1, 1, 1]));
 }
 
 #[cfg(test)]

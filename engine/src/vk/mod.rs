@@ -15,7 +15,7 @@ pub mod shaders;
 pub mod spirv_interface;
 pub mod transfer;
 
-pub use commands::{PassTiming, Recorder};
+pub use commands::{Grid, PassTiming, Recorder};
 pub use context::{Context, ContextDesc, ContextInner, DeviceInfo, DeviceSelector, ValidationLog};
 pub use memory::{Buffer, Memory, MemoryLocation, MemoryReport};
 pub use pipeline::{Binding, ComputePipeline, PipelineVariants};
