@@ -90,11 +90,42 @@ unsafe extern "system" fn debug_callback(
     vk::FALSE
 }
 
-struct Debug {
-    loader: ash::ext::debug_utils::Instance,
-    messenger: vk::DebugUtilsMessengerEXT,
-    /// Keeps the log alive for the callback's raw pointer until the messenger is destroyed.
-    log_ptr: *const Mutex<Vec<String>>,
+/// The validation log as the debug callback sees it: a raw `Arc` reference, released when this
+/// drops (after the messenger and the instance that call back through it are gone).
+struct LogPtr(*const Mutex<Vec<String>>);
+
+impl Drop for LogPtr {
+    fn drop(&mut self) {
+        unsafe { drop(Arc::from_raw(self.0)) };
+    }
+}
+
+/// The instance a context created itself, with its debug messenger: destroyed when dropped,
+/// which `ContextInner` does after destroying its device. Leaked instead when `leak` is set.
+struct OwnedInstance {
+    instance: ash::Instance,
+    /// Keeps the loader library loaded until the instance is destroyed (it drops last).
+    _entry: ash::Entry,
+    messenger: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    /// Keeps the log alive for the callback's raw pointer until the instance is destroyed.
+    log: Option<LogPtr>,
+    leak: bool,
+}
+
+impl Drop for OwnedInstance {
+    fn drop(&mut self) {
+        if self.leak {
+            std::mem::forget(self.log.take());
+            return;
+        }
+        unsafe {
+            if let Some((loader, messenger)) = self.messenger.take() {
+                loader.destroy_debug_utils_messenger(messenger, None);
+            }
+            self.instance.destroy_instance(None);
+        }
+        // `log` goes after this body: vkDestroyInstance may still report through it.
+    }
 }
 
 /// Instance, device, queue and the few properties the passes need: a shared handle. Every GPU
@@ -132,8 +163,9 @@ pub struct ContextInner {
     /// Object names and command-buffer labels, when the instance has VK_EXT_debug_utils.
     pub debug_utils: Option<ash::ext::debug_utils::Device>,
     sync2: Sync2,
-    debug: Option<Debug>,
-    owned: bool,
+    /// `Some` for a context that created its instance and device (`new`), which it destroys;
+    /// `None` for an application's own (`from_external`).
+    owned: Option<OwnedInstance>,
 }
 
 /// `vkCmdPipelineBarrier2`: core in 1.3, from VK_KHR_synchronization2 in 1.2.
@@ -255,12 +287,12 @@ impl Context {
         let types = vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
             | vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
             | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE;
-        let log_ptr = Arc::into_raw(log.0.clone());
+        let log_ptr = LogPtr(Arc::into_raw(log.0.clone()));
         let mut messenger_info = vk::DebugUtilsMessengerCreateInfoEXT::default()
             .message_severity(severity)
             .message_type(types)
             .pfn_user_callback(Some(debug_callback))
-            .user_data(log_ptr as *mut c_void);
+            .user_data(log_ptr.0 as *mut c_void);
         let mut info = vk::InstanceCreateInfo::default()
             .application_info(&app)
             .enabled_layer_names(&layers)
@@ -269,48 +301,20 @@ impl Context {
             // Also catches messages from vkCreateInstance / vkDestroyInstance themselves.
             info = info.push_next(&mut messenger_info);
         }
-        let instance = match unsafe { entry.create_instance(&info, None) } {
-            Ok(i) => i,
-            Err(e) => {
-                unsafe { drop(Arc::from_raw(log_ptr)) };
-                return Err(Error::Vulkan { call: "vkCreateInstance", result: e });
-            }
-        };
-        let debug = if desc.validation {
+        // Each object is owned as soon as it exists: an early return destroys what was made.
+        let instance = unsafe { entry.create_instance(&info, None) }.vk("vkCreateInstance")?;
+        let mut owned = OwnedInstance { instance: instance.clone(), _entry: entry.clone(), messenger: None, log: None, leak: false };
+        if desc.validation {
             let loader = ash::ext::debug_utils::Instance::new(&entry, &instance);
-            let messenger = unsafe { loader.create_debug_utils_messenger(&messenger_info, None) };
-            match messenger {
-                Ok(messenger) => Some(Debug { loader, messenger, log_ptr }),
-                Err(e) => {
-                    unsafe {
-                        instance.destroy_instance(None);
-                        drop(Arc::from_raw(log_ptr));
-                    }
-                    return Err(Error::Vulkan { call: "vkCreateDebugUtilsMessengerEXT", result: e });
-                }
-            }
-        } else {
-            unsafe { drop(Arc::from_raw(log_ptr)) };
-            None
-        };
-        match Self::create_device(entry.clone(), instance.clone(), desc, debug_utils) {
-            Ok((pd, device, family, info)) => {
-                let mut ctx = Self::assemble(entry, instance, pd, device, family, info, debug_utils, true);
-                ctx.debug = debug;
-                ctx.validation = log;
-                Ok(Context(Rc::new(ctx)))
-            }
-            Err(e) => {
-                unsafe {
-                    if let Some(d) = debug {
-                        d.loader.destroy_debug_utils_messenger(d.messenger, None);
-                        drop(Arc::from_raw(d.log_ptr));
-                    }
-                    instance.destroy_instance(None);
-                }
-                Err(e)
-            }
+            let messenger = unsafe { loader.create_debug_utils_messenger(&messenger_info, None) }.vk("vkCreateDebugUtilsMessengerEXT")?;
+            owned.messenger = Some((loader, messenger));
+            owned.log = Some(log_ptr);
         }
+        let (pd, device, family, info) = Self::create_device(entry.clone(), instance.clone(), desc, debug_utils)?;
+        let mut ctx = Self::assemble(entry, instance, pd, device, family, info, debug_utils);
+        ctx.owned = Some(owned);
+        ctx.validation = log;
+        Ok(Context(Rc::new(ctx)))
     }
 
     fn create_device(
@@ -392,7 +396,6 @@ impl Context {
         queue_family: u32,
         info: DeviceInfo,
         debug_utils: bool,
-        owned: bool,
     ) -> ContextInner {
         let props = unsafe { instance.get_physical_device_properties(physical_device) };
         let families = unsafe { instance.get_physical_device_queue_family_properties(physical_device) };
@@ -420,8 +423,7 @@ impl Context {
             validation: ValidationLog::default(),
             debug_utils,
             sync2,
-            debug: None,
-            owned,
+            owned: None,
         }
     }
 
@@ -448,7 +450,7 @@ impl Context {
             return Err(Error::NoDevice(format!("queue family {queue_family} has no compute queue (family {found} has)")));
         }
         let info = describe(&instance, 0, physical_device);
-        Ok(Context(Rc::new(Self::assemble(entry, instance, physical_device, device, queue_family, info, debug_utils, false))))
+        Ok(Context(Rc::new(Self::assemble(entry, instance, physical_device, device, queue_family, info, debug_utils))))
     }
 }
 
@@ -489,21 +491,18 @@ impl ContextInner {
 
 impl Drop for ContextInner {
     fn drop(&mut self) {
+        let abandoned = self.is_abandoned();
+        let Some(owned) = self.owned.as_mut() else { return };
         // A timed-out submission may still be running: the device and instance are leaked
         // rather than destroyed under it.
-        if !self.owned || self.is_abandoned() {
+        if abandoned {
+            owned.leak = true;
             return;
         }
         unsafe {
             let _ = self.device.device_wait_idle();
             self.device.destroy_device(None);
-            if let Some(d) = self.debug.take() {
-                d.loader.destroy_debug_utils_messenger(d.messenger, None);
-                self.instance.destroy_instance(None);
-                drop(Arc::from_raw(d.log_ptr));
-            } else {
-                self.instance.destroy_instance(None);
-            }
         }
+        // `owned` drops after this body: the messenger, then the instance.
     }
 }
