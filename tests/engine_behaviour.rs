@@ -107,6 +107,37 @@ fn the_memory_budget_is_enforced_with_an_error() {
 }
 
 #[test]
+fn a_frame_refused_at_any_step_frees_everything_it_took() {
+    // The layered tracer on a mirror scene, with budgets between what the scene holds and the
+    // frame's peak: each refusal comes at another step (the camera's layers, the
+    // classification, the secondary stage's buffers, a cluster's image or batches, the
+    // readback), and each must leave the device memory as it found it.
+    let scene = bundled("teapot_mirror.toml");
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let in_use = e.memory_report().current_bytes;
+    let s = RenderSettings { width: 64, height: 48, lens_samples: 2, tracer: Tracer::Layered, ..RenderSettings::default() };
+    let peak = e.render(&scene.camera, &s, None).unwrap().memory.peak_bytes;
+    assert_eq!(e.memory_report().current_bytes, in_use);
+    let steps = 16;
+    let mut names = std::collections::BTreeSet::new();
+    for k in 0..steps {
+        e.set_memory_budget(Some(in_use + (peak - in_use) * k / steps));
+        match e.render(&scene.camera, &s, None) {
+            Err(Error::Budget { name, .. }) => {
+                names.insert(name);
+            }
+            other => panic!("budget step {k}: expected a budget error, got {:?}", other.map(|f| f.memory.peak_bytes)),
+        }
+        assert_eq!(e.memory_report().current_bytes, in_use, "budget step {k}: a refused frame must free what it took");
+    }
+    assert!(names.len() > 3, "the refusals came at too few steps: {names:?}");
+    e.set_memory_budget(None);
+    assert!(e.render(&scene.camera, &s, None).is_ok());
+    assert_silent(&e);
+}
+
+#[test]
 fn autofocus_focuses_on_the_surface_under_the_pixel() {
     let scene = parse(
         r#"
