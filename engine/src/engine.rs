@@ -112,7 +112,7 @@ impl LayeredFrame {
         (self.layers.width - width) / 2
     }
 
-    /// The primary trace's parameters for lens samples [begin, end) of `count`.
+    /// The primary trace's parameters for lens samples [begin, end) of the frame's.
     fn trace_params(&self, settings: &RenderSettings, (begin, end): (u32, u32)) -> LayeredTraceParams {
         let l = &self.layers;
         LayeredTraceParams::new(&settings.layered, (begin, end, settings.lens_samples), l.levels, (l.width, l.height), self.margin(settings.width))
@@ -450,11 +450,10 @@ impl Engine {
     /// Per-cluster images and trace: each marked cluster's layered image, then its secondary
     /// rays, gathered into the accumulation (a frame without a secondary stage skips this).
     fn cluster_trace(&mut self, settings: &RenderSettings, buffers: &FrameBuffers, layered: &mut LayeredFrame, timings: &mut Vec<PassTiming>) -> Result<()> {
+        // Every lens sample: the ray batches split them themselves.
+        let tp = layered.trace_params(settings, (0, settings.lens_samples));
         let (Some(sf), Some(t)) = (layered.secondary.as_mut(), &buffers.layered) else { return Ok(()) };
         let l = &mut layered.layers;
-        let margin = (l.width - settings.width) / 2;
-        let n = settings.lens_samples;
-        let tp = LayeredTraceParams::new(&settings.layered, (0, n, n), l.levels, (l.width, l.height), margin);
         // The secondary stage's lens rays start from the primary trace's stored tile bounds:
         // the camera's depth bounds go before the cluster images come (the layers stand in for
         // them in the set).

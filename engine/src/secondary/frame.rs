@@ -144,14 +144,14 @@ impl SecondaryPasses {
             vk::BufferUsageFlags::TRANSFER_DST,
             MemoryLocation::GpuToCpu,
         )?;
+        let triangles = gpu.scene.map(|s| s.triangle_count).unwrap_or(0);
         let ls = LayerSettings {
             layers: sec.layers,
             subintervals: sec.subintervals,
             depth_bounds: DepthBounds::Pyramid,
-            record_capacity: Some(cluster_record_capacity(gpu.scene.map(|s| s.triangle_count).unwrap_or(0))),
+            record_capacity: Some(cluster_record_capacity(triangles)),
             ..LayerSettings::default()
         };
-        let triangles = gpu.scene.map(|s| s.triangle_count).unwrap_or(0);
         // The image holds its layers and depth pyramid between clusters; its build buffers come
         // and go around each cluster's build (`run`).
         let mut cluster_image = LayerImage::new(gpu, "secondary.cluster", size, size, &ls, triangles)?;
