@@ -10,19 +10,18 @@ use ash::vk;
 
 use crate::error::{Error, Result};
 use crate::reference::Submission;
-use crate::vk::{Buffer, Context, Memory, MemoryLocation};
+use crate::vk::{Buffer, Memory, MemoryLocation};
 
 /// The frame's accumulation buffer: the carried sums when `first > 0` (which must be there, and
 /// of this size), else a new buffer (any carried one freed).
-pub(crate) fn accumulation(carried: &mut Option<Buffer>, memory: &mut Memory, ctx: &Context, first: u32, name: &str, bytes: u64, usage: vk::BufferUsageFlags) -> Result<Buffer> {
+pub(crate) fn accumulation(carried: &mut Option<Buffer>, memory: &Memory, first: u32, name: &str, bytes: u64, usage: vk::BufferUsageFlags) -> Result<Buffer> {
     match carried.take() {
         Some(b) if first > 0 && b.size == bytes => Ok(b),
-        _ if first > 0 => Err(Error::Settings(format!("lens sample range from {first}: no sums of this frame's size were carried"))),
+        _ if first > 0 => Err(Error::Usage(format!("lens sample range from {first}: no sums of this frame's size were carried"))),
         old => {
-            if let Some(b) = old {
-                memory.free(ctx, b);
-            }
-            memory.create_buffer(ctx, name, bytes, usage, MemoryLocation::GpuOnly)
+            // A carried buffer of another frame is freed before the new one is made.
+            drop(old);
+            memory.create_buffer(name, bytes, usage, MemoryLocation::GpuOnly)
         }
     }
 }

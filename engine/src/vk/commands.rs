@@ -1,7 +1,8 @@
 //! Recording and submitting command buffers.
 //!
-//! Every pass is recorded between `begin_pass` and `end_pass`, which put a debug label and a
-//! timestamp pair around it; after the submission completes, `Commands::submit_and_wait` turns
+//! Every pass is recorded between `begin_pass` and `end_pass` (`pass` does the three steps and
+//! the barrier after them for a pass of one dispatch), which put a debug label and a timestamp
+//! pair around it; after the submission completes, `Commands::submit_and_wait` turns
 //! the timestamps into per-pass GPU times. Barriers are synchronization2 only, through the two
 //! helpers here: compute-to-compute and transfer/compute hand-offs.
 
@@ -59,6 +60,7 @@ pub struct Commands {
     /// Set when a submission timed out: its command buffer may still be running, so neither it
     /// nor the fence may be reused.
     timed_out: std::cell::Cell<bool>,
+    ctx: Context,
 }
 
 /// One command buffer being recorded.
@@ -78,7 +80,18 @@ pub struct Recorder<'a> {
 impl Commands {
     pub fn new(ctx: &Context) -> Result<Self> {
         let d = &ctx.device;
-        let pool = unsafe {
+        // Filled in as each object is made: on an early return, `Drop` destroys what exists
+        // (destroying a null handle is a no-op; the command buffer goes with its pool).
+        let mut c = Commands {
+            pool: vk::CommandPool::null(),
+            cb: vk::CommandBuffer::null(),
+            queries: vk::QueryPool::null(),
+            fence: vk::Fence::null(),
+            timeout: std::cell::Cell::new(DEFAULT_FENCE_TIMEOUT),
+            timed_out: std::cell::Cell::new(false),
+            ctx: ctx.clone(),
+        };
+        c.pool = unsafe {
             d.create_command_pool(
                 &vk::CommandPoolCreateInfo::default()
                     .queue_family_index(ctx.queue_family)
@@ -87,25 +100,18 @@ impl Commands {
             )
         }
         .vk("vkCreateCommandPool")?;
-        let cb = unsafe {
+        c.cb = unsafe {
             d.allocate_command_buffers(
-                &vk::CommandBufferAllocateInfo::default().command_pool(pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1),
+                &vk::CommandBufferAllocateInfo::default().command_pool(c.pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1),
             )
         }
         .vk("vkAllocateCommandBuffers")?[0];
-        let queries = unsafe {
+        c.queries = unsafe {
             d.create_query_pool(&vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(MAX_QUERIES), None)
         }
         .vk("vkCreateQueryPool")?;
-        let fence = unsafe { d.create_fence(&vk::FenceCreateInfo::default(), None) }.vk("vkCreateFence")?;
-        Ok(Commands {
-            pool,
-            cb,
-            queries,
-            fence,
-            timeout: std::cell::Cell::new(DEFAULT_FENCE_TIMEOUT),
-            timed_out: std::cell::Cell::new(false),
-        })
+        c.fence = unsafe { d.create_fence(&vk::FenceCreateInfo::default(), None) }.vk("vkCreateFence")?;
+        Ok(c)
     }
 
     /// How long a submission may run before it fails with `Error::Timeout`.
@@ -119,7 +125,7 @@ impl Commands {
 
     pub fn begin<'a>(&self, ctx: &'a Context) -> Result<Recorder<'a>> {
         if self.timed_out.get() {
-            return Err(Error::Settings(
+            return Err(Error::Usage(
                 "an earlier submission timed out and may still be running: this engine cannot record more work; create a new one".into(),
             ));
         }
@@ -192,7 +198,11 @@ impl Commands {
         Ok(out)
     }
 
-    pub fn destroy(&mut self, ctx: &Context) {
+}
+
+impl Drop for Commands {
+    fn drop(&mut self) {
+        let ctx = &self.ctx;
         if ctx.is_abandoned() {
             return;
         }
@@ -204,7 +214,36 @@ impl Commands {
     }
 }
 
+/// How many workgroups a pass dispatches (`Recorder::pass`).
+pub enum Grid {
+    /// Enough to cover these invocations in each dimension (`Recorder::dispatch`).
+    Threads([u32; 3]),
+    /// `count` invocations of a one-dimensional pass (`Recorder::dispatch_linear`).
+    Linear(u64),
+    /// The counts an earlier pass wrote at byte `offset` of the buffer (`Recorder::dispatch_indirect`).
+    Indirect(vk::Buffer, u64),
+}
+
 impl Recorder<'_> {
+    /// One timed pass of one dispatch: `begin_pass(name)`, the dispatch, `end_pass`, then a
+    /// `barrier`, so that the next pass sees what it wrote.
+    pub fn pass<T: bytemuck::Pod>(&mut self, name: &str, pipeline: &ComputePipeline, sets: &[vk::DescriptorSet], constants: &T, grid: Grid) {
+        self.pass_without_barrier(name, pipeline, sets, constants, grid);
+        self.barrier();
+    }
+
+    /// `pass` without the barrier: for a pass whose writes the next one does not read (the two
+    /// run side by side), or the last of a submission.
+    pub fn pass_without_barrier<T: bytemuck::Pod>(&mut self, name: &str, pipeline: &ComputePipeline, sets: &[vk::DescriptorSet], constants: &T, grid: Grid) {
+        self.begin_pass(name);
+        match grid {
+            Grid::Threads(invocations) => self.dispatch(pipeline, sets, constants, invocations),
+            Grid::Linear(count) => self.dispatch_linear(pipeline, sets, constants, count),
+            Grid::Indirect(args, offset) => self.dispatch_indirect(pipeline, sets, constants, args, offset),
+        }
+        self.end_pass();
+    }
+
     /// Opens a named pass: a debug label and its first timestamp.
     pub fn begin_pass(&mut self, name: &str) {
         assert!(self.open.is_none(), "pass {name} begun inside {:?}", self.open);
@@ -337,8 +376,9 @@ impl Recorder<'_> {
         self.ctx.cmd_barrier2(self.cb, &vk::DependencyInfo::default().memory_barriers(&mb));
     }
 
-    pub fn copy_buffer(&self, src: vk::Buffer, dst: vk::Buffer, bytes: u64) {
-        let region = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size: bytes }];
+    /// Copies `bytes` from byte `src_offset` of `src` to byte `dst_offset` of `dst`.
+    pub fn copy_buffer(&self, src: vk::Buffer, src_offset: u64, dst: vk::Buffer, dst_offset: u64, bytes: u64) {
+        let region = [vk::BufferCopy { src_offset, dst_offset, size: bytes }];
         unsafe { self.ctx.device.cmd_copy_buffer(self.cb, src, dst, &region) };
     }
 
