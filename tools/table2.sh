@@ -5,7 +5,8 @@
 # table. Usage:
 #   tools/table2.sh [WxH] [SPP] [SCENE[:fresnel]...]
 # Defaults: 800x600, 100 lens samples, teapot_mirror dragon_mirror water water:fresnel
-# (":fresnel" renders both tracers with --glass fresnel).
+# (":fresnel" renders both tracers with --glass fresnel). Each render is timed after WARMUP
+# frames thrown away (1 by default: lavapipe compiles a pipeline's shader on its first use).
 #
 # Columns: primary rays = every primary/* pass (camera layers, N-buffers, the primary trace with
 # its marking); clustering = secondary/specular_* and secondary/classify_*; representation =
@@ -16,6 +17,7 @@ cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/dofray-target}"
 size="${1:-800x600}"; shift || true
 spp="${1:-100}"; shift || true
+warmup="${WARMUP:-1}"
 scenes=("$@")
 [ ${#scenes[@]} -gt 0 ] || scenes=(teapot_mirror dragon_mirror water water:fresnel)
 cargo build --release -p dofray -q
@@ -32,8 +34,8 @@ for entry in "${scenes[@]}"; do
     glass=refract
     [ "$entry" != "$name" ] && glass="${entry#*:}"
     tag="${name}_${glass}_${size}_${spp}"
-    ref=$("$bin" render "scenes/$name.toml" --tracer reference --glass "$glass" --size "$size" --spp "$spp" -o "$out/${tag}_reference.exr")
-    lay=$("$bin" render "scenes/$name.toml" --tracer layered --glass "$glass" --size "$size" --spp "$spp" -o "$out/${tag}_layered.exr")
+    ref=$("$bin" render "scenes/$name.toml" --tracer reference --glass "$glass" --size "$size" --spp "$spp" --warmup "$warmup" -o "$out/${tag}_reference.exr")
+    lay=$("$bin" render "scenes/$name.toml" --tracer layered --glass "$glass" --size "$size" --spp "$spp" --warmup "$warmup" -o "$out/${tag}_layered.exr")
     cmp=$("$bin" compare "$out/${tag}_layered.exr" "$out/${tag}_reference.exr")
     tri=$(echo "$lay" | awk '/lens samples,/ {for (i = 1; i <= NF; i++) if ($i ~ /^triangles/) print $(i - 1)}')
     clusters=$(echo "$lay" | awk '/secondary:/ {for (i = 1; i <= NF; i++) if ($i ~ /^clusters/) print $(i - 1)}')
