@@ -59,7 +59,7 @@ pub fn read_exr(path: &Path) -> Result<Image> {
 /// [`read_exr`] with another pixel limit. Only a regular file is read (not a FIFO or device),
 /// and no more than [`MAX_EXR_BYTES`] of it whatever length the OS reports.
 pub fn read_exr_limited(path: &Path, max_pixels: u64) -> Result<Image> {
-    let bytes = crate::scene::files::read_capped(path, MAX_EXR_BYTES).map_err(|e| in_err(path, e))?;
+    let bytes = crate::files::read_capped(path, MAX_EXR_BYTES).map_err(|e| in_err(path, e))?;
     let (w, h, rgba) = decode_exr_rgba(&bytes, max_pixels).map_err(|m| in_err(path, m))?;
     Ok(Image { width: w as u32, height: h as u32, pixels: rgba.into_iter().map(|[r, g, b, _]| [r, g, b]).collect() })
 }

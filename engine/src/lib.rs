@@ -19,6 +19,7 @@ pub mod bvh;
 pub mod engine;
 pub mod error;
 pub mod export;
+mod files;
 pub mod gpu;
 pub mod gpu_scene;
 pub mod image_io;
