@@ -251,18 +251,6 @@ fn the_host_rule_takes_the_nearest_centre_of_the_face_else_the_nearest_overall()
 // ---------------------------------------------------------------------------------------------
 // Constructed scenes.
 
-const SKY: &str = r#"
-ambient = [0.3, 0.3, 0.3]
-[environment]
-type = "gradient"
-zenith = [0.2, 0.4, 0.9]
-horizon = [0.9, 0.9, 0.9]
-ground = [0.3, 0.25, 0.2]
-[[light]]
-direction = [0.3, 1.0, 0.5]
-color = [0.7, 0.7, 0.7]
-"#;
-
 /// The tilt about X that turns a +Y-facing plane so that a ray along -Z reflects into the
 /// dodecahedron's face 0 normal (0, A, B): the mirror normal is along (0, A, B + 1).
 fn face0_tilt_degrees() -> f32 {

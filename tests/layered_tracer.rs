@@ -97,20 +97,12 @@ fn capped_nbuffer_levels_keep_the_bounds_and_the_memory_follows() {
     }
 }
 
-/// A scene of a floor, a wall and a sphere, with a camera placed by the caller.
+/// A scene of a floor, a wall and a sphere under the common sky, with a camera placed by the
+/// caller.
 fn hard_scene(camera: &str) -> dofray_engine::scene::Scene {
     parse(&format!(
-        r#"
-ambient = [0.3, 0.3, 0.3]
+        r#"{SKY}
 {camera}
-[environment]
-type = "gradient"
-zenith = [0.2, 0.4, 0.9]
-horizon = [0.9, 0.9, 0.9]
-ground = [0.3, 0.25, 0.2]
-[[light]]
-direction = [0.3, 1.0, 0.5]
-color = [0.7, 0.7, 0.7]
 [[object]]
 shape = "plane"
 size = [6.0, 6.0]

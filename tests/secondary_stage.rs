@@ -19,20 +19,12 @@ fn settings(w: u32, h: u32, n: u32) -> RenderSettings {
 
 
 
-/// A floor, coloured objects around, and a specular object given by the caller.
+/// A floor, coloured objects around under the common sky, and a specular object given by the
+/// caller.
 fn scene_with(specular: &str, camera: &str) -> Scene {
     parse(&format!(
-        r#"
-ambient = [0.3, 0.3, 0.3]
+        r#"{SKY}
 {camera}
-[environment]
-type = "gradient"
-zenith = [0.2, 0.4, 0.9]
-horizon = [0.9, 0.9, 0.9]
-ground = [0.3, 0.25, 0.2]
-[[light]]
-direction = [0.3, 1.0, 0.5]
-color = [0.7, 0.7, 0.7]
 [[object]]
 shape = "plane"
 size = [8.0, 8.0]

@@ -25,6 +25,20 @@ pub fn assert_silent(engine: &Engine) {
     assert!(m.is_empty(), "validation layer reported {} message(s):\n{}", m.len(), m.join("\n"));
 }
 
+/// The lighting of the constructed test scenes: an ambient term, a gradient sky and one
+/// directional light (TOML, top-level keys first, so that it can begin a scene's text).
+pub const SKY: &str = r#"
+ambient = [0.3, 0.3, 0.3]
+[environment]
+type = "gradient"
+zenith = [0.2, 0.4, 0.9]
+horizon = [0.9, 0.9, 0.9]
+ground = [0.3, 0.25, 0.2]
+[[light]]
+direction = [0.3, 1.0, 0.5]
+color = [0.7, 0.7, 0.7]
+"#;
+
 pub fn parse(toml: &str) -> Scene {
     scene::file::parse_scene(toml, &repo_root().join("scenes")).unwrap_or_else(|e| panic!("test scene does not parse: {e}\n{toml}"))
 }
