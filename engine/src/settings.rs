@@ -52,13 +52,15 @@ pub struct LayeredSettings {
     /// either side, as McGuire and Mara's half-pixel test.
     pub thickness: f32,
     /// Store the N-buffers as two f16 (rounded outward) instead of two f32: half the memory;
-    /// the bounds loosen by at most 1/1024 of the depth, which measured no loss (teapot, 320x240:
-    /// 39.21 dB either way).
+    /// the bounds loosen by at most 1/1024 of the depth, too little to move the error of a
+    /// frame (`dofray render --nbuffer-f32` compares the two).
     pub nbuffer_half: bool,
     /// Guard band of the camera's layered image on each side, as a fraction of the output's
-    /// longer side: rays of out-of-focus pixels near the border look beyond the frame. Measured
-    /// on the teapot at 320x240: 34.8 dB without, 39.8 dB with 0.05; on scenes/thin_posts.toml
-    /// 40.6 dB at 0.05, 47.4 dB at 0.15. 0.08 costs 1.4x the pixels of the layered image.
+    /// longer side: rays of out-of-focus pixels near the border look beyond the frame. Without
+    /// one the frame's border loses much of its accuracy, and scenes of strong discontinuities
+    /// (scenes/thin_posts.toml) gain from more than the default; a band g wide adds 2 g of the
+    /// longer side to both sides of the layered image. The README's memory table and
+    /// `dofray bench --preset memory` measure it.
     pub guard_band: f32,
     /// Occupancy-histogram subintervals per pixel for bucket peeling (collisions happen only
     /// between fragments of one subinterval); 128 bits = 16 bytes a pixel.
@@ -66,13 +68,13 @@ pub struct LayeredSettings {
     /// Most N-buffer levels stored (each a full-resolution image of 4-byte texels); fewer than
     /// the image needs leave the bounds exact (tighter, even, for long thin footprints) but make
     /// a footprint wider than the top level's squares read a grid of them. 0: all the image
-    /// needs (10 at 800x600). 5 (squares up to 32 pixels) measured the same error as 10 on the
-    /// teapot at 800x600 with 100 lens samples, 41.89 dB, at 1.01x the frame time and 12.9 MB
-    /// less device memory (`dofray bench --preset memory`).
+    /// needs (floor(log2(longer side)) + 1). The default 5 (squares up to 32 pixels) keeps the
+    /// error and the frame time of all the levels in less device memory (the README's memory
+    /// table; `dofray bench --preset memory` measures it).
     #[serde(default = "default_nbuffer_levels")]
     pub nbuffer_levels: u32,
     /// The depth bounds of the camera's layered image: a min/max pyramid of conservative ranges
-    /// (a third of a level's memory: 0.9 MB against 12.9 MB of N-buffers at 800x600), or
+    /// (a third of one N-buffer level's memory, against several levels), or
     /// N-buffers (`nbuffer_levels`, `nbuffer_half`), whose bounds of a footprint are tighter.
     #[serde(default = "default_camera_bounds")]
     pub depth_bounds: DepthBounds,
@@ -129,9 +131,9 @@ pub struct SecondarySettings {
     /// Depth layers of each cluster's image: the paper's 8.
     pub layers: u32,
     /// Occupancy-histogram subintervals per pixel of each cluster's image (as
-    /// `LayeredSettings::subintervals`): 64, 2 MiB at 512x512. A cluster's view holds few
-    /// surfaces a pixel; against 128 (400x300, 36 lens samples) the PSNR moved by -0.007 dB on
-    /// teapot_mirror and -0.03 dB on dragon_mirror.
+    /// `LayeredSettings::subintervals`): 64, 8 bytes a pixel (2 MiB at 512x512). A cluster's
+    /// view holds few surfaces a pixel, so half the camera's subintervals keep them apart as
+    /// well.
     #[serde(default = "default_cluster_subintervals")]
     pub subintervals: u32,
     /// Secondary rays walk a cluster image hierarchically over its depth pyramid, skipping the

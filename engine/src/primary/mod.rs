@@ -535,8 +535,8 @@ impl LayerImage {
 
     /// Frees the buffers that only a build needs (setup records, bins and their lists, the
     /// per-pixel depth range and histogram, the fragment counts), keeping the layers and the
-    /// N-buffers: at 800x600 with the default settings over 100K triangles, 15.7 MB of 50.3 MB.
-    /// The next `render` allocates them again.
+    /// N-buffers (`LayerSettings::memory_estimate` gives the share of each). The next `render`
+    /// allocates them again.
     pub fn release_build_buffers(&mut self) {
         for which in [B::Records, B::Bins, B::BinRange, B::Pairs, B::PixelRange, B::Histogram, B::FragmentCounts, B::SmallRecords, B::TexelRange, B::DispatchArgs, B::KeptTriangles, B::KeptChunks] {
             self.buffers[which] = None;

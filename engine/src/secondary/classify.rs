@@ -29,8 +29,7 @@
 //! `secondary.specular_pixels` (32 bytes a record: one a specular pixel, two a glass pixel in the
 //! Fresnel mode; kept only with
 //! `ClusterSettings::keep_pixels`), `secondary.classify_work` (36 KB of accumulators) and
-//! `secondary.classify_readback` (7 KB), both freed before `classify` returns. At 800x600 the
-//! bundled mirror scenes have about 26,000 specular pixels: 0.83 MB of records.
+//! `secondary.classify_readback` (7 KB), both freed before `classify` returns.
 
 use ash::vk;
 use bytemuck::{Pod, Zeroable};

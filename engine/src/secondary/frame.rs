@@ -337,9 +337,9 @@ impl SecondaryPasses {
 }
 
 /// Setup records of a cluster image's first build: half the scene's triangles. A virtual view
-/// sees part of the scene (the most any cluster used at 800x600: 45% on the teapot, 55% on the
-/// dragon, 28% on the water scene); a cluster that needs more grows the buffers to what it
-/// asked, 1.125x, and builds again, and the later clusters keep the larger buffers.
+/// sees only part of the scene (`SecondaryReport::per_cluster` gives what each cluster set up);
+/// a cluster that needs more grows the buffers to what it asked, 1.125x, and builds again, and
+/// the later clusters keep the larger buffers.
 fn cluster_record_capacity(triangles: u32) -> u32 {
     (triangles as u64 / 2 + 1024).min(1 << 19) as u32
 }
