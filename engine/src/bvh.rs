@@ -397,11 +397,6 @@ impl Bvh {
         self.order.iter().map(|&i| tris[i as usize]).collect()
     }
 
-    /// `tri_geometry[]` of scene.glsl: three vec4 (w = 0) per triangle, BVH order.
-    pub fn gpu_tri_geometry(&self, tris: &[[Vec3; 3]]) -> Vec<[f32; 4]> {
-        self.order.iter().flat_map(|&i| tris[i as usize].map(|p| p.extend(0.0).to_array())).collect()
-    }
-
     /// Expected node visits and triangle tests of a ray through the root's box, by the surface
     /// area heuristic (each node's share of the root's area, times its cost): about the depth of
     /// the tree for a well-built one, about N for N triangles stacked where no split separates

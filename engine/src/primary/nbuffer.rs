@@ -75,14 +75,6 @@ pub fn global_offset(levels: u32, pixels: u64, precision: NBufferPrecision) -> u
     levels as u64 * pixels * precision.texel_bytes()
 }
 
-/// The global bound read back as its two words: (min, max), or (+inf, -inf) for an empty image.
-pub fn decode_global(words: [u32; 2]) -> [f32; 2] {
-    if words[0] == u32::MAX {
-        return [f32::INFINITY, f32::NEG_INFINITY];
-    }
-    [f32::from_bits(words[0]), f32::from_bits(!words[1])]
-}
-
 pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
     ComputePipeline::new::<NBufferParams>(ctx, PASS)
 }

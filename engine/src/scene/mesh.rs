@@ -192,11 +192,6 @@ impl MeshData {
     pub fn first_beyond(&self, max: f32) -> Option<usize> {
         self.vertices.iter().position(|v| v.pos_u[..3].iter().any(|c| c.abs() > max))
     }
-
-    /// Texels over all textures.
-    pub fn texel_count(&self) -> usize {
-        self.textures.iter().map(|t| t.texels.len()).sum()
-    }
 }
 
 /// Area-weighted smooth vertex normals: each triangle adds its unnormalised cross product (twice

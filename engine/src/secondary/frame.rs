@@ -240,16 +240,7 @@ impl SecondaryPasses {
             }
             // The cluster's compact layered image: cull 1 is the near plane at its closest point.
             let near = if sec.cull_near { info.near } else { (info.near * 1e-3).max(1e-4) };
-            let view = RasterView {
-                eye: info.eye,
-                forward: info.forward,
-                up: info.up,
-                tan_half_fovy: info.tan_half_fov,
-                aspect: 1.0,
-                near,
-                width: size,
-                height: size,
-            };
+            let view = RasterView { near, ..info.raster_view(size) };
             let mut work = ClusterWork::default();
             // Cull 2 needs the cluster's own surface in its view before the peeling.
             self.arena.reset()?;

@@ -66,9 +66,6 @@ impl ValidationLog {
     pub fn messages(&self) -> Vec<String> {
         self.0.lock().map(|m| m.clone()).unwrap_or_default()
     }
-    pub fn take(&self) -> Vec<String> {
-        self.0.lock().map(|mut m| std::mem::take(&mut *m)).unwrap_or_default()
-    }
 }
 
 unsafe extern "system" fn debug_callback(
