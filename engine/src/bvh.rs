@@ -448,7 +448,9 @@ impl Bvh {
         self.traverse(tri_geometry, origin, dir, tmin, tmax, false)
     }
 
-    /// Whether anything is hit with t in (tmin, tmax) (shadow / visibility rays).
+    /// Whether anything is hit with t in (tmin, tmax) (shadow / visibility rays; the tests
+    /// check the traversal's early exit with it).
+    #[cfg(test)]
     pub fn any_hit(&self, tri_geometry: &[[Vec3; 3]], origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> bool {
         self.traverse(tri_geometry, origin, dir, tmin, tmax, true).is_some()
     }

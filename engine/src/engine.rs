@@ -31,6 +31,7 @@ use crate::{progressive, reference, resolve};
 pub struct EngineDesc {
     /// Khronos validation layer on, every warning and error recorded (`validation_messages`).
     pub validation: bool,
+    /// Which device to run on (`DeviceSelector::Best` by default).
     pub device: DeviceSelector,
     /// Device memory budget in bytes; `None` for the device's default
     /// (`vk::memory::default_budget`: 3/4 of its largest device-local heap). Every buffer is
@@ -41,7 +42,9 @@ pub struct EngineDesc {
 /// A rendered frame, read back to the host.
 #[derive(Clone, Debug)]
 pub struct Frame {
+    /// Width of the image, pixels.
     pub width: u32,
+    /// Height of the image, pixels.
     pub height: u32,
     /// Linear RGB, row-major, top row first.
     pub pixels: Vec<[f32; 3]>,
@@ -70,6 +73,9 @@ struct Passes {
     resolve: ComputePipeline,
 }
 
+/// The renderer: a device context, the pipelines of every pass, the scene on the device and the
+/// memory it allocates from. Create it once, set a scene, render frames; every GPU object is
+/// freed when it drops.
 pub struct Engine {
     passes: Passes,
     primary: PrimaryLayers,
@@ -122,6 +128,8 @@ impl LayeredFrame {
 }
 
 impl Engine {
+    /// Creates the engine on a device it picks itself (`EngineDesc::device`), with its own instance,
+    /// and builds the passes' pipelines (specialized variants on first use).
     pub fn new(desc: &EngineDesc) -> Result<Self> {
         let ctx = Context::new(&ContextDesc { validation: desc.validation, device: desc.device.clone() })?;
         Self::with_context(ctx, desc.memory_budget)
@@ -164,10 +172,13 @@ impl Engine {
         })
     }
 
+    /// The device the engine runs on, as listed to the user.
     pub fn device_info(&self) -> &DeviceInfo {
         &self.ctx.info
     }
 
+    /// The Vulkan context (instance, device, queue), for an application that records its own work
+    /// on the engine's device (`dofray view` presents through it).
     pub fn context(&self) -> &Context {
         &self.ctx
     }
@@ -177,6 +188,7 @@ impl Engine {
         self.ctx.validation_messages()
     }
 
+    /// Device memory now and at its peak, per buffer name.
     pub fn memory_report(&self) -> MemoryReport {
         self.memory.report()
     }
@@ -187,6 +199,8 @@ impl Engine {
         self.commands.set_timeout(timeout);
     }
 
+    /// Replaces the device memory budget, bytes (`None`: the device's default); checked at the next
+    /// allocation.
     pub fn set_memory_budget(&mut self, budget: Option<u64>) {
         self.memory.set_budget(budget);
     }

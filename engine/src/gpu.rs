@@ -12,13 +12,18 @@ use crate::vk::{transfer, Buffer, Context, Memory};
 
 /// Borrowed access to the engine's device objects (`Engine::gpu`).
 pub struct Gpu<'a> {
+    /// The device context.
     pub ctx: &'a Context,
+    /// Where buffers are allocated (named, counted, budgeted).
     pub memory: &'a Memory,
+    /// The command buffer passes are recorded into and submitted from.
     pub commands: &'a Commands,
+    /// The scene on the device, once one is set.
     pub scene: Option<&'a GpuScene>,
 }
 
 impl<'a> Gpu<'a> {
+    /// Borrows the engine's objects for one step.
     pub fn new(ctx: &'a Context, memory: &'a Memory, commands: &'a Commands, scene: Option<&'a GpuScene>) -> Self {
         Gpu { ctx, memory, commands, scene }
     }

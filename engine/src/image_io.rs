@@ -9,8 +9,11 @@ use crate::Frame;
 /// A linear RGB image on the host.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Image {
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
+    /// Linear RGB, row-major, top row first (`width * height` of them).
     pub pixels: Vec<[f32; 3]>,
 }
 
@@ -24,10 +27,12 @@ fn out_err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::Output { path: path.display().to_string(), message: e.to_string() }
 }
 
+/// Writes a frame as a linear RGB EXR (f32 channels).
 pub fn write_exr(path: &Path, frame: &Frame) -> Result<()> {
     write_exr_image(path, &Image::from(frame))
 }
 
+/// Writes an image as a linear RGB EXR (f32 channels).
 pub fn write_exr_image(path: &Path, img: &Image) -> Result<()> {
     let w = img.width as usize;
     exr::prelude::write_rgb_file(path, w, img.height as usize, |x, y| {
@@ -166,10 +171,12 @@ pub fn tonemap_srgb8(img: &Image) -> Vec<u8> {
     img.pixels.iter().flat_map(|p| p.map(|c| (linear_to_srgb(c) * 255.0 + 0.5) as u8)).collect()
 }
 
+/// Writes an image as an 8-bit sRGB PNG for people to look at (`tonemap_srgb8`).
 pub fn write_png(path: &Path, img: &Image) -> Result<()> {
     write_png_rgb8(path, img.width, img.height, &tonemap_srgb8(img))
 }
 
+/// Writes `width * height` 8-bit sRGB pixels (`rgb`, 3 bytes each, row-major) as a PNG.
 pub fn write_png_rgb8(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<()> {
     let file = std::fs::File::create(path).map_err(|e| out_err(path, e))?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width, height);

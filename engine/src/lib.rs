@@ -13,22 +13,24 @@
 //! # Ok::<(), dofray_engine::Error>(())
 //! ```
 
+#![warn(missing_docs)]
+
 #[cfg(feature = "bench")]
 pub mod bench;
-pub mod bvh;
+mod bvh;
 pub mod engine;
 pub mod error;
 pub mod export;
 mod files;
-pub mod gpu;
-pub mod gpu_scene;
+mod gpu;
+mod gpu_scene;
 pub mod image_io;
 pub mod primary;
 mod progressive;
 #[cfg(feature = "bench")]
 pub mod metrics;
-pub mod reference;
-pub mod resolve;
+mod reference;
+mod resolve;
 pub mod scene;
 pub mod secondary;
 pub mod settings;

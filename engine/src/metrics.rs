@@ -27,9 +27,11 @@ pub const REL_MSE_EPSILON: f64 = 0.01;
 
 /// SSIM (Wang et al. 2004): an 11 x 11 Gaussian window of standard deviation 1.5 pixels.
 pub const SSIM_WINDOW_RADIUS: usize = 5;
+/// SSIM's Gaussian window: standard deviation, pixels.
 pub const SSIM_SIGMA: f64 = 1.5;
 /// SSIM stabilising constants: C1 = (K1 L)², C2 = (K2 L)², with dynamic range L = 1.
 pub const SSIM_K1: f64 = 0.01;
+/// SSIM's K2 (C2 = (K2 L)²).
 pub const SSIM_K2: f64 = 0.03;
 
 /// FLIP's observer: 67 pixels per degree of visual angle (a 0.7 m wide 4K monitor seen from
@@ -45,7 +47,9 @@ pub const DIFF_RANGE: (f64, f64) = (1e-3, 1.0);
 /// (identical images) becomes `null` there, since JSON has no infinity.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Comparison {
+    /// Width of the images compared, pixels.
     pub width: u32,
+    /// Height of the images compared, pixels.
     pub height: u32,
     /// Mean over pixels and channels of (a - b)² / (b² + 0.01), on raw linear values.
     pub rel_mse: f64,
@@ -66,9 +70,13 @@ pub struct Comparison {
 /// Limits that a [`Comparison`] must meet; `None` is no limit. A NaN figure fails every limit on it.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Thresholds {
+    /// Largest relative MSE allowed.
     pub max_rel_mse: Option<f64>,
+    /// Smallest PSNR allowed, dB.
     pub min_psnr: Option<f64>,
+    /// Smallest mean SSIM allowed.
     pub min_ssim: Option<f64>,
+    /// Largest mean FLIP allowed.
     pub max_flip: Option<f64>,
 }
 

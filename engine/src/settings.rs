@@ -47,6 +47,8 @@ pub struct LayeredSettings {
     pub sectors: u32,
     /// Footprint narrowing iterations: Lee et al. report about three suffice.
     pub narrowing_iterations: u32,
+    /// How a ray decides that it hits a texel of the layered image: the depth rule, the texel's
+    /// triangle, or its neighbours' too.
     pub hit_test: HitTest,
     /// Depth rule slack, as a fraction of the ray's depth span inside a pixel: half a pixel on
     /// either side, as McGuire and Mara's half-pixel test.
@@ -186,6 +188,7 @@ pub enum Glass {
 }
 
 impl Glass {
+    /// The mode's name, as the command line and the reports spell it.
     pub fn name(self) -> &'static str {
         match self {
             Glass::Refract => "refract",
@@ -215,12 +218,17 @@ pub enum PixelFilter {
     Center,
 }
 
+/// Everything one frame is rendered with: the image, the lens samples, the tracer and the
+/// tracer's settings. `Default`: 800x600, 100 lens samples, the reference tracer.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RenderSettings {
+    /// Width of the image, pixels (1 to `MAX_IMAGE_SIDE`).
     pub width: u32,
+    /// Height of the image, pixels (1 to `MAX_IMAGE_SIDE`).
     pub height: u32,
     /// Lens samples per pixel. The paper's 100: enough that the bokeh of 800x600 frames is smooth.
     pub lens_samples: u32,
+    /// Which tracer renders the frame: the reference BVH tracer or the layered (image-space) one.
     pub tracer: Tracer,
     /// Seed of the counter-based sampler; the same seed gives the same image, bit for bit.
     pub seed: u32,
@@ -236,7 +244,9 @@ pub struct RenderSettings {
     /// second on lavapipe (2 cores) so that no single submission trips a driver watchdog, and
     /// gives the progress callback something to report.
     pub rays_per_submission: u64,
+    /// The layered tracer's primary stage (ignored by the reference tracer).
     pub layered: LayeredSettings,
+    /// The layered tracer's secondary stage (ignored by the reference tracer).
     pub secondary: SecondarySettings,
     /// Progressive rendering (`dofray view`): trace only lens samples [begin, end) of the
     /// `lens_samples` (the sampler's strata stay those of all `lens_samples`), adding them to the
@@ -273,6 +283,7 @@ pub const MAX_IMAGE_SIDE: u32 = 16384;
 pub const MAX_LENS_SAMPLES: u32 = 1 << 16;
 
 impl RenderSettings {
+    /// Checks every value against its range; `Error::Settings` names the first out of it.
     pub fn validate(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 || self.width > MAX_IMAGE_SIDE || self.height > MAX_IMAGE_SIDE {
             return Err(Error::Settings(format!(
@@ -417,6 +428,7 @@ impl Default for ClusterSettings {
 }
 
 impl ClusterSettings {
+    /// Checks every value against its range; `Error::Settings` names the first out of it.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Settings(format!("cluster settings: {m}")));
         if self.target_clusters == 0 || self.target_clusters > MAX_CLUSTERS {

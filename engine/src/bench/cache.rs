@@ -34,6 +34,7 @@ impl Default for Fnv128 {
 
 impl Fnv128 {
     const PRIME: u128 = 0x0000_0000_0100_0000_0000_0000_0000_013b;
+    /// Hashes `b` in.
     pub fn bytes(&mut self, b: &[u8]) -> &mut Self {
         for &x in b {
             self.0 ^= x as u128;
@@ -45,6 +46,7 @@ impl Fnv128 {
     pub fn field(&mut self, b: &[u8]) -> &mut Self {
         self.bytes(&(b.len() as u64).to_le_bytes()).bytes(b)
     }
+    /// The hash as 32 hex digits.
     pub fn hex(&self) -> String {
         format!("{:032x}", self.0)
     }
@@ -85,24 +87,38 @@ pub fn scene_hash(file_text: &str, scene: &Scene) -> String {
 /// Everything a reference image depends on, written beside it in the cache.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct KeyDescription {
+    /// The scene's name (file stem).
     pub scene: String,
+    /// Hash of the scene: its file text and what loading made of it.
     pub scene_hash: String,
+    /// Width of the frame, pixels.
     pub width: u32,
+    /// Height of the frame, pixels.
     pub height: u32,
+    /// Lens samples per pixel.
     pub lens_samples: u32,
+    /// The sampler's seed.
     pub seed: u32,
+    /// Whether every specular material was rendered as diffuse.
     pub all_diffuse: bool,
     /// `refract` or `fresnel`.
     pub glass: String,
+    /// `box` or `center`.
     pub pixel_filter: String,
+    /// `RenderSettings::rays_per_submission` (it splits the submissions).
     pub rays_per_submission: u64,
+    /// The engine's crate version.
     pub engine_version: String,
+    /// Hash of the embedded shaders.
     pub shader_hash: String,
+    /// The device's name.
     pub device: String,
+    /// The device's driver.
     pub driver: String,
 }
 
 impl KeyDescription {
+    /// The description of the reference a frame of `s` needs on `device`.
     pub fn new(scene: &str, scene_hash: &str, s: &RenderSettings, device: &DeviceInfo, shader_hash: &str) -> Self {
         KeyDescription {
             scene: scene.to_string(),
@@ -137,11 +153,14 @@ impl KeyDescription {
 /// How one reference of a run was found (`report.json`'s `cache.entries`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CacheEntry {
+    /// The cache key (`KeyDescription::key`).
     pub key: String,
     /// `hit`: read from the cache; `miss`: rendered (by a timed reference case of the run, or on
     /// its own) and written to the cache.
     pub status: String,
+    /// The reference's EXR file.
     pub file: String,
+    /// What the key hashes.
     #[serde(flatten)]
     pub description: KeyDescription,
 }
@@ -152,17 +171,22 @@ pub struct ReferenceCache {
     dir: PathBuf,
     memo: HashMap<String, Image>,
     seen: HashSet<String>,
+    /// References found on disk in this run.
     pub hits: u32,
+    /// References rendered and written in this run.
     pub misses: u32,
+    /// One per distinct reference looked up.
     pub entries: Vec<CacheEntry>,
 }
 
 impl ReferenceCache {
+    /// The cache in `dir`, created if missing.
     pub fn new(dir: &Path) -> Result<Self> {
         std::fs::create_dir_all(dir).map_err(|e| Error::Output { path: dir.display().to_string(), message: e.to_string() })?;
         Ok(ReferenceCache { dir: dir.to_path_buf(), memo: HashMap::new(), seen: HashSet::new(), hits: 0, misses: 0, entries: Vec::new() })
     }
 
+    /// The cache's directory.
     pub fn dir(&self) -> &Path {
         &self.dir
     }

@@ -110,9 +110,11 @@ use report::{CacheReport, DeviceReport, ErrorFigures, MemoryFigures, OptionsRepo
 /// How to run a suite.
 #[derive(Clone, Debug)]
 pub struct Options {
+    /// Which device to run on.
     pub device: DeviceSelector,
     /// Khronos validation layer on; its messages go into the report.
     pub validation: bool,
+    /// The engine's memory budget, bytes (`None`: the device's default).
     pub memory_budget: Option<u64>,
     /// Timed frames per case (at least 1): the report gives their median.
     pub runs: u32,
@@ -143,9 +145,23 @@ pub enum Progress<'a> {
     /// A scene was loaded and uploaded (or failed to).
     Scene(&'a SceneReport),
     /// Case `index` (from 0) of `total` starts.
-    CaseStarted { index: usize, total: usize, case: &'a Case },
+    CaseStarted {
+        /// The case's index in the suite.
+        index: usize,
+        /// Cases in the suite.
+        total: usize,
+        /// The case.
+        case: &'a Case,
+    },
     /// Case `index` is done.
-    CaseDone { index: usize, total: usize, report: &'a CaseReport },
+    CaseDone {
+        /// The case's index in the suite.
+        index: usize,
+        /// Cases in the suite.
+        total: usize,
+        /// What it measured.
+        report: &'a CaseReport,
+    },
 }
 
 /// Runs `suite` and returns every figure. Fails only when the engine cannot be created or the
@@ -154,6 +170,7 @@ pub fn run(suite: &Suite, opts: &Options) -> Result<Report> {
     run_with_progress(suite, opts, &mut |_| {})
 }
 
+/// `run`, calling `progress` before and after each case.
 pub fn run_with_progress(suite: &Suite, opts: &Options, progress: &mut dyn FnMut(Progress)) -> Result<Report> {
     let started = Instant::now();
     if opts.runs == 0 {
@@ -417,9 +434,13 @@ fn measure(engine: &mut Engine, cache: &mut ReferenceCache, ctx: &CaseContext, c
 /// The files [`write_outputs`] wrote.
 #[derive(Clone, Debug, Default)]
 pub struct Outputs {
+    /// `report.json`.
     pub json: PathBuf,
+    /// `report.csv`.
     pub csv: PathBuf,
+    /// `table.txt`: the terminal table.
     pub table: PathBuf,
+    /// Every plot, SVG and PNG.
     pub plots: Vec<PathBuf>,
 }
 

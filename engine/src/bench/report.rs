@@ -12,63 +12,103 @@ use crate::metrics::Comparison;
 /// The schema name and version written into every report.
 pub const SCHEMA: &str = "dofray-bench/1";
 
+/// A bench run's report: `report.json` (the schema in the docs of [`crate::bench`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Report {
+    /// `SCHEMA`.
     pub schema: String,
+    /// The engine's crate version.
     pub dofray_version: String,
+    /// The suite's name (`quick`, `full`, or the caller's).
     pub suite: String,
+    /// The command line that produced the report (`None` from the library).
     pub command: Option<String>,
+    /// Seconds since 1970 when the report was finished.
     pub created_unix: u64,
+    /// Wall-clock time of the whole run, reference renders included.
     pub total_seconds: f64,
+    /// The device the run measured.
     pub device: DeviceReport,
+    /// How the cases were run.
     pub options: OptionsReport,
+    /// The reference-image cache's use in the run.
     pub cache: CacheReport,
+    /// One per scene, in the suite's order.
     pub scenes: Vec<SceneReport>,
+    /// One per case, in the suite's order.
     pub cases: Vec<CaseReport>,
+    /// What the validation layer said during the run (empty when silent).
     pub validation_messages: Vec<String>,
 }
 
+/// The device of a run, as `vk::DeviceInfo` lists it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DeviceReport {
+    /// Index in the loader's order (as `dofray devices` lists it).
     pub index: usize,
+    /// The device's name.
     pub name: String,
+    /// Device type (discrete, integrated, virtual, cpu, other).
     pub kind: String,
+    /// Driver name and info.
     pub driver: String,
+    /// Vulkan version the device reports.
     pub api_version: String,
 }
 
+/// The options of a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OptionsReport {
+    /// Timed frames per case.
     pub runs: u32,
+    /// Frames rendered and thrown away before the timed ones.
     pub warmup: u32,
+    /// Whether the Khronos validation layer was on.
     pub validation: bool,
+    /// The engine's memory budget (`None`: the device's default).
     pub memory_budget_bytes: Option<u64>,
 }
 
+/// The reference-image cache during a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CacheReport {
+    /// The cache's directory.
     pub dir: String,
+    /// References found in the cache.
     pub hits: u32,
+    /// References rendered and written to it.
     pub misses: u32,
+    /// One per distinct reference of the run.
     pub entries: Vec<CacheEntry>,
 }
 
+/// One scene of a run: its load and upload.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SceneReport {
+    /// The file's stem.
     pub name: String,
+    /// The scene file.
     pub file: String,
+    /// Triangles after loading (`None` when it did not load).
     pub triangles: Option<u64>,
+    /// Time to parse and import it.
     pub load_seconds: Option<f64>,
+    /// Time to build its BVH and upload it.
     pub upload_seconds: Option<f64>,
+    /// `ok` or `skipped`.
     pub status: String,
+    /// Why it was skipped.
     pub reason: Option<String>,
 }
 
 /// Median, minimum and maximum of a figure over the timed runs.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Stat {
+    /// Median (the mean of the middle two for an even count).
     pub median: f64,
+    /// Smallest value.
     pub min: f64,
+    /// Largest value.
     pub max: f64,
 }
 
@@ -86,36 +126,50 @@ impl Stat {
     }
 }
 
+/// One pass's GPU time over the timed frames of a case.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PassReport {
+    /// The pass (`<stage>/<pass>`, its GLSL file).
     pub name: String,
+    /// Median over the timed frames, ms.
     pub median_ms: f64,
+    /// Smallest, ms.
     pub min_ms: f64,
+    /// Largest, ms.
     pub max_ms: f64,
     /// Times the pass was recorded in one frame (submissions, clusters).
     pub count: u32,
 }
 
+/// Device memory of a case's last timed frame.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MemoryFigures {
+    /// Peak bytes in total (the scene's buffers included).
     pub peak_bytes: u64,
+    /// Each buffer name's own peak, bytes.
     pub peak_by_name: BTreeMap<String, u64>,
     /// What each buffer held at the moment the total peaked: the buffers that make the peak
     /// (reports written before this field read as empty).
     #[serde(default)]
     pub at_peak_by_name: BTreeMap<String, u64>,
+    /// The budget the frame ran under, bytes.
     pub budget_bytes: Option<u64>,
 }
 
 /// The error of a test image against the reference (`metrics::compare(test, reference)`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ErrorFigures {
+    /// Relative MSE (`metrics::Comparison::rel_mse`).
     pub rel_mse: f64,
+    /// MSE on raw linear values.
     pub mse: f64,
     /// dB; `null` in JSON (and `inf` in CSV) when the images are identical.
     pub psnr: Option<f64>,
+    /// Mean SSIM.
     pub ssim: f64,
+    /// Mean FLIP error.
     pub flip: f64,
+    /// Largest absolute error over pixels and channels.
     pub max_abs_error: f64,
 }
 
@@ -132,54 +186,82 @@ impl From<&Comparison> for ErrorFigures {
     }
 }
 
+/// One case of a run: what was rendered, how long it took, how far from the reference.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CaseReport {
+    /// The case's label (tracer and the settings that differ from the default).
     pub label: String,
+    /// The scene's name (file stem).
     pub scene: String,
+    /// The scene file.
     pub scene_file: String,
+    /// The scene's triangles.
     pub triangles: Option<u64>,
+    /// Width of the frame, pixels.
     pub width: u32,
+    /// Height of the frame, pixels.
     pub height: u32,
+    /// Lens samples per pixel.
     pub lens_samples: u32,
+    /// The sampler's seed.
     pub seed: u32,
+    /// `reference` or `layered`.
     pub tracer: String,
+    /// Whether every specular material was rendered as diffuse.
     pub all_diffuse: bool,
     /// `refract` or `fresnel` (reports written before the mode existed read as `refract`).
     #[serde(default = "default_glass")]
     pub glass: String,
+    /// `box` or `center`.
     pub pixel_filter: String,
+    /// Drawn in the per-pass and triangle plots.
     pub headline: bool,
     /// `LayeredSettings` as serialised (an object; kept untyped so that reports written by
     /// another version, with other fields, still read).
     pub layered: Option<serde_json::Value>,
     /// `ok` or `skipped`.
     pub status: String,
+    /// Why it was skipped, or why an ok case has no error figures.
     pub reason: Option<String>,
+    /// Timed frames.
     pub runs: u32,
+    /// Frames thrown away before them.
     pub warmup: u32,
+    /// Host wall-clock time of `Engine::render`, ms.
     pub wall_ms: Option<Stat>,
+    /// The sum of a frame's pass times, ms.
     pub gpu_ms: Option<Stat>,
+    /// Each pass's time, in the frame's order.
     pub passes: Vec<PassReport>,
+    /// Device memory of the last timed frame.
     pub memory: Option<MemoryFigures>,
+    /// Lens samples with NaN or infinite radiance in the last frame.
     pub nonfinite_samples: Option<u64>,
     /// Layered cases: fragments the camera's bucket peeling lost to a shared bucket, of all it
     /// rasterized (last frame).
     pub layer_collisions: Option<u64>,
+    /// Fragments the camera's peeling rasterized (of which `layer_collisions` were lost).
     pub layer_fragments: Option<u64>,
     /// Layered cases with mirrors or glass: clusters; the triangles cull 3 kept from being set
     /// up, of the scene's triangles once per cluster; the fragments cull 2 dropped, of all the
     /// clusters rasterized (last frame).
     pub clusters: Option<u64>,
+    /// Triangles cull 3 kept from being set up.
     pub cull_cone_triangles: Option<u64>,
+    /// The scene's triangles once per cluster built.
     pub cull_triangles: Option<u64>,
+    /// Fragments cull 2 dropped before the peeling.
     pub cull_surface_fragments: Option<u64>,
+    /// Fragments the clusters rasterized in all.
     pub cull_fragments: Option<u64>,
     /// Layered cases: what the primary trace (`primary::trace::TraceStats`) and the secondary
     /// stage (`secondary::trace::SecondaryStats`: rays, walk steps, pixels tested, texels read,
     /// triangle tests, pyramid reads) counted in the last frame.
     #[serde(default)]
     pub counters: Option<serde_json::Value>,
+    /// The error against the reference (non-reference cases).
     pub error: Option<ErrorFigures>,
+    /// Cache key of the reference `error` was measured against.
     pub reference_key: Option<String>,
     /// The wall-clock median of the reference case of this run at the same scene, size, lens
     /// samples, seed, pixel filter, glass mode and diffuse setting over this case's: how many
@@ -189,6 +271,7 @@ pub struct CaseReport {
 }
 
 impl CaseReport {
+    /// Whether the case rendered (status `ok`).
     pub fn ok(&self) -> bool {
         self.status == "ok"
     }

@@ -22,10 +22,15 @@ pub struct Case {
     pub label: String,
     /// The scene file (TOML).
     pub scene: PathBuf,
+    /// Width of the frame, pixels.
     pub width: u32,
+    /// Height of the frame, pixels.
     pub height: u32,
+    /// Lens samples per pixel.
     pub lens_samples: u32,
+    /// The sampler's seed.
     pub seed: u32,
+    /// Which tracer renders it.
     pub tracer: Tracer,
     /// Used when `tracer` is [`Tracer::Layered`]; reported only then.
     pub layered: LayeredSettings,
@@ -35,6 +40,7 @@ pub struct Case {
     pub all_diffuse: bool,
     /// Refractors' rule; the reference follows it too.
     pub glass: Glass,
+    /// Where in its pixel each lens sample lies.
     pub pixel_filter: PixelFilter,
     /// Drawn in the per-pass and triangle-count plots (one such case per tracer and scene keeps
     /// those plots readable); every case is in the tables, files and the time-error plot.
@@ -42,6 +48,7 @@ pub struct Case {
 }
 
 impl Case {
+    /// A case of `tracer` at the default settings (seed 0, box filter, refracting glass).
     pub fn new(label: &str, scene: &Path, size: (u32, u32), lens_samples: u32, tracer: Tracer) -> Case {
         Case {
             label: label.to_string(),
@@ -65,6 +72,7 @@ impl Case {
         scene_name(&self.scene)
     }
 
+    /// The render settings of the case.
     pub fn settings(&self) -> RenderSettings {
         RenderSettings {
             width: self.width,
@@ -94,7 +102,9 @@ pub(crate) fn scene_name(path: &Path) -> String {
 /// A named list of cases.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Suite {
+    /// The suite's name (`quick`, `full`, or the caller's).
     pub name: String,
+    /// Its cases, in the order they run.
     pub cases: Vec<Case>,
 }
 

@@ -53,7 +53,9 @@ use crate::scene::{Environment, Focus, Material, MaterialKind, Scene};
 /// What to put in the exported scene's sensor and integrator.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MitsubaOptions {
+    /// Width of the sensor's film, pixels.
     pub width: u32,
+    /// Height of the sensor's film, pixels.
     pub height: u32,
     /// Samples per pixel (`independent` sampler).
     pub spp: u32,

@@ -48,12 +48,14 @@ pub use raster::RasterParams;
 /// Near plane of the camera's layered image: Mitsuba's default `near_clip` (1 cm).
 pub const DEFAULT_NEAR: f32 = 0.01;
 
+/// Pass (timing row) of the fills that clear a build's counters, bins, histogram and layers.
 pub const CLEAR_PASS: &str = "primary/clear";
 
 /// A pinhole view to rasterize: the camera's, or a virtual viewpoint's. Pixel (x, y) looks along
 /// the same direction as the camera's pinhole ray through (x + 0.5, y + 0.5) (glsl/common/camera.glsl).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RasterView {
+    /// Centre of projection, world space.
     pub eye: Vec3,
     /// View direction: the depth axis.
     pub forward: Vec3,
@@ -65,7 +67,9 @@ pub struct RasterView {
     pub aspect: f32,
     /// View-axis depth of the near plane; nearer geometry is clipped away.
     pub near: f32,
+    /// Width of the image, pixels.
     pub width: u32,
+    /// Height of the image, pixels.
     pub height: u32,
 }
 
@@ -91,6 +95,8 @@ impl RasterView {
         (forward, right, right.cross(forward))
     }
 
+    /// Checks that the view can be rasterized (size in range, finite, a basis, positive field of
+    /// view and near plane); `Error::Settings` says what is not.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Settings(format!("raster view: {m}")));
         if self.width == 0 || self.height == 0 || self.width > MAX_IMAGE_SIDE || self.height > MAX_IMAGE_SIDE {
@@ -215,6 +221,8 @@ impl LayerSettings {
         }
     }
 
+    /// Checks the settings for an image of `width` x `height`; `Error::Settings` says what is out
+    /// of range.
     pub fn validate(&self, width: u32, height: u32) -> Result<()> {
         let bad = |m: String| Err(Error::Settings(format!("layer settings: {m}")));
         if self.layers == 0 || self.layers > peel::MAX_LAYERS {
@@ -235,6 +243,8 @@ impl LayerSettings {
         Ok(())
     }
 
+    /// Depth-bound levels of an image of `width` x `height`: the N-buffer levels kept, or the
+    /// pyramid's levels down to one texel.
     pub fn levels(&self, width: u32, height: u32) -> u32 {
         match self.depth_bounds {
             DepthBounds::NBuffers => self.nbuffer_levels.unwrap_or_else(|| nbuffer::full_levels(width, height)),
@@ -247,10 +257,13 @@ impl LayerSettings {
         self.nbuffers_in_build || self.depth_bounds == DepthBounds::Pyramid
     }
 
+    /// Setup records to allocate for `triangles` triangles: `record_capacity`, else its default.
     pub fn record_capacity_for(&self, triangles: u32) -> u32 {
         self.record_capacity.unwrap_or_else(|| (triangles as u64 + triangles as u64 / 4 + 1024).min(DEFAULT_MAX_RECORDS) as u32)
     }
 
+    /// (record, bin) pairs to allocate for `records` records over the bins of a `width` x
+    /// `height` image: `pair_capacity`, else its default.
     pub fn pair_capacity_for(&self, records: u32, width: u32, height: u32) -> u32 {
         let bins = bins(width, height) as u64;
         self.pair_capacity.unwrap_or_else(|| (2 * records as u64 + 4 * bins).min(u32::MAX as u64) as u32)
@@ -301,7 +314,9 @@ pub struct LayerStats {
     pub cone_culled: u32,
     /// Fragments that cull 2 (`ViewCulls::surface`) dropped before peeling.
     pub surface_culled: u32,
+    /// Setup records the build had room for.
     pub record_capacity: u32,
+    /// (record, bin) pairs the build had room for.
     pub pair_capacity: u32,
     /// Builds run (more than 1 when the record or pair buffers had to grow).
     pub attempts: u32,
@@ -449,13 +464,18 @@ fn buffer_spec(which: LayerBuffer, s: &LayerSettings, width: u32, height: u32, t
 /// The layers of every pixel, read back: `layers` texels per pixel, nearest first.
 #[derive(Clone, Debug)]
 pub struct LayerTexels {
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
+    /// Layers per pixel.
     pub layers: u32,
+    /// Texels (depth bits << 32 | triangle), `layers` per pixel, row-major, nearest first.
     pub texels: Vec<u64>,
 }
 
 impl LayerTexels {
+    /// The raw texel of layer `k` at pixel (x, y) (`peel::EMPTY_TEXEL` where there is none).
     pub fn texel(&self, x: u32, y: u32, k: u32) -> u64 {
         self.texels[((y * self.width + x) * self.layers + k) as usize]
     }
@@ -475,14 +495,23 @@ impl LayerTexels {
 
 /// A layered image on the device and what its last build reported.
 pub struct LayerImage {
+    /// Buffer-name prefix of its buffers (`primary`, `secondary.cluster`).
     pub prefix: String,
+    /// Width, pixels (the camera's: the guard band included).
     pub width: u32,
+    /// Height, pixels (the camera's: the guard band included).
     pub height: u32,
+    /// What it is built with.
     pub settings: LayerSettings,
+    /// Depth-bound levels it keeps (`LayerSettings::levels`).
     pub levels: u32,
+    /// Triangles of the scene it was last built over.
     pub triangle_count: u32,
+    /// Setup records its buffers have room for (grown on overflow).
     pub record_capacity: u32,
+    /// (record, bin) pairs its buffers have room for (grown on overflow).
     pub pair_capacity: u32,
+    /// What its last build counted.
     pub stats: LayerStats,
     /// GPU time per pass of the last build (all attempts).
     pub timings: Vec<PassTiming>,
@@ -702,6 +731,7 @@ pub struct PrimaryLayers {
 }
 
 impl PrimaryLayers {
+    /// Compiles the primary stage's pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(PrimaryLayers {
             raster: raster::RasterPasses::new(ctx)?,

@@ -17,6 +17,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::error::Result;
 use crate::vk::{ComputePipeline, Context};
 
+/// The pass's name: its GLSL file and its timing row.
 pub const PASS: &str = "primary/nbuffer";
 
 /// How each N-buffer texel stores its (min, max).
@@ -31,6 +32,7 @@ pub enum NBufferPrecision {
 }
 
 impl NBufferPrecision {
+    /// Bytes of one texel: two f32 or two f16.
     pub fn texel_bytes(self) -> u64 {
         match self {
             NBufferPrecision::F32 => 8,
@@ -43,15 +45,21 @@ impl NBufferPrecision {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub struct NBufferParams {
+    /// Width of the layered image, pixels.
     pub width: u32,
+    /// Height of the layered image, pixels.
     pub height: u32,
+    /// Layers per pixel.
     pub layers_per_pixel: u32,
+    /// The level this dispatch builds.
     pub level: u32,
+    /// 1: two f16 per texel, rounded outward; 0: two f32.
     pub half_precision: u32,
     /// Levels stored; the two words of the global bound follow them.
     pub level_count: u32,
     /// Histogram words per pixel at level 0 (0: no histogram bound, no tally).
     pub histogram_words: u32,
+    /// Padding to 32 bytes.
     pub _pad2: u32,
 }
 
@@ -75,7 +83,8 @@ pub fn global_offset(levels: u32, pixels: u64, precision: NBufferPrecision) -> u
     levels as u64 * pixels * precision.texel_bytes()
 }
 
-pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
+/// The pass's pipeline.
+pub(crate) fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
     ComputePipeline::new::<NBufferParams>(ctx, PASS)
 }
 

@@ -19,9 +19,13 @@
 use crate::error::Result;
 use crate::vk::{ComputePipeline, Context, PipelineVariants};
 
+/// Pass 1 of the peeling (the occupancy histogram) over the binned records.
 pub const HISTOGRAM_PASS: &str = "primary/peel_histogram";
+/// Pass 1 over the small records, each drawn over its own bounds.
 pub const HISTOGRAM_SMALL_PASS: &str = "primary/peel_histogram_small";
+/// Pass 2 of the peeling (the layers, by histogram bucket) over the binned records.
 pub const BUCKETS_PASS: &str = "primary/peel_buckets";
+/// Pass 2 over the small records.
 pub const BUCKETS_SMALL_PASS: &str = "primary/peel_buckets_small";
 
 /// Most layers a pixel can keep (`MAX_LAYERS` in glsl/common/layers.glsl).
@@ -31,7 +35,8 @@ pub const TEXEL_BYTES: u64 = 8;
 /// The value of an empty layer texel ("no surface").
 pub const EMPTY_TEXEL: u64 = u64::MAX;
 
-pub struct PeelPasses {
+/// The peeling's pipelines, each built per variant on first use.
+pub(crate) struct PeelPasses {
     /// Pass 1 by bins and for small triangles, without and with the debug buffers
     /// (`LayerSettings::debug_buffers`, `PEEL_DEBUG` in glsl/primary/peel_common.glsl).
     histogram: PipelineVariants<bool>,

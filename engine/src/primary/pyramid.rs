@@ -15,6 +15,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::error::Result;
 use crate::vk::{ComputePipeline, Context};
 
+/// The pass's name: its GLSL file and its timing row.
 pub const PASS: &str = "primary/depth_pyramid";
 
 /// Words before level 0: each level's word offset (`PYRAMID_HEADER` in the GLSL).
@@ -24,14 +25,21 @@ pub const HEADER_WORDS: u32 = 16;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub struct PyramidParams {
+    /// Width of the layered image (level 0), pixels.
     pub width: u32,
+    /// Height of the layered image (level 0), pixels.
     pub height: u32,
+    /// Layers per pixel.
     pub layers_per_pixel: u32,
+    /// The level this dispatch builds.
     pub level: u32,
+    /// Levels of the whole pyramid.
     pub level_count: u32,
     /// Histogram words per pixel (0: no histogram bound, no tally of truncated pixels).
     pub histogram_words: u32,
+    /// Padding to 32 bytes.
     pub _pad0: u32,
+    /// Padding to 32 bytes.
     pub _pad1: u32,
 }
 
@@ -64,7 +72,8 @@ pub fn bytes(width: u32, height: u32) -> u64 {
     (HEADER_WORDS as u64 + texels) * 4
 }
 
-pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
+/// The pass's pipeline.
+pub(crate) fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
     ComputePipeline::new::<PyramidParams>(ctx, PASS)
 }
 

@@ -27,18 +27,25 @@ use crate::error::Result;
 use crate::vk::{ComputePipeline, Context};
 use bytemuck::{Pod, Zeroable};
 
+/// Pass (GLSL file and timing row) that culls 64-triangle chunks by their boxes.
 pub const CHUNK_CULL_PASS: &str = "primary/cull_chunks";
+/// Pass that culls the kept chunks' triangles one by one (and cull 3).
 pub const CULL_PASS: &str = "primary/cull_triangles";
 
 /// Mirrors `CullChunksParams` (push constants) in glsl/primary/cull_chunks.comp.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub struct CullChunksParams {
+    /// Chunks of the scene (64 BVH-ordered triangles each).
     pub chunks: u32,
+    /// Padding to 16 bytes.
     pub _pad: [u32; 3],
 }
+/// Pass that snaps, clips and sets up the kept triangles as records.
 pub const SETUP_PASS: &str = "primary/raster_setup";
+/// Pass that turns the bins' record counts into list offsets.
 pub const SCAN_PASS: &str = "primary/bin_scan";
+/// Pass that writes each bin's list of records.
 pub const SCATTER_PASS: &str = "primary/bin_scatter";
 
 /// Side of a bin in pixels (`BIN_SIZE` in glsl/primary/raster_common.glsl): one workgroup of
@@ -51,8 +58,9 @@ pub const SUBPIXEL_BITS: u32 = 8;
 pub const GUARD_BAND_PIXELS: f32 = (1u32 << 20) as f32;
 /// Bytes of one setup record (3 uvec4).
 pub const RECORD_BYTES: u64 = 48;
-/// Bytes per bin: the pair count, first pair and cursor (uvec4), and the depth range (2 uint).
+/// Bytes per bin of the bin list: the pair count, first pair and cursor (a uvec4).
 pub const BIN_BYTES: u64 = 16;
+/// Bytes per bin of the bins' depth ranges (2 uint).
 pub const BIN_RANGE_BYTES: u64 = 8;
 
 /// Mirrors `RasterParams` (std140 uniform) in glsl/primary/raster_common.glsl.
@@ -82,7 +90,8 @@ pub struct RasterParams {
 /// `FLAG_CULL_SURFACE` in glsl/primary/raster_common.glsl.
 pub const FLAG_CULL_SURFACE: u32 = 1;
 
-pub struct RasterPasses {
+/// The rasterizer's pipelines (culls, setup, binning).
+pub(crate) struct RasterPasses {
     pub cull_chunks: ComputePipeline,
     pub cull: ComputePipeline,
     /// The setup without and with the clipping code (`CLIPPING` in raster_setup.comp).

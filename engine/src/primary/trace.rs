@@ -9,6 +9,7 @@ use crate::error::Result;
 use crate::settings::{HitTest, LayeredSettings};
 use crate::vk::{ComputePipeline, Context};
 
+/// The pass's name: its GLSL file (`glsl/primary/trace.comp`) and its timing row.
 pub const PASS: &str = "primary/trace";
 
 /// Counters the pass keeps (`TraceStats` in the shader).
@@ -37,17 +38,29 @@ pub fn layer_view(camera: &crate::scene::Camera, width: u32, height: u32, margin
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub struct LayeredTraceParams {
+    /// First lens sample of this submission (`sample_begin` in the shader).
     pub sample_begin: u32,
+    /// One past its last lens sample.
     pub sample_end: u32,
+    /// Lens samples of the whole frame, which the sampler's strata divide.
     pub sample_count: u32,
+    /// Layers per pixel of the camera's layered image.
     pub layers_per_pixel: u32,
+    /// N-buffer levels stored (or pyramid levels, with `CAMERA_PYRAMID`).
     pub levels: u32,
+    /// N-buffer encoding: 1 for f16 pairs, 0 for f32 pairs (glsl/common/layers.glsl).
     pub half_precision: u32,
+    /// Footprint narrowing iterations.
     pub iterations: u32,
+    /// Most DDA cells one ray walks.
     pub max_steps: u32,
+    /// Depth rule slack, relative to the ray's depth span in a pixel.
     pub thickness: f32,
+    /// Width of the layered image: the output plus the guard band on both sides.
     pub layer_width: u32,
+    /// Height of the layered image, the guard band included.
     pub layer_height: u32,
+    /// Guard band, pixels on each side.
     pub margin: u32,
 }
 
@@ -76,10 +89,15 @@ impl LayeredTraceParams {
 /// What the trace pass counted over a frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct TraceStats {
+    /// DDA cells walked over all rays.
     pub dda_steps: u64,
+    /// Rays whose hit came from an exact triangle test.
     pub exact_hits: u64,
+    /// Rays whose hit came from the depth rule.
     pub depth_hits: u64,
+    /// Rays that left the layered image without a hit (the environment).
     pub misses: u64,
+    /// Rays stopped at `max_steps`.
     pub step_capped: u64,
     /// Layer texels the rays read.
     pub texels_read: u64,
@@ -90,6 +108,7 @@ pub struct TraceStats {
 }
 
 impl TraceStats {
+    /// Decodes the pass's `STAT_WORDS` counters as read back.
     pub fn from_words(w: &[u32]) -> Self {
         TraceStats {
             dda_steps: w[0] as u64,
@@ -114,6 +133,7 @@ pub struct LensVariant {
     pub fresnel: bool,
     /// The scene's environment kind (`ENV_PIPELINE`: ENV_CONSTANT, ENV_GRADIENT, ENV_LATLONG).
     pub environment: u32,
+    /// Which hit test the kernel is built for (`HIT_TEST`).
     pub hit_test: HitTest,
     /// The primary trace marks the clusters its specular hits reach and leaves those hits to
     /// them (`MARKING`; the secondary stage is on).
@@ -128,6 +148,7 @@ pub struct LensVariant {
 }
 
 impl LensVariant {
+    /// The variant a frame of `settings` over `scene` runs, with marking as given.
     pub fn new(settings: &crate::settings::RenderSettings, scene: &crate::gpu_scene::GpuScene, marking: bool) -> Self {
         LensVariant {
             fresnel: settings.glass == crate::settings::Glass::Fresnel,
@@ -155,7 +176,7 @@ impl LensVariant {
 pub const MARKS_SET_BINDINGS: usize = 4;
 
 /// `primary/trace` for `variant`.
-pub fn pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+pub(crate) fn pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
     ComputePipeline::new_specialized::<LayeredTraceParams>(ctx, PASS, &variant.constants())
 }
 

@@ -75,6 +75,7 @@ pub struct GltfCamera {
     pub world: Mat4,
     /// Vertical field of view, radians; `None` for an orthographic camera.
     pub yfov: Option<f32>,
+    /// Width over height, where the file gives it.
     pub aspect_ratio: Option<f32>,
 }
 

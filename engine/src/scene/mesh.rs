@@ -11,9 +11,9 @@ use glam::{Mat3, Mat4, Vec3, Vec4};
 
 use super::{Material, Texture, Triangle, Vertex};
 
-/// Most triangles a whole scene may hold (the GPU buffers and the BVH build scale with it).
 /// Most directional lights a scene may have (the shaders' light array).
 pub const MAX_LIGHTS: usize = 4;
+/// Most triangles a whole scene may hold (the GPU buffers and the BVH build scale with it).
 pub const MAX_TRIANGLES: usize = 20_000_000;
 /// Most vertices a whole scene may hold (32 bytes each: 1 GiB at the cap).
 pub const MAX_VERTICES: usize = 32_000_000;
@@ -61,14 +61,24 @@ pub const MAX_ZERO_FILLED: usize = 1 << 20;
 /// field.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Budget {
+    /// Triangles still allowed (`MAX_TRIANGLES` to start).
     pub triangles: usize,
+    /// Vertices still allowed (`MAX_VERTICES`).
     pub vertices: usize,
+    /// Texels still allowed over all textures (`MAX_TOTAL_TEXELS`).
     pub texels: usize,
+    /// Bytes still allowed to be read from files and `data:` URIs (`MAX_FILE_BYTES`).
     pub file_bytes: usize,
+    /// glTF nodes still allowed to be visited (`MAX_NODES`).
     pub nodes: usize,
+    /// glTF primitives still allowed to be looked at (`MAX_PRIMITIVES`).
     pub primitives: usize,
+    /// Mesh instances still allowed (`MAX_INSTANCES`).
     pub instances: usize,
+    /// Accessor elements still allowed to be read (`MAX_ACCESSOR_ELEMENTS`).
     pub accessor_elements: usize,
+    /// Most elements one accessor without a buffer view may declare (`MAX_ZERO_FILLED`); a
+    /// per-accessor cap, not charged.
     pub zero_filled: usize,
 }
 
@@ -103,6 +113,7 @@ impl Budget {
         vertices <= self.vertices && triangles <= self.triangles
     }
 
+    /// Charges `vertices` and `triangles` against their limits (saturating at 0).
     pub fn charge(&mut self, vertices: usize, triangles: usize) {
         self.vertices = self.vertices.saturating_sub(vertices);
         self.triangles = self.triangles.saturating_sub(triangles);
@@ -132,9 +143,13 @@ impl Budget {
 /// indices into `textures`.
 #[derive(Clone, Debug, Default)]
 pub struct MeshData {
+    /// Vertices in the loader's space (local or world, as its caller says).
     pub vertices: Vec<Vertex>,
+    /// Triangles indexing `vertices` and `materials`.
     pub triangles: Vec<Triangle>,
+    /// Materials indexing `textures`.
     pub materials: Vec<Material>,
+    /// Base colour textures.
     pub textures: Vec<Texture>,
 }
 

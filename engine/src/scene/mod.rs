@@ -42,7 +42,9 @@ pub struct Vertex {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
 pub struct Triangle {
+    /// Indices into `Scene::vertices` of its three corners.
     pub v: [u32; 3],
+    /// Index into `Scene::materials`.
     pub material: u32,
 }
 
@@ -76,12 +78,15 @@ pub struct Material {
     pub base_color_texture: u32,
     /// Index of refraction (refractors only; 1.5 by default as in glTF).
     pub ior: f32,
+    /// Padding to the std430 size; 0.
     pub _pad: u32,
 }
 
 impl Material {
+    /// `base_color_texture` of a material without a texture.
     pub const NO_TEXTURE: u32 = u32::MAX;
 
+    /// An untextured diffuse material of linear RGB albedo `rgb`.
     pub fn diffuse(rgb: Vec3) -> Self {
         Material {
             base_color: [rgb.x, rgb.y, rgb.z, 1.0],
@@ -93,6 +98,7 @@ impl Material {
         }
     }
 
+    /// The `kind` field as a `MaterialKind` (unknown values read as diffuse).
     pub fn kind(&self) -> MaterialKind {
         match self.kind {
             1 => MaterialKind::Unlit,
@@ -102,6 +108,7 @@ impl Material {
         }
     }
 
+    /// Mirror or refractor: a surface whose colour comes from a secondary ray.
     pub fn is_specular(&self) -> bool {
         matches!(self.kind(), MaterialKind::Mirror | MaterialKind::Refractor)
     }
@@ -111,7 +118,9 @@ impl Material {
 /// that the shader's bilinear lookup needs no conversion.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Texture {
+    /// Width, texels.
     pub width: u32,
+    /// Height, texels.
     pub height: u32,
     /// width x height texels, row-major, first row at v = 0.
     pub texels: Vec<[f32; 4]>,
@@ -124,34 +133,60 @@ pub enum Environment {
     Constant(Vec3),
     /// Linear blend from `horizon` (direction.y = 0) to `zenith` (y = 1); below the horizon,
     /// `ground`.
-    Gradient { zenith: Vec3, horizon: Vec3, ground: Vec3 },
+    Gradient {
+        /// Radiance straight up, linear RGB.
+        zenith: Vec3,
+        /// Radiance at the horizon, linear RGB.
+        horizon: Vec3,
+        /// Radiance of every direction below the horizon, linear RGB.
+        ground: Vec3,
+    },
     /// Latitude-longitude map, linear RGB: u = 0.5 + atan2(d.x, -d.z) / 2pi, v = acos(d.y) / pi.
-    LatLong { width: u32, height: u32, texels: Vec<[f32; 4]>, scale: f32 },
+    LatLong {
+        /// Width of the map, texels.
+        width: u32,
+        /// Height of the map, texels.
+        height: u32,
+        /// Linear RGBA texels, row-major, first row at the zenith.
+        texels: Vec<[f32; 4]>,
+        /// Factor on every texel.
+        scale: f32,
+    },
 }
 
 /// A light at infinity: radiance `color` arriving along `-direction` (`direction` points from
 /// the surface towards the light and is unit length).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DirectionalLight {
+    /// Unit direction from a surface towards the light.
     pub direction: Vec3,
+    /// Radiance, linear RGB.
     pub color: Vec3,
 }
 
 /// A loaded scene: all geometry flattened to world space.
 #[derive(Clone, Debug)]
 pub struct Scene {
+    /// Every vertex, world space.
     pub vertices: Vec<Vertex>,
+    /// Every triangle, indexing `vertices` and `materials`.
     pub triangles: Vec<Triangle>,
+    /// Materials, indexed by `Triangle::material`.
     pub materials: Vec<Material>,
+    /// Base colour textures, indexed by `Material::base_color_texture`.
     pub textures: Vec<Texture>,
+    /// The camera the scene file gives (the renderer may be given another).
     pub camera: Camera,
+    /// What a ray that leaves the scene sees.
     pub environment: Environment,
+    /// Directional lights of the diffuse shading (at most `mesh::MAX_LIGHTS`).
     pub lights: Vec<DirectionalLight>,
     /// Ambient term of the diffuse shading (engine/ARCHITECTURE.md), linear RGB.
     pub ambient: Vec3,
 }
 
 impl Scene {
+    /// World positions of triangle `t`'s three vertices.
     pub fn triangle_positions(&self, t: usize) -> [Vec3; 3] {
         let tri = self.triangles[t];
         tri.v.map(|i| Vec4::from(self.vertices[i as usize].pos_u).truncate())
@@ -164,6 +199,7 @@ impl Scene {
         Some(it.fold((first, first), |(lo, hi), p| (lo.min(p), hi.max(p))))
     }
 
+    /// Whether any material is a mirror or a refractor (the secondary stage has work).
     pub fn has_specular(&self) -> bool {
         self.materials.iter().any(Material::is_specular)
     }

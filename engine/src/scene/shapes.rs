@@ -82,7 +82,9 @@ pub fn plane(size: Vec2, subdivisions: u32) -> MeshData {
 /// `wavelength` its length; the others are fixed fractions of both.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Waves {
+    /// Crest height of the largest wave, metres.
     pub amplitude: f32,
+    /// Length of the largest wave, metres.
     pub wavelength: f32,
 }
 

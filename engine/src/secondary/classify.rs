@@ -44,15 +44,23 @@ use crate::vk::commands::{merge_timings, Recorder};
 use crate::vk::pipeline::DescriptorArena;
 use crate::vk::{Buffer, ComputePipeline, Grid, Context, MemoryLocation, PassTiming};
 
+/// Pass that records layer 0's specular pixels (the second submission: write mode).
 pub const SPECULAR_PASS: &str = "secondary/specular_pixels";
 /// The same pipeline in count mode (the first submission), timed apart.
 pub const COUNT_PASS: &str = "secondary/specular_count";
+/// Pass that gives each polyhedron face its number of clusters and the axis of its centres.
 pub const PLAN_PASS: &str = "secondary/classify_plan";
+/// Pass that counts each face's records along the axis the plan chose.
 pub const HISTOGRAM_PASS: &str = "secondary/classify_histogram";
+/// Pass that places each face's initial k-means centres at the histogram's quantiles.
 pub const INIT_PASS: &str = "secondary/classify_init";
+/// Pass that assigns each record to its nearest centre (one Lloyd step).
 pub const ASSIGN_PASS: &str = "secondary/classify_assign";
+/// Pass that moves each centre to the mean of its members.
 pub const UPDATE_PASS: &str = "secondary/classify_update";
+/// Pass that computes the clusters' virtual viewpoints (basis, then eye and near plane).
 pub const VIEWS_PASS: &str = "secondary/classify_views";
+/// Pass that measures each member's extent in its cluster's view (step-back, depth, cone).
 pub const EXTENT_PASS: &str = "secondary/classify_extent";
 
 /// Bytes of the work buffer (`Work` in glsl/secondary/classify.glsl, about 35 KB; the layout
@@ -72,21 +80,37 @@ const MODE_EYE: u32 = 1;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub struct ClassifyParams {
+    /// Width of the output image, pixels.
     pub width: u32,
+    /// Height of the output image, pixels.
     pub height: u32,
+    /// Width of the camera's guard-banded layered image, pixels.
     pub layer_width: u32,
+    /// Layers per pixel of the camera's layered image.
     pub layers_per_pixel: u32,
+    /// Guard band: output pixel (x, y) is layer pixel (x + margin, y + margin).
     pub margin: u32,
+    /// Capacity of the record buffer (the count of the first submission).
     pub point_count: u32,
+    /// `POLY_*` code of the polyhedron.
     pub polyhedron: u32,
+    /// Clusters asked for in all (T).
     pub target_clusters: u32,
+    /// Most clusters one face may take (1 to 3, the paper).
     pub max_per_face: u32,
+    /// `MODE_*` of the pass.
     pub mode: u32,
+    /// Workgroups per row of a one-dimensional pass split over x and y.
     pub row_groups: u32,
+    /// Padding before the floats.
     pub _pad0: u32,
+    /// tan(field of view / 2) of the virtual viewpoints.
     pub tan_half_fov: f32,
+    /// `POLY_NONE`: weight of the direction term against the position term.
     pub dir_weight: f32,
+    /// Padding to 64 bytes.
     pub _pad1: f32,
+    /// Padding to 64 bytes.
     pub _pad2: f32,
 }
 
@@ -95,6 +119,7 @@ pub struct ClassifyParams {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct SpecularPixel {
+    /// World position of the pixel's layer-0 surface.
     pub position: [f32; 3],
     /// y * width + x of the output image.
     pub pixel: u32,
@@ -105,9 +130,11 @@ pub struct SpecularPixel {
 }
 
 impl SpecularPixel {
+    /// `position` as a vector.
     pub fn position(&self) -> Vec3 {
         Vec3::from(self.position)
     }
+    /// `direction` as a vector.
     pub fn direction(&self) -> Vec3 {
         Vec3::from(self.direction)
     }
@@ -136,6 +163,7 @@ impl SpecularPixel {
 
 /// The outcome of `Classifier::classify`.
 pub struct Classification {
+    /// The table's header as read back.
     pub header: ClusterHeader,
     /// The table's clusters, read back (`header.count` of them).
     pub clusters: Vec<ClusterInfo>,
@@ -153,6 +181,7 @@ pub struct Classification {
     pub total_pixels: u32,
     /// Lloyd iterations that ran (assignments, the one that changed nothing included).
     pub iterations: u32,
+    /// GPU time per pass of the classification.
     pub timings: Vec<PassTiming>,
 }
 
@@ -202,6 +231,7 @@ pub struct Classifier {
 
 
 impl Classifier {
+    /// Compiles the classification's pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
         let pipeline = |name| ComputePipeline::new::<ClassifyParams>(ctx, name);
         Ok(Classifier {

@@ -14,7 +14,9 @@ use crate::primary::LayerStats;
 use crate::secondary::{ClusterInfo, CLUSTER_REFLECT};
 use crate::vk::{ComputePipeline, Context};
 
+/// Pass that draws the cluster's own surface points into its view's depth (cull 2).
 pub const SURFACE_PASS: &str = "secondary/cluster_surface";
+/// Pass that turns the specular records into surface points for cull 2.
 pub const POINTS_PASS: &str = "secondary/surface_points";
 
 /// Bytes of one surface point (glsl/secondary/surface_points.comp).
@@ -28,13 +30,18 @@ pub const ROW_GROUPS: u32 = 1024;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub struct SurfacePointsParams {
+    /// Specular records to turn into points.
     pub records: u32,
+    /// Workgroups along x (`ROW_GROUPS`).
     pub row_groups: u32,
+    /// Padding to 16 bytes.
     pub _pad0: u32,
+    /// Padding to 16 bytes.
     pub _pad1: u32,
 }
 
-pub fn points_pipeline(ctx: &Context) -> Result<ComputePipeline> {
+/// `secondary/surface_points`' pipeline.
+pub(crate) fn points_pipeline(ctx: &Context) -> Result<ComputePipeline> {
     ComputePipeline::new::<SurfacePointsParams>(ctx, POINTS_PASS)
 }
 
@@ -42,9 +49,13 @@ pub fn points_pipeline(ctx: &Context) -> Result<ComputePipeline> {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub struct CullParams {
+    /// The cluster whose surface is drawn (its index in the table).
     pub cluster: u32,
+    /// Side of the cluster's square image, pixels.
     pub size: u32,
+    /// Surface points to draw.
     pub records: u32,
+    /// Padding to 16 bytes.
     pub _pad0: u32,
 }
 
@@ -84,7 +95,8 @@ pub fn cone_cull(c: &ClusterInfo) -> Option<(glam::Vec3, f32)> {
     (c.kinds == CLUSTER_REFLECT && cos_theta > 0.0).then(|| (c.forward, (1.0 - cos_theta * cos_theta).max(0.0).sqrt() + 1e-3))
 }
 
-pub fn surface_pipeline(ctx: &Context) -> Result<ComputePipeline> {
+/// `secondary/cluster_surface`'s pipeline.
+pub(crate) fn surface_pipeline(ctx: &Context) -> Result<ComputePipeline> {
     ComputePipeline::new::<CullParams>(ctx, SURFACE_PASS)
 }
 

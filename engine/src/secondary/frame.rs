@@ -26,8 +26,11 @@ use crate::vk::{Buffer, ComputePipeline, Grid, Context, MemoryLocation, PassTimi
 pub struct SecondaryReport {
     /// Records clustered: one a specular pixel of layer 0, two a glass pixel in the Fresnel mode.
     pub specular_pixels: u32,
+    /// The clusters of the frame, in table order.
     pub clusters: Vec<ClusterInfo>,
+    /// What the secondary passes counted.
     pub stats: SecondaryStats,
+    /// What the culls removed from the clusters' images.
     pub culls: CullStats,
     /// Bytes of one cluster's layered image (reused by every cluster).
     pub cluster_image_bytes: u64,
@@ -52,6 +55,7 @@ pub struct ClusterWork {
 
 /// The secondary stage's pipelines.
 pub struct SecondaryPasses {
+    /// The classification's pipelines (used by the engine for the frame's clusters).
     pub classifier: Classifier,
     /// The ray batches' passes (`trace`), one pipeline per `LensVariant` a frame asked for.
     marked: PipelineVariants<LensVariant>,
@@ -66,6 +70,7 @@ pub struct SecondaryPasses {
 
 /// The buffers of one frame's secondary stage.
 pub struct SecondaryFrame {
+    /// The frame's cluster table and specular records.
     pub classification: Classification,
     /// The specular records' points and clusters, for cull 2 (`secondary/surface_points`).
     surface_points: Option<Buffer>,
@@ -95,6 +100,7 @@ struct RayBatch {
 }
 
 impl SecondaryPasses {
+    /// Compiles the stage's pipelines (the ray batches' are built per variant on first use).
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(SecondaryPasses {
             classifier: Classifier::new(ctx)?,

@@ -18,11 +18,17 @@ use glam::{Vec3, Vec4};
 
 pub use crate::settings::{ClusterSettings, Polyhedron, MAX_CLUSTERS};
 
+/// `ClusterHeader::polyhedron` of the dodecahedron (12 faces; the paper's).
 pub const POLY_DODECAHEDRON: u32 = 0;
+/// `ClusterHeader::polyhedron` of the hexahedron (6 faces).
 pub const POLY_HEXAHEDRON: u32 = 1;
+/// `ClusterHeader::polyhedron` of no polyhedron: plain k-means over position and direction.
 pub const POLY_NONE: u32 = 2;
+/// `GpuCluster::info` bit: some member is a mirror (a reflected ray).
 pub const CLUSTER_REFLECT: u32 = 1;
+/// `GpuCluster::info` bit: some member is a refractor (a refracted ray).
 pub const CLUSTER_REFRACT: u32 = 2;
+/// A pixel's cluster when it has none (not specular, or its direction found no cluster).
 pub const NO_CLUSTER: u32 = u32::MAX;
 
 /// Mirrors `Cluster` (std430, 112 bytes) in glsl/common/clusters.glsl.
@@ -35,6 +41,7 @@ pub struct GpuCluster {
     pub forward: [f32; 4],
     /// xyz; w: cos of the largest angle between a member's direction and forward (cull 3).
     pub right: [f32; 4],
+    /// xyz: unit up of the virtual view; w unused.
     pub up: [f32; 4],
     /// xyz: the k-means centre (world); w: member pixel count.
     pub center: [f32; 4],
@@ -48,9 +55,13 @@ pub struct GpuCluster {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct ClusterHeader {
+    /// Clusters in the table.
     pub count: u32,
+    /// `POLY_*` code of the polyhedron whose faces partition the directions.
     pub polyhedron: u32,
+    /// `POLY_NONE`: positions are divided by this before mixing with directions.
     pub scene_scale: f32,
+    /// `POLY_NONE`: weight of the direction term against the position term.
     pub dir_weight: f32,
 }
 
@@ -62,6 +73,7 @@ pub const CLUSTERS_OFFSET: u64 = 16 + 64;
 pub const TABLE_BYTES: u64 = CLUSTERS_OFFSET + MAX_CLUSTERS as u64 * std::mem::size_of::<GpuCluster>() as u64;
 
 impl Polyhedron {
+    /// The polyhedron's `POLY_*` code, as the shaders read it.
     pub fn code(self) -> u32 {
         match self {
             Polyhedron::Dodecahedron => POLY_DODECAHEDRON,
@@ -70,6 +82,7 @@ impl Polyhedron {
         }
     }
 
+    /// The polyhedron of a `POLY_*` code (unknown codes read as the dodecahedron).
     pub fn from_code(code: u32) -> Self {
         match code {
             POLY_HEXAHEDRON => Polyhedron::Hexahedron,
@@ -78,6 +91,7 @@ impl Polyhedron {
         }
     }
 
+    /// Faces of the polyhedron (1 for `None`: one group of all directions).
     pub fn faces(self) -> u32 {
         match self {
             Polyhedron::Dodecahedron => 12,
@@ -118,6 +132,7 @@ pub const DODECA_NORMALS: [[f32; 3]; 12] = [
     [-DODECA_B, 0.0, -DODECA_A],
 ];
 
+/// The hexahedron's face normals, in the order of `HEXA_NORMALS` in clusters.glsl.
 pub const HEXA_NORMALS: [[f32; 3]; 6] =
     [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]];
 
@@ -185,19 +200,27 @@ pub fn assign_cluster(p: Vec3, d: Vec3, header: &ClusterHeader, clusters: &[GpuC
 /// A cluster as the host reads it back: `GpuCluster`'s fields by name.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ClusterInfo {
+    /// The virtual viewpoint, world space.
     pub eye: Vec3,
     /// Near plane: view depth of the nearest member (rounded down by 1e-4 of itself).
     pub near: f32,
+    /// View direction: the members' mean specular direction.
     pub forward: Vec3,
+    /// tan(field of view / 2) of the square virtual view.
     pub tan_half_fov: f32,
+    /// Unit right of the virtual view.
     pub right: Vec3,
     /// cos of the largest angle between a member's specular direction and `forward`.
     pub cos_max_angle: f32,
+    /// Unit up of the virtual view.
     pub up: Vec3,
     /// The k-means centre that `assign_cluster` measures from.
     pub center: Vec3,
+    /// Member pixels.
     pub members: u32,
+    /// The k-means centre's direction (the members' mean, not normalised).
     pub mean_dir: Vec3,
+    /// Polyhedron face the cluster belongs to.
     pub face: u32,
     /// CLUSTER_REFLECT / CLUSTER_REFRACT bits of the members.
     pub kinds: u32,

@@ -21,16 +21,21 @@ use crate::vk::{ComputePipeline, Context};
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub struct ClusterTraceParams {
+    /// The lens rays' parameters, which the secondary passes re-trace (`LayeredTraceParams`).
     pub lens: LayeredTraceParams,
     /// The cluster in turn, of `cluster_count`.
     pub cluster: u32,
+    /// Clusters in the table.
     pub cluster_count: u32,
     /// Its layered image: layers a pixel, depth-pyramid levels, side.
     pub cluster_layers: u32,
+    /// Depth-pyramid levels of the cluster's image.
     pub cluster_levels: u32,
+    /// Side of the cluster's square image, pixels.
     pub cluster_size: u32,
     /// The batch's range of the cluster's marked pixels.
     pub marked_begin: u32,
+    /// One past the batch's last marked pixel.
     pub marked_end: u32,
     /// Rays a batch holds at most (`SecondarySettings::ray_batch`).
     pub ray_capacity: u32,
@@ -44,31 +49,39 @@ fn pipeline(ctx: &Context, name: &str, variant: LensVariant) -> Result<ComputePi
     ComputePipeline::new_specialized::<ClusterTraceParams>(ctx, name, &variant.constants())
 }
 
+/// Pass that lists the pixels marked for the cluster in turn.
 pub const MARKED_PASS: &str = "secondary/marked_pixels";
+/// Pass that re-traces the batch's lens rays and queues the secondary rays the cluster owns.
 pub const SPAWN_PASS: &str = "secondary/spawn";
+/// Pass that walks the queued rays over the cluster's layered image.
 pub const TRACE_PASS: &str = "secondary/trace";
+/// Pass that adds each ray's weighted radiance into the accumulation, in sample order.
 pub const GATHER_PASS: &str = "secondary/gather";
 
-/// Bytes of one queued secondary ray (`QueuedRay`: three vec4) and of the queue's header.
+/// Bytes of one queued secondary ray (`QueuedRay`: three vec4).
 pub const QUEUED_RAY_BYTES: u64 = 48;
+/// Bytes of the queue's header (the count, padded to 16 bytes).
 pub const QUEUE_HEADER_BYTES: u64 = 16;
 /// Bytes of one ray's result slot (a vec4).
 pub const RESULT_BYTES: u64 = 16;
 
 /// The four passes' pipelines for `variant` (its `marking` is unused by them: always false).
-pub fn marked_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+pub(crate) fn marked_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
     pipeline(ctx, MARKED_PASS, variant)
 }
 
-pub fn spawn_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+/// `secondary/spawn`'s pipeline for `variant`.
+pub(crate) fn spawn_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
     pipeline(ctx, SPAWN_PASS, variant)
 }
 
-pub fn trace_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+/// `secondary/trace`'s pipeline for `variant`.
+pub(crate) fn trace_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
     pipeline(ctx, TRACE_PASS, variant)
 }
 
-pub fn gather_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+/// `secondary/gather`'s pipeline for `variant`.
+pub(crate) fn gather_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
     pipeline(ctx, GATHER_PASS, variant)
 }
 
@@ -76,7 +89,9 @@ pub fn gather_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePip
 /// [samples.0, samples.1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Batch {
+    /// Range of the cluster's marked pixels, [begin, end).
     pub pixels: (u32, u32),
+    /// Range of lens samples, [begin, end).
     pub samples: (u32, u32),
 }
 
@@ -102,8 +117,11 @@ pub const STAT_WORDS: usize = 16 + 64;
 /// What the secondary passes counted over a frame.
 #[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct SecondaryStats {
+    /// Secondary rays traced.
     pub rays: u64,
+    /// Rays that found a surface in their cluster's image.
     pub hits: u64,
+    /// Rays that left the image without one (they take the environment).
     pub misses: u64,
     /// Rays that never enter their cluster's frustum (they take the environment).
     pub outside_frustum: u64,
@@ -124,6 +142,7 @@ pub struct SecondaryStats {
 }
 
 impl SecondaryStats {
+    /// Decodes the passes' `STAT_WORDS` counters as read back.
     pub fn from_words(w: &[u32]) -> Self {
         SecondaryStats {
             rays: w[0] as u64,

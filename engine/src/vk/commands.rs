@@ -14,7 +14,9 @@ use crate::vk::{ComputePipeline, Context};
 /// GPU time of one named pass (summed over every time it ran in a frame).
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct PassTiming {
+    /// The pass's name (`<stage>/<pass>`).
     pub name: String,
+    /// GPU time, milliseconds (NaN where the queue has no timestamps).
     pub ms: f64,
     /// How many times the pass was recorded (dispatch chunks, clusters).
     pub count: u32,
@@ -65,7 +67,9 @@ pub struct Commands {
 
 /// One command buffer being recorded.
 pub struct Recorder<'a> {
+    /// The context it records on.
     pub ctx: &'a Context,
+    /// The command buffer being recorded.
     pub cb: vk::CommandBuffer,
     queries: vk::QueryPool,
     passes: Vec<(String, u32)>,
@@ -78,6 +82,7 @@ pub struct Recorder<'a> {
 }
 
 impl Commands {
+    /// Creates the pool, the command buffer, the timestamp queries and the fence.
     pub fn new(ctx: &Context) -> Result<Self> {
         let d = &ctx.device;
         // Filled in as each object is made: on an early return, `Drop` destroys what exists
@@ -119,10 +124,12 @@ impl Commands {
         self.timeout.set(timeout);
     }
 
+    /// How long a submission may run (`set_timeout`).
     pub fn timeout(&self) -> std::time::Duration {
         self.timeout.get()
     }
 
+    /// Begins recording the command buffer; refused after a submission timed out.
     pub fn begin<'a>(&self, ctx: &'a Context) -> Result<Recorder<'a>> {
         if self.timed_out.get() {
             return Err(Error::Usage(
@@ -262,6 +269,7 @@ impl Recorder<'_> {
         self.names.push(name.to_string());
     }
 
+    /// Closes the pass `begin_pass` opened: its second timestamp and the end of its label.
     pub fn end_pass(&mut self) {
         let (name, q) = self.open.take().expect("end_pass without begin_pass");
         if q != u32::MAX {
@@ -382,6 +390,7 @@ impl Recorder<'_> {
         unsafe { self.ctx.device.cmd_copy_buffer(self.cb, src, dst, &region) };
     }
 
+    /// Fills the whole of `buffer` with the word `value`.
     pub fn fill(&self, buffer: vk::Buffer, value: u32) {
         unsafe { self.ctx.device.cmd_fill_buffer(self.cb, buffer, 0, vk::WHOLE_SIZE, value) };
     }

@@ -41,10 +41,15 @@ impl std::str::FromStr for DeviceSelector {
 /// What a device is, as listed to the user and written into every report.
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct DeviceInfo {
+    /// Index in the loader's order (`DeviceSelector::Index`).
     pub index: usize,
+    /// The device's name, as the driver reports it.
     pub name: String,
+    /// Device type (discrete, integrated, virtual, CPU), as Vulkan names it.
     pub kind: String,
+    /// Driver name and version string.
     pub driver: String,
+    /// Vulkan version the device supports (major.minor.patch).
     pub api_version: String,
     /// Why the engine cannot use it, if it cannot.
     pub unsupported: Option<String>,
@@ -55,6 +60,7 @@ pub struct DeviceInfo {
 pub struct ContextDesc {
     /// Khronos validation layer + debug messenger; every warning and error is recorded.
     pub validation: bool,
+    /// Which device to run on.
     pub device: DeviceSelector,
 }
 
@@ -63,6 +69,7 @@ pub struct ContextDesc {
 pub struct ValidationLog(Arc<Mutex<Vec<String>>>);
 
 impl ValidationLog {
+    /// Every message recorded so far.
     pub fn messages(&self) -> Vec<String> {
         self.0.lock().map(|m| m.clone()).unwrap_or_default()
     }
@@ -146,16 +153,25 @@ pub struct ContextInner {
     /// device might be using is destroyed (buffers, memory, pipelines, the device itself are
     /// leaked instead), since destroying it under a running command buffer crashes the driver.
     pub abandoned: std::sync::atomic::AtomicBool,
+    /// The loaded Vulkan library's entry points.
     pub entry: ash::Entry,
+    /// The instance (the context's own, or the application's).
     pub instance: ash::Instance,
+    /// The physical device the context runs on (its properties, features and memory types).
     pub physical_device: vk::PhysicalDevice,
+    /// The logical device every object is created on.
     pub device: ash::Device,
+    /// The compute queue every submission goes to.
     pub queue: vk::Queue,
+    /// Queue family index of `queue` (for command pools).
     pub queue_family: u32,
+    /// What the device is, as listed to the user.
     pub info: DeviceInfo,
     /// Nanoseconds per timestamp tick; `None` when the queue has no timestamps.
     pub timestamp_period_ns: Option<f64>,
+    /// The device's limits (workgroup counts, buffer ranges) that dispatches are checked against.
     pub limits: vk::PhysicalDeviceLimits,
+    /// Validation messages (empty without validation).
     pub validation: ValidationLog,
     /// Object names and command-buffer labels, when the instance has VK_EXT_debug_utils.
     pub debug_utils: Option<ash::ext::debug_utils::Device>,
@@ -253,6 +269,8 @@ fn type_rank(t: vk::PhysicalDeviceType) -> u32 {
 }
 
 impl Context {
+    /// Creates its own instance (with validation when asked) and a device on the device `desc`
+    /// selects.
     pub fn new(desc: &ContextDesc) -> Result<Self> {
         let entry = load_entry()?;
         let available_layers = unsafe { entry.enumerate_instance_layer_properties() }.vk("vkEnumerateInstanceLayerProperties")?;

@@ -10,6 +10,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::error::Result;
 use crate::vk::{ComputePipeline, Context, Grid, Recorder};
 
+/// The pass's name: its GLSL file and its timing row.
 pub const PASS: &str = "primary/dispatch_args";
 
 /// Bytes of one `VkDispatchIndirectCommand` entry of an args buffer (x, y, z and a pad word).
@@ -19,13 +20,18 @@ pub const ENTRY_BYTES: u64 = 16;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub struct DispatchArgsParams {
+    /// Word of the counts buffer that holds the number of items.
     pub count_word: u32,
+    /// Most items the dispatch covers (the capacity of what was counted into).
     pub capacity: u32,
+    /// Invocations per workgroup of the pass it sizes.
     pub group_size: u32,
+    /// Entry of the args buffer the command is written to.
     pub entry: u32,
 }
 
-pub fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
+/// The pass's pipeline.
+pub(crate) fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
     ComputePipeline::new::<DispatchArgsParams>(ctx, PASS)
 }
 

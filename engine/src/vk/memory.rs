@@ -25,9 +25,13 @@ use crate::vk::Context;
 /// [`Memory`] that made it (which it keeps alive), so that no path, early returns included,
 /// leaks one or frees one twice.
 pub struct Buffer {
+    /// The Vulkan buffer handle, for descriptors and commands.
     pub raw: vk::Buffer,
+    /// Bytes asked for (the allocation may be larger).
     pub size: u64,
+    /// Its name in the memory report (`<stage>.<buffer>`).
     pub name: String,
+    /// Where it lives: device-local, or host-visible for uploads and readbacks.
     pub location: MemoryLocation,
     allocation: Option<Allocation>,
     /// Bytes charged against the budget (the allocation's size, alignment included).
@@ -40,10 +44,12 @@ impl Buffer {
     pub fn mapped(&self) -> Option<&[u8]> {
         self.allocation.as_ref()?.mapped_slice().map(|s| &s[..self.size as usize])
     }
+    /// The mapped bytes of a host-visible buffer, writable.
     pub fn mapped_mut(&mut self) -> Option<&mut [u8]> {
         let size = self.size as usize;
         self.allocation.as_mut()?.mapped_slice_mut().map(|s| &mut s[..size])
     }
+    /// The whole buffer as a descriptor's buffer info.
     pub fn info(&self) -> vk::DescriptorBufferInfo {
         vk::DescriptorBufferInfo { buffer: self.raw, offset: 0, range: vk::WHOLE_SIZE }
     }
@@ -69,13 +75,17 @@ impl Drop for Buffer {
 /// Current and peak bytes, per buffer name and in total.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct MemoryReport {
+    /// Bytes held now, all buffers.
     pub current_bytes: u64,
+    /// Most bytes held at any moment since the last reset of the peaks.
     pub peak_bytes: u64,
     /// Peak bytes held under each name (names are reused by a stage from frame to frame).
     pub peak_by_name: BTreeMap<String, u64>,
+    /// Bytes held now under each name.
     pub current_by_name: BTreeMap<String, u64>,
     /// What was held, per name, at the moment the total peaked: the buffers that make the peak.
     pub at_peak_by_name: BTreeMap<String, u64>,
+    /// The budget allocations are checked against, bytes.
     pub budget_bytes: Option<u64>,
 }
 
@@ -260,6 +270,7 @@ impl Memory {
         l.at_peak_by_name = l.current_by_name.clone();
     }
 
+    /// A snapshot of the current and peak bytes, per name and in total.
     pub fn report(&self) -> MemoryReport {
         let l = self.ledger.borrow();
         MemoryReport {

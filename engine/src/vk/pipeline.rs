@@ -25,13 +25,19 @@ fn descriptor_type(b: Binding) -> vk::DescriptorType {
 
 /// A compute pipeline, its layout and set layouts: destroyed when dropped.
 pub struct ComputePipeline {
+    /// The pass's name (`glsl/<name>.comp`).
     pub name: String,
+    /// The Vulkan pipeline.
     pub pipeline: vk::Pipeline,
+    /// Its layout: the set layouts and the push-constant range.
     pub layout: vk::PipelineLayout,
+    /// One layout per descriptor set the shader declares, set 0 first.
     pub set_layouts: Vec<vk::DescriptorSetLayout>,
     /// Per set, the kind of each binding (`None` where the shader declares none).
     pub sets: Vec<Vec<Option<Binding>>>,
+    /// Size of the push-constant block, bytes (0 for none).
     pub push_constant_bytes: u32,
+    /// The shader's workgroup size (`local_size_x/y/z`).
     pub local_size: [u32; 3],
     ctx: Context,
 }
@@ -147,6 +153,7 @@ pub struct PipelineVariants<K> {
 }
 
 impl<K: Copy + PartialEq> PipelineVariants<K> {
+    /// Variants of the pass that `build` makes from a key, none built yet.
     pub fn new(build: fn(&Context, K) -> Result<ComputePipeline>) -> Self {
         PipelineVariants { build, built: Vec::new() }
     }
@@ -174,6 +181,7 @@ pub struct DescriptorArena {
 }
 
 impl DescriptorArena {
+    /// A pool of `max_sets` sets (with room for 12 storage and 2 uniform buffers each).
     pub fn new(ctx: &Context, max_sets: u32) -> Result<Self> {
         let sizes = [
             vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: max_sets * 12 },
@@ -208,6 +216,7 @@ impl DescriptorArena {
         Ok(ds)
     }
 
+    /// Frees every set allocated from the pool, for the next frame.
     pub fn reset(&self) -> Result<()> {
         unsafe { self.ctx.device.reset_descriptor_pool(self.pool, vk::DescriptorPoolResetFlags::empty()) }.vk("vkResetDescriptorPool")
     }

@@ -48,6 +48,7 @@ pub enum SourceTree<'a> {
 }
 
 impl SourceTree<'_> {
+    /// The text of `rel` (a path under `glsl/`), `None` if it is not in the tree.
     pub fn read(&self, rel: &str) -> Option<String> {
         match self {
             SourceTree::Embedded => GLSL_SOURCES.iter().find(|(p, _)| *p == rel).map(|(_, s)| s.to_string()),
@@ -102,7 +103,9 @@ pub fn compile_with_names(rel: &str) -> Result<Vec<u32>> {
 /// Outcome of compiling and validating one shader.
 #[derive(Debug)]
 pub struct ShaderCheck {
+    /// The shader, as its path under `glsl/`.
     pub path: String,
+    /// Words of its SPIR-V module (0 where it failed).
     pub words: usize,
     /// `None` when it compiled and `spirv-val` accepted it.
     pub error: Option<String>,
