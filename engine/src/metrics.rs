@@ -9,9 +9,9 @@
 //! - [`mse`], [`rel_mse`] and the maximum absolute error: the raw linear values.
 //! - [`psnr`]: linear values clamped to [0, 1], peak 1.
 //! - [`ssim`] and [`flip`]: the image as it is shown, i.e. clamped and sRGB-encoded with
-//!   [`linear_to_srgb`](crate::image_io::linear_to_srgb) (exposure 1), as in the PNG that
+//!   [`linear_to_srgb`] (exposure 1), as in the PNG that
 //!   `write_png` writes. SSIM uses those sRGB values as floats; FLIP takes 8-bit sRGB
-//!   ([`tonemap_srgb8`](crate::image_io::tonemap_srgb8)), since `nv-flip` takes RGB8 input.
+//!   ([`tonemap_srgb8`]), since `nv-flip` takes RGB8 input.
 //!
 //! Non-finite input values (NaN, ±inf) propagate into the raw-value metrics (so that a threshold
 //! on them fails) and are counted in [`Comparison::nonfinite_values`]; the clamped metrics treat
