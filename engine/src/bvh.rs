@@ -397,11 +397,6 @@ impl Bvh {
         self.order.iter().map(|&i| tris[i as usize]).collect()
     }
 
-    /// `tri_geometry[]` of scene.glsl: three vec4 (w = 0) per triangle, BVH order.
-    pub fn gpu_tri_geometry(&self, tris: &[[Vec3; 3]]) -> Vec<[f32; 4]> {
-        self.order.iter().flat_map(|&i| tris[i as usize].map(|p| p.extend(0.0).to_array())).collect()
-    }
-
     /// Expected node visits and triangle tests of a ray through the root's box, by the surface
     /// area heuristic (each node's share of the root's area, times its cost): about the depth of
     /// the tree for a well-built one, about N for N triangles stacked where no split separates
@@ -453,7 +448,9 @@ impl Bvh {
         self.traverse(tri_geometry, origin, dir, tmin, tmax, false)
     }
 
-    /// Whether anything is hit with t in (tmin, tmax) (shadow / visibility rays).
+    /// Whether anything is hit with t in (tmin, tmax) (shadow / visibility rays; the tests
+    /// check the traversal's early exit with it).
+    #[cfg(test)]
     pub fn any_hit(&self, tri_geometry: &[[Vec3; 3]], origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> bool {
         self.traverse(tri_geometry, origin, dir, tmin, tmax, true).is_some()
     }

@@ -26,8 +26,11 @@ use crate::vk::{Buffer, ComputePipeline, Grid, Context, MemoryLocation, PassTimi
 pub struct SecondaryReport {
     /// Records clustered: one a specular pixel of layer 0, two a glass pixel in the Fresnel mode.
     pub specular_pixels: u32,
+    /// The clusters of the frame, in table order.
     pub clusters: Vec<ClusterInfo>,
+    /// What the secondary passes counted.
     pub stats: SecondaryStats,
+    /// What the culls removed from the clusters' images.
     pub culls: CullStats,
     /// Bytes of one cluster's layered image (reused by every cluster).
     pub cluster_image_bytes: u64,
@@ -52,6 +55,7 @@ pub struct ClusterWork {
 
 /// The secondary stage's pipelines.
 pub struct SecondaryPasses {
+    /// The classification's pipelines (used by the engine for the frame's clusters).
     pub classifier: Classifier,
     /// The ray batches' passes (`trace`), one pipeline per `LensVariant` a frame asked for.
     marked: PipelineVariants<LensVariant>,
@@ -66,6 +70,7 @@ pub struct SecondaryPasses {
 
 /// The buffers of one frame's secondary stage.
 pub struct SecondaryFrame {
+    /// The frame's cluster table and specular records.
     pub classification: Classification,
     /// The specular records' points and clusters, for cull 2 (`secondary/surface_points`).
     surface_points: Option<Buffer>,
@@ -95,6 +100,7 @@ struct RayBatch {
 }
 
 impl SecondaryPasses {
+    /// Compiles the stage's pipelines (the ray batches' are built per variant on first use).
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(SecondaryPasses {
             classifier: Classifier::new(ctx)?,
@@ -240,16 +246,7 @@ impl SecondaryPasses {
             }
             // The cluster's compact layered image: cull 1 is the near plane at its closest point.
             let near = if sec.cull_near { info.near } else { (info.near * 1e-3).max(1e-4) };
-            let view = RasterView {
-                eye: info.eye,
-                forward: info.forward,
-                up: info.up,
-                tan_half_fovy: info.tan_half_fov,
-                aspect: 1.0,
-                near,
-                width: size,
-                height: size,
-            };
+            let view = RasterView { near, ..info.raster_view(size) };
             let mut work = ClusterWork::default();
             // Cull 2 needs the cluster's own surface in its view before the peeling.
             self.arena.reset()?;
@@ -337,9 +334,9 @@ impl SecondaryPasses {
 }
 
 /// Setup records of a cluster image's first build: half the scene's triangles. A virtual view
-/// sees part of the scene (the most any cluster used at 800x600: 45% on the teapot, 55% on the
-/// dragon, 28% on the water scene); a cluster that needs more grows the buffers to what it
-/// asked, 1.125x, and builds again, and the later clusters keep the larger buffers.
+/// sees only part of the scene (`SecondaryReport::per_cluster` gives what each cluster set up);
+/// a cluster that needs more grows the buffers to what it asked, 1.125x, and builds again, and
+/// the later clusters keep the larger buffers.
 fn cluster_record_capacity(triangles: u32) -> u32 {
     (triangles as u64 / 2 + 1024).min(1 << 19) as u32
 }
