@@ -75,6 +75,23 @@ impl ValidationLog {
     }
 }
 
+/// The debug messenger the engine installs with validation on: warnings and errors of the
+/// validation, general and performance kinds, each appended to the `Mutex<Vec<String>>` that
+/// `log` points to. For an application that makes its own instance (`dofray view` does) and
+/// wants the same record: `log` must stay alive until the messenger and the instance that
+/// call back through it are destroyed.
+pub fn validation_messenger_info<'a>(log: *const Mutex<Vec<String>>) -> vk::DebugUtilsMessengerCreateInfoEXT<'a> {
+    vk::DebugUtilsMessengerCreateInfoEXT::default()
+        .message_severity(vk::DebugUtilsMessageSeverityFlagsEXT::WARNING | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR)
+        .message_type(
+            vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                | vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
+                | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
+        )
+        .pfn_user_callback(Some(debug_callback))
+        .user_data(log as *mut c_void)
+}
+
 unsafe extern "system" fn debug_callback(
     severity: vk::DebugUtilsMessageSeverityFlagsEXT,
     _types: vk::DebugUtilsMessageTypeFlagsEXT,
@@ -298,16 +315,8 @@ impl Context {
             .application_name(&app_name)
             .engine_name(&app_name)
             .api_version(vk::API_VERSION_1_3);
-        let severity = vk::DebugUtilsMessageSeverityFlagsEXT::WARNING | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR;
-        let types = vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
-            | vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
-            | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE;
         let log_ptr = LogPtr(Arc::into_raw(log.0.clone()));
-        let mut messenger_info = vk::DebugUtilsMessengerCreateInfoEXT::default()
-            .message_severity(severity)
-            .message_type(types)
-            .pfn_user_callback(Some(debug_callback))
-            .user_data(log_ptr.0 as *mut c_void);
+        let mut messenger_info = validation_messenger_info(log_ptr.0);
         let mut info = vk::InstanceCreateInfo::default()
             .application_info(&app)
             .enabled_layer_names(&layers)

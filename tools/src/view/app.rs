@@ -422,7 +422,11 @@ impl App {
             live.swapchain.destroy(&live.gpu);
             let Live { gpu, window, .. } = live;
             drop(gpu);
-            self.validation_messages = log.lock().map(|l| l.len()).unwrap_or(0);
+            let messages = log.lock().map(|l| l.clone()).unwrap_or_default();
+            for m in &messages {
+                eprintln!("validation: {m}");
+            }
+            self.validation_messages = messages.len();
             drop(window);
         }
     }

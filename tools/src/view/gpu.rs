@@ -4,7 +4,7 @@
 //! itself on that device (`Engine::from_external`). Place: created once when the window exists;
 //! dropped last, after the swapchain.
 
-use std::ffi::{c_void, CStr};
+use std::ffi::CStr;
 use std::sync::{Arc, Mutex};
 
 use ash::vk;
@@ -32,26 +32,8 @@ pub struct Gpu {
     /// `shaderStorageImageWriteWithoutFormat` is on: the compute present path may write the
     /// swapchain's BGRA images.
     pub storage_without_format: bool,
-    /// Validation messages (warnings and errors), printed to stderr as they come.
+    /// Validation messages (warnings and errors), printed to stderr when the viewer ends.
     pub log: Log,
-}
-
-unsafe extern "system" fn debug_callback(
-    severity: vk::DebugUtilsMessageSeverityFlagsEXT,
-    _types: vk::DebugUtilsMessageTypeFlagsEXT,
-    data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
-    user: *mut c_void,
-) -> vk::Bool32 {
-    if data.is_null() || user.is_null() {
-        return vk::FALSE;
-    }
-    let msg = unsafe { (*data).message_as_c_str() }.map(|m| m.to_string_lossy().into_owned()).unwrap_or_default();
-    let log = unsafe { &*(user as *const Mutex<Vec<String>>) };
-    eprintln!("validation: [{severity:?}] {msg}");
-    if let Ok(mut l) = log.lock() {
-        l.push(format!("[{severity:?}] {msg}"));
-    }
-    vk::FALSE
 }
 
 fn vkerr(call: &'static str) -> impl Fn(vk::Result) -> Error {
@@ -75,11 +57,8 @@ impl Gpu {
         let app = vk::ApplicationInfo::default().application_name(c"dofray view").engine_name(c"dofray").api_version(vk::API_VERSION_1_3);
         let log: Log = Arc::default();
         let log_ptr = Arc::into_raw(log.clone());
-        let mut messenger_info = vk::DebugUtilsMessengerCreateInfoEXT::default()
-            .message_severity(vk::DebugUtilsMessageSeverityFlagsEXT::WARNING | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR)
-            .message_type(vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION | vk::DebugUtilsMessageTypeFlagsEXT::GENERAL | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE)
-            .pfn_user_callback(Some(debug_callback))
-            .user_data(log_ptr as *mut c_void);
+        // The engine's own messenger: the same messages, recorded the same way.
+        let mut messenger_info = dofray_engine::vk::context::validation_messenger_info(log_ptr);
         let mut info = vk::InstanceCreateInfo::default().application_info(&app).enabled_layer_names(&layers).enabled_extension_names(&exts);
         if validate {
             info = info.push_next(&mut messenger_info);
