@@ -53,9 +53,10 @@ case "${1:-}" in
         if [ "$t" = all ]; then for x in $TARGETS; do run_one "$x" "$runs" "$@"; done; else run_one "$t" "$runs" "$@"; fi ;;
     ci)
         build
-        # Bounded by time, a few seconds each, from the committed seeds alone (no corpus kept).
+        # Bounded by time, a few seconds each (-runs=-1: no bound on the count), from the
+        # committed seeds alone (no corpus kept).
         for t in $TARGETS; do
-            FUZZ_DIR="$(mktemp -d)" run_one "$t" 0 -max_total_time="${CI_FUZZ_SECONDS:-5}"
+            FUZZ_DIR="$(mktemp -d)" run_one "$t" -1 -max_total_time="${CI_FUZZ_SECONDS:-5}"
         done ;;
     *) sed -n '2,17p' "$0"; exit 2 ;;
 esac
