@@ -284,16 +284,6 @@ impl Recorder<'_> {
     /// Binds `pipeline` and its sets, pushes `constants` (checked against the declared size) and
     /// dispatches enough workgroups for `invocations` threads.
     pub fn dispatch<T: bytemuck::Pod>(&self, pipeline: &ComputePipeline, sets: &[vk::DescriptorSet], constants: &T, invocations: [u32; 3]) {
-        let bytes = bytemuck::bytes_of(constants);
-        assert_eq!(
-            bytes.len() as u32,
-            pipeline.push_constant_bytes,
-            "push constants of {} are {} bytes, the pipeline declares {}",
-            pipeline.name,
-            bytes.len(),
-            pipeline.push_constant_bytes
-        );
-        let d = &self.ctx.device;
         let g = pipeline.groups_for(invocations);
         // A dispatch beyond maxComputeWorkGroupCount is undefined behaviour on the device: it is
         // not recorded, and the submission fails with an error naming it (every pass sizes its
@@ -307,16 +297,8 @@ impl Recorder<'_> {
             ));
             return;
         }
-        unsafe {
-            d.cmd_bind_pipeline(self.cb, vk::PipelineBindPoint::COMPUTE, pipeline.pipeline);
-            if !sets.is_empty() {
-                d.cmd_bind_descriptor_sets(self.cb, vk::PipelineBindPoint::COMPUTE, pipeline.layout, 0, sets, &[]);
-            }
-            if !bytes.is_empty() {
-                d.cmd_push_constants(self.cb, pipeline.layout, vk::ShaderStageFlags::COMPUTE, 0, bytes);
-            }
-            d.cmd_dispatch(self.cb, g[0], g[1], g[2]);
-        }
+        self.bind(pipeline, sets, constants);
+        unsafe { self.ctx.device.cmd_dispatch(self.cb, g[0], g[1], g[2]) };
     }
 
     /// Dispatches `count` invocations of a one-dimensional pass as a 2D grid of workgroups, so
@@ -334,6 +316,13 @@ impl Recorder<'_> {
     /// work a pass has is often known only on the device, and a dispatch sized for the most it
     /// could have runs, on lavapipe, the whole kernel for every idle lane.
     pub fn dispatch_indirect<T: bytemuck::Pod>(&self, pipeline: &ComputePipeline, sets: &[vk::DescriptorSet], constants: &T, args: vk::Buffer, offset: u64) {
+        self.bind(pipeline, sets, constants);
+        unsafe { self.ctx.device.cmd_dispatch_indirect(self.cb, args, offset) };
+    }
+
+    /// Binds `pipeline` and its sets and pushes `constants`, checked against the size the
+    /// shader's block declares.
+    fn bind<T: bytemuck::Pod>(&self, pipeline: &ComputePipeline, sets: &[vk::DescriptorSet], constants: &T) {
         let bytes = bytemuck::bytes_of(constants);
         assert_eq!(
             bytes.len() as u32,
@@ -352,7 +341,6 @@ impl Recorder<'_> {
             if !bytes.is_empty() {
                 d.cmd_push_constants(self.cb, pipeline.layout, vk::ShaderStageFlags::COMPUTE, 0, bytes);
             }
-            d.cmd_dispatch_indirect(self.cb, args, offset);
         }
     }
 
