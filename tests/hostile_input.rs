@@ -10,7 +10,7 @@ use std::time::Duration;
 use dofray_engine::scene::file::{load_scene, parse_scene, SceneError};
 use dofray_engine::scene::gltf_import::{import_gltf, import_gltf_bytes};
 use dofray_engine::scene::mesh::Budget;
-use dofray_tests::hostile::{self, png_without_pixels, quad_bin, quad_json, scratch_dir};
+use dofray_tests::hostile::{png_without_pixels, quad_bin, quad_json, scratch_dir};
 use serde_json::json;
 
 /// Runs `f` on a thread and fails the test if it takes longer than `secs`: a read of a FIFO or of
@@ -121,7 +121,7 @@ fn data_uris_and_files_are_read_within_the_byte_cap() {
     let dir = scratch_dir("byte_cap");
     // The quad's buffer is 72 bytes: a byte budget of 64 refuses it as a data URI and as a file.
     let small = Budget { file_bytes: 64, ..Budget::default() };
-    let j = quad_with_buffer_uri(&format!("data:application/octet-stream;base64,{}", hostile::base64(&quad_bin())));
+    let j = quad_with_buffer_uri(&format!("data:application/octet-stream;base64,{}", base64::encode(&quad_bin())));
     let e = import_gltf_bytes(j.to_string().as_bytes(), None, Path::new("mem.gltf"), &small).unwrap_err();
     assert!(matches!(e, SceneError::TooLarge { .. }), "{e}");
     assert!(e.to_string().contains("file_bytes"), "the error names the limit: {e}");
@@ -157,7 +157,7 @@ fn scene_files_cannot_name_files_outside_their_directory() {
 
 /// `nodes` nodes, each an instance of one mesh of `prims` primitives of `mode`.
 fn many_instances(nodes: usize, prims: usize, mode: u32) -> serde_json::Value {
-    let mut j = quad_with_buffer_uri(&format!("data:application/octet-stream;base64,{}", hostile::base64(&quad_bin())));
+    let mut j = quad_with_buffer_uri(&format!("data:application/octet-stream;base64,{}", base64::encode(&quad_bin())));
     let prim = json!({ "attributes": { "POSITION": 0 }, "indices": 1, "mode": mode });
     j["meshes"] = json!([{ "primitives": vec![prim; prims] }]);
     j["nodes"] = json!(vec![json!({ "mesh": 0 }); nodes]);
@@ -207,7 +207,7 @@ fn accessor_without_buffer_view_cannot_declare_millions_of_vertices() {
     let bin: Vec<u8> = 0u32.to_le_bytes().into_iter().chain([1.0f32, 0.0, 0.0].iter().flat_map(|f| f.to_le_bytes())).collect();
     let j = json!({
         "asset": { "version": "2.0" },
-        "buffers": [{ "byteLength": 16, "uri": format!("data:application/octet-stream;base64,{}", hostile::base64(&bin)) }],
+        "buffers": [{ "byteLength": 16, "uri": format!("data:application/octet-stream;base64,{}", base64::encode(&bin)) }],
         "bufferViews": [{ "buffer": 0, "byteOffset": 0, "byteLength": 4 }, { "buffer": 0, "byteOffset": 4, "byteLength": 12 }],
         "accessors": [{ "componentType": 5126, "count": 32_000_000, "type": "VEC3", "min": [0, 0, 0], "max": [1, 0, 0],
             "sparse": { "count": 1, "indices": { "bufferView": 0, "componentType": 5125 }, "values": { "bufferView": 1 } } }],
@@ -231,8 +231,8 @@ fn texture_budget_is_checked_from_the_header_before_decoding() {
     // texel budget, it must be refused as too large from its header, not decoded (which would
     // fail later with a decoder error, after allocating).
     let png = png_without_pixels(4000, 4000);
-    let mut j = quad_with_buffer_uri(&format!("data:application/octet-stream;base64,{}", hostile::base64(&quad_bin())));
-    j["images"] = json!([{ "uri": format!("data:image/png;base64,{}", hostile::base64(&png)) }]);
+    let mut j = quad_with_buffer_uri(&format!("data:application/octet-stream;base64,{}", base64::encode(&quad_bin())));
+    j["images"] = json!([{ "uri": format!("data:image/png;base64,{}", base64::encode(&png)) }]);
     j["textures"] = json!([{ "source": 0 }]);
     j["materials"] = json!([{ "pbrMetallicRoughness": { "baseColorTexture": { "index": 0 } } }]);
     j["meshes"][0]["primitives"][0]["material"] = json!(0);
@@ -250,7 +250,7 @@ fn strip_triangles_are_counted_before_they_are_built() {
     let mut bin = quad_bin();
     let offset = bin.len();
     bin.extend(&corners);
-    j["buffers"][0] = json!({ "byteLength": bin.len(), "uri": format!("data:application/octet-stream;base64,{}", hostile::base64(&bin)) });
+    j["buffers"][0] = json!({ "byteLength": bin.len(), "uri": format!("data:application/octet-stream;base64,{}", base64::encode(&bin)) });
     j["bufferViews"].as_array_mut().unwrap().push(json!({ "buffer": 0, "byteOffset": offset, "byteLength": corners.len() }));
     j["accessors"][1] = json!({ "bufferView": 2, "componentType": 5125, "count": 30, "type": "SCALAR" });
     let small = Budget { triangles: 10, ..Budget::default() };

@@ -182,7 +182,7 @@ fn costly_rays_get_smaller_submissions_and_the_same_image() {
     let dir = dofray_tests::hostile::scratch_dir("stack");
     let mut j = dofray_tests::hostile::quad_json();
     let bin = dofray_tests::hostile::quad_bin();
-    j["buffers"][0]["uri"] = serde_json::json!(format!("data:application/octet-stream;base64,{}", dofray_tests::hostile::base64(&bin)));
+    j["buffers"][0]["uri"] = serde_json::json!(format!("data:application/octet-stream;base64,{}", base64::encode(&bin)));
     let n = 20000;
     j["nodes"] = serde_json::json!(vec![serde_json::json!({ "mesh": 0 }); n]);
     j["scenes"] = serde_json::json!([{ "nodes": (0..n).collect::<Vec<_>>() }]);

@@ -1,5 +1,5 @@
 //! Building blocks of hostile files for the tests of issue 10: a glTF quad as JSON (so that a
-//! test can break one field), its binary buffer, base64, a bare PNG header, scratch directories.
+//! test can break one field), its binary buffer, a bare PNG header, scratch directories.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -42,18 +42,6 @@ pub fn quad_json() -> Value {
         "scenes": [{ "nodes": [0] }],
         "scene": 0
     })
-}
-
-pub fn base64(bytes: &[u8]) -> String {
-    const A: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut s = String::new();
-    for c in bytes.chunks(3) {
-        let n = (u32::from(c[0]) << 16) | (u32::from(*c.get(1).unwrap_or(&0)) << 8) | u32::from(*c.get(2).unwrap_or(&0));
-        for i in 0..4 {
-            s.push(if i <= c.len() { A[(n >> (18 - 6 * i) & 63) as usize] as char } else { '=' });
-        }
-    }
-    s
 }
 
 fn crc32(bytes: &[u8]) -> u32 {

@@ -12,18 +12,6 @@ fn write(dir: &Path, name: &str, bytes: &[u8]) {
     std::fs::write(dir.join(name), bytes).unwrap();
 }
 
-fn base64(bytes: &[u8]) -> String {
-    const A: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut s = String::new();
-    for c in bytes.chunks(3) {
-        let n = (u32::from(c[0]) << 16) | (u32::from(*c.get(1).unwrap_or(&0)) << 8) | u32::from(*c.get(2).unwrap_or(&0));
-        for i in 0..4 {
-            s.push(if i <= c.len() { A[(n >> (18 - 6 * i) & 63) as usize] as char } else { '=' });
-        }
-    }
-    s
-}
-
 fn quad_bin() -> Vec<u8> {
     let p = [[0.0f32, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 0.0, 0.0]];
     let uv = [[0.0f32, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0]];
@@ -111,11 +99,11 @@ fn main() {
 
     // glTF / GLB.
     let g = root.join("gltf_import");
-    let data = format!("data:application/octet-stream;base64,{}", base64(&bin));
+    let data = format!("data:application/octet-stream;base64,{}", base64::encode(&bin));
     write(&g, "quad_data_uri.gltf", quad_gltf(&data, None, 4).as_bytes());
     write(&g, "quad_external.gltf", quad_gltf("quad.bin", Some("tex.jpg"), 4).as_bytes());
     write(&g, "quad_png.gltf", quad_gltf("sub/quad.bin", Some("tex.png"), 4).as_bytes());
-    let png_uri = format!("data:image/png;base64,{}", base64(&png(4, 4)));
+    let png_uri = format!("data:image/png;base64,{}", base64::encode(&png(4, 4)));
     write(&g, "quad_data_png.gltf", quad_gltf(&data, Some(&png_uri), 4).as_bytes());
     write(&g, "quad.glb", &glb(&quad_gltf("", None, 4).replace(r#", "uri": """#, ""), &bin));
     write(&g, "teapot_classic_obj.glb", &std::fs::read("scenes/assets/teapot_classic_obj.glb").unwrap());
@@ -136,7 +124,7 @@ fn main() {
     write(&g, "lines_only.gltf", quad_gltf("quad.bin", None, 1).as_bytes());
     write(&g, "strip.gltf", quad_gltf("quad.bin", None, 5).as_bytes());
     write(&g, "cycle.gltf", quad_gltf("quad.bin", None, 4).replace(r#"{"camera": 0, "translation": [0, 1, 3]}"#, r#"{"children": [0]}"#).as_bytes());
-    let sparse = base64(&[0u8, 0, 0, 0, 0, 0, 128, 63, 0, 0, 0, 0, 0, 0, 0, 0]);
+    let sparse = base64::encode(&[0u8, 0, 0, 0, 0, 0, 128, 63, 0, 0, 0, 0, 0, 0, 0, 0]);
     write(
         &g,
         "sparse_32m.gltf",
