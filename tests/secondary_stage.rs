@@ -299,6 +299,33 @@ fn the_hierarchical_walk_finds_the_unit_walks_hits_on_the_bundled_scenes() {
 }
 
 #[test]
+fn the_specular_pyramid_changes_no_hit_and_skips_the_gap_below_the_surface() {
+    // With the specular texels' ranges in a pyramid of their own, a block is skipped where the
+    // ray's depth span misses both of its ranges, not only their hull: conservative still, so
+    // the same hits and the same image, and fewer pixels tested where the rays leave a water or
+    // mirror surface (the gap between it and the floor is no longer one range).
+    let mut e = engine();
+    // (scene, at most this fraction of the joined pyramid's pixel tests)
+    for (name, fraction) in [("water.toml", 0.5), ("teapot_mirror.toml", 0.9)] {
+        let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes").join(name)).unwrap();
+        e.set_scene(&scene).unwrap();
+        let split = settings(96, 72, 4);
+        assert!(split.secondary.split_specular, "the default");
+        let mut joined = split.clone();
+        joined.secondary.split_specular = false;
+        let a = e.render(&scene.camera, &split, None).unwrap();
+        let b = e.render(&scene.camera, &joined, None).unwrap();
+        let (sa, sb) = (&a.secondary.as_ref().unwrap().stats, &b.secondary.as_ref().unwrap().stats);
+        eprintln!("{name}: pixels tested {} split, {} joined; walk steps {} / {}", sa.pixel_tests, sb.pixel_tests, sa.walk_steps, sb.walk_steps);
+        assert!(sa.rays > 0, "{name}: no secondary rays");
+        assert_eq!((sa.rays, sa.hits, sa.misses), (sb.rays, sb.hits, sb.misses), "{name}: different hits");
+        assert!((sa.pixel_tests as f64) < fraction * sb.pixel_tests as f64, "{name}: {} pixels tested split, {} joined", sa.pixel_tests, sb.pixel_tests);
+        assert_eq!(frame_bits(&a), frame_bits(&b), "{name}: the images differ");
+    }
+    assert_silent(&e);
+}
+
+#[test]
 fn more_than_32_clusters_mark_their_pixels_in_two_words() {
     // Up to 32 clusters, a pixel's marks take one word; past that, two (mark_words in
     // glsl/secondary/cluster_trace.glsl). The frame with more than 32 clusters must still send

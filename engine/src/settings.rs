@@ -155,6 +155,11 @@ pub struct SecondarySettings {
     /// Cull 3: fragments whose normal lies in the cluster's cone of ray directions (reflection
     /// clusters only: rays inside a refracting solid reach back faces).
     pub cull_normal_cone: bool,
+    /// The cluster images keep their specular texels' depth ranges in a pyramid of their own
+    /// (`LayerSettings::split_specular`): a secondary ray leaving a mirror or water surface
+    /// then skips the gap between that surface and what lies beyond it. Same hits either way.
+    #[serde(default = "default_true")]
+    pub split_specular: bool,
 }
 
 impl Default for SecondarySettings {
@@ -170,6 +175,7 @@ impl Default for SecondarySettings {
             cull_near: true,
             cull_surface: true,
             cull_normal_cone: true,
+            split_specular: true,
         }
     }
 }

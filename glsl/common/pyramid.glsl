@@ -7,10 +7,18 @@
 // level 0 it covers as two f16 in one word (min rounded down, max rounded up: a bound stays a
 // bound; common/layers.glsl's encoding). An empty block holds (+inf, -inf). The last level is
 // 1 x 1: the bound of the whole image.
+//
+// A cluster image's pyramid covers its non-specular texels alone, and a second pyramid follows
+// it in the same buffer, with its own header at the word offset held in word
+// PYRAMID_SPECULAR_WORD of the first (0: none): that of the specular texels, over 2 x 2 blocks
+// of pixels (its level k is the first's level k + 1). A block can hold what a ray meets only if
+// the ray's depth span meets one of its two ranges: the gap between a mirror or water surface
+// and what lies beyond it is skipped too.
 #ifndef DOFRAY_PYRAMID_GLSL
 #define DOFRAY_PYRAMID_GLSL
 
 #define PYRAMID_HEADER 16u
+#define PYRAMID_SPECULAR_WORD 15u
 #define PYRAMID_INF uintBitsToFloat(0x7f800000u)
 
 uvec2 pyramid_level_size(uvec2 size, uint level) {
@@ -18,22 +26,24 @@ uvec2 pyramid_level_size(uvec2 size, uint level) {
     return (size + d) >> level;
 }
 
-// The word offset of level `level` (a macro: GLSL cannot pass a buffer to a function).
-#define pyramid_level_offset(buf, level) (buf[level])
+// The word offset of level `level` of the pyramid whose header is at word `header` (a macro:
+// GLSL cannot pass a buffer to a function).
+#define pyramid_level_offset(buf, header, level) (buf[(header) + (level)])
 
-// Defines the queries of a pyramid held in buffer array BUF over a WIDTH x HEIGHT image of
-// LEVELS levels (GLSL cannot pass a buffer to a function, so each pyramid gets its own):
+// Defines the queries of a pyramid held in buffer array BUF, its header at word HEADER, over a
+// WIDTH x HEIGHT image of LEVELS levels (GLSL cannot pass a buffer to a function, so each
+// pyramid gets its own):
 //   vec2 NAME_texel(uint k, ivec2 q): texel q of level k, as (min, max);
 //   vec2 NAME(ivec2 lo, ivec2 hi): the range over the pixel rectangle [lo, hi], from the texels
 //   of level k that cover it: at the level where the rectangle spans two blocks at most
 //   (hi - lo < 2^k), lowered by FINE, so that it reads up to (2^(FINE+1))^2 texels for a tighter
 //   cover (FINE 0: four reads, for a query per ray; 2: up to 64, for a query shared by a tile's
 //   rays). TALLY is a statement run at each texel read (a counter).
-#define DEFINE_PYRAMID_BOUNDS(NAME, BUF, WIDTH, HEIGHT, LEVELS, FINE, TALLY) \
+#define DEFINE_PYRAMID_BOUNDS(NAME, BUF, HEADER, WIDTH, HEIGHT, LEVELS, FINE, TALLY) \
 vec2 NAME##_texel(uint k, ivec2 q) { \
     TALLY; \
     uint w = (uint(WIDTH) + (1u << k) - 1u) >> k; \
-    return nbuffer_decode_f16(BUF[pyramid_level_offset(BUF, k) + uint(q.y) * w + uint(q.x)]); \
+    return nbuffer_decode_f16(BUF[pyramid_level_offset(BUF, HEADER, k) + uint(q.y) * w + uint(q.x)]); \
 } \
 vec2 NAME(ivec2 lo, ivec2 hi) { \
     ivec2 last = ivec2(int(WIDTH) - 1, int(HEIGHT) - 1); \

@@ -9,6 +9,9 @@
 // top level is one texel: the bound of the whole image. Layout and encoding:
 // common/pyramid.glsl.
 //
+// With the specular ranges split off (peel_common.glsl's PEEL_SPLIT_SPECULAR), the same pass
+// builds the second pyramid of common/pyramid.glsl from them (`header`, `range_base`).
+//
 // Level 0 also tallies the pixels with more occupied subintervals than layers, from the
 // peeling's histogram (the peeling's pass 2 counts the texels and covered pixels).
 #extension GL_GOOGLE_include_directive : require
@@ -34,8 +37,8 @@ layout(push_constant) uniform PyramidParams {
     uint level;
     uint level_count;
     uint histogram_words;  // per pixel, 0: no tally
-    uint _pad0;
-    uint _pad1;
+    uint header;           // word offset of the header of the pyramid built (0: the first)
+    uint range_base;       // word of texel_range where its level 0's ranges begin
 } params;
 
 #define STAT_TRUNCATED_PIXELS 7
@@ -51,9 +54,11 @@ void main() {
         vec2 v = vec2(PYRAMID_INF, -PYRAMID_INF);
         if (params.level == 0u) {
             uint p = pix.y * params.width + pix.x;
-            if (!layer_is_empty(layers[p * params.layers_per_pixel])) {
-                v = vec2(uintBitsToFloat(texel_range[2u * p]), uintBitsToFloat(~texel_range[2u * p + 1u]));
-            }
+            // An untouched range (bits !0, ~!0) reads as (NaN, 0): empty.
+            uint r = params.range_base + 2u * p;
+            vec2 range = vec2(uintBitsToFloat(texel_range[r]), uintBitsToFloat(~texel_range[r + 1u]));
+            bool kept = params.header != 0u || !layer_is_empty(layers[p * params.layers_per_pixel]);
+            if (kept && range.x <= range.y) v = range;
             if (params.histogram_words != 0u) {
                 uint occupied = 0u;
                 for (uint w = 0u; w < params.histogram_words; ++w) occupied += uint(bitCount(histogram[p * params.histogram_words + w]));
@@ -61,7 +66,7 @@ void main() {
             }
         } else {
             uvec2 below = pyramid_level_size(uvec2(params.width, params.height), params.level - 1u);
-            uint base = pyramid_level_offset(pyramid, params.level - 1u);
+            uint base = pyramid_level_offset(pyramid, params.header, params.level - 1u);
             for (uint k = 0u; k < 4u; ++k) {
                 uvec2 q = 2u * pix + uvec2(k & 1u, k >> 1);
                 if (q.x < below.x && q.y < below.y) {
@@ -70,7 +75,7 @@ void main() {
                 }
             }
         }
-        pyramid[pyramid_level_offset(pyramid, params.level) + pix.y * size.x + pix.x] = nbuffer_encode_f16(v);
+        pyramid[pyramid_level_offset(pyramid, params.header, params.level) + pix.y * size.x + pix.x] = nbuffer_encode_f16(v);
     }
     barrier();
     if (gl_LocalInvocationIndex == 0u && s_truncated != 0u) atomicAdd(stats[STAT_TRUNCATED_PIXELS], s_truncated);

@@ -21,6 +21,7 @@
 
 #ifdef PEEL_HISTOGRAM
 void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 slope) {
+    tri &= ~SPECULAR_TAG;
     if (in_front_of_surface(p, depth)) {
         g_surface_culled += 1u;
         return;
@@ -39,6 +40,8 @@ void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 
 
 #ifdef PEEL_BUCKETS
 void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 slope) {
+    bool specular = (tri & SPECULAR_TAG) != 0u;
+    tri &= ~SPECULAR_TAG;
     if (in_front_of_surface(p, depth)) return;
     uint bits = floatBitsToUint(depth);
     uint s = depth_subinterval(bits, range_lo, range_hi, raster.peel.x);
@@ -67,8 +70,19 @@ void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 
         float iz_hi = min(iz + 1.5 * slope.x, slope.z);
         float z_lo = min(depth, 1.0 / iz_hi) * (1.0 - 1e-5);
         float z_hi = max(depth, 1.0 / iz_lo) * (1.0 + 1e-5);
-        atomicMin(texel_range[2u * p], floatBitsToUint(z_lo));
-        atomicMin(texel_range[2u * p + 1u], ~floatBitsToUint(z_hi));
+        uint slot = 2u * p;
+        if (PEEL_SPLIT_SPECULAR && specular) {
+            // The pixel's row by a float quotient and one correction step each way (integer
+            // division runs lane by lane on CPU devices).
+            uint w = raster.size.x;
+            uint y = uint(float(p) / float(w));
+            if (y * w > p) y -= 1u;
+            if (p - y * w >= w) y += 1u;
+            uint x = p - y * w;
+            slot = 2u * (w * raster.size.y + (y >> 1) * ((w + 1u) >> 1) + (x >> 1));
+        }
+        atomicMin(texel_range[slot], floatBitsToUint(z_lo));
+        atomicMin(texel_range[slot + 1u], ~floatBitsToUint(z_hi));
     }
 }
 #endif

@@ -53,6 +53,10 @@
 // raster.peel.z: drop fragments nearer than the view's own surface at their pixel (a virtual
 // viewpoint's cull 2, peel_fragment.glsl).
 #define FLAG_CULL_SURFACE 1u
+// raster.peel.z: tag the setup records of specular triangles (SPECULAR_TAG on their triangle
+// id), so that the peeling's pass 2 gathers their depth ranges apart (PEEL_SPLIT_SPECULAR).
+#define FLAG_SPLIT_SPECULAR 2u
+#define SPECULAR_TAG 0x80000000u
 
 layout(std140, set = PRIMARY_SET, binding = 0) uniform RasterParams {
     vec4 eye;       // xyz: viewpoint; w: near plane (view-axis depth)

@@ -121,6 +121,11 @@ void main() {
     if (gl_GlobalInvocationID.x >= min(count, raster.caps.z)) return;
     // The clip list fills the kept list's buffer from its end (cull_triangles.comp).
     uint tri = kept_triangles[CLIPPING ? raster.caps.z - 1u - gl_GlobalInvocationID.x : gl_GlobalInvocationID.x];
+    uint tagged = tri;
+    if ((raster.peel.z & FLAG_SPLIT_SPECULAR) != 0u) {
+        uint kind = materials[triangles[tri].w].kind;
+        if (kind == MATERIAL_MIRROR || kind == MATERIAL_REFRACTOR) tagged |= SPECULAR_TAG;
+    }
 
     vec3 poly[MAX_POLY];
     for (int i = 0; i < 3; ++i) {
@@ -130,7 +135,7 @@ void main() {
     }
     if (!CLIPPING) {
         // Inside every plane (cull_triangles.comp computed the same distances).
-        emit(snap(poly[0]), snap(poly[1]), snap(poly[2]), 1.0 / poly[0].z, 1.0 / poly[1].z, 1.0 / poly[2].z, tri);
+        emit(snap(poly[0]), snap(poly[1]), snap(poly[2]), 1.0 / poly[0].z, 1.0 / poly[1].z, 1.0 / poly[2].z, tagged);
         return;
     }
 
@@ -174,7 +179,7 @@ void main() {
     for (int i = 2; i < n; ++i) {
         ivec2 cur = snap(poly[i]);
         float iz_cur = 1.0 / poly[i].z;
-        emit(s0, prev, cur, iz0, iz_prev, iz_cur, tri);
+        emit(s0, prev, cur, iz0, iz_prev, iz_cur, tagged);
         prev = cur;
         iz_prev = iz_cur;
     }

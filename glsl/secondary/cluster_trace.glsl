@@ -88,10 +88,36 @@ layout(constant_id = 4) const bool HIERARCHICAL_WALK = true;
 
 #define CLUSTER_SIZE int(params.cluster_size)
 
+// The header of the cluster image's specular pyramid (common/pyramid.glsl), 0 where its
+// specular texels are not kept apart; read once per ray.
+uint specular_header = 0u;
+
 // cluster_pyramid_texel(k, q) and cluster_depth_bounds(lo, hi): the cluster image's depth
-// pyramid (common/pyramid.glsl), whose ranges hold every depth its layers can be met at.
-DEFINE_PYRAMID_BOUNDS(cluster_depth_bounds, cluster_pyramid, params.cluster_size, params.cluster_size, params.cluster_levels, 0, stally_9 += 1u)
+// pyramid (common/pyramid.glsl), whose ranges hold every depth its layers can be met at (its
+// non-specular layers' where the specular ones have their own pyramid); cluster_specular_*:
+// that of the specular ones, over 2 x 2 blocks.
+DEFINE_PYRAMID_BOUNDS(cluster_depth_bounds, cluster_pyramid, 0u, params.cluster_size, params.cluster_size, params.cluster_levels, 0, stally_9 += 1u)
 #define cluster_pyramid_texel cluster_depth_bounds_texel
+DEFINE_PYRAMID_BOUNDS(cluster_specular_bounds, cluster_pyramid, specular_header, (params.cluster_size + 1u) >> 1, (params.cluster_size + 1u) >> 1, max(params.cluster_levels, 2u) - 1u, 0, stally_9 += 1u)
+
+vec2 range_union(vec2 a, vec2 b) { return vec2(min(a.x, b.x), max(a.y, b.y)); }
+
+// The depth range of every layer over the pixel rectangle [lo, hi].
+vec2 cluster_all_bounds(ivec2 lo, ivec2 hi) {
+    vec2 r = cluster_depth_bounds(lo, hi);
+    if (specular_header != 0u) r = range_union(r, cluster_specular_bounds(lo >> 1, hi >> 1));
+    return r;
+}
+
+// Whether depth span `span` can meet a layer of block `blk` of level `level`: it meets the
+// block's range, or that of its specular texels.
+bool block_meets(uint level, ivec2 blk, vec2 span) {
+    vec2 b = cluster_pyramid_texel(level, blk);
+    if (b.x <= span.y && b.y >= span.x) return true;
+    if (specular_header == 0u) return false;
+    vec2 s = level == 0u ? cluster_specular_bounds_texel(0u, blk >> 1) : cluster_specular_bounds_texel(level - 1u, blk);
+    return s.x <= span.y && s.y >= span.x;
+}
 
 // The cluster's view of a world point: (x, y, depth) in its eye frame.
 vec3 cluster_view(Cluster c, vec3 p) {
@@ -192,7 +218,9 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     vec3 vo = cluster_view(c, o);
     vec3 vd = vec3(dot(d, c.right.xyz), dot(d, c.up.xyz), dot(d, c.forward.xyz));
     float tn = c.forward.w;
+    specular_header = cluster_pyramid[PYRAMID_SPECULAR_WORD];
     vec2 global = cluster_pyramid_texel(params.cluster_levels - 1u, ivec2(0));
+    if (specular_header != 0u) global = range_union(global, cluster_specular_bounds_texel(max(params.cluster_levels, 2u) - 2u, ivec2(0)));
     float t0 = t_min, t1 = 1e30;
     clip_half_space(vo.z - c.eye.w, vd.z, t0, t1);
     clip_half_space(tn * vo.z - vo.x, tn * vd.z - vd.x, t0, t1);
@@ -207,7 +235,7 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     // Per-ray footprint narrowing: the depth interval over the pixels the segment crosses.
     for (uint it = 0u; it < params.iterations; ++it) {
         vec2 a = cluster_pixel(c, vo + t0 * vd), b = cluster_pixel(c, vo + t1 * vd);
-        vec2 bd = cluster_depth_bounds(ivec2(floor(min(a, b))) - 1, ivec2(floor(max(a, b))) + 1);
+        vec2 bd = cluster_all_bounds(ivec2(floor(min(a, b))) - 1, ivec2(floor(max(a, b))) + 1);
         if (!(bd.x <= bd.y)) {
             t1 = -1.0;
             break;
@@ -259,8 +287,7 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
                 te = vec2(abs(dp.x) > 1e-12 ? (exit_edge.x - p0.x) * inv.x : INF, abs(dp.y) > 1e-12 ? (exit_edge.y - p0.y) * inv.y : INF);
                 l_out = max(l_in, min(min(te.x, te.y), 1.0));
                 vec2 span = ray_depth_span(w0, w1, l_in, l_out);
-                vec2 b = cluster_pyramid_texel(level, blk);
-                if (b.x <= span.y && b.y >= span.x) {
+                if (block_meets(level, blk, span)) {
                     if (level == 0u) {
                         candidate = true;
                         break;

@@ -124,6 +124,10 @@ struct RenderArgs {
     /// Secondary stage: walk the cluster images pixel by pixel instead of over their depth pyramids.
     #[arg(long)]
     unit_walk: bool,
+    /// Secondary stage: one depth pyramid per cluster image over all its texels, instead of the
+    /// specular texels' apart (same image; for comparing the two).
+    #[arg(long)]
+    joined_pyramid: bool,
     /// Secondary stage: side of each cluster's layered image.
     #[arg(long, default_value_t = SecondarySettings::default().image_size)]
     cluster_size: u32,
@@ -264,6 +268,7 @@ fn render(args: RenderArgs) -> CliResult {
             let mut s = SecondarySettings {
                 enabled: !args.no_secondary,
                 hierarchical_walk: !args.unit_walk,
+                split_specular: !args.joined_pyramid,
                 image_size: args.cluster_size,
                 cull_near: culls.contains(&CullArg::Near),
                 cull_surface: culls.contains(&CullArg::Surface),

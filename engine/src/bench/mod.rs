@@ -301,6 +301,7 @@ fn layered_value(case: &Case) -> serde_json::Value {
             ("secondary.cull_near", serde_json::json!(sec.cull_near)),
             ("secondary.cull_surface", serde_json::json!(sec.cull_surface)),
             ("secondary.cull_normal_cone", serde_json::json!(sec.cull_normal_cone)),
+            ("secondary.split_specular", serde_json::json!(sec.split_specular)),
         ] {
             o.insert(k.to_string(), val);
         }

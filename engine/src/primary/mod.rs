@@ -185,6 +185,12 @@ pub struct LayerSettings {
     /// rectangle in four reads) or a min/max pyramid of conservative ranges (the cluster images:
     /// a third of a level's memory, and the levels a hierarchical walk skips by).
     pub depth_bounds: DepthBounds,
+    /// With a pyramid: the specular texels' ranges in a pyramid of their own, beside that of the
+    /// others (glsl/common/pyramid.glsl), so that a walk skips the gap between a mirror or water
+    /// surface and what lies beyond it. The cluster images' (`SecondarySettings::split_specular`);
+    /// a reader of the pyramid must read both.
+    #[serde(default)]
+    pub split_specular: bool,
 }
 
 impl Default for LayerSettings {
@@ -200,6 +206,7 @@ impl Default for LayerSettings {
             debug_buffers: false,
             nbuffers_in_build: true,
             depth_bounds: DepthBounds::NBuffers,
+            split_specular: false,
         }
     }
 }
@@ -446,10 +453,14 @@ fn buffer_spec(which: LayerBuffer, s: &LayerSettings, width: u32, height: u32, t
         B::FragmentCounts => gpu("fragment_counts", if s.debug_buffers { pixels * 4 } else { 16 }),
         B::Bounds => match s.depth_bounds {
             DepthBounds::NBuffers => gpu("nbuffer", nbuffer::global_offset(s.levels(width, height), pixels, s.nbuffer_precision) + nbuffer::GLOBAL_BYTES),
-            DepthBounds::Pyramid => gpu("pyramid", pyramid::bytes(width, height)),
+            DepthBounds::Pyramid => gpu("pyramid", pyramid::bytes(width, height) + if s.split_specular { pyramid::specular_bytes(width, height) } else { 0 }),
         },
         B::SmallRecords => gpu("small_records", records as u64 * 4),
-        B::TexelRange => gpu("texel_range", if s.depth_bounds == DepthBounds::Pyramid { pixels * 8 } else { 16 }),
+        B::TexelRange => gpu("texel_range", match (s.depth_bounds, s.split_specular) {
+            (DepthBounds::Pyramid, false) => pixels * 8,
+            (DepthBounds::Pyramid, true) => pixels * 8 + width.div_ceil(2) as u64 * height.div_ceil(2) as u64 * 8,
+            (DepthBounds::NBuffers, _) => 16,
+        }),
         B::DispatchArgs => BufferSpec {
             name: "dispatch_args",
             bytes: 5 * crate::vk::indirect::ENTRY_BYTES,
@@ -776,7 +787,8 @@ impl PrimaryLayers {
             )));
         }
         image.allocate_missing(gpu)?;
-        self.peel.ensure(gpu.ctx, image.settings.debug_buffers, image.settings.depth_bounds == DepthBounds::Pyramid)?;
+        let ranges = image.settings.depth_bounds == DepthBounds::Pyramid;
+        self.peel.ensure(gpu.ctx, image.settings.debug_buffers, ranges, ranges && image.settings.split_specular)?;
         image.timings.clear();
         for attempt in 1..=3 {
             let timings = self.run(gpu, scene, view, image, culls)?;
@@ -859,21 +871,48 @@ impl PrimaryLayers {
 
     fn record_pyramid(&self, rec: &mut Recorder, image: &LayerImage, set: vk::DescriptorSet) {
         let levels = image.buffers[B::Bounds].as_ref().expect("allocated before recording").raw;
-        rec.update(levels, 0, bytemuck::cast_slice(&pyramid::header(image.width, image.height)));
+        let (width, height) = (image.width, image.height);
+        let split = image.settings.split_specular;
+        let mut header = pyramid::header(width, height);
+        if split {
+            let (base, specular) = pyramid::specular_header(width, height);
+            header[pyramid::SPECULAR_WORD] = base;
+            rec.update(levels, base as u64 * 4, bytemuck::cast_slice(&specular));
+        }
+        rec.update(levels, 0, bytemuck::cast_slice(&header));
         rec.barrier();
         for level in 0..image.levels {
             let p = pyramid::PyramidParams {
-                width: image.width,
-                height: image.height,
+                width,
+                height,
                 layers_per_pixel: image.settings.layers,
                 level,
                 level_count: image.levels,
                 histogram_words: peel::histogram_words(image.settings.subintervals),
-                _pad0: 0,
-                _pad1: 0,
+                header: 0,
+                range_base: 0,
             };
-            let (w, h) = pyramid::level_size(image.width, image.height, level);
+            let (w, h) = pyramid::level_size(width, height, level);
             rec.pass(pyramid::PASS, &self.pyramid, &[set], &p, Grid::Threads([w, h, 1]));
+        }
+        if split {
+            // The specular texels' pyramid over 2 x 2 blocks, from their ranges after the others'.
+            let (w2, h2) = (width.div_ceil(2), height.div_ceil(2));
+            let n = pyramid::levels(w2, h2);
+            for level in 0..n {
+                let p = pyramid::PyramidParams {
+                    width: w2,
+                    height: h2,
+                    layers_per_pixel: image.settings.layers,
+                    level,
+                    level_count: n,
+                    histogram_words: 0,
+                    header: pyramid::specular_header(width, height).0,
+                    range_base: 2 * width * height,
+                };
+                let (w, h) = pyramid::level_size(w2, h2, level);
+                rec.pass(pyramid::PASS, &self.pyramid, &[set], &p, Grid::Threads([w, h, 1]));
+            }
         }
     }
 
@@ -905,7 +944,8 @@ impl PrimaryLayers {
         let mut params = view.params();
         let s = &image.settings;
         params.caps = [image.record_capacity, image.pair_capacity, scene.triangle_count, s.layers];
-        let flags = if culls.surface.is_some() { raster::FLAG_CULL_SURFACE } else { 0 };
+        let split = s.split_specular && s.depth_bounds == DepthBounds::Pyramid;
+        let flags = if culls.surface.is_some() { raster::FLAG_CULL_SURFACE } else { 0 } | if split { raster::FLAG_SPLIT_SPECULAR } else { 0 };
         params.peel = [s.subintervals, peel::histogram_words(s.subintervals), flags, 0];
         if let Some((axis, threshold)) = culls.cone {
             params.cull = axis.extend(threshold).into();
@@ -943,7 +983,7 @@ impl PrimaryLayers {
         let debug = s.debug_buffers;
         let ranges = s.depth_bounds == DepthBounds::Pyramid;
         let (histogram, histogram_small) = (p.histogram(debug), p.histogram_small(debug));
-        let (buckets, buckets_small) = (p.buckets(ranges), p.buckets_small(ranges));
+        let (buckets, buckets_small) = (p.buckets(ranges, split), p.buckets_small(ranges, split));
         // One layout serves the four geometry pipelines: a set bound for one binds for all.
         let raster_set = self.arena.bind(histogram, 0, &raster_buffers)?;
         let args_set = self.arena.bind(&self.dispatch_args, 0, &[i(B::Stats), i(B::DispatchArgs)])?;

@@ -41,15 +41,16 @@ pub(crate) struct PeelPasses {
     /// (`LayerSettings::debug_buffers`, `PEEL_DEBUG` in glsl/primary/peel_common.glsl).
     histogram: PipelineVariants<bool>,
     histogram_small: PipelineVariants<bool>,
-    /// Pass 2, without and with the conservative depth ranges of a pyramid (`PEEL_RANGES`).
-    buckets: PipelineVariants<bool>,
-    buckets_small: PipelineVariants<bool>,
+    /// Pass 2, without and with the conservative depth ranges of a pyramid (`PEEL_RANGES`), and
+    /// with those of specular texels apart (`PEEL_SPLIT_SPECULAR`): key (ranges, split).
+    buckets: PipelineVariants<(bool, bool)>,
+    buckets_small: PipelineVariants<(bool, bool)>,
 }
 
-/// A geometry pass's pipeline with its specialization constants 0 (`PEEL_DEBUG`) and 1
-/// (`PEEL_RANGES`).
-fn geometry_pipeline(ctx: &Context, name: &str, debug: bool, ranges: bool) -> Result<ComputePipeline> {
-    ComputePipeline::new_specialized::<()>(ctx, name, &[debug as u32, ranges as u32])
+/// A geometry pass's pipeline with its specialization constants 0 (`PEEL_DEBUG`), 1
+/// (`PEEL_RANGES`) and 2 (`PEEL_SPLIT_SPECULAR`).
+fn geometry_pipeline(ctx: &Context, name: &str, debug: bool, ranges: bool, split: bool) -> Result<ComputePipeline> {
+    ComputePipeline::new_specialized::<()>(ctx, name, &[debug as u32, ranges as u32, split as u32])
 }
 
 impl PeelPasses {
@@ -57,20 +58,21 @@ impl PeelPasses {
     /// first use (`ensure`).
     pub fn new() -> Self {
         PeelPasses {
-            histogram: PipelineVariants::new(|c, d| geometry_pipeline(c, HISTOGRAM_PASS, d, false)),
-            histogram_small: PipelineVariants::new(|c, d| geometry_pipeline(c, HISTOGRAM_SMALL_PASS, d, false)),
-            buckets: PipelineVariants::new(|c, r| geometry_pipeline(c, BUCKETS_PASS, false, r)),
-            buckets_small: PipelineVariants::new(|c, r| geometry_pipeline(c, BUCKETS_SMALL_PASS, false, r)),
+            histogram: PipelineVariants::new(|c, d| geometry_pipeline(c, HISTOGRAM_PASS, d, false, false)),
+            histogram_small: PipelineVariants::new(|c, d| geometry_pipeline(c, HISTOGRAM_SMALL_PASS, d, false, false)),
+            buckets: PipelineVariants::new(|c, (r, s)| geometry_pipeline(c, BUCKETS_PASS, false, r, s)),
+            buckets_small: PipelineVariants::new(|c, (r, s)| geometry_pipeline(c, BUCKETS_SMALL_PASS, false, r, s)),
         }
     }
 
-    /// Builds the pipelines of a build with (`debug`) or without the debug buffers and with
-    /// (`ranges`) or without the conservative ranges, if missing.
-    pub fn ensure(&mut self, ctx: &Context, debug: bool, ranges: bool) -> Result<()> {
+    /// Builds the pipelines of a build with (`debug`) or without the debug buffers, with
+    /// (`ranges`) or without the conservative ranges and with (`split`) or without the specular
+    /// ones apart, if missing.
+    pub fn ensure(&mut self, ctx: &Context, debug: bool, ranges: bool, split: bool) -> Result<()> {
         self.histogram.ensure(ctx, debug)?;
         self.histogram_small.ensure(ctx, debug)?;
-        self.buckets.ensure(ctx, ranges)?;
-        self.buckets_small.ensure(ctx, ranges)
+        self.buckets.ensure(ctx, (ranges, split))?;
+        self.buckets_small.ensure(ctx, (ranges, split))
     }
 
     /// Pass 1 by bins, after `ensure`.
@@ -84,13 +86,13 @@ impl PeelPasses {
     }
 
     /// Pass 2 by bins, after `ensure`.
-    pub fn buckets(&self, ranges: bool) -> &ComputePipeline {
-        self.buckets.get(ranges).expect("ensured before recording")
+    pub fn buckets(&self, ranges: bool, split: bool) -> &ComputePipeline {
+        self.buckets.get((ranges, split)).expect("ensured before recording")
     }
 
     /// Pass 2 for small triangles, after `ensure`.
-    pub fn buckets_small(&self, ranges: bool) -> &ComputePipeline {
-        self.buckets_small.get(ranges).expect("ensured before recording")
+    pub fn buckets_small(&self, ranges: bool, split: bool) -> &ComputePipeline {
+        self.buckets_small.get((ranges, split)).expect("ensured before recording")
     }
 }
 

@@ -21,6 +21,10 @@ pub const PASS: &str = "primary/depth_pyramid";
 /// Words before level 0: each level's word offset (`PYRAMID_HEADER` in the GLSL).
 pub const HEADER_WORDS: u32 = 16;
 
+/// Word of the header that holds the word offset of the specular texels' pyramid, 0 for none
+/// (`PYRAMID_SPECULAR_WORD`).
+pub const SPECULAR_WORD: usize = 15;
+
 /// Mirrors `PyramidParams` (push constants) in glsl/primary/depth_pyramid.comp.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -37,10 +41,10 @@ pub struct PyramidParams {
     pub level_count: u32,
     /// Histogram words per pixel (0: no histogram bound, no tally of truncated pixels).
     pub histogram_words: u32,
-    /// Padding to 32 bytes.
-    pub _pad0: u32,
-    /// Padding to 32 bytes.
-    pub _pad1: u32,
+    /// Word offset of the header of the pyramid this dispatch builds (0: the first one).
+    pub header: u32,
+    /// Word of the texel ranges where the ranges of its level 0 begin.
+    pub range_base: u32,
 }
 
 /// Levels down to one texel: ceil(log2(max(w, h))) + 1.
@@ -72,6 +76,24 @@ pub fn bytes(width: u32, height: u32) -> u64 {
     (HEADER_WORDS as u64 + texels) * 4
 }
 
+/// The specular texels' pyramid of a `width` x `height` image (`LayerSettings::split_specular`),
+/// over its 2 x 2 blocks, after the first pyramid: the word offset of its header and the header
+/// (absolute word offsets).
+pub fn specular_header(width: u32, height: u32) -> (u32, [u32; HEADER_WORDS as usize]) {
+    let base = (bytes(width, height) / 4) as u32;
+    let (w2, h2) = (width.div_ceil(2), height.div_ceil(2));
+    let mut h = header(w2, h2);
+    for slot in h.iter_mut().take(levels(w2, h2) as usize) {
+        *slot += base;
+    }
+    (base, h)
+}
+
+/// Bytes of the specular texels' pyramid, header included.
+pub fn specular_bytes(width: u32, height: u32) -> u64 {
+    bytes(width.div_ceil(2), height.div_ceil(2))
+}
+
 /// The pass's pipeline.
 pub(crate) fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
     ComputePipeline::new::<PyramidParams>(ctx, PASS)
@@ -87,7 +109,7 @@ mod tests {
             "primary/depth_pyramid.comp",
             "PyramidParams",
             PyramidParams,
-            [width, height, layers_per_pixel, level, level_count, histogram_words, _pad0, _pad1]
+            [width, height, layers_per_pixel, level, level_count, histogram_words, header, range_base]
         );
     }
 
@@ -105,5 +127,12 @@ mod tests {
         assert_eq!(header(5, 3)[..5], [16, 31, 37, 39, 0]);
         assert_eq!(bytes(5, 3), (16 + 15 + 6 + 2 + 1) * 4);
         assert_eq!(levels(1, 1), 1);
+        // The specular pyramid of 512 x 512: a 256 x 256 one after the first, in absolute words.
+        let (base, s) = specular_header(512, 512);
+        assert_eq!(base, 16 + 349_525);
+        assert_eq!(&s[..2], &[base + 16, base + 16 + 65_536]);
+        assert_eq!(s[8], base + 16 + 87_380);
+        assert_eq!(s[9], 0);
+        assert_eq!(specular_bytes(512, 512), (16 + 87_381) * 4);
     }
 }

@@ -155,6 +155,7 @@ impl SecondaryPasses {
             layers: sec.layers,
             subintervals: sec.subintervals,
             depth_bounds: DepthBounds::Pyramid,
+            split_specular: sec.split_specular,
             record_capacity: Some(cluster_record_capacity(triangles)),
             ..LayerSettings::default()
         };
