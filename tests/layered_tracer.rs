@@ -171,3 +171,31 @@ material = { checker = { squares = 100, color_a = [0.9, 0.9, 0.9], color_b = [0.
     eprintln!("huge triangle: PSNR {p:.2} dB");
     assert!(p > 45.0, "PSNR {p:.2} dB");
 }
+
+#[test]
+fn the_camera_pyramid_walk_finds_the_unit_walks_hits() {
+    // Lens rays walking the camera's depth pyramid skip only blocks whose conservative range
+    // their depth span misses: they test the pixels of the unit walk where a hit can be, so
+    // both find the same hits and make the same image, with fewer triangle tests where the
+    // rays cross depth discontinuities (the thin posts before a wide aperture).
+    let mut e = engine();
+    for name in ["thin_posts.toml", "teapot_mirror.toml", "water.toml"] {
+        let scene = bundled(name);
+        e.set_scene(&scene).unwrap();
+        let s = RenderSettings { pixel_filter: PixelFilter::Center, ..layered(96, 72, 9) };
+        assert!(s.layered.hierarchical_walk, "the default");
+        let mut unit = s.clone();
+        unit.layered.hierarchical_walk = false;
+        let h = e.render(&scene.camera, &s, None).unwrap();
+        let u = e.render(&scene.camera, &unit, None).unwrap();
+        let (hs, us) = (h.trace_stats.unwrap(), u.trace_stats.unwrap());
+        eprintln!("{name}: triangle tests {} hierarchical, {} unit; steps {} / {}", hs.triangle_tests, us.triangle_tests, hs.dda_steps, us.dda_steps);
+        assert_eq!((hs.exact_hits, hs.depth_hits, hs.misses), (us.exact_hits, us.depth_hits, us.misses), "{name}: different hits");
+        assert!(hs.triangle_tests <= us.triangle_tests, "{name}: {} tests hierarchical, {} unit", hs.triangle_tests, us.triangle_tests);
+        if name == "thin_posts.toml" {
+            assert!(2 * hs.triangle_tests < us.triangle_tests, "thin posts: {} tests hierarchical, {} unit", hs.triangle_tests, us.triangle_tests);
+        }
+        assert_eq!(frame_bits(&h), frame_bits(&u), "{name}: the two walks' images differ");
+    }
+    assert_silent(&e);
+}

@@ -80,6 +80,11 @@ pub struct LayeredSettings {
     /// N-buffers (`nbuffer_levels`, `nbuffer_half`), whose bounds of a footprint are tighter.
     #[serde(default = "default_camera_bounds")]
     pub depth_bounds: DepthBounds,
+    /// With a pyramid, lens rays walk it hierarchically, skipping the blocks their depth span
+    /// misses (Hi-Z tracing, as the secondary rays do over the cluster images); off, pixel by
+    /// pixel. Same hits either way. The neighbour hit test always walks pixel by pixel.
+    #[serde(default = "default_true")]
+    pub hierarchical_walk: bool,
 }
 
 fn default_camera_bounds() -> DepthBounds {
@@ -115,6 +120,7 @@ impl Default for LayeredSettings {
             guard_band: 0.08,
             nbuffer_levels: default_nbuffer_levels(),
             depth_bounds: default_camera_bounds(),
+            hierarchical_walk: true,
         }
     }
 }

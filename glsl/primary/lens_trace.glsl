@@ -54,6 +54,10 @@ layout(constant_id = 5) const uint SECTORS = 4u;
 // The camera's layers keep a depth pyramid (`DepthBounds::Pyramid`, common/pyramid.glsl) in
 // `levels`, else N-buffers (common/layers.glsl).
 layout(constant_id = 6) const bool CAMERA_PYRAMID = true;
+// With a pyramid, lens rays walk it hierarchically (`LayeredSettings::hierarchical_walk`), as
+// secondary rays walk the cluster images (secondary/cluster_trace.glsl); else, and with the
+// neighbour test (whose hits a cell's own range does not bound), pixel by pixel.
+layout(constant_id = 7) const bool CAMERA_HIERARCHICAL = true;
 
 layout(push_constant) uniform LayeredTraceParams {
     uint sample_begin;
@@ -291,6 +295,79 @@ struct PrimaryHit {
     Surface surface;
 };
 
+// The first pixel past block `blk` of level `level` along the segment p0 + l dp: across the
+// axis it leaves the block by (the nearer exit `te`), on the other axis the pixel under the
+// exit point, kept inside the block's rows or columns against rounding.
+ivec2 lens_walk_past_block(ivec2 blk, uint level, vec2 te, ivec2 stp, vec2 p0, vec2 dp, float l_out) {
+    int lo_x = blk.x << int(level), lo_y = blk.y << int(level);
+    int hi_x = ((blk.x + 1) << int(level)) - 1, hi_y = ((blk.y + 1) << int(level)) - 1;
+    vec2 q = p0 + dp * l_out;
+    if (te.x < te.y) return ivec2(stp.x > 0 ? hi_x + 1 : lo_x - 1, clamp(int(floor(q.y)), lo_y, hi_y));
+    return ivec2(clamp(int(floor(q.x)), lo_x, hi_x), stp.y > 0 ? hi_y + 1 : lo_y - 1);
+}
+
+// Hi-Z walk of the segment p0 + l dp, l in [l0, l1] (1 / depth going from w_near at l = 0 to
+// w_far at l = 1), over the camera's depth pyramid: a block whose conservative range the ray's
+// depth span over the block misses, widened as test_pixel widens it, holds nothing the ray can
+// meet there, by the exact test or the depth rule; the walk skips to the block's exit and
+// climbs a level, otherwise descends, down to the pixels it tests. Same hits as the unit walk,
+// in the same order. Two loops, as in secondary/cluster_trace.glsl: the inner one walks to the
+// next pixel to test, the outer one tests it, so that lock-step lanes pay the layer test per
+// candidate pixel, not per step.
+bool walk_camera_pyramid(vec2 p0, vec2 dp, float l0, float l1, float w_near, float w_far, BvhRay br, float focus, inout LayerHit best) {
+    ivec2 size = LAYER_SIZE;
+    ivec2 cell = clamp(ivec2(floor(p0 + dp * l0)), ivec2(0), size - 1);
+    ivec2 stp = ivec2(sign(dp));
+    vec2 inv = vec2(abs(dp.x) > 1e-12 ? 1.0 / dp.x : INF, abs(dp.y) > 1e-12 ? 1.0 / dp.y : INF);
+    float l_in = l0;
+    uint level = 0u, top = params.levels - 1u;
+    uint max_steps = 8u * uint(max(size.x, size.y)) + 8u;
+    uint steps = 0u;
+    bool hit = false;
+    while (steps < max_steps) {
+        bool candidate = false;
+        float l_out = l1;
+        vec2 te = vec2(INF);
+        ivec2 blk = cell;
+        for (; steps < max_steps; ++steps) {
+            blk = cell >> int(level);
+            vec2 exit_edge = vec2(mix(blk << int(level), (blk + 1) << int(level), greaterThan(dp, vec2(0.0))));
+            te = vec2(abs(dp.x) > 1e-12 ? (exit_edge.x - p0.x) * inv.x : INF, abs(dp.y) > 1e-12 ? (exit_edge.y - p0.y) * inv.y : INF);
+            l_out = max(l_in, min(min(te.x, te.y), l1));
+            float za = 1.0 / mix(w_near, w_far, l_in), zb = 1.0 / mix(w_near, w_far, l_out);
+            float lo = min(za, zb), hi = max(za, zb), span = hi - lo;
+            vec2 b = camera_pyramid_bounds_texel(level, blk);
+            if (b.x <= hi + params.thickness * span + 1e-4 * hi && b.y >= lo - params.thickness * span - 1e-4 * lo) {
+                if (level == 0u) {
+                    candidate = true;
+                    break;
+                }
+                level -= 1u;
+                continue;
+            }
+            if (l_out >= l1) break;
+            l_in = l_out;
+            cell = lens_walk_past_block(blk, level, te, stp, p0, dp, l_out);
+            if (cell.x < 0 || cell.y < 0 || cell.x >= size.x || cell.y >= size.y) break;
+            level = min(level + 1u, top);
+        }
+        if (!candidate) break;
+        if (test_pixel(cell, 1.0 / mix(w_near, w_far, l_in), 1.0 / mix(w_near, w_far, l_out), br, focus, best)) {
+            hit = true;
+            break;
+        }
+        steps += 1u;
+        if (l_out >= l1) break;
+        l_in = l_out;
+        cell = lens_walk_past_block(blk, 0u, te, stp, p0, dp, l_out);
+        if (cell.x < 0 || cell.y < 0 || cell.x >= size.x || cell.y >= size.y) break;
+        level = min(1u, top);
+    }
+    tally_0 += steps + 1u;
+    if (steps >= max_steps) tally_4 += 1u;
+    return hit;
+}
+
 // Traces one lens ray through the layers between view depths z_range.x and z_range.y.
 PrimaryHit trace_lens_ray(vec2 lens, vec2 image_point, vec2 z_range) {
     PrimaryHit result;
@@ -327,7 +404,9 @@ PrimaryHit trace_lens_ray(vec2 lens, vec2 image_point, vec2 z_range) {
     BvhRay br = bvh_ray(ray.origin, d_world);
     LayerHit best = LayerHit(INF, 0u, 0.0, 0.0, false);
     bool hit = false;
-    if (l0 <= l1) {
+    if (l0 <= l1 && CAMERA_PYRAMID && CAMERA_HIERARCHICAL && HIT_TEST != HIT_EXACT_NEIGHBOURS) {
+        hit = walk_camera_pyramid(p0, dp, l0, l1, w_near, w_far, br, focus, best);
+    } else if (l0 <= l1) {
         // Amanatides-Woo over pixel cells from lambda l0 to l1.
         vec2 start = p0 + dp * l0;
         ivec2 cell = clamp(ivec2(floor(start)), ivec2(0), ivec2(size) - 1);

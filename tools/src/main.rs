@@ -121,7 +121,7 @@ struct RenderArgs {
     /// Secondary stage off: specular surfaces take the environment in their specular direction.
     #[arg(long)]
     no_secondary: bool,
-    /// Secondary stage: walk the cluster images pixel by pixel instead of over their depth pyramids.
+    /// Walk the camera's and the clusters' layered images pixel by pixel instead of over their depth pyramids.
     #[arg(long)]
     unit_walk: bool,
     /// Secondary stage: one depth pyramid per cluster image over all its texels, instead of the
@@ -260,6 +260,7 @@ fn render(args: RenderArgs) -> CliResult {
             nbuffer_half: !args.nbuffer_f32,
             nbuffer_levels: args.nbuffer_levels.unwrap_or(LayeredSettings::default().nbuffer_levels),
             depth_bounds: args.depth_bounds.into(),
+            hierarchical_walk: !args.unit_walk,
             guard_band: args.guard_band,
             ..LayeredSettings::default()
         },

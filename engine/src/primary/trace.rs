@@ -145,6 +145,8 @@ pub struct LensVariant {
     pub sectors: u32,
     /// The camera's layers keep a depth pyramid, not N-buffers (`CAMERA_PYRAMID`).
     pub camera_pyramid: bool,
+    /// Lens rays walk the camera's pyramid hierarchically (`CAMERA_HIERARCHICAL`).
+    pub camera_hierarchical: bool,
 }
 
 impl LensVariant {
@@ -158,17 +160,18 @@ impl LensVariant {
             hierarchical: settings.secondary.hierarchical_walk,
             sectors: settings.layered.sectors,
             camera_pyramid: settings.layered.depth_bounds == crate::primary::DepthBounds::Pyramid,
+            camera_hierarchical: settings.layered.hierarchical_walk,
         }
     }
 
-    /// The values of constant_id 0 to 6.
-    pub fn constants(&self) -> [u32; 7] {
+    /// The values of constant_id 0 to 7.
+    pub fn constants(&self) -> [u32; 8] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32]
     }
 }
 

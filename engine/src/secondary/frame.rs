@@ -228,7 +228,10 @@ impl SecondaryPasses {
         };
 
         let scene = gpu.scene.ok_or_else(|| crate::error::Error::Usage("no scene: call set_scene first".into()))?;
-        let variant = LensVariant::new(settings, scene, false);
+        // The camera's depth bounds are gone by now (the layers stand in for them): the
+        // re-traced lens rays walk the camera's layers pixel by pixel, which finds the same hits
+        // as the primary trace's walk over its pyramid.
+        let variant = LensVariant { camera_hierarchical: false, ..LensVariant::new(settings, scene, false) };
         for v in [&mut self.marked, &mut self.spawn, &mut self.trace, &mut self.gather] {
             v.ensure(ctx, variant)?;
         }
