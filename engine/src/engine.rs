@@ -432,10 +432,11 @@ impl Engine {
             _ => vec![scene_set, self.arena.bind(pipeline, 1, &[accum.info()])?],
         };
         // The reference tracer's submissions are bounded by what their rays may cost (a lens
-        // sample sends at most 3 rays: camera, and reflected + refracted at Fresnel glass),
-        // not by their count alone; the layered trace's by rays.
+        // sample sends the camera ray and, as an estimate, two rays a bounce: reflected and
+        // refracted at Fresnel glass), not by their count alone; the layered trace's by rays.
+        let rays_per_sample = 1.0 + 2.0 * settings.bounces.min(16) as f64;
         let submissions: Vec<reference::Submission> = match layered {
-            None => reference::submissions(n, w, h, settings.rays_per_submission, 3.0 * scene.bvh.expected_cost()),
+            None => reference::submissions(n, w, h, settings.rays_per_submission, rays_per_sample * scene.bvh.expected_cost()),
             Some(_) => reference::chunks(n, pixels, settings.rays_per_submission)
                 .into_iter()
                 .map(|samples| reference::Submission { samples, rows: (0, h) })
@@ -458,7 +459,7 @@ impl Engine {
             }
             match layered {
                 None => {
-                    let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, row_begin: sub.rows.0 };
+                    let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, row_begin: sub.rows.0, bounces: settings.bounces };
                     rec.pass_without_barrier(pass, pipeline, &sets, &tp, Grid::Threads([w, sub.rows.1 - sub.rows.0, 1]));
                 }
                 Some(l) => rec.pass_without_barrier(pass, pipeline, &sets, &l.trace_params(settings, (begin, end)), Grid::Threads([w, h, 1])),

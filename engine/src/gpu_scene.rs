@@ -271,7 +271,7 @@ mod tests {
             "reference/trace.comp",
             "Material",
             Material,
-            [base_color, emission, kind, base_color_texture, ior, _pad]
+            [base_color, emission, kind, base_color_texture, ior, flags, absorption]
         );
         crate::assert_block_layout!("reference/trace.comp", "TextureInfo", TextureInfo, [offset, width, height, _pad]);
         crate::assert_block_layout!("reference/trace.comp", "BvhNode", crate::bvh::BvhNode, [bmin, first, bmax, count]);
@@ -283,7 +283,7 @@ mod tests {
             "reference/trace.comp",
             "TraceParams",
             crate::reference::TraceParams,
-            [sample_begin, sample_end, sample_count, row_begin]
+            [sample_begin, sample_end, sample_count, row_begin, bounces]
         );
         let words = crate::vk::shaders::compile_with_names("resolve/resolve.comp").unwrap();
         let got = crate::vk::reflect::block_offsets(&words, "ResolveParams").unwrap();

@@ -94,6 +94,10 @@ fn default_ray_batch() -> u32 {
     1 << 16
 }
 
+fn default_bounces() -> u32 {
+    DEFAULT_BOUNCES
+}
+
 fn default_true() -> bool {
     true
 }
@@ -240,6 +244,14 @@ pub struct RenderSettings {
     /// refraction; both tracers follow it.
     #[serde(default)]
     pub glass: Glass,
+    /// Reference tracer: the specular interactions (reflections, refractions, thin-walled
+    /// pass-throughs) a path may take, 1 to `MAX_BOUNCES`. After the last one a specular
+    /// surface shows the environment in its reflected direction: 1 is the one-bounce rule of
+    /// the paper, which the layered tracer keeps whatever this says. The default,
+    /// `DEFAULT_BOUNCES`, is where the bundled glass scenes stop changing (README,
+    /// "Glass": the PSNR between N and N + 1 bounces).
+    #[serde(default = "default_bounces")]
+    pub bounces: u32,
     /// Upper bound on the lens rays one submission traces: keeps every dispatch well under a
     /// second on lavapipe (2 cores) so that no single submission trips a driver watchdog, and
     /// gives the progress callback something to report.
@@ -269,6 +281,7 @@ impl Default for RenderSettings {
             pixel_filter: PixelFilter::Box,
             all_diffuse: false,
             glass: Glass::Refract,
+            bounces: DEFAULT_BOUNCES,
             rays_per_submission: 1 << 20,
             layered: LayeredSettings::default(),
             secondary: SecondarySettings::default(),
@@ -276,6 +289,11 @@ impl Default for RenderSettings {
         }
     }
 }
+
+/// Most specular interactions a reference path may take (`RenderSettings::bounces`).
+pub const MAX_BOUNCES: u32 = 64;
+/// `RenderSettings::bounces` by default: the bundled glass scenes converge by then (README).
+pub const DEFAULT_BOUNCES: u32 = 8;
 
 /// Largest image side the engine accepts: larger frames exceed what the buffers are sized for.
 pub const MAX_IMAGE_SIDE: u32 = 16384;
@@ -298,6 +316,9 @@ impl RenderSettings {
             if !(b < e && e <= self.lens_samples) {
                 return Err(Error::Settings(format!("lens sample range [{b}, {e}) must be non-empty and within the {} lens samples", self.lens_samples)));
             }
+        }
+        if !(1..=MAX_BOUNCES).contains(&self.bounces) {
+            return Err(Error::Settings(format!("bounces {} must be between 1 and {MAX_BOUNCES}", self.bounces)));
         }
         if self.rays_per_submission == 0 {
             return Err(Error::Settings("rays_per_submission must be positive".into()));
@@ -466,6 +487,18 @@ mod tests {
         let mut v = serde_json::to_value(RenderSettings::default()).unwrap();
         v.as_object_mut().unwrap().remove("glass");
         assert_eq!(serde_json::from_value::<RenderSettings>(v).unwrap().glass, Glass::Refract);
+    }
+
+    #[test]
+    fn bounces_are_checked_and_default_when_missing() {
+        let mut s = RenderSettings::default();
+        for (b, ok) in [(0, false), (1, true), (MAX_BOUNCES, true), (MAX_BOUNCES + 1, false)] {
+            s.bounces = b;
+            assert_eq!(s.validate().is_ok(), ok, "{b}");
+        }
+        let mut v = serde_json::to_value(RenderSettings::default()).unwrap();
+        v.as_object_mut().unwrap().remove("bounces");
+        assert_eq!(serde_json::from_value::<RenderSettings>(v).unwrap().bounces, DEFAULT_BOUNCES);
     }
 
     #[test]

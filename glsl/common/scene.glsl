@@ -10,6 +10,13 @@
 #define MATERIAL_REFRACTOR 3u
 #define NO_TEXTURE 0xffffffffu
 
+// Bits of Material.flags. Host mirror: Material::FLAG_* in engine/src/scene/mod.rs. Read by the
+// reference tracer alone (the layered tracer treats a thin refractor as a solid one and every
+// surface as opaque).
+#define MATERIAL_FLAG_THIN 1u         // refractor: thin-walled, straight through, tinted
+#define MATERIAL_FLAG_ALPHA_MASK 2u   // alpha below absorption.w: a cut-out
+#define MATERIAL_FLAG_ALPHA_BLEND 4u  // alpha x surface + (1 - alpha) x straight through
+
 #define ENV_CONSTANT 0u
 #define ENV_GRADIENT 1u
 #define ENV_LATLONG 2u
@@ -31,7 +38,8 @@ struct Material {
     uint kind;
     uint base_color_texture;
     float ior;
-    uint _pad;
+    uint flags;       // MATERIAL_FLAG_*
+    vec4 absorption;  // xyz: sigma_a (1/m) inside a volume refractor; w: alpha cutoff
 };
 
 // count == 0: interior node, children at first and first + 1.

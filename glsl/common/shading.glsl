@@ -181,6 +181,29 @@ SpecularRays specular_rays(Surface s, Material m, vec3 dir) {
     return r;
 }
 
+// --- Beyond one bounce (the reference tracer's specular paths; engine/ARCHITECTURE.md) --------
+// Unused by the layered tracer's kernels, so compiled out of them.
+
+// Alpha of a surface point: base colour factor alpha x texture alpha (glTF's alphaMode).
+float material_alpha(Material m, vec2 uv) {
+    float a = m.base_color.a;
+    if (m.base_color_texture != NO_TEXTURE) a *= sample_texture(m.base_color_texture, uv).a;
+    return a;
+}
+
+// Beer-Lambert transmittance over `t` metres of a medium of absorption coefficient `sigma`.
+vec3 transmittance(vec3 sigma, float t) {
+    return exp(-sigma * t);
+}
+
+// Reflectance of a thin-walled sheet (both faces and every internal reflection between them,
+// without absorption): R' = 2R / (1 + R) for the single-interface Fresnel reflectance R at the
+// sheet's ior, as Mitsuba's `thindielectric`; the rest, 1 - R', is transmitted straight through.
+float fresnel_thin(float cos_i, float ior) {
+    float r = fresnel_dielectric(cos_i, 1.0 / ior);
+    return r < 1.0 ? 2.0 * r / (1.0 + r) : 1.0;
+}
+
 // Start of a ray leaving surface `s`: nudged off the surface, to the side the ray goes, by a
 // distance relative to the coordinates' magnitude (float spacing grows with it).
 vec3 offset_origin(Surface s, bool through) {

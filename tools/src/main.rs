@@ -88,6 +88,10 @@ struct RenderArgs {
     /// by the Fresnel reflectance.
     #[arg(long, value_enum, default_value_t = GlassArg::Refract)]
     glass: GlassArg,
+    /// Reference tracer: specular interactions a path may take (1: the paper's one bounce,
+    /// which the layered tracer keeps).
+    #[arg(long, default_value_t = dofray_engine::settings::DEFAULT_BOUNCES)]
+    bounces: u32,
     #[arg(long, default_value_t = 0)]
     seed: u32,
     /// Sample pixel centres instead of box-filtering over each pixel.
@@ -247,6 +251,7 @@ fn render(args: RenderArgs) -> CliResult {
         pixel_filter: if args.pixel_center { PixelFilter::Center } else { PixelFilter::Box },
         all_diffuse: args.all_diffuse,
         glass: args.glass.into(),
+        bounces: args.bounces,
         layered: LayeredSettings {
             layers: args.layers,
             sectors: args.sectors,

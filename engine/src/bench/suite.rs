@@ -83,6 +83,10 @@ impl Case {
             pixel_filter: self.pixel_filter,
             all_diffuse: self.all_diffuse,
             glass: self.glass,
+            // The layered tracer's model is one specular bounce: its cases, and the reference
+            // they are measured against, keep it, so that their difference is the image-space
+            // method's error alone.
+            bounces: 1,
             layered: self.layered.clone(),
             secondary: self.secondary.clone(),
             ..RenderSettings::default()

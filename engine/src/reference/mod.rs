@@ -21,6 +21,8 @@ pub struct TraceParams {
     pub sample_count: u32,
     /// First image row of the dispatch (`Submission::rows`).
     pub row_begin: u32,
+    /// Specular interactions a path may take (`RenderSettings::bounces`).
+    pub bounces: u32,
 }
 
 /// Ray-triangle tests (and node visits) one submission may be expected to cost: about what

@@ -893,7 +893,8 @@ impl<'a> Importer<'a> {
             kind: kind as u32,
             base_color_texture,
             ior,
-            _pad: 0,
+            flags: 0,
+            absorption: [0.0, 0.0, 0.0, Material::DEFAULT_ALPHA_CUTOFF],
         })
     }
 

@@ -64,7 +64,13 @@ pub enum MaterialKind {
 }
 
 /// A material as the shaders read it. Mirrors `Material` in `glsl/common/scene.glsl`
-/// (std430, 48 bytes).
+/// (std430, 64 bytes).
+///
+/// Beyond `kind`, `flags` (`Material::FLAG_*`) refine a refractor into thin-walled glass and mark
+/// alpha cut-outs and alpha blending; `absorption` holds a volume's Beer-Lambert coefficient and
+/// the alpha cutoff. The reference tracer reads them all (engine/ARCHITECTURE.md); the layered
+/// tracer ignores `flags` and `absorption` (a thin-walled refractor refracts there as a solid
+/// one, cut-outs and blended surfaces are opaque).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct Material {
@@ -78,13 +84,31 @@ pub struct Material {
     pub base_color_texture: u32,
     /// Index of refraction (refractors only; 1.5 by default as in glTF).
     pub ior: f32,
-    /// Padding to the std430 size; 0.
-    pub _pad: u32,
+    /// `Material::FLAG_*` bits; 0 for an opaque surface (or a solid refractor).
+    pub flags: u32,
+    /// xyz: absorption coefficient sigma_a per metre inside a volume refractor (Beer-Lambert:
+    /// transmittance exp(-sigma_a d) over a path of length d), from KHR_materials_volume's
+    /// attenuation colour and distance, -ln(colour) / distance; 0 for clear glass. w: the alpha
+    /// cutoff of `FLAG_ALPHA_MASK` (glTF's `alphaCutoff`, 0.5 by default).
+    pub absorption: [f32; 4],
 }
 
 impl Material {
     /// `base_color_texture` of a material without a texture.
     pub const NO_TEXTURE: u32 = u32::MAX;
+
+    /// `flags`: a refractor that is thin-walled (glTF transmission without KHR_materials_volume,
+    /// or with zero thickness): light passes straight through, tinted by the base colour
+    /// (x texture), without bending, and nothing is absorbed.
+    pub const FLAG_THIN: u32 = 1;
+    /// `flags`: glTF `alphaMode` MASK: where alpha (base colour factor x texture alpha) is below
+    /// the cutoff (`absorption[3]`), the surface is not there (a cut-out).
+    pub const FLAG_ALPHA_MASK: u32 = 2;
+    /// `flags`: glTF `alphaMode` BLEND, approximated as thin transmission by alpha: the surface's
+    /// own radiance weighted by alpha plus the radiance straight through it by 1 - alpha.
+    pub const FLAG_ALPHA_BLEND: u32 = 4;
+    /// glTF's default `alphaCutoff`.
+    pub const DEFAULT_ALPHA_CUTOFF: f32 = 0.5;
 
     /// An untextured diffuse material of linear RGB albedo `rgb`.
     pub fn diffuse(rgb: Vec3) -> Self {
@@ -94,8 +118,27 @@ impl Material {
             kind: MaterialKind::Diffuse as u32,
             base_color_texture: Self::NO_TEXTURE,
             ior: 1.5,
-            _pad: 0,
+            flags: 0,
+            absorption: [0.0, 0.0, 0.0, Self::DEFAULT_ALPHA_CUTOFF],
         }
+    }
+
+    /// Whether this is a thin-walled refractor (`FLAG_THIN`).
+    pub fn is_thin(&self) -> bool {
+        self.kind() == MaterialKind::Refractor && self.flags & Self::FLAG_THIN != 0
+    }
+
+    /// The absorption coefficient (1/m) of a volume whose transmittance after `distance`
+    /// metres is `color` (KHR_materials_volume's attenuationColor and attenuationDistance):
+    /// -ln(color) / distance, 0 for an infinite distance. A colour component of 0 absorbs
+    /// everything; it is held at 1e-6 (sigma 13.8 / distance) so that the coefficient stays
+    /// finite. The caller checks that `distance` is positive (or infinite) and `color` in [0, 1].
+    pub fn absorption_from_attenuation(color: Vec3, distance: f32) -> Vec3 {
+        if distance.is_infinite() {
+            return Vec3::ZERO;
+        }
+        let c = color.clamp(Vec3::splat(1e-6), Vec3::ONE);
+        Vec3::new(-c.x.ln(), -c.y.ln(), -c.z.ln()) / distance
     }
 
     /// The `kind` field as a `MaterialKind` (unknown values read as diffuse).
