@@ -53,6 +53,10 @@ enum Command {
         /// Export diffuse materials as emitters of their albedo (for scenes in unlit mode).
         #[arg(long)]
         unlit: bool,
+        /// The reference render's `--bounces` to match: the path integrator's max_depth is one
+        /// more (1: one mirror bounce, max_depth 2).
+        #[arg(long, default_value_t = dofray_engine::settings::DEFAULT_BOUNCES)]
+        bounces: u32,
     },
 }
 
@@ -187,7 +191,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench::run(args),
         Command::Compare(args) => Ok(compare::run(&args)),
         Command::ValidateShaders { dir, spirv_val } => validate_shaders(dir.as_deref(), &spirv_val),
-        Command::ExportMitsuba { scene, output, size, spp, unlit } => export_mitsuba(&scene, &output, size, spp, unlit),
+        Command::ExportMitsuba { scene, output, size, spp, unlit, bounces } => export_mitsuba(&scene, &output, size, spp, unlit, bounces),
     };
     match result {
         Ok(code) => code,
@@ -228,9 +232,12 @@ fn validate_shaders(dir: Option<&Path>, spirv_val: &str) -> CliResult {
     Ok(if failed == 0 && !checks.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
 
-fn export_mitsuba(scene_path: &Path, out: &Path, size: (u32, u32), spp: u32, unlit: bool) -> CliResult {
+fn export_mitsuba(scene_path: &Path, out: &Path, size: (u32, u32), spp: u32, unlit: bool, bounces: u32) -> CliResult {
     let scene = scene::file::load_scene(scene_path)?;
-    let opts = dofray_engine::export::mitsuba::MitsubaOptions { width: size.0, height: size.1, spp, unlit, max_depth: 2 };
+    if !(1..=dofray_engine::settings::MAX_BOUNCES).contains(&bounces) {
+        return Err(format!("--bounces {bounces} must be between 1 and {}", dofray_engine::settings::MAX_BOUNCES).into());
+    }
+    let opts = dofray_engine::export::mitsuba::MitsubaOptions { width: size.0, height: size.1, spp, unlit, max_depth: bounces + 1 };
     dofray_engine::export::mitsuba::export_mitsuba(&scene, &opts, out)?;
     println!("wrote {}", out.join("scene.xml").display());
     Ok(ExitCode::SUCCESS)

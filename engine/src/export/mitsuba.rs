@@ -19,10 +19,17 @@
 //! - Mirrors: `twosided` `conductor` with `material="none"` and `specular_reflectance` = base
 //!   colour (x texture). Exact for one bounce. A mirror seen in a mirror takes the environment in
 //!   our rule (engine/ARCHITECTURE.md, "One bounce"); Mitsuba traces on (max_depth > 2) or returns black (max_depth = 2).
-//! - Refractors: `dielectric` with `int_ior` = ior, `ext_ior` = 1. Not our rule: Mitsuba
-//!   weights reflection and refraction by Fresnel and refracts at every interface (max_depth
-//!   must be at least 3 to see through a solid); ours takes the refracted ray's radiance once.
-//!   Comparable with our Fresnel mode at best, and only qualitatively.
+//! - Refractors: `dielectric` with `int_ior` = ior, `ext_ior` = 1, and for a volume that absorbs
+//!   an interior `homogeneous` medium of `sigma_t` = its absorption coefficient and albedo 0
+//!   (the integrator is then `volpath`). Mitsuba weights reflection and refraction by Fresnel
+//!   at every interface: our Fresnel mode with as many bounces as max_depth - 1 (up to the
+//!   branches it leaves untraced, engine/ARCHITECTURE.md). Thin-walled refractors:
+//!   `thindielectric` with `specular_transmittance` = base colour (x texture); its reflectance,
+//!   2R / (1 + R), is our Fresnel mode's for thin walls. With `--glass refract` (the paper's
+//!   rule, no reflection at glass) the two differ.
+//! - Alpha cut-outs (MASK) and blending (BLEND): the BSDF in a `mask` of opacity = alpha (MASK:
+//!   1 at or above the cutoff, else 0), and an emitter's radiance multiplied by it (Mitsuba's
+//!   area emitters ignore the mask): alpha x surface + (1 - alpha) x straight through, as ours.
 //! - Lit diffuse: `twosided` `diffuse` with the albedo as reflectance, and a `directional`
 //!   emitter of irradiance pi x colour per light (so that an unshadowed surface gets
 //!   albedo x colour x n.l, as ours). Not exact, and far from it in practice (relMSE ~0.15 on
@@ -34,7 +41,7 @@
 //!   bilinearly where ours takes the nearest texel: small maps are written with each texel
 //!   replicated k x k, which confines the difference to thin bands at texel edges. The
 //!   gradient is tabulated per row (1024 x 512).
-//! - Base colour alpha is ignored (as in our shading).
+//! - Base colour alpha is ignored unless the material is MASK or BLEND (as in our shading).
 //!
 //! `tools/mitsuba_check.sh` renders an export with Mitsuba 3 (`llvm_ad_rgb`) and bounds its
 //! difference from the reference tracer; the README gives the figures.
@@ -62,7 +69,8 @@ pub struct MitsubaOptions {
     /// Export every diffuse material as unlit (an emitter of its albedo plus emission) and leave
     /// the lights out: the comparison mode in which Mitsuba and our shading agree exactly.
     pub unlit: bool,
-    /// The path integrator's `max_depth` (1: emitters seen directly; 2: one mirror bounce).
+    /// The path integrator's `max_depth` (1: emitters seen directly; 2: one mirror bounce;
+    /// `RenderSettings::bounces` + 1 to match the reference tracer).
     pub max_depth: u32,
 }
 
@@ -146,7 +154,10 @@ pub fn export_mitsuba(scene: &Scene, opts: &MitsubaOptions, dir: &Path) -> Resul
     let _ = writeln!(w, "<?xml version=\"1.0\" encoding=\"utf-8\"?>");
     let _ = writeln!(w, "<!-- Written by dofray (engine/src/export/mitsuba.rs). Unlit mode: {}. -->", opts.unlit);
     let _ = writeln!(w, "<scene version=\"3.0.0\">");
-    let _ = writeln!(w, "    <integrator type=\"path\"><integer name=\"max_depth\" value=\"{}\"/></integrator>", opts.max_depth);
+    // Absorbing volumes need the volumetric path tracer; everything else the plain one.
+    let media = scene.materials.iter().any(|m| interior_medium(m).is_some());
+    let integrator = if media { "volpath" } else { "path" };
+    let _ = writeln!(w, "    <integrator type=\"{integrator}\"><integer name=\"max_depth\" value=\"{}\"/></integrator>", opts.max_depth);
 
     // Sensor. Mitsuba's lookat maps its local +Z to forward and keeps `up` up, with image +x to
     // the right: the same picture as ours (checked by rendering, see the module doc).
@@ -202,6 +213,9 @@ pub fn export_mitsuba(scene: &Scene, opts: &MitsubaOptions, dir: &Path) -> Resul
         let _ = writeln!(w, "    <shape type=\"ply\" id=\"mesh_{m}\">");
         let _ = writeln!(w, "        <string name=\"filename\" value=\"{file}\"/>");
         let _ = writeln!(w, "        {}", plan.bsdf);
+        if let Some(medium) = interior_medium(mat) {
+            let _ = writeln!(w, "        {medium}");
+        }
         if let Some(r) = &plan.emitter {
             let _ = writeln!(w, "        <emitter type=\"area\">{}</emitter>", r.xml("radiance"));
         }
@@ -328,6 +342,17 @@ struct MaterialPlan {
     note: String,
 }
 
+/// The interior medium of a volume refractor that absorbs: homogeneous, absorbing only.
+fn interior_medium(mat: &Material) -> Option<String> {
+    let sigma = Vec4::from(mat.absorption).truncate();
+    (mat.kind() == MaterialKind::Refractor && !mat.is_thin() && sigma.max_element() > 0.0).then(|| {
+        format!(
+            "<medium type=\"homogeneous\" name=\"interior\"><rgb name=\"albedo\" value=\"0, 0, 0\"/><rgb name=\"sigma_t\" value=\"{}\"/></medium>",
+            v3(sigma)
+        )
+    })
+}
+
 fn material_plan(scene: &Scene, mat: &Material, m: usize, opts: &MitsubaOptions, dir: &Path) -> Result<MaterialPlan, Error> {
     let base = Vec4::from(mat.base_color).truncate();
     let emission = Vec4::from(mat.emission).truncate();
@@ -341,22 +366,52 @@ fn material_plan(scene: &Scene, mat: &Material, m: usize, opts: &MitsubaOptions,
             export_err(format!("material {m} uses texture {}, of {}", mat.base_color_texture, scene.textures.len()))
         })?)
     };
-    // Colour = texture x scale + offset, baked into an EXR where there is a texture (Mitsuba
-    // has no texture arithmetic in XML).
-    let colour = |role: &str, scale: Vec3, offset: Vec3| -> Result<Value, Error> {
+    // Opacity of alpha MASK and BLEND (1 for an opaque material), of a texel's alpha.
+    let masked = mat.flags & (Material::FLAG_ALPHA_MASK | Material::FLAG_ALPHA_BLEND) != 0;
+    let cutoff = mat.absorption[3];
+    if masked && !cutoff.is_finite() {
+        return Err(export_err(format!("material {m} has a non-finite alpha cutoff")));
+    }
+    let opacity_of = |texel_alpha: f32| -> f32 {
+        let a = mat.base_color[3] * texel_alpha;
+        if mat.flags & Material::FLAG_ALPHA_MASK != 0 {
+            if a < cutoff { 0.0 } else { 1.0 }
+        } else if mat.flags & Material::FLAG_ALPHA_BLEND != 0 {
+            a.clamp(0.0, 1.0)
+        } else {
+            1.0
+        }
+    };
+    // Colour = (texture x scale + offset) [x opacity], baked into an EXR where there is a
+    // texture (Mitsuba has no texture arithmetic in XML); role "opacity" writes the opacity.
+    let colour_with = |role: &str, scale: Vec3, offset: Vec3, with_opacity: bool| -> Result<Value, Error> {
         match texture {
-            None => Ok(Value::Rgb(scale + offset)),
+            None => Ok(Value::Rgb(if role == "opacity" {
+                Vec3::splat(opacity_of(1.0))
+            } else {
+                (scale + offset) * if with_opacity { opacity_of(1.0) } else { 1.0 }
+            })),
             Some(t) => {
                 let (tw, th) = (t.width as usize, t.height as usize);
                 if tw == 0 || th == 0 || t.texels.len() != tw * th {
                     return Err(export_err(format!("texture of material {m}: {tw}x{th} with {} texels", t.texels.len())));
                 }
                 let file = format!("tex_{m}_{role}.exr");
-                write_exr(&dir.join(&file), tw, th, |x, y| Vec4::from(t.texels[y * tw + x]).truncate() * scale + offset)?;
+                write_exr(&dir.join(&file), tw, th, |x, y| {
+                    let texel = Vec4::from(t.texels[y * tw + x]);
+                    if role == "opacity" {
+                        return Vec3::splat(opacity_of(texel.w));
+                    }
+                    let c = texel.truncate() * scale + offset;
+                    if with_opacity { c * opacity_of(texel.w) } else { c }
+                })?;
                 Ok(Value::Bitmap(file))
             }
         }
     };
+    let colour = |role: &str, scale: Vec3, offset: Vec3| colour_with(role, scale, offset, false);
+    // Emitted radiance: weighted by the opacity (Mitsuba's mask does not hide an emitter).
+    let radiance = |role: &str, scale: Vec3, offset: Vec3| colour_with(role, scale, offset, masked);
     let emits = emission != Vec3::ZERO;
     let mut kind = mat.kind();
     if opts.unlit && kind == MaterialKind::Diffuse {
@@ -366,13 +421,13 @@ fn material_plan(scene: &Scene, mat: &Material, m: usize, opts: &MitsubaOptions,
     let plan = match kind {
         MaterialKind::Unlit => MaterialPlan {
             bsdf: black,
-            emitter: Some(colour("radiance", base, emission)?),
+            emitter: Some(radiance("radiance", base, emission)?),
             two_sided_emitter: true,
             note: "unlit: area emitter of albedo + emission on a black diffuse".into(),
         },
         MaterialKind::Diffuse => MaterialPlan {
             bsdf: format!("<bsdf type=\"twosided\"><bsdf type=\"diffuse\">{}</bsdf></bsdf>", colour("albedo", base, Vec3::ZERO)?.xml("reflectance")),
-            emitter: emits.then_some(Value::Rgb(emission)),
+            emitter: if emits { Some(radiance("emission", Vec3::ZERO, emission)?) } else { None },
             two_sided_emitter: true,
             note: "lit diffuse (approximate: shadows, interreflection, no ambient)".into(),
         },
@@ -385,6 +440,16 @@ fn material_plan(scene: &Scene, mat: &Material, m: usize, opts: &MitsubaOptions,
             two_sided_emitter: true,
             note: "mirror".into(),
         },
+        MaterialKind::Refractor if mat.is_thin() => MaterialPlan {
+            bsdf: format!(
+                "<bsdf type=\"thindielectric\"><float name=\"int_ior\" value=\"{}\"/><float name=\"ext_ior\" value=\"1\"/>{}</bsdf>",
+                mat.ior,
+                colour("transmittance", base, Vec3::ZERO)?.xml("specular_transmittance")
+            ),
+            emitter: emits.then_some(Value::Rgb(emission)),
+            two_sided_emitter: false,
+            note: format!("thin-walled refractor, ior {} (our Fresnel mode)", mat.ior),
+        },
         MaterialKind::Refractor => MaterialPlan {
             bsdf: format!(
                 "<bsdf type=\"dielectric\"><float name=\"int_ior\" value=\"{}\"/><float name=\"ext_ior\" value=\"1\"/></bsdf>",
@@ -392,10 +457,21 @@ fn material_plan(scene: &Scene, mat: &Material, m: usize, opts: &MitsubaOptions,
             ),
             emitter: emits.then_some(Value::Rgb(emission)),
             two_sided_emitter: false,
-            note: format!("refractor, ior {} (approximate: Fresnel-weighted, every interface)", mat.ior),
+            note: match interior_medium(mat) {
+                Some(_) => format!("volume refractor, ior {}, absorbing interior medium (our Fresnel mode)", mat.ior),
+                None => format!("refractor, ior {} (our Fresnel mode)", mat.ior),
+            },
         },
     };
-    Ok(plan)
+    if !masked {
+        return Ok(plan);
+    }
+    let opacity = colour("opacity", Vec3::ONE, Vec3::ZERO)?;
+    Ok(MaterialPlan {
+        bsdf: format!("<bsdf type=\"mask\">{}{}</bsdf>", opacity.xml("opacity"), plan.bsdf),
+        note: format!("{}; alpha {} as a mask", plan.note, if mat.flags & Material::FLAG_ALPHA_MASK != 0 { "cut-out" } else { "blend" }),
+        ..plan
+    })
 }
 
 /// Writes the triangles `tris` of the scene as a binary little-endian PLY with positions,

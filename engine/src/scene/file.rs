@@ -75,10 +75,15 @@
 //! # Optional: override fields of every material of the object (fields left out keep each
 //! # material's own value; procedural shapes start from light grey diffuse).
 //! material = { kind = "mirror", base_color = [0.9, 0.9, 0.9] }
-//! # kind:       "diffuse" | "unlit" | "mirror" | "glass" (glass = refractor)
+//! # kind:       "diffuse" | "unlit" | "mirror" | "glass" (a solid refractor, a volume) |
+//! #             "thin_glass" (thin-walled: straight through, tinted by base_color, unbent)
 //! # base_color: [r, g, b]; replaces the colour factor (a texture, if any, still multiplies)
 //! # emission:   [r, g, b]
 //! # ior:        index of refraction, >= 1 (glass; default 1.5)
+//! # attenuation_color = [r, g, b], attenuation_distance = d: kind "glass" only: the volume
+//! #             absorbs (Beer-Lambert) so that `attenuation_color` is what is left after d
+//! #             metres, as KHR_materials_volume (colour in [0, 1], default white; d > 0,
+//! #             default infinite: clear)
 //! # checker:    { squares = 8, color_a = [..], color_b = [..] }: a procedural checkerboard
 //! #             base colour texture, squares x squares over uv [0, 1] (colour factor white
 //! #             unless base_color is given); color_a default [0.8, 0.8, 0.8], color_b [0.2, ...]
@@ -101,7 +106,7 @@ use super::mesh::{
 };
 use super::shapes;
 use super::textures::{checker, checker_size, load_exr};
-use super::{DirectionalLight, Environment, MaterialKind, Scene};
+use super::{DirectionalLight, Environment, Material, MaterialKind, Scene};
 
 pub use super::error::SceneError;
 pub use super::mesh::MAX_LIGHTS;
@@ -215,6 +220,8 @@ enum KindDesc {
     Unlit,
     Mirror,
     Glass,
+    #[serde(rename = "thin_glass")]
+    ThinGlass,
 }
 
 #[derive(Debug, Deserialize)]
@@ -224,6 +231,8 @@ struct MaterialDesc {
     base_color: Option<[f32; 3]>,
     emission: Option<[f32; 3]>,
     ior: Option<f32>,
+    attenuation_color: Option<[f32; 3]>,
+    attenuation_distance: Option<f32>,
     checker: Option<CheckerDesc>,
 }
 
@@ -387,7 +396,18 @@ impl Loader<'_> {
                         ),
                     });
                 }
-                (imported.mesh, imported.cameras)
+                let mut mesh = imported.mesh;
+                // A glTF volume's attenuation distance is in the file's units: scaled with the
+                // object (by the cube root of the scale's determinant), so that it looks the same.
+                let k = transform.determinant().abs().cbrt();
+                if k != 1.0 && k.is_finite() && k > 0.0 {
+                    for m in &mut mesh.materials {
+                        for c in &mut m.absorption[..3] {
+                            *c /= k;
+                        }
+                    }
+                }
+                (mesh, imported.cameras)
             }
             (None, Some(shape)) => {
                 let mesh = self.shape(&label, shape, obj, budget)?;
@@ -549,6 +569,26 @@ impl Loader<'_> {
                 return Err(self.invalid(format_args!("{label}: material ior must be in [1, {MAX_IOR}], got {ior}")));
             }
         }
+        // A volume's absorption (KHR_materials_volume's terms), for `kind = "glass"` alone.
+        let absorption = match (m.attenuation_color, m.attenuation_distance) {
+            (None, None) => None,
+            (c, d) => {
+                if m.kind != Some(KindDesc::Glass) {
+                    return Err(self.invalid(format_args!(
+                        "{label}: attenuation_color and attenuation_distance need kind = \"glass\" (a volume)"
+                    )));
+                }
+                let c = c.unwrap_or([1.0; 3]);
+                if !c.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)) {
+                    return Err(self.invalid(format_args!("{label}: material attenuation_color must lie in [0, 1], got {c:?}")));
+                }
+                let d = d.unwrap_or(f32::INFINITY);
+                if d.is_nan() || d <= 0.0 {
+                    return Err(self.invalid(format_args!("{label}: material attenuation_distance must be positive, got {d}")));
+                }
+                Some(Material::absorption_from_attenuation(Vec3::from(c), d))
+            }
+        };
         let texture = match &m.checker {
             None => None,
             Some(c) => {
@@ -574,8 +614,18 @@ impl Loader<'_> {
                     KindDesc::Diffuse => MaterialKind::Diffuse,
                     KindDesc::Unlit => MaterialKind::Unlit,
                     KindDesc::Mirror => MaterialKind::Mirror,
-                    KindDesc::Glass => MaterialKind::Refractor,
+                    KindDesc::Glass | KindDesc::ThinGlass => MaterialKind::Refractor,
                 } as u32;
+                // "glass" is a volume, "thin_glass" a thin wall, whatever the file said.
+                if kind == KindDesc::ThinGlass {
+                    mat.flags |= Material::FLAG_THIN;
+                    mat.absorption[..3].fill(0.0);
+                } else {
+                    mat.flags &= !Material::FLAG_THIN;
+                }
+            }
+            if let Some(a) = absorption {
+                mat.absorption[..3].copy_from_slice(&a.to_array());
             }
             if let Some(t) = texture {
                 mat.base_color_texture = t;

@@ -15,18 +15,31 @@
 //!   skipped too, as the glTF specification recommends.
 //! - POSITION, NORMAL (area-weighted smooth normals are computed when absent, and replace
 //!   zero-length ones), and the TEXCOORD set that the base colour texture names (TEXCOORD_0 by
-//!   default). Any component type, normalised or not (KHR_mesh_quantization-style data reads
+//!   default; KHR_texture_transform's `texCoord` overrides it). The base colour texture's
+//!   KHR_texture_transform is baked into the texture coordinates of each instance:
+//!   uv' = T R S uv with the spec's R = mat3(cos, sin, 0, -sin, cos, 0, 0, 0, 1) (column-major),
+//!   that is u' = cos r u - sin r v, v' = sin r u + cos r v before the offset (exact: the map is
+//!   affine, so it commutes with the barycentric interpolation). Any component type, normalised or not (KHR_mesh_quantization-style data reads
 //!   too), interleaved views and sparse accessors.
 //! - Materials: KHR_materials_unlit -> Unlit (it overrides everything else, as the extension
 //!   says); metallic >= 0.9 and roughness <= 0.1 -> Mirror; KHR_materials_transmission factor > 0
-//!   -> Refractor with KHR_materials_ior (1.5 by default); otherwise Diffuse. Base colour = factor
-//!   x texture (sRGB decoded to linear); emission = emissive factor x KHR_materials_emissive_
-//!   strength. A primitive without a material gets glTF's default (white, diffuse).
+//!   -> Refractor with KHR_materials_ior (1.5 by default); otherwise Diffuse. A refractor with
+//!   KHR_materials_volume of positive thicknessFactor is a volume: its absorption coefficient is
+//!   -ln(attenuationColor) / attenuationDistance (0 for the default, infinite, distance; in the
+//!   file's units, and a scene file's object scale scales it with the object); one without the
+//!   extension, or of zero thickness, is thin-walled (`Material::FLAG_THIN`: straight through,
+//!   tinted by the base colour). Base colour = factor x texture (sRGB decoded to linear);
+//!   emission = emissive factor x KHR_materials_emissive_strength. alphaMode MASK is a cut-out
+//!   at alphaCutoff (`Material::FLAG_ALPHA_MASK`), BLEND is approximated as thin transmission by
+//!   alpha (`Material::FLAG_ALPHA_BLEND`); the reference tracer honours both, the layered one
+//!   draws such surfaces opaque. A primitive without a material gets glTF's default (white,
+//!   diffuse).
 //!
 //! What is not: skins and morph targets (the bind pose is used), emissive/normal/occlusion/
-//! metallic-roughness textures, KHR_texture_transform, texture samplers (the engine's own
-//! filtering applies), alpha modes, animations, orthographic cameras (listed, but a scene file
-//! cannot use one), compressed geometry extensions (refused by the validator as unsupported).
+//! metallic-roughness/transmission/thickness textures (thickness enters only as zero or not),
+//! texture samplers (the engine's own filtering applies), animations, orthographic cameras
+//! (listed, but a scene file cannot use one), compressed geometry extensions (refused by the
+//! validator as unsupported).
 //!
 //! Hostile input: the file is validated by the gltf crate (JSON structure and cross-references),
 //! and then everything that crate does not check is checked here before it is read or allocated:
@@ -450,9 +463,20 @@ impl<'a> Importer<'a> {
             };
             let material_index = prim.material().index();
             let material = self.material(material_index)?;
-            let uv_set = material_index
+            let base_texture = material_index
                 .and_then(|i| self.doc_materials.get(i))
-                .and_then(|m| m.pbr_metallic_roughness().base_color_texture().map(|t| t.tex_coord()));
+                .and_then(|m| m.pbr_metallic_roughness().base_color_texture());
+            let transform = base_texture.as_ref().and_then(|t| t.texture_transform());
+            let uv_set = base_texture
+                .as_ref()
+                .map(|t| transform.as_ref().and_then(|x| x.tex_coord()).unwrap_or(t.tex_coord()));
+            let uv_transform = match &transform {
+                Some(x) => Some(uv_transform(x.offset(), x.rotation(), x.scale()).ok_or_else(|| SceneError::NonFinite {
+                    path: self.path.to_owned(),
+                    what: format!("{what}: KHR_texture_transform of its material's base colour texture"),
+                })?),
+                None => None,
+            };
             let key = (mesh_index, prim.index(), uv_set.unwrap_or(0));
             let geometry = match self.primitives.get(&key) {
                 Some(g) => g.clone(),
@@ -463,7 +487,7 @@ impl<'a> Importer<'a> {
                     g
                 }
             };
-            self.append_instance(&geometry, world, material, &what)?;
+            self.append_instance(&geometry, world, material, uv_transform, &what)?;
         }
         Ok(())
     }
@@ -489,7 +513,7 @@ impl<'a> Importer<'a> {
         Ok(())
     }
 
-    fn append_instance(&mut self, g: &Primitive, world: Mat4, material: u32, what: &str) -> Result<(), SceneError> {
+    fn append_instance(&mut self, g: &Primitive, world: Mat4, material: u32, uv_transform: Option<UvTransform>, what: &str) -> Result<(), SceneError> {
         if !self.budget.fits(g.positions.len(), g.triangles.len()) {
             return Err(self.too_large(format!(
                 "{what}: {} vertices and {} triangles more would exceed the scene limits (at most {} vertices and {} triangles in all)",
@@ -501,7 +525,13 @@ impl<'a> Importer<'a> {
         }
         self.budget.charge(g.positions.len(), g.triangles.len());
         let mut part = MeshData {
-            vertices: g.positions.iter().zip(&g.normals).zip(&g.uvs).map(|((&p, &n), &uv)| vertex(p, n, uv)).collect(),
+            vertices: g
+                .positions
+                .iter()
+                .zip(&g.normals)
+                .zip(&g.uvs)
+                .map(|((&p, &n), &uv)| vertex(p, n, uv_transform.map_or(uv, |t| t.apply(uv))))
+                .collect(),
             triangles: g.triangles.iter().map(|&v| Triangle { v, material: 0 }).collect(),
             materials: Vec::new(),
             textures: Vec::new(),
@@ -883,6 +913,40 @@ impl<'a> Importer<'a> {
         if kind == MaterialKind::Refractor && ior < 1.0 {
             return Err(self.gltf_err(format!("{what}: KHR_materials_ior ior {ior} is below 1")));
         }
+        // KHR_materials_volume: a volume of positive thickness, or thin-walled.
+        let mut flags = 0;
+        let mut absorption = [0.0, 0.0, 0.0, Material::DEFAULT_ALPHA_CUTOFF];
+        if kind == MaterialKind::Refractor {
+            match m.volume() {
+                Some(v) if v.thickness_factor() != 0.0 => {
+                    let (t, d, c) = (v.thickness_factor(), v.attenuation_distance(), v.attenuation_color());
+                    if !(t.is_finite() && t > 0.0) {
+                        return Err(self.gltf_err(format!("{what}: KHR_materials_volume thicknessFactor {t} must be a non-negative number")));
+                    }
+                    if d.is_nan() || d <= 0.0 {
+                        return Err(self.gltf_err(format!("{what}: KHR_materials_volume attenuationDistance {d} must be positive")));
+                    }
+                    if !c.iter().all(|c| c.is_finite() && (0.0..=1.0).contains(c)) {
+                        return Err(self.gltf_err(format!("{what}: KHR_materials_volume attenuationColor {c:?} must lie in [0, 1]")));
+                    }
+                    let sigma = Material::absorption_from_attenuation(Vec3::from(c), d);
+                    absorption = [sigma.x, sigma.y, sigma.z, Material::DEFAULT_ALPHA_CUTOFF];
+                }
+                _ => flags |= Material::FLAG_THIN,
+            }
+        }
+        match m.alpha_mode() {
+            gltf::material::AlphaMode::Opaque => {}
+            gltf::material::AlphaMode::Mask => {
+                let cutoff = m.alpha_cutoff().unwrap_or(Material::DEFAULT_ALPHA_CUTOFF);
+                if !(cutoff.is_finite() && cutoff >= 0.0) {
+                    return Err(self.gltf_err(format!("{what}: alphaCutoff {cutoff} must be a non-negative number")));
+                }
+                flags |= Material::FLAG_ALPHA_MASK;
+                absorption[3] = cutoff;
+            }
+            gltf::material::AlphaMode::Blend => flags |= Material::FLAG_ALPHA_BLEND,
+        }
         let base_color_texture = match pbr.base_color_texture() {
             Some(info) => self.texture(info.texture().source().index(), &what)?,
             None => Material::NO_TEXTURE,
@@ -893,8 +957,8 @@ impl<'a> Importer<'a> {
             kind: kind as u32,
             base_color_texture,
             ior,
-            flags: 0,
-            absorption: [0.0, 0.0, 0.0, Material::DEFAULT_ALPHA_CUTOFF],
+            flags,
+            absorption,
         })
     }
 
@@ -1055,6 +1119,31 @@ pub(crate) fn base64_decode(s: &str) -> Option<Vec<u8>> {
     }
     // A single leftover sextet cannot encode a byte.
     (bits < 6).then_some(out)
+}
+
+/// KHR_texture_transform as an affine map of texture coordinates: uv' = T R S uv (glTF's
+/// order and its R = mat3(cos, sin, 0, -sin, cos, 0, 0, 0, 1), column-major).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct UvTransform {
+    /// Rows of the 2x3 matrix: u' = m[0] . (u, v, 1), v' = m[1] . (u, v, 1).
+    m: [[f32; 3]; 2],
+}
+
+impl UvTransform {
+    fn apply(&self, uv: [f32; 2]) -> [f32; 2] {
+        let [a, b] = self.m;
+        [a[0] * uv[0] + a[1] * uv[1] + a[2], b[0] * uv[0] + b[1] * uv[1] + b[2]]
+    }
+}
+
+/// The transform of `offset`, `rotation` (radians) and `scale`; `None` when a value is not finite.
+fn uv_transform(offset: [f32; 2], rotation: f32, scale: [f32; 2]) -> Option<UvTransform> {
+    if !offset.iter().chain(&scale).chain([&rotation]).all(|v| v.is_finite()) {
+        return None;
+    }
+    let (s, c) = rotation.sin_cos();
+    // T R S: the columns of R S are (c sx, s sx) and (-s sy, c sy).
+    Some(UvTransform { m: [[c * scale[0], -s * scale[1], offset[0]], [s * scale[0], c * scale[1], offset[1]]] })
 }
 
 #[cfg(test)]
@@ -1247,6 +1336,126 @@ mod tests {
         }
         assert_eq!(out.mesh.materials[0].base_color_texture, 0);
         assert_eq!(out.mesh.materials[1].base_color_texture, 1);
+    }
+
+    /// A quad with TEXCOORD_0 (and TEXCOORD_1 = 2 x TEXCOORD_0) and a 2x2 RGBA texture: red,
+    /// green / blue, grey; the material's base colour textureInfo is `info`.
+    fn textured_quad(info: serde_json::Value) -> Doc {
+        let mut png_bytes = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut png_bytes, 2, 2);
+            enc.set_color(png::ColorType::Rgb);
+            let mut w = enc.write_header().unwrap();
+            w.write_image_data(&[255, 0, 0, 0, 255, 0, 0, 0, 255, 128, 128, 128]).unwrap();
+        }
+        let mut doc = Doc::quad();
+        let uv0: [[f32; 2]; 4] = [[0.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0]];
+        for (set, k) in [(0, 1.0f32), (1, 2.0)] {
+            let bytes: Vec<u8> = uv0.iter().flatten().flat_map(|c| (c * k).to_le_bytes()).collect();
+            let view = doc.add_view(&bytes);
+            let acc = doc.add_accessor(json!({ "bufferView": view, "componentType": 5126, "count": 4, "type": "VEC2" }));
+            doc.json["meshes"][0]["primitives"][0]["attributes"][format!("TEXCOORD_{set}")] = json!(acc);
+        }
+        doc.json["images"] = json!([{ "uri": format!("data:image/png;base64,{}", base64(&png_bytes)) }]);
+        doc.json["textures"] = json!([{ "source": 0 }]);
+        doc.json["materials"] = json!([{ "pbrMetallicRoughness": { "baseColorTexture": info } }]);
+        doc.json["meshes"][0]["primitives"][0]["material"] = json!(0);
+        doc
+    }
+
+    fn uv(m: &MeshData, i: usize) -> [f32; 2] {
+        [m.vertices[i].pos_u[3], m.vertices[i].normal_v[3]]
+    }
+
+    #[test]
+    fn texture_transform_is_baked_into_the_texture_coordinates() {
+        // Without the extension, uv as stored.
+        let out = import(&textured_quad(json!({ "index": 0 }))).unwrap();
+        assert_eq!(uv(&out.mesh, 2), [1.0, 1.0]);
+        // offset (0.25, 0), rotation 90 degrees, scale (0.125, 0.125), texCoord 1 (uv = 2 x set
+        // 0): vertex 3 has set-1 uv (2, 0). By hand: S -> (0.25, 0); R (the spec's column-major
+        // mat3(c, s, 0, -s, c, 0, 0, 0, 1), c = 0, s = 1): (c u - s v, s u + c v) = (0, 0.25);
+        // T -> (0.25, 0.25).
+        let t = json!({ "index": 0, "texCoord": 0, "extensions": { "KHR_texture_transform": {
+            "offset": [0.25, 0.0], "rotation": std::f32::consts::FRAC_PI_2, "scale": [0.125, 0.125], "texCoord": 1 } } });
+        let mut doc = textured_quad(t);
+        doc.json["extensionsUsed"] = json!(["KHR_texture_transform"]);
+        let out = import(&doc).unwrap();
+        let [u3, v3] = uv(&out.mesh, 3);
+        assert!((u3 - 0.25).abs() < 1e-6 && (v3 - 0.25).abs() < 1e-6, "{u3} {v3}");
+        // Vertex 1, set-1 uv (0, 2): S -> (0, 0.25); R -> (-0.25, 0); T -> (0, 0).
+        let [u1, v1] = uv(&out.mesh, 1);
+        assert!(u1.abs() < 1e-6 && v1.abs() < 1e-6, "{u1} {v1}");
+        // The texel at vertex 3 (texel centres at (i + 0.5) / 2): (0.25, 0.25) is the centre of
+        // texel (0, 0), red. A rotation the other way would have given (0.25, -0.25), which
+        // wraps to texel (0, 1), blue.
+        let tex = &out.mesh.textures[0];
+        let texel = |u: f32, v: f32| tex.texels[(v.rem_euclid(1.0) * 2.0) as usize * 2 + (u.rem_euclid(1.0) * 2.0) as usize];
+        assert_eq!(texel(u3, v3), [1.0, 0.0, 0.0, 1.0]);
+        assert_eq!(texel(0.25, -0.25), [0.0, 0.0, 1.0, 1.0]);
+        // A non-finite transform is refused.
+        let t = json!({ "index": 0, "extensions": { "KHR_texture_transform": { "scale": [1e39, 1.0] } } });
+        assert!(matches!(import(&textured_quad(t)), Err(SceneError::NonFinite { .. }) | Err(SceneError::Gltf { .. })));
+    }
+
+    #[test]
+    fn volumes_thin_walls_and_alpha_modes() {
+        let mut doc = Doc::quad();
+        doc.json["extensionsUsed"] = json!(["KHR_materials_transmission", "KHR_materials_volume"]);
+        let tr = json!({ "transmissionFactor": 1.0 });
+        doc.json["materials"] = json!([
+            { "extensions": { "KHR_materials_transmission": tr, "KHR_materials_volume": {
+                "thicknessFactor": 0.2, "attenuationDistance": 0.5, "attenuationColor": [1.0, 0.5, 0.25] } } },
+            { "extensions": { "KHR_materials_transmission": tr } },
+            { "extensions": { "KHR_materials_transmission": tr, "KHR_materials_volume": { "thicknessFactor": 0.0 } } },
+            { "alphaMode": "MASK", "alphaCutoff": 0.3 },
+            { "alphaMode": "MASK" },
+            { "alphaMode": "BLEND", "pbrMetallicRoughness": { "baseColorFactor": [1.0, 1.0, 1.0, 0.25] } }
+        ]);
+        let prim = doc.json["meshes"][0]["primitives"][0].clone();
+        let prims: Vec<_> = (0..6)
+            .map(|m| {
+                let mut p = prim.clone();
+                p["material"] = json!(m);
+                p
+            })
+            .collect();
+        doc.json["meshes"][0]["primitives"] = json!(prims);
+        let out = import(&doc).unwrap();
+        let m = &out.mesh.materials;
+        // Volume: sigma = -ln(colour) / distance.
+        assert_eq!((m[0].kind(), m[0].is_thin()), (MaterialKind::Refractor, false));
+        let want = [0.0, 2.0 * 2f32.ln(), 2.0 * 4f32.ln()];
+        for k in 0..3 {
+            assert!((m[0].absorption[k] - want[k]).abs() < 1e-5, "{:?}", m[0].absorption);
+        }
+        // No volume, or zero thickness: thin-walled, clear.
+        assert!(m[1].is_thin() && m[2].is_thin());
+        assert_eq!(m[1].absorption[..3], [0.0; 3]);
+        // MASK with its cutoff or glTF's default; BLEND.
+        assert_eq!((m[3].flags, m[3].absorption[3]), (Material::FLAG_ALPHA_MASK, 0.3));
+        assert_eq!((m[4].flags, m[4].absorption[3]), (Material::FLAG_ALPHA_MASK, 0.5));
+        assert_eq!(m[5].flags, Material::FLAG_ALPHA_BLEND);
+        assert_eq!(m[5].base_color[3], 0.25);
+        // Bad values are errors, never panics.
+        for (volume, what) in [
+            (json!({ "thicknessFactor": 1.0, "attenuationDistance": 0.0 }), "attenuationDistance"),
+            (json!({ "thicknessFactor": 1.0, "attenuationDistance": -1.0 }), "attenuationDistance"),
+            (json!({ "thicknessFactor": 1.0, "attenuationColor": [1.5, 0.0, 0.0] }), "attenuationColor"),
+            (json!({ "thicknessFactor": -1.0 }), "thicknessFactor"),
+        ] {
+            let mut d = Doc::quad();
+            d.json["materials"] = json!([{ "extensions": { "KHR_materials_transmission": tr, "KHR_materials_volume": volume } }]);
+            d.json["meshes"][0]["primitives"][0]["material"] = json!(0);
+            match import(&d) {
+                Err(e @ SceneError::Gltf { .. }) => assert!(e.to_string().contains(what), "{e}"),
+                other => panic!("{what}: {:?}", other.map(|o| o.mesh.materials)),
+            }
+        }
+        let mut d = Doc::quad();
+        d.json["materials"] = json!([{ "alphaMode": "MASK", "alphaCutoff": -0.5 }]);
+        d.json["meshes"][0]["primitives"][0]["material"] = json!(0);
+        assert!(import(&d).is_err());
     }
 
     #[test]
