@@ -1127,6 +1127,38 @@ mod tests {
     }
 
     #[test]
+    fn glass_kinds_and_attenuation_keys() {
+        let s = parse(&with_camera(
+            LOOK,
+            "[[object]]\nshape = \"box\"\nmaterial = { kind = \"glass\", attenuation_color = [0.5, 1, 0.25], attenuation_distance = 2 }\n\
+             [[object]]\nshape = \"box\"\nmaterial = { kind = \"thin_glass\", base_color = [0.9, 0.8, 0.7] }\n\
+             [[object]]\nshape = \"box\"\nscale = 2\nmaterial = { kind = \"glass\" }",
+        ))
+        .unwrap();
+        let m = &s.materials;
+        assert_eq!((m[0].kind(), m[0].is_thin()), (MaterialKind::Refractor, false));
+        let want = [0.5f32.ln() / -2.0, 0.0, 0.25f32.ln() / -2.0];
+        for k in 0..3 {
+            assert!((m[0].absorption[k] - want[k]).abs() < 1e-6);
+        }
+        assert!(m[1].is_thin() && m[1].kind() == MaterialKind::Refractor);
+        assert!(!m[2].is_thin() && m[2].absorption[..3] == [0.0; 3]);
+        for (bad, says) in [
+            ("{ kind = \"mirror\", attenuation_distance = 1 }", "need kind = \"glass\""),
+            ("{ attenuation_color = [0.5, 0.5, 0.5] }", "need kind = \"glass\""),
+            ("{ kind = \"thin_glass\", attenuation_distance = 1 }", "need kind = \"glass\""),
+            ("{ kind = \"glass\", attenuation_distance = 0 }", "attenuation_distance must be positive"),
+            ("{ kind = \"glass\", attenuation_distance = -1 }", "attenuation_distance must be positive"),
+            ("{ kind = \"glass\", attenuation_distance = nan }", "attenuation_distance must be positive"),
+            ("{ kind = \"glass\", attenuation_color = [1.5, 0, 0] }", "attenuation_color must lie in [0, 1]"),
+            ("{ kind = \"glass\", attenuation_color = [nan, 0, 0] }", "attenuation_color must lie in [0, 1]"),
+        ] {
+            let e = invalid(&with_camera(LOOK, &format!("[[object]]\nshape = \"box\"\nmaterial = {bad}")));
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+    }
+
+    #[test]
     fn materials_override_and_checker() {
         let s = parse(&with_camera(
             LOOK,

@@ -1,0 +1,351 @@
+//! The reference tracer's specular paths against cases whose answer is known in closed form: a
+//! glass slab shifts the image of a line behind it by the analytic offset, a thin-walled sheet
+//! does not, Beer-Lambert absorption through a slab, the count of reflections between two facing
+//! mirrors at N bounces, and hard cases (a ray trapped between mirrors up to the cap, chains of
+//! total internal reflection, grazing entry) finite and bounded. Validation layer on throughout.
+
+use dofray_engine::{Glass, RenderSettings};
+use dofray_tests::*;
+
+/// A pinhole camera at the origin looking down -Z through a wide, short image, a white unlit
+/// wall at z = -2 with a black vertical line at x = LINE_X, and `slab` (TOML objects) between.
+fn line_scene(slab: &str) -> String {
+    format!(
+        r#"
+[camera]
+position = [0.0, 0.0, 0.0]
+target = [0.0, 0.0, -1.0]
+yfov_degrees = 10.0
+aperture_radius = 0.0
+[environment]
+type = "constant"
+color = [0.0, 0.0, 0.0]
+[[object]]
+name = "wall"
+shape = "plane"
+size = [20.0, 20.0]
+rotate_degrees = [90.0, 0.0, 0.0]
+translate = [0.0, 0.0, -2.0]
+material = {{ kind = "unlit", base_color = [1.0, 1.0, 1.0] }}
+[[object]]
+name = "line"
+shape = "box"
+size = [0.06, 20.0, 0.002]
+translate = [{LINE_X}, 0.0, -1.999]
+material = {{ kind = "unlit", base_color = [0.0, 0.0, 0.0] }}
+{slab}
+"#
+    )
+}
+
+const LINE_X: f32 = 1.0;
+/// Depth of the line's front face (the line is a box 2 mm deep on the wall).
+const LINE_Z: f32 = 1.998;
+/// The slab: faces at z = -0.7 and z = -1.3, ior 1.5.
+const SLAB_THICKNESS: f32 = 0.6;
+const IOR: f32 = 1.5;
+
+fn slab(material: &str) -> String {
+    format!("[[object]]\nname = \"slab\"\nshape = \"box\"\nsize = [20.0, 20.0, {SLAB_THICKNESS}]\ntranslate = [0.0, 0.0, -1.0]\nmaterial = {material}\n")
+}
+
+const W: u32 = 600;
+const H: u32 = 31;
+
+/// Where the line's image lies on the middle row: the centroid of darkness (1 - red) near the
+/// expected column, in pixels from the left edge.
+fn line_column(f: &dofray_engine::Frame, near: f32) -> f32 {
+    let row = (H / 2) as f32 + 0.5;
+    let (x, _, _) = centroid(f, (near - 25.0, row - 0.1, near + 25.0, row + 0.1), |p| 1.0 - p[0]).expect("the line is visible");
+    x
+}
+
+/// The column where a ray's tangent is `tan`: the inverse of `column_tan`.
+fn tan_column(cam: &dofray_engine::scene::Camera, tan: f32) -> f32 {
+    (tan / ((cam.yfov * 0.5).tan() * (W as f32 / H as f32)) + 1.0) * 0.5 * W as f32
+}
+
+/// tan(theta) of the camera ray that reaches the wall at x = LINE_X through the slab: the ray
+/// crosses LINE_Z - d in air and d in glass at the refracted angle (Snell), so that
+/// (LINE_Z - d) tan(theta) + d tan(theta_t) = LINE_X. Solved by bisection.
+fn tan_through_slab(d: f32, ior: f32) -> f32 {
+    let reach = |tan: f64| {
+        let theta = tan.atan();
+        let theta_t = (theta.sin() / ior as f64).asin();
+        (LINE_Z - d) as f64 * tan + d as f64 * theta_t.tan()
+    };
+    let (mut lo, mut hi) = (0.0f64, 2.0f64);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if reach(mid) < LINE_X as f64 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (0.5 * (lo + hi)) as f32
+}
+
+/// A pinhole camera, box-filtered over 64 samples a pixel: the line's edges are antialiased, so
+/// that its centroid has sub-pixel precision.
+fn pinhole(w: u32, h: u32) -> RenderSettings {
+    RenderSettings { pixel_filter: dofray_engine::PixelFilter::Box, ..settings(w, h, 64) }
+}
+
+#[test]
+fn a_glass_slab_shifts_a_line_by_the_analytic_offset_and_a_thin_sheet_does_not() {
+    let mut e = engine();
+    // No slab: the line where the pinhole puts it.
+    let bare = parse(&line_scene(""));
+    let cam = bare.camera;
+    let direct = tan_column(&cam, LINE_X / LINE_Z);
+    let f = e.render_scene(&bare, &pinhole(W, H)).unwrap();
+    let x = line_column(&f, direct);
+    assert!((x - direct).abs() < 0.25, "no slab: line at column {x}, pinhole says {direct}");
+
+    // A solid slab: displaced outward by the analytic offset (about 11 pixels here).
+    let glass = parse(&line_scene(&slab(&format!("{{ kind = \"glass\", ior = {IOR} }}"))));
+    let shifted = tan_column(&cam, tan_through_slab(SLAB_THICKNESS, IOR));
+    assert!(shifted - direct > 8.0, "the shift must be large for the test to mean anything: {}", shifted - direct);
+    let f = e.render_scene(&glass, &pinhole(W, H)).unwrap();
+    save("glass_slab_line", &f);
+    let x = line_column(&f, shifted);
+    println!("glass slab: line at column {x:.3}, Snell {shifted:.3}, unshifted {direct:.3}");
+    assert!((x - shifted).abs() < 0.25, "glass slab: line at column {x}, Snell says {shifted} (unshifted {direct})");
+    // With one bounce the refracted ray meets the slab's far face and takes the environment
+    // (black) there: the one-bounce rule, which cannot see through a slab.
+    let f1 = e.render_scene(&glass, &RenderSettings { bounces: 1, ..pinhole(W, H) }).unwrap();
+    assert!(pixel(&f1, 10, H / 2)[0] < 1e-6, "one bounce: {:?}", pixel(&f1, 10, H / 2));
+
+    // A thin-walled sheet of the same size: straight through, tinted, unshifted.
+    let tint = [0.5f32, 0.8, 0.9];
+    let thin = parse(&line_scene(&slab(&format!("{{ kind = \"thin_glass\", ior = {IOR}, base_color = {tint:?} }}"))));
+    let f = e.render_scene(&thin, &pinhole(W, H)).unwrap();
+    save("thin_sheet_line", &f);
+    // The wall seen through both faces of the box (two thin walls) is tint^2.
+    let wall = tint[1] * tint[1];
+    let x = {
+        let row = (H / 2) as f32 + 0.5;
+        centroid(&f, (direct - 25.0, row - 0.1, direct + 25.0, row + 0.1), |p| 1.0 - p[1] / wall).unwrap().0
+    };
+    println!("thin sheet: line at column {x:.3}, unshifted {direct:.3}");
+    assert!((x - direct).abs() < 0.25, "thin sheet: line at column {x}, unshifted {direct}");
+    let p = pixel(&f, 10, H / 2);
+    for k in 0..3 {
+        let want = tint[k] * tint[k];
+        assert!((p[k] - want).abs() < 1e-5, "thin walls: {p:?}, tint^2 {want}");
+    }
+    assert_silent(&e);
+}
+
+#[test]
+fn absorption_through_a_slab_follows_beer_lambert() {
+    // attenuation_color c after attenuation_distance D: sigma = -ln(c) / D, and through the
+    // slab's thickness d the wall's white becomes c^(d / D) (normal incidence at the centre
+    // pixel; the refract rule has no Fresnel loss).
+    let c = [0.5f32, 0.25, 0.8];
+    let dist = 0.4f32;
+    let scene = parse(&line_scene(&slab(&format!(
+        "{{ kind = \"glass\", ior = {IOR}, attenuation_color = {c:?}, attenuation_distance = {dist} }}"
+    ))));
+    let (w, h) = (31, 31);
+    let f = render(&scene, &pinhole(w, h));
+    let p = pixel(&f, w / 2, h / 2);
+    for k in 0..3 {
+        let sigma = -c[k].ln() / dist;
+        let want = (-sigma * SLAB_THICKNESS).exp();
+        println!("Beer-Lambert channel {k}: {:.6}, exp(-sigma d) = {want:.6}", p[k]);
+        // Rays leave each surface 2e-4 x max(1, |p|) off it: the path inside is that much
+        // shorter than d, a relative error of sigma x 2.6e-4 at most (0.1 % here).
+        assert!((p[k] - want).abs() < 2e-3 * want, "channel {k}: {} after {SLAB_THICKNESS} m, exp(-sigma d) = {want}", p[k]);
+    }
+    // Twice the thickness: the square.
+    let thick = parse(&line_scene(&format!(
+        "[[object]]\nshape = \"box\"\nsize = [20.0, 20.0, {}]\ntranslate = [0.0, 0.0, -1.0]\nmaterial = {{ kind = \"glass\", attenuation_color = {c:?}, attenuation_distance = {dist} }}\n",
+        2.0 * SLAB_THICKNESS
+    )));
+    let f2 = render(&thick, &pinhole(w, h));
+    let q = pixel(&f2, w / 2, h / 2);
+    for k in 0..3 {
+        assert!((q[k] - p[k] * p[k]).abs() < 3e-3 * p[k] * p[k], "channel {k}: {} through 2d, {} squared", q[k], p[k]);
+    }
+}
+
+/// Two parallel mirrors at x = -1 and x = +1 facing each other along a corridor down -Z, a red
+/// unlit sphere in it at (0.5, 0, -10), the camera at the origin looking down the corridor.
+const MIRRORS: &str = r#"
+[camera]
+position = [0.0, 0.0, 0.0]
+target = [0.0, 0.0, -1.0]
+yfov_degrees = 6.0
+aperture_radius = 0.0
+[environment]
+type = "constant"
+color = [0.1, 0.1, 0.1]
+[[object]]
+name = "left mirror"
+shape = "plane"
+size = [10.0, 60.0]
+rotate_degrees = [0.0, 0.0, -90.0]
+translate = [-1.0, 0.0, -20.0]
+material = { kind = "mirror", base_color = [1.0, 1.0, 1.0] }
+[[object]]
+name = "right mirror"
+shape = "plane"
+size = [10.0, 60.0]
+rotate_degrees = [0.0, 0.0, 90.0]
+translate = [1.0, 0.0, -20.0]
+material = { kind = "mirror", base_color = [1.0, 1.0, 1.0] }
+[[object]]
+name = "red sphere"
+shape = "sphere"
+radius = 0.3
+segments = 48
+translate = [0.5, 0.0, -10.0]
+material = { kind = "unlit", base_color = [1.0, 0.0, 0.0] }
+"#;
+
+#[test]
+fn facing_mirrors_show_one_more_pair_of_reflections_a_bounce() {
+    let scene = parse(MIRRORS);
+    let (w, h) = (800u32, 15u32);
+    let cam = scene.camera;
+    let half_tan = (cam.yfov * 0.5).tan() * (w as f32 / h as f32);
+    // The images of the sphere after k reflections: alternately across x = -1 (x -> -2 - x) and
+    // x = +1 (x -> 2 - x), starting with either; all at the sphere's depth, 10 m.
+    let images = |n: u32| -> Vec<f32> {
+        let mut xs = vec![0.5f32];
+        for first_left in [true, false] {
+            let mut x = 0.5f32;
+            for k in 0..n {
+                x = if (k % 2 == 0) == first_left { -2.0 - x } else { 2.0 - x };
+                xs.push(x);
+            }
+        }
+        xs
+    };
+    let mut e = engine();
+    for n in [1u32, 2, 3, 6] {
+        let f = e.render_scene(&scene, &RenderSettings { bounces: n, ..settings(w, h, 1) }).unwrap();
+        save(&format!("mirrors_{n}"), &f);
+        // Images inside the frame with a sphere's width to spare.
+        let expected: Vec<f32> = images(n).into_iter().filter(|x| (x / 10.0).abs() < half_tan - 0.05).collect();
+        // Runs of red pixels along the middle row.
+        let row = h / 2;
+        let red: Vec<bool> = (0..w).map(|x| {
+            let p = pixel(&f, x, row);
+            p[0] > 0.5 && p[1] < 0.05
+        }).collect();
+        let mut runs = Vec::new();
+        let mut start = None;
+        for (x, &r) in red.iter().chain([&false]).enumerate() {
+            match (r, start) {
+                (true, None) => start = Some(x),
+                (false, Some(s)) => {
+                    runs.push(0.5 * (s + x) as f32);
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+        assert_eq!(runs.len(), expected.len(), "{n} bounces: {} red runs at {runs:?}, expected images at x = {expected:?}", runs.len());
+        // Each where the mirrored sphere projects.
+        let mut at: Vec<f32> = expected.iter().map(|x| (x / 10.0 / half_tan + 1.0) * 0.5 * w as f32).collect();
+        at.sort_by(f32::total_cmp);
+        for (got, want) in runs.iter().zip(&at) {
+            assert!((got - want).abs() < 1.0, "{n} bounces: image at column {got}, expected {want}");
+        }
+    }
+    assert_silent(&e);
+}
+
+#[test]
+fn trapped_rays_total_internal_reflection_and_grazing_entry_stay_finite_and_bounded() {
+    let mut e = engine();
+    // Inside a closed mirror box every path bounces until the cap: after N reflections of
+    // albedo a it takes the environment (constant L) in its reflected direction, L a^N.
+    let boxed = parse(
+        r#"
+[camera]
+position = [0.0, 0.0, 0.0]
+target = [0.3, 0.2, -1.0]
+yfov_degrees = 60.0
+aperture_radius = 0.05
+focus_distance = 1.0
+[environment]
+type = "constant"
+color = [0.5, 0.5, 0.5]
+[[object]]
+shape = "box"
+size = [2.0, 1.5, 3.0]
+material = { kind = "mirror", base_color = [0.9, 0.9, 0.9] }
+"#,
+    );
+    for (bounces, glass) in [(dofray_engine::settings::MAX_BOUNCES, Glass::Refract), (7, Glass::Fresnel)] {
+        let f = e.render_scene(&boxed, &RenderSettings { bounces, glass, ..settings(32, 24, 4) }).unwrap();
+        assert_eq!(f.nonfinite_samples, 0);
+        let want = 0.5 * 0.9f32.powi(bounces as i32);
+        for p in &f.pixels {
+            assert!((p[0] - want).abs() < 1e-4 * want.max(1e-3), "{bounces} bounces in a mirror box: {p:?}, L a^N = {want}");
+        }
+    }
+    // Diamond-like glass (total internal reflection chains), a glass box, and a slab seen at
+    // grazing incidence along its top face, with a thin-walled pane and a lens: no radiance
+    // above the brightest emitter or the sky (every interaction's weights sum to at most 1).
+    let hard = parse(
+        r#"
+[camera]
+position = [0.0, 0.0005, 3.0]
+target = [0.0, 0.0, 0.0]
+yfov_degrees = 50.0
+aperture_radius = 0.02
+[environment]
+type = "gradient"
+zenith = [1.0, 1.0, 1.0]
+horizon = [0.6, 0.7, 0.8]
+ground = [0.2, 0.2, 0.2]
+[[object]]
+name = "slab, top face at y = 0"
+shape = "box"
+size = [3.0, 0.5, 3.0]
+translate = [0.0, -0.25, 0.0]
+material = { kind = "glass", ior = 1.5, attenuation_color = [0.9, 0.8, 0.7], attenuation_distance = 1.0 }
+[[object]]
+name = "diamond"
+shape = "sphere"
+radius = 0.3
+segments = 32
+translate = [-0.5, 0.4, 0.0]
+material = { kind = "glass", ior = 2.42 }
+[[object]]
+name = "glass cube"
+shape = "box"
+size = [0.4, 0.4, 0.4]
+translate = [0.5, 0.3, 0.2]
+rotate_degrees = [30.0, 40.0, 10.0]
+material = { kind = "glass", ior = 1.7 }
+[[object]]
+name = "pane"
+shape = "plane"
+size = [0.5, 0.5]
+rotate_degrees = [90.0, 0.0, 0.0]
+translate = [0.0, 0.5, 1.0]
+material = { kind = "thin_glass", base_color = [0.9, 0.9, 1.0] }
+[[object]]
+name = "checker floor"
+shape = "plane"
+size = [20.0, 20.0]
+translate = [0.0, -1.0, 0.0]
+material = { kind = "unlit", checker = { squares = 20 } }
+"#,
+    );
+    for glass in [Glass::Refract, Glass::Fresnel] {
+        let f = e.render_scene(&hard, &RenderSettings { bounces: dofray_engine::settings::MAX_BOUNCES, glass, ..settings(64, 48, 4) }).unwrap();
+        save(&format!("hard_glass_{}", glass.name()), &f);
+        assert_eq!(f.nonfinite_samples, 0, "{glass:?}");
+        let max = f.pixels.iter().flatten().fold(0.0f32, |m, &v| m.max(v));
+        let min = f.pixels.iter().flatten().fold(f32::MAX, |m, &v| m.min(v));
+        assert!(max <= 1.0 + 1e-4 && min >= 0.0, "{glass:?}: radiance in [{min}, {max}]");
+    }
+    assert_silent(&e);
+}
