@@ -193,7 +193,8 @@ fn costly_rays_get_smaller_submissions_and_the_same_image() {
     let _ = std::fs::remove_dir_all(&dir);
     let mut e = engine();
     e.set_scene(&scene).unwrap();
-    let s = RenderSettings { width: 64, height: 48, lens_samples: 2, ..RenderSettings::default() };
+    // One bounce: the split's arithmetic below counts 3 rays a sample.
+    let s = RenderSettings { width: 64, height: 48, lens_samples: 2, bounces: 1, ..RenderSettings::default() };
     let a = e.render(&scene.camera, &s, None).unwrap();
     let count = |f: &dofray_engine::Frame| f.timings.iter().find(|t| t.name == "reference/trace").map_or(0, |t| t.count);
     // 2^28 / (3 x 40000) = 2236 rays: 34 rows of 64, two bands a sample, two samples.

@@ -349,3 +349,19 @@ material = { kind = "unlit", checker = { squares = 20 } }
     }
     assert_silent(&e);
 }
+
+#[test]
+fn every_sample_of_a_deep_fresnel_path_tree_is_counted() {
+    // lavapipe breaks out of every loop of an invocation past 65535 iterations in all: a
+    // dispatch of too many deep samples loses its last ones (reference::LOOP_ITERATIONS_PER_DISPATCH).
+    // With a pinhole and pixel centres every sample is the same ray: the mean of 32 is the one.
+    let text = std::fs::read_to_string(repo_root().join("scenes/glass_spheres.toml")).unwrap().replace("aperture_radius = 0.03", "aperture_radius = 0.0");
+    let scene = parse(&text);
+    let mut e = engine();
+    let s = RenderSettings { glass: Glass::Fresnel, ..settings(80, 60, 1) };
+    let one = e.render_scene(&scene, &s).unwrap();
+    let many = e.render_scene(&scene, &RenderSettings { lens_samples: 32, ..s.clone() }).unwrap();
+    let worst = one.pixels.iter().zip(&many.pixels).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0f32, f32::max)).fold(0.0f32, f32::max);
+    assert!(worst < 1e-5, "32 samples of one ray differ from it by {worst}");
+    assert_silent(&e);
+}

@@ -431,10 +431,15 @@ impl Engine {
             }
             _ => vec![scene_set, self.arena.bind(pipeline, 1, &[accum.info()])?],
         };
-        // The reference tracer's submissions are bounded by what their rays may cost (a lens
-        // sample sends the camera ray and, as an estimate, two rays a bounce: reflected and
-        // refracted at Fresnel glass), not by their count alone; the layered trace's by rays.
-        let rays_per_sample = 1.0 + 2.0 * settings.bounces.min(16) as f64;
+        // The reference tracer's submissions are bounded by what their rays may cost, not by
+        // their count alone (the layered trace's by rays). A lens sample sends the camera ray
+        // and, as an estimate, two rays a bounce (reflected and refracted at Fresnel glass):
+        // three at one bounce. With deeper paths in the Fresnel mode a tree of paths (through
+        // every interface of a closed object, both ways) costs more, 8 rays a bounce: the
+        // estimate that keeps the glass dragon's samples within lavapipe's loop budget
+        // (`reference::LOOP_ITERATIONS_PER_DISPATCH`).
+        let per_bounce = if settings.glass == Glass::Fresnel && settings.bounces > 1 { 8.0 } else { 2.0 };
+        let rays_per_sample = 1.0 + per_bounce * settings.bounces as f64;
         let submissions: Vec<reference::Submission> = match layered {
             None => reference::submissions(n, w, h, settings.rays_per_submission, rays_per_sample * scene.bvh.expected_cost()),
             Some(_) => reference::chunks(n, pixels, settings.rays_per_submission)
@@ -459,7 +464,7 @@ impl Engine {
             }
             match layered {
                 None => {
-                    let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, row_begin: sub.rows.0, bounces: settings.bounces };
+                    let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, row_begin: sub.rows.0, row_end: sub.rows.1, bounces: settings.bounces };
                     rec.pass_without_barrier(pass, pipeline, &sets, &tp, Grid::Threads([w, sub.rows.1 - sub.rows.0, 1]));
                 }
                 Some(l) => rec.pass_without_barrier(pass, pipeline, &sets, &l.trace_params(settings, (begin, end)), Grid::Threads([w, h, 1])),

@@ -283,7 +283,7 @@ mod tests {
             "reference/trace.comp",
             "TraceParams",
             crate::reference::TraceParams,
-            [sample_begin, sample_end, sample_count, row_begin, bounces]
+            [sample_begin, sample_end, sample_count, row_begin, row_end, bounces]
         );
         let words = crate::vk::shaders::compile_with_names("resolve/resolve.comp").unwrap();
         let got = crate::vk::reflect::block_offsets(&words, "ResolveParams").unwrap();

@@ -293,7 +293,7 @@ impl Default for RenderSettings {
 /// Most specular interactions a reference path may take (`RenderSettings::bounces`).
 pub const MAX_BOUNCES: u32 = 64;
 /// `RenderSettings::bounces` by default: the bundled glass scenes converge by then (README).
-pub const DEFAULT_BOUNCES: u32 = 8;
+pub const DEFAULT_BOUNCES: u32 = 16;
 
 /// Largest image side the engine accepts: larger frames exceed what the buffers are sized for.
 pub const MAX_IMAGE_SIDE: u32 = 16384;

@@ -22,6 +22,7 @@ layout(push_constant) uniform TraceParams {
     uint sample_end;
     uint sample_count;  // total lens samples per pixel
     uint row_begin;     // first image row of this dispatch (a band of rows when rays are costly)
+    uint row_end;       // one past its last row: the workgroups' rows past it belong to the next band
     uint bounces;       // specular interactions a path may take (RenderSettings::bounces), >= 1
 } params;
 
@@ -170,7 +171,7 @@ vec3 radiance(Ray ray) {
 
 void main() {
     uvec2 pixel = gl_GlobalInvocationID.xy + uvec2(0u, params.row_begin);
-    if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) return;
+    if (pixel.x >= scene.image.x || pixel.y >= params.row_end) return;
     uint index = pixel.y * scene.image.x + pixel.x;
     vec4 sum = params.sample_begin == 0u ? vec4(0.0) : accum[index];
     PixelSamples ps = pixel_samples(pixel, params.sample_count);

@@ -345,10 +345,13 @@ struct MaterialPlan {
 /// The interior medium of a volume refractor that absorbs: homogeneous, absorbing only.
 fn interior_medium(mat: &Material) -> Option<String> {
     let sigma = Vec4::from(mat.absorption).truncate();
-    (mat.kind() == MaterialKind::Refractor && !mat.is_thin() && sigma.max_element() > 0.0).then(|| {
+    // Mitsuba reads an RGB sigma_t as a reflectance (each component in [0, 1]): the colour is
+    // normalised to its largest component and `scale` carries that.
+    let k = sigma.max_element();
+    (mat.kind() == MaterialKind::Refractor && !mat.is_thin() && k > 0.0 && k.is_finite()).then(|| {
         format!(
-            "<medium type=\"homogeneous\" name=\"interior\"><rgb name=\"albedo\" value=\"0, 0, 0\"/><rgb name=\"sigma_t\" value=\"{}\"/></medium>",
-            v3(sigma)
+            "<medium type=\"homogeneous\" name=\"interior\"><rgb name=\"albedo\" value=\"0, 0, 0\"/><rgb name=\"sigma_t\" value=\"{}\"/><float name=\"scale\" value=\"{k}\"/></medium>",
+            v3(sigma / k)
         )
     })
 }

@@ -21,6 +21,9 @@ pub struct TraceParams {
     pub sample_count: u32,
     /// First image row of the dispatch (`Submission::rows`).
     pub row_begin: u32,
+    /// One past its last row (`Submission::rows`): a band's last workgroups reach past it, into
+    /// rows the next band traces.
+    pub row_end: u32,
     /// Specular interactions a path may take (`RenderSettings::bounces`).
     pub bounces: u32,
 }
@@ -33,6 +36,15 @@ pub struct TraceParams {
 /// enough to reach the fence timeout or a driver watchdog.
 pub const TESTS_PER_SUBMISSION: f64 = (1u64 << 28) as f64;
 
+/// Loop iterations one invocation of the trace may be expected to run, at most, in one dispatch:
+/// a quarter of what lavapipe allows. llvmpipe (gallivm) counts the iterations of every loop of
+/// a shader invocation against one shared limit, 65535 (`LP_MAX_TGSI_LOOP_ITERATIONS`), and
+/// past it breaks out of every loop: the invocation's later samples are silently lost (found as
+/// workgroup-sized blocks of too-dark pixels in glass with deep paths). A lens sample costs about
+/// `cost_per_ray` iterations (the BVH's expected tests per ray times the rays a sample may
+/// send); the quarter leaves room for a SIMD group's slowest lane, which every loop waits for.
+pub const LOOP_ITERATIONS_PER_DISPATCH: f64 = 2048.0;
+
 /// One submission of the reference trace: samples [begin, end) of rows [row_begin, row_end).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Submission {
@@ -44,12 +56,15 @@ pub struct Submission {
 /// at most `max_rays` rays and `TESTS_PER_SUBMISSION / cost_per_ray` rays (`cost_per_ray`: the
 /// BVH's expected tests per ray, `Bvh::expected_cost`, times the rays a lens sample may send).
 /// Every pixel gets its samples in order (bands of rows within one sample), so that the image is
-/// the same bits however the frame is split.
+/// the same bits however the frame is split. No submission gives a pixel more samples than
+/// `LOOP_ITERATIONS_PER_DISPATCH / cost_per_ray` (at least one).
 pub fn submissions(samples: u32, width: u32, height: u32, max_rays: u64, cost_per_ray: f64) -> Vec<Submission> {
     let pixels = width as u64 * height as u64;
     let by_cost = (TESTS_PER_SUBMISSION / cost_per_ray.max(1.0)).max(1.0) as u64;
     let rays = max_rays.min(by_cost).max(1);
     if rays >= pixels {
+        let per_pixel = (LOOP_ITERATIONS_PER_DISPATCH / cost_per_ray.max(1.0)).max(1.0) as u64;
+        let rays = rays.min(per_pixel.saturating_mul(pixels));
         return chunks(samples, pixels, rays).into_iter().map(|s| Submission { samples: s, rows: (0, height) }).collect();
     }
     let rows = (rays / width.max(1) as u64).clamp(1, height as u64) as u32;
@@ -91,6 +106,16 @@ mod tests {
         // At worst one row a submission.
         let s = submissions(1, 100, 5, 1 << 20, 1e30);
         assert_eq!(s.len(), 5);
+    }
+
+    #[test]
+    fn no_submission_runs_past_the_loop_budget() {
+        // 100 x 100 pixels, 1024 samples, rays of 1000 loop iterations: 16 samples a submission.
+        let s = submissions(1024, 100, 100, 1 << 30, 1000.0);
+        assert!(s.iter().all(|s| s.samples.1 - s.samples.0 <= 16), "{:?}", &s[..2]);
+        assert_eq!(s.len(), 64);
+        // Rays too costly for one sample still get one a submission.
+        assert!(submissions(4, 10, 10, 1 << 20, 1e6).iter().all(|s| s.samples.1 - s.samples.0 == 1));
     }
 
     #[test]
