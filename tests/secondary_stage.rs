@@ -312,7 +312,7 @@ fn more_than_32_clusters_mark_their_pixels_in_two_words() {
     e.set_scene(&scene).unwrap();
     let f = e.render(&scene.camera, &many, None).unwrap();
     let few = e.render(&scene.camera, &settings(96, 72, 9), None).unwrap();
-    let reference = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..many.clone() }, None).unwrap();
+    let reference = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, bounces: 1, ..many.clone() }, None).unwrap();
     assert_silent(&e);
     let clusters = f.secondary.as_ref().unwrap().clusters.len();
     assert!(clusters > 32, "the frame made {clusters} clusters");

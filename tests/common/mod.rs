@@ -99,13 +99,14 @@ pub fn project(cam: &dofray_engine::scene::Camera, width: u32, height: u32, p: g
 }
 
 /// Renders `scene` with the layered tracer (the settings' other fields as given) and with the
-/// reference tracer on one engine, validation on; returns (layered, reference). Fails on any
+/// reference tracer at one bounce (the layered tracer's model, so that their difference is the
+/// image-space method's error alone) on one engine, validation on; returns (layered, reference). Fails on any
 /// validation message, on NaN radiance, and on a lens ray that ran into the DDA step cap.
 pub fn layered_and_reference(scene: &Scene, s: &RenderSettings) -> (Frame, Frame) {
     use dofray_engine::Tracer;
     let mut e = engine();
     e.set_scene(scene).unwrap();
-    let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..s.clone() }, None).unwrap();
+    let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, bounces: 1, ..s.clone() }, None).unwrap();
     let l = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Layered, ..s.clone() }, None).unwrap();
     assert_silent(&e);
     assert_eq!(l.nonfinite_samples, 0, "NaN or infinite radiance in the layered image");

@@ -17,8 +17,10 @@
 //!   emitters are one-sided where ours are two-sided: every emitting mesh is written with a
 //!   flipped copy just behind it (`write_mesh`), so that it emits on both sides for any viewer.
 //! - Mirrors: `twosided` `conductor` with `material="none"` and `specular_reflectance` = base
-//!   colour (x texture). Exact for one bounce. A mirror seen in a mirror takes the environment in
-//!   our rule (engine/ARCHITECTURE.md, "One bounce"); Mitsuba traces on (max_depth > 2) or returns black (max_depth = 2).
+//!   colour (x texture). Exact for one bounce. Past the last of `--bounces` interactions a
+//!   specular surface takes the environment in our rule (engine/ARCHITECTURE.md, "Specular
+//!   paths") where Mitsuba returns black: `max_depth` = bounces + 1, and enough bounces that
+//!   few paths reach the cap.
 //! - Refractors: `dielectric` with `int_ior` = ior, `ext_ior` = 1, and for a volume that absorbs
 //!   an interior `homogeneous` medium of `sigma_t` = its absorption coefficient and albedo 0
 //!   (the integrator is then `volpath`). Mitsuba weights reflection and refraction by Fresnel
@@ -660,6 +662,36 @@ mod tests {
         let d = std::env::temp_dir().join(format!("dofray-export-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         d
+    }
+
+    #[test]
+    fn glass_volumes_thin_walls_and_cut_outs_map_to_mitsuba() {
+        let mut scene = test_scene();
+        // Material 2 (glass) absorbs; material 1 (mirror) becomes thin glass; material 0
+        // (unlit, textured) a cut-out at 0.5; material 3 (lit) blends at alpha 0.25.
+        scene.materials[2].absorption = [2.0, 1.0, 0.5, 0.5];
+        scene.materials[1].kind = MaterialKind::Refractor as u32;
+        scene.materials[1].flags = Material::FLAG_THIN;
+        scene.materials[0].flags = Material::FLAG_ALPHA_MASK;
+        scene.materials[3].flags = Material::FLAG_ALPHA_BLEND;
+        scene.materials[3].base_color[3] = 0.25;
+        let dir = temp_dir("glass");
+        let opts = MitsubaOptions { width: 32, height: 24, spp: 4, unlit: false, max_depth: 17 };
+        export_mitsuba(&scene, &opts, &dir).unwrap();
+        let xml = std::fs::read_to_string(dir.join("scene.xml")).unwrap();
+        check_well_formed(&xml);
+        for needle in [
+            "<integrator type=\"volpath\"><integer name=\"max_depth\" value=\"17\"/>",
+            // sigma_t normalised to its largest component, which `scale` carries.
+            "<medium type=\"homogeneous\" name=\"interior\"><rgb name=\"albedo\" value=\"0, 0, 0\"/><rgb name=\"sigma_t\" value=\"1, 0.5, 0.25\"/><float name=\"scale\" value=\"2\"/></medium>",
+            "<bsdf type=\"thindielectric\"><float name=\"int_ior\" value=\"1.5\"/><float name=\"ext_ior\" value=\"1\"/><rgb name=\"specular_transmittance\" value=\"0.9, 0.9, 0.95\"/>",
+            "<bsdf type=\"mask\"><texture type=\"bitmap\" name=\"opacity\"><string name=\"filename\" value=\"tex_0_opacity.exr\"/>",
+            "<bsdf type=\"mask\"><rgb name=\"opacity\" value=\"0.25, 0.25, 0.25\"/><bsdf type=\"twosided\">",
+        ] {
+            assert!(xml.contains(needle), "missing {needle} in\n{xml}");
+        }
+        assert_eq!(xml.matches("<medium").count(), 1, "a thin wall has no medium");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

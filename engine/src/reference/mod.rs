@@ -110,10 +110,10 @@ mod tests {
 
     #[test]
     fn no_submission_runs_past_the_loop_budget() {
-        // 100 x 100 pixels, 1024 samples, rays of 1000 loop iterations: 16 samples a submission.
-        let s = submissions(1024, 100, 100, 1 << 30, 1000.0);
-        assert!(s.iter().all(|s| s.samples.1 - s.samples.0 <= 16), "{:?}", &s[..2]);
-        assert_eq!(s.len(), 64);
+        // 100 x 100 pixels, 1024 samples, samples of a quarter of the budget: 4 a submission.
+        let s = submissions(1024, 100, 100, 1 << 30, LOOP_ITERATIONS_PER_DISPATCH / 4.0);
+        assert!(s.iter().all(|s| s.samples.1 - s.samples.0 <= 4), "{:?}", &s[..2]);
+        assert_eq!(s.len(), 256);
         // Rays too costly for one sample still get one a submission.
         assert!(submissions(4, 10, 10, 1 << 20, 1e6).iter().all(|s| s.samples.1 - s.samples.0 == 1));
     }
