@@ -1,8 +1,9 @@
 //! The reference tracer's specular paths against cases whose answer is known in closed form: a
 //! glass slab shifts the image of a line behind it by the analytic offset, a thin-walled sheet
 //! does not, Beer-Lambert absorption through a slab, the count of reflections between two facing
-//! mirrors at N bounces, and hard cases (a ray trapped between mirrors up to the cap, chains of
-//! total internal reflection, grazing entry) finite and bounded. Validation layer on throughout.
+//! mirrors at N bounces, hard cases (a ray trapped between mirrors up to the cap, chains of
+//! total internal reflection, grazing entry) finite and bounded, glTF alpha cut-outs and
+//! blending, and no sample lost to lavapipe's loop budget. Validation layer on throughout.
 
 use dofray_engine::{Glass, RenderSettings};
 use dofray_tests::*;
@@ -363,5 +364,99 @@ fn every_sample_of_a_deep_fresnel_path_tree_is_counted() {
     let many = e.render_scene(&scene, &RenderSettings { lens_samples: 32, ..s.clone() }).unwrap();
     let worst = one.pixels.iter().zip(&many.pixels).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0f32, f32::max)).fold(0.0f32, f32::max);
     assert!(worst < 1e-5, "32 samples of one ray differ from it by {worst}");
+    assert_silent(&e);
+}
+
+/// A glTF file of three unlit quads side by side in the plane z = 0 (facing +Z, x in [-1.5, 1.5],
+/// y in [-0.5, 0.5]), their materials given, written into a fresh directory with a scene that
+/// looks at them from z = 3 against a green unlit wall at z = -1. Returns the scene.
+fn quads_before_a_wall(materials: serde_json::Value) -> dofray_engine::scene::Scene {
+    let mut pos: Vec<f32> = Vec::new();
+    let mut idx: Vec<u32> = Vec::new();
+    for q in 0..3u32 {
+        let x0 = -1.5 + q as f32;
+        for (x, y) in [(x0, -0.5f32), (x0 + 1.0, -0.5), (x0 + 1.0, 0.5), (x0, 0.5)] {
+            pos.extend([x, y, 0.0]);
+        }
+        idx.extend([0u32, 1, 2, 0, 2, 3].map(|i| 4 * q + i));
+    }
+    let mut bin: Vec<u8> = pos.iter().flat_map(|f| f.to_le_bytes()).collect();
+    let pos_len = bin.len();
+    bin.extend(idx.iter().flat_map(|i| i.to_le_bytes()));
+    let prim = |q: usize| serde_json::json!({ "attributes": { "POSITION": 0 }, "indices": q + 1, "material": q });
+    let json = serde_json::json!({
+        "asset": { "version": "2.0" },
+        "extensionsUsed": ["KHR_materials_unlit"],
+        "buffers": [{ "byteLength": bin.len(), "uri": format!("data:application/octet-stream;base64,{}", base64::encode(&bin)) }],
+        "bufferViews": [
+            { "buffer": 0, "byteOffset": 0, "byteLength": pos_len },
+            { "buffer": 0, "byteOffset": pos_len, "byteLength": idx.len() * 4 }
+        ],
+        "accessors": [
+            { "bufferView": 0, "componentType": 5126, "count": 12, "type": "VEC3", "min": [-1.5, -0.5, 0.0], "max": [1.5, 0.5, 0.0] },
+            { "bufferView": 1, "byteOffset": 0, "componentType": 5125, "count": 6, "type": "SCALAR" },
+            { "bufferView": 1, "byteOffset": 24, "componentType": 5125, "count": 6, "type": "SCALAR" },
+            { "bufferView": 1, "byteOffset": 48, "componentType": 5125, "count": 6, "type": "SCALAR" }
+        ],
+        "materials": materials,
+        "meshes": [{ "primitives": [prim(0), prim(1), prim(2)] }],
+        "nodes": [{ "mesh": 0 }],
+        "scenes": [{ "nodes": [0] }],
+        "scene": 0
+    });
+    let dir = std::env::temp_dir().join(format!("dofray_alpha_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("quads.gltf"), json.to_string()).unwrap();
+    let text = r#"
+[camera]
+position = [0.0, 0.0, 3.0]
+target = [0.0, 0.0, 0.0]
+yfov_degrees = 30.0
+aperture_radius = 0.0
+[environment]
+type = "constant"
+color = [0.0, 0.0, 0.0]
+[[object]]
+file = "quads.gltf"
+[[object]]
+shape = "plane"
+size = [10.0, 10.0]
+rotate_degrees = [90.0, 0.0, 0.0]
+translate = [0.0, 0.0, -1.0]
+material = { kind = "unlit", base_color = [0.0, 1.0, 0.0] }
+"#;
+    let scene = dofray_engine::scene::file::parse_scene(text, &dir).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    scene
+}
+
+#[test]
+fn alpha_masks_cut_out_and_blending_is_thin_transmission_by_alpha() {
+    let unlit = serde_json::json!({ "KHR_materials_unlit": {} });
+    let red = |a: f32| serde_json::json!([1.0, 0.0, 0.0, a]);
+    let scene = quads_before_a_wall(serde_json::json!([
+        // Left: MASK, alpha 0.4 under the cutoff 0.5: cut out, the wall shows.
+        { "alphaMode": "MASK", "pbrMetallicRoughness": { "baseColorFactor": red(0.4) }, "extensions": unlit },
+        // Middle: MASK, alpha 0.6 over a cutoff of 0.55: opaque red.
+        { "alphaMode": "MASK", "alphaCutoff": 0.55, "pbrMetallicRoughness": { "baseColorFactor": red(0.6) }, "extensions": unlit },
+        // Right: BLEND at alpha 0.25: 0.25 red + 0.75 wall.
+        { "alphaMode": "BLEND", "pbrMetallicRoughness": { "baseColorFactor": red(0.25) }, "extensions": unlit }
+    ]));
+    let (w, h) = (90u32, 30u32);
+    let mut e = engine();
+    let f = e.render_scene(&scene, &settings(w, h, 1)).unwrap();
+    save("alpha_modes", &f);
+    let cam = scene.camera;
+    for (x, want) in [(-1.0f32, [0.0, 1.0, 0.0]), (0.0, [1.0, 0.0, 0.0]), (1.0, [0.25, 0.75, 0.0])] {
+        let (px, py) = project(&cam, w, h, glam::vec3(x, 0.0, 0.0));
+        let p = pixel(&f, px as u32, py as u32);
+        for k in 0..3 {
+            assert!((p[k] - want[k]).abs() < 1e-5, "quad at x = {x}: {p:?}, expected {want:?}");
+        }
+    }
+    // The layered tracer draws them opaque (its documented approximation): the left quad red.
+    let l = e.render_scene(&scene, &RenderSettings { tracer: dofray_engine::Tracer::Layered, ..settings(w, h, 1) }).unwrap();
+    let (px, py) = project(&cam, w, h, glam::vec3(-1.0, 0.0, 0.0));
+    assert!(pixel(&l, px as u32, py as u32)[0] > 0.99);
     assert_silent(&e);
 }
