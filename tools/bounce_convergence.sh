@@ -12,7 +12,7 @@ cargo build --release -p dofray -q
 bin="$CARGO_TARGET_DIR/release/dofray"
 out=out/bounces
 mkdir -p "$out"
-for scene in glass_dragon glass_spheres thin_glass mirror_corridor water teapot_mirror; do
+for scene in glass_dragon glass_spheres thin_glass mirror_corridor attenuation_test transmission_test water teapot_mirror; do
     line="$scene ($glass):"
     for n in $(seq 1 $((max + 1))); do
         "$bin" render "scenes/$scene.toml" --size "$size" --spp "$spp" --glass "$glass" --bounces "$n" -o "$out/${scene}_$n.exr" > /dev/null 2>&1

@@ -920,6 +920,32 @@ mod tests {
     }
 
     #[test]
+    fn bundled_glass_scenes() {
+        let load = |name: &str| {
+            let s = load_scene(&scenes_dir().join(name)).unwrap();
+            check_invariants(&s);
+            s
+        };
+        let volume = |m: &Material| m.kind() == MaterialKind::Refractor && !m.is_thin();
+        // The glass dragon's own volume: attenuationColor [1, 0.85, 0.45] after 0.5 file units,
+        // scaled 0.8 with the object: sigma = -ln(c) / 0.4.
+        let s = load("glass_dragon.toml");
+        let dragon = s.materials.iter().find(|m| volume(m) && m.absorption[2] > 0.0).expect("the amber dragon");
+        assert_eq!(dragon.absorption[0], 0.0);
+        assert!((dragon.absorption[2] - -(0.45f32.ln()) / 0.4).abs() < 1e-4, "{:?}", dragon.absorption);
+        let s = load("glass_spheres.toml");
+        assert!(s.materials.iter().any(Material::is_thin) && s.materials.iter().filter(|m| volume(m)).count() == 2);
+        assert!(load("thin_glass.toml").materials.iter().filter(|m| m.is_thin()).count() == 2);
+        assert!(load("mirror_corridor.toml").materials.iter().filter(|m| m.kind() == MaterialKind::Mirror).count() == 2);
+        // Khronos's samples: volumes and thin walls; thin walls with MASK cut-outs.
+        let s = load("attenuation_test.toml");
+        assert!(s.materials.iter().any(Material::is_thin) && s.materials.iter().any(volume));
+        let s = load("transmission_test.toml");
+        assert!(s.materials.iter().filter(|m| m.kind() == MaterialKind::Refractor).all(Material::is_thin));
+        assert!(s.materials.iter().any(|m| m.is_thin() && m.flags & Material::FLAG_ALPHA_MASK != 0));
+    }
+
+    #[test]
     fn bundled_teapot_scene() {
         let s = load_scene(&scenes_dir().join("teapot_mirror.toml")).unwrap();
         check_invariants(&s);
