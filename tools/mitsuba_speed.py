@@ -81,7 +81,7 @@ def main():
         for tracer in ("reference", "layered"):
             exr = os.path.join(args.out, f"{tracer}_{spp}.exr")
             r = subprocess.run(
-                [args.dofray, "render", args.scene, "--tracer", tracer, "--size", args.size, "--spp", str(spp), "--warmup", "1", "-o", exr],
+                [args.dofray, "render", args.scene, "--tracer", tracer, "--size", args.size, "--spp", str(spp), "--warmup", "1", "--bounces", "1", "-o", exr],
                 capture_output=True, text=True, check=True)
             wall = float(re.search(r"wall clock\s+([\d.]+) ms", r.stdout).group(1)) / 1e3
             rows["dofray " + tracer].append((spp, wall, psnr(np, read_rgb(mi, np, exr), truth)))

@@ -11,5 +11,5 @@ out=out/mitsuba_speed
 mkdir -p "$out"
 cargo build --release -p dofray -q
 bin="$CARGO_TARGET_DIR/release/dofray"
-"$bin" export-mitsuba scenes/sphere_mirror.toml -o "$out/export" --size 320x240 --spp 1024 --unlit > /dev/null
+"$bin" export-mitsuba scenes/sphere_mirror.toml -o "$out/export" --size 320x240 --spp 1024 --unlit --bounces 1 > /dev/null
 python3 tools/mitsuba_speed.py "$out/export" scenes/sphere_mirror.toml --dofray "$bin" --out "$out" "$@"

@@ -4,6 +4,8 @@
 # reference at the same lens samples, and the frame's peak device memory. Prints a Markdown
 # table. Usage:
 #   tools/table2.sh [WxH] [SPP] [SCENE[:fresnel]...]
+# Both tracers follow the paper's one-bounce model (the reference at --bounces 1, what the
+# layered tracer traces), so that the error is the image-space method's alone.
 # Defaults: 800x600, 100 lens samples, teapot_mirror dragon_mirror water water:fresnel
 # (":fresnel" renders both tracers with --glass fresnel). Each render is timed after WARMUP
 # frames thrown away (1 by default: lavapipe compiles a pipeline's shader on its first use).
@@ -34,7 +36,7 @@ for entry in "${scenes[@]}"; do
     glass=refract
     [ "$entry" != "$name" ] && glass="${entry#*:}"
     tag="${name}_${glass}_${size}_${spp}"
-    ref=$("$bin" render "scenes/$name.toml" --tracer reference --glass "$glass" --size "$size" --spp "$spp" --warmup "$warmup" -o "$out/${tag}_reference.exr")
+    ref=$("$bin" render "scenes/$name.toml" --tracer reference --glass "$glass" --bounces 1 --size "$size" --spp "$spp" --warmup "$warmup" -o "$out/${tag}_reference.exr")
     lay=$("$bin" render "scenes/$name.toml" --tracer layered --glass "$glass" --size "$size" --spp "$spp" --warmup "$warmup" -o "$out/${tag}_layered.exr")
     cmp=$("$bin" compare "$out/${tag}_layered.exr" "$out/${tag}_reference.exr")
     tri=$(echo "$lay" | awk '/lens samples,/ {for (i = 1; i <= NF; i++) if ($i ~ /^triangles/) print $(i - 1)}')

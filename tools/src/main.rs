@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use dofray_engine::vk::{context, shaders, DeviceSelector};
 use value_args::{CullArg, DepthBoundsArg, GlassArg, HitTestArg, TracerArg};
-use dofray_engine::{image_io, scene, Engine, EngineDesc, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings};
+use dofray_engine::{image_io, scene, Engine, EngineDesc, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
 
 #[derive(Parser)]
 #[command(name = "dofray", version, about = "Depth of field through mirrors and glass, on Vulkan compute")]
@@ -53,6 +53,10 @@ enum Command {
         /// Export diffuse materials as emitters of their albedo (for scenes in unlit mode).
         #[arg(long)]
         unlit: bool,
+        /// The reference render's `--bounces` to match: the path integrator's max_depth is one
+        /// more (1: one mirror bounce, max_depth 2).
+        #[arg(long, default_value_t = dofray_engine::settings::DEFAULT_BOUNCES)]
+        bounces: u32,
     },
 }
 
@@ -88,6 +92,10 @@ struct RenderArgs {
     /// by the Fresnel reflectance.
     #[arg(long, value_enum, default_value_t = GlassArg::Refract)]
     glass: GlassArg,
+    /// Reference tracer: specular interactions a path may take (1: the paper's one bounce,
+    /// which the layered tracer keeps).
+    #[arg(long, default_value_t = dofray_engine::settings::DEFAULT_BOUNCES)]
+    bounces: u32,
     #[arg(long, default_value_t = 0)]
     seed: u32,
     /// Sample pixel centres instead of box-filtering over each pixel.
@@ -187,7 +195,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench::run(args),
         Command::Compare(args) => Ok(compare::run(&args)),
         Command::ValidateShaders { dir, spirv_val } => validate_shaders(dir.as_deref(), &spirv_val),
-        Command::ExportMitsuba { scene, output, size, spp, unlit } => export_mitsuba(&scene, &output, size, spp, unlit),
+        Command::ExportMitsuba { scene, output, size, spp, unlit, bounces } => export_mitsuba(&scene, &output, size, spp, unlit, bounces),
     };
     match result {
         Ok(code) => code,
@@ -228,9 +236,12 @@ fn validate_shaders(dir: Option<&Path>, spirv_val: &str) -> CliResult {
     Ok(if failed == 0 && !checks.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
 
-fn export_mitsuba(scene_path: &Path, out: &Path, size: (u32, u32), spp: u32, unlit: bool) -> CliResult {
+fn export_mitsuba(scene_path: &Path, out: &Path, size: (u32, u32), spp: u32, unlit: bool, bounces: u32) -> CliResult {
     let scene = scene::file::load_scene(scene_path)?;
-    let opts = dofray_engine::export::mitsuba::MitsubaOptions { width: size.0, height: size.1, spp, unlit, max_depth: 2 };
+    if !(1..=dofray_engine::settings::MAX_BOUNCES).contains(&bounces) {
+        return Err(format!("--bounces {bounces} must be between 1 and {}", dofray_engine::settings::MAX_BOUNCES).into());
+    }
+    let opts = dofray_engine::export::mitsuba::MitsubaOptions { width: size.0, height: size.1, spp, unlit, max_depth: bounces + 1 };
     dofray_engine::export::mitsuba::export_mitsuba(&scene, &opts, out)?;
     println!("wrote {}", out.join("scene.xml").display());
     Ok(ExitCode::SUCCESS)
@@ -251,6 +262,7 @@ fn render(args: RenderArgs) -> CliResult {
         pixel_filter: if args.pixel_center { PixelFilter::Center } else { PixelFilter::Box },
         all_diffuse: args.all_diffuse,
         glass: args.glass.into(),
+        bounces: args.bounces,
         layered: LayeredSettings {
             layers: args.layers,
             sectors: args.sectors,
@@ -324,6 +336,11 @@ fn render(args: RenderArgs) -> CliResult {
     let png = args.output.with_extension("png");
     image_io::write_png(&png, &image_io::Image::from(&frame))?;
     println!("{} x {}, {} lens samples, {} triangles, focus at {:.3} m", frame.width, frame.height, settings.lens_samples, scene.triangles.len(), frame.focus_distance);
+    match settings.tracer {
+        Tracer::Reference => println!("specular paths of up to {} bounces", settings.bounces),
+        // Said, not refused: --bounces has a default that suits the reference.
+        Tracer::Layered => println!("one specular bounce (the layered tracer's model; --bounces applies to the reference tracer)"),
+    }
     for t in &frame.timings {
         println!("  {:<24} {:>10.2} ms  (x{})", t.name, t.ms, t.count);
     }

@@ -75,10 +75,15 @@
 //! # Optional: override fields of every material of the object (fields left out keep each
 //! # material's own value; procedural shapes start from light grey diffuse).
 //! material = { kind = "mirror", base_color = [0.9, 0.9, 0.9] }
-//! # kind:       "diffuse" | "unlit" | "mirror" | "glass" (glass = refractor)
+//! # kind:       "diffuse" | "unlit" | "mirror" | "glass" (a solid refractor, a volume) |
+//! #             "thin_glass" (thin-walled: straight through, tinted by base_color, unbent)
 //! # base_color: [r, g, b]; replaces the colour factor (a texture, if any, still multiplies)
 //! # emission:   [r, g, b]
 //! # ior:        index of refraction, >= 1 (glass; default 1.5)
+//! # attenuation_color = [r, g, b], attenuation_distance = d: kind "glass" only: the volume
+//! #             absorbs (Beer-Lambert) so that `attenuation_color` is what is left after d
+//! #             metres, as KHR_materials_volume (colour in [0, 1], default white; d > 0,
+//! #             default infinite: clear)
 //! # checker:    { squares = 8, color_a = [..], color_b = [..] }: a procedural checkerboard
 //! #             base colour texture, squares x squares over uv [0, 1] (colour factor white
 //! #             unless base_color is given); color_a default [0.8, 0.8, 0.8], color_b [0.2, ...]
@@ -101,7 +106,7 @@ use super::mesh::{
 };
 use super::shapes;
 use super::textures::{checker, checker_size, load_exr};
-use super::{DirectionalLight, Environment, MaterialKind, Scene};
+use super::{DirectionalLight, Environment, Material, MaterialKind, Scene};
 
 pub use super::error::SceneError;
 pub use super::mesh::MAX_LIGHTS;
@@ -215,6 +220,8 @@ enum KindDesc {
     Unlit,
     Mirror,
     Glass,
+    #[serde(rename = "thin_glass")]
+    ThinGlass,
 }
 
 #[derive(Debug, Deserialize)]
@@ -224,6 +231,8 @@ struct MaterialDesc {
     base_color: Option<[f32; 3]>,
     emission: Option<[f32; 3]>,
     ior: Option<f32>,
+    attenuation_color: Option<[f32; 3]>,
+    attenuation_distance: Option<f32>,
     checker: Option<CheckerDesc>,
 }
 
@@ -387,7 +396,18 @@ impl Loader<'_> {
                         ),
                     });
                 }
-                (imported.mesh, imported.cameras)
+                let mut mesh = imported.mesh;
+                // A glTF volume's attenuation distance is in the file's units: scaled with the
+                // object (by the cube root of the scale's determinant), so that it looks the same.
+                let k = transform.determinant().abs().cbrt();
+                if k != 1.0 && k.is_finite() && k > 0.0 {
+                    for m in &mut mesh.materials {
+                        for c in &mut m.absorption[..3] {
+                            *c /= k;
+                        }
+                    }
+                }
+                (mesh, imported.cameras)
             }
             (None, Some(shape)) => {
                 let mesh = self.shape(&label, shape, obj, budget)?;
@@ -549,6 +569,26 @@ impl Loader<'_> {
                 return Err(self.invalid(format_args!("{label}: material ior must be in [1, {MAX_IOR}], got {ior}")));
             }
         }
+        // A volume's absorption (KHR_materials_volume's terms), for `kind = "glass"` alone.
+        let absorption = match (m.attenuation_color, m.attenuation_distance) {
+            (None, None) => None,
+            (c, d) => {
+                if m.kind != Some(KindDesc::Glass) {
+                    return Err(self.invalid(format_args!(
+                        "{label}: attenuation_color and attenuation_distance need kind = \"glass\" (a volume)"
+                    )));
+                }
+                let c = c.unwrap_or([1.0; 3]);
+                if !c.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)) {
+                    return Err(self.invalid(format_args!("{label}: material attenuation_color must lie in [0, 1], got {c:?}")));
+                }
+                let d = d.unwrap_or(f32::INFINITY);
+                if d.is_nan() || d <= 0.0 {
+                    return Err(self.invalid(format_args!("{label}: material attenuation_distance must be positive, got {d}")));
+                }
+                Some(Material::absorption_from_attenuation(Vec3::from(c), d))
+            }
+        };
         let texture = match &m.checker {
             None => None,
             Some(c) => {
@@ -574,8 +614,18 @@ impl Loader<'_> {
                     KindDesc::Diffuse => MaterialKind::Diffuse,
                     KindDesc::Unlit => MaterialKind::Unlit,
                     KindDesc::Mirror => MaterialKind::Mirror,
-                    KindDesc::Glass => MaterialKind::Refractor,
+                    KindDesc::Glass | KindDesc::ThinGlass => MaterialKind::Refractor,
                 } as u32;
+                // "glass" is a volume, "thin_glass" a thin wall, whatever the file said.
+                if kind == KindDesc::ThinGlass {
+                    mat.flags |= Material::FLAG_THIN;
+                    mat.absorption[..3].fill(0.0);
+                } else {
+                    mat.flags &= !Material::FLAG_THIN;
+                }
+            }
+            if let Some(a) = absorption {
+                mat.absorption[..3].copy_from_slice(&a.to_array());
             }
             if let Some(t) = texture {
                 mat.base_color_texture = t;
@@ -870,6 +920,32 @@ mod tests {
     }
 
     #[test]
+    fn bundled_glass_scenes() {
+        let load = |name: &str| {
+            let s = load_scene(&scenes_dir().join(name)).unwrap();
+            check_invariants(&s);
+            s
+        };
+        let volume = |m: &Material| m.kind() == MaterialKind::Refractor && !m.is_thin();
+        // The glass dragon's own volume: attenuationColor [1, 0.85, 0.45] after 0.5 file units,
+        // scaled 0.8 with the object: sigma = -ln(c) / 0.4.
+        let s = load("glass_dragon.toml");
+        let dragon = s.materials.iter().find(|m| volume(m) && m.absorption[2] > 0.0).expect("the amber dragon");
+        assert_eq!(dragon.absorption[0], 0.0);
+        assert!((dragon.absorption[2] - -(0.45f32.ln()) / 0.4).abs() < 1e-4, "{:?}", dragon.absorption);
+        let s = load("glass_spheres.toml");
+        assert!(s.materials.iter().any(Material::is_thin) && s.materials.iter().filter(|m| volume(m)).count() == 2);
+        assert!(load("thin_glass.toml").materials.iter().filter(|m| m.is_thin()).count() == 2);
+        assert!(load("mirror_corridor.toml").materials.iter().filter(|m| m.kind() == MaterialKind::Mirror).count() == 2);
+        // Khronos's samples: volumes and thin walls; thin walls with MASK cut-outs.
+        let s = load("attenuation_test.toml");
+        assert!(s.materials.iter().any(Material::is_thin) && s.materials.iter().any(volume));
+        let s = load("transmission_test.toml");
+        assert!(s.materials.iter().filter(|m| m.kind() == MaterialKind::Refractor).all(Material::is_thin));
+        assert!(s.materials.iter().any(|m| m.is_thin() && m.flags & Material::FLAG_ALPHA_MASK != 0));
+    }
+
+    #[test]
     fn bundled_teapot_scene() {
         let s = load_scene(&scenes_dir().join("teapot_mirror.toml")).unwrap();
         check_invariants(&s);
@@ -1074,6 +1150,38 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         // A zero scale would flatten normals into nothing.
         assert!(invalid(&with_camera(LOOK, "[[object]]\nshape = \"box\"\nscale = [1, 0, 1]")).contains("scale"));
+    }
+
+    #[test]
+    fn glass_kinds_and_attenuation_keys() {
+        let s = parse(&with_camera(
+            LOOK,
+            "[[object]]\nshape = \"box\"\nmaterial = { kind = \"glass\", attenuation_color = [0.5, 1, 0.25], attenuation_distance = 2 }\n\
+             [[object]]\nshape = \"box\"\nmaterial = { kind = \"thin_glass\", base_color = [0.9, 0.8, 0.7] }\n\
+             [[object]]\nshape = \"box\"\nscale = 2\nmaterial = { kind = \"glass\" }",
+        ))
+        .unwrap();
+        let m = &s.materials;
+        assert_eq!((m[0].kind(), m[0].is_thin()), (MaterialKind::Refractor, false));
+        let want = [0.5f32.ln() / -2.0, 0.0, 0.25f32.ln() / -2.0];
+        for k in 0..3 {
+            assert!((m[0].absorption[k] - want[k]).abs() < 1e-6);
+        }
+        assert!(m[1].is_thin() && m[1].kind() == MaterialKind::Refractor);
+        assert!(!m[2].is_thin() && m[2].absorption[..3] == [0.0; 3]);
+        for (bad, says) in [
+            ("{ kind = \"mirror\", attenuation_distance = 1 }", "need kind = \"glass\""),
+            ("{ attenuation_color = [0.5, 0.5, 0.5] }", "need kind = \"glass\""),
+            ("{ kind = \"thin_glass\", attenuation_distance = 1 }", "need kind = \"glass\""),
+            ("{ kind = \"glass\", attenuation_distance = 0 }", "attenuation_distance must be positive"),
+            ("{ kind = \"glass\", attenuation_distance = -1 }", "attenuation_distance must be positive"),
+            ("{ kind = \"glass\", attenuation_distance = nan }", "attenuation_distance must be positive"),
+            ("{ kind = \"glass\", attenuation_color = [1.5, 0, 0] }", "attenuation_color must lie in [0, 1]"),
+            ("{ kind = \"glass\", attenuation_color = [nan, 0, 0] }", "attenuation_color must lie in [0, 1]"),
+        ] {
+            let e = invalid(&with_camera(LOOK, &format!("[[object]]\nshape = \"box\"\nmaterial = {bad}")));
+            assert!(e.contains(says), "{bad}: {e}");
+        }
     }
 
     #[test]
