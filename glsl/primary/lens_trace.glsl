@@ -295,10 +295,11 @@ struct PrimaryHit {
     Surface surface;
 };
 
-// The first pixel past block `blk` of level `level` along the segment p0 + l dp: across the
-// axis it leaves the block by (the nearer exit `te`), on the other axis the pixel under the
-// exit point, kept inside the block's rows or columns against rounding.
-ivec2 lens_walk_past_block(ivec2 blk, uint level, vec2 te, ivec2 stp, vec2 p0, vec2 dp, float l_out) {
+// The first pixel past block `blk` of level `level` along the segment p0 + l dp (the walks of
+// the camera's and the cluster images, secondary/cluster_trace.glsl): across the axis it leaves
+// the block by (the nearer exit `te`), on the other axis the pixel under the exit point, kept
+// inside the block's rows or columns against rounding.
+ivec2 walk_past_block(ivec2 blk, uint level, vec2 te, ivec2 stp, vec2 p0, vec2 dp, float l_out) {
     int lo_x = blk.x << int(level), lo_y = blk.y << int(level);
     int hi_x = ((blk.x + 1) << int(level)) - 1, hi_y = ((blk.y + 1) << int(level)) - 1;
     vec2 q = p0 + dp * l_out;
@@ -347,7 +348,7 @@ bool walk_camera_pyramid(vec2 p0, vec2 dp, float l0, float l1, float w_near, flo
             }
             if (l_out >= l1) break;
             l_in = l_out;
-            cell = lens_walk_past_block(blk, level, te, stp, p0, dp, l_out);
+            cell = walk_past_block(blk, level, te, stp, p0, dp, l_out);
             if (cell.x < 0 || cell.y < 0 || cell.x >= size.x || cell.y >= size.y) break;
             level = min(level + 1u, top);
         }
@@ -359,7 +360,7 @@ bool walk_camera_pyramid(vec2 p0, vec2 dp, float l0, float l1, float w_near, flo
         steps += 1u;
         if (l_out >= l1) break;
         l_in = l_out;
-        cell = lens_walk_past_block(blk, 0u, te, stp, p0, dp, l_out);
+        cell = walk_past_block(blk, 0u, te, stp, p0, dp, l_out);
         if (cell.x < 0 || cell.y < 0 || cell.x >= size.x || cell.y >= size.y) break;
         level = min(1u, top);
     }

@@ -200,17 +200,6 @@ vec2 ray_depth_span(float w0, float w1, float l_in, float l_out) {
     return vec2(lo - params.thickness * span - 1e-4 * lo, hi + params.thickness * span + 1e-4 * hi);
 }
 
-// The first pixel past block `blk` of level `level` along the walk: across the axis the
-// segment leaves it by (the nearer exit `te`), on the other axis the pixel under the exit point,
-// kept inside the block's rows or columns against rounding.
-ivec2 walk_past_block(ivec2 blk, uint level, vec2 te, ivec2 stp, vec2 p0, vec2 dp, float l_out) {
-    int lo_x = blk.x << int(level), lo_y = blk.y << int(level);
-    int hi_x = ((blk.x + 1) << int(level)) - 1, hi_y = ((blk.y + 1) << int(level)) - 1;
-    vec2 q = p0 + dp * l_out;
-    if (te.x < te.y) return ivec2(stp.x > 0 ? hi_x + 1 : lo_x - 1, clamp(int(floor(q.y)), lo_y, hi_y));
-    return ivec2(clamp(int(floor(q.x)), lo_x, hi_x), stp.y > 0 ? hi_y + 1 : lo_y - 1);
-}
-
 // Traces the secondary ray o + t d (d unit) against cluster c's layered image.
 SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     SecondaryHit best = SecondaryHit(false, 0u, INF, 0.0, 0.0, false);
