@@ -142,11 +142,16 @@ fn a_submission_past_the_fence_timeout_is_an_error_naming_its_pass() {
     let mut e = engine();
     e.set_scene(&scene).unwrap();
     e.set_fence_timeout(std::time::Duration::from_micros(1));
-    let err = e.render(&scene.camera, &settings(512, 512, 64), None).unwrap_err();
+    let err = e.render(&scene.camera, &settings(128, 128, 64), None).unwrap_err();
     assert!(matches!(&err, Error::Timeout { passes, .. } if passes.contains("reference/trace")), "{err}");
     assert!(err.to_string().contains("set_fence_timeout"), "{err}");
     // The engine refuses further work rather than reuse a command buffer still running.
     assert!(matches!(e.render(&scene.camera, &settings(8, 8, 1), None), Err(Error::Usage(_))));
+    // The abandoned submission still runs on lavapipe's threads (the engine leaks what it used):
+    // let it finish before this test's thread goes on to the others', which create and destroy
+    // devices of their own. A frame small enough to take well under this.
+    drop(e);
+    std::thread::sleep(std::time::Duration::from_millis(1500));
 }
 
 #[test]

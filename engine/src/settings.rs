@@ -158,6 +158,12 @@ pub struct SecondarySettings {
     /// 64 bytes of device memory each, 4 MiB at the default; more means fewer submissions.
     #[serde(default = "default_ray_batch")]
     pub ray_batch: u32,
+    /// Footprint narrowing iterations of each secondary ray over its cluster image's pyramid
+    /// before the walk (as the lens rays' tiles narrow theirs, `LayeredSettings`). 0 by default:
+    /// the hierarchical walk skips the blocks narrowing would cut off, and the narrowing's reads
+    /// cost more than they save.
+    #[serde(default)]
+    pub narrowing_iterations: u32,
     /// Cull 1: the near plane at the cluster point closest to the virtual viewpoint.
     pub cull_near: bool,
     /// Cull 2: per pixel, fragments closer to the viewpoint than the cluster's own surface.
@@ -182,6 +188,7 @@ impl Default for SecondarySettings {
             subintervals: default_cluster_subintervals(),
             hierarchical_walk: true,
             ray_batch: default_ray_batch(),
+            narrowing_iterations: 0,
             cull_near: true,
             cull_surface: true,
             cull_normal_cone: true,
@@ -353,6 +360,9 @@ impl RenderSettings {
             return Err(Error::Settings(format!("narrowing iterations {} must be at most 16", l.narrowing_iterations)));
         }
         let sec = &self.secondary;
+        if sec.narrowing_iterations > 16 {
+            return Err(Error::Settings(format!("secondary narrowing iterations {} must be at most 16", sec.narrowing_iterations)));
+        }
         if !(16..=4096).contains(&sec.image_size) {
             return Err(Error::Settings(format!("cluster image size {} must be between 16 and 4096", sec.image_size)));
         }

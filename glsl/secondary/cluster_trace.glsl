@@ -24,7 +24,8 @@
     uint cluster_size;    /* its layered image is cluster_size x cluster_size */ \
     uint marked_begin;    /* the batch's range of the cluster's marked pixels */ \
     uint marked_end; \
-    uint ray_capacity;    /* rays a batch holds at most */
+    uint ray_capacity;    /* rays a batch holds at most */ \
+    uint cluster_narrowing; /* footprint narrowing iterations of a secondary ray */
 
 #include "primary/lens_trace.glsl"
 #include "common/marks.glsl"
@@ -221,8 +222,9 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
         stally_3 += 1u;
         return best;
     }
-    // Per-ray footprint narrowing: the depth interval over the pixels the segment crosses.
-    for (uint it = 0u; it < params.iterations; ++it) {
+    // Per-ray footprint narrowing: the depth interval over the pixels the segment crosses
+    // (`SecondarySettings::narrowing_iterations`; the hierarchical walk skips what it would cut).
+    for (uint it = 0u; it < params.cluster_narrowing; ++it) {
         vec2 a = cluster_pixel(c, vo + t0 * vd), b = cluster_pixel(c, vo + t1 * vd);
         vec2 bd = cluster_all_bounds(ivec2(floor(min(a, b))) - 1, ivec2(floor(max(a, b))) + 1);
         if (!(bd.x <= bd.y)) {

@@ -117,6 +117,9 @@ struct RenderArgs {
     /// Layered tracer: footprint narrowing iterations.
     #[arg(long, default_value_t = LayeredSettings::default().narrowing_iterations)]
     narrowing: u32,
+    /// Secondary stage: footprint narrowing iterations of each secondary ray.
+    #[arg(long, default_value_t = SecondarySettings::default().narrowing_iterations)]
+    secondary_narrowing: u32,
     /// Layered tracer: how a lens ray meets a layer texel.
     #[arg(long, value_enum, default_value_t = HitTestArg::Exact)]
     hit_test: HitTestArg,
@@ -282,6 +285,7 @@ fn render(args: RenderArgs) -> CliResult {
                 enabled: !args.no_secondary,
                 hierarchical_walk: !args.unit_walk,
                 split_specular: !args.joined_pyramid,
+                narrowing_iterations: args.secondary_narrowing,
                 image_size: args.cluster_size,
                 cull_near: culls.contains(&CullArg::Near),
                 cull_surface: culls.contains(&CullArg::Surface),

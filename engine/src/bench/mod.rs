@@ -302,6 +302,7 @@ fn layered_value(case: &Case) -> serde_json::Value {
             ("secondary.cull_surface", serde_json::json!(sec.cull_surface)),
             ("secondary.cull_normal_cone", serde_json::json!(sec.cull_normal_cone)),
             ("secondary.split_specular", serde_json::json!(sec.split_specular)),
+            ("secondary.narrowing_iterations", serde_json::json!(sec.narrowing_iterations)),
         ] {
             o.insert(k.to_string(), val);
         }

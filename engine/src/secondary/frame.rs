@@ -224,6 +224,7 @@ impl SecondaryPasses {
             cluster_layers: image.settings.layers,
             cluster_levels: image.levels,
             cluster_size: image.width,
+            cluster_narrowing: sec.narrowing_iterations,
             ..ClusterTraceParams::default()
         };
 

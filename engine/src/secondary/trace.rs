@@ -39,6 +39,8 @@ pub struct ClusterTraceParams {
     pub marked_end: u32,
     /// Rays a batch holds at most (`SecondarySettings::ray_batch`).
     pub ray_capacity: u32,
+    /// Footprint narrowing iterations of a secondary ray (`SecondarySettings::narrowing_iterations`).
+    pub cluster_narrowing: u32,
 }
 
 /// Bindings of set 2 of the secondary passes: the marks' four (glsl/common/marks.glsl), then the
@@ -217,6 +219,7 @@ mod tests {
             ("marked_begin", off!(ClusterTraceParams, marked_begin) as u32),
             ("marked_end", off!(ClusterTraceParams, marked_end) as u32),
             ("ray_capacity", off!(ClusterTraceParams, ray_capacity) as u32),
+            ("cluster_narrowing", off!(ClusterTraceParams, cluster_narrowing) as u32),
         ];
         let got: Vec<(&str, u32)> = got.iter().map(|(n, o)| (n.as_str(), *o)).collect();
         assert_eq!(got, want);
