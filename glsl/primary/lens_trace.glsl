@@ -295,77 +295,124 @@ struct PrimaryHit {
     Surface surface;
 };
 
-// The first pixel past block `blk` of level `level` along the segment p0 + l dp (the walks of
-// the camera's and the cluster images, secondary/cluster_trace.glsl): across the axis it leaves
-// the block by (the nearer exit `te`), on the other axis the pixel under the exit point, kept
-// inside the block's rows or columns against rounding.
-ivec2 walk_past_block(ivec2 blk, uint level, vec2 te, ivec2 stp, vec2 p0, vec2 dp, float l_out) {
-    int lo_x = blk.x << int(level), lo_y = blk.y << int(level);
-    int hi_x = ((blk.x + 1) << int(level)) - 1, hi_y = ((blk.y + 1) << int(level)) - 1;
-    vec2 q = p0 + dp * l_out;
-    if (te.x < te.y) return ivec2(stp.x > 0 ? hi_x + 1 : lo_x - 1, clamp(int(floor(q.y)), lo_y, hi_y));
-    return ivec2(clamp(int(floor(q.x)), lo_x, hi_x), stp.y > 0 ? hi_y + 1 : lo_y - 1);
+// The ray's depth span over [l_in, l_out] of its segment (1 / depth going from w0 to w1),
+// widened as test_pixel and cluster_test_pixel widen it: every depth at which a pixel's test
+// there can meet a layer, by the exact test or the depth rule.
+vec2 ray_depth_span(float w0, float w1, float l_in, float l_out) {
+    float za = 1.0 / mix(w0, w1, l_in), zb = 1.0 / mix(w0, w1, l_out);
+    float lo = min(za, zb), hi = max(za, zb), span = hi - lo;
+    return vec2(lo - params.thickness * span - 1e-4 * lo, hi + params.thickness * span + 1e-4 * hi);
 }
 
-// Hi-Z walk of the segment p0 + l dp, l in [l0, l1] (1 / depth going from w_near at l = 0 to
-// w_far at l = 1), over the camera's depth pyramid: a block whose conservative range the ray's
-// depth span over the block misses, widened as test_pixel widens it, holds nothing the ray can
-// meet there, by the exact test or the depth rule; the walk skips to the block's exit and
-// climbs a level, otherwise descends, down to the pixels it tests. Same hits as the unit walk,
-// in the same order. Two loops, as in secondary/cluster_trace.glsl: the inner one walks to the
-// next pixel to test, the outer one tests it, so that lock-step lanes pay the layer test per
-// candidate pixel, not per step.
+// A Hi-Z walk (as screen-space ray tracers walk a depth pyramid, Uludag 2014, here over every
+// layer at once) of the segment p0 + l dp, l in [l_in, l_end], over a size.x x size.y layered
+// image with a depth pyramid: a block whose conservative range the ray's depth span over the
+// block misses holds nothing the ray can meet there, by the exact test or the depth rule, so
+// the walk skips to the block's exit and climbs a level; otherwise it descends, down to the
+// pixels whose layers it tests. Same hits as the unit walk, in the same order. The camera's
+// walk (walk_camera_pyramid) and the cluster images' (secondary/cluster_trace.glsl) share it:
+// each defines its walk to the next candidate pixel with DEFINE_HIZ_NEXT_CANDIDATE over its
+// own pyramid, and loops "next candidate, test it, hiz_past_candidate", so that lock-step
+// lanes pay the layer test per candidate pixel, not per step of the walk.
+struct HizWalk {
+    vec2 p0, dp, inv;
+    ivec2 stp, size;
+    ivec2 cell, blk;   // the pixel the walk is at, and its block at `level`
+    float l_in, l_out, l_end;
+    vec2 te;           // where the segment leaves the block, along each axis
+    uint level, top, steps, max_steps;
+};
+
+HizWalk hiz_start(vec2 p0, vec2 dp, float l_begin, float l_end, ivec2 size, uint levels) {
+    HizWalk w;
+    w.p0 = p0;
+    w.dp = dp;
+    w.inv = vec2(abs(dp.x) > 1e-12 ? 1.0 / dp.x : INF, abs(dp.y) > 1e-12 ? 1.0 / dp.y : INF);
+    w.stp = ivec2(sign(dp));
+    w.size = size;
+    w.cell = clamp(ivec2(floor(p0 + dp * l_begin)), ivec2(0), size - 1);
+    w.blk = w.cell;
+    w.l_in = l_begin;
+    w.l_out = l_end;
+    w.l_end = l_end;
+    w.te = vec2(INF);
+    w.level = 0u;
+    w.top = levels - 1u;
+    w.steps = 0u;
+    w.max_steps = 8u * uint(max(size.x, size.y)) + 8u;
+    return w;
+}
+
+// The first pixel past block `blk` of level `level` of the walk: across the axis the segment
+// leaves it by (the nearer exit `te`), on the other axis the pixel under the exit point, kept
+// inside the block's rows or columns against rounding; false when that leaves the image.
+bool hiz_past_block(inout HizWalk w, uint level) {
+    int lo_x = w.blk.x << int(level), lo_y = w.blk.y << int(level);
+    int hi_x = ((w.blk.x + 1) << int(level)) - 1, hi_y = ((w.blk.y + 1) << int(level)) - 1;
+    vec2 q = w.p0 + w.dp * w.l_out;
+    if (w.te.x < w.te.y) {
+        w.cell = ivec2(w.stp.x > 0 ? hi_x + 1 : lo_x - 1, clamp(int(floor(q.y)), lo_y, hi_y));
+    } else {
+        w.cell = ivec2(clamp(int(floor(q.x)), lo_x, hi_x), w.stp.y > 0 ? hi_y + 1 : lo_y - 1);
+    }
+    return w.cell.x >= 0 && w.cell.y >= 0 && w.cell.x < w.size.x && w.cell.y < w.size.y;
+}
+
+// After a candidate pixel whose test found nothing: on past it; false when the walk is over.
+bool hiz_past_candidate(inout HizWalk w) {
+    w.steps += 1u;
+    if (w.l_out >= w.l_end) return false;
+    w.l_in = w.l_out;
+    if (!hiz_past_block(w, 0u)) return false;
+    w.level = min(1u, w.top);
+    return true;
+}
+
+// Defines bool NAME(inout HizWalk w, float w0, float w1): walks on to the next pixel whose
+// layers the ray can meet (w.cell, the ray inside it over [w.l_in, w.l_out]); false when
+// there is none. BLOCK_MEETS(level, blk, span) says whether depth span `span` (ray_depth_span,
+// 1 / depth going from w0 to w1 along the segment) meets a layer of block `blk` of `level`.
+#define DEFINE_HIZ_NEXT_CANDIDATE(NAME, BLOCK_MEETS) \
+bool NAME(inout HizWalk w, float w0, float w1) { \
+    for (; w.steps < w.max_steps; ++w.steps) { \
+        w.blk = w.cell >> int(w.level); \
+        vec2 exit_edge = vec2(mix(w.blk << int(w.level), (w.blk + 1) << int(w.level), greaterThan(w.dp, vec2(0.0)))); \
+        w.te = vec2(abs(w.dp.x) > 1e-12 ? (exit_edge.x - w.p0.x) * w.inv.x : INF, abs(w.dp.y) > 1e-12 ? (exit_edge.y - w.p0.y) * w.inv.y : INF); \
+        w.l_out = max(w.l_in, min(min(w.te.x, w.te.y), w.l_end)); \
+        if (BLOCK_MEETS(w.level, w.blk, ray_depth_span(w0, w1, w.l_in, w.l_out))) { \
+            if (w.level == 0u) return true; \
+            w.level -= 1u; \
+            continue; \
+        } \
+        if (w.l_out >= w.l_end) return false; \
+        w.l_in = w.l_out; \
+        if (!hiz_past_block(w, w.level)) return false; \
+        w.level = min(w.level + 1u, w.top); \
+    } \
+    return false; \
+}
+
+bool camera_block_meets(uint level, ivec2 blk, vec2 span) {
+    vec2 b = camera_pyramid_bounds_texel(level, blk);
+    return b.x <= span.y && b.y >= span.x;
+}
+
+DEFINE_HIZ_NEXT_CANDIDATE(camera_next_candidate, camera_block_meets)
+
+// The lens ray's Hi-Z walk over the camera's depth pyramid (1 / depth going from w_near at
+// l = 0 to w_far at l = 1), over [l0, l1] of its segment.
 bool walk_camera_pyramid(vec2 p0, vec2 dp, float l0, float l1, float w_near, float w_far, BvhRay br, float focus, inout LayerHit best) {
-    ivec2 size = LAYER_SIZE;
-    ivec2 cell = clamp(ivec2(floor(p0 + dp * l0)), ivec2(0), size - 1);
-    ivec2 stp = ivec2(sign(dp));
-    vec2 inv = vec2(abs(dp.x) > 1e-12 ? 1.0 / dp.x : INF, abs(dp.y) > 1e-12 ? 1.0 / dp.y : INF);
-    float l_in = l0;
-    uint level = 0u, top = params.levels - 1u;
-    uint max_steps = 8u * uint(max(size.x, size.y)) + 8u;
-    uint steps = 0u;
+    HizWalk w = hiz_start(p0, dp, l0, l1, LAYER_SIZE, params.levels);
     bool hit = false;
-    while (steps < max_steps) {
-        bool candidate = false;
-        float l_out = l1;
-        vec2 te = vec2(INF);
-        ivec2 blk = cell;
-        for (; steps < max_steps; ++steps) {
-            blk = cell >> int(level);
-            vec2 exit_edge = vec2(mix(blk << int(level), (blk + 1) << int(level), greaterThan(dp, vec2(0.0))));
-            te = vec2(abs(dp.x) > 1e-12 ? (exit_edge.x - p0.x) * inv.x : INF, abs(dp.y) > 1e-12 ? (exit_edge.y - p0.y) * inv.y : INF);
-            l_out = max(l_in, min(min(te.x, te.y), l1));
-            float za = 1.0 / mix(w_near, w_far, l_in), zb = 1.0 / mix(w_near, w_far, l_out);
-            float lo = min(za, zb), hi = max(za, zb), span = hi - lo;
-            vec2 b = camera_pyramid_bounds_texel(level, blk);
-            if (b.x <= hi + params.thickness * span + 1e-4 * hi && b.y >= lo - params.thickness * span - 1e-4 * lo) {
-                if (level == 0u) {
-                    candidate = true;
-                    break;
-                }
-                level -= 1u;
-                continue;
-            }
-            if (l_out >= l1) break;
-            l_in = l_out;
-            cell = walk_past_block(blk, level, te, stp, p0, dp, l_out);
-            if (cell.x < 0 || cell.y < 0 || cell.x >= size.x || cell.y >= size.y) break;
-            level = min(level + 1u, top);
-        }
-        if (!candidate) break;
-        if (test_pixel(cell, 1.0 / mix(w_near, w_far, l_in), 1.0 / mix(w_near, w_far, l_out), br, focus, best)) {
+    while (camera_next_candidate(w, w_near, w_far)) {
+        if (test_pixel(w.cell, 1.0 / mix(w_near, w_far, w.l_in), 1.0 / mix(w_near, w_far, w.l_out), br, focus, best)) {
             hit = true;
             break;
         }
-        steps += 1u;
-        if (l_out >= l1) break;
-        l_in = l_out;
-        cell = walk_past_block(blk, 0u, te, stp, p0, dp, l_out);
-        if (cell.x < 0 || cell.y < 0 || cell.x >= size.x || cell.y >= size.y) break;
-        level = min(1u, top);
+        if (!hiz_past_candidate(w)) break;
     }
-    tally_0 += steps + 1u;
-    if (steps >= max_steps) tally_4 += 1u;
+    tally_0 += w.steps + 1u;
+    if (w.steps >= w.max_steps) tally_4 += 1u;
     return hit;
 }
 

@@ -192,14 +192,7 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float oz
     return false;
 }
 
-// The ray's depth span over [l_in, l_out] of its segment (1 / depth going from w0 to w1),
-// widened as cluster_test_pixel widens it: every depth at which a pixel's test there can meet
-// a layer, by the exact test or the depth rule.
-vec2 ray_depth_span(float w0, float w1, float l_in, float l_out) {
-    float za = 1.0 / mix(w0, w1, l_in), zb = 1.0 / mix(w0, w1, l_out);
-    float lo = min(za, zb), hi = max(za, zb), span = hi - lo;
-    return vec2(lo - params.thickness * span - 1e-4 * lo, hi + params.thickness * span + 1e-4 * hi);
-}
+DEFINE_HIZ_NEXT_CANDIDATE(cluster_next_candidate, block_meets)
 
 // Traces the secondary ray o + t d (d unit) against cluster c's layered image.
 SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
@@ -257,55 +250,18 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     uint steps = 0u, tests = 0u;
     bool hit = false;
     if (HIERARCHICAL_WALK) {
-        // Hi-Z tracing over the depth pyramid (as screen-space ray tracers do, Uludag 2014, here
-        // over every layer at once): a block whose conservative range the ray's depth span
-        // over the block misses holds nothing the ray can meet there, by the exact test or the
-        // depth rule, so the walk skips to the block's exit and climbs a level; otherwise it
-        // descends, down to the pixels whose layers it tests. Two loops: the inner one walks
-        // to the next such pixel, the outer one tests it, so that lock-step lanes pay the
-        // layer test per candidate pixel, not per step of the walk.
-        uint level = 0u;
-        uint top = params.cluster_levels - 1u;
-        uint max_steps = 8u * params.cluster_size + 8u;
-        while (steps < max_steps) {
-            bool candidate = false;
-            float l_out = 1.0;
-            vec2 te = vec2(INF);
-            ivec2 blk = cell;
-            for (; steps < max_steps; ++steps) {
-                blk = cell >> int(level);
-                vec2 exit_edge = vec2(mix(blk << int(level), (blk + 1) << int(level), greaterThan(dp, vec2(0.0))));
-                te = vec2(abs(dp.x) > 1e-12 ? (exit_edge.x - p0.x) * inv.x : INF, abs(dp.y) > 1e-12 ? (exit_edge.y - p0.y) * inv.y : INF);
-                l_out = max(l_in, min(min(te.x, te.y), 1.0));
-                vec2 span = ray_depth_span(w0, w1, l_in, l_out);
-                if (block_meets(level, blk, span)) {
-                    if (level == 0u) {
-                        candidate = true;
-                        break;
-                    }
-                    level -= 1u;
-                    continue;
-                }
-                if (l_out >= 1.0) break;
-                l_in = l_out;
-                cell = walk_past_block(blk, level, te, stp, p0, dp, l_out);
-                if (cell.x < 0 || cell.y < 0 || cell.x >= CLUSTER_SIZE || cell.y >= CLUSTER_SIZE) break;
-                level = min(level + 1u, top);
-            }
-            if (!candidate) break;
+        // The Hi-Z walk of primary/lens_trace.glsl over the cluster image's pyramids.
+        HizWalk w = hiz_start(p0, dp, 0.0, 1.0, ivec2(CLUSTER_SIZE), params.cluster_levels);
+        while (cluster_next_candidate(w, w0, w1)) {
             tests += 1u;
-            float za = 1.0 / mix(w0, w1, l_in), zb = 1.0 / mix(w0, w1, l_out);
-            if (cluster_test_pixel(cell, min(za, zb), max(za, zb), br, vo.z, vd.z, t_min, t_fallback, best)) {
+            float za = 1.0 / mix(w0, w1, w.l_in), zb = 1.0 / mix(w0, w1, w.l_out);
+            if (cluster_test_pixel(w.cell, min(za, zb), max(za, zb), br, vo.z, vd.z, t_min, t_fallback, best)) {
                 hit = true;
                 break;
             }
-            steps += 1u;
-            if (l_out >= 1.0) break;
-            l_in = l_out;
-            cell = walk_past_block(blk, 0u, te, stp, p0, dp, l_out);
-            if (cell.x < 0 || cell.y < 0 || cell.x >= CLUSTER_SIZE || cell.y >= CLUSTER_SIZE) break;
-            level = min(1u, top);
+            if (!hiz_past_candidate(w)) break;
         }
+        steps = w.steps;
     } else {
         // The unit walk: an Amanatides-Woo DDA over every pixel of the segment.
         vec2 next_boundary = vec2(cell) + vec2(greaterThan(dp, vec2(0.0)));
