@@ -8,8 +8,23 @@ use dofray_engine::{RenderSettings, Tracer};
 use dofray_tests::*;
 
 fn ranges_against_one_render(tracer: Tracer, cuts: &[u32]) -> f32 {
+    let (last, whole) = ranges_and_one_render(tracer, cuts, 1);
+    let mut worst = 0.0f32;
+    for (p, q) in last.pixels.iter().zip(&whole.pixels) {
+        for c in 0..3 {
+            worst = worst.max((p[c] - q[c]).abs() / q[c].abs().max(1e-3));
+            if tracer == Tracer::Reference {
+                assert_eq!(p[c].to_bits(), q[c].to_bits(), "{p:?} against {q:?}");
+            }
+        }
+    }
+    worst
+}
+
+/// The last range's frame and the one render's, at `bounces`.
+fn ranges_and_one_render(tracer: Tracer, cuts: &[u32], bounces: u32) -> (dofray_engine::Frame, dofray_engine::Frame) {
     let scene = load_scene(&repo_root().join("scenes/teapot_mirror.toml")).unwrap();
-    let settings = RenderSettings { width: 96, height: 72, lens_samples: 7, tracer, ..RenderSettings::default() };
+    let settings = RenderSettings { width: 96, height: 72, lens_samples: 7, tracer, bounces, ..RenderSettings::default() };
     let mut e = engine();
     e.set_scene(&scene).unwrap();
     let whole = e.render(&scene.camera, &settings, None).unwrap();
@@ -26,17 +41,7 @@ fn ranges_against_one_render(tracer: Tracer, cuts: &[u32]) -> f32 {
         last = Some(f);
     }
     assert_silent(&e);
-    let last = last.unwrap();
-    let mut worst = 0.0f32;
-    for (p, q) in last.pixels.iter().zip(&whole.pixels) {
-        for c in 0..3 {
-            worst = worst.max((p[c] - q[c]).abs() / q[c].abs().max(1e-3));
-            if tracer == Tracer::Reference {
-                assert_eq!(p[c].to_bits(), q[c].to_bits(), "{p:?} against {q:?}");
-            }
-        }
-    }
-    worst
+    (last.unwrap(), whole)
 }
 
 #[test]
@@ -48,6 +53,21 @@ fn reference_ranges_add_up_to_the_same_bits() {
 fn layered_ranges_add_up_within_rounding() {
     let worst = ranges_against_one_render(Tracer::Layered, &[0, 2, 5, 7]);
     assert!(worst < 1e-5, "largest relative difference {worst}");
+}
+
+#[test]
+fn layered_ranges_of_several_bounces_differ_from_one_render_by_the_clustering_alone() {
+    // A later bounce clusters the rays of its range of samples: another set of rays, other
+    // clusters, other hits within the method's error. Only the few pixels whose paths go on
+    // past the teapot's first reflection can differ; the first bounce's are the same within
+    // rounding.
+    let (last, whole) = ranges_and_one_render(Tracer::Layered, &[0, 2, 5, 7], 3);
+    let p = psnr(&last, &whole);
+    assert!(p > 40.0, "ranges against one render: {p:.2} dB");
+    let later: u32 = whole.secondary.as_ref().unwrap().later_bounces.iter().map(|b| b.rays).sum();
+    assert!(later > 0, "no ray went past the first bounce: the test would test nothing");
+    let changed = last.pixels.iter().zip(&whole.pixels).filter(|(a, b)| (0..3).any(|c| (a[c] - b[c]).abs() > 1e-5 * b[c].abs().max(1e-3))).count();
+    assert!(changed as u32 <= later, "{changed} pixels changed, more than the {later} rays of later bounces reach");
 }
 
 #[test]

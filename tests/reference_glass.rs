@@ -172,43 +172,9 @@ fn absorption_through_a_slab_follows_beer_lambert() {
     }
 }
 
-/// Two parallel mirrors at x = -1 and x = +1 facing each other along a corridor down -Z, a red
-/// unlit sphere in it at (0.5, 0, -10), the camera at the origin looking down the corridor.
-const MIRRORS: &str = r#"
-[camera]
-position = [0.0, 0.0, 0.0]
-target = [0.0, 0.0, -1.0]
-yfov_degrees = 6.0
-aperture_radius = 0.0
-[environment]
-type = "constant"
-color = [0.1, 0.1, 0.1]
-[[object]]
-name = "left mirror"
-shape = "plane"
-size = [10.0, 60.0]
-rotate_degrees = [0.0, 0.0, -90.0]
-translate = [-1.0, 0.0, -20.0]
-material = { kind = "mirror", base_color = [1.0, 1.0, 1.0] }
-[[object]]
-name = "right mirror"
-shape = "plane"
-size = [10.0, 60.0]
-rotate_degrees = [0.0, 0.0, 90.0]
-translate = [1.0, 0.0, -20.0]
-material = { kind = "mirror", base_color = [1.0, 1.0, 1.0] }
-[[object]]
-name = "red sphere"
-shape = "sphere"
-radius = 0.3
-segments = 48
-translate = [0.5, 0.0, -10.0]
-material = { kind = "unlit", base_color = [1.0, 0.0, 0.0] }
-"#;
-
 #[test]
 fn facing_mirrors_show_one_more_pair_of_reflections_a_bounce() {
-    let scene = parse(MIRRORS);
+    let scene = parse(FACING_MIRRORS);
     let (w, h) = (800u32, 15u32);
     let cam = scene.camera;
     let half_tan = (cam.yfov * 0.5).tan() * (w as f32 / h as f32);
@@ -265,23 +231,7 @@ fn trapped_rays_total_internal_reflection_and_grazing_entry_stay_finite_and_boun
     let mut e = engine();
     // Inside a closed mirror box every path bounces until the cap: after N reflections of
     // albedo a it takes the environment (constant L) in its reflected direction, L a^N.
-    let boxed = parse(
-        r#"
-[camera]
-position = [0.0, 0.0, 0.0]
-target = [0.3, 0.2, -1.0]
-yfov_degrees = 60.0
-aperture_radius = 0.05
-focus_distance = 1.0
-[environment]
-type = "constant"
-color = [0.5, 0.5, 0.5]
-[[object]]
-shape = "box"
-size = [2.0, 1.5, 3.0]
-material = { kind = "mirror", base_color = [0.9, 0.9, 0.9] }
-"#,
-    );
+    let boxed = parse(MIRROR_BOX);
     for (bounces, glass) in [(dofray_engine::settings::MAX_BOUNCES, Glass::Refract), (7, Glass::Fresnel)] {
         let f = e.render_scene(&boxed, &RenderSettings { bounces, glass, ..settings(32, 24, 4) }).unwrap();
         assert_eq!(f.nonfinite_samples, 0);

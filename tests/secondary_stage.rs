@@ -11,7 +11,8 @@ use dofray_engine::{Glass, RenderSettings, SecondarySettings, Tracer};
 use dofray_tests::*;
 
 fn settings(w: u32, h: u32, n: u32) -> RenderSettings {
-    let mut s = RenderSettings { width: w, height: h, lens_samples: n, tracer: Tracer::Layered, ..RenderSettings::default() };
+    // The first bounce's stage: later bounces are tests/layered_bounces.rs's.
+    let mut s = RenderSettings { width: w, height: h, lens_samples: n, tracer: Tracer::Layered, bounces: 1, ..RenderSettings::default() };
     s.secondary = SecondarySettings { image_size: 128, ..SecondarySettings::default() };
     s.secondary.clusters.target_clusters = 6;
     s

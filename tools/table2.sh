@@ -37,7 +37,7 @@ for entry in "${scenes[@]}"; do
     [ "$entry" != "$name" ] && glass="${entry#*:}"
     tag="${name}_${glass}_${size}_${spp}"
     ref=$("$bin" render "scenes/$name.toml" --tracer reference --glass "$glass" --bounces 1 --size "$size" --spp "$spp" --warmup "$warmup" -o "$out/${tag}_reference.exr")
-    lay=$("$bin" render "scenes/$name.toml" --tracer layered --glass "$glass" --size "$size" --spp "$spp" --warmup "$warmup" -o "$out/${tag}_layered.exr")
+    lay=$("$bin" render "scenes/$name.toml" --tracer layered --glass "$glass" --bounces 1 --size "$size" --spp "$spp" --warmup "$warmup" -o "$out/${tag}_layered.exr")
     cmp=$("$bin" compare "$out/${tag}_layered.exr" "$out/${tag}_reference.exr")
     tri=$(echo "$lay" | awk '/lens samples,/ {for (i = 1; i <= NF; i++) if ($i ~ /^triangles/) print $(i - 1)}')
     clusters=$(echo "$lay" | awk '/secondary:/ {for (i = 1; i <= NF; i++) if ($i ~ /^clusters/) print $(i - 1)}')

@@ -20,6 +20,8 @@ use crate::primary::trace::{LayeredTraceParams, LensVariant, TraceStats};
 use crate::primary::{self, LayerImage, LayerSettings, LayerStats, PrimaryLayers};
 use crate::scene::{Camera, Focus, Scene};
 use crate::secondary::frame::{SecondaryFrame, SecondaryPasses, SecondaryReport};
+
+mod parts;
 use crate::settings::{Glass, PixelFilter, RenderSettings, Tracer};
 use crate::vk::commands::{merge_timings, Commands};
 use crate::vk::pipeline::DescriptorArena;
@@ -62,8 +64,12 @@ pub struct Frame {
     pub layer_stats: Option<LayerStats>,
     /// What the layered trace pass counted (layered tracer only).
     pub trace_stats: Option<TraceStats>,
-    /// What the secondary stage did (layered tracer, scenes with specular materials).
+    /// What the secondary stage did (layered tracer, scenes with specular materials); of the
+    /// last part where the frame was rendered in parts.
     pub secondary: Option<SecondaryReport>,
+    /// Parts of its lens samples the frame was rendered in: 1, or more where a later bounce
+    /// sent more rays than its queue holds (`SecondarySettings::bounce_rays`).
+    pub parts: u32,
 }
 
 struct Passes {
@@ -293,6 +299,18 @@ impl Engine {
     /// Renders the current scene from `camera`. `progress`, if given, is called after each
     /// submission with (lens rays done, lens rays in all).
     pub fn render(&mut self, camera: &Camera, settings: &RenderSettings, progress: Option<&mut dyn FnMut(u64, u64)>) -> Result<Frame> {
+        if settings.tracer == Tracer::Layered && settings.bounces > 1 {
+            // A later bounce may send more rays than its queue holds: then the frame is
+            // rendered again in parts of its lens samples (parts.rs).
+            return self.render_in_parts(camera, settings, progress);
+        }
+        Ok(self.render_range(camera, settings, progress)?.0)
+    }
+
+    /// `render` of the settings' range of lens samples in one go; with it the rays a later
+    /// bounce's queue was asked to hold past its capacity (then the frame is incomplete), and
+    /// that capacity.
+    fn render_range<'p>(&mut self, camera: &Camera, settings: &RenderSettings, progress: Option<&mut (dyn FnMut(u64, u64) + 'p)>) -> Result<(Frame, Option<(u64, u32)>)> {
         let started = std::time::Instant::now();
         let focus = self.prepare_frame_params(camera, settings)?;
         self.memory.reset_peaks();
@@ -313,6 +331,7 @@ impl Engine {
         if let Some(l) = layered.as_mut() {
             self.cluster_trace(settings, &buffers, l, &mut timings)?;
         }
+        let overflow = layered.as_ref().and_then(|l| l.secondary.as_ref()).and_then(|sf| sf.bounce_overflow());
         // What the secondary stage and the layers have to say, read before they go: the
         // readback is allocated after them, so that it never adds to the frame's peak.
         let secondary = match layered.as_mut().and_then(|l| l.secondary.take()) {
@@ -338,11 +357,12 @@ impl Engine {
             layer_stats,
             trace_stats,
             secondary,
+            parts: 1,
         };
         if progressive::carries(settings.lens_sample_range, settings.lens_samples) {
             self.carried = Some(buffers.accum);
         }
-        Ok(frame)
+        Ok((frame, overflow))
     }
 
     /// Primary layers and N-buffers: the camera's guard-banded layered image with its depth
@@ -405,7 +425,7 @@ impl Engine {
         variant: LensVariant,
         buffers: &FrameBuffers,
         layered: Option<&LayeredFrame>,
-        mut progress: Option<&mut dyn FnMut(u64, u64)>,
+        mut progress: Option<&mut (dyn FnMut(u64, u64) + '_)>,
         timings: &mut Vec<PassTiming>,
     ) -> Result<()> {
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);

@@ -99,6 +99,10 @@ fn default_ray_batch() -> u32 {
     1 << 16
 }
 
+fn default_bounce_rays() -> u32 {
+    1 << 20
+}
+
 fn default_bounces() -> u32 {
     DEFAULT_BOUNCES
 }
@@ -164,6 +168,12 @@ pub struct SecondarySettings {
     /// cost more than they save.
     #[serde(default)]
     pub narrowing_iterations: u32,
+    /// Paths of several bounces (`RenderSettings::bounces` above 1): rays one bounce's queue
+    /// holds at most (48 bytes of device memory each; two queues live at a time, each sized to
+    /// what the bounce before can send). A frame whose bounce sends more is rendered again in
+    /// parts of its lens samples, each within the queue.
+    #[serde(default = "default_bounce_rays")]
+    pub bounce_rays: u32,
     /// Cull 1: the near plane at the cluster point closest to the virtual viewpoint.
     pub cull_near: bool,
     /// Cull 2: per pixel, fragments closer to the viewpoint than the cluster's own surface.
@@ -189,6 +199,7 @@ impl Default for SecondarySettings {
             hierarchical_walk: true,
             ray_batch: default_ray_batch(),
             narrowing_iterations: 0,
+            bounce_rays: default_bounce_rays(),
             cull_near: true,
             cull_surface: true,
             cull_normal_cone: true,
@@ -263,10 +274,11 @@ pub struct RenderSettings {
     /// refraction; both tracers follow it.
     #[serde(default)]
     pub glass: Glass,
-    /// Reference tracer: the specular interactions (reflections, refractions, thin-walled
-    /// pass-throughs) a path may take, 1 to `MAX_BOUNCES`. After the last one a specular
-    /// surface shows the environment in its reflected direction: 1 is the one-bounce rule of
-    /// the paper, which the layered tracer keeps whatever this says. The default,
+    /// The specular interactions (reflections, refractions, thin-walled pass-throughs) a path
+    /// may take, 1 to `MAX_BOUNCES`, in both tracers. After the last one a specular surface
+    /// shows the environment in its reflected direction: 1 is the one-bounce rule of the paper.
+    /// The layered tracer clusters and traces each later bounce's rays as it does the first's
+    /// (engine/src/secondary/bounces.rs), each bounce only where rays are left. The default,
     /// `DEFAULT_BOUNCES`, is where the bundled glass scenes stop changing (README,
     /// "Glass": the PSNR between N and N + 1 bounces).
     #[serde(default = "default_bounces")]
@@ -309,7 +321,7 @@ impl Default for RenderSettings {
     }
 }
 
-/// Most specular interactions a reference path may take (`RenderSettings::bounces`).
+/// Most specular interactions a path may take (`RenderSettings::bounces`).
 pub const MAX_BOUNCES: u32 = 64;
 /// `RenderSettings::bounces` by default: the bundled glass scenes converge by then (README).
 pub const DEFAULT_BOUNCES: u32 = 16;
@@ -352,6 +364,9 @@ impl RenderSettings {
         // The batch's trace is one dispatch of 64-wide workgroups: within 65535 of them.
         if !(2..=1 << 21).contains(&self.secondary.ray_batch) {
             return Err(Error::Settings(format!("ray batch {} must be between 2 and {}", self.secondary.ray_batch, 1 << 21)));
+        }
+        if !(1024..=1 << 24).contains(&self.secondary.bounce_rays) {
+            return Err(Error::Settings(format!("bounce rays {} must be between 1024 and {}", self.secondary.bounce_rays, 1 << 24)));
         }
         if l.nbuffer_levels > 16 {
             return Err(Error::Settings(format!("N-buffer levels {} must be at most 16 (0: all)", l.nbuffer_levels)));

@@ -108,9 +108,11 @@ bool is_specular(Material m) {
     return m.kind == MATERIAL_MIRROR || m.kind == MATERIAL_REFRACTOR;
 }
 
-// The weight a mirror puts on the radiance of its reflected ray.
+// The weight a mirror puts on the radiance of its reflected ray, and a thin-walled refractor
+// on what passes through it (its tint).
 vec3 specular_weight(Surface s, Material m) {
-    return m.kind == MATERIAL_MIRROR ? albedo(m, s.uv) : vec3(1.0);
+    bool thin = m.kind == MATERIAL_REFRACTOR && (m.flags & MATERIAL_FLAG_THIN) != 0u;
+    return m.kind == MATERIAL_MIRROR || thin ? albedo(m, s.uv) : vec3(1.0);
 }
 
 // Fresnel reflectance of unpolarized light at a dielectric interface, for the cosine of the
@@ -126,6 +128,14 @@ float fresnel_dielectric(float cos_i, float eta) {
     return 0.5 * (rs * rs + rp * rp);
 }
 
+// Reflectance of a thin-walled sheet (both faces and every internal reflection between them,
+// without absorption): R' = 2R / (1 + R) for the single-interface Fresnel reflectance R at the
+// sheet's ior, as Mitsuba's `thindielectric`; the rest, 1 - R', is transmitted straight through.
+float fresnel_thin(float cos_i, float ior) {
+    float r = fresnel_dielectric(cos_i, 1.0 / ior);
+    return r < 1.0 ? 2.0 * r / (1.0 + r) : 1.0;
+}
+
 // Whether this pipeline can see Fresnel glass at all. The pipelines of the lens-ray loops
 // (primary/trace, secondary/trace) are built with it false for frames without the Fresnel mode,
 // so that the driver folds the second ray away: on a device that runs both sides of a branch
@@ -136,13 +146,16 @@ layout(constant_id = 0) const bool FRESNEL_PIPELINE = true;
 // The rays a specular surface sends, one or two: a mirror reflects; a refractor refracts (the
 // paper's rule), or reflects under total internal reflection; with FLAG_FRESNEL a refractor
 // sends both, ray 0 reflected with weight F (the Fresnel reflectance) and ray 1 refracted with
-// weight 1 - F. Weights are derived on use (ray_weight), not stored: the struct is live across
+// weight 1 - F. A thin-walled refractor (MATERIAL_FLAG_THIN) passes the ray straight through,
+// tinted, and in the Fresnel mode reflects by the sheet's reflectance (the reference tracer's
+// rule, which it writes out itself). Weights are derived on use (ray_weight), not stored: the struct is live across
 // the lens-ray loops.
 struct SpecularRays {
     uint count;
     vec3 dir0, dir1;
     bool through0;  // ray 0 continues on the far side (refracted); ray 1 always does
     float fresnel;  // F, when count is 2
+    bool thin;      // a thin-walled sheet: its reflection is not tinted
 };
 
 // The rays to loop over: 1 in a pipeline without Fresnel glass, where it is then a constant.
@@ -155,6 +168,7 @@ bool ray_through(SpecularRays r, uint i) { return i == 0u ? r.through0 : true; }
 // `w`: specular_weight of the surface.
 vec3 ray_weight(SpecularRays r, uint i, vec3 w) {
     if (r.count < 2u) return w;
+    if (i == 0u && r.thin) return vec3(r.fresnel);
     return w * (i == 0u ? r.fresnel : 1.0 - r.fresnel);
 }
 
@@ -165,12 +179,28 @@ SpecularRays specular_rays(Surface s, Material m, vec3 dir) {
     r.dir1 = r.dir0;
     r.through0 = false;
     r.fresnel = 1.0;
+    r.thin = false;
     if (m.kind != MATERIAL_REFRACTOR) return r;
+    bool fresnel = FRESNEL_PIPELINE && (scene.counts.w & FLAG_FRESNEL) != 0u;
+    if ((m.flags & MATERIAL_FLAG_THIN) != 0u) {
+        // Thin-walled: straight through (tinted by specular_weight); in the Fresnel mode the
+        // sheet's reflectance (fresnel_thin) reflects, untinted.
+        r.thin = true;
+        r.dir1 = dir;
+        if (!fresnel) {
+            r.dir0 = dir;
+            r.through0 = true;
+            return r;
+        }
+        r.count = 2u;
+        r.fresnel = fresnel_thin(-dot(dir, s.normal), m.ior);
+        return r;
+    }
     float eta = s.front ? 1.0 / m.ior : m.ior;
     vec3 t = refract(dir, s.normal, eta);
     if (dot(t, t) == 0.0) return r;  // total internal reflection
     t = normalize(t);
-    if (!FRESNEL_PIPELINE || (scene.counts.w & FLAG_FRESNEL) == 0u) {
+    if (!fresnel) {
         r.dir0 = t;
         r.through0 = true;
         return r;
@@ -196,13 +226,6 @@ vec3 transmittance(vec3 sigma, float t) {
     return exp(-sigma * t);
 }
 
-// Reflectance of a thin-walled sheet (both faces and every internal reflection between them,
-// without absorption): R' = 2R / (1 + R) for the single-interface Fresnel reflectance R at the
-// sheet's ior, as Mitsuba's `thindielectric`; the rest, 1 - R', is transmitted straight through.
-float fresnel_thin(float cos_i, float ior) {
-    float r = fresnel_dielectric(cos_i, 1.0 / ior);
-    return r < 1.0 ? 2.0 * r / (1.0 + r) : 1.0;
-}
 
 // Start of a ray leaving surface `s`: nudged off the surface, to the side the ray goes, by a
 // distance relative to the coordinates' magnitude (float spacing grows with it).

@@ -74,7 +74,9 @@ struct ClusterAccum {
     vec4 up;
 };
 
+#ifndef CLASSIFY_BOUNCE_RAYS
 layout(std430, set = 1, binding = 0) readonly buffer CameraLayers { uint64_t layers[]; };
+#endif
 layout(std430, set = 1, binding = 1) buffer SpecularPixels { SpecularPixel points[]; };
 // Zero-filled before every classification: every field's empty value is 0.
 layout(std430, set = 1, binding = 2) buffer Work {
@@ -165,5 +167,32 @@ float from_fixed_mean(uint64_t sum, uint count, uint a) {
 }
 
 #define ADD_FIXED(field, v) atomicAdd(field, uint64_t(v))
+
+bool finite3(vec3 x) { return !any(isnan(x)) && !any(isinf(x)); }
+
+// Writes record `slot` (kind CLUSTER_REFLECT or CLUSTER_REFRACT; `valid` false for a record
+// without a ray) and, when its point and direction are usable, adds it to its polyhedron
+// face's count, sums and bounds, and to the bounds of all positions.
+void write_record(uint slot, vec3 position, uint pixel, vec3 d, uint kind, bool valid) {
+    valid = valid && finite3(position) && finite3(d) && dot(d, d) > 0.25;
+    uint face = valid ? polyhedron_face(d, params.polyhedron) : 0u;
+    uint state = kind | (valid ? STATE_VALID : 0u) | (face << STATE_FACE_SHIFT) | (STATE_NO_CLUSTER << STATE_CLUSTER_SHIFT);
+    SpecularPixel r = SpecularPixel(position, pixel, d, state);
+    points[slot] = r;
+    if (!valid) return;
+
+    atomicAdd(work.valid, 1u);
+    atomicAdd(work.faces[face].count, 1u);
+    for (uint a = 0u; a < 3u; ++a) {
+        ATOMIC_MAX_FLOAT(work.gmax_bits[a], position[a]);
+        ATOMIC_MIN_FLOAT(work.gmin_bits[a], position[a]);
+    }
+    for (uint a = 0u; a < FEATURES; ++a) {
+        float x = a < 3u ? position[a] : d[a - 3u];
+        ADD_FIXED(work.faces[face].sum[a], to_fixed(r, a));
+        ATOMIC_MAX_FLOAT(work.faces[face].max_bits[a], x);
+        ATOMIC_MIN_FLOAT(work.faces[face].min_bits[a], x);
+    }
+}
 
 #endif

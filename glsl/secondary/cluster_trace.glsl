@@ -4,7 +4,8 @@
 // cluster's, and the camera's layers in set 1) and common/marks.glsl (set 2, bindings 0 to 3),
 // and declares the rest of set 2:
 //   4: the cluster's layer texels, 5: its depth pyramid, 6: its marked pixels,
-//   7: a batch of its secondary rays, 8: their results.
+//   7: a batch of its secondary rays, 8: their results; for paths of several bounces
+//   9: the next bounce's rays, 10: the later bounces' sums, 11: a bounce's ray origins.
 // Every pass that includes it declares its own workgroup size. Host side:
 // engine/src/secondary/trace.rs.
 //
@@ -25,9 +26,15 @@
     uint marked_begin;    /* the batch's range of the cluster's marked pixels */ \
     uint marked_end; \
     uint ray_capacity;    /* rays a batch holds at most */ \
-    uint cluster_narrowing; /* footprint narrowing iterations of a secondary ray */
+    uint cluster_narrowing; /* footprint narrowing iterations of a secondary ray */ \
+    uint bounce;          /* specular interactions the traced rays have taken (1: the first) */ \
+    uint bounces;         /* RenderSettings::bounces */ \
+    uint next_capacity;   /* rays next_rays holds */
+
+#extension GL_EXT_shader_atomic_int64 : require
 
 #include "primary/lens_trace.glsl"
+#include "common/queued_ray.glsl"
 #include "common/marks.glsl"
 #include "common/pyramid.glsl"
 
@@ -38,7 +45,8 @@ layout(std430, set = 2, binding = 5) readonly buffer ClusterPyramid { uint clust
 // The secondary rays' counters in `sstats` (common/marks.glsl): [0] rays, [1] hits, [2] misses,
 // [3] rays outside the frustum, [4] steps of their walks (pyramid blocks, or pixels of the unit
 // walk), [5] unused, [6] pixels whose layers were tested, [7] layer texels read, [8] exact
-// triangle tests, [9] pyramid texels read, [10] unused.
+// triangle tests, [9] pyramid texels read, [10] later bounces' radiance that was not
+// finite (add_deep).
 
 // Counters [0, 10) tallied per invocation, added once (flush_secondary_tallies), as the lens
 // rays' (primary/lens_trace.glsl).
@@ -61,12 +69,8 @@ void flush_secondary_tallies() {
 // then their pixel indices.
 layout(std430, set = 2, binding = 6) buffer MarkedPixels { uint marked_pixels[]; };
 // A batch of the cluster's secondary rays (secondary/spawn.comp appends them): where each
-// starts, its direction and its weight, and the slot of its radiance in `ray_results`.
-struct QueuedRay {
-    vec4 origin_slot;  // xyz: origin; w: slot, as bits
-    vec4 dir;
-    vec4 weight;
-};
+// starts, its direction, medium and weight, and the slot of its radiance in `ray_results`. In
+// the later bounces' passes, the bounce's queue (slots there are output pixels).
 layout(std430, set = 2, binding = 7) buffer RayQueue {
     uint queue_count;
     uint _queue_pad0, _queue_pad1, _queue_pad2;
@@ -75,6 +79,23 @@ layout(std430, set = 2, binding = 7) buffer RayQueue {
 // Per slot of the batch (marked pixel of the range, sample, ray of the sample): the ray's
 // weighted radiance, and w = 1 where the slot holds a ray of this cluster (0 otherwise).
 layout(std430, set = 2, binding = 8) buffer RayResults { vec4 ray_results[]; };
+
+// Specular paths of several bounces (engine/src/secondary/bounces.rs; `RenderSettings::bounces`
+// above 1): a specular surface that a secondary ray meets before the cap queues the rays it
+// sends in `next_rays` (9) for the next bounce's clusters, instead of taking the environment;
+// the later bounces add their radiance to `deep_accum` (10), per output pixel three 64-bit
+// fixed-point sums (DEEP_SCALE), integer atomics so that the sums do not depend on the order
+// the rays run in; `bounce_points` (11) are the bounce's rays' origins and clusters
+// (secondary/surface_points.comp). A frame of one bounce binds stand-ins and is built with
+// MULTI_BOUNCE false, which folds all of it away.
+layout(std430, set = 2, binding = 9) buffer NextRays {
+    uint next_count;  // rays queued, those past `params.next_capacity` dropped but counted
+    uint _next_pad0, _next_pad1, _next_pad2;
+    QueuedRay next_rays[];
+};
+layout(std430, set = 2, binding = 10) buffer DeepAccum { uint64_t deep_accum[]; };
+layout(std430, set = 2, binding = 11) readonly buffer BouncePoints { vec4 bounce_points[]; };
+layout(constant_id = 8) const bool MULTI_BOUNCE = false;
 
 // Slot of ray k of sample s of the i-th marked pixel of the batch.
 uint ray_slot(uint i, uint s, uint k) {
@@ -292,6 +313,76 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     stally_6 += tests;
     if (hit) stally_1 += 1u; else stally_2 += 1u;
     return best;
+}
+
+// --- Specular paths of several bounces ---------------------------------------------------
+
+float max3(vec3 v) { return max(v.x, max(v.y, v.z)); }
+
+// Beer-Lambert transmittance over t of the ray's medium (1 outside every volume).
+vec3 medium_transmittance(uint medium, float t) {
+    if (medium == NO_MEDIUM) return vec3(1.0);
+    vec3 sigma = materials[medium].absorption.xyz;
+    return max3(sigma) > 0.0 ? transmittance(sigma, t) : vec3(1.0);
+}
+
+// Past a path's first specular hit, a ray whose weight is below this takes the environment in
+// its direction instead of being queued, as the reference tracer's MIN_BRANCH_WEIGHT.
+const float MIN_QUEUED_WEIGHT = 1.0 / 1024.0;
+
+void queue_next_ray(vec3 origin, vec3 dir, vec3 weight, uint pixel, uint medium, bool through) {
+    uint q = atomicAdd(next_count, 1u);
+    if (q < params.next_capacity) {
+        uint kind = through || medium != NO_MEDIUM ? CLUSTER_REFRACT : CLUSTER_REFLECT;
+        next_rays[q] = QueuedRay(vec4(origin, uintBitsToFloat(pixel)), vec4(dir, uintBitsToFloat(medium)), vec4(weight, uintBitsToFloat(kind)));
+    }
+}
+
+// A specular hit of a ray of weight `weight` in medium `medium` (for output pixel `pixel`)
+// before the bounce cap: the reference tracer's rule for the rays the surface sends (reflected,
+// refracted with total internal reflection, thin-walled straight through, two in the Fresnel
+// mode: specular_rays), each queued for the next bounce with its weight and medium. Returns the radiance taken
+// here: that of a branch too faint to queue.
+vec3 continue_path(Surface s, Material m, vec3 d, vec3 weight, uint medium, uint pixel) {
+    SpecularRays r = specular_rays(s, m, d);
+    vec3 w = specular_weight(s, m);
+    uint n = ray_count(r);
+    vec3 d0 = r.dir0, d1 = r.dir1, w0 = ray_weight(r, 0u, w), w1 = ray_weight(r, 1u, w);
+    bool t0 = r.through0;
+    bool volume = m.kind == MATERIAL_REFRACTOR && !r.thin;
+    uint inside = s.front ? s.material : NO_MEDIUM;
+    uint m0 = t0 && volume ? inside : medium;
+    w0 *= weight;
+    if (n < 2u) {
+        queue_next_ray(offset_origin(s, t0), d0, w0, pixel, m0, t0);
+        return vec3(0.0);
+    }
+    // Ray 1 always continues on the far side. The fainter of the two is dropped to the
+    // environment below MIN_QUEUED_WEIGHT.
+    w1 *= weight;
+    uint m1 = volume ? inside : medium;
+    bool keep0 = max3(w0) > max3(w1) || max3(w0) >= MIN_QUEUED_WEIGHT;
+    bool keep1 = max3(w1) >= max3(w0) || max3(w1) >= MIN_QUEUED_WEIGHT;
+    vec3 c = vec3(0.0);
+    if (keep0) queue_next_ray(offset_origin(s, t0), d0, w0, pixel, m0, t0); else c += w0 * env_radiance(d0);
+    if (keep1) queue_next_ray(offset_origin(s, true), d1, w1, pixel, m1, true); else c += w1 * env_radiance(d1);
+    return c;
+}
+
+// Fixed-point scale of `deep_accum`: 2^-24 of radiance per unit.
+const float DEEP_SCALE = 16777216.0;
+
+// Adds a later bounce's radiance to its pixel's sums; a value that is not finite is counted
+// (secondary counter 10) and dropped.
+void add_deep(uint pixel, vec3 c) {
+    if (any(isnan(c)) || any(isinf(c))) {
+        atomicAdd(sstats[10], 1u);
+        return;
+    }
+    for (uint k = 0u; k < 3u; ++k) {
+        uint64_t v = uint64_t(clamp(c[k], 0.0, 1.0e9) * DEEP_SCALE + 0.5);
+        if (v != 0ul) atomicAdd(deep_accum[3u * pixel + k], v);
+    }
 }
 
 #endif

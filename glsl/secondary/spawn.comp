@@ -30,13 +30,17 @@ void main() {
         PrimaryHit h = trace_lens_ray(lens, image_point, tile_bound_buf[bounds + sector_of(lens, clamp(SECTORS, 1u, 16u))]);
         SpecularRays r;
         if (!specular_hit(h, r)) continue;
-        vec3 w = specular_weight(h.surface, materials[h.surface.material]);
+        Material m = materials[h.surface.material];
+        vec3 w = specular_weight(h.surface, m);
+        // A refracted ray entering a volume refractor travels in its medium (trace.comp weights
+        // it by the transmittance).
+        bool volume = m.kind == MATERIAL_REFRACTOR && (m.flags & MATERIAL_FLAG_THIN) == 0u && h.surface.front;
         for (uint k = 0u; k < ray_count(r); ++k) {
             vec3 d = ray_dir(r, k);
             if (assign_cluster(h.surface.position, d) != c) continue;
             uint q = atomicAdd(queue_count, 1u);
             if (q < params.ray_capacity) {
-                queue[q] = QueuedRay(vec4(offset_origin(h.surface, ray_through(r, k)), uintBitsToFloat(ray_slot(i, s, k))), vec4(d, 0.0), vec4(ray_weight(r, k, w), 0.0));
+                queue[q] = QueuedRay(vec4(offset_origin(h.surface, ray_through(r, k)), uintBitsToFloat(ray_slot(i, s, k))), vec4(d, uintBitsToFloat(volume && ray_through(r, k) ? h.surface.material : NO_MEDIUM)), vec4(ray_weight(r, k, w), 0.0));
             }
         }
     }

@@ -20,8 +20,6 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 #include "common/shading.glsl"
 #include "common/bvh.glsl"
 
-bool finite3(vec3 x) { return !any(isnan(x)) && !any(isinf(x)); }
-
 // Barycentrics (of vertices 1 and 2) of point p on triangle tri's plane, clamped into it.
 vec2 clamped_barycentrics(uint tri, vec3 p) {
     vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
@@ -80,28 +78,6 @@ void main() {
     uint slot = atomicAdd(work.total, fresnel_glass ? 2u : 1u);
     for (uint i = 0u; i < (fresnel_glass ? 2u : 1u); ++i) {
         if (slot + i >= params.point_count) return;
-        vec3 d = ray_dir(rays, i);
-        bool through = ray_through(rays, i);
-        bool valid = i < rays.count && finite3(s.position) && finite3(d) && dot(d, d) > 0.25;
-        uint poly = params.polyhedron;
-        uint face = valid ? polyhedron_face(d, poly) : 0u;
-        uint state = (through ? CLUSTER_REFRACT : CLUSTER_REFLECT) | (valid ? STATE_VALID : 0u) | (face << STATE_FACE_SHIFT) |
-                     (STATE_NO_CLUSTER << STATE_CLUSTER_SHIFT);
-        SpecularPixel r = SpecularPixel(s.position, px.y * params.width + px.x, d, state);
-        points[slot + i] = r;
-        if (!valid) continue;
-
-        atomicAdd(work.valid, 1u);
-        atomicAdd(work.faces[face].count, 1u);
-        for (uint a = 0u; a < 3u; ++a) {
-            ATOMIC_MAX_FLOAT(work.gmax_bits[a], s.position[a]);
-            ATOMIC_MIN_FLOAT(work.gmin_bits[a], s.position[a]);
-        }
-        for (uint a = 0u; a < FEATURES; ++a) {
-            float x = a < 3u ? s.position[a] : d[a - 3u];
-            ADD_FIXED(work.faces[face].sum[a], to_fixed(r, a));
-            ATOMIC_MAX_FLOAT(work.faces[face].max_bits[a], x);
-            ATOMIC_MIN_FLOAT(work.faces[face].min_bits[a], x);
-        }
+        write_record(slot + i, s.position, px.y * params.width + px.x, ray_dir(rays, i), ray_through(rays, i) ? CLUSTER_REFRACT : CLUSTER_REFLECT, i < rays.count);
     }
 }

@@ -1,10 +1,12 @@
 #version 460
 // Pass `secondary/trace`: the second step of a ray batch of cluster `params.cluster` (the
 // paper's section 3.4): one invocation per secondary ray that secondary/spawn.comp queued,
-// traced against the cluster's layered image. A diffuse hit takes its shading, a specular one
-// the environment in the reflected direction, a miss the environment (the one-bounce rule);
-// the radiance, weighted, goes to the ray's slot for secondary/gather.comp. Recorded by
-// engine/src/secondary/trace.rs.
+// traced against the cluster's layered image. A diffuse hit takes its shading, a miss the
+// environment; a specular hit the environment in the reflected direction (the one-bounce rule),
+// or, with paths of several bounces (MULTI_BOUNCE), queues the rays it sends for the next
+// bounce (engine/src/secondary/bounces.rs). Inside a volume the radiance is weighted by the
+// segment's transmittance. The radiance, weighted, goes to the ray's slot for
+// secondary/gather.comp. Recorded by engine/src/secondary/trace.rs.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 
@@ -12,23 +14,33 @@ layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 #include "secondary/cluster_trace.glsl"
 
-vec3 secondary_radiance(vec3 o, vec3 d) {
+// The output pixel of a batch's result slot (spawn.comp's ray_slot).
+uint slot_pixel(uint slot) {
+    uint per_pixel = (params.sample_end - params.sample_begin) * (FRESNEL_PIPELINE ? 2u : 1u);
+    return marked_pixels[1u + params.marked_begin + slot / per_pixel];
+}
+
+vec3 secondary_radiance(QueuedRay ray) {
+    vec3 o = ray.origin_slot.xyz, d = ray.dir.xyz;
+    uint medium = floatBitsToUint(ray.dir.w);
     // The ray starts nudged off its surface; t_min keeps it off that surface's own triangles.
     SecondaryHit h = trace_cluster_ray(clusters[params.cluster], o, d, 1e-5);
-    if (!h.hit) return env_radiance(d);
+    vec3 w = ray.weight.xyz;
+    if (medium != NO_MEDIUM) w *= medium_transmittance(medium, h.hit ? h.t : INF);
+    if (!h.hit) return w * env_radiance(d);
     vec2 uv = h.exact ? vec2(h.u, h.v) : plane_barycentrics(h.tri, o, d, h.t, 1.0);
     Surface s = surface_at(h.tri, uv.x, uv.y, d);
     Material m = materials[s.material];
-    if (!is_specular(m)) return shade_diffuse(s, m);
-    return env_radiance(reflect(d, s.normal));
+    if (!is_specular(m)) return w * shade_diffuse(s, m);
+    if (MULTI_BOUNCE) return continue_path(s, m, d, w, medium, slot_pixel(floatBitsToUint(ray.origin_slot.w)));
+    return w * env_radiance(reflect(d, s.normal));
 }
 
 void main() {
     uint q = gl_GlobalInvocationID.x;
     if (q < min(queue_count, params.ray_capacity)) {
         QueuedRay ray = queue[q];
-        vec3 col = ray.weight.xyz * secondary_radiance(ray.origin_slot.xyz, ray.dir.xyz);
-        ray_results[floatBitsToUint(ray.origin_slot.w)] = vec4(col, 1.0);
+        ray_results[floatBitsToUint(ray.origin_slot.w)] = vec4(secondary_radiance(ray), 1.0);
     }
     flush_secondary_tallies();
 }

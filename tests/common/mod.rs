@@ -98,8 +98,8 @@ pub fn project(cam: &dofray_engine::scene::Camera, width: u32, height: u32, p: g
     ((ndc_x + 1.0) * 0.5 * width as f32, (1.0 - ndc_y) * 0.5 * height as f32)
 }
 
-/// Renders `scene` with the layered tracer (the settings' other fields as given) and with the
-/// reference tracer at one bounce (the layered tracer's model, so that their difference is the
+/// Renders `scene` with the layered tracer and with the reference tracer, both at one bounce
+/// (the settings' other fields as given) (the layered tracer's model, so that their difference is the
 /// image-space method's error alone) on one engine, validation on; returns (layered, reference). Fails on any
 /// validation message, on NaN radiance, and on a lens ray that ran into the DDA step cap.
 pub fn layered_and_reference(scene: &Scene, s: &RenderSettings) -> (Frame, Frame) {
@@ -107,7 +107,7 @@ pub fn layered_and_reference(scene: &Scene, s: &RenderSettings) -> (Frame, Frame
     let mut e = engine();
     e.set_scene(scene).unwrap();
     let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, bounces: 1, ..s.clone() }, None).unwrap();
-    let l = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Layered, ..s.clone() }, None).unwrap();
+    let l = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Layered, bounces: 1, ..s.clone() }, None).unwrap();
     assert_silent(&e);
     assert_eq!(l.nonfinite_samples, 0, "NaN or infinite radiance in the layered image");
     let st = l.trace_stats.expect("layered frames report trace statistics");
@@ -124,3 +124,55 @@ pub fn frame_bits(f: &Frame) -> Vec<u32> {
 pub fn psnr(a: &Frame, b: &Frame) -> f64 {
     dofray_engine::metrics::psnr(&Image::from(a), &Image::from(b)).unwrap()
 }
+
+/// Two parallel mirrors at x = -1 and x = +1 facing each other along a corridor down -Z, a red
+/// unlit sphere in it at (0.5, 0, -10), the camera at the origin looking down the corridor.
+pub const FACING_MIRRORS: &str = r#"
+[camera]
+position = [0.0, 0.0, 0.0]
+target = [0.0, 0.0, -1.0]
+yfov_degrees = 6.0
+aperture_radius = 0.0
+[environment]
+type = "constant"
+color = [0.1, 0.1, 0.1]
+[[object]]
+name = "left mirror"
+shape = "plane"
+size = [10.0, 60.0]
+rotate_degrees = [0.0, 0.0, -90.0]
+translate = [-1.0, 0.0, -20.0]
+material = { kind = "mirror", base_color = [1.0, 1.0, 1.0] }
+[[object]]
+name = "right mirror"
+shape = "plane"
+size = [10.0, 60.0]
+rotate_degrees = [0.0, 0.0, 90.0]
+translate = [1.0, 0.0, -20.0]
+material = { kind = "mirror", base_color = [1.0, 1.0, 1.0] }
+[[object]]
+name = "red sphere"
+shape = "sphere"
+radius = 0.3
+segments = 48
+translate = [0.5, 0.0, -10.0]
+material = { kind = "unlit", base_color = [1.0, 0.0, 0.0] }
+"#;
+
+/// A closed mirror box (albedo 0.9) around a camera with a lens, under a constant environment of
+/// 0.5: every path bounces until the cap, L a^N after N reflections.
+pub const MIRROR_BOX: &str = r#"
+[camera]
+position = [0.0, 0.0, 0.0]
+target = [0.3, 0.2, -1.0]
+yfov_degrees = 60.0
+aperture_radius = 0.05
+focus_distance = 1.0
+[environment]
+type = "constant"
+color = [0.5, 0.5, 0.5]
+[[object]]
+shape = "box"
+size = [2.0, 1.5, 3.0]
+material = { kind = "mirror", base_color = [0.9, 0.9, 0.9] }
+"#;

@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use dofray_engine::vk::{context, shaders, DeviceSelector};
 use value_args::{CullArg, DepthBoundsArg, GlassArg, HitTestArg, TracerArg};
-use dofray_engine::{image_io, scene, Engine, EngineDesc, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
+use dofray_engine::{image_io, scene, Engine, EngineDesc, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings};
 
 #[derive(Parser)]
 #[command(name = "dofray", version, about = "Depth of field through mirrors and glass, on Vulkan compute")]
@@ -92,8 +92,8 @@ struct RenderArgs {
     /// by the Fresnel reflectance.
     #[arg(long, value_enum, default_value_t = GlassArg::Refract)]
     glass: GlassArg,
-    /// Reference tracer: specular interactions a path may take (1: the paper's one bounce,
-    /// which the layered tracer keeps).
+    /// Specular interactions a path may take, both tracers (1: the paper's one bounce; the
+    /// layered tracer clusters and traces each later bounce's rays as it does the first's).
     #[arg(long, default_value_t = dofray_engine::settings::DEFAULT_BOUNCES)]
     bounces: u32,
     #[arg(long, default_value_t = 0)]
@@ -340,11 +340,7 @@ fn render(args: RenderArgs) -> CliResult {
     let png = args.output.with_extension("png");
     image_io::write_png(&png, &image_io::Image::from(&frame))?;
     println!("{} x {}, {} lens samples, {} triangles, focus at {:.3} m", frame.width, frame.height, settings.lens_samples, scene.triangles.len(), frame.focus_distance);
-    match settings.tracer {
-        Tracer::Reference => println!("specular paths of up to {} bounces", settings.bounces),
-        // Said, not refused: --bounces has a default that suits the reference.
-        Tracer::Layered => println!("one specular bounce (the layered tracer's model; --bounces applies to the reference tracer)"),
-    }
+    println!("specular paths of up to {} bounces", settings.bounces);
     for t in &frame.timings {
         println!("  {:<24} {:>10.2} ms  (x{})", t.name, t.ms, t.count);
     }
@@ -384,6 +380,15 @@ fn render(args: RenderArgs) -> CliResult {
                 "    cluster {i:>2}: {:>6} members, {:>7} triangles set up, {:>8} fragments, {:>7} texels kept; build {:>7.2} ms, trace {:>8.2} ms",
                 info.members, w.triangles, w.fragments, w.layer_texels, w.build_ms, w.trace_ms
             );
+        }
+        for b in &s.later_bounces {
+            println!(
+                "  bounce {}: {} rays, {} clusters; classification {:.2} ms, images {:.2} ms, trace {:.2} ms",
+                b.bounce, b.rays, b.clusters, b.classify_ms, b.build_ms, b.trace_ms
+            );
+        }
+        if s.stats.nonfinite_bounces > 0 {
+            println!("  later bounces: {} radiance values not finite (dropped)", s.stats.nonfinite_bounces);
         }
         let c = &s.culls;
         let pct = |a: u64, b: u64| 100.0 * a as f64 / b.max(1) as f64;

@@ -116,7 +116,10 @@ fn same_view_rendered(tracer: &str, present: &str, tag: u32) {
         &x,
         &d,
         "f1 click 80 62\n",
-        &["--size", "160x120", "--spp", "8", "--batch", "3", "--tracer", tracer, "--present", present, "--no-readout", "--frames", "8", "--screenshot", shot.to_str().unwrap()],
+        // One bounce: a layered frame's later bounces cluster the rays of each batch of samples
+        // (engine/src/secondary/bounces.rs), so their sums over batches differ from one render's
+        // by the method's error, not by rounding (tests/progressive.rs measures how much).
+        &["--size", "160x120", "--spp", "8", "--batch", "3", "--bounces", "1", "--tracer", tracer, "--present", present, "--no-readout", "--frames", "8", "--screenshot", shot.to_str().unwrap()],
     );
     assert!(stdout.contains("converged: 8 samples"), "{stdout}");
     assert!(stdout.contains(&format!("present: {present}")), "{stdout}");
@@ -132,7 +135,7 @@ fn same_view_rendered(tracer: &str, present: &str, tag: u32) {
     // `dofray render` of the same view at the same sample count: the same bits.
     let render = d.join("render.exr");
     let out = dofray()
-        .args(["render", "--size", "160x120", "--spp", "8", "--tracer", tracer, "--focus", &format!("{focus:?}"), "-o"])
+        .args(["render", "--size", "160x120", "--spp", "8", "--bounces", "1", "--tracer", tracer, "--focus", &format!("{focus:?}"), "-o"])
         .arg(&render)
         .output()
         .unwrap();

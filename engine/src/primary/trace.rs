@@ -124,7 +124,7 @@ impl TraceStats {
 }
 
 /// What a lens-ray pipeline (`primary/trace`, `secondary/trace`) is specialized for: the
-/// specialization constants 0 to 6 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
+/// specialization constants 0 to 8 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
 /// glsl/primary/trace.comp and glsl/secondary/cluster_trace.glsl. Each frame uses the variant of its settings and scene, whose
 /// kernel carries no code for the others.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -147,6 +147,9 @@ pub struct LensVariant {
     pub camera_pyramid: bool,
     /// Lens rays walk the camera's pyramid hierarchically (`CAMERA_HIERARCHICAL`).
     pub camera_hierarchical: bool,
+    /// Secondary rays' specular hits queue the next bounce's rays (`MULTI_BOUNCE`:
+    /// `RenderSettings::bounces` above 1); false folds the code away.
+    pub multi_bounce: bool,
 }
 
 impl LensVariant {
@@ -161,17 +164,18 @@ impl LensVariant {
             sectors: settings.layered.sectors,
             camera_pyramid: settings.layered.depth_bounds == crate::primary::DepthBounds::Pyramid,
             camera_hierarchical: settings.layered.hierarchical_walk,
+            multi_bounce: settings.bounces > 1,
         }
     }
 
-    /// The values of constant_id 0 to 7.
-    pub fn constants(&self) -> [u32; 8] {
+    /// The values of constant_id 0 to 8.
+    pub fn constants(&self) -> [u32; 9] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32]
     }
 }
 

@@ -62,6 +62,9 @@ pub const UPDATE_PASS: &str = "secondary/classify_update";
 pub const VIEWS_PASS: &str = "secondary/classify_views";
 /// Pass that measures each member's extent in its cluster's view (step-back, depth, cone).
 pub const EXTENT_PASS: &str = "secondary/classify_extent";
+/// Pass that makes a later bounce's queued rays the records to cluster (instead of layer 0's
+/// specular pixels).
+pub const RAYS_PASS: &str = "secondary/classify_rays";
 
 /// Bytes of the work buffer (`Work` in glsl/secondary/classify.glsl, about 35 KB; the layout
 /// test checks that it fits).
@@ -226,6 +229,7 @@ pub struct Classifier {
     update: ComputePipeline,
     views: ComputePipeline,
     extent: ComputePipeline,
+    rays: ComputePipeline,
     arena: DescriptorArena,
 }
 
@@ -243,6 +247,7 @@ impl Classifier {
             update: pipeline(UPDATE_PASS)?,
             views: pipeline(VIEWS_PASS)?,
             extent: pipeline(EXTENT_PASS)?,
+            rays: pipeline(RAYS_PASS)?,
             arena: DescriptorArena::new(ctx, 4)?,
         })
     }
@@ -348,15 +353,79 @@ impl Classifier {
         let groups = total.div_ceil(64);
         let max_x = ctx.limits.max_compute_work_group_count[0].min(65535);
         p.row_groups = groups.min(max_x);
-        let per_point = [p.row_groups * 64, groups.div_ceil(p.row_groups), 1];
         let mut rec = gpu.commands.begin(ctx)?;
         rec.fill(work.raw, 0);
         rec.fill(records.raw, 0);
         rec.barrier();
-        let pass = |rec: &mut Recorder, name: &str, pipeline: &ComputePipeline, params: &ClassifyParams, invocations: [u32; 3]| {
-            rec.pass(name, pipeline, &sets, params, Grid::Threads(invocations));
+        rec.pass(SPECULAR_PASS, &self.specular, &sets, &ClassifyParams { mode: MODE_WRITE, ..p }, Grid::Threads([width, height, 1]));
+        let parts = self.cluster_records(gpu, rec, &sets, p, settings, table, &readback, &work, timings)?;
+        Ok((parts, Some(records)))
+    }
+
+    /// Clusters a later bounce's `count` queued rays (`rays`: a queue of `QueuedRay`s after its
+    /// 16-byte header, glsl/common/queued_ray.glsl) as the first bounce clusters layer 0's
+    /// specular pixels: record i is ray i (its `pixel` the ray's index). The records are kept
+    /// (`Classification::pixels`), for the rays' clusters.
+    pub fn classify_rays(&mut self, gpu: &mut Gpu, rays: &Buffer, count: u32, settings: &ClusterSettings) -> Result<Classification> {
+        settings.validate()?;
+        if count == 0 {
+            return Err(Error::Usage("classify_rays: no rays to classify".into()));
+        }
+        let scene = gpu.scene.ok_or_else(|| Error::Usage("no scene: call set_scene first".into()))?;
+        let ctx = gpu.ctx;
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
+        let table = gpu.memory.create_buffer("secondary.cluster_table", TABLE_BYTES, storage, MemoryLocation::GpuOnly)?;
+        let work = gpu.memory.create_buffer("secondary.classify_work", WORK_BYTES, storage, MemoryLocation::GpuOnly)?;
+        let readback = gpu.memory.create_buffer(READBACK, TABLE_BYTES + WORK_HEADER_BYTES, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
+        let records = gpu.memory.create_buffer("secondary.bounce_records", count as u64 * 32, storage, MemoryLocation::GpuOnly)?;
+        let mut p = ClassifyParams {
+            point_count: count,
+            polyhedron: settings.polyhedron.code(),
+            target_clusters: settings.target_clusters,
+            max_per_face: settings.max_per_face,
+            row_groups: 1,
+            tan_half_fov: (settings.fov_degrees.to_radians() * 0.5).tan(),
+            dir_weight: settings.dir_weight,
+            ..Default::default()
         };
-        pass(&mut rec, SPECULAR_PASS, &self.specular, &ClassifyParams { mode: MODE_WRITE, ..p }, [width, height, 1]);
+        let header = ClusterHeader { count: 0, polyhedron: p.polyhedron, scene_scale: 0.0, dir_weight: p.dir_weight };
+        let groups = count.div_ceil(64);
+        p.row_groups = groups.min(ctx.limits.max_compute_work_group_count[0].min(65535));
+        self.arena.reset()?;
+        let scene_set = self.arena.bind(&self.rays, 0, &scene.buffers(false))?;
+        let set = self.arena.bind(&self.rays, 1, &[rays.info(), records.info(), work.info(), table.info()])?;
+        let sets = [scene_set, set];
+        let mut rec = gpu.commands.begin(ctx)?;
+        rec.fill(work.raw, 0);
+        rec.fill(records.raw, 0);
+        rec.fill(table.raw, 0);
+        rec.update(table.raw, 0, bytemuck::bytes_of(&header));
+        rec.barrier();
+        rec.pass(RAYS_PASS, &self.rays, &sets, &p, Grid::Threads([p.row_groups * 64, groups.div_ceil(p.row_groups), 1]));
+        let parts = self.cluster_records(gpu, rec, &sets, p, settings, &table, &readback, &work, Vec::new())?;
+        Ok(Classification::from_parts(parts, table, Some(records)))
+    }
+
+    /// The classification after its records are written (recorded on `rec`): plan, k-means,
+    /// views; submits and reads the table back.
+    #[allow(clippy::too_many_arguments)]
+    fn cluster_records(
+        &self,
+        gpu: &mut Gpu,
+        mut rec: Recorder,
+        sets: &[vk::DescriptorSet; 2],
+        p: ClassifyParams,
+        settings: &ClusterSettings,
+        table: &Buffer,
+        readback: &Buffer,
+        work: &Buffer,
+        mut timings: Vec<PassTiming>,
+    ) -> Result<ClassificationParts> {
+        let groups = p.point_count.div_ceil(64);
+        let per_point = [p.row_groups * 64, groups.div_ceil(p.row_groups), 1];
+        let pass = |rec: &mut Recorder, name: &str, pipeline: &ComputePipeline, params: &ClassifyParams, invocations: [u32; 3]| {
+            rec.pass(name, pipeline, sets, params, Grid::Threads(invocations));
+        };
         pass(&mut rec, PLAN_PASS, &self.plan, &p, [1, 1, 1]);
         pass(&mut rec, HISTOGRAM_PASS, &self.histogram, &p, per_point);
         pass(&mut rec, INIT_PASS, &self.init, &p, [16, 1, 1]);
@@ -376,7 +445,7 @@ impl Classifier {
         let bytes = readback.mapped().expect("host-visible");
         let (header, raw) = parse_table(&bytes[..TABLE_BYTES as usize]);
         let words: [u32; 8] = bytemuck::pod_read_unaligned(&bytes[TABLE_BYTES as usize..][..32]);
-        let parts = ClassificationParts {
+        Ok(ClassificationParts {
             header,
             clusters: raw.iter().map(ClusterInfo::from).collect(),
             raw,
@@ -384,10 +453,10 @@ impl Classifier {
             total_pixels: words[0],
             iterations: words[4],
             timings,
-        };
-        Ok((parts, Some(records)))
+        })
     }
 }
+
 
 /// A classification before its table buffer is moved in.
 struct ClassificationParts {

@@ -36,6 +36,8 @@ pub struct SecondaryReport {
     pub cluster_image_bytes: u64,
     /// What each cluster's layered image and trace cost, in cluster order.
     pub per_cluster: Vec<ClusterWork>,
+    /// What each bounce past the first did (paths of several bounces), in bounce order.
+    pub later_bounces: Vec<super::bounces::BounceReport>,
 }
 
 /// One cluster's share of the secondary stage.
@@ -62,10 +64,14 @@ pub struct SecondaryPasses {
     spawn: PipelineVariants<LensVariant>,
     trace: PipelineVariants<LensVariant>,
     gather: PipelineVariants<LensVariant>,
+    /// The later bounces' passes (engine/src/secondary/bounces.rs).
+    pub(super) bounce_select: PipelineVariants<LensVariant>,
+    pub(super) bounce_trace: PipelineVariants<LensVariant>,
+    pub(super) bounce_resolve: PipelineVariants<LensVariant>,
     surface: ComputePipeline,
     points: ComputePipeline,
     dispatch_args: ComputePipeline,
-    arena: DescriptorArena,
+    pub(super) arena: DescriptorArena,
 }
 
 /// The buffers of one frame's secondary stage.
@@ -77,14 +83,31 @@ pub struct SecondaryFrame {
     per_cluster: Vec<ClusterWork>,
     culls: CullStats,
     marks: Buffer,
-    stats: Buffer,
+    pub(super) stats: Buffer,
     surface: Buffer,
     readback: Buffer,
     /// The primary trace's footprint bounds per 8x8 tile and lens sector.
     tile_bounds: Buffer,
     /// The ray batches' buffers, while `run` traces a cluster.
     batch: Option<RayBatch>,
-    cluster_image: LayerImage,
+    pub(super) cluster_image: LayerImage,
+    /// The later bounces' queue and sums (paths of several bounces), and what they did.
+    pub(super) bounces: BounceBuffers,
+}
+
+/// The buffers that carry a path past its first bounce (engine/src/secondary/bounces.rs).
+pub(super) struct BounceBuffers {
+    /// The next bounce's queue (a header, then `QueuedRay`s), while a bounce traces.
+    pub next: Option<Buffer>,
+    /// Rays `next` holds.
+    pub next_capacity: u32,
+    /// Bound in place of the buffers a pass does not use.
+    pub stand_in: Buffer,
+    /// What each later bounce did.
+    pub report: Vec<super::bounces::BounceReport>,
+    /// Rays a queue was asked to hold past its capacity (the rays past it were dropped): the
+    /// frame is rendered again in parts (`Engine::render`).
+    pub overflow: Option<u64>,
 }
 
 /// The buffers of one cluster's ray batches.
@@ -108,6 +131,9 @@ impl SecondaryPasses {
             spawn: PipelineVariants::new(strace::spawn_pipeline),
             trace: PipelineVariants::new(strace::trace_pipeline),
             gather: PipelineVariants::new(strace::gather_pipeline),
+            bounce_select: PipelineVariants::new(strace::bounce_select_pipeline),
+            bounce_trace: PipelineVariants::new(strace::bounce_trace_pipeline),
+            bounce_resolve: PipelineVariants::new(strace::bounce_resolve_pipeline),
             surface: culls::surface_pipeline(ctx)?,
             points: culls::points_pipeline(ctx)?,
             dispatch_args: crate::vk::indirect::pipeline(ctx)?,
@@ -163,6 +189,7 @@ impl SecondaryPasses {
         // and go around each cluster's build (`run`).
         let mut cluster_image = LayerImage::new(gpu, "secondary.cluster", size, size, &ls, triangles)?;
         cluster_image.release_build_buffers();
+        let stand_in = buffer("secondary.stand_in", 256)?;
         Ok(Some(SecondaryFrame {
             classification,
             surface_points,
@@ -175,12 +202,13 @@ impl SecondaryPasses {
             tile_bounds,
             batch: None,
             cluster_image,
+            bounces: BounceBuffers { next: None, next_capacity: 0, stand_in, report: Vec::new(), overflow: None },
         }))
     }
 
     /// What cull 2 needs of the classification's records (their points and clusters, 16 bytes
     /// each), the records themselves freed: `None` without them (cull 2 off).
-    fn surface_points(&mut self, gpu: &mut Gpu, classification: &mut Classification, timings: &mut Vec<PassTiming>) -> Result<Option<Buffer>> {
+    pub(super) fn surface_points(&mut self, gpu: &mut Gpu, classification: &mut Classification, timings: &mut Vec<PassTiming>) -> Result<Option<Buffer>> {
         let Some(records) = classification.pixels.take() else { return Ok(None) };
         let n = classification.total_pixels;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
@@ -241,7 +269,13 @@ impl SecondaryPasses {
         let most = frame.classification.clusters.iter().enumerate().map(|(c, _)| marked.get(c).copied().unwrap_or(0)).max().unwrap_or(0);
         let capacity = sec.ray_batch;
         let rays = if settings.glass == crate::settings::Glass::Fresnel { 2 } else { 1 };
-        let size = frame.cluster_image.width;
+        let (first, last) = settings.lens_sample_range.unwrap_or((0, n));
+        if variant.multi_bounce {
+            // Every first-bounce ray could send one or two on: the queue holds that many, up to
+            // `SecondarySettings::bounce_rays`.
+            let most_rays: u64 = marked.iter().take(frame.classification.clusters.len()).map(|&m| m as u64 * (last - first) as u64 * rays as u64).sum();
+            frame.allocate_next_queue(gpu, most_rays, sec.bounce_rays)?;
+        }
         for (c, info) in frame.classification.clusters.clone().iter().enumerate() {
             let count = marked.get(c).copied().unwrap_or(0) as u64;
             if count == 0 {
@@ -249,41 +283,7 @@ impl SecondaryPasses {
                 frame.per_cluster.push(ClusterWork::default());
                 continue;
             }
-            // The cluster's compact layered image: cull 1 is the near plane at its closest point.
-            let near = if sec.cull_near { info.near } else { (info.near * 1e-3).max(1e-4) };
-            let view = RasterView { near, ..info.raster_view(size) };
-            let mut work = ClusterWork::default();
-            // Cull 2 needs the cluster's own surface in its view before the peeling.
-            self.arena.reset()?;
-            let records = frame.surface_points.as_ref().filter(|_| sec.cull_surface);
-            if let Some(r) = records {
-                let set = self.arena.bind(&self.surface, 0, &[frame.classification.table.info(), r.info(), frame.surface.info()])?;
-                let cp = CullParams { cluster: c as u32, size, records: frame.classification.total_pixels, ..Default::default() };
-                let mut rec = gpu.commands.begin(ctx)?;
-                rec.barrier();
-                rec.begin_pass(culls::SURFACE_PASS);
-                rec.fill(frame.surface.raw, u32::MAX);
-                rec.barrier();
-                rec.dispatch_linear(&self.surface, &[set], &cp, cp.records.into());
-                rec.end_pass();
-                rec.barrier();
-                let t = gpu.commands.submit_and_wait(rec)?;
-                work.build_ms += total_ms(&t);
-                merge_timings(timings, &t);
-            }
-            let view_culls = ViewCulls {
-                cone: (sec.cull_normal_cone).then(|| culls::cone_cull(info)).flatten(),
-                surface: records.map(|_| frame.surface.info()),
-            };
-            primary.render_culled(gpu, &view, &mut frame.cluster_image, &view_culls)?;
-            frame.cluster_image.release_build_buffers();
-            merge_timings(timings, &rename(&frame.cluster_image.timings, "secondary/layers"));
-            let st = frame.cluster_image.stats;
-            frame.culls.add(&st, gpu.scene.map(|s| s.triangle_count).unwrap_or(0));
-            work.triangles = st.records;
-            work.fragments = st.fragments;
-            work.layer_texels = st.layer_texels;
-            work.build_ms += total_ms(&frame.cluster_image.timings);
+            let mut work = self.build_cluster_image(gpu, primary, frame, BounceImage::First, c, info, settings, timings)?;
             // The batches' buffers come after the build's are gone and go before the next
             // build, so that the two sets never add up.
             frame.allocate_batch(gpu, most, capacity)?;
@@ -298,9 +298,15 @@ impl SecondaryPasses {
             let batch = frame.batch.as_ref().expect("allocated above");
             let (list, queue, results, args) = (&batch.marked_pixels, &batch.queue, &batch.results, &batch.args);
             let args_set = self.arena.bind(&self.dispatch_args, 0, &[queue.info(), args.info()])?;
-            let c_params = ClusterTraceParams { cluster: c as u32, ray_capacity: capacity, ..params };
+            let c_params = ClusterTraceParams {
+                cluster: c as u32,
+                ray_capacity: capacity,
+                bounce: 1,
+                bounces: settings.bounces,
+                next_capacity: frame.bounces.next_capacity,
+                ..params
+            };
             // A progressive frame's range of lens samples (`RenderSettings::lens_sample_range`).
-            let (first, last) = settings.lens_sample_range.unwrap_or((0, n));
             let ranged = strace::batches(count as u32, last - first, rays, capacity, settings.rays_per_submission)
                 .into_iter()
                 .map(|b| strace::Batch { samples: (b.samples.0 + first, b.samples.1 + first), ..b });
@@ -334,7 +340,78 @@ impl SecondaryPasses {
             frame.batch = None;
             frame.per_cluster.push(work);
         }
+        if variant.multi_bounce {
+            self.later_bounces(gpu, primary, frame, scene_set_buffers, camera_set, params, variant, settings, timings)?;
+        }
         Ok(())
+    }
+}
+
+/// Whose records a cluster image's cull 2 draws: the first bounce's (the classification's
+/// surface points), or a later bounce's (its table and its rays' points).
+pub(super) enum BounceImage<'a> {
+    First,
+    Later { table: &'a Buffer, points: &'a Buffer, records: u32 },
+}
+
+impl SecondaryPasses {
+    /// Builds cluster `c`'s compact layered image into the frame's cluster image: cull 2's
+    /// surface, then the culled raster and peeling (cull 1 the near plane at its closest
+    /// point, cull 3 the normal cone); returns what the build cost.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn build_cluster_image(
+        &mut self,
+        gpu: &mut Gpu,
+        primary: &mut PrimaryLayers,
+        frame: &mut SecondaryFrame,
+        records: BounceImage,
+        c: usize,
+        info: &ClusterInfo,
+        settings: &RenderSettings,
+        timings: &mut Vec<PassTiming>,
+    ) -> Result<ClusterWork> {
+        let ctx = gpu.ctx;
+        let sec = &settings.secondary;
+        let size = frame.cluster_image.width;
+        let near = if sec.cull_near { info.near } else { (info.near * 1e-3).max(1e-4) };
+        let view = RasterView { near, ..info.raster_view(size) };
+        let mut work = ClusterWork::default();
+        // Cull 2 needs the cluster's own surface in its view before the peeling.
+        self.arena.reset()?;
+        let (table, points, count) = match records {
+            BounceImage::First => (&frame.classification.table, frame.surface_points.as_ref(), frame.classification.total_pixels),
+            BounceImage::Later { table, points, records } => (table, Some(points), records),
+        };
+        let points = points.filter(|_| sec.cull_surface);
+        if let Some(r) = points {
+            let set = self.arena.bind(&self.surface, 0, &[table.info(), r.info(), frame.surface.info()])?;
+            let cp = CullParams { cluster: c as u32, size, records: count, ..Default::default() };
+            let mut rec = gpu.commands.begin(ctx)?;
+            rec.barrier();
+            rec.begin_pass(culls::SURFACE_PASS);
+            rec.fill(frame.surface.raw, u32::MAX);
+            rec.barrier();
+            rec.dispatch_linear(&self.surface, &[set], &cp, cp.records.into());
+            rec.end_pass();
+            rec.barrier();
+            let t = gpu.commands.submit_and_wait(rec)?;
+            work.build_ms += total_ms(&t);
+            merge_timings(timings, &t);
+        }
+        let view_culls = ViewCulls {
+            cone: (sec.cull_normal_cone).then(|| culls::cone_cull(info)).flatten(),
+            surface: points.map(|_| frame.surface.info()),
+        };
+        primary.render_culled(gpu, &view, &mut frame.cluster_image, &view_culls)?;
+        frame.cluster_image.release_build_buffers();
+        merge_timings(timings, &rename(&frame.cluster_image.timings, "secondary/layers"));
+        let st = frame.cluster_image.stats;
+        frame.culls.add(&st, gpu.scene.map(|s| s.triangle_count).unwrap_or(0));
+        work.triangles = st.records;
+        work.fragments = st.fragments;
+        work.layer_texels = st.layer_texels;
+        work.build_ms += total_ms(&frame.cluster_image.timings);
+        Ok(work)
     }
 }
 
@@ -385,7 +462,60 @@ impl SecondaryFrame {
         let image = &self.cluster_image;
         let batch = self.batch.as_ref().expect("allocated before binding");
         let [table, marks, stats, tiles] = self.marks_set();
-        [table, marks, stats, tiles, image.layers_info(), image.bounds_info(), batch.marked_pixels.info(), batch.queue.info(), batch.results.info()]
+        let b = &self.bounces;
+        let next = b.next.as_ref().unwrap_or(&b.stand_in).info();
+        [
+            table,
+            marks,
+            stats,
+            tiles,
+            image.layers_info(),
+            image.bounds_info(),
+            batch.marked_pixels.info(),
+            batch.queue.info(),
+            batch.results.info(),
+            next,
+            b.stand_in.info(),
+            b.stand_in.info(),
+        ]
+    }
+
+    /// Frees what only the first bounce's clusters need (cull 2's points of the camera's
+    /// specular pixels), before the later bounces allocate theirs.
+    pub(super) fn release_first_bounce(&mut self) {
+        self.surface_points = None;
+    }
+
+    /// Rays the bounce just traced queued for the next (0 without a queue); a count past the
+    /// queue's capacity is kept in `bounces.overflow`.
+    pub(super) fn next_count(&mut self, gpu: &mut Gpu) -> Result<u32> {
+        let Some(next) = &self.bounces.next else { return Ok(0) };
+        let words = gpu.read(next, 0, 4, "secondary.bounce_count_readback")?;
+        let count = u32::from_le_bytes([words[0], words[1], words[2], words[3]]);
+        if count > self.bounces.next_capacity {
+            self.bounces.overflow = Some(self.bounces.overflow.unwrap_or(0).max(count as u64));
+        }
+        Ok(count.min(self.bounces.next_capacity))
+    }
+
+    /// Rays a bounce queue was asked to hold past its capacity, if any (the frame is then
+    /// incomplete: `Engine::render` renders it again in parts).
+    pub fn bounce_overflow(&self) -> Option<(u64, u32)> {
+        self.bounces.overflow.map(|n| (n, self.bounces.next_capacity.max(1)))
+    }
+
+    /// The next bounce's queue, for at most `most` rays and `limit` (its header cleared).
+    pub(super) fn allocate_next_queue(&mut self, gpu: &mut Gpu, most: u64, limit: u32) -> Result<()> {
+        let capacity = most.clamp(1, limit.max(1) as u64) as u32;
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST | vk::BufferUsageFlags::TRANSFER_SRC;
+        self.bounces.next = None;
+        let next = gpu.memory.create_buffer("secondary.bounce_queue", strace::QUEUE_HEADER_BYTES + capacity as u64 * strace::QUEUED_RAY_BYTES, storage, MemoryLocation::GpuOnly)?;
+        let rec = gpu.commands.begin(gpu.ctx)?;
+        rec.fill_range(next.raw, 0, strace::QUEUE_HEADER_BYTES, 0);
+        gpu.commands.submit_and_wait(rec)?;
+        self.bounces.next = Some(next);
+        self.bounces.next_capacity = capacity;
+        Ok(())
     }
 
     /// Records the clearing of the marks and statistics: before the frame's primary trace.
@@ -404,6 +534,7 @@ impl SecondaryFrame {
             culls: self.culls,
             cluster_image_bytes: self.cluster_image.memory().iter().map(|(_, b)| b).sum(),
             per_cluster: self.per_cluster.clone(),
+            later_bounces: self.bounces.report.clone(),
         })
     }
 

@@ -8,6 +8,7 @@
 //! table (`ClusterHeader` + `GpuCluster`s, glsl/common/clusters.glsl) is what the per-cluster
 //! passes bind. This file holds the host mirrors of that table and of its membership rule.
 
+pub mod bounces;
 pub mod classify;
 pub mod culls;
 pub mod frame;

@@ -41,11 +41,20 @@ pub struct ClusterTraceParams {
     pub ray_capacity: u32,
     /// Footprint narrowing iterations of a secondary ray (`SecondarySettings::narrowing_iterations`).
     pub cluster_narrowing: u32,
+    /// Specular interactions the traced rays have taken: 1 for the first bounce's
+    /// (secondary/trace), k for bounce k's (secondary/bounce_trace).
+    pub bounce: u32,
+    /// `RenderSettings::bounces`: a specular hit of a ray of bounce `bounces` takes the
+    /// environment.
+    pub bounces: u32,
+    /// Rays the next bounce's queue holds (set 2, binding 9).
+    pub next_capacity: u32,
 }
 
 /// Bindings of set 2 of the secondary passes: the marks' four (glsl/common/marks.glsl), then the
-/// cluster image's layers and pyramid, the marked-pixel list, the ray queue and the results.
-pub const SET2_BINDINGS: usize = 9;
+/// cluster image's layers and pyramid, the marked-pixel list, the ray queue and the results,
+/// then the later bounces' three (the next bounce's queue, their sums, a bounce's ray origins).
+pub const SET2_BINDINGS: usize = 12;
 
 fn pipeline(ctx: &Context, name: &str, variant: LensVariant) -> Result<ComputePipeline> {
     ComputePipeline::new_specialized::<ClusterTraceParams>(ctx, name, &variant.constants())
@@ -70,6 +79,28 @@ pub const RESULT_BYTES: u64 = 16;
 /// The four passes' pipelines for `variant` (its `marking` is unused by them: always false).
 pub(crate) fn marked_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
     pipeline(ctx, MARKED_PASS, variant)
+}
+
+/// Pass that lists a later bounce's rays of the cluster in turn.
+pub const BOUNCE_SELECT_PASS: &str = "secondary/bounce_select";
+/// Pass that traces a later bounce's listed rays over the cluster's layered image.
+pub const BOUNCE_TRACE_PASS: &str = "secondary/bounce_trace";
+/// Pass that adds the later bounces' sums into the accumulation.
+pub const BOUNCE_RESOLVE_PASS: &str = "secondary/bounce_resolve";
+
+/// `secondary/bounce_select`'s pipeline for `variant`.
+pub(crate) fn bounce_select_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+    pipeline(ctx, BOUNCE_SELECT_PASS, variant)
+}
+
+/// `secondary/bounce_trace`'s pipeline for `variant`.
+pub(crate) fn bounce_trace_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+    pipeline(ctx, BOUNCE_TRACE_PASS, variant)
+}
+
+/// `secondary/bounce_resolve`'s pipeline for `variant`.
+pub(crate) fn bounce_resolve_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+    pipeline(ctx, BOUNCE_RESOLVE_PASS, variant)
 }
 
 /// `secondary/spawn`'s pipeline for `variant`.
@@ -139,6 +170,8 @@ pub struct SecondaryStats {
     pub pyramid_reads: u64,
     /// Specular hits of lens rays that no cluster owns (none exist in the frame).
     pub unowned: u64,
+    /// Later bounces' radiance that was not finite (dropped).
+    pub nonfinite_bounces: u64,
     /// Output pixels marked for each cluster (a pixel near a border counts for several).
     pub marked_pixels: Vec<u32>,
 }
@@ -157,6 +190,7 @@ impl SecondaryStats {
             texels_read: w[7] as u64,
             triangle_tests: w[8] as u64,
             pyramid_reads: w[9] as u64,
+            nonfinite_bounces: w[10] as u64,
             marked_pixels: w[16..].to_vec(),
         }
     }
@@ -220,6 +254,9 @@ mod tests {
             ("marked_end", off!(ClusterTraceParams, marked_end) as u32),
             ("ray_capacity", off!(ClusterTraceParams, ray_capacity) as u32),
             ("cluster_narrowing", off!(ClusterTraceParams, cluster_narrowing) as u32),
+            ("bounce", off!(ClusterTraceParams, bounce) as u32),
+            ("bounces", off!(ClusterTraceParams, bounces) as u32),
+            ("next_capacity", off!(ClusterTraceParams, next_capacity) as u32),
         ];
         let got: Vec<(&str, u32)> = got.iter().map(|(n, o)| (n.as_str(), *o)).collect();
         assert_eq!(got, want);

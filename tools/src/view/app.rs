@@ -84,6 +84,7 @@ pub fn run(args: ViewArgs) -> Result<ExitCode, Failure> {
         seed: args.seed,
         all_diffuse: args.all_diffuse,
         glass: args.glass.into(),
+        bounces: args.bounces,
         ..RenderSettings::default()
     };
     settings.validate()?;

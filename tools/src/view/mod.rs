@@ -80,6 +80,9 @@ pub struct ViewArgs {
     /// Refractors at the start (G switches).
     #[arg(long, value_enum, default_value_t = crate::value_args::GlassArg::Refract)]
     pub glass: crate::value_args::GlassArg,
+    /// Specular interactions a path may take, both tracers (as `dofray render --bounces`).
+    #[arg(long, default_value_t = dofray_engine::settings::DEFAULT_BOUNCES)]
+    pub bounces: u32,
     /// Render mirrors and refractors as diffuse (D switches).
     #[arg(long)]
     pub all_diffuse: bool,

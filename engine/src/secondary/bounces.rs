@@ -1,0 +1,207 @@
+//! Specular paths of several bounces in the layered tracer (`RenderSettings::bounces` above 1;
+//! engine/ARCHITECTURE.md, "Later bounces"): the paper's machinery applied again to each bounce
+//! past the first. Place in the frame: after the first bounce's clusters (frame.rs `run`), whose
+//! secondary rays, where they meet a mirror or glass before the cap, queued the rays that
+//! surface sends (secondary/trace.comp, `continue_path` in glsl/secondary/cluster_trace.glsl).
+//! Then, bounce by bounce while rays remain:
+//!
+//! | pass | what |
+//! |---|---|
+//! | `secondary/classify_rays` + the classification's | the queued rays are the records: dodecahedron faces, k-means, virtual viewpoints |
+//! | `secondary/surface_points` | their origins and clusters (cull 2, and the lists below) |
+//! | per cluster: `secondary/cluster_surface`, `secondary/layers/*` | its compact layered image, as the first bounce's |
+//! | per cluster: `secondary/bounce_select` | the rays of the cluster, listed |
+//! | per cluster: `secondary/bounce_trace` | traced over its image: shading, environment, or the next bounce's rays |
+//!
+//! and at the end `secondary/bounce_resolve` adds the later bounces' sums to the accumulation.
+//!
+//! What a later bounce's cluster images hold: the whole scene as the first bounce's do, back
+//! faces included, since a ray inside a glass object meets the inside of its far wall. Its rays
+//! that passed through a surface or travel inside a volume make their cluster a refraction
+//! cluster, which cull 3 (the normal cone) leaves alone for that reason; culls 1 and 2 hold as
+//! for the first bounce, since every ray of the cluster starts on its surface and goes away from
+//! the virtual viewpoint.
+//!
+//! Each ray carries its output pixel, its weight (the product of the path's weights so far) and
+//! its medium; its radiance goes to its pixel's 64-bit fixed-point sums with integer atomics, so
+//! that the image does not depend on the order the GPU runs the rays in. A bounce with no rays
+//! ends the path work: a frame whose first bounce meets no specular surface pays one word read.
+//! Buffers (`crate::vk::Memory`): `secondary.bounce_queue` (48 bytes a ray, two at a time: the
+//! bounce's and the next's, each at most `SecondarySettings::bounce_rays`),
+//! `secondary.bounce_sums` (24 bytes an output pixel), `secondary.bounce_records` and
+//! `secondary.surface_points` (48 bytes a ray, the records freed once clustered),
+//! `secondary.bounce_list` (4 bytes a ray of the largest cluster).
+
+use ash::vk;
+
+use crate::error::Result;
+use crate::gpu::Gpu;
+use crate::primary::trace::LensVariant;
+use crate::primary::PrimaryLayers;
+use crate::secondary::frame::{BounceImage, SecondaryFrame, SecondaryPasses};
+use crate::secondary::trace::{self as strace, ClusterTraceParams};
+use crate::secondary::ClusterSettings;
+use crate::settings::{Glass, RenderSettings};
+use crate::vk::commands::merge_timings;
+use crate::vk::{Grid, MemoryLocation, PassTiming};
+
+/// Bytes of one output pixel's later-bounce sums (three u64, glsl `deep_accum`).
+pub const SUM_BYTES_PER_PIXEL: u64 = 24;
+
+/// What one bounce past the first did.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct BounceReport {
+    /// Specular interactions of the bounce's rays before they were traced (2: the rays the
+    /// first bounce's specular hits sent).
+    pub bounce: u32,
+    /// Rays the bounce traced.
+    pub rays: u32,
+    /// Clusters its classification made.
+    pub clusters: u32,
+    /// GPU time of its classification, ms.
+    pub classify_ms: f64,
+    /// GPU time of its cluster images, ms.
+    pub build_ms: f64,
+    /// GPU time of its `bounce_select` and `bounce_trace` submissions, ms.
+    pub trace_ms: f64,
+}
+
+fn total_ms(t: &[PassTiming]) -> f64 {
+    t.iter().map(|p| p.ms).filter(|ms| ms.is_finite()).sum()
+}
+
+impl SecondaryPasses {
+    /// The bounces past the first, once the first bounce's clusters queued their rays (the
+    /// frame's `bounces.next`), then the resolve of their sums into the accumulation
+    /// (`camera_set`'s first binding). Sets `bounces.overflow` to the rays a queue was asked to
+    /// hold where that was more than it could: the caller renders the frame again in parts.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn later_bounces(
+        &mut self,
+        gpu: &mut Gpu,
+        primary: &mut PrimaryLayers,
+        frame: &mut SecondaryFrame,
+        scene_set_buffers: &[vk::DescriptorBufferInfo],
+        camera_set: &[vk::DescriptorBufferInfo; 4],
+        params: ClusterTraceParams,
+        variant: LensVariant,
+        settings: &RenderSettings,
+        timings: &mut Vec<PassTiming>,
+    ) -> Result<()> {
+        let ctx = gpu.ctx;
+        for v in [&mut self.bounce_select, &mut self.bounce_trace, &mut self.bounce_resolve] {
+            v.ensure(ctx, variant)?;
+        }
+        let sec = &settings.secondary;
+        let rays_per_hit: u64 = if settings.glass == Glass::Fresnel { 2 } else { 1 };
+        let mut count = frame.next_count(gpu)?;
+        if count == 0 || frame.bounces.overflow.is_some() {
+            frame.bounces.next = None;
+            return Ok(());
+        }
+        frame.release_first_bounce();
+        let pixels = settings.width as u64 * settings.height as u64;
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
+        let sums = gpu.memory.create_buffer("secondary.bounce_sums", pixels * SUM_BYTES_PER_PIXEL, storage, MemoryLocation::GpuOnly)?;
+        let rec = gpu.commands.begin(ctx)?;
+        rec.fill(sums.raw, 0);
+        gpu.commands.submit_and_wait(rec)?;
+        let cs = ClusterSettings { keep_pixels: true, ..sec.clusters.clone() };
+        for bounce in 2..=settings.bounces {
+            if count == 0 {
+                break;
+            }
+            let current = frame.bounces.next.take().expect("queued by the bounce before");
+            let mut report = BounceReport { bounce, rays: count, ..Default::default() };
+            let mut classification = self.classifier.classify_rays(gpu, &current, count, &cs)?;
+            report.classify_ms = total_ms(&classification.timings);
+            merge_timings(timings, &classification.timings);
+            let points = self.surface_points(gpu, &mut classification, timings)?.expect("the records were kept");
+            if bounce < settings.bounces {
+                frame.allocate_next_queue(gpu, count as u64 * rays_per_hit, sec.bounce_rays)?;
+            } else {
+                frame.bounces.next_capacity = 0;
+            }
+            let most = classification.clusters.iter().map(|c| c.members).max().unwrap_or(0);
+            let list = gpu.memory.create_buffer("secondary.bounce_list", (most as u64 + 1) * 4, storage, MemoryLocation::GpuOnly)?;
+            for (c, info) in classification.clusters.iter().enumerate() {
+                if info.members == 0 {
+                    continue;
+                }
+                let images = BounceImage::Later { table: &classification.table, points: &points, records: count };
+                let work = self.build_cluster_image(gpu, primary, frame, images, c, info, settings, timings)?;
+                report.build_ms += work.build_ms;
+                report.clusters += 1;
+                let select = self.bounce_select.get(variant).expect("built above");
+                let trace = self.bounce_trace.get(variant).expect("built above");
+                let image = &frame.cluster_image;
+                let b = &frame.bounces;
+                let [_, marks, stats, tiles] = frame.marks_set();
+                let set2 = [
+                    classification.table.info(),
+                    marks,
+                    stats,
+                    tiles,
+                    image.layers_info(),
+                    image.bounds_info(),
+                    list.info(),
+                    current.info(),
+                    b.stand_in.info(),
+                    b.next.as_ref().unwrap_or(&b.stand_in).info(),
+                    sums.info(),
+                    points.info(),
+                ];
+                // One layout serves the bounce passes, as the first bounce's.
+                let sets = [self.arena.bind(select, 0, scene_set_buffers)?, self.arena.bind(select, 1, camera_set)?, self.arena.bind(select, 2, &set2)?];
+                let p = ClusterTraceParams {
+                    cluster: c as u32,
+                    cluster_count: classification.clusters.len() as u32,
+                    bounce,
+                    bounces: settings.bounces,
+                    next_capacity: b.next_capacity,
+                    marked_begin: 0,
+                    marked_end: count,
+                    ..params
+                };
+                let mut rec = gpu.commands.begin(ctx)?;
+                rec.fill_range(list.raw, 0, 4, 0);
+                rec.barrier();
+                rec.pass(strace::BOUNCE_SELECT_PASS, select, &sets, &p, Grid::Linear(count as u64));
+                // Submissions of at most a ray batch each, as the first bounce's.
+                let mut begin = 0;
+                while begin < info.members {
+                    let end = (begin + sec.ray_batch).min(info.members);
+                    let q = ClusterTraceParams { marked_begin: begin, marked_end: end, ..p };
+                    rec.pass(strace::BOUNCE_TRACE_PASS, trace, &sets, &q, Grid::Threads([end - begin, 1, 1]));
+                    let t = gpu.commands.submit_and_wait(rec)?;
+                    report.trace_ms += total_ms(&t);
+                    merge_timings(timings, &t);
+                    rec = gpu.commands.begin(ctx)?;
+                    begin = end;
+                }
+                let t = gpu.commands.submit_and_wait(rec)?;
+                merge_timings(timings, &t);
+            }
+            frame.bounces.report.push(report);
+            drop((current, points, list, classification));
+            count = if frame.bounces.next.is_some() { frame.next_count(gpu)? } else { 0 };
+            if frame.bounces.overflow.is_some() {
+                return Ok(());
+            }
+        }
+        frame.bounces.next = None;
+        // The sums into the accumulation, once.
+        let resolve = self.bounce_resolve.get(variant).expect("built above");
+        let b = &frame.bounces;
+        let image = &frame.cluster_image;
+        let [table, marks, stats, tiles] = frame.marks_set();
+        let s = &b.stand_in;
+        let set2 = [table, marks, stats, tiles, image.layers_info(), image.bounds_info(), s.info(), s.info(), s.info(), s.info(), sums.info(), s.info()];
+        let sets = [self.arena.bind(resolve, 0, scene_set_buffers)?, self.arena.bind(resolve, 1, camera_set)?, self.arena.bind(resolve, 2, &set2)?];
+        let mut rec = gpu.commands.begin(ctx)?;
+        rec.barrier();
+        rec.pass(strace::BOUNCE_RESOLVE_PASS, resolve, &sets, &params, Grid::Linear(pixels));
+        merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
+        Ok(())
+    }
+}
