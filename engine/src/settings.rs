@@ -99,6 +99,10 @@ fn default_ray_batch() -> u32 {
     1 << 16
 }
 
+fn default_later_image_size() -> u32 {
+    256
+}
+
 fn default_bounce_rays() -> u32 {
     1 << 20
 }
@@ -174,6 +178,10 @@ pub struct SecondarySettings {
     /// parts of its lens samples, each within the queue.
     #[serde(default = "default_bounce_rays")]
     pub bounce_rays: u32,
+    /// Side of the cluster images of the bounces past the first: 256 by default, where their
+    /// build costs a third of the first bounce's 512 for a small loss (README, "Glass").
+    #[serde(default = "default_later_image_size")]
+    pub later_image_size: u32,
     /// Cull 1: the near plane at the cluster point closest to the virtual viewpoint.
     pub cull_near: bool,
     /// Cull 2: per pixel, fragments closer to the viewpoint than the cluster's own surface.
@@ -200,6 +208,7 @@ impl Default for SecondarySettings {
             ray_batch: default_ray_batch(),
             narrowing_iterations: 0,
             bounce_rays: default_bounce_rays(),
+            later_image_size: default_later_image_size(),
             cull_near: true,
             cull_surface: true,
             cull_normal_cone: true,
@@ -380,6 +389,9 @@ impl RenderSettings {
         }
         if !(16..=4096).contains(&sec.image_size) {
             return Err(Error::Settings(format!("cluster image size {} must be between 16 and 4096", sec.image_size)));
+        }
+        if !(16..=4096).contains(&sec.later_image_size) {
+            return Err(Error::Settings(format!("later bounces' cluster image size {} must be between 16 and 4096", sec.later_image_size)));
         }
         if !(1..=16).contains(&sec.layers) {
             return Err(Error::Settings(format!("cluster layers {} must be between 1 and 16", sec.layers)));

@@ -18,6 +18,8 @@ layout(std430, set = 2, binding = 1) buffer ClusterMarks { uint marks[]; };
 // marked for cluster c.
 layout(std430, set = 2, binding = 2) buffer SecondaryStats { uint sstats[]; };
 #define STAT_MARKED 16u
+// [11]: the secondary rays the primary trace's specular hits send (one or two a hit).
+#define STAT_FIRST_BOUNCE_RAYS 11u
 // The primary trace's footprint bounds of each 8x8 tile of the output and lens sector, entry
 // (tile row-major) * sectors + sector: what the re-traced lens rays of secondary/spawn.comp
 // start from, so that they find the primary trace's hits exactly.

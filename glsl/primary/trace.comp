@@ -52,6 +52,7 @@ void main() {
     uint index = pixel.y * scene.image.x + pixel.x;
     vec4 sum = params.sample_begin == 0u ? vec4(0.0) : accum[index];
     uvec2 bits = uvec2(0u);
+    uint specular_rays_sent = 0u;
     PixelSamples ps = pixel_samples(pixel, params.sample_count);
     for (uint s = params.sample_begin; s < params.sample_end; ++s) {
         PrimaryHit h = trace_primary_sample(ps, s);
@@ -60,6 +61,7 @@ void main() {
             mark_owner(bits, assign_cluster(h.surface.position, r.dir0));
             // FRESNEL_PIPELINE first: the test then folds away in pipelines without Fresnel glass.
             if (FRESNEL_PIPELINE && r.count > 1u) mark_owner(bits, assign_cluster(h.surface.position, r.dir1));
+            specular_rays_sent += ray_count(r);
         }
         vec3 c = shade_primary(h);
         if (any(isnan(c)) || any(isinf(c))) {
@@ -69,6 +71,10 @@ void main() {
         }
     }
     accum[index] = sum;
-    if (MARKING) mark_clusters(index, bits);
+    if (MARKING) {
+        mark_clusters(index, bits);
+        // What the secondary stage will trace: the host sizes the next bounce's queue by it.
+        if (specular_rays_sent != 0u) atomicAdd(sstats[STAT_FIRST_BOUNCE_RAYS], specular_rays_sent);
+    }
     flush_lens_tallies();
 }

@@ -46,7 +46,7 @@ layout(std430, set = 2, binding = 5) readonly buffer ClusterPyramid { uint clust
 // [3] rays outside the frustum, [4] steps of their walks (pyramid blocks, or pixels of the unit
 // walk), [5] unused, [6] pixels whose layers were tested, [7] layer texels read, [8] exact
 // triangle tests, [9] pyramid texels read, [10] later bounces' radiance that was not
-// finite (add_deep).
+// finite (add_deep), [11] the first bounce's rays (counted by primary/trace.comp).
 
 // Counters [0, 10) tallied per invocation, added once (flush_secondary_tallies), as the lens
 // rays' (primary/lens_trace.glsl).

@@ -142,6 +142,9 @@ struct RenderArgs {
     /// Secondary stage: side of each cluster's layered image.
     #[arg(long, default_value_t = SecondarySettings::default().image_size)]
     cluster_size: u32,
+    /// Secondary stage: side of the cluster images of the bounces past the first.
+    #[arg(long, default_value_t = SecondarySettings::default().later_image_size)]
+    later_cluster_size: u32,
     /// Secondary stage: clusters in all (1 to 3 a face).
     #[arg(long, default_value_t = SecondarySettings::default().clusters.target_clusters)]
     clusters: u32,
@@ -287,6 +290,7 @@ fn render(args: RenderArgs) -> CliResult {
                 split_specular: !args.joined_pyramid,
                 narrowing_iterations: args.secondary_narrowing,
                 image_size: args.cluster_size,
+                later_image_size: args.later_cluster_size,
                 cull_near: culls.contains(&CullArg::Near),
                 cull_surface: culls.contains(&CullArg::Surface),
                 cull_normal_cone: culls.contains(&CullArg::Cone),

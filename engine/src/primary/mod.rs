@@ -589,6 +589,11 @@ impl LayerImage {
         self.buffers[B::Bounds] = None;
     }
 
+    /// Frees every buffer (the image is then unusable: for replacing it by another).
+    pub fn release_all(&mut self) {
+        self.buffers = LayerBuffers::default();
+    }
+
     /// Allocates the N-buffers if they are not there.
     pub(crate) fn allocate_nbuffers(&mut self, gpu: &mut Gpu) -> Result<()> {
         if self.buffers[B::Bounds].is_none() {

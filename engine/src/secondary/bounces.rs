@@ -100,6 +100,11 @@ impl SecondaryPasses {
             return Ok(());
         }
         frame.release_first_bounce();
+        if sec.later_image_size != frame.cluster_image.width {
+            frame.resize_cluster_image(gpu, sec.later_image_size)?;
+        }
+        let image = &frame.cluster_image;
+        let params = ClusterTraceParams { cluster_size: image.width, cluster_levels: image.levels, cluster_layers: image.settings.layers, ..params };
         let pixels = settings.width as u64 * settings.height as u64;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
         let sums = gpu.memory.create_buffer("secondary.bounce_sums", pixels * SUM_BYTES_PER_PIXEL, storage, MemoryLocation::GpuOnly)?;

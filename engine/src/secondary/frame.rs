@@ -265,16 +265,16 @@ impl SecondaryPasses {
             v.ensure(ctx, variant)?;
         }
         // Marked pixels per cluster, to size each cluster's batches by the pixels it traces.
-        let marked = frame.read(gpu)?.marked_pixels;
+        let counted = frame.read(gpu)?;
+        let marked = counted.marked_pixels;
         let most = frame.classification.clusters.iter().enumerate().map(|(c, _)| marked.get(c).copied().unwrap_or(0)).max().unwrap_or(0);
         let capacity = sec.ray_batch;
         let rays = if settings.glass == crate::settings::Glass::Fresnel { 2 } else { 1 };
         let (first, last) = settings.lens_sample_range.unwrap_or((0, n));
         if variant.multi_bounce {
-            // Every first-bounce ray could send one or two on: the queue holds that many, up to
-            // `SecondarySettings::bounce_rays`.
-            let most_rays: u64 = marked.iter().take(frame.classification.clusters.len()).map(|&m| m as u64 * (last - first) as u64 * rays as u64).sum();
-            frame.allocate_next_queue(gpu, most_rays, sec.bounce_rays)?;
+            // Every first-bounce ray (as the primary trace counted them) could send one or two
+            // on: the queue holds that many, up to `SecondarySettings::bounce_rays`.
+            frame.allocate_next_queue(gpu, counted.first_bounce_rays * rays as u64, sec.bounce_rays)?;
         }
         for (c, info) in frame.classification.clusters.clone().iter().enumerate() {
             let count = marked.get(c).copied().unwrap_or(0) as u64;
@@ -484,6 +484,16 @@ impl SecondaryFrame {
     /// specular pixels), before the later bounces allocate theirs.
     pub(super) fn release_first_bounce(&mut self) {
         self.surface_points = None;
+    }
+
+    /// Replaces the cluster image by one of `size` x `size` pixels, its other settings kept (the
+    /// old one freed first).
+    pub(super) fn resize_cluster_image(&mut self, gpu: &mut Gpu, size: u32) -> Result<()> {
+        let (settings, triangles) = (self.cluster_image.settings.clone(), self.cluster_image.triangle_count);
+        self.cluster_image.release_all();
+        self.cluster_image = LayerImage::new(gpu, "secondary.cluster", size, size, &settings, triangles)?;
+        self.cluster_image.release_build_buffers();
+        Ok(())
     }
 
     /// Rays the bounce just traced queued for the next (0 without a queue); a count past the

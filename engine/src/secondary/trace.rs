@@ -172,6 +172,8 @@ pub struct SecondaryStats {
     pub unowned: u64,
     /// Later bounces' radiance that was not finite (dropped).
     pub nonfinite_bounces: u64,
+    /// Secondary rays the primary trace's specular hits send (the first bounce's).
+    pub first_bounce_rays: u64,
     /// Output pixels marked for each cluster (a pixel near a border counts for several).
     pub marked_pixels: Vec<u32>,
 }
@@ -191,6 +193,7 @@ impl SecondaryStats {
             triangle_tests: w[8] as u64,
             pyramid_reads: w[9] as u64,
             nonfinite_bounces: w[10] as u64,
+            first_bounce_rays: w[11] as u64,
             marked_pixels: w[16..].to_vec(),
         }
     }
