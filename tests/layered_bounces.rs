@@ -177,3 +177,23 @@ fn a_queue_too_small_renders_the_frame_in_parts() {
     assert!(p > 35.0, "in {} parts: {p:.2} dB against one", parts.parts);
     assert_silent(&e);
 }
+
+#[test]
+fn an_absorbing_volume_weights_every_bounce_by_its_transmittance() {
+    // The glass dragon absorbs green and blue, not red (attenuation colour 1 there: sigma 0,
+    // where a miss inside must weigh 0 x its distance, not NaN); the layered image follows the
+    // reference's Beer-Lambert weights bounce by bounce.
+    let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes/glass_dragon.toml")).unwrap();
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    for n in [1u32, 3] {
+        let s = RenderSettings { pixel_filter: dofray_engine::PixelFilter::Box, ..layered(64, 48, 4, n) };
+        let l = e.render(&scene.camera, &s, None).unwrap();
+        let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..s.clone() }, None).unwrap();
+        assert_eq!(l.nonfinite_samples, 0, "{n} bounces");
+        let p = psnr(&l, &r);
+        eprintln!("glass dragon, {n} bounces: {p:.2} dB against the reference");
+        assert!(p > 20.0, "{n} bounces: {p:.2} dB against the reference");
+    }
+    assert_silent(&e);
+}

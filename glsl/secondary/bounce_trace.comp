@@ -19,7 +19,7 @@ vec3 bounce_radiance(QueuedRay ray, uint pixel) {
     vec3 o = ray.origin_slot.xyz, d = ray.dir.xyz;
     uint medium = floatBitsToUint(ray.dir.w);
     SecondaryHit h = trace_cluster_ray(clusters[params.cluster], o, d, 1e-5);
-    vec3 w = ray.weight.xyz * medium_transmittance(medium, h.hit ? h.t : INF);
+    vec3 w = ray.weight.xyz * medium_transmittance(medium, h.hit ? h.t : MISS_DISTANCE);
     if (!h.hit) return w * env_radiance(d);
     vec2 uv = h.exact ? vec2(h.u, h.v) : plane_barycentrics(h.tri, o, d, h.t, 1.0);
     Surface s = surface_at(h.tri, uv.x, uv.y, d);

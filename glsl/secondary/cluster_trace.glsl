@@ -319,6 +319,10 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
 
 float max3(vec3 v) { return max(v.x, max(v.y, v.z)); }
 
+// The distance a miss is weighted over inside a medium: finite, so that a colour channel the
+// medium does not absorb (sigma 0) keeps 0 x t = 0, as the reference tracer's T_MAX.
+const float MISS_DISTANCE = 3.0e38;
+
 // Beer-Lambert transmittance over t of the ray's medium (1 outside every volume).
 vec3 medium_transmittance(uint medium, float t) {
     if (medium == NO_MEDIUM) return vec3(1.0);
