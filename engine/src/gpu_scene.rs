@@ -88,6 +88,8 @@ pub struct GpuScene {
     pub triangle_count: u32,
     /// Template of the parameters; camera and image fields are filled per render.
     pub base_params: SceneParams,
+    /// Some refractor is thin-walled (`THIN_PIPELINE` of the lens-ray kernels).
+    pub thin_walls: bool,
     pub env_texel_offset: u32,
 }
 
@@ -206,7 +208,9 @@ pub fn build(scene: &Scene, memory: &Memory, upload: &mut dyn FnMut(&str, &[u8])
         vk::BufferUsageFlags::UNIFORM_BUFFER,
         MemoryLocation::CpuToGpu,
     )?;
+    let thin_walls = scene.materials.iter().any(|m| m.kind() == MaterialKind::Refractor && m.is_thin());
     Ok(GpuScene {
+        thin_walls,
         vertices,
         triangles: triangles_buf,
         materials,

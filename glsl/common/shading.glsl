@@ -108,10 +108,14 @@ bool is_specular(Material m) {
     return m.kind == MATERIAL_MIRROR || m.kind == MATERIAL_REFRACTOR;
 }
 
+// Whether this pipeline can see thin-walled refractors: the lens-ray loops are built with it
+// false for scenes without them, as FRESNEL_PIPELINE (below).
+layout(constant_id = 9) const bool THIN_PIPELINE = true;
+
 // The weight a mirror puts on the radiance of its reflected ray, and a thin-walled refractor
 // on what passes through it (its tint).
 vec3 specular_weight(Surface s, Material m) {
-    bool thin = m.kind == MATERIAL_REFRACTOR && (m.flags & MATERIAL_FLAG_THIN) != 0u;
+    bool thin = THIN_PIPELINE && m.kind == MATERIAL_REFRACTOR && (m.flags & MATERIAL_FLAG_THIN) != 0u;
     return m.kind == MATERIAL_MIRROR || thin ? albedo(m, s.uv) : vec3(1.0);
 }
 
@@ -182,7 +186,7 @@ SpecularRays specular_rays(Surface s, Material m, vec3 dir) {
     r.thin = false;
     if (m.kind != MATERIAL_REFRACTOR) return r;
     bool fresnel = FRESNEL_PIPELINE && (scene.counts.w & FLAG_FRESNEL) != 0u;
-    if ((m.flags & MATERIAL_FLAG_THIN) != 0u) {
+    if (THIN_PIPELINE && (m.flags & MATERIAL_FLAG_THIN) != 0u) {
         // Thin-walled: straight through (tinted by specular_weight); in the Fresnel mode the
         // sheet's reflectance (fresnel_thin) reflects, untinted.
         r.thin = true;
