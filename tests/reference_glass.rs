@@ -3,7 +3,9 @@
 //! does not, Beer-Lambert absorption through a slab, the count of reflections between two facing
 //! mirrors at N bounces, hard cases (a ray trapped between mirrors up to the cap, chains of
 //! total internal reflection, grazing entry) finite and bounded, glTF alpha cut-outs and
-//! blending, and no sample lost to lavapipe's loop budget. Validation layer on throughout.
+//! blending, and no sample lost to lavapipe's loop budget. The layered tracer's later bounces
+//! against the same closed forms (the slab, the thin sheet, Beer-Lambert). Validation layer on
+//! throughout.
 
 use dofray_engine::{Glass, RenderSettings};
 use dofray_tests::*;
@@ -297,6 +299,14 @@ material = { kind = "unlit", checker = { squares = 20 } }
         let max = f.pixels.iter().flatten().fold(0.0f32, |m, &v| m.max(v));
         let min = f.pixels.iter().flatten().fold(f32::MAX, |m, &v| m.min(v));
         assert!(max <= 1.0 + 1e-4 && min >= 0.0, "{glass:?}: radiance in [{min}, {max}]");
+        // The layered tracer through the same chains, eight bounces deep: as bounded.
+        let s = RenderSettings { tracer: dofray_engine::Tracer::Layered, bounces: 8, glass, ..settings(64, 48, 4) };
+        let l = e.render_scene(&hard, &s).unwrap();
+        assert_eq!(l.nonfinite_samples, 0, "layered, {glass:?}");
+        assert!(l.secondary.as_ref().unwrap().later_bounces.len() >= 4, "layered, {glass:?}: {:?}", l.secondary.as_ref().unwrap().later_bounces);
+        let max = l.pixels.iter().flatten().fold(0.0f32, |m, &v| m.max(v));
+        let min = l.pixels.iter().flatten().fold(f32::MAX, |m, &v| m.min(v));
+        assert!(max <= 1.0 + 1e-4 && min >= 0.0, "layered, {glass:?}: radiance in [{min}, {max}]");
     }
     assert_silent(&e);
 }
@@ -409,4 +419,63 @@ fn alpha_masks_cut_out_and_blending_is_thin_transmission_by_alpha() {
     let (px, py) = project(&cam, w, h, glam::vec3(-1.0, 0.0, 0.0));
     assert!(pixel(&l, px as u32, py as u32)[0] > 0.99);
     assert_silent(&e);
+}
+
+/// The layered tracer at `bounces`, over `pinhole`'s samples cut to 16 (the slab scenes send
+/// every lens ray through two or three bounces).
+fn layered_pinhole(w: u32, h: u32, bounces: u32) -> RenderSettings {
+    RenderSettings { tracer: dofray_engine::Tracer::Layered, bounces, lens_samples: 16, ..pinhole(w, h) }
+}
+
+#[test]
+fn the_layered_tracer_shifts_a_line_through_a_slab_and_not_through_a_thin_sheet() {
+    // Into the slab at the camera's hit, out of it at the first bounce's: two bounces, the
+    // second traced over the later bounces' cluster images. Their texels make the line's
+    // image less sharp than the reference's: within half a pixel of Snell's column, about
+    // 11 pixels from the unshifted one.
+    let mut e = engine();
+    let glass = parse(&line_scene(&slab(&format!("{{ kind = \"glass\", ior = {IOR} }}"))));
+    let cam = glass.camera;
+    let direct = tan_column(&cam, LINE_X / LINE_Z);
+    let shifted = tan_column(&cam, tan_through_slab(SLAB_THICKNESS, IOR));
+    let f = e.render_scene(&glass, &layered_pinhole(W, H, 2)).unwrap();
+    save("layered_glass_slab_line", &f);
+    assert_eq!(f.nonfinite_samples, 0);
+    let x = line_column(&f, shifted);
+    println!("layered, glass slab: line at column {x:.3}, Snell {shifted:.3}, unshifted {direct:.3}");
+    assert!((x - shifted).abs() < 0.5, "layered, glass slab: line at column {x}, Snell says {shifted} (unshifted {direct})");
+    // A thin-walled sheet: straight through both walls (two bounces), tinted twice, unshifted.
+    let tint = [0.5f32, 0.8, 0.9];
+    let thin = parse(&line_scene(&slab(&format!("{{ kind = \"thin_glass\", ior = {IOR}, base_color = {tint:?} }}"))));
+    let f = e.render_scene(&thin, &layered_pinhole(W, H, 2)).unwrap();
+    save("layered_thin_sheet_line", &f);
+    let wall = tint[1] * tint[1];
+    let row = (H / 2) as f32 + 0.5;
+    let x = centroid(&f, (direct - 25.0, row - 0.1, direct + 25.0, row + 0.1), |p| 1.0 - p[1] / wall).unwrap().0;
+    println!("layered, thin sheet: line at column {x:.3}, unshifted {direct:.3}");
+    assert!((x - direct).abs() < 0.5, "layered, thin sheet: line at column {x}, unshifted {direct}");
+    let p = pixel(&f, 10, H / 2);
+    for k in 0..3 {
+        let want = tint[k] * tint[k];
+        assert!((p[k] - want).abs() < 1e-4, "layered, thin walls: {p:?}, tint^2 {want}");
+    }
+    assert_silent(&e);
+}
+
+#[test]
+fn the_layered_tracer_absorbs_through_a_slab_by_beer_lambert() {
+    let c = [0.5f32, 0.25, 0.8];
+    let dist = 0.4f32;
+    let scene = parse(&line_scene(&slab(&format!(
+        "{{ kind = \"glass\", ior = {IOR}, attenuation_color = {c:?}, attenuation_distance = {dist} }}"
+    ))));
+    let (w, h) = (31, 31);
+    let f = render(&scene, &layered_pinhole(w, h, 2));
+    let p = pixel(&f, w / 2, h / 2);
+    for k in 0..3 {
+        let want = (c[k].ln() / dist * SLAB_THICKNESS).exp();
+        println!("layered, Beer-Lambert channel {k}: {:.6}, exp(-sigma d) = {want:.6}", p[k]);
+        // The segment inside ends where the cluster image's exact hit puts the far face.
+        assert!((p[k] - want).abs() < 2e-3 * want, "layered, channel {k}: {} after {SLAB_THICKNESS} m, exp(-sigma d) = {want}", p[k]);
+    }
 }
