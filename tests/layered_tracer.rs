@@ -199,3 +199,38 @@ fn the_camera_pyramid_walk_finds_the_unit_walks_hits() {
     }
     assert_silent(&e);
 }
+
+#[test]
+fn shading_once_per_texel_is_each_rays_shading_under_a_pinhole_and_close_with_a_lens() {
+    // A pinhole at pixel centres: every lens ray is the pinhole ray through its pixel's centre,
+    // where primary/shade_texels shades the texel with one point: the same shading, to the
+    // f16 it is stored in.
+    let mut scene = bundled("teapot_mirror.toml").all_diffuse();
+    scene.camera.aperture = dofray_engine::scene::Aperture::Radius(0.0);
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let s = RenderSettings { pixel_filter: PixelFilter::Center, ..layered(96, 72, 1) };
+    let per_ray = e.render(&scene.camera, &s, None).unwrap();
+    let mut once = s.clone();
+    once.layered.shade_texels = 1;
+    let per_texel = e.render(&scene.camera, &once, None).unwrap();
+    assert!(per_texel.timings.iter().any(|t| t.name == "primary/shade_texels"));
+    assert!(!per_ray.timings.iter().any(|t| t.name == "primary/shade_texels"));
+    let close = |a: &[f32; 3], b: &[f32; 3]| a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-3 * y.abs().max(1.0));
+    let same = per_texel.pixels.iter().zip(&per_ray.pixels).filter(|(a, b)| close(a, b)).count();
+    assert!(same as f64 > 0.99 * per_ray.pixels.len() as f64, "{same} of {} pixels shaded per texel equal the per-ray shading", per_ray.pixels.len());
+    // A lens, a box filter: the texel's shading averages its pixel where each ray saw its own
+    // point; against the reference it loses a little (README, "Figures").
+    let scene = bundled("teapot_mirror.toml").all_diffuse();
+    let s = layered(96, 72, 9);
+    let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, bounces: 1, ..s.clone() }, None).unwrap();
+    let per_ray = e.render(&scene.camera, &s, None).unwrap();
+    let mut once = s.clone();
+    once.layered.shade_texels = 2;
+    let per_texel = e.render(&scene.camera, &once, None).unwrap();
+    let (a, b) = (psnr(&per_ray, &r), psnr(&per_texel, &r));
+    eprintln!("teapot made diffuse: per ray {a:.2} dB, per texel (2 x 2) {b:.2} dB against the reference");
+    // 27.3 against 32.1 dB measured at this size (at 320x240 and 100 samples, 38.3 against 40.8).
+    assert!(b > 26.0 && b > a - 6.0, "per texel {b:.2} dB, per ray {a:.2} dB");
+    assert_silent(&e);
+}

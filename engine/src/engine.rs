@@ -77,6 +77,7 @@ struct Passes {
     /// `primary/trace`, one pipeline per `LensVariant` a frame asked for.
     layered_trace: PipelineVariants<LensVariant>,
     resolve: ComputePipeline,
+    texel_shading: primary::texel_shading::TexelShading,
 }
 
 /// The renderer: a device context, the pipelines of every pass, the scene on the device and the
@@ -116,6 +117,9 @@ struct LayeredTraceBuffers {
 /// tracer runs.
 struct LayeredFrame {
     layers: LayerImage,
+    /// The diffuse texels' shading (`LayeredSettings::shade_texels`), until the primary trace
+    /// is done.
+    texel_shade: Option<Buffer>,
     /// `None`: no secondary stage (off, no specular material, or no specular pixel in view).
     secondary: Option<SecondaryFrame>,
 }
@@ -166,6 +170,7 @@ impl Engine {
                 reference_trace: reference::pipeline(&ctx)?,
                 layered_trace: PipelineVariants::new(primary::trace::pipeline),
                 resolve: resolve::pipeline(&ctx)?,
+                texel_shading: primary::texel_shading::TexelShading::new(&ctx)?,
             },
             primary: PrimaryLayers::new(&ctx)?,
             secondary: SecondaryPasses::new(&ctx)?,
@@ -320,7 +325,8 @@ impl Engine {
             Tracer::Layered => {
                 let layers = self.camera_layers(camera, settings, &mut timings)?;
                 let secondary = self.classify(&layers, settings, &mut timings)?;
-                Some(LayeredFrame { layers, secondary })
+                let texel_shade = self.shade_texels(&layers, settings, &mut timings)?;
+                Some(LayeredFrame { layers, texel_shade, secondary })
             }
         };
         let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
@@ -329,6 +335,7 @@ impl Engine {
         let buffers = self.frame_buffers(settings, layered.as_ref())?;
         self.primary_trace(settings, variant, &buffers, layered.as_ref(), progress, &mut timings)?;
         if let Some(l) = layered.as_mut() {
+            l.texel_shade = None;
             self.cluster_trace(settings, &buffers, l, &mut timings)?;
         }
         let overflow = layered.as_ref().and_then(|l| l.secondary.as_ref()).and_then(|sf| sf.bounce_overflow());
@@ -377,6 +384,20 @@ impl Engine {
         merge_timings(timings, &image.timings);
         image.release_build_buffers();
         Ok(image)
+    }
+
+    /// Shading once per layer texel (`LayeredSettings::shade_texels` above 0): the diffuse
+    /// texels' shading for the primary trace; `None` when off.
+    fn shade_texels(&mut self, layers: &LayerImage, settings: &RenderSettings, timings: &mut Vec<PassTiming>) -> Result<Option<Buffer>> {
+        let n = settings.layered.shade_texels;
+        if n == 0 {
+            return Ok(None);
+        }
+        let margin = (layers.width - settings.width) / 2;
+        let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
+        let buffers = scene.buffers(settings.all_diffuse);
+        let mut gpu = Gpu::new(&self.ctx, &self.memory, &self.commands, Some(scene));
+        Ok(Some(self.passes.texel_shading.shade(&mut gpu, &buffers, layers, margin, n, timings)?))
     }
 
     /// Classification: the camera's specular pixels in clusters and the secondary stage's
@@ -440,7 +461,9 @@ impl Engine {
         let scene_set = self.arena.bind(pipeline, 0, &scene.buffers(settings.all_diffuse))?;
         let sets = match (layered, &buffers.layered) {
             (Some(l), Some(t)) => {
-                let pass_set = self.arena.bind(pipeline, 1, &[accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info()])?;
+                // Binding 4: the texels' shading, or the counters as a stand-in it never reads.
+                let shade = l.texel_shade.as_ref().unwrap_or(&t.stats).info();
+                let pass_set = self.arena.bind(pipeline, 1, &[accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info(), shade])?;
                 // Set 2: the clusters it marks, or stand-ins it never reads.
                 let cluster_set = match (&l.secondary, &t.no_clusters) {
                     (Some(sf), _) => self.arena.bind(pipeline, 2, &sf.marks_set())?,

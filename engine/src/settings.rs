@@ -85,6 +85,13 @@ pub struct LayeredSettings {
     /// pixel. Same hits either way. The neighbour hit test always walks pixel by pixel.
     #[serde(default = "default_true")]
     pub hierarchical_walk: bool,
+    /// Shading once per layer texel (Lee et al.'s shaded layers): 0 shades every lens ray's
+    /// hit; n > 0 shades each diffuse texel of the camera's layers once, as the mean over n x n
+    /// points of its pixel, and the lens rays that meet it take that (diffuse shading does not
+    /// depend on the view). Faster, with an error measured in the README (texture detail
+    /// below a pixel is averaged over the texel's pixel rather than where each ray lands).
+    #[serde(default)]
+    pub shade_texels: u32,
 }
 
 fn default_camera_bounds() -> DepthBounds {
@@ -133,6 +140,7 @@ impl Default for LayeredSettings {
             nbuffer_levels: default_nbuffer_levels(),
             depth_bounds: default_camera_bounds(),
             hierarchical_walk: true,
+            shade_texels: 0,
         }
     }
 }
@@ -376,6 +384,9 @@ impl RenderSettings {
         }
         if !(1024..=1 << 24).contains(&self.secondary.bounce_rays) {
             return Err(Error::Settings(format!("bounce rays {} must be between 1024 and {}", self.secondary.bounce_rays, 1 << 24)));
+        }
+        if l.shade_texels > 8 {
+            return Err(Error::Settings(format!("texel shading points {} a side must be at most 8 (0: off)", l.shade_texels)));
         }
         if l.nbuffer_levels > 16 {
             return Err(Error::Settings(format!("N-buffer levels {} must be at most 16 (0: all)", l.nbuffer_levels)));

@@ -58,6 +58,10 @@ layout(constant_id = 6) const bool CAMERA_PYRAMID = true;
 // secondary rays walk the cluster images (secondary/cluster_trace.glsl); else, and with the
 // neighbour test (whose hits a cell's own range does not bound), pixel by pixel.
 layout(constant_id = 7) const bool CAMERA_HIERARCHICAL = true;
+// Diffuse hits take the shading primary/shade_texels.comp gave their layer texel instead of
+// their own (`LayeredSettings::shade_texels`; the primary trace only): trace_lens_ray then
+// leaves their `surface` unset.
+layout(constant_id = 10) const bool SHADE_TEXELS = false;
 
 layout(push_constant) uniform LayeredTraceParams {
     uint sample_begin;
@@ -197,6 +201,7 @@ struct LayerHit {
     uint tri;
     float u, v;
     bool exact;
+    uint texel;  // index of the layer texel that gave it
 };
 
 // Exact test of the ray against the triangles stored in pixel p's layers: the nearest hit whose
@@ -213,7 +218,7 @@ bool exact_candidates(uint p, float lo, float hi, BvhRay br, float focus, inout 
         if (bvh_triangle(br, tri, 0.0, INF, th, u, v)) {
             float zh = th * focus;
             if (zh >= lo && zh <= hi && zh < best.z) {
-                best = LayerHit(zh, tri, u, v, true);
+                best = LayerHit(zh, tri, u, v, true, p * params.layers_per_pixel + k);
                 found = true;
             }
         }
@@ -229,7 +234,7 @@ bool test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float focus, ino
     float span = z_out - z_in;
     float lo = z_in - params.thickness * span - 1e-4 * z_in;
     float hi = z_out + params.thickness * span + 1e-4 * z_out;
-    LayerHit c = LayerHit(INF, 0u, 0.0, 0.0, false);
+    LayerHit c = LayerHit(INF, 0u, 0.0, 0.0, false, 0u);
     for (uint k = 0u; k < params.layers_per_pixel; ++k) {
         uint64_t t = layers[p * params.layers_per_pixel + k];
         tally_5 += 1u;
@@ -241,7 +246,7 @@ bool test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float focus, ino
             if (bvh_triangle(br, tri, 0.0, INF, th, u, v)) {
                 float zh = th * focus;
                 if (zh >= lo && zh <= hi) {
-                    c = LayerHit(zh, tri, u, v, true);
+                    c = LayerHit(zh, tri, u, v, true, p * params.layers_per_pixel + k);
                     break;
                 }
             }
@@ -251,7 +256,7 @@ bool test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float focus, ino
         // The depth rule; with the exact test, only as a fallback (the texel's triangle is not
         // where the ray is: a neighbour the layer did not keep) and without slack.
         if (HIT_TEST == HIT_DEPTH ? d >= lo : (d >= z_in && d <= z_out)) {
-            c = LayerHit(d, tri, -1.0, -1.0, false);
+            c = LayerHit(d, tri, -1.0, -1.0, false, p * params.layers_per_pixel + k);
             break;
         }
     }
@@ -292,7 +297,9 @@ vec2 plane_barycentrics(uint tri, vec3 o, vec3 d, float z, float focus) {
 struct PrimaryHit {
     Ray ray;
     bool hit;
-    Surface surface;
+    Surface surface;  // unset for a diffuse hit with SHADE_TEXELS
+    uint material;
+    uint texel;       // the layer texel of the hit
 };
 
 // The ray's depth span over [l_in, l_out] of its segment (1 / depth going from w0 to w1),
@@ -450,7 +457,7 @@ PrimaryHit trace_lens_ray(vec2 lens, vec2 image_point, vec2 z_range) {
         }
     }
     BvhRay br = bvh_ray(ray.origin, d_world);
-    LayerHit best = LayerHit(INF, 0u, 0.0, 0.0, false);
+    LayerHit best = LayerHit(INF, 0u, 0.0, 0.0, false, 0u);
     bool hit = false;
     if (l0 <= l1 && CAMERA_PYRAMID && CAMERA_HIERARCHICAL && HIT_TEST != HIT_EXACT_NEIGHBOURS) {
         hit = walk_camera_pyramid(p0, dp, l0, l1, w_near, w_far, br, focus, best);
@@ -491,9 +498,15 @@ PrimaryHit trace_lens_ray(vec2 lens, vec2 image_point, vec2 z_range) {
         return result;
     }
     if (best.exact) tally_1 += 1u; else tally_2 += 1u;
-    vec2 uv = best.exact ? vec2(best.u, best.v) : plane_barycentrics(best.tri, ray.origin, d_world, best.z, focus);
     result.hit = true;
+    result.texel = best.texel;
+    if (SHADE_TEXELS) {
+        result.material = triangles[best.tri].w;
+        if (!is_specular(materials[result.material])) return result;
+    }
+    vec2 uv = best.exact ? vec2(best.u, best.v) : plane_barycentrics(best.tri, ray.origin, d_world, best.z, focus);
     result.surface = surface_at(best.tri, uv.x, uv.y, ray.dir);
+    result.material = result.surface.material;
     return result;
 }
 
@@ -528,7 +541,7 @@ PrimaryHit trace_primary_sample(PixelSamples ps, uint s) {
 bool specular_hit(PrimaryHit h, out SpecularRays r) {
     r.count = 0u;
     if (!h.hit) return false;
-    Material m = materials[h.surface.material];
+    Material m = materials[h.material];
     if (!is_specular(m)) return false;
     r = specular_rays(h.surface, m, h.ray.dir);
     return true;

@@ -24,9 +24,17 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 // code.
 layout(constant_id = 3) const bool MARKING = false;
 
+// Per camera layer texel, its shading (primary/shade_texels.comp), rgb as f16 in .x and the low
+// half of .y: read with SHADE_TEXELS, a stand-in otherwise.
+layout(std430, set = 1, binding = 4) readonly buffer TexelShade { uvec2 texel_shade[]; };
+
 vec3 shade_primary(PrimaryHit h) {
     if (!h.hit) return env_radiance(h.ray.dir);
-    Material m = materials[h.surface.material];
+    Material m = materials[h.material];
+    if (SHADE_TEXELS && !is_specular(m)) {
+        uvec2 t = texel_shade[h.texel];
+        return vec3(unpackHalf2x16(t.x), unpackHalf2x16(t.y).x);
+    }
     if (!is_specular(m)) return shade_diffuse(h.surface, m);
     if (MARKING) return vec3(0.0);
     SpecularRays r = specular_rays(h.surface, m, h.ray.dir);

@@ -142,6 +142,10 @@ struct RenderArgs {
     /// Secondary stage: side of each cluster's layered image.
     #[arg(long, default_value_t = SecondarySettings::default().image_size)]
     cluster_size: u32,
+    /// Layered tracer: shade each diffuse texel of the camera's layers once, as the mean over
+    /// N x N points of its pixel, for every lens ray that meets it (0: every ray shades its hit).
+    #[arg(long, default_value_t = LayeredSettings::default().shade_texels)]
+    shade_texels: u32,
     /// Secondary stage: side of the cluster images of the bounces past the first.
     #[arg(long, default_value_t = SecondarySettings::default().later_image_size)]
     later_cluster_size: u32,
@@ -280,6 +284,7 @@ fn render(args: RenderArgs) -> CliResult {
             depth_bounds: args.depth_bounds.into(),
             hierarchical_walk: !args.unit_walk,
             guard_band: args.guard_band,
+            shade_texels: args.shade_texels,
             ..LayeredSettings::default()
         },
         secondary: {

@@ -27,6 +27,7 @@ pub mod nbuffer;
 pub mod peel;
 pub mod pyramid;
 pub mod raster;
+pub mod texel_shading;
 pub mod trace;
 
 use ash::vk;

@@ -260,7 +260,7 @@ impl SecondaryPasses {
         // The camera's depth bounds are gone by now (the layers stand in for them): the
         // re-traced lens rays walk the camera's layers pixel by pixel, which finds the same hits
         // as the primary trace's walk over its pyramid.
-        let variant = LensVariant { camera_hierarchical: false, ..LensVariant::new(settings, scene, false) };
+        let variant = LensVariant { camera_hierarchical: false, shade_texels: false, ..LensVariant::new(settings, scene, false) };
         for v in [&mut self.marked, &mut self.spawn, &mut self.trace, &mut self.gather] {
             v.ensure(ctx, variant)?;
         }
