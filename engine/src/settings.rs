@@ -195,7 +195,10 @@ pub struct SecondarySettings {
     /// Cull 2: per pixel, fragments closer to the viewpoint than the cluster's own surface.
     pub cull_surface: bool,
     /// Cull 3: fragments whose normal lies in the cluster's cone of ray directions (reflection
-    /// clusters only: rays inside a refracting solid reach back faces).
+    /// clusters only: rays inside a refracting solid reach back faces). It assumes that what
+    /// faces away from the rays is hidden behind what faces them, true of objects seen from
+    /// outside; turn it off for mirrors inside a closed mesh (a mirror box's walls are all back
+    /// faces to the rays between them).
     pub cull_normal_cone: bool,
     /// The cluster images keep their specular texels' depth ranges in a pyramid of their own
     /// (`LayerSettings::split_specular`): a secondary ray leaving a mirror or water surface
