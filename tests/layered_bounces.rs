@@ -197,3 +197,20 @@ fn an_absorbing_volume_weights_every_bounce_by_its_transmittance() {
     }
     assert_silent(&e);
 }
+
+#[test]
+fn a_queue_too_small_for_one_lens_sample_is_a_settings_error() {
+    let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes/glass_spheres.toml")).unwrap();
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let mut s = layered(96, 72, 2, 2);
+    s.secondary.bounce_rays = 1024;
+    match e.render(&scene.camera, &s, None) {
+        Err(dofray_engine::Error::Settings(m)) => assert!(m.contains("bounce_rays"), "{m}"),
+        other => panic!("expected a settings error, got {:?}", other.map(|f| f.parts)),
+    }
+    // The engine goes on.
+    s.secondary.bounce_rays = 1 << 20;
+    assert_eq!(e.render(&scene.camera, &s, None).unwrap().parts, 1);
+    assert_silent(&e);
+}

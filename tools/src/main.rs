@@ -146,6 +146,10 @@ struct RenderArgs {
     /// N x N points of its pixel, for every lens ray that meets it (0: every ray shades its hit).
     #[arg(long, default_value_t = LayeredSettings::default().shade_texels)]
     shade_texels: u32,
+    /// Secondary stage: rays a later bounce's queue holds at most (48 bytes each); a frame whose
+    /// bounce sends more is rendered in parts of its lens samples.
+    #[arg(long, default_value_t = SecondarySettings::default().bounce_rays)]
+    bounce_rays: u32,
     /// Secondary stage: side of the cluster images of the bounces past the first.
     #[arg(long, default_value_t = SecondarySettings::default().later_image_size)]
     later_cluster_size: u32,
@@ -296,6 +300,7 @@ fn render(args: RenderArgs) -> CliResult {
                 narrowing_iterations: args.secondary_narrowing,
                 image_size: args.cluster_size,
                 later_image_size: args.later_cluster_size,
+                bounce_rays: args.bounce_rays,
                 cull_near: culls.contains(&CullArg::Near),
                 cull_surface: culls.contains(&CullArg::Surface),
                 cull_normal_cone: culls.contains(&CullArg::Cone),
@@ -350,6 +355,9 @@ fn render(args: RenderArgs) -> CliResult {
     image_io::write_png(&png, &image_io::Image::from(&frame))?;
     println!("{} x {}, {} lens samples, {} triangles, focus at {:.3} m", frame.width, frame.height, settings.lens_samples, scene.triangles.len(), frame.focus_distance);
     println!("specular paths of up to {} bounces", settings.bounces);
+    if frame.parts > 1 {
+        println!("rendered in {} parts of its lens samples: a later bounce sent more rays than its queue holds (--bounce-rays)", frame.parts);
+    }
     for t in &frame.timings {
         println!("  {:<24} {:>10.2} ms  (x{})", t.name, t.ms, t.count);
     }
