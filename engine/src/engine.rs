@@ -127,7 +127,7 @@ struct LayeredFrame {
 impl LayeredFrame {
     /// The guard band of the camera's layered image.
     fn margin(&self, width: u32) -> u32 {
-        (self.layers.width - width) / 2
+        guard_margin(&self.layers, width)
     }
 
     /// The primary trace's parameters for lens samples [begin, end) of the frame's.
@@ -393,7 +393,7 @@ impl Engine {
         if n == 0 {
             return Ok(None);
         }
-        let margin = (layers.width - settings.width) / 2;
+        let margin = guard_margin(layers, settings.width);
         let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
         let buffers = scene.buffers(settings.all_diffuse);
         let mut gpu = Gpu::new(&self.ctx, &self.memory, &self.commands, Some(scene));
@@ -407,7 +407,7 @@ impl Engine {
         if !(settings.secondary.enabled && specular) {
             return Ok(None);
         }
-        let margin = (layers.width - settings.width) / 2;
+        let margin = guard_margin(layers, settings.width);
         let mut gpu = Gpu::new(&self.ctx, &self.memory, &self.commands, self.scene.as_ref());
         self.secondary.prepare(&mut gpu, layers, margin, settings, timings)
     }
@@ -556,6 +556,12 @@ impl Engine {
         merge_timings(timings, &self.commands.submit_and_wait(rec)?);
         Ok(readback)
     }
+}
+
+/// The guard band of the camera's layered image of an output `width` pixels wide: output pixel
+/// (x, y) is layer pixel (x + margin, y + margin).
+fn guard_margin(layers: &LayerImage, width: u32) -> u32 {
+    (layers.width - width) / 2
 }
 
 /// Statistics: the resolved pixels and the count of non-finite lens samples, from the readback.

@@ -207,4 +207,36 @@ bool bvh_any_hit(vec3 origin, vec3 dir, float tmin, float tmax) {
     return bvh_traverse(origin, dir, tmin, tmax, true, hit);
 }
 
+// Barycentrics (of vertices 1 and 2) of point p on triangle tri's plane, clamped into it.
+vec2 clamped_barycentrics(uint tri, vec3 p) {
+    vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
+    vec3 e1 = b - a, e2 = c - a, q = p - a;
+    float d11 = dot(e1, e1), d12 = dot(e1, e2), d22 = dot(e2, e2);
+    float det = d11 * d22 - d12 * d12;
+    if (!(abs(det) > 0.0)) return vec2(1.0 / 3.0);
+    float u = (d22 * dot(q, e1) - d12 * dot(q, e2)) / det;
+    float v = (d11 * dot(q, e2) - d12 * dot(q, e1)) / det;
+    u = clamp(u, 0.0, 1.0);
+    v = clamp(v, 0.0, 1.0 - u);
+    return vec2(u, v);
+}
+
+// Where the pinhole ray o + t dir (view-axis component 1: t is the view depth) meets triangle
+// tri of a camera layer texel of depth `texel_depth`: true where the exact test meets it; else,
+// a hair off the triangle (the rasterizer's and the exact test's edges differ), the point of its
+// plane, or the texel's depth where the ray runs along the plane, clamped into it. th: the ray
+// parameter of the point; (u, v): its barycentrics.
+bool texel_point(uint tri, vec3 o, vec3 dir, float texel_depth, out float th, out float u, out float v) {
+    if (bvh_triangle(bvh_ray(o, dir), tri, 0.0, BVH_FLT_MAX, th, u, v)) return true;
+    vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
+    vec3 n = cross(b - a, c - a);
+    float den = dot(n, dir);
+    th = den != 0.0 ? dot(n, a - o) / den : 0.0;
+    if (!(th > 0.0 && th < BVH_FLT_MAX)) th = texel_depth;
+    vec2 bc = clamped_barycentrics(tri, o + dir * th);
+    u = bc.x;
+    v = bc.y;
+    return false;
+}
+
 #endif

@@ -280,17 +280,7 @@ bool test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float focus, ino
 
 // Barycentrics of the ray's point at depth z on triangle tri's plane, clamped into it.
 vec2 plane_barycentrics(uint tri, vec3 o, vec3 d, float z, float focus) {
-    vec3 p = o + d * (z / focus);
-    vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
-    vec3 e1 = b - a, e2 = c - a, q = p - a;
-    float d11 = dot(e1, e1), d12 = dot(e1, e2), d22 = dot(e2, e2);
-    float det = d11 * d22 - d12 * d12;
-    if (!(abs(det) > 0.0)) return vec2(1.0 / 3.0);
-    float u = (d22 * dot(q, e1) - d12 * dot(q, e2)) / det;
-    float v = (d11 * dot(q, e2) - d12 * dot(q, e1)) / det;
-    u = clamp(u, 0.0, 1.0);
-    v = clamp(v, 0.0, 1.0 - u);
-    return vec2(u, v);
+    return clamped_barycentrics(tri, o + d * (z / focus));
 }
 
 // What a lens ray met in the layers.

@@ -3,8 +3,8 @@
 // shade_texels` = n above 0): the shading of every diffuse texel of the camera's layers, once,
 // for the primary trace's diffuse hits to read (Lee et al.'s layered image keeps shaded
 // texels). Per texel, the mean over n x n points of its pixel of the shading of its triangle at
-// the pinhole ray's point (the ray through that point of the pixel, met exactly, or on the
-// triangle's plane, clamped into it, where the ray misses it by the edge): what the lens rays
+// the pinhole ray's point (`texel_point`: the ray through that point of the pixel, met exactly,
+// or on the triangle's plane, clamped into it, where the ray misses it by the edge): what the lens rays
 // that meet the texel would see to the resolution of a pixel, box-filtered as the output is.
 // The diffuse model does not depend on the view, so every lens ray may share it. Specular
 // texels are left alone (their lens rays go to the clusters). One invocation per pixel of the
@@ -35,24 +35,6 @@ layout(push_constant) uniform ShadeTexelsParams {
     uint _pad0, _pad1, _pad2;
 } params;
 
-// Barycentrics (of vertices 1 and 2) of the point where the ray o + t dir meets triangle tri:
-// exact where it meets it, else its plane's point clamped into the triangle.
-vec2 pinhole_barycentrics(uint tri, vec3 o, vec3 dir) {
-    float th, u, v;
-    if (bvh_triangle(bvh_ray(o, dir), tri, 0.0, BVH_FLT_MAX, th, u, v)) return vec2(u, v);
-    vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
-    vec3 e1 = b - a, e2 = c - a;
-    vec3 n = cross(e1, e2);
-    float den = dot(n, dir);
-    vec3 q = (den != 0.0 ? o + dir * (dot(n, a - o) / den) : a) - a;
-    float d11 = dot(e1, e1), d12 = dot(e1, e2), d22 = dot(e2, e2);
-    float det = d11 * d22 - d12 * d12;
-    if (!(abs(det) > 0.0)) return vec2(1.0 / 3.0);
-    u = clamp((d22 * dot(q, e1) - d12 * dot(q, e2)) / det, 0.0, 1.0);
-    v = clamp((d11 * dot(q, e2) - d12 * dot(q, e1)) / det, 0.0, 1.0 - u);
-    return vec2(u, v);
-}
-
 void main() {
     uvec2 lp = gl_GlobalInvocationID.xy;
     if (lp.x >= params.layer_width || lp.y >= params.layer_height) return;
@@ -71,8 +53,9 @@ void main() {
         for (uint j = 0u; j < n; ++j) {
             for (uint i = 0u; i < n; ++i) {
                 vec3 dir = pinhole_dir(corner + (vec2(i, j) + 0.5) / float(n));
-                vec2 uv = pinhole_barycentrics(tri, o, dir);
-                sum += shade_diffuse(surface_at(tri, uv.x, uv.y, normalize(dir)), m);
+                float th, u, v;
+                texel_point(tri, o, dir, layer_depth(t), th, u, v);
+                sum += shade_diffuse(surface_at(tri, u, v, normalize(dir)), m);
             }
         }
         vec3 c = sum / float(n * n);

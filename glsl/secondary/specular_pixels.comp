@@ -20,20 +20,6 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 #include "common/shading.glsl"
 #include "common/bvh.glsl"
 
-// Barycentrics (of vertices 1 and 2) of point p on triangle tri's plane, clamped into it.
-vec2 clamped_barycentrics(uint tri, vec3 p) {
-    vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
-    vec3 e1 = b - a, e2 = c - a, q = p - a;
-    float d11 = dot(e1, e1), d12 = dot(e1, e2), d22 = dot(e2, e2);
-    float det = d11 * d22 - d12 * d12;
-    if (!(abs(det) > 0.0)) return vec2(1.0 / 3.0);
-    float u = (d22 * dot(q, e1) - d12 * dot(q, e2)) / det;
-    float v = (d11 * dot(q, e2) - d12 * dot(q, e1)) / det;
-    u = clamp(u, 0.0, 1.0);
-    v = clamp(v, 0.0, 1.0 - u);
-    return vec2(u, v);
-}
-
 void main() {
     uvec2 px = gl_GlobalInvocationID.xy;
     if (px.x >= params.width || px.y >= params.height) return;
@@ -56,19 +42,7 @@ void main() {
     // View-axis component 1: the ray parameter is the view depth, as the layer texel's.
     vec3 dir = pinhole_dir(vec2(px) + 0.5);
     float th, u, v;
-    bool exact = bvh_triangle(bvh_ray(o, dir), tri, 0.0, BVH_FLT_MAX, th, u, v);
-    if (!exact) {
-        // A hair off the triangle (the rasterizer's and the exact test's edges differ): the
-        // point of its plane, or the texel's depth where the ray runs along the plane.
-        vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
-        vec3 n = cross(b - a, c - a);
-        float den = dot(n, dir);
-        th = den != 0.0 ? dot(n, a - o) / den : 0.0;
-        if (!(th > 0.0 && th < BVH_FLT_MAX)) th = layer_depth(texel);
-        vec2 bc = clamped_barycentrics(tri, o + dir * th);
-        u = bc.x;
-        v = bc.y;
-    }
+    bool exact = texel_point(tri, o, dir, layer_depth(texel), th, u, v);
     vec3 ndir = normalize(dir);
     Surface s = surface_at(tri, u, v, ndir);
     if (!exact) s.position = o + dir * th;

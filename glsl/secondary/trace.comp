@@ -26,7 +26,7 @@ vec3 secondary_radiance(QueuedRay ray) {
     // The ray starts nudged off its surface; t_min keeps it off that surface's own triangles.
     SecondaryHit h = trace_cluster_ray(clusters[params.cluster], o, d, 1e-5);
     vec3 w = ray.weight.xyz;
-    if (medium != NO_MEDIUM) w *= medium_transmittance(medium, h.hit ? h.t : MISS_DISTANCE);
+    w *= medium_transmittance(medium, h.hit ? h.t : MISS_DISTANCE);
     if (!h.hit) return w * env_radiance(d);
     vec2 uv = h.exact ? vec2(h.u, h.v) : plane_barycentrics(h.tri, o, d, h.t, 1.0);
     Surface s = surface_at(h.tri, uv.x, uv.y, d);

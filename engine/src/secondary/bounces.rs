@@ -139,23 +139,7 @@ impl SecondaryPasses {
                 report.clusters += 1;
                 let select = self.bounce_select.get(variant).expect("built above");
                 let trace = self.bounce_trace.get(variant).expect("built above");
-                let image = &frame.cluster_image;
-                let b = &frame.bounces;
-                let [_, marks, stats, tiles] = frame.marks_set();
-                let set2 = [
-                    classification.table.info(),
-                    marks,
-                    stats,
-                    tiles,
-                    image.layers_info(),
-                    image.bounds_info(),
-                    list.info(),
-                    current.info(),
-                    b.stand_in.info(),
-                    b.next.as_ref().unwrap_or(&b.stand_in).info(),
-                    sums.info(),
-                    points.info(),
-                ];
+                let set2 = frame.trace_set(&classification.table, [Some(&list), Some(&current), None, Some(&sums), Some(&points)]);
                 // One layout serves the bounce passes, as the first bounce's.
                 let sets = [self.arena.bind(select, 0, scene_set_buffers)?, self.arena.bind(select, 1, camera_set)?, self.arena.bind(select, 2, &set2)?];
                 let p = ClusterTraceParams {
@@ -163,29 +147,32 @@ impl SecondaryPasses {
                     cluster_count: classification.clusters.len() as u32,
                     bounce,
                     bounces: settings.bounces,
-                    next_capacity: b.next_capacity,
+                    next_capacity: frame.bounces.next_capacity,
                     marked_begin: 0,
                     marked_end: count,
                     ..params
                 };
-                let mut rec = gpu.commands.begin(ctx)?;
-                rec.fill_range(list.raw, 0, 4, 0);
-                rec.barrier();
-                rec.pass(strace::BOUNCE_SELECT_PASS, select, &sets, &p, Grid::Linear(count as u64));
-                // Submissions of at most a ray batch each, as the first bounce's.
+                // The list goes with the first submission; then submissions of at most a ray
+                // batch each, as the first bounce's.
+                let mut first = gpu.commands.begin(ctx)?;
+                first.fill_range(list.raw, 0, 4, 0);
+                first.barrier();
+                first.pass(strace::BOUNCE_SELECT_PASS, select, &sets, &p, Grid::Linear(count as u64));
+                let mut first = Some(first);
                 let mut begin = 0;
                 while begin < info.members {
                     let end = (begin + sec.ray_batch).min(info.members);
+                    let mut rec = match first.take() {
+                        Some(rec) => rec,
+                        None => gpu.commands.begin(ctx)?,
+                    };
                     let q = ClusterTraceParams { marked_begin: begin, marked_end: end, ..p };
                     rec.pass(strace::BOUNCE_TRACE_PASS, trace, &sets, &q, Grid::Threads([end - begin, 1, 1]));
                     let t = gpu.commands.submit_and_wait(rec)?;
                     report.trace_ms += total_ms(&t);
                     merge_timings(timings, &t);
-                    rec = gpu.commands.begin(ctx)?;
                     begin = end;
                 }
-                let t = gpu.commands.submit_and_wait(rec)?;
-                merge_timings(timings, &t);
             }
             frame.bounces.report.push(report);
             drop((current, points, list, classification));
@@ -197,11 +184,7 @@ impl SecondaryPasses {
         frame.bounces.next = None;
         // The sums into the accumulation, once.
         let resolve = self.bounce_resolve.get(variant).expect("built above");
-        let b = &frame.bounces;
-        let image = &frame.cluster_image;
-        let [table, marks, stats, tiles] = frame.marks_set();
-        let s = &b.stand_in;
-        let set2 = [table, marks, stats, tiles, image.layers_info(), image.bounds_info(), s.info(), s.info(), s.info(), s.info(), sums.info(), s.info()];
+        let set2 = frame.trace_set(&frame.classification.table, [None, None, None, Some(&sums), None]);
         let sets = [self.arena.bind(resolve, 0, scene_set_buffers)?, self.arena.bind(resolve, 1, camera_set)?, self.arena.bind(resolve, 2, &set2)?];
         let mut rec = gpu.commands.begin(ctx)?;
         rec.barrier();

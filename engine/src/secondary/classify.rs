@@ -117,6 +117,22 @@ pub struct ClassifyParams {
     pub _pad2: f32,
 }
 
+impl ClassifyParams {
+    /// The clustering's parameters of `settings` (polyhedron, clusters, views), one row of
+    /// workgroups; the records' source and count are the caller's.
+    fn clustering(settings: &ClusterSettings) -> Self {
+        ClassifyParams {
+            polyhedron: settings.polyhedron.code(),
+            target_clusters: settings.target_clusters,
+            max_per_face: settings.max_per_face,
+            row_groups: 1,
+            tan_half_fov: (settings.fov_degrees.to_radians() * 0.5).tan(),
+            dir_weight: settings.dir_weight,
+            ..Default::default()
+        }
+    }
+}
+
 /// One specular pixel of layer 0 as the classification records it. Mirrors `SpecularPixel`
 /// (std430, 32 bytes) in glsl/secondary/classify.glsl.
 #[repr(C)]
@@ -312,15 +328,8 @@ impl Classifier {
             layer_width: camera_layers.width,
             layers_per_pixel: camera_layers.settings.layers,
             margin,
-            point_count: 0,
-            polyhedron: settings.polyhedron.code(),
-            target_clusters: settings.target_clusters,
-            max_per_face: settings.max_per_face,
             mode: MODE_COUNT,
-            row_groups: 1,
-            tan_half_fov: (settings.fov_degrees.to_radians() * 0.5).tan(),
-            dir_weight: settings.dir_weight,
-            ..Default::default()
+            ..ClassifyParams::clustering(settings)
         };
         let header = ClusterHeader { count: 0, polyhedron: p.polyhedron, scene_scale: 0.0, dir_weight: p.dir_weight };
         let mut timings = Vec::new();
@@ -378,16 +387,7 @@ impl Classifier {
         let work = gpu.memory.create_buffer("secondary.classify_work", WORK_BYTES, storage, MemoryLocation::GpuOnly)?;
         let readback = gpu.memory.create_buffer(READBACK, TABLE_BYTES + WORK_HEADER_BYTES, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
         let records = gpu.memory.create_buffer("secondary.bounce_records", count as u64 * 32, storage, MemoryLocation::GpuOnly)?;
-        let mut p = ClassifyParams {
-            point_count: count,
-            polyhedron: settings.polyhedron.code(),
-            target_clusters: settings.target_clusters,
-            max_per_face: settings.max_per_face,
-            row_groups: 1,
-            tan_half_fov: (settings.fov_degrees.to_radians() * 0.5).tan(),
-            dir_weight: settings.dir_weight,
-            ..Default::default()
-        };
+        let mut p = ClassifyParams { point_count: count, ..ClassifyParams::clustering(settings) };
         let header = ClusterHeader { count: 0, polyhedron: p.polyhedron, scene_scale: 0.0, dir_weight: p.dir_weight };
         let groups = count.div_ceil(64);
         p.row_groups = groups.min(ctx.limits.max_compute_work_group_count[0].min(65535));

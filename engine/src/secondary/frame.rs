@@ -459,24 +459,33 @@ impl SecondaryFrame {
     /// cluster image's layers and depth pyramid, the batches' marked-pixel list, queue and
     /// results.
     fn batch_set(&self) -> [vk::DescriptorBufferInfo; strace::SET2_BINDINGS] {
-        let image = &self.cluster_image;
         let batch = self.batch.as_ref().expect("allocated before binding");
-        let [table, marks, stats, tiles] = self.marks_set();
+        self.trace_set(&self.classification.table, [Some(&batch.marked_pixels), Some(&batch.queue), Some(&batch.results), None, None])
+    }
+
+    /// Set 2 of a pass of the secondary stage (glsl/secondary/cluster_trace.glsl): `table`,
+    /// then the frame's marks, counters and tile bounds, the cluster image's layers and pyramid,
+    /// the pass's list, queue, results, the next bounce's queue (the frame's), the pass's
+    /// later-bounce sums and ray points; a binding given `None` (and the next queue while there
+    /// is none) is a stand-in the pass does not read.
+    pub(super) fn trace_set(&self, table: &Buffer, [list, queue, results, sums, points]: [Option<&Buffer>; 5]) -> [vk::DescriptorBufferInfo; strace::SET2_BINDINGS] {
+        let image = &self.cluster_image;
         let b = &self.bounces;
-        let next = b.next.as_ref().unwrap_or(&b.stand_in).info();
+        let or_stand_in = |x: Option<&Buffer>| x.unwrap_or(&b.stand_in).info();
+        let [_, marks, stats, tiles] = self.marks_set();
         [
-            table,
+            table.info(),
             marks,
             stats,
             tiles,
             image.layers_info(),
             image.bounds_info(),
-            batch.marked_pixels.info(),
-            batch.queue.info(),
-            batch.results.info(),
-            next,
-            b.stand_in.info(),
-            b.stand_in.info(),
+            or_stand_in(list),
+            or_stand_in(queue),
+            or_stand_in(results),
+            or_stand_in(b.next.as_ref()),
+            or_stand_in(sums),
+            or_stand_in(points),
         ]
     }
 
