@@ -481,10 +481,6 @@ fn refractors_are_classified_by_their_refracted_direction() {
 // ---------------------------------------------------------------------------------------------
 // Bundled scenes.
 
-fn bundled(name: &str) -> Scene {
-    dofray_engine::scene::file::load_scene(&repo_root().join("scenes").join(name)).unwrap()
-}
-
 #[test]
 fn classification_is_deterministic() {
     let scene = bundled("teapot_mirror.toml");

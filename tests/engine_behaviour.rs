@@ -1,13 +1,9 @@
 //! The engine as an application sees it: determinism, bad settings, the memory budget,
 //! autofocus, and the bundled scenes rendering cleanly. Validation layer on throughout.
 
-use dofray_engine::scene::{self, Focus};
+use dofray_engine::scene::Focus;
 use dofray_engine::{Error, RenderSettings, Tracer};
 use dofray_tests::*;
-
-fn bundled(name: &str) -> dofray_engine::scene::Scene {
-    scene::file::load_scene(&repo_root().join("scenes").join(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
-}
 
 #[test]
 fn two_renders_are_bit_identical_however_the_work_is_split() {

@@ -99,7 +99,7 @@ fn glass_objects_match_the_reference_at_each_cap_and_follow_its_changes() {
     // The closed glass sphere, absorbing cube and thin pane of the Mitsuba check: at N bounces
     // the layered image is close to the reference at N, and closer to it than to the
     // reference at N - 1 (it follows the added bounce, not only the first).
-    let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes/glass_spheres.toml")).unwrap();
+    let scene = bundled("glass_spheres.toml");
     let mut e = engine();
     e.set_scene(&scene).unwrap();
     let mut base = RenderSettings { pixel_filter: dofray_engine::PixelFilter::Box, ..layered(96, 72, 9, 1) };
@@ -125,7 +125,7 @@ fn glass_objects_match_the_reference_at_each_cap_and_follow_its_changes() {
 
 #[test]
 fn later_bounces_are_deterministic_and_one_bounce_does_none_of_their_work() {
-    let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes/glass_spheres.toml")).unwrap();
+    let scene = bundled("glass_spheres.toml");
     let mut e = engine();
     e.set_scene(&scene).unwrap();
     for glass in [Glass::Refract, Glass::Fresnel] {
@@ -146,7 +146,7 @@ fn later_bounces_are_deterministic_and_one_bounce_does_none_of_their_work() {
 fn a_scene_whose_first_bounce_meets_no_mirror_is_the_one_bounce_image() {
     // A convex mirror sees no specular surface: the later bounces find no ray, and the image is
     // the one-bounce image bit for bit.
-    let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes/sphere_mirror.toml")).unwrap();
+    let scene = bundled("sphere_mirror.toml");
     let mut e = engine();
     e.set_scene(&scene).unwrap();
     let s = layered(64, 48, 4, 8);
@@ -159,7 +159,7 @@ fn a_scene_whose_first_bounce_meets_no_mirror_is_the_one_bounce_image() {
 
 #[test]
 fn a_queue_too_small_renders_the_frame_in_parts() {
-    let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes/glass_spheres.toml")).unwrap();
+    let scene = bundled("glass_spheres.toml");
     let mut e = engine();
     e.set_scene(&scene).unwrap();
     let s = layered(64, 48, 8, 3);
@@ -183,7 +183,7 @@ fn an_absorbing_volume_weights_every_bounce_by_its_transmittance() {
     // The glass dragon absorbs green and blue, not red (attenuation colour 1 there: sigma 0,
     // where a miss inside must weigh 0 x its distance, not NaN); the layered image follows the
     // reference's Beer-Lambert weights bounce by bounce.
-    let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes/glass_dragon.toml")).unwrap();
+    let scene = bundled("glass_dragon.toml");
     let mut e = engine();
     e.set_scene(&scene).unwrap();
     for n in [1u32, 3] {
@@ -200,7 +200,7 @@ fn an_absorbing_volume_weights_every_bounce_by_its_transmittance() {
 
 #[test]
 fn a_queue_too_small_for_one_lens_sample_is_a_settings_error() {
-    let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes/glass_spheres.toml")).unwrap();
+    let scene = bundled("glass_spheres.toml");
     let mut e = engine();
     e.set_scene(&scene).unwrap();
     let mut s = layered(96, 72, 2, 2);

@@ -17,10 +17,6 @@ fn layered(w: u32, h: u32, n: u32) -> RenderSettings {
     RenderSettings { width: w, height: h, lens_samples: n, tracer: Tracer::Layered, ..RenderSettings::default() }
 }
 
-fn bundled(name: &str) -> dofray_engine::scene::Scene {
-    dofray_engine::scene::file::load_scene(&repo_root().join("scenes").join(name)).unwrap()
-}
-
 #[test]
 fn with_a_pinhole_the_layered_image_is_the_first_layer_shaded() {
     let mut scene = bundled("teapot_mirror.toml").all_diffuse();

@@ -39,6 +39,11 @@ direction = [0.3, 1.0, 0.5]
 color = [0.7, 0.7, 0.7]
 "#;
 
+/// A bundled scene, by its file name in scenes/.
+pub fn bundled(name: &str) -> Scene {
+    scene::file::load_scene(&repo_root().join("scenes").join(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
 pub fn parse(toml: &str) -> Scene {
     scene::file::parse_scene(toml, &repo_root().join("scenes")).unwrap_or_else(|e| panic!("test scene does not parse: {e}\n{toml}"))
 }
