@@ -12,7 +12,7 @@ fn two_renders_are_bit_identical_however_the_work_is_split() {
     let s = RenderSettings { width: 96, height: 72, lens_samples: 16, ..RenderSettings::default() };
     let a = e.render_scene(&scene, &s).unwrap();
     let b = e.render(&scene.camera, &s, None).unwrap();
-    // Two lens samples per submission instead of all sixteen in one.
+    // Bands of 9 rows (two lens samples' worth of rays a submission) instead of the whole frame.
     let c = e.render(&scene.camera, &RenderSettings { rays_per_submission: 96 * 72 * 2, ..s.clone() }, None).unwrap();
     assert!(c.timings.iter().any(|t| t.name == "reference/trace" && t.count == 8));
     assert_eq!(frame_bits(&a), frame_bits(&b), "same settings, different images");

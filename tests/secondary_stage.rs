@@ -248,7 +248,9 @@ fn secondary_frames_are_deterministic() {
 
 #[test]
 fn secondary_frames_do_not_depend_on_how_the_samples_are_split() {
-    // Every lens sample in one dispatch, or one sample a dispatch: the same bits. Besides the
+    // Every lens sample in one dispatch, or 3072 lens rays a submission (the primary trace in
+    // bands of one tile row, six samples at a time; the clusters' traces in smaller batches):
+    // the same bits. Besides the
     // bookkeeping of the splits, this would catch, at these settings, a driver cutting long
     // invocations short (lavapipe does, silently, when a shader loops very long: see
     // SecondarySettings::nbuffer_levels), which loses the last samples of heavy pixels.

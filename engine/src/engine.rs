@@ -26,7 +26,7 @@ use crate::settings::{Glass, PixelFilter, RenderSettings, Tracer};
 use crate::vk::commands::{merge_timings, Commands};
 use crate::vk::pipeline::DescriptorArena;
 use crate::vk::{transfer, Buffer, Grid, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming, PipelineVariants};
-use crate::{progressive, reference, resolve};
+use crate::{progressive, reference, resolve, submissions};
 
 /// How to create an engine on a device of its own choosing.
 #[derive(Clone, Debug, Default)]
@@ -483,15 +483,14 @@ impl Engine {
         // (`reference::LOOP_ITERATIONS_PER_DISPATCH`).
         let per_bounce = if settings.glass == Glass::Fresnel && settings.bounces > 1 { 8.0 } else { 2.0 };
         let rays_per_sample = 1.0 + per_bounce * settings.bounces as f64;
-        let submissions: Vec<reference::Submission> = match layered {
-            None => reference::submissions(n, w, h, settings.rays_per_submission, rays_per_sample * scene.bvh.expected_cost()),
-            Some(_) => reference::chunks(n, pixels, settings.rays_per_submission)
-                .into_iter()
-                .map(|samples| reference::Submission { samples, rows: (0, h) })
-                .collect(),
+        let limits = match layered {
+            None => reference::limits(settings.rays_per_submission, rays_per_sample * scene.bvh.expected_cost()),
+            Some(_) => primary::trace::limits(settings.rays_per_submission),
         };
+        // A progressive frame's range of lens samples (`RenderSettings::lens_sample_range`) is
+        // split as a frame of that many samples would be, from its first.
         let (first, last) = settings.lens_sample_range.unwrap_or((0, n));
-        let submissions = progressive::in_range(submissions, first, last);
+        let submissions = submissions::submissions(last - first, w, h, limits).into_iter().map(|s| s.from_sample(first));
         let total_rays = pixels * n as u64;
         for (i, sub) in submissions.into_iter().enumerate() {
             let (begin, end) = sub.samples;
@@ -510,7 +509,11 @@ impl Engine {
                     let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, row_begin: sub.rows.0, row_end: sub.rows.1, bounces: settings.bounces };
                     rec.pass_without_barrier(pass, pipeline, &sets, &tp, Grid::Threads([w, sub.rows.1 - sub.rows.0, 1]));
                 }
-                Some(l) => rec.pass_without_barrier(pass, pipeline, &sets, &l.trace_params(settings, (begin, end)), Grid::Threads([w, h, 1])),
+                Some(l) => {
+                    let base = [0, sub.rows.0 / primary::trace::LENS_TILE, 0];
+                    let grid = Grid::From { base, invocations: [w, sub.rows.1 - sub.rows.0, 1] };
+                    rec.pass_without_barrier(pass, pipeline, &sets, &l.trace_params(settings, (begin, end)), grid);
+                }
             }
             merge_timings(timings, &self.commands.submit_and_wait(rec)?);
             if let Some(p) = progress.as_deref_mut() {

@@ -31,6 +31,7 @@ mod progressive;
 pub mod metrics;
 mod reference;
 mod resolve;
+mod submissions;
 pub mod scene;
 pub mod secondary;
 pub mod settings;

@@ -9,7 +9,6 @@
 use ash::vk;
 
 use crate::error::{Error, Result};
-use crate::reference::Submission;
 use crate::vk::{Buffer, Memory, MemoryLocation};
 
 /// The frame's accumulation buffer: the carried sums when `first > 0` (which must be there, and
@@ -24,15 +23,6 @@ pub(crate) fn accumulation(carried: &mut Option<Buffer>, memory: &Memory, first:
             memory.create_buffer(name, bytes, usage, MemoryLocation::GpuOnly)
         }
     }
-}
-
-/// The submissions of a whole frame cut to the samples [first, last).
-pub(crate) fn in_range(submissions: Vec<Submission>, first: u32, last: u32) -> Vec<Submission> {
-    submissions
-        .into_iter()
-        .filter(|s| s.samples.1 > first && s.samples.0 < last)
-        .map(|s| Submission { samples: (s.samples.0.max(first), s.samples.1.min(last)), ..s })
-        .collect()
 }
 
 /// What the resolve divides by: 1 (the sums) before the last range, the sample count at it.
@@ -54,18 +44,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn ranges_cut_the_submissions_and_keep_their_rows() {
-        let subs = vec![
-            Submission { samples: (0, 4), rows: (0, 10) },
-            Submission { samples: (4, 8), rows: (0, 10) },
-            Submission { samples: (8, 9), rows: (0, 5) },
-            Submission { samples: (8, 9), rows: (5, 10) },
-        ];
-        let cut = in_range(subs.clone(), 3, 9);
-        assert_eq!(cut[0], Submission { samples: (3, 4), rows: (0, 10) });
-        assert_eq!(cut.len(), 4);
-        assert_eq!(in_range(subs.clone(), 0, 9), subs);
-        assert_eq!(in_range(subs, 4, 8), vec![Submission { samples: (4, 8), rows: (0, 10) }]);
+    fn only_the_last_range_divides_and_all_but_it_carry() {
         assert_eq!(resolve_divisor(5, 9), 1);
         assert_eq!(resolve_divisor(9, 9), 9);
         assert!(carries(Some((0, 5)), 9) && !carries(Some((5, 9)), 9) && !carries(None, 9));

@@ -1,12 +1,13 @@
 //! Pass `primary/trace` (glsl/primary/trace.comp, machinery in glsl/primary/lens_trace.glsl): the lens rays of every pixel traced against
 //! the camera's layered image, by screen tile and lens sector, with footprints narrowed by the
 //! N-buffers. Place in the frame: after the layers and their N-buffers, before `resolve`; split
-//! into submissions of lens samples exactly as the reference tracer is.
+//! into submissions of lens samples and bands of tile rows (`limits`, engine/src/submissions.rs).
 
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
 use crate::settings::{HitTest, LayeredSettings};
+use crate::submissions::Limits;
 use crate::vk::{ComputePipeline, Context};
 
 /// The pass's name: its GLSL file (`glsl/primary/trace.comp`) and its timing row.
@@ -189,14 +190,38 @@ impl LensVariant {
 /// Bindings of set 2 of the primary trace: the marks (glsl/common/marks.glsl).
 pub const MARKS_SET_BINDINGS: usize = 4;
 
-/// `primary/trace` for `variant`.
+/// `primary/trace` for `variant`; dispatched band by band (`Grid::From`), so that each
+/// band's workgroups keep the ids, and so the screen tiles, of the whole frame's.
 pub(crate) fn pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
-    ComputePipeline::new_specialized::<LayeredTraceParams>(ctx, PASS, &variant.constants())
+    ComputePipeline::new_with_dispatch_base::<LayeredTraceParams>(ctx, PASS, &variant.constants())
 }
+
+/// Lens samples one submission of the trace gives a pixel, at most. A lens ray walks about two
+/// cells and reads about one layer texel on the bundled scenes (`dofray render`'s report), a
+/// few loop iterations; 32 samples leave 64 iterations a sample to the slowest lane of a SIMD
+/// group within `LOOP_ITERATIONS_PER_DISPATCH`.
+pub const SAMPLES_PER_SUBMISSION: u32 = 32;
+
+/// The bounds of the trace's submissions: at most `max_rays` rays, `SAMPLES_PER_SUBMISSION`
+/// samples a pixel, bands of whole 8x8 tiles (`bound_tile` bounds each tile's rays once per
+/// dispatch, so the more samples a dispatch gives a tile, the less that costs a ray).
+pub fn limits(max_rays: u64) -> Limits {
+    Limits { rays: max_rays, samples_per_pixel: SAMPLES_PER_SUBMISSION, row_align: LENS_TILE }
+}
+
+/// Side of the screen tiles of `bound_tile` (`LENS_TILE` in glsl/primary/lens_trace.glsl): the
+/// workgroup is LENS_TILE x LENS_TILE.
+pub const LENS_TILE: u32 = 8;
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_workgroup_is_one_tile() {
+        let interface = crate::vk::shaders::interface("primary/trace.comp").unwrap();
+        assert_eq!(interface.local_size, [LENS_TILE, LENS_TILE, 1]);
+    }
 
     #[test]
     fn push_constants_match_the_shader() {

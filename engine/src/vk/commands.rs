@@ -229,6 +229,15 @@ pub enum Grid {
     Linear(u64),
     /// The counts an earlier pass wrote at byte `offset` of the buffer (`Recorder::dispatch_indirect`).
     Indirect(vk::Buffer, u64),
+    /// `Threads(invocations)` starting at workgroup `base` (`Recorder::dispatch_from`): the
+    /// shader sees `gl_WorkGroupID` from `base`. For pipelines made with
+    /// `ComputePipeline::new_with_dispatch_base`.
+    From {
+        /// The first workgroup's id.
+        base: [u32; 3],
+        /// Invocations to cover from there.
+        invocations: [u32; 3],
+    },
 }
 
 impl Recorder<'_> {
@@ -247,6 +256,7 @@ impl Recorder<'_> {
             Grid::Threads(invocations) => self.dispatch(pipeline, sets, constants, invocations),
             Grid::Linear(count) => self.dispatch_linear(pipeline, sets, constants, count),
             Grid::Indirect(args, offset) => self.dispatch_indirect(pipeline, sets, constants, args, offset),
+            Grid::From { base, invocations } => self.dispatch_from(pipeline, sets, constants, base, invocations),
         }
         self.end_pass();
     }
@@ -284,6 +294,15 @@ impl Recorder<'_> {
     /// Binds `pipeline` and its sets, pushes `constants` (checked against the declared size) and
     /// dispatches enough workgroups for `invocations` threads.
     pub fn dispatch<T: bytemuck::Pod>(&self, pipeline: &ComputePipeline, sets: &[vk::DescriptorSet], constants: &T, invocations: [u32; 3]) {
+        self.dispatch_from(pipeline, sets, constants, [0; 3], invocations);
+    }
+
+    /// `dispatch` with workgroup ids starting at `base` (vkCmdDispatchBase): a submission that
+    /// covers a band of a frame keeps the ids, and so the tiles, that the whole frame's dispatch
+    /// gives its pixels. A nonzero base needs a pipeline made with
+    /// `ComputePipeline::new_with_dispatch_base`.
+    pub fn dispatch_from<T: bytemuck::Pod>(&self, pipeline: &ComputePipeline, sets: &[vk::DescriptorSet], constants: &T, base: [u32; 3], invocations: [u32; 3]) {
+        assert!(base == [0; 3] || pipeline.dispatch_base, "{} is not made for a dispatch base", pipeline.name);
         let g = pipeline.groups_for(invocations);
         // A dispatch beyond maxComputeWorkGroupCount is undefined behaviour on the device: it is
         // not recorded, and the submission fails with an error naming it (every pass sizes its
@@ -298,7 +317,11 @@ impl Recorder<'_> {
             return;
         }
         self.bind(pipeline, sets, constants);
-        unsafe { self.ctx.device.cmd_dispatch(self.cb, g[0], g[1], g[2]) };
+        if base == [0; 3] {
+            unsafe { self.ctx.device.cmd_dispatch(self.cb, g[0], g[1], g[2]) };
+        } else {
+            unsafe { self.ctx.device.cmd_dispatch_base(self.cb, base[0], base[1], base[2], g[0], g[1], g[2]) };
+        }
     }
 
     /// Dispatches `count` invocations of a one-dimensional pass as a 2D grid of workgroups, so

@@ -39,6 +39,8 @@ pub struct ComputePipeline {
     pub push_constant_bytes: u32,
     /// The shader's workgroup size (`local_size_x/y/z`).
     pub local_size: [u32; 3],
+    /// Made with VK_PIPELINE_CREATE_DISPATCH_BASE_BIT (`new_with_dispatch_base`).
+    pub dispatch_base: bool,
     ctx: Context,
 }
 
@@ -52,6 +54,16 @@ impl ComputePipeline {
     /// The same with specialization constants `constants[i]` for `constant_id = i` (32 bits
     /// each; a bool is 0 or 1).
     pub fn new_specialized<P: bytemuck::Pod>(ctx: &Context, name: &str, constants: &[u32]) -> Result<Self> {
+        Self::make::<P>(ctx, name, constants, false)
+    }
+
+    /// `new_specialized` for a pass that may be dispatched from a nonzero workgroup
+    /// (`Grid::From`: VK_PIPELINE_CREATE_DISPATCH_BASE_BIT).
+    pub fn new_with_dispatch_base<P: bytemuck::Pod>(ctx: &Context, name: &str, constants: &[u32]) -> Result<Self> {
+        Self::make::<P>(ctx, name, constants, true)
+    }
+
+    fn make<P: bytemuck::Pod>(ctx: &Context, name: &str, constants: &[u32], dispatch_base: bool) -> Result<Self> {
         let path = format!("{name}.comp");
         let interface = shaders::interface(&path)?;
         let bytes = std::mem::size_of::<P>() as u32;
@@ -62,10 +74,10 @@ impl ComputePipeline {
             });
         }
         let code = shaders::spirv(&path)?;
-        Self::build(ctx, name, &interface, &code, constants)
+        Self::build(ctx, name, &interface, &code, constants, dispatch_base)
     }
 
-    fn build(ctx: &Context, name: &str, interface: &Interface, code: &[u32], constants: &[u32]) -> Result<Self> {
+    fn build(ctx: &Context, name: &str, interface: &Interface, code: &[u32], constants: &[u32], dispatch_base: bool) -> Result<Self> {
         let d = &ctx.device;
         // Filled in as each object is made: on an early return, `Drop` destroys what exists
         // (destroying a null handle is a no-op).
@@ -77,6 +89,7 @@ impl ComputePipeline {
             sets: interface.sets.clone(),
             push_constant_bytes: interface.push_constant_bytes,
             local_size: interface.local_size,
+            dispatch_base,
             ctx: ctx.clone(),
         };
         for bindings in &interface.sets {
@@ -111,7 +124,8 @@ impl ComputePipeline {
         if !constants.is_empty() {
             stage = stage.specialization_info(&specialization);
         }
-        let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(p.layout)];
+        let flags = if dispatch_base { vk::PipelineCreateFlags::DISPATCH_BASE } else { vk::PipelineCreateFlags::empty() };
+        let info = [vk::ComputePipelineCreateInfo::default().flags(flags).stage(stage).layout(p.layout)];
         let pipeline = unsafe { d.create_compute_pipelines(vk::PipelineCache::null(), &info, None) };
         unsafe { d.destroy_shader_module(module, None) };
         p.pipeline = pipeline.map_err(|(_, e)| Error::Vulkan { call: "vkCreateComputePipelines", result: e })?[0];
