@@ -7,7 +7,8 @@
 // triangle goes when its three vertices lie behind the near plane, or beyond one side plane of
 // the image (widened by a pixel: a triangle beyond it covers no pixel centre, snapped or not),
 // or, for a virtual viewpoint's cull 3 (raster.cull), when it faces away from every ray of the
-// view's cone. What it keeps goes to one of two lists: the few triangles that cross the near
+// view's cone, or when it lies inside the near and guard-band planes and its snapped bounds hold
+// no pixel centre (the setup would find that only after its own work). What it keeps goes to one of two lists: the few triangles that cross the near
 // plane or the guard band to the setup pipeline that clips, the rest to the one without that
 // code.
 #extension GL_GOOGLE_include_directive : require
@@ -41,22 +42,22 @@ bool faces_away(uint tri, vec3 a, vec3 b, vec3 c) {
 void main() {
     uint tri = kept_chunks[gl_WorkGroupID.x] * 64u + gl_LocalInvocationIndex;
     if (tri >= raster.caps.z) return;
-    vec3 p[3];
+    vec3 p[3], v[3];
     uint outside_all = 31u, beyond_side = 15u, clip_any = 0u, clip_all = 31u;
     // The image's side slopes, a pixel wider.
     float sx = raster.right.w * (1.0 + 2.0 / float(raster.size.x));
     float sy = raster.up.w * (1.0 + 2.0 / float(raster.size.y));
     for (int i = 0; i < 3; ++i) {
         p[i] = tri_geometry[3u * tri + uint(i)].xyz;
-        vec3 v = view_vertex(p[i]);
+        v[i] = view_vertex(p[i]);
         uint side = 0u;
-        if (v.x > sx * v.z) side |= 1u;
-        if (v.x < -sx * v.z) side |= 2u;
-        if (v.y > sy * v.z) side |= 4u;
-        if (v.y < -sy * v.z) side |= 8u;
+        if (v[i].x > sx * v[i].z) side |= 1u;
+        if (v[i].x < -sx * v[i].z) side |= 2u;
+        if (v[i].y > sy * v[i].z) side |= 4u;
+        if (v[i].y < -sy * v[i].z) side |= 8u;
         beyond_side &= side;
         // The setup's own planes (near, guard band), computed as it computes them.
-        uint planes = outside_planes(v);
+        uint planes = outside_planes(v[i]);
         clip_any |= planes;
         clip_all &= planes;
     }
@@ -65,6 +66,17 @@ void main() {
     if (faces_away(tri, p[0], p[1], p[2])) {
         atomicAdd(stats[STAT_CONE_CULLED], 1u);
         return;
+    }
+    if (clip_any == 0u) {
+        // Inside every plane, the setup snaps the vertices as they are: a triangle whose snapped
+        // bounds hold no pixel centre gives it no record (most of a detailed mesh in a small
+        // cluster image), and goes here instead, by the same bits. After cull 3, which so counts
+        // what it removes of every triangle in the view.
+        bool finite = true;
+        for (int i = 0; i < 3; ++i) finite = finite && !any(isnan(v[i])) && !any(isinf(v[i]));
+        ivec2 a = snap(v[0]), b = snap(v[1]), c = snap(v[2]);
+        ivec2 lo, hi;
+        if (finite && !centres_within(min(a, min(b, c)), max(a, max(b, c)), lo, hi)) return;
     }
     atomicAdd(stats[STAT_TRIANGLES_KEPT], 1u);
     if (clip_any != 0u) {

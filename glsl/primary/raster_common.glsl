@@ -172,6 +172,24 @@ vec3 view_vertex(vec3 p) {
     return v;
 }
 
+// A view-space vertex inside the near and guard-band planes, snapped to fixed point: as the
+// setup snaps it, bit for bit.
+ivec2 snap(vec3 v) {
+    precise float sx = (v.x / (v.z * raster.right.w)) * raster.guard.z + raster.guard.z;
+    precise float sy = raster.guard.w - (v.y / (v.z * raster.up.w)) * raster.guard.w;
+    vec2 f = floor(vec2(sx, sy) * float(SUBPIXEL_ONE) + 0.5);
+    f = clamp(f, vec2(-float(FIXED_LIMIT)), vec2(float(FIXED_LIMIT)));
+    return ivec2(f);
+}
+
+// The pixels [lo, hi] of the image whose centres (256 p + 128) lie inside the snapped bounds
+// [mn, mx]; false when there is none, so that the triangle covers no pixel.
+bool centres_within(ivec2 mn, ivec2 mx, out ivec2 lo, out ivec2 hi) {
+    lo = max((mn + (SUBPIXEL_HALF - 1)) >> SUBPIXEL_BITS, ivec2(0));
+    hi = min((mx - SUBPIXEL_HALF) >> SUBPIXEL_BITS, ivec2(raster.size.xy) - 1);
+    return all(lessThanEqual(lo, hi));
+}
+
 // Planes 0 to 4 that v lies outside of, as bits.
 uint outside_planes(vec3 v) {
     uint mask = 0u;

@@ -42,14 +42,6 @@ vec3 clip_edge(int p, vec3 inside, float d_in, vec3 outside, float d_out) {
     return q;
 }
 
-ivec2 snap(vec3 v) {
-    precise float sx = (v.x / (v.z * raster.right.w)) * raster.guard.z + raster.guard.z;
-    precise float sy = raster.guard.w - (v.y / (v.z * raster.up.w)) * raster.guard.w;
-    vec2 f = floor(vec2(sx, sy) * float(SUBPIXEL_ONE) + 0.5);
-    f = clamp(f, vec2(-float(FIXED_LIMIT)), vec2(float(FIXED_LIMIT)));
-    return ivec2(f);
-}
-
 // Counts the triangle into the bins it may cover (unless it is small: raster_small.glsl draws it
 // apart) and widens their depth ranges either way, so that the subintervals of a bin are the
 // same whichever path draws each of its triangles.
@@ -86,12 +78,8 @@ void emit(ivec2 a, ivec2 b, ivec2 c, float iza, float izb, float izc, uint tri) 
     }
     ivec2 mn = min(a, min(b, c));
     ivec2 mx = max(a, max(b, c));
-    // Pixels whose centres (256 p + 128) lie inside the snapped bounds.
-    ivec2 lo = (mn + (SUBPIXEL_HALF - 1)) >> SUBPIXEL_BITS;
-    ivec2 hi = (mx - SUBPIXEL_HALF) >> SUBPIXEL_BITS;
-    lo = max(lo, ivec2(0));
-    hi = min(hi, ivec2(raster.size.xy) - 1);
-    if (any(greaterThan(lo, hi))) return;
+    ivec2 lo, hi;
+    if (!centres_within(mn, mx, lo, hi)) return;
     uint index = atomicAdd(stats[STAT_RECORDS_REQUESTED], 1u);
     if (index >= raster.caps.x) return;
     uvec2 ulo = uvec2(lo);
