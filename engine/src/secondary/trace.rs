@@ -128,11 +128,19 @@ pub struct Batch {
     pub samples: (u32, u32),
 }
 
+/// Lens samples a batch gives each of its pixels where the pixels are more than the batch can
+/// take at once: a pixel's re-traced lens rays share their layer texels and footprint bounds
+/// while they are in the cache (a batch of one sample for each of 65536 pixels streams the
+/// camera's layers once a sample).
+pub const BATCH_SAMPLES: u32 = 32;
+
 /// The batches of a cluster with `marked` pixels, `samples` lens samples and `rays` secondary
 /// rays a sample at most (2 with Fresnel glass): each holds at most `capacity` result slots and
 /// `max_lens_rays` lens rays; every pixel's samples come in order, each exactly once.
 pub fn batches(marked: u32, samples: u32, rays: u32, capacity: u32, max_lens_rays: u64) -> Vec<Batch> {
-    let pixels = marked.min((capacity / rays.max(1)).max(1)).max(1);
+    // At most BATCH_SAMPLES a pixel, in chunks as even as that allows (36: two of 18).
+    let per_pixel = samples.max(1).div_ceil(samples.max(1).div_ceil(BATCH_SAMPLES));
+    let pixels = marked.min((capacity / (rays.max(1) * per_pixel)).max(1)).max(1);
     let chunk = ((capacity / (pixels * rays.max(1))) as u64).min(max_lens_rays / pixels as u64).clamp(1, samples.max(1) as u64) as u32;
     let mut out = Vec::new();
     for p0 in (0..marked).step_by(pixels as usize) {
@@ -226,6 +234,16 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn many_pixels_take_their_samples_in_few_even_chunks() {
+        // 70000 marked pixels, 36 samples, 65536 slots: two chunks of 18 samples over 3640
+        // pixels at a time, not one sample over 65536 at a time.
+        let b = batches(70_000, 36, 1, 65536, 1 << 20);
+        assert!(b.iter().all(|x| x.samples.1 - x.samples.0 == 18), "{:?}", &b[..2]);
+        assert_eq!(b[0].pixels, (0, 3640));
+        assert_eq!(b.len(), 2 * 70_000usize.div_ceil(3640));
     }
 
     #[test]
