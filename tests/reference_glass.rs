@@ -314,7 +314,7 @@ material = { kind = "unlit", checker = { squares = 20 } }
 #[test]
 fn every_sample_of_a_deep_fresnel_path_tree_is_counted() {
     // lavapipe breaks out of every loop of an invocation past 65535 iterations in all: a
-    // dispatch of too many deep samples loses its last ones (reference::LOOP_ITERATIONS_PER_DISPATCH).
+    // dispatch of too many deep samples loses its last ones (submissions::LOOP_ITERATIONS_PER_DISPATCH).
     // With a pinhole and pixel centres every sample is the same ray: the mean of 32 is the one.
     let text = std::fs::read_to_string(repo_root().join("scenes/glass_spheres.toml")).unwrap().replace("aperture_radius = 0.03", "aperture_radius = 0.0");
     let scene = parse(&text);

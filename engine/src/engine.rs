@@ -480,7 +480,7 @@ impl Engine {
         // three at one bounce. With deeper paths in the Fresnel mode a tree of paths (through
         // every interface of a closed object, both ways) costs more, 8 rays a bounce: the
         // estimate that keeps the glass dragon's samples within lavapipe's loop budget
-        // (`reference::LOOP_ITERATIONS_PER_DISPATCH`).
+        // (`submissions::LOOP_ITERATIONS_PER_DISPATCH`).
         let per_bounce = if settings.glass == Glass::Fresnel && settings.bounces > 1 { 8.0 } else { 2.0 };
         let rays_per_sample = 1.0 + per_bounce * settings.bounces as f64;
         let limits = match layered {

@@ -199,7 +199,7 @@ pub(crate) fn pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePip
 /// Lens samples one submission of the trace gives a pixel, at most. A lens ray walks about two
 /// cells and reads about one layer texel on the bundled scenes (`dofray render`'s report), a
 /// few loop iterations; 32 samples leave 64 iterations a sample to the slowest lane of a SIMD
-/// group within `LOOP_ITERATIONS_PER_DISPATCH`.
+/// group within `submissions::LOOP_ITERATIONS_PER_DISPATCH`.
 pub const SAMPLES_PER_SUBMISSION: u32 = 32;
 
 /// The bounds of the trace's submissions: at most `max_rays` rays, `SAMPLES_PER_SUBMISSION`
