@@ -306,12 +306,13 @@ impl Recorder<'_> {
         let g = pipeline.groups_for(invocations);
         // A dispatch beyond maxComputeWorkGroupCount is undefined behaviour on the device: it is
         // not recorded, and the submission fails with an error naming it (every pass sizes its
-        // grids within the limit; this is the net under them).
+        // grids within the limit; this is the net under them). With a base, the last id must be
+        // within it too.
         let max = self.ctx.limits.max_compute_work_group_count;
-        if (0..3).any(|i| g[i] > max[i]) {
+        if (0..3).any(|i| base[i] as u64 + g[i] as u64 > max[i] as u64) {
             let pass = self.open.as_ref().map_or("?", |(n, _)| n.as_str());
             self.over_limit.borrow_mut().get_or_insert(format!(
-                "pass {pass}: {} dispatches {g:?} workgroups, over the device's maxComputeWorkGroupCount {max:?}",
+                "pass {pass}: {} dispatches {g:?} workgroups from {base:?}, over the device's maxComputeWorkGroupCount {max:?}",
                 pipeline.name
             ));
             return;
