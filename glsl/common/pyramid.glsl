@@ -30,20 +30,29 @@ uvec2 pyramid_level_size(uvec2 size, uint level) {
 // GLSL cannot pass a buffer to a function).
 #define pyramid_level_offset(buf, header, level) (buf[(header) + (level)])
 
+// The same for a square pyramid of `size` x `size`, size a power of two, without reading the
+// header: level k of (size >> k)^2 texels follows 16 header words and the levels before it,
+// sum over j < k of (size >> j)^2 = 4 (size^2 - (size >> k)^2) / 3 words. A walk reads a
+// texel a step, and on CPU devices the header read before it is a second dependent gather.
+#define pyramid_pow2_level_offset(header, size, level) \
+    ((header) + PYRAMID_HEADER + (4u * (uint(size) * uint(size) - (uint(size) >> (level)) * (uint(size) >> (level)))) / 3u)
+
 // Defines the queries of a pyramid held in buffer array BUF, its header at word HEADER, over a
 // WIDTH x HEIGHT image of LEVELS levels (GLSL cannot pass a buffer to a function, so each
-// pyramid gets its own):
+// pyramid gets its own); SQUARE_POW2 (a constant expression) says that the image is square with
+// a power-of-two side, so that the level offsets are computed, not read:
 //   vec2 NAME_texel(uint k, ivec2 q): texel q of level k, as (min, max);
 //   vec2 NAME(ivec2 lo, ivec2 hi): the range over the pixel rectangle [lo, hi], from the texels
 //   of level k that cover it: at the level where the rectangle spans two blocks at most
 //   (hi - lo < 2^k), lowered by FINE, so that it reads up to (2^(FINE+1))^2 texels for a tighter
 //   cover (FINE 0: four reads, for a query per ray; 2: up to 64, for a query shared by a tile's
 //   rays). TALLY is a statement run at each texel read (a counter).
-#define DEFINE_PYRAMID_BOUNDS(NAME, BUF, HEADER, WIDTH, HEIGHT, LEVELS, FINE, TALLY) \
+#define DEFINE_PYRAMID_BOUNDS(NAME, BUF, HEADER, WIDTH, HEIGHT, LEVELS, FINE, TALLY, SQUARE_POW2) \
 vec2 NAME##_texel(uint k, ivec2 q) { \
     TALLY; \
     uint w = (uint(WIDTH) + (1u << k) - 1u) >> k; \
-    return nbuffer_decode_f16(BUF[pyramid_level_offset(BUF, HEADER, k) + uint(q.y) * w + uint(q.x)]); \
+    uint offset = (SQUARE_POW2) ? pyramid_pow2_level_offset(HEADER, WIDTH, k) : pyramid_level_offset(BUF, HEADER, k); \
+    return nbuffer_decode_f16(BUF[offset + uint(q.y) * w + uint(q.x)]); \
 } \
 vec2 NAME(ivec2 lo, ivec2 hi) { \
     ivec2 last = ivec2(int(WIDTH) - 1, int(HEIGHT) - 1); \

@@ -95,7 +95,7 @@ vec2 level_texel(uint level, uint p) {
 }
 
 // The tiles' footprint bounds are shared by their rays: read finely (up to 8 x 8 texels).
-DEFINE_PYRAMID_BOUNDS(camera_pyramid_bounds, levels, 0u, params.layer_width, params.layer_height, params.levels, 2, tally_7 += 1u)
+DEFINE_PYRAMID_BOUNDS(camera_pyramid_bounds, levels, 0u, params.layer_width, params.layer_height, params.levels, 2, tally_7 += 1u, false)
 
 // Min and max layer depth over the pixel rectangle [lo, hi] (inclusive), from the N-buffers:
 // squares of the largest stored level that fits, anchored so that they cover the rectangle;

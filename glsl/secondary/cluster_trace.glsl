@@ -118,9 +118,12 @@ uint specular_header = 0u;
 // pyramid (common/pyramid.glsl), whose ranges hold every depth its layers can be met at (its
 // non-specular layers' where the specular ones have their own pyramid); cluster_specular_*:
 // that of the specular ones, over 2 x 2 blocks.
-DEFINE_PYRAMID_BOUNDS(cluster_depth_bounds, cluster_pyramid, 0u, params.cluster_size, params.cluster_size, params.cluster_levels, 0, stally_9 += 1u)
+// With CLUSTER_POW2 (every cluster image of the frame has a power-of-two side) their level
+// offsets are computed, not read from the headers.
+layout(constant_id = 11) const bool CLUSTER_POW2 = false;
+DEFINE_PYRAMID_BOUNDS(cluster_depth_bounds, cluster_pyramid, 0u, params.cluster_size, params.cluster_size, params.cluster_levels, 0, stally_9 += 1u, CLUSTER_POW2)
 #define cluster_pyramid_texel cluster_depth_bounds_texel
-DEFINE_PYRAMID_BOUNDS(cluster_specular_bounds, cluster_pyramid, specular_header, (params.cluster_size + 1u) >> 1, (params.cluster_size + 1u) >> 1, max(params.cluster_levels, 2u) - 1u, 0, stally_9 += 1u)
+DEFINE_PYRAMID_BOUNDS(cluster_specular_bounds, cluster_pyramid, specular_header, (params.cluster_size + 1u) >> 1, (params.cluster_size + 1u) >> 1, max(params.cluster_levels, 2u) - 1u, 0, stally_9 += 1u, CLUSTER_POW2)
 
 vec2 range_union(vec2 a, vec2 b) { return vec2(min(a.x, b.x), max(a.y, b.y)); }
 

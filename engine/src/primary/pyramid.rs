@@ -114,6 +114,23 @@ mod tests {
     }
 
     #[test]
+    fn square_power_of_two_pyramids_have_the_shaders_computed_level_offsets() {
+        // pyramid_pow2_level_offset in glsl/common/pyramid.glsl, for both pyramids of a cluster
+        // image (CLUSTER_POW2).
+        let computed = |header: u32, size: u32, k: u32| header + HEADER_WORDS + 4 * (size * size - (size >> k) * (size >> k)) / 3;
+        for size in [16u32, 128, 256, 512, 4096] {
+            let h = header(size, size);
+            for k in 0..levels(size, size) {
+                assert_eq!(h[k as usize], computed(0, size, k), "size {size} level {k}");
+            }
+            let (base, sh) = specular_header(size, size);
+            for k in 0..levels(size / 2, size / 2) {
+                assert_eq!(sh[k as usize], computed(base, size / 2, k), "specular, size {size} level {k}");
+            }
+        }
+    }
+
+    #[test]
     fn layout_of_a_cluster_image() {
         // 512 x 512: ten levels, 349,525 texels, a third more than level 0.
         assert_eq!(levels(512, 512), 10);

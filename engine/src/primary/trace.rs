@@ -125,7 +125,7 @@ impl TraceStats {
 }
 
 /// What a lens-ray pipeline (`primary/trace`, `secondary/trace`) is specialized for: the
-/// specialization constants 0 to 10 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
+/// specialization constants 0 to 11 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
 /// glsl/primary/trace.comp and glsl/secondary/cluster_trace.glsl. Each frame uses the variant of its settings and scene, whose
 /// kernel carries no code for the others.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -156,6 +156,9 @@ pub struct LensVariant {
     /// Diffuse hits read their layer texel's shading (`SHADE_TEXELS`; the primary trace with
     /// `LayeredSettings::shade_texels`).
     pub shade_texels: bool,
+    /// Every cluster image of the frame has a power-of-two side (`CLUSTER_POW2`), so that the
+    /// secondary walks compute their pyramids' level offsets instead of reading them.
+    pub cluster_pow2: bool,
 }
 
 impl LensVariant {
@@ -173,17 +176,18 @@ impl LensVariant {
             multi_bounce: settings.bounces > 1,
             thin: scene.thin_walls && !settings.all_diffuse,
             shade_texels: settings.layered.shade_texels > 0,
+            cluster_pow2: settings.secondary.image_size.is_power_of_two() && settings.secondary.later_image_size.is_power_of_two(),
         }
     }
 
-    /// The values of constant_id 0 to 10.
-    pub fn constants(&self) -> [u32; 11] {
+    /// The values of constant_id 0 to 11.
+    pub fn constants(&self) -> [u32; 12] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32]
     }
 }
 
