@@ -8,9 +8,9 @@
 // the image (widened by a pixel: a triangle beyond it covers no pixel centre, snapped or not),
 // or, for a virtual viewpoint's cull 3 (raster.cull), when it faces away from every ray of the
 // view's cone, or when it lies inside the near and guard-band planes and its snapped bounds hold
-// no pixel centre (the setup would find that only after its own work). What it keeps goes to one of two lists: the few triangles that cross the near
-// plane or the guard band to the setup pipeline that clips, the rest to the one without that
-// code.
+// no pixel centre (the setup would find that only after its own work). What it keeps goes to
+// one of two lists: the few triangles that cross the near plane or the guard band to the setup
+// pipeline that clips, the rest to the one without that code.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 
