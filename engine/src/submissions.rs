@@ -49,6 +49,14 @@ pub struct Limits {
     pub row_align: u32,
 }
 
+/// The size of the chunks that split `count` items into as few chunks of at most `most` as
+/// possible, as even as they can be (100 by at most 32: four of 25, not 32, 32, 32, 4); at
+/// least 1.
+pub fn even_chunk(count: u32, most: u32) -> u32 {
+    let count = count.max(1);
+    count.div_ceil(count.div_ceil(most.max(1)))
+}
+
 /// The submissions of a frame of `width` x `height` pixels and `samples` lens samples: the
 /// samples in chunks as even as the limits allow, each chunk in bands of rows.
 pub fn submissions(samples: u32, width: u32, height: u32, limits: Limits) -> Vec<Submission> {
@@ -56,9 +64,8 @@ pub fn submissions(samples: u32, width: u32, height: u32, limits: Limits) -> Vec
     let align = limits.row_align.max(1) as u64;
     let rays = limits.rays.max(1);
     // As many samples as the loop budget allows and a band of one aligned row height can take.
-    let per = (samples as u64).min(limits.samples_per_pixel.max(1) as u64).min((rays / (width * align)).max(1)).max(1);
-    let chunks = (samples as u64).div_ceil(per).max(1);
-    let per = (samples as u64).div_ceil(chunks).max(1) as u32;
+    let most = (limits.samples_per_pixel.max(1) as u64).min((rays / (width * align)).max(1)).min(u32::MAX as u64) as u32;
+    let per = even_chunk(samples, most);
     let rows = ((rays / (per as u64 * width)) / align * align).clamp(align, (height as u64).max(1).next_multiple_of(align)) as u32;
     let mut out = Vec::new();
     for begin in (0..samples).step_by(per as usize) {
@@ -75,6 +82,15 @@ mod tests {
 
     fn reference(rays: u64, per_pixel: u32) -> Limits {
         Limits { rays, samples_per_pixel: per_pixel, row_align: 1 }
+    }
+
+    #[test]
+    fn even_chunks_are_as_few_and_as_even_as_the_bound_allows() {
+        assert_eq!(even_chunk(100, 32), 25);
+        assert_eq!(even_chunk(36, 32), 18);
+        assert_eq!(even_chunk(16, 32), 16);
+        assert_eq!(even_chunk(7, 3), 3);
+        assert_eq!(even_chunk(0, 0), 1);
     }
 
     #[test]

@@ -139,7 +139,7 @@ pub const BATCH_SAMPLES: u32 = 32;
 /// `max_lens_rays` lens rays; every pixel's samples come in order, each exactly once.
 pub fn batches(marked: u32, samples: u32, rays: u32, capacity: u32, max_lens_rays: u64) -> Vec<Batch> {
     // At most BATCH_SAMPLES a pixel, in chunks as even as that allows (36: two of 18).
-    let per_pixel = samples.max(1).div_ceil(samples.max(1).div_ceil(BATCH_SAMPLES));
+    let per_pixel = crate::submissions::even_chunk(samples, BATCH_SAMPLES);
     let pixels = marked.min((capacity / (rays.max(1) * per_pixel)).max(1)).max(1);
     let chunk = ((capacity / (pixels * rays.max(1))) as u64).min(max_lens_rays / pixels as u64).clamp(1, samples.max(1) as u64) as u32;
     let mut out = Vec::new();
