@@ -490,7 +490,7 @@ impl Engine {
         // A progressive frame's range of lens samples (`RenderSettings::lens_sample_range`) is
         // split as a frame of that many samples would be, from its first.
         let (first, last) = settings.lens_sample_range.unwrap_or((0, n));
-        let submissions = submissions::submissions(last - first, w, h, limits).into_iter().map(|s| s.from_sample(first));
+        let submissions = submissions::submissions(last - first, w, h, limits).into_iter().map(|s| s.starting_at(first));
         let total_rays = pixels * n as u64;
         for (i, sub) in submissions.into_iter().enumerate() {
             let (begin, end) = sub.samples;

@@ -32,7 +32,7 @@ pub struct Submission {
 
 impl Submission {
     /// The same submission moved to start at sample `first` (a range of a progressive frame).
-    pub fn from_sample(self, first: u32) -> Submission {
+    pub fn starting_at(self, first: u32) -> Submission {
         Submission { samples: (self.samples.0 + first, self.samples.1 + first), ..self }
     }
 }
@@ -134,7 +134,7 @@ mod tests {
     fn a_range_of_samples_is_split_as_a_frame_of_as_many() {
         // The viewer's last four samples of 100 at 800 x 600: two bands of them, not 13.
         let limits = Limits { rays: 1 << 20, samples_per_pixel: 32, row_align: 8 };
-        let s: Vec<Submission> = submissions(4, 800, 600, limits).into_iter().map(|s| s.from_sample(96)).collect();
+        let s: Vec<Submission> = submissions(4, 800, 600, limits).into_iter().map(|s| s.starting_at(96)).collect();
         assert_eq!(s, vec![Submission { samples: (96, 100), rows: (0, 320) }, Submission { samples: (96, 100), rows: (320, 600) }]);
     }
 
