@@ -261,7 +261,7 @@ mod tests {
         assert_eq!(std::mem::size_of::<SceneParams>(), 304);
         crate::assert_block_layout!(
             "reference/trace.comp",
-            "SceneParams",
+            "SceneData",
             SceneParams,
             [cam_position, cam_forward, cam_right, cam_up, env_a, env_b, env_c, env_info, ambient, light_dir, light_color, counts, image]
         );

@@ -4,6 +4,8 @@
 #ifndef DOFRAY_SCENE_GLSL
 #define DOFRAY_SCENE_GLSL
 
+#extension GL_KHR_shader_subgroup_ballot : require
+
 #define MATERIAL_DIFFUSE 0u
 #define MATERIAL_UNLIT 1u
 #define MATERIAL_MIRROR 2u
@@ -76,7 +78,7 @@ vec4 texel(uint i) {
     return vec4(unpackHalf2x16(t.x), unpackHalf2x16(t.y));
 }
 
-layout(std140, set = 0, binding = 7) uniform SceneParams {
+struct SceneData {
     vec4 cam_position;   // xyz, w = lens radius
     vec4 cam_forward;    // xyz, w = focus distance (view-axis depth of the focal plane)
     vec4 cam_right;      // xyz, w = tan(yfov / 2)
@@ -90,6 +92,34 @@ layout(std140, set = 0, binding = 7) uniform SceneParams {
     vec4 light_color[MAX_LIGHTS];  // xyz
     uvec4 counts;        // x = lights, y = triangles, z = BVH nodes, w = flags
     uvec4 image;         // x = width, y = height, z = total lens samples, w = seed
-} scene;
+};
+
+layout(std140, set = 0, binding = 7) uniform SceneParams { SceneData data; } scene_params;
+
+// The shaders read `scene`, a copy whose fields have gone through subgroupBroadcastFirst (the
+// same value: it is the same in every lane). Why: lavapipe (Mesa 22) folds uniform-buffer
+// values that feed a shader's branches into a variant of the shader, and where that pays it
+// compiles the variant again at every pipeline bind, even with the values of the last bind: a
+// big kernel's milliseconds of compiling at every dispatch, more than most of a frame's
+// dispatches take to run. A value out of a subgroup operation is not one it folds, so the
+// pipeline compiled once is the one that runs; on other devices the broadcast costs nothing.
+// (Storage buffers would do the same, at the price of a per-lane load of every field on
+// lavapipe.) The light arrays feed no branch and are copied as they are.
+SceneData scene_values() {
+    SceneData s = scene_params.data;
+    s.cam_position = subgroupBroadcastFirst(s.cam_position);
+    s.cam_forward = subgroupBroadcastFirst(s.cam_forward);
+    s.cam_right = subgroupBroadcastFirst(s.cam_right);
+    s.cam_up = subgroupBroadcastFirst(s.cam_up);
+    s.env_a = subgroupBroadcastFirst(s.env_a);
+    s.env_b = subgroupBroadcastFirst(s.env_b);
+    s.env_c = subgroupBroadcastFirst(s.env_c);
+    s.env_info = subgroupBroadcastFirst(s.env_info);
+    s.ambient = subgroupBroadcastFirst(s.ambient);
+    s.counts = subgroupBroadcastFirst(s.counts);
+    s.image = subgroupBroadcastFirst(s.image);
+    return s;
+}
+SceneData scene = scene_values();
 
 #endif

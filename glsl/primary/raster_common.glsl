@@ -58,7 +58,9 @@
 #define FLAG_SPLIT_SPECULAR 2u
 #define SPECULAR_TAG 0x80000000u
 
-layout(std140, set = PRIMARY_SET, binding = 0) uniform RasterParams {
+#extension GL_KHR_shader_subgroup_ballot : require
+
+struct RasterData {
     vec4 eye;       // xyz: viewpoint; w: near plane (view-axis depth)
     vec4 right;     // xyz: unit right; w: tan of the half field of view along x
     vec4 up;        // xyz: unit up; w: tan of the half field of view along y
@@ -71,7 +73,26 @@ layout(std140, set = PRIMARY_SET, binding = 0) uniform RasterParams {
     // the side its vertex normals point to, has dot(n, cull.xyz) > cull.w faces away from every
     // ray of the view's cone; cull.w >= 2 culls nothing.
     vec4 cull;
-} raster;
+};
+
+layout(std140, set = PRIMARY_SET, binding = 0) uniform RasterParams { RasterData data; } raster_params;
+
+// Read through subgroupBroadcastFirst, as `scene` is and for the same reason (common/scene.glsl).
+
+RasterData raster_values() {
+    RasterData r = raster_params.data;
+    r.eye = subgroupBroadcastFirst(r.eye);
+    r.right = subgroupBroadcastFirst(r.right);
+    r.up = subgroupBroadcastFirst(r.up);
+    r.forward = subgroupBroadcastFirst(r.forward);
+    r.guard = subgroupBroadcastFirst(r.guard);
+    r.size = subgroupBroadcastFirst(r.size);
+    r.caps = subgroupBroadcastFirst(r.caps);
+    r.peel = subgroupBroadcastFirst(r.peel);
+    r.cull = subgroupBroadcastFirst(r.cull);
+    return r;
+}
+RasterData raster = raster_values();
 
 // A setup record: one screen-space triangle after clipping, 48 bytes as 3 uvec4:
 //   [0] x0 y0 x1 y1 (fixed point, as int bits)

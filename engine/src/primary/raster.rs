@@ -132,7 +132,7 @@ mod tests {
     fn raster_params_match_the_shaders() {
         assert_eq!(std::mem::size_of::<RasterParams>(), 144);
         for shader in ["primary/cull_chunks.comp", "primary/cull_triangles.comp", "primary/raster_setup.comp", "primary/peel_histogram.comp", "primary/peel_buckets_small.comp"] {
-            crate::assert_block_layout!(shader, "RasterParams", RasterParams, [eye, right, up, forward, guard, size, caps, peel, cull]);
+            crate::assert_block_layout!(shader, "RasterData", RasterParams, [eye, right, up, forward, guard, size, caps, peel, cull]);
         }
     }
 
