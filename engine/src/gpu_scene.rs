@@ -141,6 +141,18 @@ fn chunk_bounds(geometry: &[[Vec3; 3]]) -> Vec<[f32; 4]> {
     out
 }
 
+/// Which side of a triangle its vertex normals point to: 1 where their sum lies on the side of
+/// its geometric normal (b - a) x (c - a) or in its plane, -1 where it lies on the other side, as
+/// surface_at in glsl/common/shading.glsl turns the normal. In f64, so that the sign is the
+/// true one; cull 3 (glsl/primary/cull_triangles.comp) reads it from the first vertex's w
+/// instead of gathering the three normals.
+fn orientation(p: &[Vec3; 3], normals: [[f32; 4]; 3]) -> f32 {
+    let d = |v: Vec3| glam::DVec3::new(v.x as f64, v.y as f64, v.z as f64);
+    let ng = (d(p[1]) - d(p[0])).cross(d(p[2]) - d(p[0]));
+    let n: glam::DVec3 = normals.iter().map(|n| glam::DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64)).sum();
+    if ng.dot(n) < 0.0 { -1.0 } else { 1.0 }
+}
+
 /// Builds the BVH and the device arrays; `upload` copies host bytes into a new named
 /// device-local buffer.
 pub fn build(scene: &Scene, memory: &Memory, upload: &mut dyn FnMut(&str, &[u8]) -> Result<Buffer>) -> Result<GpuScene> {
@@ -151,7 +163,14 @@ pub fn build(scene: &Scene, memory: &Memory, upload: &mut dyn FnMut(&str, &[u8])
     let bvh = Bvh::build(&tris);
     let geometry = bvh.ordered_geometry(&tris);
     let triangles: Vec<_> = bvh.order.iter().map(|&i| scene.triangles[i as usize]).collect();
-    let tri_geometry: Vec<[f32; 4]> = geometry.iter().flat_map(|t| t.map(|p| [p.x, p.y, p.z, 0.0])).collect();
+    let tri_geometry: Vec<[f32; 4]> = geometry
+        .iter()
+        .zip(&triangles)
+        .flat_map(|(g, t)| {
+            let w = orientation(g, t.v.map(|v| scene.vertices[v as usize].normal_v));
+            [[g[0].x, g[0].y, g[0].z, w], [g[1].x, g[1].y, g[1].z, 0.0], [g[2].x, g[2].y, g[2].z, 0.0]]
+        })
+        .collect();
 
     let mut infos = Vec::new();
     let mut texels: Vec<[f32; 4]> = Vec::new();  // packed to f16 on upload (`pack_texels`)

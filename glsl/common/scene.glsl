@@ -64,7 +64,8 @@ layout(std430, set = 0, binding = 0) readonly buffer SceneVertices { Vertex vert
 // xyz: vertex indices, w: material index. BVH order.
 layout(std430, set = 0, binding = 1) readonly buffer SceneTriangles { uvec4 triangles[]; };
 layout(std430, set = 0, binding = 2) readonly buffer SceneMaterials { Material materials[]; };
-// Three entries per triangle (BVH order): positions of its vertices, w unused. Kept apart from
+// Three entries per triangle (BVH order): positions of its vertices; the first's w is the
+// triangle's orientation (gpu_scene.rs `orientation`: 1 or -1), the others' 0. Kept apart from
 // `vertices` so that traversal reads 48 contiguous bytes per candidate triangle.
 layout(std430, set = 0, binding = 3) readonly buffer SceneTriGeometry { vec4 tri_geometry[]; };
 layout(std430, set = 0, binding = 4) readonly buffer SceneBvh { BvhNode bvh_nodes[]; };
@@ -96,30 +97,38 @@ struct SceneData {
 
 layout(std140, set = 0, binding = 7) uniform SceneParams { SceneData data; } scene_params;
 
-// The shaders read `scene`, a copy whose fields have gone through subgroupBroadcastFirst (the
-// same value: it is the same in every lane). Why: lavapipe (Mesa 22) folds uniform-buffer
+// The shaders read `scene`: the fields that can feed a branch, each through
+// subgroupBroadcastFirst (the same value: it is the same in every lane), and the lights
+// straight from the block (scene_light_dir, scene_light_color: arrays, which feed no branch
+// and which a copy would keep in per-lane memory). Why: lavapipe (Mesa 22) folds uniform-buffer
 // values that feed a shader's branches into a variant of the shader, and where that pays it
 // compiles the variant again at every pipeline bind, even with the values of the last bind: a
 // big kernel's milliseconds of compiling at every dispatch, more than most of a frame's
 // dispatches take to run. A value out of a subgroup operation is not one it folds, so the
 // pipeline compiled once is the one that runs; on other devices the broadcast costs nothing.
-// (Storage buffers would do the same, at the price of a per-lane load of every field on
-// lavapipe.) The light arrays feed no branch and are copied as they are.
-SceneData scene_values() {
-    SceneData s = scene_params.data;
-    s.cam_position = subgroupBroadcastFirst(s.cam_position);
-    s.cam_forward = subgroupBroadcastFirst(s.cam_forward);
-    s.cam_right = subgroupBroadcastFirst(s.cam_right);
-    s.cam_up = subgroupBroadcastFirst(s.cam_up);
-    s.env_a = subgroupBroadcastFirst(s.env_a);
-    s.env_b = subgroupBroadcastFirst(s.env_b);
-    s.env_c = subgroupBroadcastFirst(s.env_c);
-    s.env_info = subgroupBroadcastFirst(s.env_info);
-    s.ambient = subgroupBroadcastFirst(s.ambient);
-    s.counts = subgroupBroadcastFirst(s.counts);
-    s.image = subgroupBroadcastFirst(s.image);
-    return s;
-}
-SceneData scene = scene_values();
+// (Storage buffers would do the same, at the price of a per-lane load of every field there.)
+struct SceneValues {
+    vec4 cam_position, cam_forward, cam_right, cam_up;
+    vec4 env_a, env_b, env_c;
+    uvec4 env_info;
+    vec4 ambient;
+    uvec4 counts, image;
+};
+
+SceneValues scene = SceneValues(
+    subgroupBroadcastFirst(scene_params.data.cam_position),
+    subgroupBroadcastFirst(scene_params.data.cam_forward),
+    subgroupBroadcastFirst(scene_params.data.cam_right),
+    subgroupBroadcastFirst(scene_params.data.cam_up),
+    subgroupBroadcastFirst(scene_params.data.env_a),
+    subgroupBroadcastFirst(scene_params.data.env_b),
+    subgroupBroadcastFirst(scene_params.data.env_c),
+    subgroupBroadcastFirst(scene_params.data.env_info),
+    subgroupBroadcastFirst(scene_params.data.ambient),
+    subgroupBroadcastFirst(scene_params.data.counts),
+    subgroupBroadcastFirst(scene_params.data.image));
+
+#define scene_light_dir(i) scene_params.data.light_dir[i]
+#define scene_light_color(i) scene_params.data.light_color[i]
 
 #endif

@@ -99,7 +99,7 @@ vec3 shade_diffuse(Surface s, Material m) {
     if (m.kind == MATERIAL_UNLIT) return a + m.emission.rgb;
     vec3 light = scene.ambient.xyz;
     for (uint i = 0u; i < min(scene.counts.x, uint(MAX_LIGHTS)); ++i) {
-        light += scene.light_color[i].xyz * max(0.0, dot(s.normal, scene.light_dir[i].xyz));
+        light += scene_light_color(i).xyz * max(0.0, dot(s.normal, scene_light_dir(i).xyz));
     }
     return a * light + m.emission.rgb;
 }

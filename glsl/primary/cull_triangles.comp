@@ -26,16 +26,14 @@ layout(std430, set = 1, binding = 2) writeonly buffer KeptTriangles { uint kept_
 layout(std430, set = 1, binding = 3) readonly buffer KeptChunks { uint kept_chunks[]; };
 
 // Cull 3 of a virtual viewpoint: whether the triangle faces away from every ray of the view's
-// cone. Its geometric normal is turned to the side its vertex normals point to, as
-// shading.glsl's surface_at decides front and back; a degenerate triangle is never culled here.
-bool faces_away(uint tri, vec3 a, vec3 b, vec3 c) {
+// cone. Its geometric normal is turned to the side its vertex normals point to (`orientation`,
+// 1 or -1, computed on the host as shading.glsl's surface_at decides front and back: three
+// gathers of vertex normals fewer a triangle); a degenerate triangle is never culled here.
+bool faces_away(vec3 a, vec3 b, vec3 c, float orientation) {
     if (!(raster.cull.w < 2.0)) return false;
-    uvec4 t = triangles[tri];
     vec3 ng = cross(b - a, c - a);
     if (!(dot(ng, ng) > 0.0)) return false;
-    ng = normalize(ng);
-    vec3 n = vertices[t.x].normal_v.xyz + vertices[t.y].normal_v.xyz + vertices[t.z].normal_v.xyz;
-    if (dot(ng, n) < 0.0) ng = -ng;
+    ng = normalize(ng) * orientation;
     return dot(ng, raster.cull.xyz) > raster.cull.w;
 }
 
@@ -47,8 +45,11 @@ void main() {
     // The image's side slopes, a pixel wider.
     float sx = raster.right.w * (1.0 + 2.0 / float(raster.size.x));
     float sy = raster.up.w * (1.0 + 2.0 / float(raster.size.y));
+    float orientation = 1.0;
     for (int i = 0; i < 3; ++i) {
-        p[i] = tri_geometry[3u * tri + uint(i)].xyz;
+        vec4 g = tri_geometry[3u * tri + uint(i)];
+        p[i] = g.xyz;
+        if (i == 0) orientation = g.w;
         v[i] = view_vertex(p[i]);
         uint side = 0u;
         if (v[i].x > sx * v[i].z) side |= 1u;
@@ -63,7 +64,7 @@ void main() {
     }
     // A vertex that is not finite is left to the setup, which drops the triangle.
     if (beyond_side != 0u || clip_all != 0u) return;
-    if (faces_away(tri, p[0], p[1], p[2])) {
+    if (faces_away(p[0], p[1], p[2], orientation)) {
         atomicAdd(stats[STAT_CONE_CULLED], 1u);
         return;
     }

@@ -79,20 +79,16 @@ layout(std140, set = PRIMARY_SET, binding = 0) uniform RasterParams { RasterData
 
 // Read through subgroupBroadcastFirst, as `scene` is and for the same reason (common/scene.glsl).
 
-RasterData raster_values() {
-    RasterData r = raster_params.data;
-    r.eye = subgroupBroadcastFirst(r.eye);
-    r.right = subgroupBroadcastFirst(r.right);
-    r.up = subgroupBroadcastFirst(r.up);
-    r.forward = subgroupBroadcastFirst(r.forward);
-    r.guard = subgroupBroadcastFirst(r.guard);
-    r.size = subgroupBroadcastFirst(r.size);
-    r.caps = subgroupBroadcastFirst(r.caps);
-    r.peel = subgroupBroadcastFirst(r.peel);
-    r.cull = subgroupBroadcastFirst(r.cull);
-    return r;
-}
-RasterData raster = raster_values();
+RasterData raster = RasterData(
+    subgroupBroadcastFirst(raster_params.data.eye),
+    subgroupBroadcastFirst(raster_params.data.right),
+    subgroupBroadcastFirst(raster_params.data.up),
+    subgroupBroadcastFirst(raster_params.data.forward),
+    subgroupBroadcastFirst(raster_params.data.guard),
+    subgroupBroadcastFirst(raster_params.data.size),
+    subgroupBroadcastFirst(raster_params.data.caps),
+    subgroupBroadcastFirst(raster_params.data.peel),
+    subgroupBroadcastFirst(raster_params.data.cull));
 
 // A setup record: one screen-space triangle after clipping, 48 bytes as 3 uvec4:
 //   [0] x0 y0 x1 y1 (fixed point, as int bits)
