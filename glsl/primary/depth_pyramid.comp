@@ -43,16 +43,23 @@ layout(push_constant) uniform PyramidParams {
 
 #define STAT_TRUNCATED_PIXELS 7
 
+// The pipeline for level 0, with the tally of truncated pixels (a workgroup's in shared memory,
+// behind barriers); the one for the other levels carries neither: on lavapipe a kernel with a
+// barrier runs its invocations as coroutines, which costs these few texels more than their work.
+layout(constant_id = 0) const bool LEVEL_ZERO = true;
+
 shared uint s_truncated;
 
 void main() {
-    if (gl_LocalInvocationIndex == 0u) s_truncated = 0u;
-    barrier();
+    if (LEVEL_ZERO) {
+        if (gl_LocalInvocationIndex == 0u) s_truncated = 0u;
+        barrier();
+    }
     uvec2 pix = gl_GlobalInvocationID.xy;
     uvec2 size = pyramid_level_size(uvec2(params.width, params.height), params.level);
     if (pix.x < size.x && pix.y < size.y) {
         vec2 v = vec2(PYRAMID_INF, -PYRAMID_INF);
-        if (params.level == 0u) {
+        if (LEVEL_ZERO) {
             uint p = pix.y * params.width + pix.x;
             // An untouched range (bits !0, ~!0) reads as (NaN, 0): empty.
             uint r = params.range_base + 2u * p;
@@ -77,6 +84,8 @@ void main() {
         }
         pyramid[pyramid_level_offset(pyramid, params.header, params.level) + pix.y * size.x + pix.x] = nbuffer_encode_f16(v);
     }
-    barrier();
-    if (gl_LocalInvocationIndex == 0u && s_truncated != 0u) atomicAdd(stats[STAT_TRUNCATED_PIXELS], s_truncated);
+    if (LEVEL_ZERO) {
+        barrier();
+        if (gl_LocalInvocationIndex == 0u && s_truncated != 0u) atomicAdd(stats[STAT_TRUNCATED_PIXELS], s_truncated);
+    }
 }

@@ -742,7 +742,8 @@ pub struct PrimaryLayers {
     raster: raster::RasterPasses,
     peel: peel::PeelPasses,
     nbuffer: ComputePipeline,
-    pyramid: ComputePipeline,
+    /// The depth pyramid's level 0, and its other levels.
+    pyramid: [ComputePipeline; 2],
     dispatch_args: ComputePipeline,
     arena: DescriptorArena,
 }
@@ -754,7 +755,7 @@ impl PrimaryLayers {
             raster: raster::RasterPasses::new(ctx)?,
             peel: peel::PeelPasses::new(),
             nbuffer: nbuffer::pipeline(ctx)?,
-            pyramid: pyramid::pipeline(ctx)?,
+            pyramid: pyramid::pipelines(ctx)?,
             dispatch_args: crate::vk::indirect::pipeline(ctx)?,
             arena: DescriptorArena::new(ctx, 16)?,
         })
@@ -899,7 +900,7 @@ impl PrimaryLayers {
                 range_base: 0,
             };
             let (w, h) = pyramid::level_size(width, height, level);
-            rec.pass(pyramid::PASS, &self.pyramid, &[set], &p, Grid::Threads([w, h, 1]));
+            rec.pass(pyramid::PASS, &self.pyramid[(level > 0) as usize], &[set], &p, Grid::Threads([w, h, 1]));
         }
         if split {
             // The specular texels' pyramid over 2 x 2 blocks, from their ranges after the others'.
@@ -917,7 +918,7 @@ impl PrimaryLayers {
                     range_base: 2 * width * height,
                 };
                 let (w, h) = pyramid::level_size(w2, h2, level);
-                rec.pass(pyramid::PASS, &self.pyramid, &[set], &p, Grid::Threads([w, h, 1]));
+                rec.pass(pyramid::PASS, &self.pyramid[(level > 0) as usize], &[set], &p, Grid::Threads([w, h, 1]));
             }
         }
     }
@@ -996,7 +997,7 @@ impl PrimaryLayers {
         let bounds_set = match (s.depth_bounds, s.nbuffers_in_build) {
             (DepthBounds::NBuffers, true) => Some(self.arena.bind(&self.nbuffer, 0, &[i(B::Layers), i(B::Bounds), i(B::Histogram), i(B::Stats)])?),
             (DepthBounds::NBuffers, false) => None,
-            (DepthBounds::Pyramid, _) => Some(self.arena.bind(&self.pyramid, 0, &[i(B::Layers), i(B::Bounds), i(B::TexelRange), i(B::Histogram), i(B::Stats)])?),
+            (DepthBounds::Pyramid, _) => Some(self.arena.bind(&self.pyramid[0], 0, &[i(B::Layers), i(B::Bounds), i(B::TexelRange), i(B::Histogram), i(B::Stats)])?),
         };
 
         let bins = [params.size[2] * raster::BIN_SIZE, params.size[3] * raster::BIN_SIZE, 1];

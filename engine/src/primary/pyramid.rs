@@ -94,9 +94,10 @@ pub fn specular_bytes(width: u32, height: u32) -> u64 {
     bytes(width.div_ceil(2), height.div_ceil(2))
 }
 
-/// The pass's pipeline.
-pub(crate) fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
-    ComputePipeline::new::<PyramidParams>(ctx, PASS)
+/// The pass's pipelines: for level 0, and for the levels above it (`LEVEL_ZERO` in
+/// depth_pyramid.comp).
+pub(crate) fn pipelines(ctx: &Context) -> Result<[ComputePipeline; 2]> {
+    Ok([ComputePipeline::new_specialized::<PyramidParams>(ctx, PASS, &[1])?, ComputePipeline::new_specialized::<PyramidParams>(ctx, PASS, &[0])?])
 }
 
 #[cfg(test)]
