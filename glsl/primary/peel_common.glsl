@@ -9,6 +9,7 @@
 
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #extension GL_EXT_shader_atomic_int64 : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
 
 #include "primary/raster_common.glsl"
 
@@ -60,9 +61,7 @@ vec3 plane_slope(ivec2 ab0, ivec2 ab1, ivec2 ab2, vec3 iz, float sum) {
     return vec3(abs(gx) + abs(gy), min(iz.x, min(iz.y, iz.z)), max(iz.x, max(iz.y, iz.z)));
 }
 
-shared uint s_stat[6];
-
-// Per-invocation tallies, summed per workgroup at the end (one global atomic per workgroup).
+// Per-invocation tallies, summed per subgroup at the end (flush_tallies).
 uint g_fragments = 0u;
 uint g_collisions = 0u;
 uint g_beyond = 0u;
@@ -74,11 +73,6 @@ uint g_covered = 0u;
 // are the depth range of the pixel's bin, as float bits; slope, its triangle's (PEEL_RANGES).
 void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 slope);
 
-// Clears the workgroup's tallies; every invocation must call it first.
-void clear_tallies() {
-    if (gl_LocalInvocationIndex < 6u) s_stat[gl_LocalInvocationIndex] = 0u;
-}
-
 // Cull 2 of a virtual viewpoint: a fragment nearer than the view's own surface at its pixel
 // (by more than 1e-3 of that depth) cannot be met by the rays that leave that surface away from
 // the viewpoint. Both passes drop the same fragments, before the histogram sees them.
@@ -88,25 +82,24 @@ bool in_front_of_surface(uint p, float depth) {
     return s != 0xffffffffu && depth < uintBitsToFloat(s) * (1.0 - 1e-3);
 }
 
-// Adds the workgroup's tallies to the pass's counters; every invocation must call it.
+// Adds the invocation's tallies to the pass's counters, summed over its subgroup first: no
+// shared memory and no barrier, which on lavapipe would make the small triangles' kernels run
+// their invocations as coroutines.
 void flush_tallies() {
-    barrier();
-    if (g_fragments != 0u) atomicAdd(s_stat[0], g_fragments);
-    if (g_collisions != 0u) atomicAdd(s_stat[1], g_collisions);
-    if (g_beyond != 0u) atomicAdd(s_stat[2], g_beyond);
-    if (g_surface_culled != 0u) atomicAdd(s_stat[3], g_surface_culled);
-    if (g_texels != 0u) atomicAdd(s_stat[4], g_texels);
-    if (g_covered != 0u) atomicAdd(s_stat[5], g_covered);
-    barrier();
-    if (gl_LocalInvocationIndex == 0u) {
 #ifdef PEEL_HISTOGRAM
-        if (s_stat[0] != 0u) atomicAdd(stats[STAT_FRAGMENTS], s_stat[0]);
-        if (s_stat[3] != 0u) atomicAdd(stats[STAT_SURFACE_CULLED], s_stat[3]);
+    uint fragments = subgroupAdd(g_fragments), surface_culled = subgroupAdd(g_surface_culled);
 #endif
-        if (s_stat[1] != 0u) atomicAdd(stats[STAT_COLLISIONS], s_stat[1]);
-        if (s_stat[2] != 0u) atomicAdd(stats[STAT_BEYOND_LAYERS], s_stat[2]);
-        if (s_stat[4] != 0u) atomicAdd(stats[STAT_LAYERS], s_stat[4]);
-        if (s_stat[5] != 0u) atomicAdd(stats[STAT_COVERED_PIXELS], s_stat[5]);
+    uint collisions = subgroupAdd(g_collisions), beyond = subgroupAdd(g_beyond);
+    uint texels = subgroupAdd(g_texels), covered = subgroupAdd(g_covered);
+    if (subgroupElect()) {
+#ifdef PEEL_HISTOGRAM
+        if (fragments != 0u) atomicAdd(stats[STAT_FRAGMENTS], fragments);
+        if (surface_culled != 0u) atomicAdd(stats[STAT_SURFACE_CULLED], surface_culled);
+#endif
+        if (collisions != 0u) atomicAdd(stats[STAT_COLLISIONS], collisions);
+        if (beyond != 0u) atomicAdd(stats[STAT_BEYOND_LAYERS], beyond);
+        if (texels != 0u) atomicAdd(stats[STAT_LAYERS], texels);
+        if (covered != 0u) atomicAdd(stats[STAT_COVERED_PIXELS], covered);
     }
 }
 

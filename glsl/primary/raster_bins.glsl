@@ -41,7 +41,6 @@ void main() {
     bool inside = pix.x < raster.size.x && pix.y < raster.size.y;
     uint p = pix.y * raster.size.x + pix.x;
     uint lid = gl_LocalInvocationIndex;
-    clear_tallies();
 
     uvec4 b = bins[bin];
     // bin_scan.comp saturates its sums rather than wrap: b.y + b.x may not be summed plainly

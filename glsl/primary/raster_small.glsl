@@ -34,8 +34,6 @@ void step_pixel(inout uint x, inout uint y, uint width, inout int e0, inout int 
 }
 
 void main() {
-    clear_tallies();
-    barrier();
     uint i = gl_GlobalInvocationID.x;
     if (i < min(stats[STAT_SMALL_RECORDS], raster.caps.x)) {
         uint r = small_records[i];

@@ -238,12 +238,14 @@ fn check_support(instance: &ash::Instance, pd: vk::PhysicalDevice) -> std::resul
     if s2.synchronization2 == 0 {
         missing.push("synchronization2");
     }
-    // The passes read their parameters through subgroupBroadcastFirst (glsl/common/scene.glsl).
+    // The passes read their parameters through subgroupBroadcastFirst (glsl/common/scene.glsl)
+    // and sum tallies with subgroupAdd (glsl/primary/peel_common.glsl).
     let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
     let mut p2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
     unsafe { instance.get_physical_device_properties2(pd, &mut p2) };
-    if !subgroup.supported_stages.contains(vk::ShaderStageFlags::COMPUTE) || !subgroup.supported_operations.contains(vk::SubgroupFeatureFlags::BALLOT) {
-        missing.push("subgroup ballot operations in compute shaders");
+    let ops = vk::SubgroupFeatureFlags::BASIC | vk::SubgroupFeatureFlags::BALLOT | vk::SubgroupFeatureFlags::ARITHMETIC;
+    if !subgroup.supported_stages.contains(vk::ShaderStageFlags::COMPUTE) || !subgroup.supported_operations.contains(ops) {
+        missing.push("subgroup basic, ballot and arithmetic operations in compute shaders");
     }
     if !missing.is_empty() {
         return Err(format!("missing features: {}", missing.join(", ")));
