@@ -16,6 +16,7 @@
 #define DOFRAY_PRIMARY_RASTER_COMMON_GLSL
 
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+#extension GL_KHR_shader_subgroup_ballot : require
 
 #ifndef PRIMARY_SET
 #define PRIMARY_SET 0
@@ -58,8 +59,6 @@
 #define FLAG_SPLIT_SPECULAR 2u
 #define SPECULAR_TAG 0x80000000u
 
-#extension GL_KHR_shader_subgroup_ballot : require
-
 struct RasterData {
     vec4 eye;       // xyz: viewpoint; w: near plane (view-axis depth)
     vec4 right;     // xyz: unit right; w: tan of the half field of view along x
@@ -78,7 +77,6 @@ struct RasterData {
 layout(std140, set = PRIMARY_SET, binding = 0) uniform RasterParams { RasterData data; } raster_params;
 
 // Read through subgroupBroadcastFirst, as `scene` is and for the same reason (common/scene.glsl).
-
 RasterData raster = RasterData(
     subgroupBroadcastFirst(raster_params.data.eye),
     subgroupBroadcastFirst(raster_params.data.right),
