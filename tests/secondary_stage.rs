@@ -351,3 +351,31 @@ fn more_than_32_clusters_mark_their_pixels_in_two_words() {
     eprintln!("{clusters} clusters: {p_many:.2} dB; {} clusters: {p_few:.2} dB", few.secondary.as_ref().unwrap().clusters.len());
     assert!(p_many > p_few - 1.5, "{clusters} clusters: {p_many:.2} dB against the reference, {p_few:.2} dB with few");
 }
+
+#[test]
+fn every_polyhedron_sends_each_specular_ray_through_one_cluster() {
+    // The lens-ray pipelines are specialized to the frame's polyhedron (POLYHEDRON_PIPELINE in
+    // glsl/common/clusters.glsl): with each of the three, the marks and the re-traced rays
+    // must pick the owners the classification built the clusters by, so every ray the primary
+    // trace's specular hits send is traced once, through a cluster whose frustum holds it.
+    use dofray_engine::secondary::Polyhedron;
+    let scene = load("teapot_mirror.toml");
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let base = settings(80, 60, 9);
+    let reference = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..base.clone() }, None).unwrap();
+    for poly in [Polyhedron::Dodecahedron, Polyhedron::Hexahedron, Polyhedron::None] {
+        let mut s = base.clone();
+        s.secondary.clusters.polyhedron = poly;
+        let f = e.render(&scene.camera, &s, None).unwrap();
+        assert_silent(&e);
+        let sec = f.secondary.as_ref().expect("the teapot makes clusters");
+        let st = &sec.stats;
+        let p = psnr(&f, &reference);
+        eprintln!("{poly:?}: {} clusters, {} rays of {} sent, {} outside their frustum, PSNR {p:.2} dB", sec.clusters.len(), st.rays, st.first_bounce_rays, st.outside_frustum);
+        assert!(st.rays > 0 && st.rays == st.first_bounce_rays, "{poly:?}: {} rays traced of {} sent", st.rays, st.first_bounce_rays);
+        assert_eq!(st.unowned, 0, "{poly:?}");
+        assert!(st.outside_frustum * 100 < st.rays, "{poly:?}: {} of {} rays outside their cluster's frustum", st.outside_frustum, st.rays);
+        assert!(p > 28.0, "{poly:?}: PSNR {p:.2} dB against the reference");
+    }
+}

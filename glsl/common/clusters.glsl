@@ -45,6 +45,14 @@ const vec3 DODECA_NORMALS[12] = vec3[12](
 
 const vec3 HEXA_NORMALS[6] = vec3[6](vec3(1.0, 0.0, 0.0), vec3(-1.0, 0.0, 0.0), vec3(0.0, 1.0, 0.0), vec3(0.0, -1.0, 0.0), vec3(0.0, 0.0, 1.0), vec3(0.0, 0.0, -1.0));
 
+// The polyhedron a pipeline is built for (`LensVariant::polyhedron` on the host; a frame bins
+// its clusters by one): the lens-ray passes are specialized to it, so that `assign_cluster`
+// carries the code of that one alone and its face loop unrolls over constant normals (on
+// lavapipe a kernel pays for every branch compiled into it). POLY_ANY, the default, reads it
+// from the cluster table.
+#define POLY_ANY 3u
+layout(constant_id = 12) const uint POLYHEDRON_PIPELINE = POLY_ANY;
+
 uint polyhedron_faces(uint poly) {
     return poly == POLY_DODECAHEDRON ? 12u : (poly == POLY_HEXAHEDRON ? 6u : 1u);
 }
@@ -112,7 +120,7 @@ layout(std430, set = CLUSTERS_SET, binding = CLUSTERS_BINDING) readonly buffer C
 uint assign_cluster(vec3 p, vec3 d) {
     uint n = min(cluster_header.count, MAX_CLUSTERS);
     if (n == 0u) return NO_CLUSTER;
-    uint poly = cluster_header.polyhedron;
+    uint poly = POLYHEDRON_PIPELINE == POLY_ANY ? cluster_header.polyhedron : POLYHEDRON_PIPELINE;
     uint best = NO_CLUSTER;
     float best_d = 0.0;
     if (poly == POLY_NONE) {

@@ -125,8 +125,8 @@ impl TraceStats {
 }
 
 /// What a lens-ray pipeline (`primary/trace`, `secondary/trace`) is specialized for: the
-/// specialization constants 0 to 11 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
-/// glsl/primary/trace.comp and glsl/secondary/cluster_trace.glsl. Each frame uses the variant of its settings and scene, whose
+/// specialization constants 0 to 12 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
+/// glsl/primary/trace.comp, glsl/secondary/cluster_trace.glsl and glsl/common/clusters.glsl. Each frame uses the variant of its settings and scene, whose
 /// kernel carries no code for the others.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LensVariant {
@@ -159,6 +159,9 @@ pub struct LensVariant {
     /// Every cluster image of the frame has a power-of-two side (`CLUSTER_POW2`), so that the
     /// secondary walks compute their pyramids' level offsets instead of reading them.
     pub cluster_pow2: bool,
+    /// The `POLY_*` code of the polyhedron the frame's clusters are binned by
+    /// (`POLYHEDRON_PIPELINE`), so that `assign_cluster` carries the code of that one alone.
+    pub polyhedron: u32,
 }
 
 impl LensVariant {
@@ -177,17 +180,18 @@ impl LensVariant {
             thin: scene.thin_walls && !settings.all_diffuse,
             shade_texels: settings.layered.shade_texels > 0,
             cluster_pow2: settings.secondary.image_size.is_power_of_two() && settings.secondary.later_image_size.is_power_of_two(),
+            polyhedron: settings.secondary.clusters.polyhedron.code(),
         }
     }
 
-    /// The values of constant_id 0 to 11.
-    pub fn constants(&self) -> [u32; 12] {
+    /// The values of constant_id 0 to 12.
+    pub fn constants(&self) -> [u32; 13] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron]
     }
 }
 
