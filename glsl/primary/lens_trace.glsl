@@ -355,13 +355,17 @@ bool hiz_past_block(inout HizWalk w, uint level) {
     return w.cell.x >= 0 && w.cell.y >= 0 && w.cell.x < w.size.x && w.cell.y < w.size.y;
 }
 
-// After a candidate pixel whose test found nothing: on past it; false when the walk is over.
+// After a candidate pixel whose test found nothing: on past it, to the next pixel at level 0;
+// false when the walk is over. Level 0, not 1: the pixel after a failed candidate is most often
+// a candidate too (a secondary ray stays within the range of the mirror or water surface it
+// left for a few pixels), and testing it there saves a step up and a step down; where it is
+// not, the walk climbs from there as after any block it skips.
 bool hiz_past_candidate(inout HizWalk w) {
     w.steps += 1u;
     if (w.l_out >= w.l_end) return false;
     w.l_in = w.l_out;
     if (!hiz_past_block(w, 0u)) return false;
-    w.level = min(1u, w.top);
+    w.level = 0u;
     return true;
 }
 
