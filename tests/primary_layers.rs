@@ -382,6 +382,32 @@ fn raster_coverage_and_depth_match_the_cpu_rasterization() {
     assert_matches_exact_geometry(&out, &view, 8000);
 }
 
+/// Triangles smaller than a pixel, each inside one pixel's square, so that its snapped bounds
+/// hold at most that pixel's centre: the ones that miss it are dropped before the setup
+/// (cull_triangles.comp), the others drawn as before. The records are exactly the triangles that
+/// cover their centre, and the fragments those of the CPU rasterization.
+#[test]
+fn sub_pixel_triangles_that_miss_their_one_centre_get_no_record() {
+    let view = front_view(0.1);
+    let mut rng = Rng(11);
+    let mut tris = Vec::new();
+    for i in 0..600u32 {
+        let cell = (i * 37) % (W * H);
+        let (cx, cy) = ((cell % W) as f64, (cell / W) as f64);
+        let z = rng.range(1.0, 20.0) as f64;
+        let t: [Vec3; 3] = std::array::from_fn(|_| unproject(&view, cx + rng.range(0.05, 0.95) as f64, cy + rng.range(0.05, 0.95) as f64, z));
+        tris.push(t);
+    }
+    let out = build(&scene_of(&tris), &view, &counting());
+    assert_matches_cpu(&out, &view, "sub-pixel triangles");
+    let cpu = cpu_raster(&view, &out.geometry);
+    let covering: std::collections::BTreeSet<u32> = cpu.iter().flatten().map(|f| f.tri).collect();
+    // Some miss their centre and some cover it, or the test shows nothing.
+    assert!(covering.len() > 100 && covering.len() < 500, "{} of 600 cover their centre", covering.len());
+    assert_eq!(out.stats.records as usize, covering.len(), "{:?}", out.stats);
+    assert_eq!(out.stats.fragments as usize, covering.len(), "each covers its one centre");
+}
+
 #[test]
 fn shared_edges_and_fans_cover_each_pixel_exactly_once() {
     let view = front_view(0.1);

@@ -37,6 +37,28 @@ bool faces_away(vec3 a, vec3 b, vec3 c, float orientation) {
     return dot(ng, raster.cull.xyz) > raster.cull.w;
 }
 
+// Whether the snapped triangle covers the centre of pixel q by the raster's own rule: the
+// setup's orientation (raster_setup.comp, emit: a degenerate triangle gives no record), then
+// the edge functions and top-left rule of raster_common.glsl, in the order both raster
+// drivers take the edges.
+bool covers_centre(ivec2 a, ivec2 b, ivec2 c, ivec2 q) {
+    ivec2 ab;
+    int64_t k;
+    edge_setup(a, b, ab, k);
+    int64_t area = edge_eval(ab, k, int64_t(c.x), int64_t(c.y));
+    if (area == 0l) return false;
+    ivec2 v[3] = area < 0l ? ivec2[3](a, c, b) : ivec2[3](a, b, c);
+    int64_t px = pixel_centre(uint(q.x));
+    int64_t py = pixel_centre(uint(q.y));
+    for (int i = 0; i < 3; ++i) {
+        ivec2 from = v[(i + 1) % 3];
+        ivec2 to = v[(i + 2) % 3];
+        edge_setup(from, to, ab, k);
+        if (!edge_covers(edge_eval(ab, k, px, py), edge_is_top_left(from, to))) return false;
+    }
+    return true;
+}
+
 void main() {
     uint tri = kept_chunks[gl_WorkGroupID.x] * 64u + gl_LocalInvocationIndex;
     if (tri >= raster.caps.z) return;
@@ -78,6 +100,11 @@ void main() {
         ivec2 a = snap(v[0]), b = snap(v[1]), c = snap(v[2]);
         ivec2 lo, hi;
         if (finite && !centres_within(min(a, min(b, c)), max(a, max(b, c)), lo, hi)) return;
+        // Bounds that hold a single pixel centre: the triangle covers it or gives no fragment
+        // at all. In a small cluster image most triangles of a detailed mesh are of this kind,
+        // and about half miss their centre; tested here, they cost no setup, no bin and no walk
+        // of the small raster, and widen no bin's depth range.
+        if (finite && all(equal(lo, hi)) && !covers_centre(a, b, c, lo)) return;
     }
     atomicAdd(stats[STAT_TRIANGLES_KEPT], 1u);
     if (clip_any != 0u) {
