@@ -37,26 +37,16 @@ bool faces_away(vec3 a, vec3 b, vec3 c, float orientation) {
     return dot(ng, raster.cull.xyz) > raster.cull.w;
 }
 
-// Whether the snapped triangle covers the centre of pixel q by the raster's own rule: the
-// setup's orientation (raster_setup.comp, emit: a degenerate triangle gives no record), then
-// the edge functions and top-left rule of raster_common.glsl, in the order both raster
-// drivers take the edges.
+// Whether the snapped triangle covers the centre of pixel q by the raster's own rule: oriented
+// as the setup orients it (raster_setup.comp, emit: a degenerate triangle gives no record), then
+// raster_common.glsl's edge test over the one-pixel rectangle.
 bool covers_centre(ivec2 a, ivec2 b, ivec2 c, ivec2 q) {
-    ivec2 ab;
-    int64_t k;
-    edge_setup(a, b, ab, k);
-    int64_t area = edge_eval(ab, k, int64_t(c.x), int64_t(c.y));
+    int64_t area = doubled_area(a, b, c);
     if (area == 0l) return false;
     ivec2 v[3] = area < 0l ? ivec2[3](a, c, b) : ivec2[3](a, b, c);
-    int64_t px = pixel_centre(uint(q.x));
-    int64_t py = pixel_centre(uint(q.y));
-    for (int i = 0; i < 3; ++i) {
-        ivec2 from = v[(i + 1) % 3];
-        ivec2 to = v[(i + 2) % 3];
-        edge_setup(from, to, ab, k);
-        if (!edge_covers(edge_eval(ab, k, px, py), edge_is_top_left(from, to))) return false;
-    }
-    return true;
+    ivec2 ab[3];
+    int64_t k[3];
+    return edges_reach_rect(v, uvec2(q), uvec2(q), ab, k);
 }
 
 void main() {
@@ -99,12 +89,14 @@ void main() {
         for (int i = 0; i < 3; ++i) finite = finite && !any(isnan(v[i])) && !any(isinf(v[i]));
         ivec2 a = snap(v[0]), b = snap(v[1]), c = snap(v[2]);
         ivec2 lo, hi;
-        if (finite && !centres_within(min(a, min(b, c)), max(a, max(b, c)), lo, hi)) return;
-        // Bounds that hold a single pixel centre: the triangle covers it or gives no fragment
-        // at all. In a small cluster image most triangles of a detailed mesh are of this kind,
-        // and about half miss their centre; tested here, they cost no setup, no bin and no walk
-        // of the small raster, and widen no bin's depth range.
-        if (finite && all(equal(lo, hi)) && !covers_centre(a, b, c, lo)) return;
+        if (finite) {
+            if (!centres_within(min(a, min(b, c)), max(a, max(b, c)), lo, hi)) return;
+            // Bounds that hold a single pixel centre: the triangle covers it or gives no
+            // fragment at all. In a small cluster image most triangles of a detailed mesh are
+            // of this kind, and about half miss their centre; tested here, they cost no setup,
+            // no bin and no walk of the small raster, and widen no bin's depth range.
+            if (all(equal(lo, hi)) && !covers_centre(a, b, c, lo)) return;
+        }
     }
     atomicAdd(stats[STAT_TRIANGLES_KEPT], 1u);
     if (clip_any != 0u) {

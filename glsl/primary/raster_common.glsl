@@ -239,6 +239,31 @@ int64_t pixel_centre(uint p) {
     return int64_t(p) * int64_t(SUBPIXEL_ONE) + int64_t(SUBPIXEL_HALF);
 }
 
+// Twice the signed area of the snapped triangle (a, b, c): positive when it is positively
+// oriented, 0 when degenerate (the setup gives it no record).
+int64_t doubled_area(ivec2 a, ivec2 b, ivec2 c) {
+    ivec2 ab;
+    int64_t k;
+    edge_setup(a, b, ab, k);
+    return edge_eval(ab, k, int64_t(c.x), int64_t(c.y));
+}
+
+// Whether each edge of the positively oriented triangle v reaches a pixel centre of the
+// rectangle [lo, hi] (inclusive pixel indices), by the fill rule at the rectangle's corner
+// where the edge function is largest; with the edges' functions. For one pixel (lo == hi),
+// exactly whether the triangle covers its centre.
+bool edges_reach_rect(ivec2 v[3], uvec2 lo, uvec2 hi, out ivec2 ab[3], out int64_t c[3]) {
+    for (int i = 0; i < 3; ++i) {
+        ivec2 a = v[(i + 1) % 3];
+        ivec2 b = v[(i + 2) % 3];
+        edge_setup(a, b, ab[i], c[i]);
+        int64_t px = pixel_centre(ab[i].x > 0 ? hi.x : lo.x);
+        int64_t py = pixel_centre(ab[i].y > 0 ? hi.y : lo.y);
+        if (!edge_covers(edge_eval(ab[i], c[i], px, py), edge_is_top_left(a, b))) return false;
+    }
+    return true;
+}
+
 // Whether the triangle may cover a pixel centre of the rectangle [lo, hi] (inclusive pixel
 // indices): exact, since each edge function is affine and its largest value over the rectangle's
 // centres is at one of its corners. Also returns the range of 1 / depth of the triangle's plane
@@ -248,14 +273,7 @@ bool rect_overlaps(RasterTri t, uvec2 lo, uvec2 hi, out vec2 inv_range) {
     ivec2 ab[3];
     int64_t c[3];
     inv_range = vec2(0.0);
-    for (int i = 0; i < 3; ++i) {
-        ivec2 a = t.v[(i + 1) % 3];
-        ivec2 b = t.v[(i + 2) % 3];
-        edge_setup(a, b, ab[i], c[i]);
-        int64_t px = pixel_centre(ab[i].x > 0 ? hi.x : lo.x);
-        int64_t py = pixel_centre(ab[i].y > 0 ? hi.y : lo.y);
-        if (!edge_covers(edge_eval(ab[i], c[i], px, py), edge_is_top_left(a, b))) return false;
-    }
+    if (!edges_reach_rect(t.v, lo, hi, ab, c)) return false;
     float lo_iz = min(t.iz.x, min(t.iz.y, t.iz.z));
     float hi_iz = max(t.iz.x, max(t.iz.y, t.iz.z));
     float inv_lo = 3.0e38;

@@ -63,10 +63,7 @@ void bin_triangle(RasterTri t, bool small) {
 }
 
 void emit(ivec2 a, ivec2 b, ivec2 c, float iza, float izb, float izc, uint tri) {
-    ivec2 ab;
-    int64_t k;
-    edge_setup(a, b, ab, k);
-    int64_t area = edge_eval(ab, k, int64_t(c.x), int64_t(c.y));
+    int64_t area = doubled_area(a, b, c);
     if (area == 0l) return;
     if (area < 0l) {
         ivec2 tv = b;
