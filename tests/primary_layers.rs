@@ -1002,3 +1002,91 @@ fn report_bundled_scenes_at_800x600() {
     }
     assert_silent(&e);
 }
+
+#[test]
+fn a_paired_pyramid_bounds_each_kind_of_texel_and_each_level_its_children() {
+    // The cluster images' paired pyramid (glsl/common/pyramid.glsl): level 0 the peeling's exact
+    // f32 ranges, those of specular texels apart, the levels above two f16 ranges a texel. Each
+    // kept layer texel's depth lies in its pixel's range at level 0; each texel above bounds its
+    // 2 x 2 children, the f16 rounding outward only; the plain pyramid of the same image (the
+    // same ranges, joined, rounded to f16) bounds the paired one's hull, and is empty where it
+    // is. Tilted planes at several depths, half of them mirrors, some pixels uncovered.
+    let view = front_view(0.1);
+    let mut rng = Rng(11);
+    let mut tris = Vec::new();
+    for i in 0..24 {
+        let (x0, y0) = (rng.range(-10.0, W as f32 - 20.0) as f64, rng.range(-10.0, H as f32 - 20.0) as f64);
+        let (x1, y1) = (x0 + rng.range(8.0, 60.0) as f64, y0 + rng.range(8.0, 50.0) as f64);
+        let (za, zb) = (rng.range(1.0, 40.0) as f64, rng.range(1.0, 40.0) as f64);
+        let a = unproject(&view, x0, y0, za);
+        let b = unproject(&view, x1, y0, zb);
+        let c = unproject(&view, x1, y1, zb);
+        let d = unproject(&view, x0, y1, za);
+        tris.push(([a, b, c], i % 2));
+        tris.push(([a, c, d], i % 2));
+    }
+    let mut scene = scene_of(&tris.iter().map(|t| t.0).collect::<Vec<_>>());
+    for (t, (_, m)) in scene.triangles.iter_mut().zip(&tris) {
+        t.material = *m;
+    }
+    scene.materials.push(Material { kind: dofray_engine::scene::MaterialKind::Mirror as u32, ..Material::diffuse(Vec3::ONE) });
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let plain = LayerSettings { layers: 8, depth_bounds: dofray_engine::settings::DepthBounds::Pyramid, ..LayerSettings::default() };
+    let paired = LayerSettings { paired_pyramid: true, split_specular: true, ..plain.clone() };
+    let mut read = |s: &LayerSettings| {
+        let mut gpu = e.gpu();
+        let mut primary = PrimaryLayers::new(gpu.ctx).unwrap();
+        let image = primary.build(&mut gpu, &view, s).unwrap();
+        (image.read_layers(&mut gpu).unwrap(), image.read_pyramid(&mut gpu).unwrap())
+    };
+    let (layers, p) = read(&paired);
+    let (plain_layers, q) = read(&plain);
+    assert_eq!(layers.texels, plain_layers.texels, "the layout of the bounds changes no texel");
+    assert_eq!(p.len(), q.len());
+    let empty = |r: [f32; 2]| !(r[0] <= r[1]);
+    let (w, h) = (layers.width, layers.height);
+    let mut checked = 0;
+    for y in 0..h {
+        for x in 0..w {
+            let r = p[0][(y * w + x) as usize];
+            for k in 0..layers.count(x, y) {
+                let d = layers.depth(x, y, k).unwrap();
+                assert!(r[0] <= d && d <= r[1], "pixel ({x}, {y}) layer {k}: depth {d} outside its range {r:?}");
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > (w * h / 2) as usize, "{checked} texels of {w}x{h} pixels: the planes should cover most of the image");
+    for (k, (a, b)) in p.iter().zip(&q).enumerate() {
+        for (i, (pa, pb)) in a.iter().zip(b).enumerate() {
+            assert_eq!(empty(*pa), empty(*pb), "level {k} texel {i}: paired {pa:?}, plain {pb:?}");
+            if !empty(*pa) {
+                assert!(pb[0] <= pa[0] && pa[1] <= pb[1], "level {k} texel {i}: the plain range {pb:?} does not bound the paired {pa:?}");
+            }
+        }
+    }
+    for k in 1..p.len() {
+        let (lw, lh) = (w.div_ceil(1 << k), h.div_ceil(1 << k));
+        let bw = w.div_ceil(1 << (k - 1));
+        let bh = h.div_ceil(1 << (k - 1));
+        for y in 0..lh {
+            for x in 0..lw {
+                let mut hull = [f32::INFINITY, f32::NEG_INFINITY];
+                for (cx, cy) in [(2 * x, 2 * y), (2 * x + 1, 2 * y), (2 * x, 2 * y + 1), (2 * x + 1, 2 * y + 1)] {
+                    if cx < bw && cy < bh {
+                        let c = p[k - 1][(cy * bw + cx) as usize];
+                        hull = [hull[0].min(c[0]), hull[1].max(c[1])];
+                    }
+                }
+                let t = p[k][(y * lw + x) as usize];
+                if empty(hull) {
+                    assert!(empty(t), "level {k} ({x}, {y}): {t:?} over empty children");
+                } else {
+                    assert_eq!(t, [half_outward(hull[0], false), half_outward(hull[1], true)], "level {k} ({x}, {y}): children {hull:?}");
+                }
+            }
+        }
+    }
+    assert_silent(&e);
+}

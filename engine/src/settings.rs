@@ -200,9 +200,10 @@ pub struct SecondarySettings {
     /// outside; turn it off for mirrors inside a closed mesh (a mirror box's walls are all back
     /// faces to the rays between them).
     pub cull_normal_cone: bool,
-    /// The cluster images keep their specular texels' depth ranges in a pyramid of their own
-    /// (`LayerSettings::split_specular`): a secondary ray leaving a mirror or water surface
-    /// then skips the gap between that surface and what lies beyond it. Same hits either way.
+    /// The cluster images keep their specular texels' depth ranges apart from the others' in
+    /// their paired pyramids (`LayerSettings::split_specular`): a secondary ray leaving a mirror
+    /// or water surface then skips the gap between that surface and what lies beyond it. Same
+    /// hits either way.
     #[serde(default = "default_true")]
     pub split_specular: bool,
 }

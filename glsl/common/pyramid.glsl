@@ -8,17 +8,19 @@
 // bound; common/layers.glsl's encoding). An empty block holds (+inf, -inf). The last level is
 // 1 x 1: the bound of the whole image.
 //
-// A cluster image's pyramid covers its non-specular texels alone, and a second pyramid follows
-// it in the same buffer, with its own header at the word offset held in word
-// PYRAMID_SPECULAR_WORD of the first (0: none): that of the specular texels, over 2 x 2 blocks
-// of pixels (its level k is the first's level k + 1). A block can hold what a ray meets only if
-// the ray's depth span meets one of its two ranges: the gap between a mirror or water surface
-// and what lies beyond it is skipped too.
+// A cluster image's pyramid (`LayerSettings::paired_pyramid`) is paired: each texel holds two
+// ranges, that of the non-specular texels and that of the specular ones (mirror and water
+// surfaces, `LayerSettings::split_specular`; empty without), so that a block can hold what a ray
+// meets only if the ray's depth span meets one of them: the gap between a mirror or water
+// surface and what lies beyond it is skipped too, and one read a step fetches both. Its level 0
+// is what the peeling gathered, exact: per pixel four words at PYRAMID_HEADER + 4 p, (smallest
+// depth bits, ~largest depth bits) of the non-specular texels, then of the specular ones (f32;
+// all ones where nothing was gathered: read as empty); level k >= 1 at the header's offset, two
+// words a texel, each two f16 as above (non-specular, then specular).
 #ifndef DOFRAY_PYRAMID_GLSL
 #define DOFRAY_PYRAMID_GLSL
 
 #define PYRAMID_HEADER 16u
-#define PYRAMID_SPECULAR_WORD 15u
 #define PYRAMID_INF uintBitsToFloat(0x7f800000u)
 
 uvec2 pyramid_level_size(uvec2 size, uint level) {
@@ -36,6 +38,21 @@ uvec2 pyramid_level_size(uvec2 size, uint level) {
 // texel a step, and on CPU devices the header read before it is a second dependent gather.
 #define pyramid_pow2_level_offset(header, size, level) \
     ((header) + PYRAMID_HEADER + (4u * (uint(size) * uint(size) - (uint(size) >> (level)) * (uint(size) >> (level)))) / 3u)
+
+// The paired layout: the first word of pixel p's ranges at level 0, and for a square pyramid of
+// `size` x `size`, size a power of two, the word offset of level k >= 1 without reading the
+// header: 4 size^2 words of level 0 after the header, then two words a texel of the levels
+// between, 2 (4 (size^2 - (size >> k)^2) / 3 - size^2) words.
+#define PAIRED_LEVEL0_WORD(p) (PYRAMID_HEADER + 4u * (p))
+#define paired_pow2_level_offset(size, level) \
+    (PYRAMID_HEADER + 2u * uint(size) * uint(size) + (8u * (uint(size) * uint(size) - (uint(size) >> (level)) * (uint(size) >> (level)))) / 3u)
+
+// A range gathered as (smallest bits, ~largest bits) of non-negative f32 depths by atomicMin
+// from all ones: (+inf, -inf) where nothing was gathered.
+vec2 gathered_range(uint lo_bits, uint not_hi_bits) {
+    vec2 r = vec2(uintBitsToFloat(lo_bits), uintBitsToFloat(~not_hi_bits));
+    return r.x <= r.y ? r : vec2(PYRAMID_INF, -PYRAMID_INF);
+}
 
 // Defines the queries of a pyramid held in buffer array BUF, its header at word HEADER, over a
 // WIDTH x HEIGHT image of LEVELS levels (GLSL cannot pass a buffer to a function, so each

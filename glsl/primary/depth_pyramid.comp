@@ -1,7 +1,7 @@
 #version 460
 // Pass `primary/depth_pyramid` (engine/src/primary/pyramid.rs): a min/max depth pyramid over a
 // layered image, one dispatch per level, the depth bounds of the secondary stage's cluster
-// images (the camera's image keeps N-buffers, primary/nbuffer.comp). Level 0 holds each pixel's
+// images and, by default, of the camera's (or N-buffers, primary/nbuffer.comp). Level 0 holds each pixel's
 // conservative depth range (the range of every kept fragment's triangle over the pixel grown by
 // a pixel on each side, gathered by the peeling's pass 2), so that a ray whose depth span at a
 // pixel misses it can meet none of the pixel's layers there, by the exact test or the depth
@@ -9,8 +9,10 @@
 // top level is one texel: the bound of the whole image. Layout and encoding:
 // common/pyramid.glsl.
 //
-// With the specular ranges split off (peel_common.glsl's PEEL_SPLIT_SPECULAR), the same pass
-// builds the second pyramid of common/pyramid.glsl from them (`header`, `range_base`).
+// A cluster image's pyramid is paired (PAIRED; common/pyramid.glsl): its level 0 is what the
+// peeling gathered (peel_common.glsl's PEEL_PAIRED), which level 0's dispatch only empties where
+// a pixel holds no layer; level 1 pairs up the f32 ranges of 2 x 2 pixels, the levels above
+// the pairs of the level below.
 //
 // Level 0 also tallies the pixels with more occupied subintervals than layers, from the
 // peeling's histogram (the peeling's pass 2 counts the texels and covered pixels).
@@ -37,8 +39,6 @@ layout(push_constant) uniform PyramidParams {
     uint level;
     uint level_count;
     uint histogram_words;  // per pixel, 0: no tally
-    uint header;           // word offset of the header of the pyramid built (0: the first)
-    uint range_base;       // word of texel_range where its level 0's ranges begin
 } params;
 
 #define STAT_TRUNCATED_PIXELS 7
@@ -47,6 +47,8 @@ layout(push_constant) uniform PyramidParams {
 // behind barriers); the one for the other levels carries neither: on lavapipe a kernel with a
 // barrier runs its invocations as coroutines, which costs these few texels more than their work.
 layout(constant_id = 0) const bool LEVEL_ZERO = true;
+// The paired layout of a cluster image's pyramid, whose level 0 is in `pyramid` itself.
+layout(constant_id = 1) const bool PAIRED = false;
 
 shared uint s_truncated;
 
@@ -58,31 +60,61 @@ void main() {
     uvec2 pix = gl_GlobalInvocationID.xy;
     uvec2 size = pyramid_level_size(uvec2(params.width, params.height), params.level);
     if (pix.x < size.x && pix.y < size.y) {
-        vec2 v = vec2(PYRAMID_INF, -PYRAMID_INF);
-        if (LEVEL_ZERO) {
-            uint p = pix.y * params.width + pix.x;
-            // An untouched range (bits !0, ~!0) reads as (NaN, 0): empty.
-            uint r = params.range_base + 2u * p;
-            vec2 range = vec2(uintBitsToFloat(texel_range[r]), uintBitsToFloat(~texel_range[r + 1u]));
-            bool kept = params.header != 0u || !layer_is_empty(layers[p * params.layers_per_pixel]);
-            if (kept && range.x <= range.y) v = range;
-            if (params.histogram_words != 0u) {
-                uint occupied = 0u;
-                for (uint w = 0u; w < params.histogram_words; ++w) occupied += uint(bitCount(histogram[p * params.histogram_words + w]));
-                if (occupied > params.layers_per_pixel) atomicAdd(s_truncated, 1u);
+        uint p = pix.y * params.width + pix.x;
+        if (LEVEL_ZERO && params.histogram_words != 0u) {
+            uint occupied = 0u;
+            for (uint w = 0u; w < params.histogram_words; ++w) occupied += uint(bitCount(histogram[p * params.histogram_words + w]));
+            if (occupied > params.layers_per_pixel) atomicAdd(s_truncated, 1u);
+        }
+        if (PAIRED) {
+            if (LEVEL_ZERO) {
+                // A pixel without layers keeps no non-specular range (as the plain level 0).
+                uint at = PAIRED_LEVEL0_WORD(p);
+                if (layer_is_empty(layers[p * params.layers_per_pixel]) && pyramid[at] != ~0u) {
+                    pyramid[at] = ~0u;
+                    pyramid[at + 1u] = ~0u;
+                }
+            } else {
+                uvec2 below = pyramid_level_size(uvec2(params.width, params.height), params.level - 1u);
+                uint base = pyramid_level_offset(pyramid, 0u, params.level - 1u);
+                vec4 v = vec4(PYRAMID_INF, -PYRAMID_INF, PYRAMID_INF, -PYRAMID_INF);
+                for (uint k = 0u; k < 4u; ++k) {
+                    uvec2 q = 2u * pix + uvec2(k & 1u, k >> 1);
+                    if (q.x < below.x && q.y < below.y) {
+                        uint i = q.y * below.x + q.x;
+                        vec4 t;
+                        if (params.level == 1u) {
+                            uint at = PAIRED_LEVEL0_WORD(i);
+                            t = vec4(gathered_range(pyramid[at], pyramid[at + 1u]), gathered_range(pyramid[at + 2u], pyramid[at + 3u]));
+                        } else {
+                            t = vec4(nbuffer_decode_f16(pyramid[base + 2u * i]), nbuffer_decode_f16(pyramid[base + 2u * i + 1u]));
+                        }
+                        v = vec4(min(v.x, t.x), max(v.y, t.y), min(v.z, t.z), max(v.w, t.w));
+                    }
+                }
+                uint at = pyramid_level_offset(pyramid, 0u, params.level) + 2u * (pix.y * size.x + pix.x);
+                pyramid[at] = nbuffer_encode_f16(v.xy);
+                pyramid[at + 1u] = nbuffer_encode_f16(v.zw);
             }
         } else {
-            uvec2 below = pyramid_level_size(uvec2(params.width, params.height), params.level - 1u);
-            uint base = pyramid_level_offset(pyramid, params.header, params.level - 1u);
-            for (uint k = 0u; k < 4u; ++k) {
-                uvec2 q = 2u * pix + uvec2(k & 1u, k >> 1);
-                if (q.x < below.x && q.y < below.y) {
-                    vec2 t = nbuffer_decode_f16(pyramid[base + q.y * below.x + q.x]);
-                    v = vec2(min(v.x, t.x), max(v.y, t.y));
+            vec2 v = vec2(PYRAMID_INF, -PYRAMID_INF);
+            if (LEVEL_ZERO) {
+                // An untouched range (bits !0, ~!0) reads as (NaN, 0): empty.
+                vec2 range = vec2(uintBitsToFloat(texel_range[2u * p]), uintBitsToFloat(~texel_range[2u * p + 1u]));
+                if (!layer_is_empty(layers[p * params.layers_per_pixel]) && range.x <= range.y) v = range;
+            } else {
+                uvec2 below = pyramid_level_size(uvec2(params.width, params.height), params.level - 1u);
+                uint base = pyramid_level_offset(pyramid, 0u, params.level - 1u);
+                for (uint k = 0u; k < 4u; ++k) {
+                    uvec2 q = 2u * pix + uvec2(k & 1u, k >> 1);
+                    if (q.x < below.x && q.y < below.y) {
+                        vec2 t = nbuffer_decode_f16(pyramid[base + q.y * below.x + q.x]);
+                        v = vec2(min(v.x, t.x), max(v.y, t.y));
+                    }
                 }
             }
+            pyramid[pyramid_level_offset(pyramid, 0u, params.level) + pix.y * size.x + pix.x] = nbuffer_encode_f16(v);
         }
-        pyramid[pyramid_level_offset(pyramid, params.header, params.level) + pix.y * size.x + pix.x] = nbuffer_encode_f16(v);
     }
     if (LEVEL_ZERO) {
         barrier();

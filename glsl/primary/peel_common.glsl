@@ -12,6 +12,8 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 
 #include "primary/raster_common.glsl"
+#include "common/layers.glsl"
+#include "common/pyramid.glsl"
 
 layout(std430, set = 0, binding = 1) readonly buffer Records { uvec4 records[]; };
 layout(std430, set = 0, binding = 2) readonly buffer Bins { uvec4 bins[]; };
@@ -35,7 +37,7 @@ layout(std430, set = 0, binding = 11) readonly buffer SurfaceDepth { uint surfac
 // Per pixel (PEEL_RANGES only; a stand-in otherwise): [2 p] = smallest depth bits, [2 p + 1] =
 // ~largest depth bits, of a conservative depth range of every fragment kept in the pixel's
 // layers: its triangle's depth over the pixel grown by one pixel on each side (pass 2). With
-// PEEL_SPLIT_SPECULAR, those of specular fragments follow, per 2 x 2 block of pixels.
+// PEEL_PAIRED, the cluster image's paired pyramid instead, whose level 0 the ranges are.
 layout(std430, set = 0, binding = 12) buffer TexelRange { uint texel_range[]; };
 
 // The per-pixel fragment counts and depth ranges that the rasterizer's tests read back
@@ -44,11 +46,11 @@ layout(constant_id = 0) const bool PEEL_DEBUG = false;
 // Pass 2 gathers each pixel's conservative depth range (`LayerSettings::depth_bounds` is a
 // pyramid): the bound of primary/depth_pyramid.comp, which the secondary rays' walk skips by.
 layout(constant_id = 1) const bool PEEL_RANGES = false;
-// With PEEL_RANGES, the ranges of specular fragments (SPECULAR_TAG) go apart, after the
-// others', one per 2 x 2 block of pixels: the specular pyramid of primary/depth_pyramid.comp.
-// A cluster's rays leave its own mirror or water surface, whose texels would otherwise widen
-// every block's range from that surface to what lies beyond it.
-layout(constant_id = 2) const bool PEEL_SPLIT_SPECULAR = false;
+// With PEEL_RANGES, the ranges go to level 0 of a cluster image's paired pyramid
+// (common/pyramid.glsl), those of specular fragments (SPECULAR_TAG, FLAG_SPLIT_SPECULAR) beside
+// the others': a cluster's rays leave its own mirror or water surface, whose texels would
+// otherwise widen every block's range from that surface to what lies beyond it.
+layout(constant_id = 2) const bool PEEL_PAIRED = false;
 
 // What pass 2 needs of a fragment's triangle beyond the fragment's own depth (its "slope"): x,
 // the change of 1 / depth per pixel step along x plus that along y (absolute values); y and z,

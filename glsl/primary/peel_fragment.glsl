@@ -70,17 +70,7 @@ void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 
         float iz_hi = min(iz + 1.5 * slope.x, slope.z);
         float z_lo = min(depth, 1.0 / iz_hi) * (1.0 - 1e-5);
         float z_hi = max(depth, 1.0 / iz_lo) * (1.0 + 1e-5);
-        uint slot = 2u * p;
-        if (PEEL_SPLIT_SPECULAR && specular) {
-            // The pixel's row by a float quotient and one correction step each way (integer
-            // division runs lane by lane on CPU devices).
-            uint w = raster.size.x;
-            uint y = uint(float(p) / float(w));
-            if (y * w > p) y -= 1u;
-            if (p - y * w >= w) y += 1u;
-            uint x = p - y * w;
-            slot = 2u * (w * raster.size.y + (y >> 1) * ((w + 1u) >> 1) + (x >> 1));
-        }
+        uint slot = PEEL_PAIRED ? PAIRED_LEVEL0_WORD(p) + (specular ? 2u : 0u) : 2u * p;
         atomicMin(texel_range[slot], floatBitsToUint(z_lo));
         atomicMin(texel_range[slot + 1u], ~floatBitsToUint(z_hi));
     }

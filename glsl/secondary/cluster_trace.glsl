@@ -39,8 +39,9 @@
 #include "common/pyramid.glsl"
 
 layout(std430, set = 2, binding = 4) readonly buffer ClusterLayers { uint64_t cluster_layers[]; };
-// The cluster image's depth pyramid (common/pyramid.glsl).
-layout(std430, set = 2, binding = 5) readonly buffer ClusterPyramid { uint cluster_pyramid[]; };
+// The cluster image's paired depth pyramid (common/pyramid.glsl), read four words at a time:
+// level 0's pixel is one read, and so is a texel of a level above with its two ranges.
+layout(std430, set = 2, binding = 5) readonly buffer ClusterPyramid { uvec4 cluster_pyramid[]; };
 
 // The secondary rays' counters in `sstats` (common/marks.glsl): [0] rays, [1] hits, [2] misses,
 // [3] rays outside the frustum, [4] steps of their walks (pyramid blocks, or pixels of the unit
@@ -110,38 +111,59 @@ layout(constant_id = 4) const bool HIERARCHICAL_WALK = true;
 
 #define CLUSTER_SIZE int(params.cluster_size)
 
-// The header of the cluster image's specular pyramid (common/pyramid.glsl), 0 where its
-// specular texels are not kept apart; read once per ray.
-uint specular_header = 0u;
-
-// cluster_pyramid_texel(k, q) and cluster_depth_bounds(lo, hi): the cluster image's depth
-// pyramid (common/pyramid.glsl), whose ranges hold every depth its layers can be met at (its
-// non-specular layers' where the specular ones have their own pyramid); cluster_specular_*:
-// that of the specular ones, over 2 x 2 blocks.
-// With CLUSTER_POW2 (every cluster image of the frame has a power-of-two side) their level
-// offsets are computed, not read from the headers.
+// With CLUSTER_POW2 (every cluster image of the frame has a power-of-two side) the level
+// offsets of the pyramid are computed, not read from its header.
 layout(constant_id = 11) const bool CLUSTER_POW2 = false;
-DEFINE_PYRAMID_BOUNDS(cluster_depth_bounds, cluster_pyramid, 0u, params.cluster_size, params.cluster_size, params.cluster_levels, 0, stally_9 += 1u, CLUSTER_POW2)
-#define cluster_pyramid_texel cluster_depth_bounds_texel
-DEFINE_PYRAMID_BOUNDS(cluster_specular_bounds, cluster_pyramid, specular_header, (params.cluster_size + 1u) >> 1, (params.cluster_size + 1u) >> 1, max(params.cluster_levels, 2u) - 1u, 0, stally_9 += 1u, CLUSTER_POW2)
+
+// The word offset of level k >= 1 of the cluster image's pyramid.
+uint cluster_level_offset(uint k) {
+    if (CLUSTER_POW2) return paired_pow2_level_offset(params.cluster_size, k);
+    return cluster_pyramid[k >> 2][k & 3u];
+}
+
+// Texel q of level k of the cluster image's pyramid: (min, max) of its non-specular texels'
+// depths, then of its specular ones'; (+inf, -inf) where it has none. One read.
+vec4 cluster_ranges(uint k, ivec2 q) {
+    stally_9 += 1u;
+    uint word = 0u, quad;
+    if (k == 0u) {
+        quad = PAIRED_LEVEL0_WORD(uint(q.y) * params.cluster_size + uint(q.x)) >> 2;
+    } else {
+        uint w = (params.cluster_size + (1u << k) - 1u) >> k;
+        word = cluster_level_offset(k) + 2u * (uint(q.y) * w + uint(q.x));
+        quad = word >> 2;
+    }
+    uvec4 t = cluster_pyramid[quad];
+    if (k == 0u) return vec4(gathered_range(t.x, t.y), gathered_range(t.z, t.w));
+    uvec2 pair = (word & 2u) != 0u ? t.zw : t.xy;
+    return vec4(unpackHalf2x16(pair.x), unpackHalf2x16(pair.y));
+}
 
 vec2 range_union(vec2 a, vec2 b) { return vec2(min(a.x, b.x), max(a.y, b.y)); }
 
-// The depth range of every layer over the pixel rectangle [lo, hi].
+// The depth range of every layer over the pixel rectangle [lo, hi], from the texels of the
+// level at which it spans two blocks at most (four reads at most).
 vec2 cluster_all_bounds(ivec2 lo, ivec2 hi) {
-    vec2 r = cluster_depth_bounds(lo, hi);
-    if (specular_header != 0u) r = range_union(r, cluster_specular_bounds(lo >> 1, hi >> 1));
+    ivec2 last = ivec2(CLUSTER_SIZE - 1);
+    lo = clamp(lo, ivec2(0), last);
+    hi = clamp(hi, ivec2(0), last);
+    int k = min(findMSB(uint(max(hi.x - lo.x, hi.y - lo.y))) + 1, int(params.cluster_levels) - 1);
+    ivec2 a = lo >> k, b = hi >> k;
+    vec2 r = vec2(PYRAMID_INF, -PYRAMID_INF);
+    for (int y = a.y; y <= b.y; ++y) {
+        for (int x = a.x; x <= b.x; ++x) {
+            vec4 t = cluster_ranges(uint(k), ivec2(x, y));
+            r = range_union(r, range_union(t.xy, t.zw));
+        }
+    }
     return r;
 }
 
 // Whether depth span `span` can meet a layer of block `blk` of level `level`: it meets the
-// block's range, or that of its specular texels.
+// block's non-specular range or its specular one.
 bool block_meets(uint level, ivec2 blk, vec2 span) {
-    vec2 b = cluster_pyramid_texel(level, blk);
-    if (b.x <= span.y && b.y >= span.x) return true;
-    if (specular_header == 0u) return false;
-    vec2 s = level == 0u ? cluster_specular_bounds_texel(0u, blk >> 1) : cluster_specular_bounds_texel(level - 1u, blk);
-    return s.x <= span.y && s.y >= span.x;
+    vec4 r = cluster_ranges(level, blk);
+    return (r.x <= span.y && r.y >= span.x) || (r.z <= span.y && r.w >= span.x);
 }
 
 // The cluster's view of a world point: (x, y, depth) in its eye frame.
@@ -225,9 +247,8 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     vec3 vo = cluster_view(c, o);
     vec3 vd = vec3(dot(d, c.right.xyz), dot(d, c.up.xyz), dot(d, c.forward.xyz));
     float tn = c.forward.w;
-    specular_header = cluster_pyramid[PYRAMID_SPECULAR_WORD];
-    vec2 global = cluster_pyramid_texel(params.cluster_levels - 1u, ivec2(0));
-    if (specular_header != 0u) global = range_union(global, cluster_specular_bounds_texel(max(params.cluster_levels, 2u) - 2u, ivec2(0)));
+    vec4 top = cluster_ranges(params.cluster_levels - 1u, ivec2(0));
+    vec2 global = range_union(top.xy, top.zw);
     float t0 = t_min, t1 = 1e30;
     clip_half_space(vo.z - c.eye.w, vd.z, t0, t1);
     clip_half_space(tn * vo.z - vo.x, tn * vd.z - vd.x, t0, t1);

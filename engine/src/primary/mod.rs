@@ -15,7 +15,7 @@
 //! | `primary/peel_histogram`, `_small` | `peel` | geometry pass 1: the occupancy histogram (by bins; small triangles over their own bounds) |
 //! | `primary/peel_buckets`, `_small` | `peel` | geometry pass 2: one 64-bit atomicMin per fragment into its bucket |
 //! | `primary/nbuffer` | `nbuffer` | the camera's depth bounds: level 0 from the layers, then one dispatch per level |
-//! | `primary/depth_pyramid` | `pyramid` | a cluster image's depth bounds: conservative ranges, then 2x2 reductions |
+//! | `primary/depth_pyramid` | `pyramid` | depth bounds: conservative ranges, then 2x2 reductions (a cluster image's paired: specular and other texels apart) |
 //!
 //! Every buffer (`LayerBuffer`) is allocated through `crate::vk::Memory` under a name
 //! `<prefix>.<buffer>` and freed when the `LayerImage` drops (or before, by
@@ -186,12 +186,17 @@ pub struct LayerSettings {
     /// rectangle in four reads) or a min/max pyramid of conservative ranges (the cluster images:
     /// a third of a level's memory, and the levels a hierarchical walk skips by).
     pub depth_bounds: DepthBounds,
-    /// With a pyramid: the specular texels' ranges in a pyramid of their own, beside that of the
-    /// others (glsl/common/pyramid.glsl), so that a walk skips the gap between a mirror or water
-    /// surface and what lies beyond it. The cluster images' (`SecondarySettings::split_specular`);
-    /// a reader of the pyramid must read both.
+    /// With a paired pyramid: the specular texels' ranges apart from the others' (the second
+    /// range of each texel, glsl/common/pyramid.glsl), so that a walk skips the gap between a
+    /// mirror or water surface and what lies beyond it. The cluster images'
+    /// (`SecondarySettings::split_specular`); without, the specular ranges stay empty.
     #[serde(default)]
     pub split_specular: bool,
+    /// With a pyramid: the paired layout of glsl/common/pyramid.glsl (the cluster images'), two
+    /// ranges a texel read at once, and level 0 the peeling's exact f32 gather itself, in place
+    /// of the per-pixel ranges the plain layout's level 0 is made from.
+    #[serde(default)]
+    pub paired_pyramid: bool,
 }
 
 impl Default for LayerSettings {
@@ -208,6 +213,7 @@ impl Default for LayerSettings {
             nbuffers_in_build: true,
             depth_bounds: DepthBounds::NBuffers,
             split_specular: false,
+            paired_pyramid: false,
         }
     }
 }
@@ -247,6 +253,12 @@ impl LayerSettings {
         }
         if self.record_capacity == Some(0) || self.pair_capacity == Some(0) {
             return bad("record and pair capacities must be positive".into());
+        }
+        if self.paired_pyramid && self.depth_bounds != DepthBounds::Pyramid {
+            return bad("a paired pyramid needs the pyramid depth bounds".into());
+        }
+        if self.split_specular && !self.paired_pyramid {
+            return bad("the specular texels' ranges go apart only in a paired pyramid".into());
         }
         Ok(())
     }
@@ -454,13 +466,14 @@ fn buffer_spec(which: LayerBuffer, s: &LayerSettings, width: u32, height: u32, t
         B::FragmentCounts => gpu("fragment_counts", if s.debug_buffers { pixels * 4 } else { 16 }),
         B::Bounds => match s.depth_bounds {
             DepthBounds::NBuffers => gpu("nbuffer", nbuffer::global_offset(s.levels(width, height), pixels, s.nbuffer_precision) + nbuffer::GLOBAL_BYTES),
-            DepthBounds::Pyramid => gpu("pyramid", pyramid::bytes(width, height) + if s.split_specular { pyramid::specular_bytes(width, height) } else { 0 }),
+            DepthBounds::Pyramid if s.paired_pyramid => gpu("pyramid", pyramid::paired_bytes(width, height)),
+            DepthBounds::Pyramid => gpu("pyramid", pyramid::bytes(width, height)),
         },
         B::SmallRecords => gpu("small_records", records as u64 * 4),
-        B::TexelRange => gpu("texel_range", match (s.depth_bounds, s.split_specular) {
+        // A paired pyramid gathers its ranges into its own level 0.
+        B::TexelRange => gpu("texel_range", match (s.depth_bounds, s.paired_pyramid) {
             (DepthBounds::Pyramid, false) => pixels * 8,
-            (DepthBounds::Pyramid, true) => pixels * 8 + width.div_ceil(2) as u64 * height.div_ceil(2) as u64 * 8,
-            (DepthBounds::NBuffers, _) => 16,
+            (DepthBounds::Pyramid, true) | (DepthBounds::NBuffers, _) => 16,
         }),
         B::DispatchArgs => BufferSpec {
             name: "dispatch_args",
@@ -719,19 +732,30 @@ impl LayerImage {
     }
 
     /// Every level of the depth pyramid, level 0 first: (min, max) per texel, row-major,
-    /// (+inf, -inf) where the block is empty.
+    /// (+inf, -inf) where the block is empty; of a paired pyramid, the hull of its two ranges.
     pub fn read_pyramid(&self, gpu: &mut Gpu) -> Result<Vec<Vec<[f32; 2]>>> {
         if self.settings.depth_bounds != DepthBounds::Pyramid {
             return Err(Error::Usage("the image keeps N-buffers, not a depth pyramid".into()));
         }
-        let bytes = self.read(gpu, B::Bounds, 0, pyramid::bytes(self.width, self.height))?;
-        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&bytes);
-        let header = pyramid::header(self.width, self.height);
+        let paired = self.settings.paired_pyramid;
+        let total = if paired { pyramid::paired_bytes(self.width, self.height) } else { pyramid::bytes(self.width, self.height) };
+        let words: Vec<u32> = bytemuck::pod_collect_to_vec(&self.read(gpu, B::Bounds, 0, total)?);
+        let header = if paired { pyramid::paired_header(self.width, self.height) } else { pyramid::header(self.width, self.height) };
+        let hull = |a: [f32; 2], b: [f32; 2]| [a[0].min(b[0]), a[1].max(b[1])];
+        let gathered = |lo: u32, not_hi: u32| {
+            let r = [f32::from_bits(lo), f32::from_bits(!not_hi)];
+            if r[0] <= r[1] { r } else { [f32::INFINITY, f32::NEG_INFINITY] }
+        };
         Ok((0..self.levels)
             .map(|k| {
                 let (w, h) = pyramid::level_size(self.width, self.height, k);
                 let at = header[k as usize] as usize;
-                nbuffer::decode_level(&words[at..at + (w * h) as usize], NBufferPrecision::F16)
+                let n = (w * h) as usize;
+                match (paired, k) {
+                    (false, _) => nbuffer::decode_level(&words[at..at + n], NBufferPrecision::F16),
+                    (true, 0) => words[at..at + 4 * n].chunks_exact(4).map(|t| hull(gathered(t[0], t[1]), gathered(t[2], t[3]))).collect(),
+                    (true, _) => nbuffer::decode_level(&words[at..at + 2 * n], NBufferPrecision::F16).chunks_exact(2).map(|t| hull(t[0], t[1])).collect(),
+                }
             })
             .collect())
     }
@@ -742,8 +766,8 @@ pub struct PrimaryLayers {
     raster: raster::RasterPasses,
     peel: peel::PeelPasses,
     nbuffer: ComputePipeline,
-    /// The depth pyramid's level 0, and its other levels.
-    pyramid: [ComputePipeline; 2],
+    /// The depth pyramid's level 0 and its other levels, plain, then paired.
+    pyramid: [ComputePipeline; 4],
     dispatch_args: ComputePipeline,
     arena: DescriptorArena,
 }
@@ -795,7 +819,7 @@ impl PrimaryLayers {
         }
         image.allocate_missing(gpu)?;
         let ranges = image.settings.depth_bounds == DepthBounds::Pyramid;
-        self.peel.ensure(gpu.ctx, image.settings.debug_buffers, ranges, ranges && image.settings.split_specular)?;
+        self.peel.ensure(gpu.ctx, image.settings.debug_buffers, ranges, ranges && image.settings.paired_pyramid)?;
         image.timings.clear();
         for attempt in 1..=3 {
             let timings = self.run(gpu, scene, view, image, culls)?;
@@ -879,13 +903,8 @@ impl PrimaryLayers {
     fn record_pyramid(&self, rec: &mut Recorder, image: &LayerImage, set: vk::DescriptorSet) {
         let levels = image.buffers[B::Bounds].as_ref().expect("allocated before recording").raw;
         let (width, height) = (image.width, image.height);
-        let split = image.settings.split_specular;
-        let mut header = pyramid::header(width, height);
-        if split {
-            let (base, specular) = pyramid::specular_header(width, height);
-            header[pyramid::SPECULAR_WORD] = base;
-            rec.update(levels, base as u64 * 4, bytemuck::cast_slice(&specular));
-        }
+        let paired = image.settings.paired_pyramid;
+        let header = if paired { pyramid::paired_header(width, height) } else { pyramid::header(width, height) };
         rec.update(levels, 0, bytemuck::cast_slice(&header));
         rec.barrier();
         for level in 0..image.levels {
@@ -896,30 +915,9 @@ impl PrimaryLayers {
                 level,
                 level_count: image.levels,
                 histogram_words: peel::histogram_words(image.settings.subintervals),
-                header: 0,
-                range_base: 0,
             };
             let (w, h) = pyramid::level_size(width, height, level);
-            rec.pass(pyramid::PASS, &self.pyramid[(level > 0) as usize], &[set], &p, Grid::Threads([w, h, 1]));
-        }
-        if split {
-            // The specular texels' pyramid over 2 x 2 blocks, from their ranges after the others'.
-            let (w2, h2) = (width.div_ceil(2), height.div_ceil(2));
-            let n = pyramid::levels(w2, h2);
-            for level in 0..n {
-                let p = pyramid::PyramidParams {
-                    width: w2,
-                    height: h2,
-                    layers_per_pixel: image.settings.layers,
-                    level,
-                    level_count: n,
-                    histogram_words: 0,
-                    header: pyramid::specular_header(width, height).0,
-                    range_base: 2 * width * height,
-                };
-                let (w, h) = pyramid::level_size(w2, h2, level);
-                rec.pass(pyramid::PASS, &self.pyramid[(level > 0) as usize], &[set], &p, Grid::Threads([w, h, 1]));
-            }
+            rec.pass(pyramid::PASS, &self.pyramid[2 * paired as usize + (level > 0) as usize], &[set], &p, Grid::Threads([w, h, 1]));
         }
     }
 
@@ -951,7 +949,8 @@ impl PrimaryLayers {
         let mut params = view.params();
         let s = &image.settings;
         params.caps = [image.record_capacity, image.pair_capacity, scene.triangle_count, s.layers];
-        let split = s.split_specular && s.depth_bounds == DepthBounds::Pyramid;
+        let split = s.split_specular && s.paired_pyramid && s.depth_bounds == DepthBounds::Pyramid;
+        let paired = s.paired_pyramid && s.depth_bounds == DepthBounds::Pyramid;
         let flags = if culls.surface.is_some() { raster::FLAG_CULL_SURFACE } else { 0 } | if split { raster::FLAG_SPLIT_SPECULAR } else { 0 };
         params.peel = [s.subintervals, peel::histogram_words(s.subintervals), flags, 0];
         if let Some((axis, threshold)) = culls.cone {
@@ -985,12 +984,13 @@ impl PrimaryLayers {
             i(B::SmallRecords),
             // Read only with FLAG_CULL_SURFACE: any buffer stands in without.
             culls.surface.unwrap_or_else(|| i(B::SmallRecords)),
-            i(B::TexelRange),
+            // A paired pyramid's level 0 is where the peeling gathers the ranges.
+            if paired { i(B::Bounds) } else { i(B::TexelRange) },
         ];
         let debug = s.debug_buffers;
         let ranges = s.depth_bounds == DepthBounds::Pyramid;
         let (histogram, histogram_small) = (p.histogram(debug), p.histogram_small(debug));
-        let (buckets, buckets_small) = (p.buckets(ranges, split), p.buckets_small(ranges, split));
+        let (buckets, buckets_small) = (p.buckets(ranges, paired), p.buckets_small(ranges, paired));
         // One layout serves the four geometry pipelines: a set bound for one binds for all.
         let raster_set = self.arena.bind(histogram, 0, &raster_buffers)?;
         let args_set = self.arena.bind(&self.dispatch_args, 0, &[i(B::Stats), i(B::DispatchArgs)])?;
@@ -1016,6 +1016,11 @@ impl PrimaryLayers {
             (B::TexelRange, u32::MAX),
         ] {
             rec.fill(b(which), value);
+        }
+        if paired {
+            // Level 0 starts empty (all ones) for the peeling's gather; the header and the
+            // levels above are written by the pyramid's passes.
+            rec.fill(b(B::Bounds), u32::MAX);
         }
         rec.end_pass();
         rec.barrier();
@@ -1093,6 +1098,12 @@ mod tests {
         let get_c = |n: &str| c.iter().find(|(k, _)| *k == n).unwrap().1;
         assert_eq!(get_c("pyramid"), (16 + 349_525) * 4);
         assert_eq!(get_c("texel_range"), 512 * 512 * 8);
+        // Paired, as the cluster images are: 4.9 MB of bounds, level 0 the f32 ranges the
+        // build gathers into it, and no ranges of their own.
+        let p = LayerSettings { layers: 8, depth_bounds: DepthBounds::Pyramid, paired_pyramid: true, split_specular: true, ..Default::default() }.memory_estimate(512, 512, 0);
+        let get_p = |n: &str| p.iter().find(|(k, _)| *k == n).unwrap().1;
+        assert_eq!(get_p("pyramid"), (16 + 4 * 262_144 + 2 * 87_381 + 2) * 4);
+        assert_eq!(get_p("texel_range"), 16);
         // f32 N-buffers double theirs.
         let f32s = LayerSettings { nbuffer_precision: NBufferPrecision::F32, ..Default::default() }.memory_estimate(800, 600, 0);
         assert_eq!(f32s.iter().find(|(k, _)| *k == "nbuffer").unwrap().1, 38_400_000 + 8);
@@ -1104,6 +1115,11 @@ mod tests {
         assert!(ok.validate(800, 600).is_ok());
         assert!(LayerSettings { subintervals: 48, ..ok.clone() }.validate(8, 8).is_err());
         assert!(LayerSettings { nbuffer_levels: Some(11), ..ok.clone() }.validate(800, 600).is_err());
-        assert!(LayerSettings { nbuffer_levels: Some(10), ..ok }.validate(800, 600).is_ok());
+        assert!(LayerSettings { nbuffer_levels: Some(10), ..ok.clone() }.validate(800, 600).is_ok());
+        // The specular ranges go apart only in a paired pyramid, and a pair needs a pyramid.
+        let pyramid = LayerSettings { depth_bounds: DepthBounds::Pyramid, ..ok.clone() };
+        assert!(LayerSettings { split_specular: true, ..pyramid.clone() }.validate(64, 64).is_err());
+        assert!(LayerSettings { paired_pyramid: true, ..ok }.validate(64, 64).is_err());
+        assert!(LayerSettings { paired_pyramid: true, split_specular: true, ..pyramid }.validate(64, 64).is_ok());
     }
 }

@@ -41,16 +41,16 @@ pub(crate) struct PeelPasses {
     /// (`LayerSettings::debug_buffers`, `PEEL_DEBUG` in glsl/primary/peel_common.glsl).
     histogram: PipelineVariants<bool>,
     histogram_small: PipelineVariants<bool>,
-    /// Pass 2, without and with the conservative depth ranges of a pyramid (`PEEL_RANGES`), and
-    /// with those of specular texels apart (`PEEL_SPLIT_SPECULAR`): key (ranges, split).
+    /// Pass 2, without and with the conservative depth ranges of a pyramid (`PEEL_RANGES`),
+    /// gathered into a paired pyramid's level 0 (`PEEL_PAIRED`): key (ranges, paired).
     buckets: PipelineVariants<(bool, bool)>,
     buckets_small: PipelineVariants<(bool, bool)>,
 }
 
 /// A geometry pass's pipeline with its specialization constants 0 (`PEEL_DEBUG`), 1
-/// (`PEEL_RANGES`) and 2 (`PEEL_SPLIT_SPECULAR`).
-fn geometry_pipeline(ctx: &Context, name: &str, debug: bool, ranges: bool, split: bool) -> Result<ComputePipeline> {
-    ComputePipeline::new_specialized::<()>(ctx, name, &[debug as u32, ranges as u32, split as u32])
+/// (`PEEL_RANGES`) and 2 (`PEEL_PAIRED`).
+fn geometry_pipeline(ctx: &Context, name: &str, debug: bool, ranges: bool, paired: bool) -> Result<ComputePipeline> {
+    ComputePipeline::new_specialized::<()>(ctx, name, &[debug as u32, ranges as u32, paired as u32])
 }
 
 impl PeelPasses {
@@ -66,13 +66,13 @@ impl PeelPasses {
     }
 
     /// Builds the pipelines of a build with (`debug`) or without the debug buffers, with
-    /// (`ranges`) or without the conservative ranges and with (`split`) or without the specular
-    /// ones apart, if missing.
-    pub fn ensure(&mut self, ctx: &Context, debug: bool, ranges: bool, split: bool) -> Result<()> {
+    /// (`ranges`) or without the conservative ranges, gathered into a paired pyramid (`paired`)
+    /// or not, if missing.
+    pub fn ensure(&mut self, ctx: &Context, debug: bool, ranges: bool, paired: bool) -> Result<()> {
         self.histogram.ensure(ctx, debug)?;
         self.histogram_small.ensure(ctx, debug)?;
-        self.buckets.ensure(ctx, (ranges, split))?;
-        self.buckets_small.ensure(ctx, (ranges, split))
+        self.buckets.ensure(ctx, (ranges, paired))?;
+        self.buckets_small.ensure(ctx, (ranges, paired))
     }
 
     /// Pass 1 by bins, after `ensure`.
@@ -86,13 +86,13 @@ impl PeelPasses {
     }
 
     /// Pass 2 by bins, after `ensure`.
-    pub fn buckets(&self, ranges: bool, split: bool) -> &ComputePipeline {
-        self.buckets.get((ranges, split)).expect("ensured before recording")
+    pub fn buckets(&self, ranges: bool, paired: bool) -> &ComputePipeline {
+        self.buckets.get((ranges, paired)).expect("ensured before recording")
     }
 
     /// Pass 2 for small triangles, after `ensure`.
-    pub fn buckets_small(&self, ranges: bool, split: bool) -> &ComputePipeline {
-        self.buckets_small.get((ranges, split)).expect("ensured before recording")
+    pub fn buckets_small(&self, ranges: bool, paired: bool) -> &ComputePipeline {
+        self.buckets_small.get((ranges, paired)).expect("ensured before recording")
     }
 }
 

@@ -8,7 +8,10 @@
 //! gathers each pixel's conservative depth range (every kept fragment's triangle over the pixel
 //! grown by a pixel on each side) into level 0. Layout (glsl/common/pyramid.glsl): a header of
 //! `HEADER_WORDS` level offsets, then level k of ceil(w / 2^k) x ceil(h / 2^k) texels, each two
-//! f16 rounded outward, down to a single texel.
+//! f16 rounded outward, down to a single texel. A cluster image's pyramid is paired
+//! (`LayerSettings::paired_pyramid`): two ranges a texel, its non-specular texels' and its
+//! specular ones', one read for both; its level 0 is the peeling's own gather, four f32 words a
+//! pixel, which the pass empties where a pixel holds no layer.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -20,10 +23,6 @@ pub const PASS: &str = "primary/depth_pyramid";
 
 /// Words before level 0: each level's word offset (`PYRAMID_HEADER` in the GLSL).
 pub const HEADER_WORDS: u32 = 16;
-
-/// Word of the header that holds the word offset of the specular texels' pyramid, 0 for none
-/// (`PYRAMID_SPECULAR_WORD`).
-pub const SPECULAR_WORD: usize = 15;
 
 /// Mirrors `PyramidParams` (push constants) in glsl/primary/depth_pyramid.comp.
 #[repr(C)]
@@ -41,10 +40,6 @@ pub struct PyramidParams {
     pub level_count: u32,
     /// Histogram words per pixel (0: no histogram bound, no tally of truncated pixels).
     pub histogram_words: u32,
-    /// Word offset of the header of the pyramid this dispatch builds (0: the first one).
-    pub header: u32,
-    /// Word of the texel ranges where the ranges of its level 0 begin.
-    pub range_base: u32,
 }
 
 /// Levels down to one texel: ceil(log2(max(w, h))) + 1.
@@ -76,28 +71,36 @@ pub fn bytes(width: u32, height: u32) -> u64 {
     (HEADER_WORDS as u64 + texels) * 4
 }
 
-/// The specular texels' pyramid of a `width` x `height` image (`LayerSettings::split_specular`),
-/// over its 2 x 2 blocks, after the first pyramid: the word offset of its header and the header
-/// (absolute word offsets).
-pub fn specular_header(width: u32, height: u32) -> (u32, [u32; HEADER_WORDS as usize]) {
-    let base = (bytes(width, height) / 4) as u32;
-    let (w2, h2) = (width.div_ceil(2), height.div_ceil(2));
-    let mut h = header(w2, h2);
-    for slot in h.iter_mut().take(levels(w2, h2) as usize) {
-        *slot += base;
+/// Words of level 0 of a paired pyramid, a pixel's: the (smallest, ~largest) depth bits of its
+/// non-specular texels, then of its specular ones (`PAIRED_LEVEL0_WORD`).
+pub const PAIRED_LEVEL0_WORDS: u32 = 4;
+
+/// The header of a paired pyramid (`paired_pow2_level_offset` in glsl/common/pyramid.glsl):
+/// level 0 after the header, four words a pixel, then two words a texel above it.
+pub fn paired_header(width: u32, height: u32) -> [u32; HEADER_WORDS as usize] {
+    let mut h = [0; HEADER_WORDS as usize];
+    let mut offset = HEADER_WORDS;
+    for (k, slot) in h.iter_mut().enumerate().take(levels(width, height) as usize) {
+        *slot = offset;
+        let (w, hh) = level_size(width, height, k as u32);
+        offset += w * hh * if k == 0 { PAIRED_LEVEL0_WORDS } else { 2 };
     }
-    (base, h)
+    h
 }
 
-/// Bytes of the specular texels' pyramid, header included.
-pub fn specular_bytes(width: u32, height: u32) -> u64 {
-    bytes(width.div_ceil(2), height.div_ceil(2))
+/// Bytes of a paired pyramid, header included, rounded up to whole four-word reads (the
+/// secondary stage reads it as uvec4).
+pub fn paired_bytes(width: u32, height: u32) -> u64 {
+    let n = levels(width, height);
+    let words: u64 = (0..n).map(|k| level_size(width, height, k)).enumerate().map(|(k, (w, h))| w as u64 * h as u64 * if k == 0 { PAIRED_LEVEL0_WORDS as u64 } else { 2 }).sum();
+    (HEADER_WORDS as u64 + words).div_ceil(4) * 16
 }
 
 /// The pass's pipelines: for level 0, and for the levels above it (`LEVEL_ZERO` in
-/// depth_pyramid.comp).
-pub(crate) fn pipelines(ctx: &Context) -> Result<[ComputePipeline; 2]> {
-    Ok([ComputePipeline::new_specialized::<PyramidParams>(ctx, PASS, &[1])?, ComputePipeline::new_specialized::<PyramidParams>(ctx, PASS, &[0])?])
+/// depth_pyramid.comp), of the plain layout, then of the paired one (`PAIRED`).
+pub(crate) fn pipelines(ctx: &Context) -> Result<[ComputePipeline; 4]> {
+    let p = |level_zero: bool, paired: bool| ComputePipeline::new_specialized::<PyramidParams>(ctx, PASS, &[level_zero as u32, paired as u32]);
+    Ok([p(true, false)?, p(false, false)?, p(true, true)?, p(false, true)?])
 }
 
 #[cfg(test)]
@@ -110,23 +113,25 @@ mod tests {
             "primary/depth_pyramid.comp",
             "PyramidParams",
             PyramidParams,
-            [width, height, layers_per_pixel, level, level_count, histogram_words, header, range_base]
+            [width, height, layers_per_pixel, level, level_count, histogram_words]
         );
     }
 
     #[test]
     fn square_power_of_two_pyramids_have_the_shaders_computed_level_offsets() {
-        // pyramid_pow2_level_offset in glsl/common/pyramid.glsl, for both pyramids of a cluster
-        // image (CLUSTER_POW2).
-        let computed = |header: u32, size: u32, k: u32| header + HEADER_WORDS + 4 * (size * size - (size >> k) * (size >> k)) / 3;
+        // pyramid_pow2_level_offset and paired_pow2_level_offset in glsl/common/pyramid.glsl
+        // (the camera's walk; a cluster image's, CLUSTER_POW2), in the shaders' u32 arithmetic.
+        let computed = |size: u32, k: u32| HEADER_WORDS + 4 * (size * size - (size >> k) * (size >> k)) / 3;
+        let paired = |size: u32, k: u32| HEADER_WORDS + 2 * size * size + 8 * (size * size - (size >> k) * (size >> k)) / 3;
         for size in [16u32, 128, 256, 512, 4096] {
             let h = header(size, size);
+            let ph = paired_header(size, size);
             for k in 0..levels(size, size) {
-                assert_eq!(h[k as usize], computed(0, size, k), "size {size} level {k}");
-            }
-            let (base, sh) = specular_header(size, size);
-            for k in 0..levels(size / 2, size / 2) {
-                assert_eq!(sh[k as usize], computed(base, size / 2, k), "specular, size {size} level {k}");
+                assert_eq!(h[k as usize], computed(size, k), "size {size} level {k}");
+                if k > 0 {
+                    assert_eq!(ph[k as usize], paired(size, k), "paired, size {size} level {k}");
+                    assert_eq!(ph[k as usize] % 2, 0, "a paired texel's two words share a four-word read");
+                }
             }
         }
     }
@@ -145,12 +150,14 @@ mod tests {
         assert_eq!(header(5, 3)[..5], [16, 31, 37, 39, 0]);
         assert_eq!(bytes(5, 3), (16 + 15 + 6 + 2 + 1) * 4);
         assert_eq!(levels(1, 1), 1);
-        // The specular pyramid of 512 x 512: a 256 x 256 one after the first, in absolute words.
-        let (base, s) = specular_header(512, 512);
-        assert_eq!(base, 16 + 349_525);
-        assert_eq!(&s[..2], &[base + 16, base + 16 + 65_536]);
-        assert_eq!(s[8], base + 16 + 87_380);
-        assert_eq!(s[9], 0);
-        assert_eq!(specular_bytes(512, 512), (16 + 87_381) * 4);
+        // Paired, 512 x 512: four words a pixel at level 0, two a texel above; the top texel's
+        // two words end the buffer, rounded up to a four-word read.
+        let p = paired_header(512, 512);
+        assert_eq!(&p[..3], &[16, 16 + 4 * 262_144, 16 + 4 * 262_144 + 2 * 65_536]);
+        assert_eq!(p[9], 16 + 4 * 262_144 + 2 * 87_380);
+        assert_eq!(p[10], 0);
+        assert_eq!(paired_bytes(512, 512), (16 + 4 * 262_144 + 2 * 87_381 + 2) * 4);
+        assert_eq!(paired_header(5, 3)[..5], [16, 76, 88, 92, 0]);
+        assert_eq!(paired_bytes(5, 3), (16 + 60 + 12 + 4 + 2 + 2) * 4);
     }
 }

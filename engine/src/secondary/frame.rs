@@ -182,6 +182,7 @@ impl SecondaryPasses {
             subintervals: sec.subintervals,
             depth_bounds: DepthBounds::Pyramid,
             split_specular: sec.split_specular,
+            paired_pyramid: true,
             record_capacity: Some(cluster_record_capacity(triangles)),
             ..LayerSettings::default()
         };
