@@ -1034,15 +1034,27 @@ fn a_paired_pyramid_bounds_each_kind_of_texel_and_each_level_its_children() {
     e.set_scene(&scene).unwrap();
     let plain = LayerSettings { layers: 8, depth_bounds: dofray_engine::settings::DepthBounds::Pyramid, ..LayerSettings::default() };
     let paired = LayerSettings { paired_pyramid: true, split_specular: true, ..plain.clone() };
-    let mut read = |s: &LayerSettings| {
+    let read = |s: &LayerSettings| {
         let mut gpu = e.gpu();
         let mut primary = PrimaryLayers::new(gpu.ctx).unwrap();
         let image = primary.build(&mut gpu, &view, s).unwrap();
-        (image.read_layers(&mut gpu).unwrap(), image.read_pyramid(&mut gpu).unwrap())
+        (image.read_layers(&mut gpu).unwrap(), image.read_pyramid(&mut gpu).unwrap(), gpu.scene.unwrap().bvh.order.clone())
     };
-    let (layers, p) = read(&paired);
-    let (plain_layers, q) = read(&plain);
-    assert_eq!(layers.texels, plain_layers.texels, "the layout of the bounds changes no texel");
+    let (layers, p, order) = read(&paired);
+    let (plain_layers, q, _) = read(&plain);
+    // The same texels, those of the mirrors tagged (the secondary rays' test reads a texel's
+    // kind from it).
+    let untagged: Vec<u64> = layers.texels.iter().map(|&t| if t == EMPTY_TEXEL { t } else { t & !(peel::SPECULAR_TAG as u64) }).collect();
+    assert_eq!(untagged, plain_layers.texels, "the layout of the bounds changes no texel");
+    let mut tagged = 0;
+    for &t in &layers.texels {
+        if let Some(tri) = peel::texel_triangle(t) {
+            let mirror = scene.triangles[order[tri as usize] as usize].material == 1;
+            assert_eq!(peel::texel_is_specular(t), mirror, "texel {t:#x}: tagged {}, mirror {mirror}", peel::texel_is_specular(t));
+            tagged += mirror as u32;
+        }
+    }
+    assert!(tagged > 0, "no mirror texel");
     assert_eq!(p.len(), q.len());
     let empty = |r: [f32; 2]| !(r[0] <= r[1]);
     let (w, h) = (layers.width, layers.height);

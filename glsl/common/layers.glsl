@@ -1,7 +1,9 @@
 // The layered image as every pass after the primary stage reads it (engine/src/primary/).
 //
 // Layer texels: per pixel `layers` consecutive 64-bit words, nearest first, (depth bits << 32 |
-// triangle id), LAYER_EMPTY (all ones) for "no surface". Depth is the linear view-axis depth (f32,
+// triangle id), LAYER_EMPTY (all ones) for "no surface". In a cluster image the triangle id of
+// a specular surface's texel (mirror, refractor) carries SPECULAR_TAG, so that the secondary
+// rays' test knows a texel's kind without reading its material. Depth is the linear view-axis depth (f32,
 // always positive); the triangle id indexes the scene's BVH-ordered triangle arrays. The empty
 // texels of a pixel are always its last ones.
 //
@@ -17,10 +19,12 @@
 
 #define LAYER_EMPTY 0xfffffffffffffffful
 #define MAX_LAYERS 16
+#define SPECULAR_TAG 0x80000000u
 
 bool layer_is_empty(uint64_t t) { return t == LAYER_EMPTY; }
 float layer_depth(uint64_t t) { return uintBitsToFloat(uint(t >> 32)); }
-uint layer_triangle(uint64_t t) { return uint(t & 0xfffffffful); }
+uint layer_triangle(uint64_t t) { return uint(t & 0x7ffffffful); }
+bool layer_is_specular(uint64_t t) { return (uint(t) & SPECULAR_TAG) != 0u; }
 
 // The half nearest to x on the side of -inf (down) or +inf (up): whatever rounding mode
 // packHalf2x16 uses, step one half-ULP when it rounded the wrong way.

@@ -40,8 +40,8 @@ void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 
 
 #ifdef PEEL_BUCKETS
 void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 slope) {
+    // The texel keeps the tag (FLAG_TAG_SPECULAR; common/layers.glsl).
     bool specular = (tri & SPECULAR_TAG) != 0u;
-    tri &= ~SPECULAR_TAG;
     if (in_front_of_surface(p, depth)) return;
     uint bits = floatBitsToUint(depth);
     uint s = depth_subinterval(bits, range_lo, range_hi, raster.peel.x);
@@ -70,9 +70,19 @@ void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 
         float iz_hi = min(iz + 1.5 * slope.x, slope.z);
         float z_lo = min(depth, 1.0 / iz_hi) * (1.0 - 1e-5);
         float z_hi = max(depth, 1.0 / iz_lo) * (1.0 + 1e-5);
-        uint slot = PEEL_PAIRED ? PAIRED_LEVEL0_WORD(p) + (specular ? 2u : 0u) : 2u * p;
-        atomicMin(texel_range[slot], floatBitsToUint(z_lo));
-        atomicMin(texel_range[slot + 1u], ~floatBitsToUint(z_hi));
+        // In a paired pyramid a specular texel's range is its pixel's second one, which the
+        // secondary rays' test reads for it (the tag says its kind); the first holds the
+        // others', and the specular ones' too unless they go apart (FLAG_SPLIT_SPECULAR).
+        bool apart = specular && (raster.peel.z & FLAG_SPLIT_SPECULAR) != 0u;
+        uint slot = PEEL_PAIRED ? PAIRED_LEVEL0_WORD(p) : 2u * p;
+        if (!apart) {
+            atomicMin(texel_range[slot], floatBitsToUint(z_lo));
+            atomicMin(texel_range[slot + 1u], ~floatBitsToUint(z_hi));
+        }
+        if (PEEL_PAIRED && specular) {
+            atomicMin(texel_range[slot + 2u], floatBitsToUint(z_lo));
+            atomicMin(texel_range[slot + 3u], ~floatBitsToUint(z_hi));
+        }
     }
 }
 #endif

@@ -18,6 +18,8 @@
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #extension GL_KHR_shader_subgroup_ballot : require
 
+#include "common/layers.glsl"
+
 #ifndef PRIMARY_SET
 #define PRIMARY_SET 0
 #endif
@@ -54,10 +56,13 @@
 // raster.peel.z: drop fragments nearer than the view's own surface at their pixel (a virtual
 // viewpoint's cull 2, peel_fragment.glsl).
 #define FLAG_CULL_SURFACE 1u
-// raster.peel.z: tag the setup records of specular triangles (SPECULAR_TAG on their triangle
-// id), so that the peeling's pass 2 gathers their depth ranges apart (PEEL_SPLIT_SPECULAR).
-#define FLAG_SPLIT_SPECULAR 2u
-#define SPECULAR_TAG 0x80000000u
+// raster.peel.z: tag the setup records of specular triangles (SPECULAR_TAG of
+// common/layers.glsl on their triangle id), and with them the layer texels they leave (a
+// cluster image's, PEEL_PAIRED).
+#define FLAG_TAG_SPECULAR 2u
+// raster.peel.z, with FLAG_TAG_SPECULAR: the peeling's pass 2 gathers the specular texels'
+// depth ranges apart, the second range of a paired pyramid.
+#define FLAG_SPLIT_SPECULAR 4u
 
 struct RasterData {
     vec4 eye;       // xyz: viewpoint; w: near plane (view-axis depth)

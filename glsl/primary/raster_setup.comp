@@ -107,7 +107,7 @@ void main() {
     // The clip list fills the kept list's buffer from its end (cull_triangles.comp).
     uint tri = kept_triangles[CLIPPING ? raster.caps.z - 1u - gl_GlobalInvocationID.x : gl_GlobalInvocationID.x];
     uint tagged = tri;
-    if ((raster.peel.z & FLAG_SPLIT_SPECULAR) != 0u) {
+    if ((raster.peel.z & FLAG_TAG_SPECULAR) != 0u) {
         uint kind = materials[triangles[tri].w].kind;
         if (kind == MATERIAL_MIRROR || kind == MATERIAL_REFRACTOR) tagged |= SPECULAR_TAG;
     }

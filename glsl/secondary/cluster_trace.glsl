@@ -159,10 +159,15 @@ vec2 cluster_all_bounds(ivec2 lo, ivec2 hi) {
     return r;
 }
 
+// The ranges block_meets read last: at a candidate pixel, that pixel's (level 0), for the test
+// of its texels.
+vec4 met_ranges;
+
 // Whether depth span `span` can meet a layer of block `blk` of level `level`: it meets the
 // block's non-specular range or its specular one.
 bool block_meets(uint level, ivec2 blk, vec2 span) {
-    vec4 r = cluster_ranges(level, blk);
+    met_ranges = cluster_ranges(level, blk);
+    vec4 r = met_ranges;
     return (r.x <= span.y && r.y >= span.x) || (r.z <= span.y && r.w >= span.x);
 }
 
@@ -200,8 +205,11 @@ struct SecondaryHit {
 
 // Tests the cluster layers of `cell` for the ray's depth span [z_in, z_out] there: nearest
 // layer first, exact against the stored triangle, the depth rule (no slack) as a fallback.
-// `oz`, `dz`: the ray's depth in the cluster view is oz + t dz.
-bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float oz, float dz, float t_min, float t_fallback, inout SecondaryHit best) {
+// `oz`, `dz`: the ray's depth in the cluster view is oz + t dz. `ranges`: the pixel's
+// conservative ranges of its non-specular and specular texels (cluster_ranges at level 0): a
+// texel whose kind's range the widened span misses can be met by neither test there (the
+// bound the walk skips whole pixels by), so its triangle is not read.
+bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, vec4 ranges, BvhRay br, float oz, float dz, float t_min, float t_fallback, inout SecondaryHit best) {
     uint p = uint(cell.y) * params.cluster_size + uint(cell.x);
     float span = z_out - z_in;
     float lo = z_in - params.thickness * span - 1e-4 * z_in;
@@ -211,13 +219,17 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float oz
         stally_7 += 1u;
         if (layer_is_empty(t)) break;
         uint tri = layer_triangle(t);
-        stally_8 += 1u;
-        float th, u, v;
-        if (bvh_triangle(br, tri, t_min, INF, th, u, v)) {
-            float zh = oz + th * dz;
-            if (zh >= lo && zh <= hi) {
-                best = SecondaryHit(true, tri, th, u, v, true);
-                return true;
+        bool specular = layer_is_specular(t);
+        vec2 kind = specular ? ranges.zw : ranges.xy;
+        if (kind.x <= hi && kind.y >= lo) {
+            stally_8 += 1u;
+            float th, u, v;
+            if (bvh_triangle(br, tri, t_min, INF, th, u, v)) {
+                float zh = oz + th * dz;
+                if (zh >= lo && zh <= hi) {
+                    best = SecondaryHit(true, tri, th, u, v, true);
+                    return true;
+                }
             }
         }
         float d = layer_depth(t);
@@ -227,7 +239,7 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float oz
         // in these layers too (between the virtual viewpoint and what it reflects), and the
         // texels of its neighbouring pixels would catch the ray as it leaves it. Specular
         // surfaces are found by the exact test alone.
-        if (d >= z_in && d <= z_out && abs(dz) > 1e-12 && !is_specular(materials[triangles[tri].w])) {
+        if (d >= z_in && d <= z_out && abs(dz) > 1e-12 && !specular) {
             float td = (d - oz) / dz;
             if (td > t_fallback) {
                 best = SecondaryHit(true, tri, td, -1.0, -1.0, false);
@@ -300,7 +312,7 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
         while (cluster_next_candidate(w, w0, w1)) {
             tests += 1u;
             float za = 1.0 / mix(w0, w1, w.l_in), zb = 1.0 / mix(w0, w1, w.l_out);
-            if (cluster_test_pixel(w.cell, min(za, zb), max(za, zb), br, vo.z, vd.z, t_min, t_fallback, best)) {
+            if (cluster_test_pixel(w.cell, min(za, zb), max(za, zb), met_ranges, br, vo.z, vd.z, t_min, t_fallback, best)) {
                 hit = true;
                 break;
             }
@@ -317,7 +329,8 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
             float l_out = min(min(tmax.x, tmax.y), 1.0);
             float za = 1.0 / mix(w0, w1, l_in), zb = 1.0 / mix(w0, w1, l_out);
             tests += 1u;
-            if (cluster_test_pixel(cell, min(za, zb), max(za, zb), br, vo.z, vd.z, t_min, t_fallback, best)) {
+            // Without the pyramid's ranges, every texel is tested.
+            if (cluster_test_pixel(cell, min(za, zb), max(za, zb), vec4(-INF, INF, -INF, INF), br, vo.z, vd.z, t_min, t_fallback, best)) {
                 hit = true;
                 break;
             }

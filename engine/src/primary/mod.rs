@@ -951,7 +951,9 @@ impl PrimaryLayers {
         params.caps = [image.record_capacity, image.pair_capacity, scene.triangle_count, s.layers];
         let split = s.split_specular && s.paired_pyramid && s.depth_bounds == DepthBounds::Pyramid;
         let paired = s.paired_pyramid && s.depth_bounds == DepthBounds::Pyramid;
-        let flags = if culls.surface.is_some() { raster::FLAG_CULL_SURFACE } else { 0 } | if split { raster::FLAG_SPLIT_SPECULAR } else { 0 };
+        let flags = if culls.surface.is_some() { raster::FLAG_CULL_SURFACE } else { 0 }
+            | if paired { raster::FLAG_TAG_SPECULAR } else { 0 }
+            | if split { raster::FLAG_SPLIT_SPECULAR } else { 0 };
         params.peel = [s.subintervals, peel::histogram_words(s.subintervals), flags, 0];
         if let Some((axis, threshold)) = culls.cone {
             params.cull = axis.extend(threshold).into();

@@ -112,9 +112,18 @@ pub fn texel_depth(t: u64) -> Option<f32> {
     (t != EMPTY_TEXEL).then(|| f32::from_bits((t >> 32) as u32))
 }
 
+/// Bit of a cluster image's texel that marks a specular surface's (`SPECULAR_TAG` in
+/// glsl/common/layers.glsl), beside the triangle id.
+pub const SPECULAR_TAG: u32 = 1 << 31;
+
 /// A layer texel's triangle id (BVH order), or `None` for an empty one.
 pub fn texel_triangle(t: u64) -> Option<u32> {
-    (t != EMPTY_TEXEL).then_some(t as u32)
+    (t != EMPTY_TEXEL).then_some(t as u32 & !SPECULAR_TAG)
+}
+
+/// Whether a cluster image's texel is a specular surface's (mirror, refractor).
+pub fn texel_is_specular(t: u64) -> bool {
+    t != EMPTY_TEXEL && t as u32 & SPECULAR_TAG != 0
 }
 
 /// The texel of a surface at `depth` (positive) from triangle `tri`.

@@ -89,8 +89,10 @@ pub struct RasterParams {
 
 /// `FLAG_CULL_SURFACE` in glsl/primary/raster_common.glsl.
 pub const FLAG_CULL_SURFACE: u32 = 1;
+/// `FLAG_TAG_SPECULAR` in glsl/primary/raster_common.glsl.
+pub const FLAG_TAG_SPECULAR: u32 = 2;
 /// `FLAG_SPLIT_SPECULAR` in glsl/primary/raster_common.glsl.
-pub const FLAG_SPLIT_SPECULAR: u32 = 2;
+pub const FLAG_SPLIT_SPECULAR: u32 = 4;
 
 /// The rasterizer's pipelines (culls, setup, binning).
 pub(crate) struct RasterPasses {
