@@ -189,7 +189,9 @@ pub struct LayerSettings {
     /// With a paired pyramid: the specular texels' ranges apart from the others' (the second
     /// range of each texel, glsl/common/pyramid.glsl), so that a walk skips the gap between a
     /// mirror or water surface and what lies beyond it. The cluster images'
-    /// (`SecondarySettings::split_specular`); without, the specular ranges stay empty.
+    /// (`SecondarySettings::split_specular`); without, the first range of each texel holds the
+    /// specular texels' too, and the second theirs alone (the secondary rays' test of a texel
+    /// reads its kind's range).
     #[serde(default)]
     pub split_specular: bool,
     /// With a pyramid: the paired layout of glsl/common/pyramid.glsl (the cluster images'), two
