@@ -1,11 +1,11 @@
 // The layered image as every pass after the primary stage reads it (engine/src/primary/).
 //
 // Layer texels: per pixel `layers` consecutive 64-bit words, nearest first, (depth bits << 32 |
-// triangle id), LAYER_EMPTY (all ones) for "no surface". In a cluster image the triangle id of
-// a specular surface's texel (mirror, refractor) carries SPECULAR_TAG, so that the secondary
-// rays' test knows a texel's kind without reading its material. Depth is the linear view-axis depth (f32,
-// always positive); the triangle id indexes the scene's BVH-ordered triangle arrays. The empty
-// texels of a pixel are always its last ones.
+// triangle id), LAYER_EMPTY (all ones) for "no surface". Depth is the linear view-axis depth
+// (f32, always positive); the triangle id indexes the scene's BVH-ordered triangle arrays. The
+// empty texels of a pixel are always its last ones. In a cluster image the triangle id of a
+// specular surface's texel (mirror, refractor) carries SPECULAR_TAG, so that the secondary
+// rays' test knows a texel's kind without reading its material.
 //
 // N-buffers: `levels` full-resolution levels; texel p of level i holds the (min, max) layer depth
 // over the 2^i x 2^i square whose top-left pixel is p (clamped to the image). An empty window holds

@@ -13,11 +13,11 @@
 // surfaces; without `LayerSettings::split_specular` the first holds theirs too), so that a
 // block can hold what a ray meets only if the ray's depth span meets one of them: the gap
 // between a mirror or water surface and what lies beyond it is skipped too, and one read a
-// step fetches both. Its level 0
-// is what the peeling gathered, exact: per pixel four words at PYRAMID_HEADER + 4 p, (smallest
-// depth bits, ~largest depth bits) of the non-specular texels, then of the specular ones (f32;
-// all ones where nothing was gathered: read as empty); level k >= 1 at the header's offset, two
-// words a texel, each two f16 as above (non-specular, then specular).
+// step fetches both. Its level 0 is what the peeling gathered, exact: per pixel four words at
+// PYRAMID_HEADER + 4 p, (smallest depth bits, ~largest depth bits) of the non-specular texels,
+// then of the specular ones (f32; all ones where nothing was gathered: read as empty); level
+// k >= 1 at the header's offset, two words a texel, each two f16 as above (non-specular, then
+// specular).
 #ifndef DOFRAY_PYRAMID_GLSL
 #define DOFRAY_PYRAMID_GLSL
 

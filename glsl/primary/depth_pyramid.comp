@@ -1,12 +1,12 @@
 #version 460
 // Pass `primary/depth_pyramid` (engine/src/primary/pyramid.rs): a min/max depth pyramid over a
 // layered image, one dispatch per level, the depth bounds of the secondary stage's cluster
-// images and, by default, of the camera's (or N-buffers, primary/nbuffer.comp). Level 0 holds each pixel's
-// conservative depth range (the range of every kept fragment's triangle over the pixel grown by
-// a pixel on each side, gathered by the peeling's pass 2), so that a ray whose depth span at a
-// pixel misses it can meet none of the pixel's layers there, by the exact test or the depth
-// rule; level k holds the range of the 2^k x 2^k block of level 0 that its texel covers. The
-// top level is one texel: the bound of the whole image. Layout and encoding:
+// images and, by default, of the camera's (or N-buffers, primary/nbuffer.comp). Level 0 holds
+// each pixel's conservative depth range (the range of every kept fragment's triangle over the
+// pixel grown by a pixel on each side, gathered by the peeling's pass 2), so that a ray whose
+// depth span at a pixel misses it can meet none of the pixel's layers there, by the exact test
+// or the depth rule; level k holds the range of the 2^k x 2^k block of level 0 that its texel
+// covers. The top level is one texel: the bound of the whole image. Layout and encoding:
 // common/pyramid.glsl.
 //
 // A cluster image's pyramid is paired (PAIRED; common/pyramid.glsl): its level 0 is what the
@@ -52,6 +52,17 @@ layout(constant_id = 1) const bool PAIRED = false;
 
 shared uint s_truncated;
 
+// Texel i of the level below the one built (at word `base`): its non-specular range, then its
+// specular one; of the plain layout, its one range and an empty second.
+vec4 child_ranges(uint base, uint i) {
+    if (!PAIRED) return vec4(nbuffer_decode_f16(pyramid[base + i]), PYRAMID_INF, -PYRAMID_INF);
+    if (params.level == 1u) {
+        uint at = PAIRED_LEVEL0_WORD(i);
+        return vec4(gathered_range(pyramid[at], pyramid[at + 1u]), gathered_range(pyramid[at + 2u], pyramid[at + 3u]));
+    }
+    return vec4(nbuffer_decode_f16(pyramid[base + 2u * i]), nbuffer_decode_f16(pyramid[base + 2u * i + 1u]));
+}
+
 void main() {
     if (LEVEL_ZERO) {
         if (gl_LocalInvocationIndex == 0u) s_truncated = 0u;
@@ -66,54 +77,38 @@ void main() {
             for (uint w = 0u; w < params.histogram_words; ++w) occupied += uint(bitCount(histogram[p * params.histogram_words + w]));
             if (occupied > params.layers_per_pixel) atomicAdd(s_truncated, 1u);
         }
-        if (PAIRED) {
-            if (LEVEL_ZERO) {
-                // A pixel without layers keeps no non-specular range (as the plain level 0).
-                uint at = PAIRED_LEVEL0_WORD(p);
-                if (layer_is_empty(layers[p * params.layers_per_pixel]) && pyramid[at] != ~0u) {
-                    pyramid[at] = ~0u;
-                    pyramid[at + 1u] = ~0u;
-                }
-            } else {
-                uvec2 below = pyramid_level_size(uvec2(params.width, params.height), params.level - 1u);
-                uint base = pyramid_level_offset(pyramid, 0u, params.level - 1u);
-                vec4 v = vec4(PYRAMID_INF, -PYRAMID_INF, PYRAMID_INF, -PYRAMID_INF);
-                for (uint k = 0u; k < 4u; ++k) {
-                    uvec2 q = 2u * pix + uvec2(k & 1u, k >> 1);
-                    if (q.x < below.x && q.y < below.y) {
-                        uint i = q.y * below.x + q.x;
-                        vec4 t;
-                        if (params.level == 1u) {
-                            uint at = PAIRED_LEVEL0_WORD(i);
-                            t = vec4(gathered_range(pyramid[at], pyramid[at + 1u]), gathered_range(pyramid[at + 2u], pyramid[at + 3u]));
-                        } else {
-                            t = vec4(nbuffer_decode_f16(pyramid[base + 2u * i]), nbuffer_decode_f16(pyramid[base + 2u * i + 1u]));
-                        }
-                        v = vec4(min(v.x, t.x), max(v.y, t.y), min(v.z, t.z), max(v.w, t.w));
-                    }
-                }
-                uint at = pyramid_level_offset(pyramid, 0u, params.level) + 2u * (pix.y * size.x + pix.x);
-                pyramid[at] = nbuffer_encode_f16(v.xy);
-                pyramid[at + 1u] = nbuffer_encode_f16(v.zw);
+        if (LEVEL_ZERO && PAIRED) {
+            // A pixel without layers keeps no non-specular range (as the plain level 0).
+            uint at = PAIRED_LEVEL0_WORD(p);
+            if (layer_is_empty(layers[p * params.layers_per_pixel]) && pyramid[at] != ~0u) {
+                pyramid[at] = ~0u;
+                pyramid[at + 1u] = ~0u;
             }
-        } else {
+        } else if (LEVEL_ZERO) {
+            // An untouched range (bits !0, ~!0) reads as (NaN, 0): empty.
             vec2 v = vec2(PYRAMID_INF, -PYRAMID_INF);
-            if (LEVEL_ZERO) {
-                // An untouched range (bits !0, ~!0) reads as (NaN, 0): empty.
-                vec2 range = vec2(uintBitsToFloat(texel_range[2u * p]), uintBitsToFloat(~texel_range[2u * p + 1u]));
-                if (!layer_is_empty(layers[p * params.layers_per_pixel]) && range.x <= range.y) v = range;
-            } else {
-                uvec2 below = pyramid_level_size(uvec2(params.width, params.height), params.level - 1u);
-                uint base = pyramid_level_offset(pyramid, 0u, params.level - 1u);
-                for (uint k = 0u; k < 4u; ++k) {
-                    uvec2 q = 2u * pix + uvec2(k & 1u, k >> 1);
-                    if (q.x < below.x && q.y < below.y) {
-                        vec2 t = nbuffer_decode_f16(pyramid[base + q.y * below.x + q.x]);
-                        v = vec2(min(v.x, t.x), max(v.y, t.y));
-                    }
+            vec2 range = vec2(uintBitsToFloat(texel_range[2u * p]), uintBitsToFloat(~texel_range[2u * p + 1u]));
+            if (!layer_is_empty(layers[p * params.layers_per_pixel]) && range.x <= range.y) v = range;
+            pyramid[pyramid_level_offset(pyramid, 0u, 0u) + p] = nbuffer_encode_f16(v);
+        } else {
+            uvec2 below = pyramid_level_size(uvec2(params.width, params.height), params.level - 1u);
+            uint base = pyramid_level_offset(pyramid, 0u, params.level - 1u);
+            vec4 v = vec4(PYRAMID_INF, -PYRAMID_INF, PYRAMID_INF, -PYRAMID_INF);
+            for (uint k = 0u; k < 4u; ++k) {
+                uvec2 q = 2u * pix + uvec2(k & 1u, k >> 1);
+                if (q.x < below.x && q.y < below.y) {
+                    vec4 t = child_ranges(base, q.y * below.x + q.x);
+                    v = vec4(min(v.x, t.x), max(v.y, t.y), min(v.z, t.z), max(v.w, t.w));
                 }
             }
-            pyramid[pyramid_level_offset(pyramid, 0u, params.level) + pix.y * size.x + pix.x] = nbuffer_encode_f16(v);
+            uint i = pix.y * size.x + pix.x;
+            uint at = pyramid_level_offset(pyramid, 0u, params.level);
+            if (PAIRED) {
+                pyramid[at + 2u * i] = nbuffer_encode_f16(v.xy);
+                pyramid[at + 2u * i + 1u] = nbuffer_encode_f16(v.zw);
+            } else {
+                pyramid[at + i] = nbuffer_encode_f16(v.xy);
+            }
         }
     }
     if (LEVEL_ZERO) {

@@ -166,8 +166,8 @@ vec4 met_ranges;
 // Whether depth span `span` can meet a layer of block `blk` of level `level`: it meets the
 // block's non-specular range or its specular one.
 bool block_meets(uint level, ivec2 blk, vec2 span) {
-    met_ranges = cluster_ranges(level, blk);
-    vec4 r = met_ranges;
+    vec4 r = cluster_ranges(level, blk);
+    met_ranges = r;
     return (r.x <= span.y && r.y >= span.x) || (r.z <= span.y && r.w >= span.x);
 }
 

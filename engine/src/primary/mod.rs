@@ -951,8 +951,8 @@ impl PrimaryLayers {
         let mut params = view.params();
         let s = &image.settings;
         params.caps = [image.record_capacity, image.pair_capacity, scene.triangle_count, s.layers];
-        let split = s.split_specular && s.paired_pyramid && s.depth_bounds == DepthBounds::Pyramid;
         let paired = s.paired_pyramid && s.depth_bounds == DepthBounds::Pyramid;
+        let split = s.split_specular && paired;
         let flags = if culls.surface.is_some() { raster::FLAG_CULL_SURFACE } else { 0 }
             | if paired { raster::FLAG_TAG_SPECULAR } else { 0 }
             | if split { raster::FLAG_SPLIT_SPECULAR } else { 0 };
