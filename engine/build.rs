@@ -65,19 +65,20 @@ fn main() {
         match glsl_compiler::compile_compute(rel, &source, &read, false).and_then(|w| spirv_interface::reflect(&w)) {
             Ok(i) => {
                 let kind = |k: &Option<spirv_interface::BindingKind>| match k {
-                    None => 0u8,
+                    None => 0u32,
                     Some(spirv_interface::BindingKind::Storage) => 1,
                     Some(spirv_interface::BindingKind::Uniform) => 2,
+                    Some(spirv_interface::BindingKind::TexelBuffer { format }) => 0x100 | format,
                 };
-                let sets: Vec<String> = i.sets.iter().map(|s| format!("&{:?}", s.iter().map(kind).collect::<Vec<u8>>())).collect();
+                let sets: Vec<String> = i.sets.iter().map(|s| format!("&{:?}", s.iter().map(kind).collect::<Vec<u32>>())).collect();
                 writeln!(interfaces, "    ({rel:?}, &[{}], {:?}, {}),", sets.join(", "), i.local_size, i.push_constant_bytes).unwrap();
             }
             Err(e) => errors.push(format!("glsl/{rel}: interface: {e}")),
         }
     }
     code.push_str("];\n");
-    code.push_str("\n/// (path under glsl/, binding kinds per set (0 none, 1 storage, 2 uniform), local size,\n/// push-constant bytes) of every compute shader, reflected from its SPIR-V.\n");
-    code.push_str("pub static INTERFACES: &[(&str, &[&[u8]], [u32; 3], u32)] = &[\n");
+    code.push_str("\n/// (path under glsl/, binding kinds per set (0 none, 1 storage, 2 uniform,\n/// 0x100 + SPIR-V image format a texel buffer), local size,\n/// push-constant bytes) of every compute shader, reflected from its SPIR-V.\n");
+    code.push_str("pub static INTERFACES: &[(&str, &[&[u32]], [u32; 3], u32)] = &[\n");
     code.push_str(&interfaces);
     code.push_str("];\n");
     if !errors.is_empty() {

@@ -286,18 +286,38 @@ mod tests {
         );
     }
 
+    /// The scene's arrays reach the shaders as texel buffers of 32-bit words (glsl/common/
+    /// scene.glsl): its accessors (`vertex_at`, `material_at`, `texture_info_at`,
+    /// `bvh_node_at`) take each field from the word at its offset here, so a host struct whose
+    /// fields move must fail this before the images do.
     #[test]
     fn scene_structs_match_the_shader() {
         use crate::scene::{Material, Vertex};
-        crate::assert_block_layout!("reference/trace.comp", "Vertex", Vertex, [pos_u, normal_v]);
-        crate::assert_block_layout!(
-            "reference/trace.comp",
-            "Material",
-            Material,
-            [base_color, emission, kind, base_color_texture, ior, flags, absorption]
+        use std::mem::{offset_of, size_of};
+        assert_eq!((size_of::<Vertex>(), offset_of!(Vertex, pos_u), offset_of!(Vertex, normal_v)), (32, 0, 16));
+        assert_eq!(size_of::<Material>(), 64);
+        assert_eq!(
+            [
+                offset_of!(Material, base_color),
+                offset_of!(Material, emission),
+                offset_of!(Material, kind),
+                offset_of!(Material, base_color_texture),
+                offset_of!(Material, ior),
+                offset_of!(Material, flags),
+                offset_of!(Material, absorption)
+            ],
+            [0, 16, 32, 36, 40, 44, 48]
         );
-        crate::assert_block_layout!("reference/trace.comp", "TextureInfo", TextureInfo, [offset, width, height, _pad]);
-        crate::assert_block_layout!("reference/trace.comp", "BvhNode", crate::bvh::BvhNode, [bmin, first, bmax, count]);
+        assert_eq!(size_of::<TextureInfo>(), 16);
+        assert_eq!([offset_of!(TextureInfo, offset), offset_of!(TextureInfo, width), offset_of!(TextureInfo, height)], [0, 4, 8]);
+        use crate::bvh::BvhNode;
+        assert_eq!(size_of::<BvhNode>(), 32);
+        assert_eq!([offset_of!(BvhNode, bmin), offset_of!(BvhNode, first), offset_of!(BvhNode, bmax), offset_of!(BvhNode, count)], [0, 12, 16, 28]);
+        // And the shaders read those arrays through texel buffers of the width the layout needs.
+        let reference = crate::vk::shaders::interface("reference/trace.comp").unwrap();
+        use crate::vk::spirv_interface::{BindingKind::TexelBuffer, TEXEL_FORMAT_RG32UI, TEXEL_FORMAT_RGBA32UI};
+        let quad = Some(TexelBuffer { format: TEXEL_FORMAT_RGBA32UI });
+        assert_eq!(reference.sets[0][..7], [quad, quad, quad, quad, quad, quad, Some(TexelBuffer { format: TEXEL_FORMAT_RG32UI })]);
     }
 
     #[test]

@@ -3,7 +3,7 @@
 // same ray/triangle test, checked against brute force there). Used by the reference tracer and
 // wherever a pass needs an exact intersection.
 //
-// Reads `bvh_nodes[]`, `tri_geometry[3 * i + k]` (BVH order) and `scene.counts` (y = triangles,
+// Reads `bvh_node_at`, `tri_geometry_at(3 * i + k)` (BVH order) and `scene.counts` (y = triangles,
 // z = BVH nodes) from scene.glsl.
 //
 // Invariants of the builder (engine/src/bvh.rs), which bound everything here:
@@ -97,9 +97,9 @@ bool bvh_box(BvhRay r, vec3 bmin, vec3 bmax, float tmin, float tmax, out float t
 // at least one; `precise` forbids fused multiply-adds, which would break that symmetry.
 // On a hit with tmin < t < tmax, writes t and the barycentrics of vertices 1 and 2.
 bool bvh_triangle(BvhRay r, uint tri, float tmin, float tmax, out float t, out float bu, out float bv) {
-    vec3 a = tri_geometry[3u * tri + 0u].xyz - r.org;
-    vec3 b = tri_geometry[3u * tri + 1u].xyz - r.org;
-    vec3 c = tri_geometry[3u * tri + 2u].xyz - r.org;
+    vec3 a = tri_geometry_at(3u * tri + 0u).xyz - r.org;
+    vec3 b = tri_geometry_at(3u * tri + 1u).xyz - r.org;
+    vec3 c = tri_geometry_at(3u * tri + 2u).xyz - r.org;
     precise float ax = a[r.kx] - r.shear.x * a[r.kz];
     precise float ay = a[r.ky] - r.shear.y * a[r.kz];
     precise float bx = b[r.kx] - r.shear.x * b[r.kz];
@@ -141,7 +141,7 @@ bool bvh_traverse(vec3 origin, vec3 dir, float tmin, float tmax, bool any_hit, o
     }
     BvhRay r = bvh_ray(origin, dir);
     float t_entry;
-    if (!bvh_box(r, bvh_nodes[0].bmin, bvh_nodes[0].bmax, tmin, hit.t, t_entry)) {
+    if (!bvh_box(r, bvh_node_at(0).bmin, bvh_node_at(0).bmax, tmin, hit.t, t_entry)) {
         return false;
     }
     uint stack[BVH_STACK_SIZE];
@@ -149,7 +149,7 @@ bool bvh_traverse(vec3 origin, vec3 dir, float tmin, float tmax, bool any_hit, o
     uint node = 0u;
     uint budget = 4u * min(node_count, 0x3fffffffu) + 64u;
     for (uint it = 0u; it < budget; ++it) {
-        BvhNode n = bvh_nodes[node];
+        BvhNode n = bvh_node_at(node);
         bool descend = false;
         if (n.count > 0u) {
             uint first = n.first;
@@ -165,8 +165,8 @@ bool bvh_traverse(vec3 origin, vec3 dir, float tmin, float tmax, bool any_hit, o
             }
         } else if (n.first < node_count - 1u) {
             uint c0 = n.first;
-            BvhNode n0 = bvh_nodes[c0];
-            BvhNode n1 = bvh_nodes[c0 + 1u];
+            BvhNode n0 = bvh_node_at(c0);
+            BvhNode n1 = bvh_node_at(c0 + 1u);
             float t0, t1;
             bool h0 = bvh_box(r, n0.bmin, n0.bmax, tmin, hit.t, t0);
             bool h1 = bvh_box(r, n1.bmin, n1.bmax, tmin, hit.t, t1);
@@ -209,7 +209,7 @@ bool bvh_any_hit(vec3 origin, vec3 dir, float tmin, float tmax) {
 
 // Barycentrics (of vertices 1 and 2) of point p on triangle tri's plane, clamped into it.
 vec2 clamped_barycentrics(uint tri, vec3 p) {
-    vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
+    vec3 a = tri_geometry_at(3u * tri).xyz, b = tri_geometry_at(3u * tri + 1u).xyz, c = tri_geometry_at(3u * tri + 2u).xyz;
     vec3 e1 = b - a, e2 = c - a, q = p - a;
     float d11 = dot(e1, e1), d12 = dot(e1, e2), d22 = dot(e2, e2);
     float det = d11 * d22 - d12 * d12;
@@ -228,7 +228,7 @@ vec2 clamped_barycentrics(uint tri, vec3 p) {
 // parameter of the point; (u, v): its barycentrics.
 bool texel_point(uint tri, vec3 o, vec3 dir, float texel_depth, out float th, out float u, out float v) {
     if (bvh_triangle(bvh_ray(o, dir), tri, 0.0, BVH_FLT_MAX, th, u, v)) return true;
-    vec3 a = tri_geometry[3u * tri].xyz, b = tri_geometry[3u * tri + 1u].xyz, c = tri_geometry[3u * tri + 2u].xyz;
+    vec3 a = tri_geometry_at(3u * tri).xyz, b = tri_geometry_at(3u * tri + 1u).xyz, c = tri_geometry_at(3u * tri + 2u).xyz;
     vec3 n = cross(b - a, c - a);
     float den = dot(n, dir);
     th = den != 0.0 ? dot(n, a - o) / den : 0.0;

@@ -60,22 +60,57 @@ struct TextureInfo {
     uint _pad;
 };
 
-layout(std430, set = 0, binding = 0) readonly buffer SceneVertices { Vertex vertices[]; };
+// The scene's arrays are read as texel buffers (rgba32ui or rg32ui, floats as their bits):
+// imageLoad gathers the lanes' elements at once, where a storage buffer's load of a different
+// element per lane is a loop over the lanes on lavapipe. The accessors below give them the
+// types of the structs above.
+// Two texels a vertex: pos_u, normal_v.
+layout(set = 0, binding = 0, rgba32ui) uniform readonly uimageBuffer scene_vertices;
 // xyz: vertex indices, w: material index. BVH order.
-layout(std430, set = 0, binding = 1) readonly buffer SceneTriangles { uvec4 triangles[]; };
-layout(std430, set = 0, binding = 2) readonly buffer SceneMaterials { Material materials[]; };
+layout(set = 0, binding = 1, rgba32ui) uniform readonly uimageBuffer scene_triangles;
+// Four texels a material: base_color, emission, (kind, base_color_texture, ior, flags),
+// absorption.
+layout(set = 0, binding = 2, rgba32ui) uniform readonly uimageBuffer scene_materials;
 // Three entries per triangle (BVH order): positions of its vertices; the first's w is the
 // triangle's orientation (gpu_scene.rs `orientation`: 1 or -1), the others' 0. Kept apart from
 // `vertices` so that traversal reads 48 contiguous bytes per candidate triangle.
-layout(std430, set = 0, binding = 3) readonly buffer SceneTriGeometry { vec4 tri_geometry[]; };
-layout(std430, set = 0, binding = 4) readonly buffer SceneBvh { BvhNode bvh_nodes[]; };
-layout(std430, set = 0, binding = 5) readonly buffer SceneTextureInfo { TextureInfo texture_info[]; };
+layout(set = 0, binding = 3, rgba32ui) uniform readonly uimageBuffer scene_tri_geometry;
+// Two texels a node: (bmin, first), (bmax, count).
+layout(set = 0, binding = 4, rgba32ui) uniform readonly uimageBuffer scene_bvh_nodes;
+layout(set = 0, binding = 5, rgba32ui) uniform readonly uimageBuffer scene_texture_info;
 // Every texture's texels, then the environment map's: linear RGBA as four f16 (x: RG, y: BA),
 // half the memory of f32 at 2^-11 relative precision; values beyond 65504 are clamped to it.
-layout(std430, set = 0, binding = 6) readonly buffer SceneTexels { uvec2 texels[]; };
+layout(set = 0, binding = 6, rg32ui) uniform readonly uimageBuffer scene_texels;
+
+vec4 load_vec4(uvec4 bits) { return uintBitsToFloat(bits); }
+
+Vertex vertex_at(uint i) {
+    return Vertex(load_vec4(imageLoad(scene_vertices, int(2u * i))), load_vec4(imageLoad(scene_vertices, int(2u * i + 1u))));
+}
+
+uvec4 triangle_at(uint i) { return imageLoad(scene_triangles, int(i)); }
+
+Material material_at(uint i) {
+    uvec4 q = imageLoad(scene_materials, int(4u * i + 2u));
+    return Material(load_vec4(imageLoad(scene_materials, int(4u * i))), load_vec4(imageLoad(scene_materials, int(4u * i + 1u))), q.x, q.y,
+                    uintBitsToFloat(q.z), q.w, load_vec4(imageLoad(scene_materials, int(4u * i + 3u))));
+}
+
+// Entry i of the triangles' geometry (3 tri + corner).
+vec4 tri_geometry_at(uint i) { return load_vec4(imageLoad(scene_tri_geometry, int(i))); }
+
+BvhNode bvh_node_at(uint i) {
+    uvec4 a = imageLoad(scene_bvh_nodes, int(2u * i)), b = imageLoad(scene_bvh_nodes, int(2u * i + 1u));
+    return BvhNode(uintBitsToFloat(a.xyz), a.w, uintBitsToFloat(b.xyz), b.w);
+}
+
+TextureInfo texture_info_at(uint i) {
+    uvec4 t = imageLoad(scene_texture_info, int(i));
+    return TextureInfo(t.x, t.y, t.z, t.w);
+}
 
 vec4 texel(uint i) {
-    uvec2 t = texels[i];
+    uvec2 t = imageLoad(scene_texels, int(i)).xy;
     return vec4(unpackHalf2x16(t.x), unpackHalf2x16(t.y));
 }
 

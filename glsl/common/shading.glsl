@@ -38,7 +38,7 @@ ivec2 wrap_texel(ivec2 i, ivec2 size) {
 
 // Bilinear lookup with repeat wrapping; texel centres at (i + 0.5) / size.
 vec4 sample_texture(uint tex, vec2 uv) {
-    TextureInfo ti = texture_info[tex];
+    TextureInfo ti = texture_info_at(tex);
     vec2 p = uv * vec2(ti.width, ti.height) - 0.5;
     vec2 f = fract(p);
     ivec2 i0 = ivec2(floor(p));
@@ -63,8 +63,8 @@ struct Surface {
 
 // The surface point of triangle `tri` at barycentrics (u, v), seen along `dir`.
 Surface surface_at(uint tri, float u, float v, vec3 dir) {
-    uvec4 t = triangles[tri];
-    Vertex a = vertices[t.x], b = vertices[t.y], c = vertices[t.z];
+    uvec4 t = triangle_at(tri);
+    Vertex a = vertex_at(t.x), b = vertex_at(t.y), c = vertex_at(t.z);
     float w = 1.0 - u - v;
     Surface s;
     s.position = w * a.pos_u.xyz + u * b.pos_u.xyz + v * c.pos_u.xyz;

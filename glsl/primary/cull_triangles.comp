@@ -59,7 +59,7 @@ void main() {
     float sy = raster.up.w * (1.0 + 2.0 / float(raster.size.y));
     float orientation = 1.0;
     for (int i = 0; i < 3; ++i) {
-        vec4 g = tri_geometry[3u * tri + uint(i)];
+        vec4 g = tri_geometry_at(3u * tri + uint(i));
         p[i] = g.xyz;
         if (i == 0) orientation = g.w;
         v[i] = view_vertex(p[i]);

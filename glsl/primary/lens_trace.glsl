@@ -21,8 +21,14 @@
 #include "common/pyramid.glsl"
 
 layout(std430, set = 1, binding = 0) buffer Accum { vec4 accum[]; };
-layout(std430, set = 1, binding = 1) readonly buffer Layers { uint64_t layers[]; };
-layout(std430, set = 1, binding = 2) readonly buffer Levels { uint levels[]; };
+// The camera's layer texels (common/layers.glsl), read as a texel buffer: imageLoad gathers the
+// lanes' texels at once where a storage buffer's load loops over the lanes (lavapipe).
+layout(set = 1, binding = 1, rg32ui) uniform readonly uimageBuffer layer_texels;
+uint64_t camera_layer(uint i) { return packUint2x32(imageLoad(layer_texels, int(i)).xy); }
+// The depth bounds, N-buffer levels or a pyramid (common/layers.glsl, common/pyramid.glsl),
+// word by word, as a texel buffer too.
+layout(set = 1, binding = 2, r32ui) uniform readonly uimageBuffer level_words;
+uint level_word(uint i) { return imageLoad(level_words, int(i)).x; }
 // [0] DDA steps, [1] exact hits, [2] depth-rule hits, [3] misses, [4] rays cut by the step cap,
 // [5] layer texels read, [6] exact triangle tests, [7] N-buffer texels read.
 layout(std430, set = 1, binding = 3) buffer TraceStats { uint stats[]; };
@@ -89,13 +95,13 @@ layout(push_constant) uniform LayeredTraceParams {
 
 vec2 level_texel(uint level, uint p) {
     uint pixels = params.layer_width * params.layer_height;
-    if (params.half_precision != 0u) return nbuffer_decode_f16(levels[level * pixels + p]);
+    if (params.half_precision != 0u) return nbuffer_decode_f16(level_word(level * pixels + p));
     uint i = 2u * (level * pixels + p);
-    return vec2(uintBitsToFloat(levels[i]), uintBitsToFloat(levels[i + 1u]));
+    return vec2(uintBitsToFloat(level_word(i)), uintBitsToFloat(level_word(i + 1u)));
 }
 
 // The tiles' footprint bounds are shared by their rays: read finely (up to 8 x 8 texels).
-DEFINE_PYRAMID_BOUNDS(camera_pyramid_bounds, levels, 0u, params.layer_width, params.layer_height, params.levels, 2, tally_7 += 1u, false)
+DEFINE_PYRAMID_BOUNDS(camera_pyramid_bounds, level_word, 0u, params.layer_width, params.layer_height, params.levels, 2, tally_7 += 1u, false)
 
 // Min and max layer depth over the pixel rectangle [lo, hi] (inclusive), from the N-buffers:
 // squares of the largest stored level that fits, anchored so that they cover the rectangle;
@@ -209,7 +215,7 @@ struct LayerHit {
 bool exact_candidates(uint p, float lo, float hi, BvhRay br, float focus, inout LayerHit best) {
     bool found = false;
     for (uint k = 0u; k < params.layers_per_pixel; ++k) {
-        uint64_t t = layers[p * params.layers_per_pixel + k];
+        uint64_t t = camera_layer(p * params.layers_per_pixel + k);
         tally_5 += 1u;
         if (layer_is_empty(t)) break;
         uint tri = layer_triangle(t);
@@ -236,7 +242,7 @@ bool test_pixel(ivec2 cell, float z_in, float z_out, BvhRay br, float focus, ino
     float hi = z_out + params.thickness * span + 1e-4 * z_out;
     LayerHit c = LayerHit(INF, 0u, 0.0, 0.0, false, 0u);
     for (uint k = 0u; k < params.layers_per_pixel; ++k) {
-        uint64_t t = layers[p * params.layers_per_pixel + k];
+        uint64_t t = camera_layer(p * params.layers_per_pixel + k);
         tally_5 += 1u;
         if (layer_is_empty(t)) break;
         uint tri = layer_triangle(t);
@@ -495,8 +501,8 @@ PrimaryHit trace_lens_ray(vec2 lens, vec2 image_point, vec2 z_range) {
     result.hit = true;
     result.texel = best.texel;
     if (SHADE_TEXELS) {
-        result.material = triangles[best.tri].w;
-        if (!is_specular(materials[result.material])) return result;
+        result.material = triangle_at(best.tri).w;
+        if (!is_specular(material_at(result.material))) return result;
     }
     vec2 uv = best.exact ? vec2(best.u, best.v) : plane_barycentrics(best.tri, ray.origin, d_world, best.z, focus);
     result.surface = surface_at(best.tri, uv.x, uv.y, ray.dir);
@@ -514,7 +520,7 @@ void bound_tile() {
     uint sectors = clamp(SECTORS, 1u, 16u);
     if (gl_LocalInvocationIndex < sectors) {
         uint g = nbuffer_global_index(params.levels, uint(LAYER_SIZE.x * LAYER_SIZE.y), params.half_precision != 0u);
-        vec2 global = CAMERA_PYRAMID ? camera_pyramid_bounds_texel(params.levels - 1u, ivec2(0)) : nbuffer_global_decode(levels[g], levels[g + 1u]);
+        vec2 global = CAMERA_PYRAMID ? camera_pyramid_bounds_texel(params.levels - 1u, ivec2(0)) : nbuffer_global_decode(level_word(g), level_word(g + 1u));
         vec2 tile_lo = vec2(tile) + float(params.margin);
         vec2 tile_hi = min(vec2(tile + LENS_TILE), vec2(scene.image.xy)) + float(params.margin);
         tile_bounds[gl_LocalInvocationIndex] = narrow(tile_lo, tile_hi, sector_box(gl_LocalInvocationIndex, sectors), global);
@@ -535,7 +541,7 @@ PrimaryHit trace_primary_sample(PixelSamples ps, uint s) {
 bool specular_hit(PrimaryHit h, out SpecularRays r) {
     r.count = 0u;
     if (!h.hit) return false;
-    Material m = materials[h.material];
+    Material m = material_at(h.material);
     if (!is_specular(m)) return false;
     r = specular_rays(h.surface, m, h.ray.dir);
     return true;

@@ -15,10 +15,16 @@
 #include "common/layers.glsl"
 #include "common/pyramid.glsl"
 
-layout(std430, set = 0, binding = 1) readonly buffer Records { uvec4 records[]; };
-layout(std430, set = 0, binding = 2) readonly buffer Bins { uvec4 bins[]; };
-layout(std430, set = 0, binding = 3) readonly buffer BinRange { uint bin_range[]; };
-layout(std430, set = 0, binding = 4) readonly buffer Pairs { uint pairs[]; };
+// What the setup and the binning wrote, read as texel buffers (imageLoad gathers the lanes'
+// elements at once where a storage buffer's load loops over the lanes, on lavapipe): the setup
+// records (three texels each), the bins' (count, first pair, cursor) and depth ranges (two
+// words each), and the bins' lists of records.
+layout(set = 0, binding = 1, rgba32ui) uniform readonly uimageBuffer record_texels;
+layout(set = 0, binding = 2, rgba32ui) uniform readonly uimageBuffer bin_texels;
+layout(set = 0, binding = 3, r32ui) uniform readonly uimageBuffer bin_range_words;
+layout(set = 0, binding = 4, r32ui) uniform readonly uimageBuffer pair_words;
+uvec4 record_texel(uint i) { return imageLoad(record_texels, int(i)); }
+uint bin_range_word(uint i) { return imageLoad(bin_range_words, int(i)).x; }
 layout(std430, set = 0, binding = 5) buffer Stats { uint stats[]; };
 // Per pixel: [2 p] = smallest depth bits, [2 p + 1] = ~largest depth bits, of all its fragments
 // (PEEL_DEBUG only; a 16-byte stand-in otherwise).
@@ -30,10 +36,10 @@ layout(std430, set = 0, binding = 8) buffer Layers { uint64_t layers[]; };
 // Per pixel: fragments rasterized (PEEL_DEBUG only; a 16-byte stand-in otherwise).
 layout(std430, set = 0, binding = 9) buffer FragmentCounts { uint fragment_counts[]; };
 // Indices of the small setup records (raster_setup.comp), STAT_SMALL_RECORDS of them.
-layout(std430, set = 0, binding = 10) readonly buffer SmallRecords { uint small_records[]; };
+layout(set = 0, binding = 10, r32ui) uniform readonly uimageBuffer small_record_words;
 // Per pixel: the view-axis depth bits of the view's own surface, ~0 where it has none
 // (FLAG_CULL_SURFACE only; a stand-in otherwise).
-layout(std430, set = 0, binding = 11) readonly buffer SurfaceDepth { uint surface_depth[]; };
+layout(set = 0, binding = 11, r32ui) uniform readonly uimageBuffer surface_depth_words;
 // Per pixel (PEEL_RANGES only; a stand-in otherwise): [2 p] = smallest depth bits, [2 p + 1] =
 // ~largest depth bits, of a conservative depth range of every fragment kept in the pixel's
 // layers: its triangle's depth over the pixel grown by one pixel on each side (pass 2). With
@@ -80,7 +86,7 @@ void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 
 // the viewpoint. Both passes drop the same fragments, before the histogram sees them.
 bool in_front_of_surface(uint p, float depth) {
     if ((raster.peel.z & FLAG_CULL_SURFACE) == 0u) return false;
-    uint s = surface_depth[p];
+    uint s = imageLoad(surface_depth_words, int(p)).x;
     return s != 0xffffffffu && depth < uintBitsToFloat(s) * (1.0 - 1e-3);
 }
 

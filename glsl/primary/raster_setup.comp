@@ -108,13 +108,13 @@ void main() {
     uint tri = kept_triangles[CLIPPING ? raster.caps.z - 1u - gl_GlobalInvocationID.x : gl_GlobalInvocationID.x];
     uint tagged = tri;
     if ((raster.peel.z & FLAG_TAG_SPECULAR) != 0u) {
-        uint kind = materials[triangles[tri].w].kind;
+        uint kind = material_at(triangle_at(tri).w).kind;
         if (kind == MATERIAL_MIRROR || kind == MATERIAL_REFRACTOR) tagged |= SPECULAR_TAG;
     }
 
     vec3 poly[MAX_POLY];
     for (int i = 0; i < 3; ++i) {
-        vec3 v = view_vertex(tri_geometry[3u * tri + uint(i)].xyz);
+        vec3 v = view_vertex(tri_geometry_at(3u * tri + uint(i)).xyz);
         if (any(isnan(v)) || any(isinf(v))) return;
         poly[i] = v;
     }

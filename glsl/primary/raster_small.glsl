@@ -36,8 +36,8 @@ void step_pixel(inout uint x, inout uint y, uint width, inout int e0, inout int 
 void main() {
     uint i = gl_GlobalInvocationID.x;
     if (i < min(stats[STAT_SMALL_RECORDS], raster.caps.x)) {
-        uint r = small_records[i];
-        RasterTri t = unpack_record(records[3u * r], records[3u * r + 1u], records[3u * r + 2u]);
+        uint r = imageLoad(small_record_words, int(i)).x;
+        RasterTri t = unpack_record(record_texel(3u * r), record_texel(3u * r + 1u), record_texel(3u * r + 2u));
         ivec2 origin = ivec2(t.box_min) * SUBPIXEL_ONE + SUBPIXEL_HALF;
         ivec2 ab[3];
         int row[3];
@@ -69,7 +69,7 @@ void main() {
             uvec2 pix = t.box_min + uvec2(x, y);
             uint bin = (pix.y / uint(BIN_SIZE)) * raster.size.z + pix.x / uint(BIN_SIZE);
             float depth = depth_at(int64_t(e0), int64_t(e1), int64_t(e2), t.iz);
-            fragment(pix.y * raster.size.x + pix.x, depth, t.tri, bin_range[2u * bin], ~bin_range[2u * bin + 1u], slope);
+            fragment(pix.y * raster.size.x + pix.x, depth, t.tri, bin_range_word(2u * bin), ~bin_range_word(2u * bin + 1u), slope);
             step_pixel(x, y, size.x, e0, e1, e2, row, ab);
         }
     }

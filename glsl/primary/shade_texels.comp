@@ -47,7 +47,7 @@ void main() {
         if (layer_is_empty(t)) break;
         uint tri = layer_triangle(t);
         if (tri >= scene.counts.y) continue;
-        Material m = materials[triangles[tri].w];
+        Material m = material_at(triangle_at(tri).w);
         if (is_specular(m)) continue;
         vec3 sum = vec3(0.0);
         for (uint j = 0u; j < n; ++j) {

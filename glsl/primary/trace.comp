@@ -30,7 +30,7 @@ layout(std430, set = 1, binding = 4) readonly buffer TexelShade { uvec2 texel_sh
 
 vec3 shade_primary(PrimaryHit h) {
     if (!h.hit) return env_radiance(h.ray.dir);
-    Material m = materials[h.material];
+    Material m = material_at(h.material);
     if (SHADE_TEXELS && !is_specular(m)) {
         uvec2 t = texel_shade[h.texel];
         return vec3(unpackHalf2x16(t.x), unpackHalf2x16(t.y).x);

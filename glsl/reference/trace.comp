@@ -76,7 +76,7 @@ vec3 radiance(Ray ray) {
                 break;
             }
             Surface s = surface_at(hit.tri, hit.u, hit.v, b.dir);
-            Material m = materials[s.material];
+            Material m = material_at(s.material);
             if ((m.flags & (MATERIAL_FLAG_ALPHA_MASK | MATERIAL_FLAG_ALPHA_BLEND)) != 0u) {
                 float a = material_alpha(m, s.uv);
                 bool mask = (m.flags & MATERIAL_FLAG_ALPHA_MASK) != 0u;

@@ -23,7 +23,7 @@ vec3 bounce_radiance(QueuedRay ray, uint pixel) {
     if (!h.hit) return w * env_radiance(d);
     vec2 uv = h.exact ? vec2(h.u, h.v) : plane_barycentrics(h.tri, o, d, h.t, 1.0);
     Surface s = surface_at(h.tri, uv.x, uv.y, d);
-    Material m = materials[s.material];
+    Material m = material_at(s.material);
     if (!is_specular(m)) return w * shade_diffuse(s, m);
     if (params.bounce >= params.bounces) return w * env_radiance(reflect(d, s.normal));
     return continue_path(s, m, d, w, medium, pixel);

@@ -145,13 +145,13 @@ float max_float(uint field) { return order_float(field); }
 // to 2^30, so that a sum over 2^28 pixels stays inside 63 bits. Directions: 1 maps to 2^30.
 const float FIXED_ONE = 1073741824.0;
 
-vec3 scene_center() { return 0.5 * (bvh_nodes[0].bmin + bvh_nodes[0].bmax); }
+vec3 scene_center() { return 0.5 * (bvh_node_at(0).bmin + bvh_node_at(0).bmax); }
 float scene_half_extent() {
-    vec3 e = 0.5 * (bvh_nodes[0].bmax - bvh_nodes[0].bmin);
+    vec3 e = 0.5 * (bvh_node_at(0).bmax - bvh_node_at(0).bmin);
     float h = max(e.x, max(e.y, e.z));
     return h > 1e-6 ? h : 1.0;
 }
-float scene_diagonal() { return length(bvh_nodes[0].bmax - bvh_nodes[0].bmin); }
+float scene_diagonal() { return length(bvh_node_at(0).bmax - bvh_node_at(0).bmin); }
 
 // Feature coordinate a of a record, in fixed point (a < 3: position; else direction).
 int64_t to_fixed(SpecularPixel r, uint a) {

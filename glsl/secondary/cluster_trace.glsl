@@ -38,10 +38,11 @@
 #include "common/marks.glsl"
 #include "common/pyramid.glsl"
 
-layout(std430, set = 2, binding = 4) readonly buffer ClusterLayers { uint64_t cluster_layers[]; };
+layout(set = 2, binding = 4, rg32ui) uniform readonly uimageBuffer cluster_layer_texels;
+uint64_t cluster_layer(uint i) { return packUint2x32(imageLoad(cluster_layer_texels, int(i)).xy); }
 // The cluster image's paired depth pyramid (common/pyramid.glsl), read four words at a time:
 // level 0's pixel is one read, and so is a texel of a level above with its two ranges.
-layout(std430, set = 2, binding = 5) readonly buffer ClusterPyramid { uvec4 cluster_pyramid[]; };
+layout(set = 2, binding = 5, rgba32ui) uniform readonly uimageBuffer cluster_pyramid;
 
 // The secondary rays' counters in `sstats` (common/marks.glsl): [0] rays, [1] hits, [2] misses,
 // [3] rays outside the frustum, [4] steps of their walks (pyramid blocks, or pixels of the unit
@@ -118,7 +119,7 @@ layout(constant_id = 11) const bool CLUSTER_POW2 = false;
 // The word offset of level k >= 1 of the cluster image's pyramid.
 uint cluster_level_offset(uint k) {
     if (CLUSTER_POW2) return paired_pow2_level_offset(params.cluster_size, k);
-    return cluster_pyramid[k >> 2][k & 3u];
+    return imageLoad(cluster_pyramid, int(k >> 2))[k & 3u];
 }
 
 // Texel q of level k of the cluster image's pyramid: (min, max) of its non-specular texels'
@@ -133,7 +134,7 @@ vec4 cluster_ranges(uint k, ivec2 q) {
         word = cluster_level_offset(k) + 2u * (uint(q.y) * w + uint(q.x));
         quad = word >> 2;
     }
-    uvec4 t = cluster_pyramid[quad];
+    uvec4 t = imageLoad(cluster_pyramid, int(quad));
     if (k == 0u) return vec4(gathered_range(t.x, t.y), gathered_range(t.z, t.w));
     uvec2 pair = (word & 2u) != 0u ? t.zw : t.xy;
     return vec4(unpackHalf2x16(pair.x), unpackHalf2x16(pair.y));
@@ -215,7 +216,7 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, vec4 ranges, BvhRay
     float lo = z_in - params.thickness * span - 1e-4 * z_in;
     float hi = z_out + params.thickness * span + 1e-4 * z_out;
     for (uint k = 0u; k < params.cluster_layers; ++k) {
-        uint64_t t = cluster_layers[p * params.cluster_layers + k];
+        uint64_t t = cluster_layer(p * params.cluster_layers + k);
         stally_7 += 1u;
         if (layer_is_empty(t)) break;
         uint tri = layer_triangle(t);
@@ -363,7 +364,7 @@ const float MISS_DISTANCE = 3.0e38;
 // Beer-Lambert transmittance over t of the ray's medium (1 outside every volume).
 vec3 medium_transmittance(uint medium, float t) {
     if (medium == NO_MEDIUM) return vec3(1.0);
-    vec3 sigma = materials[medium].absorption.xyz;
+    vec3 sigma = material_at(medium).absorption.xyz;
     return max3(sigma) > 0.0 ? transmittance(sigma, t) : vec3(1.0);
 }
 

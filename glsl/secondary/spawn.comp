@@ -30,7 +30,7 @@ void main() {
         PrimaryHit h = trace_lens_ray(lens, image_point, tile_bound_buf[bounds + sector_of(lens, clamp(SECTORS, 1u, 16u))]);
         SpecularRays r;
         if (!specular_hit(h, r)) continue;
-        Material m = materials[h.surface.material];
+        Material m = material_at(h.surface.material);
         vec3 w = specular_weight(h.surface, m);
         // A refracted ray entering a volume refractor travels in its medium (trace.comp weights
         // it by the transmittance).

@@ -28,7 +28,7 @@ void main() {
     if (layer_is_empty(texel)) return;
     uint tri = layer_triangle(texel);
     if (tri >= scene.counts.y) return;
-    Material m = materials[triangles[tri].w];
+    Material m = material_at(triangle_at(tri).w);
     if (!is_specular(m)) return;
     // One record per specular ray: two for glass in the Fresnel mode (reflected and refracted,
     // unless totally reflected), decided from the same point as the records themselves.

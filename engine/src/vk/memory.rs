@@ -51,7 +51,7 @@ impl Buffer {
     }
     /// The whole buffer as a descriptor's buffer info.
     pub fn info(&self) -> vk::DescriptorBufferInfo {
-        vk::DescriptorBufferInfo { buffer: self.raw, offset: 0, range: vk::WHOLE_SIZE }
+        vk::DescriptorBufferInfo { buffer: self.raw, offset: 0, range: self.size }
     }
 }
 
@@ -221,6 +221,8 @@ impl Memory {
                 ),
             });
         }
+        // A storage buffer may also be read as a texel buffer (`BindingKind::TexelBuffer`).
+        let usage = if usage.contains(vk::BufferUsageFlags::STORAGE_BUFFER) { usage | vk::BufferUsageFlags::STORAGE_TEXEL_BUFFER } else { usage };
         let info = vk::BufferCreateInfo::default().size(size).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
         let raw = unsafe { ctx.device.create_buffer(&info, None) }.vk("vkCreateBuffer")?;
         let requirements = unsafe { ctx.device.get_buffer_memory_requirements(raw) };

@@ -20,7 +20,22 @@ fn descriptor_type(b: Binding) -> vk::DescriptorType {
     match b {
         Binding::Storage => vk::DescriptorType::STORAGE_BUFFER,
         Binding::Uniform => vk::DescriptorType::UNIFORM_BUFFER,
+        Binding::TexelBuffer { .. } => vk::DescriptorType::STORAGE_TEXEL_BUFFER,
     }
+}
+
+/// The Vulkan format of a texel buffer's view, from the SPIR-V format its shader declares.
+fn texel_view_format(format: u32) -> Option<vk::Format> {
+    use crate::vk::spirv_interface::*;
+    Some(match format {
+        TEXEL_FORMAT_R32F => vk::Format::R32_SFLOAT,
+        TEXEL_FORMAT_RG32F => vk::Format::R32G32_SFLOAT,
+        TEXEL_FORMAT_RGBA32F => vk::Format::R32G32B32A32_SFLOAT,
+        TEXEL_FORMAT_R32UI => vk::Format::R32_UINT,
+        TEXEL_FORMAT_RG32UI => vk::Format::R32G32_UINT,
+        TEXEL_FORMAT_RGBA32UI => vk::Format::R32G32B32A32_UINT,
+        _ => return None,
+    })
 }
 
 /// A compute pipeline, its layout and set layouts: destroyed when dropped.
@@ -188,22 +203,64 @@ impl<K: Copy + PartialEq> PipelineVariants<K> {
 }
 
 /// A pool from which each frame allocates its descriptor sets; reset as a whole between frames,
-/// destroyed when dropped.
+/// destroyed when dropped. The views of the texel buffers its sets point at live as long as the
+/// sets do.
 pub struct DescriptorArena {
     pool: vk::DescriptorPool,
+    views: std::cell::RefCell<Vec<vk::BufferView>>,
     ctx: Context,
 }
 
 impl DescriptorArena {
-    /// A pool of `max_sets` sets (with room for 12 storage and 2 uniform buffers each).
+    /// A pool of `max_sets` sets (with room for 12 storage buffers, 2 uniform buffers and 4
+    /// texel buffers each).
     pub fn new(ctx: &Context, max_sets: u32) -> Result<Self> {
         let sizes = [
             vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: max_sets * 12 },
             vk::DescriptorPoolSize { ty: vk::DescriptorType::UNIFORM_BUFFER, descriptor_count: max_sets * 2 },
+            vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_TEXEL_BUFFER, descriptor_count: max_sets * 4 },
         ];
         let info = vk::DescriptorPoolCreateInfo::default().max_sets(max_sets).pool_sizes(&sizes);
         let pool = unsafe { ctx.device.create_descriptor_pool(&info, None) }.vk("vkCreateDescriptorPool")?;
-        Ok(DescriptorArena { pool, ctx: ctx.clone() })
+        Ok(DescriptorArena { pool, views: Default::default(), ctx: ctx.clone() })
+    }
+
+    /// A view of `info` as the texel buffer of SPIR-V format `format` that binding `binding`
+    /// declares; the arena destroys it with its sets.
+    fn texel_view(&self, pipeline: &ComputePipeline, binding: usize, format: u32, info: &vk::DescriptorBufferInfo) -> Result<vk::BufferView> {
+        let error = |message: String| Error::Shader { file: pipeline.name.clone(), message: format!("binding {binding}: {message}") };
+        let (Some(vk_format), Some(bytes)) = (texel_view_format(format), crate::vk::spirv_interface::texel_format_bytes(format)) else {
+            return Err(error(format!("texel format {format} is not supported")));
+        };
+        let limits = &self.ctx.limits;
+        if info.range == vk::WHOLE_SIZE || info.offset % limits.min_texel_buffer_offset_alignment.max(1) != 0 {
+            return Err(error(format!(
+                "a texel buffer needs an explicit range at an offset aligned to {} bytes",
+                limits.min_texel_buffer_offset_alignment
+            )));
+        }
+        let range = info.range - info.range % bytes as u64;
+        if range / bytes as u64 > limits.max_texel_buffer_elements as u64 {
+            return Err(error(format!(
+                "{} texels exceed the device's maxTexelBufferElements of {}",
+                range / bytes as u64,
+                limits.max_texel_buffer_elements
+            )));
+        }
+        let features = unsafe { self.ctx.instance.get_physical_device_format_properties(self.ctx.physical_device, vk_format) }.buffer_features;
+        if !features.contains(vk::FormatFeatureFlags::STORAGE_TEXEL_BUFFER) {
+            return Err(error(format!("the device cannot read {vk_format:?} as a storage texel buffer")));
+        }
+        let view_info = vk::BufferViewCreateInfo::default().buffer(info.buffer).format(vk_format).offset(info.offset).range(range.max(bytes as u64));
+        let view = unsafe { self.ctx.device.create_buffer_view(&view_info, None) }.vk("vkCreateBufferView")?;
+        self.views.borrow_mut().push(view);
+        Ok(view)
+    }
+
+    fn destroy_views(&self) {
+        for v in self.views.borrow_mut().drain(..) {
+            unsafe { self.ctx.device.destroy_buffer_view(v, None) };
+        }
     }
 
     /// Allocates set `set` of `pipeline` and points its bindings at `buffers`, in binding order.
@@ -220,11 +277,24 @@ impl DescriptorArena {
         let ds = unsafe { d.allocate_descriptor_sets(&vk::DescriptorSetAllocateInfo::default().descriptor_pool(self.pool).set_layouts(&layouts)) }
             .vk("vkAllocateDescriptorSets")?[0];
         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers.iter().map(|b| [*b]).collect();
+        let mut views: Vec<[vk::BufferView; 1]> = vec![[vk::BufferView::null()]; buffers.len()];
+        for (i, kind) in kinds.iter().enumerate() {
+            if let Some(Binding::TexelBuffer { format }) = kind {
+                views[i] = [self.texel_view(pipeline, i, *format, &buffers[i])?];
+            }
+        }
         let writes: Vec<vk::WriteDescriptorSet> = infos
             .iter()
+            .zip(&views)
             .enumerate()
-            .filter_map(|(i, info)| kinds[i].map(|k| (i, k, info)))
-            .map(|(i, k, info)| vk::WriteDescriptorSet::default().dst_set(ds).dst_binding(i as u32).descriptor_type(descriptor_type(k)).buffer_info(info))
+            .filter_map(|(i, (info, view))| kinds[i].map(|k| (i, k, info, view)))
+            .map(|(i, k, info, view)| {
+                let w = vk::WriteDescriptorSet::default().dst_set(ds).dst_binding(i as u32).descriptor_type(descriptor_type(k));
+                match k {
+                    Binding::TexelBuffer { .. } => w.texel_buffer_view(view),
+                    _ => w.buffer_info(info),
+                }
+            })
             .collect();
         unsafe { d.update_descriptor_sets(&writes, &[]) };
         Ok(ds)
@@ -232,7 +302,9 @@ impl DescriptorArena {
 
     /// Frees every set allocated from the pool, for the next frame.
     pub fn reset(&self) -> Result<()> {
-        unsafe { self.ctx.device.reset_descriptor_pool(self.pool, vk::DescriptorPoolResetFlags::empty()) }.vk("vkResetDescriptorPool")
+        unsafe { self.ctx.device.reset_descriptor_pool(self.pool, vk::DescriptorPoolResetFlags::empty()) }.vk("vkResetDescriptorPool")?;
+        self.destroy_views();
+        Ok(())
     }
 }
 
@@ -240,6 +312,7 @@ impl Drop for DescriptorArena {
     fn drop(&mut self) {
         if !self.ctx.is_abandoned() {
             unsafe { self.ctx.device.destroy_descriptor_pool(self.pool, None) };
+            self.destroy_views();
         }
     }
 }

@@ -26,9 +26,10 @@ pub fn interface(path: &str) -> Result<crate::vk::spirv_interface::Interface> {
         .iter()
         .find(|(p, ..)| *p == path)
         .ok_or_else(|| Error::Shader { file: path.into(), message: "no such shader is built into the library".into() })?;
-    let kind = |k: &u8| match k {
+    let kind = |k: &u32| match k {
         1 => Some(BindingKind::Storage),
         2 => Some(BindingKind::Uniform),
+        k if k & 0x100 != 0 => Some(BindingKind::TexelBuffer { format: k & 0xff }),
         _ => None,
     };
     Ok(Interface { sets: sets.iter().map(|s| s.iter().map(kind).collect()).collect(), local_size: *local_size, push_constant_bytes: *push })

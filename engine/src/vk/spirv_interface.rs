@@ -15,6 +15,37 @@ pub enum BindingKind {
     Storage,
     /// A uniform buffer (`uniform` block).
     Uniform,
+    /// A storage texel buffer (`imageBuffer` with a declared format): read with `imageLoad`,
+    /// which devices that run lanes in lock step can gather in one instruction where a storage
+    /// buffer's load of a different element per lane takes a loop over the lanes. `format` is
+    /// the SPIR-V image format (`TEXEL_FORMAT_*`).
+    TexelBuffer {
+        /// The SPIR-V image format the shader declares.
+        format: u32,
+    },
+}
+
+/// SPIR-V image formats a texel buffer may declare (`ImageFormat` in the SPIR-V spec).
+pub const TEXEL_FORMAT_RGBA32F: u32 = 1;
+/// `r32f`.
+pub const TEXEL_FORMAT_R32F: u32 = 3;
+/// `rg32f`.
+pub const TEXEL_FORMAT_RG32F: u32 = 6;
+/// `rgba32ui`.
+pub const TEXEL_FORMAT_RGBA32UI: u32 = 30;
+/// `r32ui`.
+pub const TEXEL_FORMAT_R32UI: u32 = 33;
+/// `rg32ui`.
+pub const TEXEL_FORMAT_RG32UI: u32 = 35;
+
+/// Bytes of one texel of a format above; `None` for any other.
+pub fn texel_format_bytes(format: u32) -> Option<u32> {
+    match format {
+        TEXEL_FORMAT_R32F | TEXEL_FORMAT_R32UI => Some(4),
+        TEXEL_FORMAT_RG32F | TEXEL_FORMAT_RG32UI => Some(8),
+        TEXEL_FORMAT_RGBA32F | TEXEL_FORMAT_RGBA32UI => Some(16),
+        _ => None,
+    }
 }
 
 /// What a compute shader declares.
@@ -35,6 +66,9 @@ const OP_TYPE_INT: u32 = 21;
 const OP_TYPE_FLOAT: u32 = 22;
 const OP_TYPE_VECTOR: u32 = 23;
 const OP_TYPE_MATRIX: u32 = 24;
+const OP_TYPE_IMAGE: u32 = 25;
+const OP_TYPE_SAMPLER: u32 = 26;
+const OP_TYPE_SAMPLED_IMAGE: u32 = 27;
 const OP_TYPE_ARRAY: u32 = 28;
 const OP_TYPE_STRUCT: u32 = 30;
 const OP_TYPE_POINTER: u32 = 32;
@@ -47,6 +81,9 @@ const OP_EXECUTION_MODE_ID: u32 = 331;
 const MODE_LOCAL_SIZE: u32 = 17;
 const MODE_LOCAL_SIZE_ID: u32 = 38;
 
+const DIM_BUFFER: u32 = 5;
+const IMAGE_STORAGE: u32 = 2;
+
 const DECORATION_BUFFER_BLOCK: u32 = 3;
 const DECORATION_ARRAY_STRIDE: u32 = 6;
 const DECORATION_MATRIX_STRIDE: u32 = 7;
@@ -54,6 +91,7 @@ const DECORATION_BINDING: u32 = 33;
 const DECORATION_DESCRIPTOR_SET: u32 = 34;
 const DECORATION_OFFSET: u32 = 35;
 
+const STORAGE_UNIFORM_CONSTANT: u32 = 0;
 const STORAGE_UNIFORM: u32 = 2;
 const STORAGE_PUSH_CONSTANT: u32 = 9;
 const STORAGE_STORAGE_BUFFER: u32 = 12;
@@ -67,6 +105,8 @@ enum Type {
     Struct(Vec<u32>),
     /// The pointee.
     Pointer(u32),
+    /// Dim, Sampled (1 with a sampler, 2 storage), image format.
+    Image(u32, u32, u32),
 }
 
 /// Reads the interface of a compute module; an error names what the module lacks.
@@ -110,6 +150,13 @@ pub fn reflect(spirv: &[u32]) -> Result<Interface, String> {
             }
             OP_TYPE_ARRAY if count >= 4 => {
                 types.insert(w[1], Type::Array(w[2], w[3]));
+            }
+            OP_TYPE_IMAGE if count >= 9 => {
+                types.insert(w[1], Type::Image(w[3], w[7], w[8]));
+            }
+            // Samplers and sampled images: refused as images of no supported kind.
+            OP_TYPE_SAMPLER | OP_TYPE_SAMPLED_IMAGE if count >= 2 => {
+                types.insert(w[1], Type::Image(0, 0, 0));
             }
             OP_TYPE_STRUCT if count >= 2 => {
                 types.insert(w[1], Type::Struct(w[2..].to_vec()));
@@ -155,6 +202,13 @@ pub fn reflect(spirv: &[u32]) -> Result<Interface, String> {
             STORAGE_STORAGE_BUFFER => BindingKind::Storage,
             STORAGE_UNIFORM if buffer_blocks.contains(&pointee) => BindingKind::Storage,
             STORAGE_UNIFORM => BindingKind::Uniform,
+            STORAGE_UNIFORM_CONSTANT => match types.get(&pointee) {
+                Some(&Type::Image(DIM_BUFFER, IMAGE_STORAGE, format)) if texel_format_bytes(format).is_some() => BindingKind::TexelBuffer { format },
+                Some(Type::Image(..)) => {
+                    return Err(format!("image variable %{var}: only storage texel buffers of 32-bit r, rg or rgba formats are supported"))
+                }
+                _ => continue,
+            },
             STORAGE_PUSH_CONSTANT => {
                 push_constant_bytes = size_of(pointee)?;
                 continue;
@@ -211,6 +265,7 @@ fn type_size(
             Ok(end)
         }
         Some(Type::Pointer(_)) => Ok(8),
+        Some(Type::Image(..)) => Err(format!("type %{id} is an image: it has no size in a block")),
         None => Err(format!("type %{id} is not known")),
     }
 }
@@ -218,15 +273,16 @@ fn type_size(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use BindingKind::{Storage, Uniform};
+    use BindingKind::{Storage, TexelBuffer, Uniform};
 
     #[test]
     fn the_interfaces_of_built_in_passes() {
         let resolve = crate::vk::shaders::interface("resolve/resolve.comp").unwrap();
         assert_eq!(resolve, Interface { sets: vec![vec![Some(Storage)]], local_size: [64, 1, 1], push_constant_bytes: 16 });
-        // The scene's set (seven buffers and the parameters' uniform), then the setup's own.
+        // The scene's set (seven texel buffers and the parameters' uniform), then the setup's own.
         let setup = crate::vk::shaders::interface("primary/raster_setup.comp").unwrap();
-        assert_eq!(setup.sets[0], [vec![Some(Storage); 7], vec![Some(Uniform)]].concat());
+        let texels = |format| Some(TexelBuffer { format });
+        assert_eq!(setup.sets[0], [vec![texels(TEXEL_FORMAT_RGBA32UI); 6], vec![texels(TEXEL_FORMAT_RG32UI), Some(Uniform)]].concat());
         assert_eq!(setup.sets[1], [vec![Some(Uniform)], vec![Some(Storage); 6]].concat());
         assert_eq!((setup.local_size, setup.push_constant_bytes), ([64, 1, 1], 0));
         // Passes that share a header share its sets: the four geometry passes of the peeling.
@@ -235,6 +291,31 @@ mod tests {
             .map(|p| crate::vk::shaders::interface(&format!("primary/{p}.comp")).unwrap().sets)
             .collect();
         assert!(sets.windows(2).all(|w| w[0] == w[1]));
+    }
+
+    fn reflect_glsl(body: &str) -> Result<Interface, String> {
+        let source = format!("#version 460\nlayout(local_size_x = 1) in;\n{body}\nvoid main() {{}}\n");
+        let words = crate::vk::glsl_compiler::compile_compute("test.comp", &source, &|_| None, false)?;
+        reflect(&words)
+    }
+
+    #[test]
+    fn texel_buffers_are_read_with_their_format_and_other_images_refused() {
+        let ok = reflect_glsl(
+            "layout(set = 0, binding = 1, rg32ui) uniform readonly uimageBuffer a;\n\
+             layout(set = 0, binding = 2, r32f) uniform readonly imageBuffer b;\n\
+             void use_them() { imageLoad(a, 0); imageLoad(b, 0); }",
+        )
+        .unwrap();
+        assert_eq!(ok.sets[0], [None, Some(TexelBuffer { format: TEXEL_FORMAT_RG32UI }), Some(TexelBuffer { format: TEXEL_FORMAT_R32F })]);
+        for refused in [
+            "layout(set = 0, binding = 0, rgba16f) uniform readonly imageBuffer a;",
+            "layout(set = 0, binding = 0) uniform sampler2D a;",
+            "layout(set = 0, binding = 0, r32ui) uniform readonly uimage2D a;",
+        ] {
+            let e = reflect_glsl(refused).unwrap_err();
+            assert!(e.contains("storage texel buffers"), "{refused}: {e}");
+        }
     }
 
     #[test]
