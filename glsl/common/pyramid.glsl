@@ -29,9 +29,9 @@ uvec2 pyramid_level_size(uvec2 size, uint level) {
     return (size + d) >> level;
 }
 
-// The word offset of level `level` of the pyramid whose header is at word `header` (a macro:
-// GLSL cannot pass a buffer to a function).
-#define pyramid_level_offset(buf, header, level) (buf[(header) + (level)])
+// The word offset of level `level` of the pyramid whose header is at word `header`, its word i
+// read by READ(i) (a macro: GLSL cannot pass a buffer to a function).
+#define pyramid_level_offset(READ, header, level) READ((header) + (level))
 
 // The same for a square pyramid of `size` x `size`, size a power of two, without reading the
 // header: level k of (size >> k)^2 texels follows 16 header words and the levels before it,
@@ -69,7 +69,7 @@ vec2 gathered_range(uint lo_bits, uint not_hi_bits) {
 vec2 NAME##_texel(uint k, ivec2 q) { \
     TALLY; \
     uint w = (uint(WIDTH) + (1u << k) - 1u) >> k; \
-    uint offset = (SQUARE_POW2) ? pyramid_pow2_level_offset(HEADER, WIDTH, k) : READ((HEADER) + k); \
+    uint offset = (SQUARE_POW2) ? pyramid_pow2_level_offset(HEADER, WIDTH, k) : pyramid_level_offset(READ, HEADER, k); \
     return nbuffer_decode_f16(READ(offset + uint(q.y) * w + uint(q.x))); \
 } \
 vec2 NAME(ivec2 lo, ivec2 hi) { \

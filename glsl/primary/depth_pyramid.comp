@@ -18,17 +18,24 @@
 // peeling's histogram (the peeling's pass 2 counts the texels and covered pixels).
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
 
 #include "common/layers.glsl"
 #include "common/pyramid.glsl"
 
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
-layout(std430, set = 0, binding = 0) readonly buffer Layers { uint64_t layers[]; };
-layout(std430, set = 0, binding = 1) buffer Pyramid { uint pyramid[]; };
+// What the pass reads is bound as texel buffers (imageLoad gathers the lanes' words at once
+// where a storage buffer's load loops over the lanes, on lavapipe), the pyramid too: its words
+// are written through `pyramid` and read, a level below the one written, through
+// `pyramid_words`, a view of the same buffer.
+layout(set = 0, binding = 0, rg32ui) uniform readonly uimageBuffer layer_texels;
+layout(std430, set = 0, binding = 1) writeonly buffer Pyramid { uint pyramid[]; };
 // Per pixel: smallest depth bits, ~largest depth bits of its conservative range (peel_fragment.glsl).
-layout(std430, set = 0, binding = 2) readonly buffer TexelRange { uint texel_range[]; };
-layout(std430, set = 0, binding = 3) readonly buffer Histogram { uint histogram[]; };
+layout(set = 0, binding = 2, r32ui) uniform readonly uimageBuffer texel_range;
+layout(set = 0, binding = 3, r32ui) uniform readonly uimageBuffer histogram;
+layout(set = 0, binding = 5, r32ui) uniform readonly uimageBuffer pyramid_words;
+
 // The layered image's build counters (STAT_TRUNCATED_PIXELS of primary/raster_common.glsl).
 layout(std430, set = 0, binding = 4) buffer Stats { uint stats[]; };
 
@@ -43,56 +50,53 @@ layout(push_constant) uniform PyramidParams {
 
 #define STAT_TRUNCATED_PIXELS 7
 
-// The pipeline for level 0, with the tally of truncated pixels (a workgroup's in shared memory,
-// behind barriers); the one for the other levels carries neither: on lavapipe a kernel with a
-// barrier runs its invocations as coroutines, which costs these few texels more than their work.
+uint word(uint i) { return imageLoad(pyramid_words, int(i)).x; }
+bool pixel_is_empty(uint p) { return layer_is_empty(packUint2x32(imageLoad(layer_texels, int(p * params.layers_per_pixel)).xy)); }
+
+// The pipeline for level 0, with the tally of truncated pixels (summed per subgroup, one atomic
+// each); the one for the other levels carries neither.
 layout(constant_id = 0) const bool LEVEL_ZERO = true;
 // The paired layout of a cluster image's pyramid, whose level 0 is in `pyramid` itself.
 layout(constant_id = 1) const bool PAIRED = false;
 
-shared uint s_truncated;
-
 // Texel i of the level below the one built (at word `base`): its non-specular range, then its
 // specular one; of the plain layout, its one range and an empty second.
 vec4 child_ranges(uint base, uint i) {
-    if (!PAIRED) return vec4(nbuffer_decode_f16(pyramid[base + i]), PYRAMID_INF, -PYRAMID_INF);
+    if (!PAIRED) return vec4(nbuffer_decode_f16(word(base + i)), PYRAMID_INF, -PYRAMID_INF);
     if (params.level == 1u) {
         uint at = PAIRED_LEVEL0_WORD(i);
-        return vec4(gathered_range(pyramid[at], pyramid[at + 1u]), gathered_range(pyramid[at + 2u], pyramid[at + 3u]));
+        return vec4(gathered_range(word(at), word(at + 1u)), gathered_range(word(at + 2u), word(at + 3u)));
     }
-    return vec4(nbuffer_decode_f16(pyramid[base + 2u * i]), nbuffer_decode_f16(pyramid[base + 2u * i + 1u]));
+    return vec4(nbuffer_decode_f16(word(base + 2u * i)), nbuffer_decode_f16(word(base + 2u * i + 1u)));
 }
 
 void main() {
-    if (LEVEL_ZERO) {
-        if (gl_LocalInvocationIndex == 0u) s_truncated = 0u;
-        barrier();
-    }
+    uint truncated = 0u;
     uvec2 pix = gl_GlobalInvocationID.xy;
     uvec2 size = pyramid_level_size(uvec2(params.width, params.height), params.level);
     if (pix.x < size.x && pix.y < size.y) {
         uint p = pix.y * params.width + pix.x;
         if (LEVEL_ZERO && params.histogram_words != 0u) {
             uint occupied = 0u;
-            for (uint w = 0u; w < params.histogram_words; ++w) occupied += uint(bitCount(histogram[p * params.histogram_words + w]));
-            if (occupied > params.layers_per_pixel) atomicAdd(s_truncated, 1u);
+            for (uint w = 0u; w < params.histogram_words; ++w) occupied += uint(bitCount(imageLoad(histogram, int(p * params.histogram_words + w)).x));
+            if (occupied > params.layers_per_pixel) truncated = 1u;
         }
         if (LEVEL_ZERO && PAIRED) {
             // A pixel without layers keeps no non-specular range (as the plain level 0).
             uint at = PAIRED_LEVEL0_WORD(p);
-            if (layer_is_empty(layers[p * params.layers_per_pixel]) && pyramid[at] != ~0u) {
+            if (pixel_is_empty(p) && word(at) != ~0u) {
                 pyramid[at] = ~0u;
                 pyramid[at + 1u] = ~0u;
             }
         } else if (LEVEL_ZERO) {
             // An untouched range (bits !0, ~!0) reads as (NaN, 0): empty.
             vec2 v = vec2(PYRAMID_INF, -PYRAMID_INF);
-            vec2 range = vec2(uintBitsToFloat(texel_range[2u * p]), uintBitsToFloat(~texel_range[2u * p + 1u]));
-            if (!layer_is_empty(layers[p * params.layers_per_pixel]) && range.x <= range.y) v = range;
-            pyramid[pyramid_level_offset(pyramid, 0u, 0u) + p] = nbuffer_encode_f16(v);
+            vec2 range = vec2(uintBitsToFloat(imageLoad(texel_range, int(2u * p)).x), uintBitsToFloat(~imageLoad(texel_range, int(2u * p + 1u)).x));
+            if (!pixel_is_empty(p) && range.x <= range.y) v = range;
+            pyramid[pyramid_level_offset(word, 0u, 0u) + p] = nbuffer_encode_f16(v);
         } else {
             uvec2 below = pyramid_level_size(uvec2(params.width, params.height), params.level - 1u);
-            uint base = pyramid_level_offset(pyramid, 0u, params.level - 1u);
+            uint base = pyramid_level_offset(word, 0u, params.level - 1u);
             vec4 v = vec4(PYRAMID_INF, -PYRAMID_INF, PYRAMID_INF, -PYRAMID_INF);
             for (uint k = 0u; k < 4u; ++k) {
                 uvec2 q = 2u * pix + uvec2(k & 1u, k >> 1);
@@ -102,7 +106,7 @@ void main() {
                 }
             }
             uint i = pix.y * size.x + pix.x;
-            uint at = pyramid_level_offset(pyramid, 0u, params.level);
+            uint at = pyramid_level_offset(word, 0u, params.level);
             if (PAIRED) {
                 pyramid[at + 2u * i] = nbuffer_encode_f16(v.xy);
                 pyramid[at + 2u * i + 1u] = nbuffer_encode_f16(v.zw);
@@ -112,7 +116,7 @@ void main() {
         }
     }
     if (LEVEL_ZERO) {
-        barrier();
-        if (gl_LocalInvocationIndex == 0u && s_truncated != 0u) atomicAdd(stats[STAT_TRUNCATED_PIXELS], s_truncated);
+        truncated = subgroupAdd(truncated);
+        if (subgroupElect() && truncated != 0u) atomicAdd(stats[STAT_TRUNCATED_PIXELS], truncated);
     }
 }

@@ -45,6 +45,8 @@ layout(set = 0, binding = 11, r32ui) uniform readonly uimageBuffer surface_depth
 // layers: its triangle's depth over the pixel grown by one pixel on each side (pass 2). With
 // PEEL_PAIRED, the cluster image's paired pyramid instead, whose level 0 the ranges are.
 layout(std430, set = 0, binding = 12) buffer TexelRange { uint texel_range[]; };
+// The histogram again, as pass 2 reads it (pass 1 has built it): a texel buffer, read by gather.
+layout(set = 0, binding = 13, r32ui) uniform readonly uimageBuffer histogram_words;
 
 // The per-pixel fragment counts and depth ranges that the rasterizer's tests read back
 // (`LayerSettings::debug_buffers`): compiled out of the frame's pipelines.

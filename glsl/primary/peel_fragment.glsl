@@ -47,8 +47,8 @@ void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 
     uint s = depth_subinterval(bits, range_lo, range_hi, raster.peel.x);
     uint base = p * raster.peel.y;
     uint word = s >> 5;
-    uint rank = uint(bitCount(histogram[base + word] & ((1u << (s & 31u)) - 1u)));
-    for (uint w = 0u; w < word; ++w) rank += uint(bitCount(histogram[base + w]));
+    uint rank = uint(bitCount(imageLoad(histogram_words, int(base + word)).x & ((1u << (s & 31u)) - 1u)));
+    for (uint w = 0u; w < word; ++w) rank += uint(bitCount(imageLoad(histogram_words, int(base + w)).x));
     if (rank >= raster.caps.w) {
         g_beyond += 1u;
         return;

@@ -2,11 +2,12 @@
 // for the triangles that are not small (raster_setup.comp). Included by peel_histogram.comp and
 // peel_buckets.comp after primary/peel_fragment.glsl.
 //
-// One 16x16 workgroup per bin, one invocation per pixel. The bin's list of setup records is
-// staged through shared memory RECORDS_PER_ROUND at a time, each record expanded there into its
-// three edge functions, and every invocation tests its pixel centre against each. A triangle that
-// covers the screen is thus rasterized by every bin's workgroup in parallel, each over its own
-// 256 pixels.
+// One 16x16 workgroup per bin, one invocation per pixel. Each invocation reads the bin's list of
+// setup records itself (texel buffers: one gather per lane group), sets up a record's three edge
+// functions and tests its pixel centre against them; a shared-memory stage would cost more on
+// lavapipe, where every shared-memory load is a loop over the lanes and a barrier makes the
+// workgroup's invocations run as coroutines. A triangle that covers the screen is thus
+// rasterized by every bin's workgroup in parallel, each over its own 256 pixels.
 
 layout(local_size_x = BIN_SIZE, local_size_y = BIN_SIZE, local_size_z = 1) in;
 

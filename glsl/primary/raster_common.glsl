@@ -30,9 +30,6 @@
 // Snapped coordinates are clamped to this magnitude (the guard band lies just inside it).
 #define FIXED_LIMIT 536870912
 #define BIN_SIZE 16
-// Setup records staged in shared memory per round of a bin's list (76 B each: under the 16 KiB
-// that Vulkan guarantees for shared memory).
-#define RECORDS_PER_ROUND 128
 
 // Counters in the `stats` buffer (host mirror: `LayerStats` in engine/src/primary/mod.rs).
 #define STAT_RECORDS_REQUESTED 0   // setup records the clipped triangles asked for

@@ -990,6 +990,8 @@ impl PrimaryLayers {
             culls.surface.unwrap_or_else(|| i(B::SmallRecords)),
             // A paired pyramid's level 0 is where the peeling gathers the ranges.
             if paired { i(B::Bounds) } else { i(B::TexelRange) },
+            // The histogram again, read by pass 2 as a texel buffer.
+            i(B::Histogram),
         ];
         let debug = s.debug_buffers;
         let ranges = s.depth_bounds == DepthBounds::Pyramid;
@@ -1001,7 +1003,10 @@ impl PrimaryLayers {
         let bounds_set = match (s.depth_bounds, s.nbuffers_in_build) {
             (DepthBounds::NBuffers, true) => Some(self.arena.bind(&self.nbuffer, 0, &[i(B::Layers), i(B::Bounds), i(B::Histogram), i(B::Stats)])?),
             (DepthBounds::NBuffers, false) => None,
-            (DepthBounds::Pyramid, _) => Some(self.arena.bind(&self.pyramid[0], 0, &[i(B::Layers), i(B::Bounds), i(B::TexelRange), i(B::Histogram), i(B::Stats)])?),
+            (DepthBounds::Pyramid, _) => {
+                // The pyramid twice: written as a storage buffer, read as a texel buffer.
+                Some(self.arena.bind(&self.pyramid[0], 0, &[i(B::Layers), i(B::Bounds), i(B::TexelRange), i(B::Histogram), i(B::Stats), i(B::Bounds)])?)
+            }
         };
 
         let bins = [params.size[2] * raster::BIN_SIZE, params.size[3] * raster::BIN_SIZE, 1];
