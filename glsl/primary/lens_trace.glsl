@@ -512,6 +512,7 @@ PrimaryHit trace_lens_ray(vec2 lens, vec2 image_point, vec2 z_range) {
 
 // The lens rays' bound of this workgroup's tile, per lens sector (filled by `bound_tile`).
 shared vec2 tile_bounds[16];
+vec2 sector_bound_0, sector_bound_1, sector_bound_2, sector_bound_3;
 
 // Computes `tile_bounds` for the workgroup's tile (of an 8x8 workgroup, one invocation per
 // pixel); every invocation must call it.
@@ -526,13 +527,30 @@ void bound_tile() {
         tile_bounds[gl_LocalInvocationIndex] = narrow(tile_lo, tile_hi, sector_box(gl_LocalInvocationIndex, sectors), global);
     }
     barrier();
+    if (SECTORS <= 4u) {
+        sector_bound_0 = tile_bounds[0];
+        if (SECTORS > 1u) {
+            sector_bound_1 = tile_bounds[1];
+            sector_bound_2 = tile_bounds[2];
+            sector_bound_3 = tile_bounds[3];
+        }
+    }
+}
+
+// The bound of lens sector k of this tile: with up to four sectors, from the invocation's own
+// copies (a shared-memory load is a loop over the lanes on lavapipe, and every lens ray needs
+// one), else from `tile_bounds`.
+vec2 sector_bound(uint k) {
+    if (SECTORS <= 1u) return sector_bound_0;
+    if (SECTORS <= 4u) return k == 0u ? sector_bound_0 : (k == 1u ? sector_bound_1 : (k == 2u ? sector_bound_2 : sector_bound_3));
+    return tile_bounds[k];
 }
 
 // Lens sample s of a pixel (`pixel_samples`), traced through the camera's layers.
 PrimaryHit trace_primary_sample(PixelSamples ps, uint s) {
     vec2 lens, image_point;
     camera_sample(ps, s, lens, image_point);
-    return trace_lens_ray(lens, image_point, tile_bounds[sector_of(lens, clamp(SECTORS, 1u, 16u))]);
+    return trace_lens_ray(lens, image_point, sector_bound(sector_of(lens, clamp(SECTORS, 1u, 16u))));
 }
 
 // The specular rays of a lens ray's hit, when it met a specular surface. Each ray belongs to

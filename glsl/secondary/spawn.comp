@@ -23,11 +23,21 @@ void main() {
     uint tiles_x = (scene.image.x + LENS_TILE - 1u) / LENS_TILE;
     uint bounds = ((pixel.y / LENS_TILE) * tiles_x + pixel.x / LENS_TILE) * SECTORS;
     uint c = params.cluster;
+    // With up to four sectors, the tile's bounds are read once, not once a sample (a load at a
+    // per-lane address is a loop over the lanes on lavapipe).
+    vec2 b0 = tile_bound_buf[bounds], b1 = b0, b2 = b0, b3 = b0;
+    if (SECTORS > 1u && SECTORS <= 4u) {
+        b1 = tile_bound_buf[bounds + 1u];
+        b2 = tile_bound_buf[bounds + 2u];
+        b3 = tile_bound_buf[bounds + 3u];
+    }
     PixelSamples ps = pixel_samples(pixel, params.sample_count);
     for (uint s = params.sample_begin; s < params.sample_end; ++s) {
         vec2 lens, image_point;
         camera_sample(ps, s, lens, image_point);
-        PrimaryHit h = trace_lens_ray(lens, image_point, tile_bound_buf[bounds + sector_of(lens, clamp(SECTORS, 1u, 16u))]);
+        uint k = sector_of(lens, clamp(SECTORS, 1u, 16u));
+        vec2 bound = SECTORS <= 1u ? b0 : (SECTORS <= 4u ? (k == 0u ? b0 : (k == 1u ? b1 : (k == 2u ? b2 : b3))) : tile_bound_buf[bounds + k]);
+        PrimaryHit h = trace_lens_ray(lens, image_point, bound);
         SpecularRays r;
         if (!specular_hit(h, r)) continue;
         Material m = material_at(h.surface.material);
