@@ -6,6 +6,16 @@ use dofray_engine::scene::{Aperture, Material, Triangle};
 use dofray_engine::{Error, RenderSettings, Tracer};
 use dofray_tests::*;
 
+/// The fence-timeout test runs alone: with a timed-out submission's device leaked (the engine
+/// never destroys what a submission may still use), lavapipe (Mesa 22.3) was seen to crash a
+/// driver thread when another test's device ran in the same process meanwhile, one run in
+/// three under load, not when the test ran by itself. The others share the lock.
+static DEVICES: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+fn shared() -> std::sync::RwLockReadGuard<'static, ()> {
+    DEVICES.read().unwrap_or_else(|e| e.into_inner())
+}
+
 /// A mirror floor under a camera looking down at it: every pixel of the frame is a mirror
 /// pixel (a specular record), whose reflection shows a lit sphere and the sky.
 const MIRROR_FLOOR: &str = r#"
@@ -28,6 +38,7 @@ direction = [0.3, 1, 0.2]
 
 #[test]
 fn a_4k_frame_of_mirror_stays_within_the_dispatch_limits_in_both_tracers() {
+    let _devices = shared();
     let scene = parse(MIRROR_FLOOR);
     let mut e = engine();
     e.set_scene(&scene).unwrap();
@@ -69,6 +80,7 @@ fn a_4k_frame_of_mirror_stays_within_the_dispatch_limits_in_both_tracers() {
 
 #[test]
 fn a_scene_built_through_the_api_is_checked_at_set_scene() {
+    let _devices = shared();
     let good = parse(MIRROR_FLOOR);
     let mut e = engine();
     e.set_scene(&good).unwrap();
@@ -101,6 +113,7 @@ fn a_scene_built_through_the_api_is_checked_at_set_scene() {
 
 #[test]
 fn an_absurd_camera_is_a_settings_error() {
+    let _devices = shared();
     let scene = parse(MIRROR_FLOOR);
     let mut e = engine();
     e.set_scene(&scene).unwrap();
@@ -118,6 +131,7 @@ fn an_absurd_camera_is_a_settings_error() {
 
 #[test]
 fn the_memory_budget_defaults_to_the_device_heap_and_names_the_flag() {
+    let _devices = shared();
     let scene = parse(MIRROR_FLOOR);
     let mut e = engine();
     let budget = e.memory_report().budget_bytes.expect("a budget always applies");
@@ -137,6 +151,7 @@ fn the_memory_budget_defaults_to_the_device_heap_and_names_the_flag() {
 
 #[test]
 fn a_submission_past_the_fence_timeout_is_an_error_naming_its_pass() {
+    let _alone = DEVICES.write().unwrap_or_else(|e| e.into_inner());
     // A frame that cannot finish in a millisecond on lavapipe.
     let scene = parse(MIRROR_FLOOR);
     let mut e = engine();
@@ -148,14 +163,15 @@ fn a_submission_past_the_fence_timeout_is_an_error_naming_its_pass() {
     // The engine refuses further work rather than reuse a command buffer still running.
     assert!(matches!(e.render(&scene.camera, &settings(8, 8, 1), None), Err(Error::Usage(_))));
     // The abandoned submission still runs on lavapipe's threads (the engine leaks what it used):
-    // let it finish before this test's thread goes on to the others', which create and destroy
-    // devices of their own. A frame small enough to take well under this.
+    // the test lets it finish before the others, which create and destroy devices of their own,
+    // run on.
+    unsafe { e.context().device.device_wait_idle().unwrap() };
     drop(e);
-    std::thread::sleep(std::time::Duration::from_millis(1500));
 }
 
 #[test]
 fn the_pair_count_saturates_past_2_pow_32_instead_of_wrapping() {
+    let _devices = shared();
     // bin_scan.comp over bins of 3 x 2^30 pairs and more: the prefix sums pass 2^32. Before,
     // they wrapped (the third bin's first pair at 2^31, the total 2^31 + 5), and raster_bins
     // then read from a wrapped range; now they saturate at u32::MAX, the overflow flag the host
@@ -181,6 +197,7 @@ fn the_pair_count_saturates_past_2_pow_32_instead_of_wrapping() {
 
 #[test]
 fn costly_rays_get_smaller_submissions_and_the_same_image() {
+    let _devices = shared();
     // 20000 instances of one quad, stacked: every reference ray tests all 40000 triangles, so a
     // frame of 2^20 rays would be one submission of 4 * 10^10 tests. Submissions are sized by
     // the BVH's expected cost per ray instead: bands of rows, each pixel's samples in order.

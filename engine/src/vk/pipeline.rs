@@ -212,13 +212,13 @@ pub struct DescriptorArena {
 }
 
 impl DescriptorArena {
-    /// A pool of `max_sets` sets (with room for 12 storage buffers, 2 uniform buffers and 4
-    /// texel buffers each).
+    /// A pool of `max_sets` sets (with room for 12 storage buffers, 2 uniform buffers and 8
+    /// texel buffers each: the scene's set and the peeling's hold 7 texel buffers).
     pub fn new(ctx: &Context, max_sets: u32) -> Result<Self> {
         let sizes = [
             vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: max_sets * 12 },
             vk::DescriptorPoolSize { ty: vk::DescriptorType::UNIFORM_BUFFER, descriptor_count: max_sets * 2 },
-            vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_TEXEL_BUFFER, descriptor_count: max_sets * 4 },
+            vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_TEXEL_BUFFER, descriptor_count: max_sets * 8 },
         ];
         let info = vk::DescriptorPoolCreateInfo::default().max_sets(max_sets).pool_sizes(&sizes);
         let pool = unsafe { ctx.device.create_descriptor_pool(&info, None) }.vk("vkCreateDescriptorPool")?;
