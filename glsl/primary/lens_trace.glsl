@@ -510,6 +510,13 @@ PrimaryHit trace_lens_ray(vec2 lens, vec2 image_point, vec2 z_range) {
     return result;
 }
 
+// Sector k's bound of up to four held in registers (b0 alone with one sector), by selects: a
+// load at a per-lane address, shared or storage, is a loop over the lanes on lavapipe.
+vec2 pick_sector(uint k, vec2 b0, vec2 b1, vec2 b2, vec2 b3) {
+    if (SECTORS <= 1u) return b0;
+    return k == 0u ? b0 : (k == 1u ? b1 : (k == 2u ? b2 : b3));
+}
+
 // The lens rays' bound of this workgroup's tile, per lens sector (filled by `bound_tile`).
 shared vec2 tile_bounds[16];
 vec2 sector_bound_0, sector_bound_1, sector_bound_2, sector_bound_3;
@@ -541,8 +548,7 @@ void bound_tile() {
 // copies (a shared-memory load is a loop over the lanes on lavapipe, and every lens ray needs
 // one), else from `tile_bounds`.
 vec2 sector_bound(uint k) {
-    if (SECTORS <= 1u) return sector_bound_0;
-    if (SECTORS <= 4u) return k == 0u ? sector_bound_0 : (k == 1u ? sector_bound_1 : (k == 2u ? sector_bound_2 : sector_bound_3));
+    if (SECTORS <= 4u) return pick_sector(k, sector_bound_0, sector_bound_1, sector_bound_2, sector_bound_3);
     return tile_bounds[k];
 }
 

@@ -36,7 +36,7 @@ void main() {
         vec2 lens, image_point;
         camera_sample(ps, s, lens, image_point);
         uint k = sector_of(lens, clamp(SECTORS, 1u, 16u));
-        vec2 bound = SECTORS <= 1u ? b0 : (SECTORS <= 4u ? (k == 0u ? b0 : (k == 1u ? b1 : (k == 2u ? b2 : b3))) : tile_bound_buf[bounds + k]);
+        vec2 bound = SECTORS <= 4u ? pick_sector(k, b0, b1, b2, b3) : tile_bound_buf[bounds + k];
         PrimaryHit h = trace_lens_ray(lens, image_point, bound);
         SpecularRays r;
         if (!specular_hit(h, r)) continue;
