@@ -21,6 +21,12 @@
 #define MAX_LAYERS 16
 #define SPECULAR_TAG 0x80000000u
 
+// Texel I of a layered image bound as an rg32ui texel buffer IMAGE (a macro: GLSL does not pass
+// a format-qualified image to a function). The passes read layers as texel buffers: imageLoad
+// gathers the lanes' texels at once where a storage buffer's load loops over the lanes, on
+// lavapipe.
+#define LAYER_TEXEL(IMAGE, I) packUint2x32(imageLoad(IMAGE, int(I)).xy)
+
 bool layer_is_empty(uint64_t t) { return t == LAYER_EMPTY; }
 float layer_depth(uint64_t t) { return uintBitsToFloat(uint(t >> 32)); }
 uint layer_triangle(uint64_t t) { return uint(t & 0x7ffffffful); }

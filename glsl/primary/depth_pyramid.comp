@@ -51,7 +51,7 @@ layout(push_constant) uniform PyramidParams {
 #define STAT_TRUNCATED_PIXELS 7
 
 uint word(uint i) { return imageLoad(pyramid_words, int(i)).x; }
-bool pixel_is_empty(uint p) { return layer_is_empty(packUint2x32(imageLoad(layer_texels, int(p * params.layers_per_pixel)).xy)); }
+bool pixel_is_empty(uint p) { return layer_is_empty(LAYER_TEXEL(layer_texels, p * params.layers_per_pixel)); }
 
 // The pipeline for level 0, with the tally of truncated pixels (summed per subgroup, one atomic
 // each); the one for the other levels carries neither.

@@ -21,10 +21,9 @@
 #include "common/pyramid.glsl"
 
 layout(std430, set = 1, binding = 0) buffer Accum { vec4 accum[]; };
-// The camera's layer texels (common/layers.glsl), read as a texel buffer: imageLoad gathers the
-// lanes' texels at once where a storage buffer's load loops over the lanes (lavapipe).
+// The camera's layer texels (common/layers.glsl).
 layout(set = 1, binding = 1, rg32ui) uniform readonly uimageBuffer layer_texels;
-uint64_t camera_layer(uint i) { return packUint2x32(imageLoad(layer_texels, int(i)).xy); }
+uint64_t camera_layer(uint i) { return LAYER_TEXEL(layer_texels, i); }
 // The depth bounds, N-buffer levels or a pyramid (common/layers.glsl, common/pyramid.glsl),
 // word by word, as a texel buffer too.
 layout(set = 1, binding = 2, r32ui) uniform readonly uimageBuffer level_words;

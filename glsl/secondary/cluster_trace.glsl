@@ -39,7 +39,7 @@
 #include "common/pyramid.glsl"
 
 layout(set = 2, binding = 4, rg32ui) uniform readonly uimageBuffer cluster_layer_texels;
-uint64_t cluster_layer(uint i) { return packUint2x32(imageLoad(cluster_layer_texels, int(i)).xy); }
+uint64_t cluster_layer(uint i) { return LAYER_TEXEL(cluster_layer_texels, i); }
 // The cluster image's paired depth pyramid (common/pyramid.glsl), read four words at a time:
 // level 0's pixel is one read, and so is a texel of a level above with its two ranges.
 layout(set = 2, binding = 5, rgba32ui) uniform readonly uimageBuffer cluster_pyramid;
