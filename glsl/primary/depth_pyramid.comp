@@ -10,9 +10,11 @@
 // common/pyramid.glsl.
 //
 // A cluster image's pyramid is paired (PAIRED; common/pyramid.glsl): its level 0 is what the
-// peeling gathered (peel_common.glsl's PEEL_PAIRED), which level 0's dispatch only empties where
-// a pixel holds no layer; level 1 pairs up the f32 ranges of 2 x 2 pixels, the levels above
-// the pairs of the level below.
+// peeling gathered (peel_common.glsl's PEEL_PAIRED), which is only emptied where a pixel holds
+// no layer; level 1 pairs up the f32 ranges of 2 x 2 pixels, the levels above the pairs of the
+// level below. Level 1's dispatch does level 0's work for its four pixels too (FOLD_LEVEL_ZERO:
+// a quarter of the invocations, and on lavapipe an invocation has a fixed cost); level 0 has a
+// dispatch of its own only where it is the only level.
 //
 // Level 0 also tallies the pixels with more occupied subintervals than layers, from the
 // peeling's histogram (the peeling's pass 2 counts the texels and covered pixels).
@@ -35,6 +37,8 @@ layout(std430, set = 0, binding = 1) writeonly buffer Pyramid { uint pyramid[]; 
 layout(set = 0, binding = 2, r32ui) uniform readonly uimageBuffer texel_range;
 layout(set = 0, binding = 3, r32ui) uniform readonly uimageBuffer histogram;
 layout(set = 0, binding = 5, r32ui) uniform readonly uimageBuffer pyramid_words;
+// The same, four words at a time: a paired level 0's pixel (its ranges' four words) is one read.
+layout(set = 0, binding = 6, rgba32ui) uniform readonly uimageBuffer pyramid_quads;
 
 // The layered image's build counters (STAT_TRUNCATED_PIXELS of primary/raster_common.glsl).
 layout(std430, set = 0, binding = 4) buffer Stats { uint stats[]; };
@@ -58,16 +62,43 @@ bool pixel_is_empty(uint p) { return layer_is_empty(LAYER_TEXEL(layer_texels, p 
 layout(constant_id = 0) const bool LEVEL_ZERO = true;
 // The paired layout of a cluster image's pyramid, whose level 0 is in `pyramid` itself.
 layout(constant_id = 1) const bool PAIRED = false;
+// The pipeline for level 1 of a paired pyramid, which empties and tallies level 0 as it reads it.
+layout(constant_id = 2) const bool FOLD_LEVEL_ZERO = false;
+
+// Whether pixel p has more occupied subintervals than layers (from the build's histogram).
+bool pixel_is_truncated(uint p) {
+    if (params.histogram_words == 0u) return false;
+    uint occupied = 0u;
+    for (uint w = 0u; w < params.histogram_words; ++w) occupied += uint(bitCount(imageLoad(histogram, int(p * params.histogram_words + w)).x));
+    return occupied > params.layers_per_pixel;
+}
+
+// Level 0 of a paired pyramid at pixel p, as its ranges' four words: a pixel without layers
+// keeps no non-specular range (as the plain level 0), emptied where the peeling left one.
+uvec4 paired_level_zero(uint p) {
+    uint at = PAIRED_LEVEL0_WORD(p);
+    uvec4 w = imageLoad(pyramid_quads, int(at >> 2));
+    if (pixel_is_empty(p) && w.x != ~0u) {
+        pyramid[at] = ~0u;
+        pyramid[at + 1u] = ~0u;
+        w.xy = uvec2(~0u);
+    }
+    return w;
+}
 
 // Texel i of the level below the one built (at word `base`): its non-specular range, then its
 // specular one; of the plain layout, its one range and an empty second.
 vec4 child_ranges(uint base, uint i) {
     if (!PAIRED) return vec4(nbuffer_decode_f16(word(base + i)), PYRAMID_INF, -PYRAMID_INF);
-    if (params.level == 1u) {
-        uint at = PAIRED_LEVEL0_WORD(i);
-        return vec4(gathered_range(word(at), word(at + 1u)), gathered_range(word(at + 2u), word(at + 3u)));
+    if (FOLD_LEVEL_ZERO) {
+        uvec4 w = paired_level_zero(i);
+        return vec4(gathered_range(w.x, w.y), gathered_range(w.z, w.w));
     }
-    return vec4(nbuffer_decode_f16(word(base + 2u * i)), nbuffer_decode_f16(word(base + 2u * i + 1u)));
+    // A texel's two words share a quad (the paired levels start at even words).
+    uint at = base + 2u * i;
+    uvec4 q = imageLoad(pyramid_quads, int(at >> 2));
+    uvec2 pair = (at & 2u) != 0u ? q.zw : q.xy;
+    return vec4(nbuffer_decode_f16(pair.x), nbuffer_decode_f16(pair.y));
 }
 
 void main() {
@@ -76,18 +107,9 @@ void main() {
     uvec2 size = pyramid_level_size(uvec2(params.width, params.height), params.level);
     if (pix.x < size.x && pix.y < size.y) {
         uint p = pix.y * params.width + pix.x;
-        if (LEVEL_ZERO && params.histogram_words != 0u) {
-            uint occupied = 0u;
-            for (uint w = 0u; w < params.histogram_words; ++w) occupied += uint(bitCount(imageLoad(histogram, int(p * params.histogram_words + w)).x));
-            if (occupied > params.layers_per_pixel) truncated = 1u;
-        }
+        if (LEVEL_ZERO && pixel_is_truncated(p)) truncated = 1u;
         if (LEVEL_ZERO && PAIRED) {
-            // A pixel without layers keeps no non-specular range (as the plain level 0).
-            uint at = PAIRED_LEVEL0_WORD(p);
-            if (pixel_is_empty(p) && word(at) != ~0u) {
-                pyramid[at] = ~0u;
-                pyramid[at + 1u] = ~0u;
-            }
+            paired_level_zero(p);
         } else if (LEVEL_ZERO) {
             // An untouched range (bits !0, ~!0) reads as (NaN, 0): empty.
             vec2 v = vec2(PYRAMID_INF, -PYRAMID_INF);
@@ -101,6 +123,7 @@ void main() {
             for (uint k = 0u; k < 4u; ++k) {
                 uvec2 q = 2u * pix + uvec2(k & 1u, k >> 1);
                 if (q.x < below.x && q.y < below.y) {
+                    if (FOLD_LEVEL_ZERO && pixel_is_truncated(q.y * params.width + q.x)) truncated += 1u;
                     vec4 t = child_ranges(base, q.y * below.x + q.x);
                     v = vec4(min(v.x, t.x), max(v.y, t.y), min(v.z, t.z), max(v.w, t.w));
                 }
@@ -115,7 +138,7 @@ void main() {
             }
         }
     }
-    if (LEVEL_ZERO) {
+    if (LEVEL_ZERO || FOLD_LEVEL_ZERO) {
         truncated = subgroupAdd(truncated);
         if (subgroupElect() && truncated != 0u) atomicAdd(stats[STAT_TRUNCATED_PIXELS], truncated);
     }

@@ -769,7 +769,7 @@ pub struct PrimaryLayers {
     peel: peel::PeelPasses,
     nbuffer: ComputePipeline,
     /// The depth pyramid's level 0 and its other levels, plain, then paired.
-    pyramid: [ComputePipeline; 4],
+    pyramid: [ComputePipeline; 5],
     dispatch_args: ComputePipeline,
     arena: DescriptorArena,
 }
@@ -910,6 +910,7 @@ impl PrimaryLayers {
         rec.update(levels, 0, bytemuck::cast_slice(&header));
         rec.barrier();
         for level in 0..image.levels {
+            let Some(pipeline) = pyramid::level_pipeline(paired, level, image.levels) else { continue };
             let p = pyramid::PyramidParams {
                 width,
                 height,
@@ -919,7 +920,7 @@ impl PrimaryLayers {
                 histogram_words: peel::histogram_words(image.settings.subintervals),
             };
             let (w, h) = pyramid::level_size(width, height, level);
-            rec.pass(pyramid::PASS, &self.pyramid[2 * paired as usize + (level > 0) as usize], &[set], &p, Grid::Threads([w, h, 1]));
+            rec.pass(pyramid::PASS, &self.pyramid[pipeline], &[set], &p, Grid::Threads([w, h, 1]));
         }
     }
 
@@ -1004,8 +1005,9 @@ impl PrimaryLayers {
             (DepthBounds::NBuffers, true) => Some(self.arena.bind(&self.nbuffer, 0, &[i(B::Layers), i(B::Bounds), i(B::Histogram), i(B::Stats)])?),
             (DepthBounds::NBuffers, false) => None,
             (DepthBounds::Pyramid, _) => {
-                // The pyramid twice: written as a storage buffer, read as a texel buffer.
-                Some(self.arena.bind(&self.pyramid[0], 0, &[i(B::Layers), i(B::Bounds), i(B::TexelRange), i(B::Histogram), i(B::Stats), i(B::Bounds)])?)
+                // The pyramid three times: written as a storage buffer, read as a texel buffer
+                // of words and of four-word quads.
+                Some(self.arena.bind(&self.pyramid[0], 0, &[i(B::Layers), i(B::Bounds), i(B::TexelRange), i(B::Histogram), i(B::Stats), i(B::Bounds), i(B::Bounds)])?)
             }
         };
 

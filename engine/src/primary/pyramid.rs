@@ -97,10 +97,23 @@ pub fn paired_bytes(width: u32, height: u32) -> u64 {
 }
 
 /// The pass's pipelines: for level 0, and for the levels above it (`LEVEL_ZERO` in
-/// depth_pyramid.comp), of the plain layout, then of the paired one (`PAIRED`).
-pub(crate) fn pipelines(ctx: &Context) -> Result<[ComputePipeline; 4]> {
-    let p = |level_zero: bool, paired: bool| ComputePipeline::new_specialized::<PyramidParams>(ctx, PASS, &[level_zero as u32, paired as u32]);
-    Ok([p(true, false)?, p(false, false)?, p(true, true)?, p(false, true)?])
+/// depth_pyramid.comp), of the plain layout, then of the paired one (`PAIRED`), then for level 1
+/// of a paired pyramid of several levels, which does level 0's work too (`FOLD_LEVEL_ZERO`).
+pub(crate) fn pipelines(ctx: &Context) -> Result<[ComputePipeline; 5]> {
+    let p = |level_zero: bool, paired: bool, fold: bool| ComputePipeline::new_specialized::<PyramidParams>(ctx, PASS, &[level_zero as u32, paired as u32, fold as u32]);
+    Ok([p(true, false, false)?, p(false, false, false)?, p(true, true, false)?, p(false, true, false)?, p(false, true, true)?])
+}
+
+/// Index in `pipelines` of the pipeline that builds `level` of a pyramid of `levels`, and
+/// whether that level has a dispatch of its own: a paired pyramid's level 1 builds level 0 too.
+pub(crate) fn level_pipeline(paired: bool, level: u32, levels: u32) -> Option<usize> {
+    match (paired, level) {
+        (false, 0) => Some(0),
+        (false, _) => Some(1),
+        (true, 0) => (levels == 1).then_some(2),
+        (true, 1) => Some(4),
+        (true, _) => Some(3),
+    }
 }
 
 #[cfg(test)]
