@@ -2,7 +2,8 @@
 // for the triangles that are not small (raster_setup.comp). Included by peel_histogram.comp and
 // peel_buckets.comp after primary/peel_fragment.glsl.
 //
-// One 16x16 workgroup per bin, one invocation per pixel. Each invocation reads the bin's list of
+// One 16x16 workgroup per bin that holds pairs (the list of bin_scan.comp, dispatched
+// indirectly for as many), one invocation per pixel. Each invocation reads the bin's list of
 // setup records itself (texel buffers: one gather per lane group), sets up a record's three edge
 // functions and tests its pixel centre against them; a shared-memory stage would cost more on
 // lavapipe, where every shared-memory load is a loop over the lanes and a barrier makes the
@@ -12,8 +13,8 @@
 layout(local_size_x = BIN_SIZE, local_size_y = BIN_SIZE, local_size_z = 1) in;
 
 void main() {
-    uvec2 bin2 = gl_WorkGroupID.xy;
-    uint bin = bin2.y * raster.size.z + bin2.x;
+    uint bin = imageLoad(bin_texels, int(gl_WorkGroupID.x)).w;
+    uvec2 bin2 = uvec2(bin % raster.size.z, bin / raster.size.z);
     uvec2 pix = bin2 * uint(BIN_SIZE) + gl_LocalInvocationID.xy;
     if (pix.x >= raster.size.x || pix.y >= raster.size.y) {
         flush_tallies();

@@ -48,7 +48,8 @@
 #define STAT_TRIANGLES_CLIPPED 13  // of those, the ones that cross the near plane or the guard band
 #define STAT_TRIANGLES_PLAIN 14    // and the others
 #define STAT_CHUNKS_KEPT 15        // chunks of 64 triangles cull_chunks.comp kept
-#define STAT_COUNT 16
+#define STAT_LISTED_BINS 16        // bins with pairs, listed by bin_scan.comp for raster_bins.glsl
+#define STAT_COUNT 17
 
 // raster.peel.z: drop fragments nearer than the view's own surface at their pixel (a virtual
 // viewpoint's cull 2, peel_fragment.glsl).

@@ -369,7 +369,7 @@ impl LayerStats {
     }
 }
 
-const STAT_WORDS: u64 = 16;
+const STAT_WORDS: u64 = 17;
 
 /// The buffers of a layered image, by name: `LayerImage` holds one slot of each, in this order
 /// (the order they are allocated in).
@@ -424,12 +424,14 @@ const ARGS_RECORDS: u32 = 1;
 const ARGS_SETUP: u32 = 2;
 const ARGS_SETUP_CLIPPING: u32 = 3;
 const ARGS_CHUNKS: u32 = 4;
+const ARGS_BINS: u32 = 5;
 // STAT_* words of glsl/primary/raster_common.glsl that those passes count.
 const STAT_RECORDS_REQUESTED: u32 = 0;
 const STAT_SMALL_RECORDS: u32 = 9;
 const STAT_TRIANGLES_CLIPPED: u32 = 13;
 const STAT_TRIANGLES_PLAIN: u32 = 14;
 const STAT_CHUNKS_KEPT: u32 = 15;
+const STAT_LISTED_BINS: u32 = 16;
 
 struct BufferSpec {
     name: &'static str,
@@ -479,7 +481,7 @@ fn buffer_spec(which: LayerBuffer, s: &LayerSettings, width: u32, height: u32, t
         }),
         B::DispatchArgs => BufferSpec {
             name: "dispatch_args",
-            bytes: 5 * crate::vk::indirect::ENTRY_BYTES,
+            bytes: 6 * crate::vk::indirect::ENTRY_BYTES,
             usage: storage | vk::BufferUsageFlags::INDIRECT_BUFFER,
             location: MemoryLocation::GpuOnly,
         },
@@ -1011,7 +1013,7 @@ impl PrimaryLayers {
             }
         };
 
-        let bins = [params.size[2] * raster::BIN_SIZE, params.size[3] * raster::BIN_SIZE, 1];
+        let bin_count = params.size[2] * params.size[3];
         let mut rec = gpu.commands.begin(ctx)?;
         rec.barrier();
         rec.begin_pass(CLEAR_PASS);
@@ -1053,10 +1055,12 @@ impl PrimaryLayers {
         crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_RECORDS_REQUESTED, cap, 64, ARGS_RECORDS);
         crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_SMALL_RECORDS, cap, 64, ARGS_SMALL);
         rec.pass(raster::SCAN_PASS, &r.scan, &[scan_set], &empty, Grid::Threads([1, 1, 1]));
+        // The per-bin raster runs over the bins the scan listed (those that hold pairs).
+        crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_LISTED_BINS, bin_count, 1, ARGS_BINS);
         rec.pass(raster::SCATTER_PASS, &r.scatter, &[scatter_set], &empty, Grid::Indirect(args, at(ARGS_RECORDS)));
-        rec.pass_without_barrier(peel::HISTOGRAM_PASS, histogram, &[raster_set], &empty, Grid::Threads(bins));
+        rec.pass_without_barrier(peel::HISTOGRAM_PASS, histogram, &[raster_set], &empty, Grid::Indirect(args, at(ARGS_BINS)));
         rec.pass(peel::HISTOGRAM_SMALL_PASS, histogram_small, &[raster_set], &empty, Grid::Indirect(args, at(ARGS_SMALL)));
-        rec.pass_without_barrier(peel::BUCKETS_PASS, buckets, &[raster_set], &empty, Grid::Threads(bins));
+        rec.pass_without_barrier(peel::BUCKETS_PASS, buckets, &[raster_set], &empty, Grid::Indirect(args, at(ARGS_BINS)));
         rec.pass(peel::BUCKETS_SMALL_PASS, buckets_small, &[raster_set], &empty, Grid::Indirect(args, at(ARGS_SMALL)));
         match (s.depth_bounds, bounds_set) {
             (DepthBounds::NBuffers, Some(set)) => self.record_nbuffers(&mut rec, image, set, true),
