@@ -326,7 +326,8 @@ pub struct LayerStats {
     pub layer_texels: u32,
     /// Pixels with at least one layer.
     pub covered_pixels: u32,
-    /// Pixels with more occupied subintervals than layers.
+    /// Pixels with more occupied subintervals than layers (of an image with a paired pyramid,
+    /// a cluster's, only with `LayerSettings::debug_buffers`; 0 otherwise).
     pub truncated_pixels: u32,
     /// Triangles clipped by the near plane or the guard band.
     pub clipped_triangles: u32,
@@ -919,7 +920,9 @@ impl PrimaryLayers {
                 layers_per_pixel: image.settings.layers,
                 level,
                 level_count: image.levels,
-                histogram_words: peel::histogram_words(image.settings.subintervals),
+                // A cluster image's truncated pixels are tallied for its debug buffers only
+                // (no report reads them; the tally reads its whole histogram).
+                histogram_words: if paired && !image.settings.debug_buffers { 0 } else { peel::histogram_words(image.settings.subintervals) },
             };
             let (w, h) = pyramid::level_size(width, height, level);
             rec.pass(pyramid::PASS, &self.pyramid[pipeline], &[set], &p, Grid::Threads([w, h, 1]));
