@@ -179,22 +179,22 @@ fn texel_buffer_bindings_refuse_views_the_device_cannot_make() {
     use dofray_engine::vk::{ComputePipeline, Memory, MemoryLocation};
     let engine = engine();
     let ctx = engine.context();
-    // primary/depth_pyramid: texel buffers at bindings 0, 2, 3 and 5, storage at 1 and 4; six
+    // primary/depth_pyramid: texel buffers at bindings 0, 2, 3, 5 and 6, storage at 1 and 4; six
     // words of push constants.
     let pipeline = ComputePipeline::new::<[u32; 6]>(ctx, "primary/depth_pyramid").unwrap();
     let memory = Memory::new(ctx, None).unwrap();
     let buffer = memory.create_buffer("test.texels", 4096, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryLocation::GpuOnly).unwrap();
     let arena = DescriptorArena::new(ctx, 4).unwrap();
     let good = buffer.info();
-    assert!(arena.bind(&pipeline, 0, &[good; 6]).is_ok());
+    assert!(arena.bind(&pipeline, 0, &[good; 7]).is_ok());
     let whole = vk::DescriptorBufferInfo { range: vk::WHOLE_SIZE, ..good };
-    let e = arena.bind(&pipeline, 0, &[whole, good, good, good, good, good]).unwrap_err().to_string();
+    let e = arena.bind(&pipeline, 0, &[whole, good, good, good, good, good, good]).unwrap_err().to_string();
     assert!(e.contains("depth_pyramid") && e.contains("binding 0") && e.contains("explicit range"), "{e}");
     // On a device that cannot view at every byte offset.
     let align = ctx.limits.min_texel_buffer_offset_alignment;
     if align > 1 {
         let skewed = vk::DescriptorBufferInfo { offset: align + 1, range: 256, ..good };
-        let e = arena.bind(&pipeline, 0, &[good, good, good, good, good, skewed]).unwrap_err().to_string();
+        let e = arena.bind(&pipeline, 0, &[good, good, good, good, good, skewed, good]).unwrap_err().to_string();
         assert!(e.contains("binding 5") && e.contains("aligned"), "{e}");
     }
     arena.reset().unwrap();
