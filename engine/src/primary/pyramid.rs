@@ -131,6 +131,16 @@ mod tests {
     }
 
     #[test]
+    fn a_paired_pyramid_builds_level_zero_in_level_ones_dispatch() {
+        // Plain: every level its own dispatch, level 0 with the level-0 pipeline.
+        assert_eq!((0..3).map(|k| level_pipeline(false, k, 3)).collect::<Vec<_>>(), [Some(0), Some(1), Some(1)]);
+        // Paired, several levels: no level-0 dispatch, level 1 with the folding pipeline.
+        assert_eq!((0..4).map(|k| level_pipeline(true, k, 4)).collect::<Vec<_>>(), [None, Some(4), Some(3), Some(3)]);
+        // Paired, one level (a 1 x 1 image): level 0 keeps its dispatch.
+        assert_eq!(level_pipeline(true, 0, 1), Some(2));
+    }
+
+    #[test]
     fn square_power_of_two_pyramids_have_the_shaders_computed_level_offsets() {
         // pyramid_pow2_level_offset and paired_pow2_level_offset in glsl/common/pyramid.glsl
         // (the camera's walk; a cluster image's, CLUSTER_POW2), in the shaders' u32 arithmetic.
