@@ -16,8 +16,9 @@
 // a quarter of the invocations, and on lavapipe an invocation has a fixed cost); level 0 has a
 // dispatch of its own only where it is the only level.
 //
-// Level 0 also tallies the pixels with more occupied subintervals than layers, from the
-// peeling's histogram (the peeling's pass 2 counts the texels and covered pixels).
+// Level 0 (of a paired pyramid, level 1's dispatch) also tallies the pixels with more occupied
+// subintervals than layers, from the peeling's histogram (the peeling's pass 2 counts the texels
+// and covered pixels), where the host asks for it (`histogram_words` above 0).
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
@@ -58,7 +59,7 @@ uint word(uint i) { return imageLoad(pyramid_words, int(i)).x; }
 bool pixel_is_empty(uint p) { return layer_is_empty(LAYER_TEXEL(layer_texels, p * params.layers_per_pixel)); }
 
 // The pipeline for level 0, with the tally of truncated pixels (summed per subgroup, one atomic
-// each); the one for the other levels carries neither.
+// each); the one for the other levels carries neither (but FOLD_LEVEL_ZERO's).
 layout(constant_id = 0) const bool LEVEL_ZERO = true;
 // The paired layout of a cluster image's pyramid, whose level 0 is in `pyramid` itself.
 layout(constant_id = 1) const bool PAIRED = false;
