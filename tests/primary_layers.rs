@@ -1102,3 +1102,29 @@ fn a_paired_pyramid_bounds_each_kind_of_texel_and_each_level_its_children() {
     }
     assert_silent(&e);
 }
+
+#[test]
+fn bin_scan_lists_the_bins_that_hold_pairs_and_their_raster_fits_the_dispatch_limits() {
+    // The per-bin raster runs one workgroup per listed bin (bin_scan.comp's list in the bins'
+    // fourth words), laid out in rows as long as the bin grid's, so that an image with more bins
+    // than maxComputeWorkGroupCount[0] still dispatches within it. Bins of every round of 256,
+    // some empty, a run of empty ones across a round's end.
+    let e = engine();
+    let mut gpu = e.gpu();
+    let mut primary = PrimaryLayers::new(gpu.ctx).unwrap();
+    let counts: Vec<u32> = (0..1000u32).map(|i| if i % 3 == 0 || (250..270).contains(&i) { 0 } else { 1 + i % 5 }).collect();
+    let expected: Vec<u32> = (0..1000u32).filter(|&i| counts[i as usize] != 0).collect();
+    let (listed, args) = primary.list_bins(&mut gpu, &counts, 40).unwrap();
+    assert_eq!(listed, expected, "the bins that hold pairs, in order");
+    let n = expected.len() as u32;
+    assert_eq!(args, [40, n.div_ceil(40), 1], "rows of 40 workgroups");
+    assert!(args[0] * args[1] >= n && (args[1] - 1) * args[0] < n, "one row more than full rows at most");
+    // One row where the list fits in it; nothing where no bin holds a pair.
+    let (listed, args) = primary.list_bins(&mut gpu, &[0, 4, 0, 2], 40).unwrap();
+    assert_eq!((listed, args), (vec![1, 3], [2, 1, 1]));
+    let (listed, args) = primary.list_bins(&mut gpu, &[0; 300], 40).unwrap();
+    assert_eq!((listed, args), (vec![], [0, 0, 1]));
+    drop(primary);
+    drop(gpu);
+    assert_silent(&e);
+}

@@ -15,9 +15,16 @@ layout(push_constant) uniform DispatchArgsParams {
     uint capacity;     // at most this many items
     uint group_size;   // invocations a workgroup
     uint entry;        // the command goes to args[entry]
+    uint row_groups;   // 0: one row of workgroups; else rows of this many, for a pass whose
+                       // workgroups may outnumber a dimension's limit (index y * row_groups + x)
 } params;
 
 void main() {
     uint n = min(counts[params.count_word], params.capacity);
-    args[params.entry] = uvec4((n + params.group_size - 1u) / params.group_size, 1u, 1u, 0u);
+    uint groups = (n + params.group_size - 1u) / params.group_size;
+    if (params.row_groups == 0u) {
+        args[params.entry] = uvec4(groups, 1u, 1u, 0u);
+    } else {
+        args[params.entry] = uvec4(min(groups, params.row_groups), (groups + params.row_groups - 1u) / params.row_groups, 1u, 0u);
+    }
 }

@@ -13,7 +13,13 @@
 layout(local_size_x = BIN_SIZE, local_size_y = BIN_SIZE, local_size_z = 1) in;
 
 void main() {
-    uint bin = imageLoad(bin_texels, int(gl_WorkGroupID.x)).w;
+    // The k-th listed bin: dispatch_args lays the list out in rows of the bin grid's width.
+    uint k = gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x;
+    if (k >= stats[STAT_LISTED_BINS]) {
+        flush_tallies();
+        return;
+    }
+    uint bin = imageLoad(bin_texels, int(k)).w;
     uvec2 bin2 = uvec2(bin % raster.size.z, bin / raster.size.z);
     uvec2 pix = bin2 * uint(BIN_SIZE) + gl_LocalInvocationID.xy;
     if (pix.x >= raster.size.x || pix.y >= raster.size.y) {

@@ -433,6 +433,15 @@ const STAT_TRIANGLES_CLIPPED: u32 = 13;
 const STAT_TRIANGLES_PLAIN: u32 = 14;
 const STAT_CHUNKS_KEPT: u32 = 15;
 const STAT_LISTED_BINS: u32 = 16;
+const STAT_PAIRS_REQUESTED: u32 = 1;
+
+/// What a test run of `primary/bin_scan` left: the bins' four words each, the counters, the
+/// per-bin raster's workgroup counts.
+struct BinScan {
+    bins: Vec<u32>,
+    stats: Vec<u32>,
+    args: [u32; 3],
+}
 
 struct BufferSpec {
     name: &'static str,
@@ -863,6 +872,22 @@ impl PrimaryLayers {
     /// scan's arithmetic past 2^32 pairs, which a real build reaches only with billions of
     /// (triangle, bin) pairs (minutes on lavapipe).
     pub fn scan_bin_counts(&mut self, gpu: &mut Gpu, counts: &[u32]) -> Result<(Vec<u32>, u32)> {
+        let scan = self.run_bin_scan(gpu, counts, 1)?;
+        Ok((scan.bins.chunks_exact(4).map(|b| b[1]).collect(), scan.stats[STAT_PAIRS_REQUESTED as usize]))
+    }
+
+    /// Runs `primary/bin_scan` alone as `scan_bin_counts` does, then the per-bin raster's
+    /// `primary/dispatch_args` in rows of `row_groups` workgroups; returns the bins the scan
+    /// listed (those that hold pairs, in order) and the dispatch's workgroup counts. For tests
+    /// of the list and of grids with more bins than a dispatch dimension holds, which a real
+    /// build reaches only at images of thousands of pixels a side.
+    pub fn list_bins(&mut self, gpu: &mut Gpu, counts: &[u32], row_groups: u32) -> Result<(Vec<u32>, [u32; 3])> {
+        let scan = self.run_bin_scan(gpu, counts, row_groups)?;
+        let listed = scan.stats[STAT_LISTED_BINS as usize] as usize;
+        Ok((scan.bins.chunks_exact(4).take(listed).map(|b| b[3]).collect(), scan.args))
+    }
+
+    fn run_bin_scan(&mut self, gpu: &mut Gpu, counts: &[u32], row_groups: u32) -> Result<BinScan> {
         let ctx = gpu.ctx;
         let n = counts.len() as u32;
         let params = RasterParams { size: [n * raster::BIN_SIZE, raster::BIN_SIZE, n, 1], ..Default::default() };
@@ -871,21 +896,25 @@ impl PrimaryLayers {
         let mut scan_params = gpu.memory.create_buffer("test.scan_params", 256, vk::BufferUsageFlags::UNIFORM_BUFFER, host)?;
         let mut scan_bins = gpu.memory.create_buffer("test.scan_bins", n as u64 * raster::BIN_BYTES, storage, MemoryLocation::GpuToCpu)?;
         let mut scan_stats = gpu.memory.create_buffer("test.scan_stats", 64 * 4, storage, MemoryLocation::GpuToCpu)?;
+        let mut scan_args = gpu.memory.create_buffer("test.scan_args", crate::vk::indirect::ENTRY_BYTES, storage, MemoryLocation::GpuToCpu)?;
         scan_params.mapped_mut().expect("host-visible")[..std::mem::size_of::<RasterParams>()].copy_from_slice(bytemuck::bytes_of(&params));
         let words: Vec<u32> = counts.iter().flat_map(|&c| [c, 0, 0, 0]).collect();
         scan_bins.mapped_mut().expect("host-visible")[..words.len() * 4].copy_from_slice(bytemuck::cast_slice(&words));
         scan_stats.mapped_mut().expect("host-visible").fill(0);
+        scan_args.mapped_mut().expect("host-visible").fill(0);
         self.arena.reset()?;
         let set = self.arena.bind(&self.raster.scan, 0, &[scan_params.info(), scan_bins.info(), scan_stats.info()])?;
+        let args_set = self.arena.bind(&self.dispatch_args, 0, &[scan_stats.info(), scan_args.info()])?;
         let mut rec = gpu.commands.begin(ctx)?;
         rec.barrier();
-        rec.pass_without_barrier(raster::SCAN_PASS, &self.raster.scan, &[set], &(), Grid::Threads([1, 1, 1]));
+        rec.pass(raster::SCAN_PASS, &self.raster.scan, &[set], &(), Grid::Threads([1, 1, 1]));
+        crate::vk::indirect::record_rows(&mut rec, &self.dispatch_args, args_set, STAT_LISTED_BINS, n, 1, 0, row_groups);
         rec.barrier_to_host();
         gpu.commands.submit_and_wait(rec)?;
-        let bins: &[u32] = bytemuck::cast_slice(&scan_bins.mapped().expect("host-visible")[..words.len() * 4]);
-        let firsts = bins.chunks_exact(4).map(|b| b[1]).collect();
-        let stats: &[u32] = bytemuck::cast_slice(&scan_stats.mapped().expect("host-visible")[..64 * 4]);
-        Ok((firsts, stats[1]))
+        let bins = bytemuck::cast_slice(&scan_bins.mapped().expect("host-visible")[..words.len() * 4]).to_vec();
+        let stats = bytemuck::cast_slice(&scan_stats.mapped().expect("host-visible")[..64 * 4]).to_vec();
+        let a: &[u32] = bytemuck::cast_slice(&scan_args.mapped().expect("host-visible")[..12]);
+        Ok(BinScan { bins, stats, args: [a[0], a[1], a[2]] })
     }
 
     /// Builds the N-buffers of `image` from the layer texels it holds (after `upload_layers`).
@@ -1058,8 +1087,9 @@ impl PrimaryLayers {
         crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_RECORDS_REQUESTED, cap, 64, ARGS_RECORDS);
         crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_SMALL_RECORDS, cap, 64, ARGS_SMALL);
         rec.pass(raster::SCAN_PASS, &r.scan, &[scan_set], &empty, Grid::Threads([1, 1, 1]));
-        // The per-bin raster runs over the bins the scan listed (those that hold pairs).
-        crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, STAT_LISTED_BINS, bin_count, 1, ARGS_BINS);
+        // The per-bin raster runs over the bins the scan listed (those that hold pairs), in rows
+        // as long as the bin grid's (a big image has more bins than a dispatch dimension holds).
+        crate::vk::indirect::record_rows(&mut rec, &self.dispatch_args, args_set, STAT_LISTED_BINS, bin_count, 1, ARGS_BINS, params.size[2]);
         rec.pass(raster::SCATTER_PASS, &r.scatter, &[scatter_set], &empty, Grid::Indirect(args, at(ARGS_RECORDS)));
         rec.pass_without_barrier(peel::HISTOGRAM_PASS, histogram, &[raster_set], &empty, Grid::Indirect(args, at(ARGS_BINS)));
         rec.pass(peel::HISTOGRAM_SMALL_PASS, histogram_small, &[raster_set], &empty, Grid::Indirect(args, at(ARGS_SMALL)));

@@ -28,6 +28,9 @@ pub struct DispatchArgsParams {
     pub group_size: u32,
     /// Entry of the args buffer the command is written to.
     pub entry: u32,
+    /// 0: the workgroups in one row; else rows of this many (for a pass whose workgroups may
+    /// outnumber `maxComputeWorkGroupCount[0]`; it finds its index as y * row_groups + x).
+    pub row_groups: u32,
 }
 
 /// The pass's pipeline.
@@ -39,7 +42,13 @@ pub(crate) fn pipeline(ctx: &Context) -> Result<ComputePipeline> {
 /// counts, args) for `counts[count_word]` items (at most `capacity`) in workgroups of
 /// `group_size`, and the barrier after it.
 pub fn record(rec: &mut Recorder, pipeline: &ComputePipeline, set: vk::DescriptorSet, count_word: u32, capacity: u32, group_size: u32, entry: u32) {
-    rec.pass(PASS, pipeline, &[set], &DispatchArgsParams { count_word, capacity, group_size, entry }, Grid::Threads([1, 1, 1]));
+    record_rows(rec, pipeline, set, count_word, capacity, group_size, entry, 0);
+}
+
+/// `record` for a grid of rows of `row_groups` workgroups (0: one row).
+#[allow(clippy::too_many_arguments)]
+pub fn record_rows(rec: &mut Recorder, pipeline: &ComputePipeline, set: vk::DescriptorSet, count_word: u32, capacity: u32, group_size: u32, entry: u32, row_groups: u32) {
+    rec.pass(PASS, pipeline, &[set], &DispatchArgsParams { count_word, capacity, group_size, entry, row_groups }, Grid::Threads([1, 1, 1]));
 }
 
 #[cfg(test)]
@@ -48,6 +57,6 @@ mod tests {
 
     #[test]
     fn params_match_the_shader() {
-        crate::assert_block_layout!("primary/dispatch_args.comp", "DispatchArgsParams", DispatchArgsParams, [count_word, capacity, group_size, entry]);
+        crate::assert_block_layout!("primary/dispatch_args.comp", "DispatchArgsParams", DispatchArgsParams, [count_word, capacity, group_size, entry, row_groups]);
     }
 }
