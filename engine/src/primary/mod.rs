@@ -428,12 +428,12 @@ const ARGS_CHUNKS: u32 = 4;
 const ARGS_BINS: u32 = 5;
 // STAT_* words of glsl/primary/raster_common.glsl that those passes count.
 const STAT_RECORDS_REQUESTED: u32 = 0;
+const STAT_PAIRS_REQUESTED: u32 = 1;
 const STAT_SMALL_RECORDS: u32 = 9;
 const STAT_TRIANGLES_CLIPPED: u32 = 13;
 const STAT_TRIANGLES_PLAIN: u32 = 14;
 const STAT_CHUNKS_KEPT: u32 = 15;
 const STAT_LISTED_BINS: u32 = 16;
-const STAT_PAIRS_REQUESTED: u32 = 1;
 
 /// What a test run of `primary/bin_scan` left: the bins' four words each, the counters, the
 /// per-bin raster's workgroup counts.
@@ -780,7 +780,8 @@ pub struct PrimaryLayers {
     raster: raster::RasterPasses,
     peel: peel::PeelPasses,
     nbuffer: ComputePipeline,
-    /// The depth pyramid's level 0 and its other levels, plain, then paired.
+    /// The depth pyramid's pipelines (`pyramid::pipelines`; `pyramid::level_pipeline` picks
+    /// each level's).
     pyramid: [ComputePipeline; 5],
     dispatch_args: ComputePipeline,
     arena: DescriptorArena,
@@ -872,7 +873,7 @@ impl PrimaryLayers {
     /// scan's arithmetic past 2^32 pairs, which a real build reaches only with billions of
     /// (triangle, bin) pairs (minutes on lavapipe).
     pub fn scan_bin_counts(&mut self, gpu: &mut Gpu, counts: &[u32]) -> Result<(Vec<u32>, u32)> {
-        let scan = self.run_bin_scan(gpu, counts, 1)?;
+        let scan = self.run_bin_scan(gpu, counts, 0)?;
         Ok((scan.bins.chunks_exact(4).map(|b| b[1]).collect(), scan.stats[STAT_PAIRS_REQUESTED as usize]))
     }
 
