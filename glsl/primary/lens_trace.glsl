@@ -378,6 +378,10 @@ bool hiz_past_candidate(inout HizWalk w) {
 // layers the ray can meet (w.cell, the ray inside it over [w.l_in, w.l_out]); false when
 // there is none. BLOCK_MEETS(level, blk, span) says whether depth span `span` (ray_depth_span,
 // 1 / depth going from w0 to w1 along the segment) meets a layer of block `blk` of `level`.
+// Past a block it skips, the walk climbs a level only once it has left that block's parent:
+// inside it, the parent is most often the block it has just come down from, which met the ray
+// there, and reading it again would mostly cost a step back down. Either way the walk skips only
+// blocks the ray cannot meet, so the candidates and their order do not change.
 #define DEFINE_HIZ_NEXT_CANDIDATE(NAME, BLOCK_MEETS) \
 bool NAME(inout HizWalk w, float w0, float w1) { \
     for (; w.steps < w.max_steps; ++w.steps) { \
@@ -392,8 +396,9 @@ bool NAME(inout HizWalk w, float w0, float w1) { \
         } \
         if (w.l_out >= w.l_end) return false; \
         w.l_in = w.l_out; \
+        ivec2 parent = w.blk >> 1; \
         if (!hiz_past_block(w, w.level)) return false; \
-        w.level = min(w.level + 1u, w.top); \
+        if (any(notEqual(w.cell >> int(w.level + 1u), parent))) w.level = min(w.level + 1u, w.top); \
     } \
     return false; \
 }
