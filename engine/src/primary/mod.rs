@@ -780,9 +780,8 @@ pub struct PrimaryLayers {
     raster: raster::RasterPasses,
     peel: peel::PeelPasses,
     nbuffer: ComputePipeline,
-    /// The depth pyramid's pipelines (`pyramid::pipelines`; `pyramid::level_pipeline` picks
-    /// each level's).
-    pyramid: [ComputePipeline; 5],
+    /// The depth pyramid's pipelines (`pyramid::LevelPipeline::for_level` picks each level's).
+    pyramid: pyramid::Pipelines,
     dispatch_args: ComputePipeline,
     arena: DescriptorArena,
 }
@@ -794,7 +793,7 @@ impl PrimaryLayers {
             raster: raster::RasterPasses::new(ctx)?,
             peel: peel::PeelPasses::new(),
             nbuffer: nbuffer::pipeline(ctx)?,
-            pyramid: pyramid::pipelines(ctx)?,
+            pyramid: pyramid::Pipelines::new(ctx)?,
             dispatch_args: crate::vk::indirect::pipeline(ctx)?,
             arena: DescriptorArena::new(ctx, 16)?,
         })
@@ -943,7 +942,7 @@ impl PrimaryLayers {
         rec.update(levels, 0, bytemuck::cast_slice(&header));
         rec.barrier();
         for level in 0..image.levels {
-            let Some(pipeline) = pyramid::level_pipeline(paired, level, image.levels) else { continue };
+            let Some(pipeline) = pyramid::LevelPipeline::for_level(paired, level, image.levels) else { continue };
             let p = pyramid::PyramidParams {
                 width,
                 height,
@@ -955,7 +954,7 @@ impl PrimaryLayers {
                 histogram_words: if paired && !image.settings.debug_buffers { 0 } else { peel::histogram_words(image.settings.subintervals) },
             };
             let (w, h) = pyramid::level_size(width, height, level);
-            rec.pass(pyramid::PASS, &self.pyramid[pipeline], &[set], &p, Grid::Threads([w, h, 1]));
+            rec.pass(pyramid::PASS, self.pyramid.get(pipeline), &[set], &p, Grid::Threads([w, h, 1]));
         }
     }
 
@@ -1042,7 +1041,7 @@ impl PrimaryLayers {
             (DepthBounds::Pyramid, _) => {
                 // The pyramid three times: written as a storage buffer, read as a texel buffer
                 // of words and of four-word quads.
-                Some(self.arena.bind(&self.pyramid[0], 0, &[i(B::Layers), i(B::Bounds), i(B::TexelRange), i(B::Histogram), i(B::Stats), i(B::Bounds), i(B::Bounds)])?)
+                Some(self.arena.bind(self.pyramid.get(pyramid::LevelPipeline::PlainLevelZero), 0, &[i(B::Layers), i(B::Bounds), i(B::TexelRange), i(B::Histogram), i(B::Stats), i(B::Bounds), i(B::Bounds)])?)
             }
         };
 

@@ -96,23 +96,60 @@ pub fn paired_bytes(width: u32, height: u32) -> u64 {
     (HEADER_WORDS as u64 + words).div_ceil(4) * 16
 }
 
-/// The pass's pipelines: for level 0, and for the levels above it (`LEVEL_ZERO` in
-/// depth_pyramid.comp), of the plain layout, then of the paired one (`PAIRED`), then for level 1
-/// of a paired pyramid of several levels, which does level 0's work too (`FOLD_LEVEL_ZERO`).
-pub(crate) fn pipelines(ctx: &Context) -> Result<[ComputePipeline; 5]> {
-    let p = |level_zero: bool, paired: bool, fold: bool| ComputePipeline::new_specialized::<PyramidParams>(ctx, PASS, &[level_zero as u32, paired as u32, fold as u32]);
-    Ok([p(true, false, false)?, p(false, false, false)?, p(true, true, false)?, p(false, true, false)?, p(false, true, true)?])
+/// The pass's pipelines, depth_pyramid.comp specialized by `LEVEL_ZERO`, `PAIRED` and
+/// `FOLD_LEVEL_ZERO`: for level 0 and for the levels above it, of the plain layout, then of the
+/// paired one, then for level 1 of a paired pyramid of several levels, which does level 0's
+/// work too.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum LevelPipeline {
+    PlainLevelZero,
+    Plain,
+    PairedLevelZero,
+    Paired,
+    PairedLevelOneFoldingZero,
 }
 
-/// Index in `pipelines` of the pipeline that builds `level` of a pyramid of `levels`, and
-/// whether that level has a dispatch of its own: a paired pyramid's level 1 builds level 0 too.
-pub(crate) fn level_pipeline(paired: bool, level: u32, levels: u32) -> Option<usize> {
-    match (paired, level) {
-        (false, 0) => Some(0),
-        (false, _) => Some(1),
-        (true, 0) => (levels == 1).then_some(2),
-        (true, 1) => Some(4),
-        (true, _) => Some(3),
+impl LevelPipeline {
+    /// Every pipeline, in the order of their declaration, which `Pipelines` holds them in.
+    const ALL: [LevelPipeline; 5] = [Self::PlainLevelZero, Self::Plain, Self::PairedLevelZero, Self::Paired, Self::PairedLevelOneFoldingZero];
+
+    /// The specialization constants (`LEVEL_ZERO`, `PAIRED`, `FOLD_LEVEL_ZERO`).
+    fn constants(self) -> [u32; 3] {
+        let (level_zero, paired, fold) = match self {
+            Self::PlainLevelZero => (true, false, false),
+            Self::Plain => (false, false, false),
+            Self::PairedLevelZero => (true, true, false),
+            Self::Paired => (false, true, false),
+            Self::PairedLevelOneFoldingZero => (false, true, true),
+        };
+        [level_zero as u32, paired as u32, fold as u32]
+    }
+
+    /// The pipeline that builds `level` of a pyramid of `levels`, or none where that level has
+    /// no dispatch of its own: a paired pyramid's level 1 builds level 0 too.
+    pub(crate) fn for_level(paired: bool, level: u32, levels: u32) -> Option<LevelPipeline> {
+        match (paired, level) {
+            (false, 0) => Some(Self::PlainLevelZero),
+            (false, _) => Some(Self::Plain),
+            (true, 0) => (levels == 1).then_some(Self::PairedLevelZero),
+            (true, 1) => Some(Self::PairedLevelOneFoldingZero),
+            (true, _) => Some(Self::Paired),
+        }
+    }
+}
+
+/// The pass's pipelines, one of each `LevelPipeline`.
+pub(crate) struct Pipelines([ComputePipeline; 5]);
+
+impl Pipelines {
+    pub(crate) fn new(ctx: &Context) -> Result<Pipelines> {
+        let p = |which: LevelPipeline| ComputePipeline::new_specialized::<PyramidParams>(ctx, PASS, &which.constants());
+        let [a, b, c, d, e] = LevelPipeline::ALL;
+        Ok(Pipelines([p(a)?, p(b)?, p(c)?, p(d)?, p(e)?]))
+    }
+
+    pub(crate) fn get(&self, which: LevelPipeline) -> &ComputePipeline {
+        &self.0[which as usize]
     }
 }
 
@@ -132,12 +169,19 @@ mod tests {
 
     #[test]
     fn a_paired_pyramid_builds_level_zero_in_level_ones_dispatch() {
+        use LevelPipeline::*;
+        let plan = |paired: bool, levels: u32| (0..levels).map(|k| LevelPipeline::for_level(paired, k, levels)).collect::<Vec<_>>();
         // Plain: every level its own dispatch, level 0 with the level-0 pipeline.
-        assert_eq!((0..3).map(|k| level_pipeline(false, k, 3)).collect::<Vec<_>>(), [Some(0), Some(1), Some(1)]);
+        assert_eq!(plan(false, 3), [Some(PlainLevelZero), Some(Plain), Some(Plain)]);
         // Paired, several levels: no level-0 dispatch, level 1 with the folding pipeline.
-        assert_eq!((0..4).map(|k| level_pipeline(true, k, 4)).collect::<Vec<_>>(), [None, Some(4), Some(3), Some(3)]);
+        assert_eq!(plan(true, 4), [None, Some(PairedLevelOneFoldingZero), Some(Paired), Some(Paired)]);
         // Paired, one level (a 1 x 1 image): level 0 keeps its dispatch.
-        assert_eq!(level_pipeline(true, 0, 1), Some(2));
+        assert_eq!(plan(true, 1), [Some(PairedLevelZero)]);
+        // Each pipeline is specialized as its name says, and no two alike.
+        let constants: Vec<[u32; 3]> = LevelPipeline::ALL.iter().map(|k| k.constants()).collect();
+        assert_eq!(constants, [[1, 0, 0], [0, 0, 0], [1, 1, 0], [0, 1, 0], [0, 1, 1]]);
+        // `Pipelines::get` indexes by the declaration order that ALL follows.
+        assert!(LevelPipeline::ALL.iter().enumerate().all(|(i, &k)| k as usize == i));
     }
 
     #[test]
