@@ -11,7 +11,9 @@ use dofray_tests::*;
 
 fn layered(w: u32, h: u32, n: u32, bounces: u32) -> RenderSettings {
     let mut s = RenderSettings { tracer: Tracer::Layered, bounces, ..settings(w, h, n) };
-    s.secondary = SecondarySettings { image_size: 128, ..SecondarySettings::default() };
+    // Every first-bounce cluster imaged, as the later bounces' are (at these sizes the default
+    // would trace most of their few rays against the BVH).
+    s.secondary = SecondarySettings { image_size: 128, image_ray_ratio: 0.0, ..SecondarySettings::default() };
     s
 }
 

@@ -11,9 +11,11 @@ use dofray_engine::{Glass, RenderSettings, SecondarySettings, Tracer};
 use dofray_tests::*;
 
 fn settings(w: u32, h: u32, n: u32) -> RenderSettings {
-    // The first bounce's stage: later bounces are tests/layered_bounces.rs's.
+    // The first bounce's stage: later bounces are tests/layered_bounces.rs's. Every cluster
+    // imaged (these tests are of the cluster images; at these sizes the default would trace
+    // most clusters' few rays against the BVH): `image_ray_ratio` has its own test below.
     let mut s = RenderSettings { width: w, height: h, lens_samples: n, tracer: Tracer::Layered, bounces: 1, ..RenderSettings::default() };
-    s.secondary = SecondarySettings { image_size: 128, ..SecondarySettings::default() };
+    s.secondary = SecondarySettings { image_size: 128, image_ray_ratio: 0.0, ..SecondarySettings::default() };
     s.secondary.clusters.target_clusters = 6;
     s
 }
@@ -374,8 +376,69 @@ fn every_polyhedron_sends_each_specular_ray_through_one_cluster() {
         let p = psnr(&f, &reference);
         eprintln!("{poly:?}: {} clusters, {} rays of {} sent, {} outside their frustum, PSNR {p:.2} dB", sec.clusters.len(), st.rays, st.first_bounce_rays, st.outside_frustum);
         assert!(st.rays > 0 && st.rays == st.first_bounce_rays, "{poly:?}: {} rays traced of {} sent", st.rays, st.first_bounce_rays);
-        assert_eq!(st.unowned, 0, "{poly:?}");
+        assert_eq!(st.bvh_rays, 0, "{poly:?}: every cluster is imaged here");
         assert!(st.outside_frustum * 100 < st.rays, "{poly:?}: {} of {} rays outside their cluster's frustum", st.outside_frustum, st.rays);
         assert!(p > 28.0, "{poly:?}: PSNR {p:.2} dB against the reference");
     }
+}
+
+#[test]
+fn clusters_with_too_few_rays_for_an_image_are_traced_against_the_bvh() {
+    // `SecondarySettings::image_ray_ratio`: a cluster whose marked pixels can send fewer rays
+    // than the ratio times its image's pixels gets no image, and its rays go through the BVH as
+    // the reference tracer's do. Ratio 0 images every cluster, a huge ratio none, and one in
+    // between decides cluster by cluster by that rule. The spawn is the same either way (the
+    // same rays), and a ray traced exactly cannot take the frame away from the reference.
+    let scene = load("teapot_mirror.toml");
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let s = settings(96, 72, 4);
+    let with_ratio = |ratio: f32| {
+        let mut t = s.clone();
+        t.secondary.image_ray_ratio = ratio;
+        t
+    };
+    let reference = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..s.clone() }, None).unwrap();
+    let imaged = e.render(&scene.camera, &with_ratio(0.0), None).unwrap();
+    let traced = e.render(&scene.camera, &with_ratio(1e6), None).unwrap();
+    let (si, st) = (imaged.secondary.as_ref().unwrap(), traced.secondary.as_ref().unwrap());
+    let marked = &si.stats.marked_pixels;
+    let used: Vec<usize> = (0..si.per_cluster.len()).filter(|&c| marked[c] > 0).collect();
+    assert!(used.len() >= 2, "the test needs two clusters with rays: {marked:?}");
+
+    assert_eq!(si.stats.bvh_rays, 0);
+    for &c in &used {
+        assert!(!si.per_cluster[c].bvh && si.per_cluster[c].triangles > 0, "ratio 0: cluster {c} not imaged: {:?}", si.per_cluster[c]);
+    }
+    assert!(st.stats.rays > 0);
+    assert_eq!((st.stats.rays, st.stats.bvh_rays), (si.stats.rays, si.stats.rays), "every ray, and the same rays, through the BVH");
+    assert_eq!((st.stats.walk_steps, st.stats.pyramid_reads, st.stats.texels_read), (0, 0, 0), "a cluster image was walked");
+    for &c in &used {
+        assert!(st.per_cluster[c].bvh && st.per_cluster[c].triangles == 0 && st.per_cluster[c].build_ms == 0.0, "cluster {c} was imaged: {:?}", st.per_cluster[c]);
+    }
+    assert!(!traced.timings.iter().any(|t| t.name.starts_with("secondary/layers")), "a huge ratio still built cluster images");
+    let (pi, pt) = (psnr(&imaged, &reference), psnr(&traced, &reference));
+    eprintln!("teapot 96x72: PSNR {pi:.2} dB imaged, {pt:.2} dB through the BVH");
+    assert!(pt >= pi - 0.05, "the BVH's exact rays moved the frame away from the reference: {pt:.2} against {pi:.2} dB");
+
+    // Between: the clusters of at most the median's marked pixels go through the BVH.
+    let size = s.secondary.image_size as f32;
+    let mut counts: Vec<u32> = used.iter().map(|&c| marked[c]).collect();
+    counts.sort_unstable();
+    let median = counts[(counts.len() - 1) / 2];
+    assert!(median < *counts.last().unwrap(), "every cluster has as many marked pixels: {counts:?}");
+    let ratio = (median as f32 * s.lens_samples as f32 + 0.5) / (size * size);
+    let mixed = e.render(&scene.camera, &with_ratio(ratio), None).unwrap();
+    let sm = mixed.secondary.as_ref().unwrap();
+    let mut bvh_clusters = 0;
+    for &c in &used {
+        let below = (marked[c] as f32 * s.lens_samples as f32) < ratio * size * size;
+        assert_eq!(sm.per_cluster[c].bvh, below, "cluster {c}: {} marked pixels, ratio {ratio}", marked[c]);
+        assert_eq!(sm.per_cluster[c].triangles > 0, !below, "cluster {c}: imaged or not: {:?}", sm.per_cluster[c]);
+        bvh_clusters += below as usize;
+    }
+    assert!(bvh_clusters > 0 && bvh_clusters < used.len());
+    assert!(sm.stats.bvh_rays > 0 && sm.stats.bvh_rays < sm.stats.rays, "{:?}", sm.stats);
+    assert_eq!(sm.stats.rays, si.stats.rays);
+    assert_silent(&e);
 }

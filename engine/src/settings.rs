@@ -110,6 +110,10 @@ fn default_later_image_size() -> u32 {
     256
 }
 
+fn default_image_ray_ratio() -> f32 {
+    1.0
+}
+
 fn default_bounce_rays() -> u32 {
     1 << 20
 }
@@ -206,6 +210,15 @@ pub struct SecondarySettings {
     /// hits either way.
     #[serde(default = "default_true")]
     pub split_specular: bool,
+    /// A cluster of the first bounce gets its layered image only if its marked pixels can send
+    /// at least this many secondary rays per pixel of that image (marked pixels x lens samples
+    /// x rays a hit sends, against `image_size` squared); the rays of a cluster below it are
+    /// traced against the scene's BVH instead, as the reference tracer traces them. Building an
+    /// image costs a pass over the scene's triangles and work per pixel whatever it serves: a
+    /// cluster of fewer rays than its image has pixels costs more to image than it saves.
+    /// 0: every cluster is imaged (the paper's method throughout).
+    #[serde(default = "default_image_ray_ratio")]
+    pub image_ray_ratio: f32,
 }
 
 impl Default for SecondarySettings {
@@ -225,6 +238,7 @@ impl Default for SecondarySettings {
             cull_surface: true,
             cull_normal_cone: true,
             split_specular: true,
+            image_ray_ratio: default_image_ray_ratio(),
         }
     }
 }
@@ -405,6 +419,9 @@ impl RenderSettings {
         if !(16..=4096).contains(&sec.image_size) {
             return Err(Error::Settings(format!("cluster image size {} must be between 16 and 4096", sec.image_size)));
         }
+        if !(sec.image_ray_ratio >= 0.0 && sec.image_ray_ratio <= 1e6) {
+            return Err(Error::Settings(format!("image ray ratio {} must be between 0 and 1e6", sec.image_ray_ratio)));
+        }
         if !(16..=4096).contains(&sec.later_image_size) {
             return Err(Error::Settings(format!("later bounces' cluster image size {} must be between 16 and 4096", sec.later_image_size)));
         }
@@ -572,5 +589,19 @@ mod tests {
         assert!(matches!(s.validate(), Err(Error::Settings(_))));
         s.layered.nbuffer_levels = 16;
         assert!(s.validate().is_ok());
+    }
+
+    #[test]
+    fn image_ray_ratios_are_checked() {
+        let mut s = RenderSettings::default();
+        assert_eq!(s.secondary.image_ray_ratio, 1.0);
+        for bad in [-1.0, f32::NAN, f32::INFINITY, 2e6] {
+            s.secondary.image_ray_ratio = bad;
+            assert!(matches!(s.validate(), Err(Error::Settings(_))), "{bad}");
+        }
+        for good in [0.0, 0.5, 1e6] {
+            s.secondary.image_ray_ratio = good;
+            assert!(s.validate().is_ok(), "{good}");
+        }
     }
 }

@@ -46,7 +46,8 @@ layout(set = 2, binding = 5, rgba32ui) uniform readonly uimageBuffer cluster_pyr
 
 // The secondary rays' counters in `sstats` (common/marks.glsl): [0] rays, [1] hits, [2] misses,
 // [3] rays outside the frustum, [4] steps of their walks (pyramid blocks, or pixels of the unit
-// walk), [5] unused, [6] pixels whose layers were tested, [7] layer texels read, [8] exact
+// walk), [5] rays traced against the BVH (secondary/trace.comp's BVH_RAYS), [6] pixels whose
+// layers were tested, [7] layer texels read, [8] exact
 // triangle tests, [9] pyramid texels read, [10] later bounces' radiance that was not
 // finite (add_deep), [11] the first bounce's rays (counted by primary/trace.comp).
 

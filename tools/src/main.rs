@@ -153,6 +153,11 @@ struct RenderArgs {
     /// Secondary stage: side of the cluster images of the bounces past the first.
     #[arg(long, default_value_t = SecondarySettings::default().later_image_size)]
     later_cluster_size: u32,
+    /// Secondary stage: a cluster whose marked pixels can send fewer secondary rays than this
+    /// many per pixel of its layered image traces them against the scene's BVH instead of
+    /// building the image (0: every cluster is imaged, the paper's method throughout).
+    #[arg(long, default_value_t = SecondarySettings::default().image_ray_ratio)]
+    image_ray_ratio: f32,
     /// Secondary stage: clusters in all (1 to 3 a face).
     #[arg(long, default_value_t = SecondarySettings::default().clusters.target_clusters)]
     clusters: u32,
@@ -301,6 +306,7 @@ fn render(args: RenderArgs) -> CliResult {
                 image_size: args.cluster_size,
                 later_image_size: args.later_cluster_size,
                 bounce_rays: args.bounce_rays,
+                image_ray_ratio: args.image_ray_ratio,
                 cull_near: culls.contains(&CullArg::Near),
                 cull_surface: culls.contains(&CullArg::Surface),
                 cull_normal_cone: culls.contains(&CullArg::Cone),
@@ -383,19 +389,25 @@ fn render(args: RenderArgs) -> CliResult {
         // Each cluster re-traces the lens rays of the pixels marked for it: their sum over the
         // clusters is what the secondary stage's re-tracing costs, in frames of marked pixels.
         let marked: u64 = s.stats.marked_pixels.iter().map(|&m| m as u64).sum();
+        // The walks' counters are over the rays that walked a cluster image.
+        let walked = s.stats.rays.saturating_sub(s.stats.bvh_rays).max(1) as f64;
         println!(
-            "  marked pixels: {marked} over the clusters ({:.2} re-traces per pixel of the frame); a secondary ray: {:.1} walk steps, {:.1} pixels tested, {:.1} texels read, {:.1} triangle tests, {:.1} pyramid reads",
+            "  marked pixels: {marked} over the clusters ({:.2} re-traces per pixel of the frame); a secondary ray through a cluster image: {:.1} walk steps, {:.1} pixels tested, {:.1} texels read, {:.1} triangle tests, {:.1} pyramid reads",
             marked as f64 / (frame.width as f64 * frame.height as f64),
-            s.stats.walk_steps as f64 / s.stats.rays.max(1) as f64,
-            s.stats.pixel_tests as f64 / s.stats.rays.max(1) as f64,
-            s.stats.texels_read as f64 / s.stats.rays.max(1) as f64,
-            s.stats.triangle_tests as f64 / s.stats.rays.max(1) as f64,
-            s.stats.pyramid_reads as f64 / s.stats.rays.max(1) as f64
+            s.stats.walk_steps as f64 / walked,
+            s.stats.pixel_tests as f64 / walked,
+            s.stats.texels_read as f64 / walked,
+            s.stats.triangle_tests as f64 / walked,
+            s.stats.pyramid_reads as f64 / walked
         );
+        let bvh_clusters = s.per_cluster.iter().filter(|w| w.bvh).count();
+        if bvh_clusters > 0 {
+            println!("  {} rays of {bvh_clusters} clusters traced against the BVH (fewer than --image-ray-ratio rays a pixel of their image)", s.stats.bvh_rays);
+        }
         for (i, (w, info)) in s.per_cluster.iter().zip(&s.clusters).enumerate() {
             println!(
-                "    cluster {i:>2}: {:>6} members, {:>7} triangles set up, {:>8} fragments, {:>7} texels kept; build {:>7.2} ms, trace {:>8.2} ms",
-                info.members, w.triangles, w.fragments, w.layer_texels, w.build_ms, w.trace_ms
+                "    cluster {i:>2}: {:>6} members, {:>7} triangles set up, {:>8} fragments, {:>7} texels kept; build {:>7.2} ms, trace {:>8.2} ms{}",
+                info.members, w.triangles, w.fragments, w.layer_texels, w.build_ms, w.trace_ms, if w.bvh { " (BVH)" } else { "" }
             );
         }
         for b in &s.later_bounces {

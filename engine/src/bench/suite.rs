@@ -153,7 +153,8 @@ fn layered_case(scene: &Path, size: (u32, u32), spp: u32, layered: LayeredSettin
 
 impl Suite {
     /// `--quick`: 160x120, 16 lens samples; per scene the reference and the whole layered frame
-    /// (cluster images of 128x128, 8 clusters), and with every surface diffuse (primary rays
+    /// (cluster images of 128x128, 8 clusters; also with every cluster imaged, the paper's
+    /// method throughout), and with every surface diffuse (primary rays
     /// alone) both tracers and the layered tracer with 1 and 16 lens sectors, no footprint
     /// narrowing, 2 and 8 layers and the depth hit test. A few minutes on lavapipe with 2 cores.
     pub fn quick(scenes: &[PathBuf]) -> Suite {
@@ -168,6 +169,9 @@ impl Suite {
         for s in scenes {
             cases.push(Case { headline: true, ..reference_case(s, size, spp, false) });
             cases.push(Case { headline: true, secondary: quick_secondary.clone(), ..layered_case(s, size, spp, d.clone(), false) });
+            // The paper's method throughout: every cluster imaged, however few its rays.
+            let every_image = SecondarySettings { image_ray_ratio: 0.0, ..quick_secondary.clone() };
+            cases.push(Case { label: "layered image-ray-ratio=0".into(), secondary: every_image, ..layered_case(s, size, spp, d.clone(), false) });
             for v in [
                 LayeredSettings { sectors: 1, ..d.clone() },
                 LayeredSettings { sectors: 16, ..d.clone() },
@@ -250,13 +254,16 @@ impl Suite {
 
     /// `--preset secondary`: issue 4's measurements of the whole frame (reflections and
     /// refractions) at `size` with `spp` lens samples (the paper's 800x600 and 100 by default):
-    /// reference and layered on `scenes`, and on the first scene the paper's Table 1
+    /// reference and layered on `scenes` (and layered with every cluster imaged, the sweeps'
+    /// base), and on the first scene the paper's Table 1
     /// (hexahedron/dodecahedron, 6 to 31 clusters), Fig. 6 (virtual-view fov 60 to 120 degrees,
     /// cluster images 256 to 1024 pixels square), the secondary stage off (Lee et al.'s
     /// environment-only reflections) and the culls off; on scenes with glass, both tracers in the
     /// Fresnel mode as well.
     pub fn secondary(scenes: &[PathBuf], size: (u32, u32), spp: u32) -> Suite {
-        let d = SecondarySettings::default();
+        // The sweeps are of the cluster images: every cluster imaged (`image_ray_ratio` 0), as
+        // in the paper, beside the default frame (whose clusters of few rays go through the BVH).
+        let d = SecondarySettings { image_ray_ratio: 0.0, ..SecondarySettings::default() };
         let mut cases = Vec::new();
         let layered = |label: &str, s: &Path, secondary: SecondarySettings, headline: bool| Case {
             secondary,
@@ -265,7 +272,8 @@ impl Suite {
         };
         for (i, s) in scenes.iter().enumerate() {
             cases.push(Case { headline: true, ..reference_case(s, size, spp, false) });
-            cases.push(layered("layered", s, d.clone(), true));
+            cases.push(layered("layered", s, SecondarySettings::default(), true));
+            cases.push(layered("layered image-ray-ratio=0", s, d.clone(), false));
             // Skipped by the runner on scenes without glass.
             cases.push(Case { glass: Glass::Fresnel, ..Case::new("reference glass=fresnel", s, size, spp, Tracer::Reference) });
             cases.push(Case { glass: Glass::Fresnel, ..layered("layered glass=fresnel", s, d.clone(), false) });

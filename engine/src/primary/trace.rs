@@ -162,6 +162,10 @@ pub struct LensVariant {
     /// The `POLY_*` code of the polyhedron the frame's clusters are binned by
     /// (`POLYHEDRON_PIPELINE`), so that `assign_cluster` carries the code of that one alone.
     pub polyhedron: u32,
+    /// `secondary/trace` traces its rays against the scene's BVH instead of the cluster's
+    /// layered image (`BVH_RAYS`: a cluster with too few rays to pay for its image,
+    /// `SecondarySettings::image_ray_ratio`); false in every other pass.
+    pub bvh_rays: bool,
 }
 
 impl LensVariant {
@@ -181,17 +185,18 @@ impl LensVariant {
             shade_texels: settings.layered.shade_texels > 0,
             cluster_pow2: settings.secondary.image_size.is_power_of_two() && settings.secondary.later_image_size.is_power_of_two(),
             polyhedron: settings.secondary.clusters.polyhedron.code(),
+            bvh_rays: false,
         }
     }
 
-    /// The values of constant_id 0 to 12.
-    pub fn constants(&self) -> [u32; 13] {
+    /// The values of constant_id 0 to 13.
+    pub fn constants(&self) -> [u32; 14] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron, self.bvh_rays as u32]
     }
 }
 

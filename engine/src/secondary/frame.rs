@@ -53,6 +53,9 @@ pub struct ClusterWork {
     pub build_ms: f64,
     /// GPU time of its `secondary/trace` submissions, ms.
     pub trace_ms: f64,
+    /// Its rays were traced against the scene's BVH and it had no image
+    /// (`SecondarySettings::image_ray_ratio`).
+    pub bvh: bool,
 }
 
 /// The secondary stage's pipelines.
@@ -256,6 +259,7 @@ impl SecondaryPasses {
             cluster_narrowing: sec.narrowing_iterations,
             ..ClusterTraceParams::default()
         };
+        let image_pixels = f64::from(image.width) * f64::from(image.height);
 
         let scene = gpu.scene.ok_or_else(|| crate::error::Error::Usage("no scene: call set_scene first".into()))?;
         // The camera's depth bounds are gone by now (the layers stand in for them): the
@@ -265,6 +269,7 @@ impl SecondaryPasses {
         for v in [&mut self.marked, &mut self.spawn, &mut self.trace, &mut self.gather] {
             v.ensure(ctx, variant)?;
         }
+        let bvh_variant = LensVariant { bvh_rays: true, ..variant };
         // Marked pixels per cluster, to size each cluster's batches by the pixels it traces.
         let counted = frame.read(gpu)?;
         let marked = counted.marked_pixels;
@@ -284,11 +289,28 @@ impl SecondaryPasses {
                 frame.per_cluster.push(ClusterWork::default());
                 continue;
             }
-            let mut work = self.build_cluster_image(gpu, primary, frame, BounceImage::First, c, info, settings, timings)?;
+            // The most rays its marked pixels can send over the frame's lens samples (not this
+            // call's range, so that a frame rendered in parts chooses as a whole one does);
+            // below `image_ray_ratio` rays a pixel of its image, the image would cost more than
+            // the rays it serves, and they are traced against the BVH.
+            let most_rays = count * u64::from(n) * u64::from(rays);
+            let bvh = (most_rays as f64) < f64::from(sec.image_ray_ratio) * image_pixels;
+            let mut work = if bvh {
+                self.trace.ensure(ctx, bvh_variant)?;
+                // The previous cluster's submissions are done: its sets can go (a build
+                // resets the arena itself).
+                self.arena.reset()?;
+                ClusterWork { bvh: true, ..ClusterWork::default() }
+            } else {
+                self.build_cluster_image(gpu, primary, frame, BounceImage::First, c, info, settings, timings)?
+            };
             // The batches' buffers come after the build's are gone and go before the next
             // build, so that the two sets never add up.
             frame.allocate_batch(gpu, most, capacity)?;
-            let passes = [&self.marked, &self.spawn, &self.trace, &self.gather].map(|v| v.get(variant).expect("built before the clusters"));
+            let mut passes = [&self.marked, &self.spawn, &self.trace, &self.gather].map(|v| v.get(variant).expect("built before the clusters"));
+            if bvh {
+                passes[2] = self.trace.get(bvh_variant).expect("built above");
+            }
             let set2 = frame.batch_set();
             // One layout serves the four passes: sets bound for one bind for all.
             let sets = [

@@ -176,8 +176,9 @@ pub struct SecondaryStats {
     pub triangle_tests: u64,
     /// Depth-pyramid texels read (narrowing and walks).
     pub pyramid_reads: u64,
-    /// Specular hits of lens rays that no cluster owns (none exist in the frame).
-    pub unowned: u64,
+    /// Secondary rays traced against the scene's BVH, not a cluster image (those of the
+    /// clusters below `SecondarySettings::image_ray_ratio`).
+    pub bvh_rays: u64,
     /// Later bounces' radiance that was not finite (dropped).
     pub nonfinite_bounces: u64,
     /// Secondary rays the primary trace's specular hits send (the first bounce's).
@@ -195,7 +196,7 @@ impl SecondaryStats {
             misses: w[2] as u64,
             outside_frustum: w[3] as u64,
             walk_steps: w[4] as u64,
-            unowned: w[5] as u64,
+            bvh_rays: w[5] as u64,
             pixel_tests: w[6] as u64,
             texels_read: w[7] as u64,
             triangle_tests: w[8] as u64,
