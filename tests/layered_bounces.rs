@@ -216,3 +216,38 @@ fn a_queue_too_small_for_one_lens_sample_is_a_settings_error() {
     assert_eq!(e.render(&scene.camera, &s, None).unwrap().parts, 1);
     assert_silent(&e);
 }
+
+#[test]
+fn first_bounce_rays_through_the_bvh_send_the_later_bounces_theirs() {
+    // A first-bounce cluster below `SecondarySettings::image_ray_ratio` traces its rays against
+    // the BVH (secondary/trace.comp's BVH_RAYS); a glass hit there must still queue the rays of
+    // the next bounce, which the later bounces image and trace as before. Every first-bounce
+    // cluster through the BVH against every one imaged, at three bounces: later bounces in
+    // both, and the frame as close to the reference.
+    let scene = bundled("glass_spheres.toml");
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let imaged = RenderSettings { pixel_filter: dofray_engine::PixelFilter::Box, ..layered(64, 48, 4, 3) };
+    let mut traced = imaged.clone();
+    traced.secondary.image_ray_ratio = 1e6;
+    let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, ..imaged.clone() }, None).unwrap();
+    let a = e.render(&scene.camera, &imaged, None).unwrap();
+    let b = e.render(&scene.camera, &traced, None).unwrap();
+    assert_silent(&e);
+    let (sa, sb) = (a.secondary.as_ref().unwrap(), b.secondary.as_ref().unwrap());
+    assert_eq!(sa.stats.bvh_rays, 0);
+    let later = |l: &[dofray_engine::secondary::bounces::BounceReport]| l.iter().map(|b| b.rays).collect::<Vec<u32>>();
+    let (la, lb) = (later(&sa.later_bounces), later(&sb.later_bounces));
+    eprintln!("first bounce {} rays, {} through the BVH; later bounces' rays: {la:?} imaged, {lb:?} through the BVH", sb.stats.rays, sb.stats.bvh_rays);
+    // The counters' rays are every bounce's; the first bounce's are those the primary trace sent.
+    assert!(sb.stats.bvh_rays > 0 && sb.stats.bvh_rays == sb.stats.first_bounce_rays, "{:?}", sb.stats);
+    assert!(sb.per_cluster.iter().all(|w| w.triangles == 0), "a first-bounce cluster was imaged");
+    assert!(!sb.later_bounces.is_empty(), "no later bounce after the BVH's first");
+    // The counts differ (the exact first bounce meets glass where an image's approximation may
+    // not), but a glass hit must send its rays on from either.
+    assert!(la[0] > 0 && lb[0] > 0, "no second-bounce rays: {la:?} imaged, {lb:?} through the BVH");
+    assert_eq!(b.nonfinite_samples, 0);
+    let (pa, pb) = (psnr(&a, &r), psnr(&b, &r));
+    eprintln!("glass spheres, 3 bounces: {pa:.2} dB imaged, {pb:.2} dB first bounce through the BVH");
+    assert!(pb >= pa - 0.05, "{pb:.2} against {pa:.2} dB");
+}
