@@ -352,6 +352,15 @@ fn more_than_32_clusters_mark_their_pixels_in_two_words() {
     let (p_many, p_few) = (psnr(&f, &reference), psnr(&few, &reference));
     eprintln!("{clusters} clusters: {p_many:.2} dB; {} clusters: {p_few:.2} dB", few.secondary.as_ref().unwrap().clusters.len());
     assert!(p_many > p_few - 1.5, "{clusters} clusters: {p_many:.2} dB against the reference, {p_few:.2} dB with few");
+    // Every cluster through the BVH in one group: the group's mask takes two words as well,
+    // and its batches trace every ray, those of clusters 32 and up too.
+    let all_bvh = RenderSettings { secondary: dofray_engine::SecondarySettings { image_ray_ratio: 1e6, ..many.secondary.clone() }, ..many.clone() };
+    let g = e.render(&scene.camera, &all_bvh, None).unwrap();
+    assert_silent(&e);
+    let (sf, sg) = (&f.secondary.as_ref().unwrap().stats, &g.secondary.as_ref().unwrap().stats);
+    let high: u32 = sg.marked_pixels[32..].iter().sum();
+    assert!(high > 0, "no pixel marked for a cluster past 31");
+    assert_eq!((sg.rays, sg.bvh_rays), (sf.rays, sf.rays), "the group's batches missed rays");
 }
 
 #[test]
@@ -417,6 +426,10 @@ fn clusters_with_too_few_rays_for_an_image_are_traced_against_the_bvh() {
         assert!(st.per_cluster[c].bvh && st.per_cluster[c].triangles == 0 && st.per_cluster[c].build_ms == 0.0, "cluster {c} was imaged: {:?}", st.per_cluster[c]);
     }
     assert!(!traced.timings.iter().any(|t| t.name.starts_with("secondary/layers")), "a huge ratio still built cluster images");
+    // The clusters without an image are traced together: their marked pixels are listed once.
+    let runs = |f: &dofray_engine::Frame, name: &str| f.timings.iter().find(|t| t.name == name).map(|t| t.count).unwrap_or(0);
+    assert_eq!(runs(&traced, "secondary/marked_pixels"), 1, "the BVH's clusters listed their pixels apart");
+    assert_eq!(runs(&imaged, "secondary/marked_pixels") as usize, used.len());
     let (pi, pt) = (psnr(&imaged, &reference), psnr(&traced, &reference));
     eprintln!("teapot 96x72: PSNR {pi:.2} dB imaged, {pt:.2} dB through the BVH");
     assert!(pt >= pi - 0.05, "the BVH's exact rays moved the frame away from the reference: {pt:.2} against {pi:.2} dB");
@@ -440,5 +453,7 @@ fn clusters_with_too_few_rays_for_an_image_are_traced_against_the_bvh() {
     assert!(bvh_clusters > 0 && bvh_clusters < used.len());
     assert!(sm.stats.bvh_rays > 0 && sm.stats.bvh_rays < sm.stats.rays, "{:?}", sm.stats);
     assert_eq!(sm.stats.rays, si.stats.rays);
+    assert_eq!(runs(&mixed, "secondary/marked_pixels") as usize, used.len() - bvh_clusters + 1);
+    assert!(sm.bvh_ms > 0.0 && sm.per_cluster.iter().filter(|w| w.bvh).all(|w| w.trace_ms == 0.0));
     assert_silent(&e);
 }

@@ -29,7 +29,9 @@
     uint cluster_narrowing; /* footprint narrowing iterations of a secondary ray */ \
     uint bounce;          /* specular interactions the traced rays have taken (1: the first) */ \
     uint bounces;         /* RenderSettings::bounces */ \
-    uint next_capacity;   /* rays next_rays holds */
+    uint next_capacity;   /* rays next_rays holds */ \
+    uint group_lo;        /* a batch of the BVH's: the clusters it serves, bits 0-31 */ \
+    uint group_hi;        /* and 32-63; both 0: it serves `cluster` alone */
 
 #extension GL_EXT_shader_atomic_int64 : require
 
@@ -99,6 +101,24 @@ layout(std430, set = 2, binding = 9) buffer NextRays {
 layout(std430, set = 2, binding = 10) buffer DeepAccum { uint64_t deep_accum[]; };
 layout(std430, set = 2, binding = 11) readonly buffer BouncePoints { vec4 bounce_points[]; };
 layout(constant_id = 8) const bool MULTI_BOUNCE = false;
+
+// Whether the batch serves cluster c: `params.cluster` alone, or for the clusters whose rays are
+// traced against the BVH together (secondary/trace.comp's BVH_RAYS, engine/src/secondary/
+// frame.rs) every cluster of the group.
+bool batch_serves(uint c) {
+    if (params.group_lo == 0u && params.group_hi == 0u) return c == params.cluster;
+    if (c >= 64u) return false;
+    return ((c < 32u ? params.group_lo >> c : params.group_hi >> (c - 32u)) & 1u) != 0u;
+}
+
+// Whether output pixel `index` is marked for a cluster the batch serves.
+bool batch_marked(uint index) {
+    if (params.group_lo == 0u && params.group_hi == 0u) return marked_for(index, params.cluster);
+    uint w = mark_words();
+    uint m = marks[w * index] & params.group_lo;
+    if (w > 1u) m |= marks[w * index + 1u] & params.group_hi;
+    return m != 0u;
+}
 
 // Slot of ray k of sample s of the i-th marked pixel of the batch.
 uint ray_slot(uint i, uint s, uint k) {

@@ -1,7 +1,7 @@
 #version 460
 // Pass `secondary/marked_pixels`: the list of the pixels that the primary trace marked for
 // cluster `params.cluster` (a lens ray of theirs meets a specular surface that the cluster
-// owns), for the cluster's ray batches (secondary/spawn.comp and gather.comp), which then run
+// owns), or for any cluster of the batch's group (batch_marked), for the cluster's ray batches (secondary/spawn.comp and gather.comp), which then run
 // on those pixels alone. The order of the list varies from run to run; what a pixel adds does
 // not depend on its place in it. Recorded by engine/src/secondary/trace.rs.
 #extension GL_GOOGLE_include_directive : require
@@ -15,8 +15,7 @@ void main() {
     uvec2 pixel = gl_GlobalInvocationID.xy;
     if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) return;
     uint index = pixel.y * scene.image.x + pixel.x;
-    uint c = params.cluster;
-    if (marked_for(index, c)) {
+    if (batch_marked(index)) {
         uint k = atomicAdd(marked_pixels[0], 1u);
         marked_pixels[1u + k] = index;
     }

@@ -4,8 +4,9 @@
 // rays"). One invocation per marked pixel of the batch's range traces the pixel's lens samples
 // of the batch again through the camera's layers (storing 100 hits a pixel would not fit in
 // memory), from the primary trace's own footprint bounds, so that it finds the same hits; each
-// specular hit whose reflected or refracted ray this cluster owns queues that ray, with its
-// weight and its result slot, for secondary/trace.comp. Queuing the rays rather than tracing
+// specular hit whose reflected or refracted ray this cluster owns (or a cluster of the batch's
+// group, batch_serves) queues that ray, with its weight and its result slot, for
+// secondary/trace.comp. Queuing the rays rather than tracing
 // them here keeps every lane of the tracing pass busy: a marked pixel's samples mostly belong
 // to other clusters or none. Recorded by engine/src/secondary/trace.rs.
 #extension GL_GOOGLE_include_directive : require
@@ -22,7 +23,6 @@ void main() {
     uvec2 pixel = uvec2(index % scene.image.x, index / scene.image.x);
     uint tiles_x = (scene.image.x + LENS_TILE - 1u) / LENS_TILE;
     uint bounds = ((pixel.y / LENS_TILE) * tiles_x + pixel.x / LENS_TILE) * SECTORS;
-    uint c = params.cluster;
     // With up to four sectors, the tile's bounds are read once, not once a sample (a load at a
     // per-lane address is a loop over the lanes on lavapipe).
     vec2 b0 = tile_bound_buf[bounds], b1 = b0, b2 = b0, b3 = b0;
@@ -47,7 +47,7 @@ void main() {
         bool volume = m.kind == MATERIAL_REFRACTOR && (m.flags & MATERIAL_FLAG_THIN) == 0u && h.surface.front;
         for (uint k = 0u; k < ray_count(r); ++k) {
             vec3 d = ray_dir(r, k);
-            if (assign_cluster(h.surface.position, d) != c) continue;
+            if (!batch_serves(assign_cluster(h.surface.position, d))) continue;
             uint q = atomicAdd(queue_count, 1u);
             if (q < params.ray_capacity) {
                 queue[q] = QueuedRay(vec4(offset_origin(h.surface, ray_through(r, k)), uintBitsToFloat(ray_slot(i, s, k))), vec4(d, uintBitsToFloat(volume && ray_through(r, k) ? h.surface.material : NO_MEDIUM)), vec4(ray_weight(r, k, w), 0.0));

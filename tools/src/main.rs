@@ -402,7 +402,10 @@ fn render(args: RenderArgs) -> CliResult {
         );
         let bvh_clusters = s.per_cluster.iter().filter(|w| w.bvh).count();
         if bvh_clusters > 0 {
-            println!("  {} rays of {bvh_clusters} clusters traced against the BVH (fewer than --image-ray-ratio rays a pixel of their image)", s.stats.bvh_rays);
+            println!(
+                "  {} rays of {bvh_clusters} clusters traced against the BVH together (fewer than --image-ray-ratio rays a pixel of their image): {:.2} ms",
+                s.stats.bvh_rays, s.bvh_ms
+            );
         }
         for (i, (w, info)) in s.per_cluster.iter().zip(&s.clusters).enumerate() {
             println!(

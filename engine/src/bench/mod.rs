@@ -411,6 +411,7 @@ fn measure(engine: &mut Engine, cache: &mut ReferenceCache, ctx: &CaseContext, c
             "primary": last.trace_stats,
             "secondary": last.secondary.as_ref().map(|s| &s.stats),
             "per_cluster": last.secondary.as_ref().map(|s| &s.per_cluster),
+            "bvh_ms": last.secondary.as_ref().map(|s| s.bvh_ms),
         }));
     }
 

@@ -36,6 +36,9 @@ pub struct SecondaryReport {
     pub cluster_image_bytes: u64,
     /// What each cluster's layered image and trace cost, in cluster order.
     pub per_cluster: Vec<ClusterWork>,
+    /// GPU time of the batches that traced the rays of the clusters without an image
+    /// (`ClusterWork::bvh`) against the BVH, all of them together, ms.
+    pub bvh_ms: f64,
     /// What each bounce past the first did (paths of several bounces), in bounce order.
     pub later_bounces: Vec<super::bounces::BounceReport>,
 }
@@ -51,10 +54,11 @@ pub struct ClusterWork {
     pub layer_texels: u32,
     /// GPU time of building its layered image (raster, peeling, culls, depth bounds), ms.
     pub build_ms: f64,
-    /// GPU time of its `secondary/trace` submissions, ms.
+    /// GPU time of its ray batches, ms (0 for a cluster traced against the BVH: see
+    /// `SecondaryReport::bvh_ms`).
     pub trace_ms: f64,
-    /// Its rays were traced against the scene's BVH and it had no image
-    /// (`SecondarySettings::image_ray_ratio`).
+    /// Its rays were traced against the scene's BVH, with the other such clusters', and it had
+    /// no image (`SecondarySettings::image_ray_ratio`).
     pub bvh: bool,
 }
 
@@ -84,6 +88,8 @@ pub struct SecondaryFrame {
     /// The specular records' points and clusters, for cull 2 (`secondary/surface_points`).
     surface_points: Option<Buffer>,
     per_cluster: Vec<ClusterWork>,
+    /// GPU time of the batches of the clusters traced against the BVH, together, ms.
+    bvh_ms: f64,
     culls: CullStats,
     marks: Buffer,
     pub(super) stats: Buffer,
@@ -198,6 +204,7 @@ impl SecondaryPasses {
             classification,
             surface_points,
             per_cluster: Vec::new(),
+            bvh_ms: 0.0,
             culls: CullStats::default(),
             marks,
             stats,
@@ -282,91 +289,134 @@ impl SecondaryPasses {
             // on: the queue holds that many, up to `SecondarySettings::bounce_rays`.
             frame.allocate_next_queue(gpu, counted.first_bounce_rays * rays as u64, sec.bounce_rays)?;
         }
-        for (c, info) in frame.classification.clusters.clone().iter().enumerate() {
+        // The clusters whose marked pixels can send fewer rays than `image_ray_ratio` rays a
+        // pixel of their image get none: an image would cost more than the rays it serves.
+        // Their rays are traced against the BVH, all of them in one group of batches (each
+        // marked pixel re-traced once for all of them, a set of passes for all of them).
+        let clusters = frame.classification.clusters.clone();
+        // The most rays a cluster's marked pixels can send over the frame's lens samples (not
+        // this call's range, so that a frame rendered in parts chooses as a whole one does).
+        let through_bvh = |c: usize| {
             let count = marked.get(c).copied().unwrap_or(0) as u64;
-            if count == 0 {
-                // No lens ray reaches the cluster: its image would serve nothing.
-                frame.per_cluster.push(ClusterWork::default());
+            count > 0 && ((count * u64::from(n) * u64::from(rays)) as f64) < f64::from(sec.image_ray_ratio) * image_pixels
+        };
+        let mut group = [0u32; 2];
+        let mut group_marked = 0u64;
+        for c in (0..clusters.len()).filter(|&c| through_bvh(c)) {
+            group[c / 32] |= 1 << (c % 32);
+            group_marked += marked[c] as u64;
+        }
+        // A pixel marked for several of the group's clusters is listed once.
+        let group_marked = group_marked.min(u64::from(w) * u64::from(h));
+        let c_params = ClusterTraceParams {
+            ray_capacity: capacity,
+            bounce: 1,
+            bounces: settings.bounces,
+            next_capacity: frame.bounces.next_capacity,
+            ..params
+        };
+        let ranges = |count: u64| {
+            // A progressive frame's range of lens samples (`RenderSettings::lens_sample_range`).
+            strace::batches(count as u32, last - first, rays, capacity, settings.rays_per_submission)
+                .into_iter()
+                .map(|b| strace::Batch { samples: (b.samples.0 + first, b.samples.1 + first), ..b })
+                .collect::<Vec<_>>()
+        };
+        for (c, info) in clusters.iter().enumerate() {
+            let count = marked.get(c).copied().unwrap_or(0) as u64;
+            if count == 0 || through_bvh(c) {
+                // No lens ray reaches the cluster: its image would serve nothing; or its rays
+                // go through the BVH with the group's, below.
+                frame.per_cluster.push(ClusterWork { bvh: count > 0, ..ClusterWork::default() });
                 continue;
             }
-            // The most rays its marked pixels can send over the frame's lens samples (not this
-            // call's range, so that a frame rendered in parts chooses as a whole one does);
-            // below `image_ray_ratio` rays a pixel of its image, the image would cost more than
-            // the rays it serves, and they are traced against the BVH.
-            let most_rays = count * u64::from(n) * u64::from(rays);
-            let bvh = (most_rays as f64) < f64::from(sec.image_ray_ratio) * image_pixels;
-            let mut work = if bvh {
-                self.trace.ensure(ctx, bvh_variant)?;
-                // The previous cluster's submissions are done: its sets can go (a build
-                // resets the arena itself).
-                self.arena.reset()?;
-                ClusterWork { bvh: true, ..ClusterWork::default() }
-            } else {
-                self.build_cluster_image(gpu, primary, frame, BounceImage::First, c, info, settings, timings)?
-            };
+            let mut work = self.build_cluster_image(gpu, primary, frame, BounceImage::First, c, info, settings, timings)?;
             // The batches' buffers come after the build's are gone and go before the next
             // build, so that the two sets never add up.
             frame.allocate_batch(gpu, most, capacity)?;
-            let mut passes = [&self.marked, &self.spawn, &self.trace, &self.gather].map(|v| v.get(variant).expect("built before the clusters"));
-            if bvh {
-                passes[2] = self.trace.get(bvh_variant).expect("built above");
-            }
-            let set2 = frame.batch_set();
-            // One layout serves the four passes: sets bound for one bind for all.
-            let sets = [
-                self.arena.bind(passes[0], 0, scene_set_buffers)?,
-                self.arena.bind(passes[0], 1, camera_set)?,
-                self.arena.bind(passes[0], 2, &set2)?,
-            ];
-            let batch = frame.batch.as_ref().expect("allocated above");
-            let (list, queue, results, args) = (&batch.marked_pixels, &batch.queue, &batch.results, &batch.args);
-            let args_set = self.arena.bind(&self.dispatch_args, 0, &[queue.info(), args.info()])?;
-            let c_params = ClusterTraceParams {
-                cluster: c as u32,
-                ray_capacity: capacity,
-                bounce: 1,
-                bounces: settings.bounces,
-                next_capacity: frame.bounces.next_capacity,
-                ..params
-            };
-            // A progressive frame's range of lens samples (`RenderSettings::lens_sample_range`).
-            let ranged = strace::batches(count as u32, last - first, rays, capacity, settings.rays_per_submission)
-                .into_iter()
-                .map(|b| strace::Batch { samples: (b.samples.0 + first, b.samples.1 + first), ..b });
-            for (k, b) in ranged.enumerate() {
-                let p = ClusterTraceParams {
-                    lens: LayeredTraceParams { sample_begin: b.samples.0, sample_end: b.samples.1, ..c_params.lens },
-                    marked_begin: b.pixels.0,
-                    marked_end: b.pixels.1,
-                    ..c_params
-                };
-                let pixels = b.pixels.1 - b.pixels.0;
-                let slots = pixels as u64 * (b.samples.1 - b.samples.0) as u64 * rays as u64;
-                let mut rec = gpu.commands.begin(ctx)?;
-                if k == 0 {
-                    rec.fill_range(list.raw, 0, 4, 0);
-                    rec.barrier();
-                    rec.pass_without_barrier(strace::MARKED_PASS, passes[0], &sets, &c_params, Grid::Threads([w, h, 1]));
-                }
-                rec.fill_range(queue.raw, 0, strace::QUEUE_HEADER_BYTES, 0);
-                rec.fill_range(results.raw, 0, slots * strace::RESULT_BYTES, 0);
-                rec.barrier();
-                rec.pass(strace::SPAWN_PASS, passes[1], &sets, &p, Grid::Threads([pixels, 1, 1]));
-                // As many workgroups as rays were queued (word 0 of the queue).
-                crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, 0, capacity, 64, 0);
-                rec.pass(strace::TRACE_PASS, passes[2], &sets, &p, Grid::Indirect(args.raw, 0));
-                rec.pass_without_barrier(strace::GATHER_PASS, passes[3], &sets, &p, Grid::Threads([pixels, 1, 1]));
-                let t = gpu.commands.submit_and_wait(rec)?;
-                work.trace_ms += total_ms(&t);
-                merge_timings(timings, &t);
-            }
+            let p = ClusterTraceParams { cluster: c as u32, ..c_params };
+            work.trace_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, variant], p, &ranges(count), [w, h, rays], timings)?;
             frame.batch = None;
             frame.per_cluster.push(work);
+        }
+        if group != [0, 0] {
+            self.trace.ensure(ctx, bvh_variant)?;
+            // The last cluster's submissions are done: its sets can go (a build resets the
+            // arena itself).
+            self.arena.reset()?;
+            frame.allocate_batch(gpu, group_marked as u32, capacity)?;
+            let p = ClusterTraceParams { group, ..c_params };
+            frame.bvh_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, bvh_variant], p, &ranges(group_marked), [w, h, rays], timings)?;
+            frame.batch = None;
         }
         if variant.multi_bounce {
             self.later_bounces(gpu, primary, frame, scene_set_buffers, camera_set, params, variant, settings, timings)?;
         }
         Ok(())
+    }
+}
+
+impl SecondaryPasses {
+    /// Records and runs the ray batches of `p` (one cluster, or the group of the BVH's,
+    /// `ClusterTraceParams::group`) over `batches` of its marked pixels and samples, for a
+    /// frame of `width` x `height` whose specular hits send `rays` rays each at most: the list
+    /// of its marked pixels, then per batch spawn, trace and gather (`variant`'s pipelines, but
+    /// the trace's `trace_variant`: `bvh_rays` for the group). Returns their GPU time, ms.
+    #[allow(clippy::too_many_arguments)]
+    fn trace_batches(
+        &mut self,
+        gpu: &mut Gpu,
+        frame: &mut SecondaryFrame,
+        scene_set_buffers: &[vk::DescriptorBufferInfo],
+        camera_set: &[vk::DescriptorBufferInfo; 4],
+        [variant, trace_variant]: [LensVariant; 2],
+        p: ClusterTraceParams,
+        batches: &[strace::Batch],
+        [width, height, rays]: [u32; 3],
+        timings: &mut Vec<PassTiming>,
+    ) -> Result<f64> {
+        let ctx = gpu.ctx;
+        let mut passes = [&self.marked, &self.spawn, &self.trace, &self.gather].map(|v| v.get(variant).expect("built before the batches"));
+        passes[2] = self.trace.get(trace_variant).expect("built before the batches");
+        let set2 = frame.batch_set();
+        // One layout serves the four passes: sets bound for one bind for all.
+        let sets = [
+            self.arena.bind(passes[0], 0, scene_set_buffers)?,
+            self.arena.bind(passes[0], 1, camera_set)?,
+            self.arena.bind(passes[0], 2, &set2)?,
+        ];
+        let batch = frame.batch.as_ref().expect("allocated before the batches");
+        let (list, queue, results, args) = (&batch.marked_pixels, &batch.queue, &batch.results, &batch.args);
+        let args_set = self.arena.bind(&self.dispatch_args, 0, &[queue.info(), args.info()])?;
+        let mut ms = 0.0;
+        for (k, b) in batches.iter().enumerate() {
+            let bp = ClusterTraceParams {
+                lens: LayeredTraceParams { sample_begin: b.samples.0, sample_end: b.samples.1, ..p.lens },
+                marked_begin: b.pixels.0,
+                marked_end: b.pixels.1,
+                ..p
+            };
+            let pixels = b.pixels.1 - b.pixels.0;
+            let slots = pixels as u64 * (b.samples.1 - b.samples.0) as u64 * rays as u64;
+            let mut rec = gpu.commands.begin(ctx)?;
+            if k == 0 {
+                rec.fill_range(list.raw, 0, 4, 0);
+                rec.barrier();
+                rec.pass_without_barrier(strace::MARKED_PASS, passes[0], &sets, &p, Grid::Threads([width, height, 1]));
+            }
+            rec.fill_range(queue.raw, 0, strace::QUEUE_HEADER_BYTES, 0);
+            rec.fill_range(results.raw, 0, slots * strace::RESULT_BYTES, 0);
+            rec.barrier();
+            rec.pass(strace::SPAWN_PASS, passes[1], &sets, &bp, Grid::Threads([pixels, 1, 1]));
+            // As many workgroups as rays were queued (word 0 of the queue).
+            crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, 0, p.ray_capacity, 64, 0);
+            rec.pass(strace::TRACE_PASS, passes[2], &sets, &bp, Grid::Indirect(args.raw, 0));
+            rec.pass_without_barrier(strace::GATHER_PASS, passes[3], &sets, &bp, Grid::Threads([pixels, 1, 1]));
+            let t = gpu.commands.submit_and_wait(rec)?;
+            ms += total_ms(&t);
+            merge_timings(timings, &t);
+        }
+        Ok(ms)
     }
 }
 
@@ -576,6 +626,7 @@ impl SecondaryFrame {
             culls: self.culls,
             cluster_image_bytes: self.cluster_image.memory().iter().map(|(_, b)| b).sum(),
             per_cluster: self.per_cluster.clone(),
+            bvh_ms: self.bvh_ms,
             later_bounces: self.bounces.report.clone(),
         })
     }

@@ -49,6 +49,9 @@ pub struct ClusterTraceParams {
     pub bounces: u32,
     /// Rays the next bounce's queue holds (set 2, binding 9).
     pub next_capacity: u32,
+    /// The clusters a batch of the BVH's serves at once, bit c for cluster c (words 0 and 1:
+    /// clusters 0-31, 32-63); 0 and 0: the batch serves `cluster` alone.
+    pub group: [u32; 2],
 }
 
 /// Bindings of set 2 of the secondary passes: the marks' four (glsl/common/marks.glsl), then the
@@ -279,6 +282,8 @@ mod tests {
             ("bounce", off!(ClusterTraceParams, bounce) as u32),
             ("bounces", off!(ClusterTraceParams, bounces) as u32),
             ("next_capacity", off!(ClusterTraceParams, next_capacity) as u32),
+            ("group_lo", off!(ClusterTraceParams, group) as u32),
+            ("group_hi", off!(ClusterTraceParams, group) as u32 + 4),
         ];
         let got: Vec<(&str, u32)> = got.iter().map(|(n, o)| (n.as_str(), *o)).collect();
         assert_eq!(got, want);
