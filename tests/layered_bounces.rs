@@ -218,12 +218,13 @@ fn a_queue_too_small_for_one_lens_sample_is_a_settings_error() {
 }
 
 #[test]
-fn first_bounce_rays_through_the_bvh_send_the_later_bounces_theirs() {
-    // A first-bounce cluster below `SecondarySettings::image_ray_ratio` traces its rays against
-    // the BVH (secondary/trace.comp's BVH_RAYS); a glass hit there must still queue the rays of
-    // the next bounce, which the later bounces image and trace as before. Every first-bounce
-    // cluster through the BVH against every one imaged, at three bounces: later bounces in
-    // both, and the frame as close to the reference.
+fn rays_through_the_bvh_send_the_next_bounce_theirs_at_every_bounce() {
+    // A cluster below `SecondarySettings::image_ray_ratio`, at any bounce, traces its rays
+    // against the BVH (secondary/trace.comp and bounce_trace.comp's BVH_RAYS) in its bounce's
+    // group; a glass hit there must still queue the rays of the next bounce. Every cluster of
+    // every bounce through the BVH against every one imaged, at three bounces: the same
+    // bounces run, no image is built, every ray goes through the BVH, and the frame is at
+    // least as close to the reference.
     let scene = bundled("glass_spheres.toml");
     let mut e = engine();
     e.set_scene(&scene).unwrap();
@@ -235,19 +236,20 @@ fn first_bounce_rays_through_the_bvh_send_the_later_bounces_theirs() {
     let b = e.render(&scene.camera, &traced, None).unwrap();
     assert_silent(&e);
     let (sa, sb) = (a.secondary.as_ref().unwrap(), b.secondary.as_ref().unwrap());
-    assert_eq!(sa.stats.bvh_rays, 0);
-    let later = |l: &[dofray_engine::secondary::bounces::BounceReport]| l.iter().map(|b| b.rays).collect::<Vec<u32>>();
+    let later = |l: &[dofray_engine::secondary::bounces::BounceReport]| l.iter().map(|b| (b.rays, b.clusters, b.bvh_clusters)).collect::<Vec<_>>();
     let (la, lb) = (later(&sa.later_bounces), later(&sb.later_bounces));
-    eprintln!("first bounce {} rays, {} through the BVH; later bounces' rays: {la:?} imaged, {lb:?} through the BVH", sb.stats.rays, sb.stats.bvh_rays);
-    // The counters' rays are every bounce's; the first bounce's are those the primary trace sent.
-    assert!(sb.stats.bvh_rays > 0 && sb.stats.bvh_rays == sb.stats.first_bounce_rays, "{:?}", sb.stats);
+    eprintln!("{} rays, {} through the BVH; later bounces' (rays, imaged clusters, BVH clusters): {la:?} imaged, {lb:?} through the BVH", sb.stats.rays, sb.stats.bvh_rays);
+    assert_eq!(sa.stats.bvh_rays, 0);
+    assert!(la.iter().all(|&(_, _, bvh)| bvh == 0), "{la:?}");
+    assert!(sb.stats.rays > sb.stats.first_bounce_rays && sb.stats.bvh_rays == sb.stats.rays, "{:?}", sb.stats);
     assert!(sb.per_cluster.iter().all(|w| w.triangles == 0), "a first-bounce cluster was imaged");
-    assert!(!sb.later_bounces.is_empty(), "no later bounce after the BVH's first");
-    // The counts differ (the exact first bounce meets glass where an image's approximation may
-    // not), but a glass hit must send its rays on from either.
-    assert!(la[0] > 0 && lb[0] > 0, "no second-bounce rays: {la:?} imaged, {lb:?} through the BVH");
+    assert!(!b.timings.iter().any(|t| t.name.starts_with("secondary/layers")), "a cluster image was built");
+    // The counts differ (the exact bounces meet glass where an image's approximation may
+    // not), but each bounce's glass hits send their rays on, and every bounce is one group.
+    assert_eq!(la.len(), lb.len(), "{la:?} against {lb:?}");
+    assert!(lb.iter().all(|&(rays, imaged, bvh)| rays > 0 && imaged == 0 && bvh > 0), "{lb:?}");
     assert_eq!(b.nonfinite_samples, 0);
     let (pa, pb) = (psnr(&a, &r), psnr(&b, &r));
-    eprintln!("glass spheres, 3 bounces: {pa:.2} dB imaged, {pb:.2} dB first bounce through the BVH");
+    eprintln!("glass spheres, 3 bounces: {pa:.2} dB imaged, {pb:.2} dB through the BVH");
     assert!(pb >= pa - 0.05, "{pb:.2} against {pa:.2} dB");
 }

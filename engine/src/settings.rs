@@ -210,10 +210,11 @@ pub struct SecondarySettings {
     /// hits either way.
     #[serde(default = "default_true")]
     pub split_specular: bool,
-    /// A cluster of the first bounce gets its layered image only if its marked pixels can send
-    /// at least this many secondary rays per pixel of that image (marked pixels x lens samples
-    /// x rays a hit sends, against `image_size` squared); the rays of a cluster below it are
-    /// traced against the scene's BVH instead, as the reference tracer traces them. Building an
+    /// A cluster gets its layered image only if it can send at least this many secondary rays
+    /// per pixel of that image (at the first bounce its marked pixels x lens samples x rays a
+    /// hit sends, against `image_size` squared; at a later one its rays, against
+    /// `later_image_size` squared); the rays of the clusters below it are traced against the
+    /// scene's BVH instead, together, as the reference tracer traces them. Building an
     /// image costs a pass over the scene's triangles and work per pixel whatever it serves: a
     /// cluster of fewer rays than its image has pixels costs more to image than it saves.
     /// 0: every cluster is imaged (the paper's method throughout).

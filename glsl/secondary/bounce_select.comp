@@ -1,6 +1,7 @@
 #version 460
 // Pass `secondary/bounce_select`: the rays of a later bounce (engine/src/secondary/bounces.rs)
-// that the bounce's classification gave to cluster `params.cluster`, listed for
+// that the bounce's classification gave to cluster `params.cluster` (or to a cluster of the
+// batch's group, batch_serves), listed for
 // secondary/bounce_trace.comp so that its lanes all trace rays of the cluster: [0] their
 // count, then their indices in the bounce's queue. One invocation per ray of the queue,
 // `params.marked_end` of them, from their origins and clusters (`bounce_points`). The list's
@@ -17,7 +18,7 @@ void main() {
     // one row allows.
     uint i = gl_GlobalInvocationID.y * gl_NumWorkGroups.x * gl_WorkGroupSize.x + gl_GlobalInvocationID.x;
     if (i >= params.marked_end) return;
-    if (floatBitsToUint(bounce_points[i].w) != params.cluster) return;
+    if (!batch_serves(floatBitsToUint(bounce_points[i].w))) return;
     uint k = atomicAdd(marked_pixels[0], 1u);
     marked_pixels[1u + k] = i;
 }

@@ -382,6 +382,29 @@ float max3(vec3 v) { return max(v.x, max(v.y, v.z)); }
 // medium does not absorb (sigma 0) keeps 0 x t = 0, as the reference tracer's T_MAX.
 const float MISS_DISTANCE = 3.0e38;
 
+// The batch's rays are traced against the scene's BVH, not the cluster's layered image (the
+// clusters with too few rays to pay for an image, `SecondarySettings::image_ray_ratio`;
+// engine/src/secondary/frame.rs and bounces.rs): the walk is folded away, or the BVH traversal
+// where false. secondary/trace.comp and bounce_trace.comp read it.
+layout(constant_id = 13) const bool BVH_RAYS = false;
+
+// The ray o + t d against the BVH, as the reference tracer traces its rays: the exact closest
+// hit past the offset origin. Counted as a ray, a hit or a miss and (counter [5]) a BVH ray.
+SecondaryHit trace_bvh_ray(vec3 o, vec3 d) {
+    stally_0 += 1u;
+    stally_5 += 1u;
+    RayHit r;
+    bool found = bvh_closest_hit(o, d, 0.0, MISS_DISTANCE, r);
+    if (found) stally_1 += 1u; else stally_2 += 1u;
+    return SecondaryHit(found, r.tri, r.t, r.u, r.v, true);
+}
+
+// A queued ray o + t d of the batch: against the BVH (BVH_RAYS) or the cluster's image (it
+// starts nudged off its surface; t_min keeps it off that surface's own triangles).
+SecondaryHit trace_batch_ray(vec3 o, vec3 d) {
+    return BVH_RAYS ? trace_bvh_ray(o, d) : trace_cluster_ray(clusters[params.cluster], o, d, 1e-5);
+}
+
 // Beer-Lambert transmittance over t of the ray's medium (1 outside every volume).
 vec3 medium_transmittance(uint medium, float t) {
     if (medium == NO_MEDIUM) return vec3(1.0);

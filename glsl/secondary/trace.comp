@@ -14,22 +14,6 @@ layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 #include "secondary/cluster_trace.glsl"
 
-// The cluster's rays are traced against the scene's BVH, not its layered image (a cluster with
-// too few rays to pay for an image, `SecondarySettings::image_ray_ratio`; engine/src/secondary/
-// frame.rs); the walk is folded away, or the BVH traversal where false.
-layout(constant_id = 13) const bool BVH_RAYS = false;
-
-// The ray o + t d against the BVH, as the reference tracer traces its rays: the exact closest
-// hit past the offset origin. Counted as a ray, a hit or a miss and (counter [5]) a BVH ray.
-SecondaryHit trace_bvh_ray(vec3 o, vec3 d) {
-    stally_0 += 1u;
-    stally_5 += 1u;
-    RayHit r;
-    bool found = bvh_closest_hit(o, d, 0.0, MISS_DISTANCE, r);
-    if (found) stally_1 += 1u; else stally_2 += 1u;
-    return SecondaryHit(found, r.tri, r.t, r.u, r.v, true);
-}
-
 // The output pixel of a batch's result slot (spawn.comp's ray_slot).
 uint slot_pixel(uint slot) {
     uint per_pixel = (params.sample_end - params.sample_begin) * (FRESNEL_PIPELINE ? 2u : 1u);
@@ -39,8 +23,7 @@ uint slot_pixel(uint slot) {
 vec3 secondary_radiance(QueuedRay ray) {
     vec3 o = ray.origin_slot.xyz, d = ray.dir.xyz;
     uint medium = floatBitsToUint(ray.dir.w);
-    // The ray starts nudged off its surface; t_min keeps it off that surface's own triangles.
-    SecondaryHit h = BVH_RAYS ? trace_bvh_ray(o, d) : trace_cluster_ray(clusters[params.cluster], o, d, 1e-5);
+    SecondaryHit h = trace_batch_ray(o, d);
     vec3 w = ray.weight.xyz;
     w *= medium_transmittance(medium, h.hit ? h.t : MISS_DISTANCE);
     if (!h.hit) return w * env_radiance(d);

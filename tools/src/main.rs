@@ -153,8 +153,8 @@ struct RenderArgs {
     /// Secondary stage: side of the cluster images of the bounces past the first.
     #[arg(long, default_value_t = SecondarySettings::default().later_image_size)]
     later_cluster_size: u32,
-    /// Secondary stage: a cluster whose marked pixels can send fewer secondary rays than this
-    /// many per pixel of its layered image traces them against the scene's BVH instead of
+    /// Secondary stage: the clusters (of any bounce) that can send fewer secondary rays than
+    /// this many per pixel of their layered image trace them against the scene's BVH instead of
     /// building the image (0: every cluster is imaged, the paper's method throughout).
     #[arg(long, default_value_t = SecondarySettings::default().image_ray_ratio)]
     image_ray_ratio: f32,
@@ -403,9 +403,12 @@ fn render(args: RenderArgs) -> CliResult {
         let bvh_clusters = s.per_cluster.iter().filter(|w| w.bvh).count();
         if bvh_clusters > 0 {
             println!(
-                "  {} rays of {bvh_clusters} clusters traced against the BVH together (fewer than --image-ray-ratio rays a pixel of their image): {:.2} ms",
-                s.stats.bvh_rays, s.bvh_ms
+                "  first bounce: {bvh_clusters} clusters with fewer than --image-ray-ratio rays a pixel of their image, traced against the BVH together: {:.2} ms",
+                s.bvh_ms
             );
+        }
+        if s.stats.bvh_rays > 0 {
+            println!("  {} rays of every bounce traced against the BVH", s.stats.bvh_rays);
         }
         for (i, (w, info)) in s.per_cluster.iter().zip(&s.clusters).enumerate() {
             println!(
@@ -415,8 +418,8 @@ fn render(args: RenderArgs) -> CliResult {
         }
         for b in &s.later_bounces {
             println!(
-                "  bounce {}: {} rays, {} clusters; classification {:.2} ms, images {:.2} ms, trace {:.2} ms",
-                b.bounce, b.rays, b.clusters, b.classify_ms, b.build_ms, b.trace_ms
+                "  bounce {}: {} rays, {} clusters imaged, {} through the BVH; classification {:.2} ms, images {:.2} ms, trace {:.2} ms",
+                b.bounce, b.rays, b.clusters, b.bvh_clusters, b.classify_ms, b.build_ms, b.trace_ms
             );
         }
         if s.stats.nonfinite_bounces > 0 {

@@ -56,8 +56,11 @@ pub struct BounceReport {
     pub bounce: u32,
     /// Rays the bounce traced.
     pub rays: u32,
-    /// Clusters its classification made.
+    /// Clusters its classification made and imaged (those with rays).
     pub clusters: u32,
+    /// Clusters whose rays were too few for an image (`SecondarySettings::image_ray_ratio`),
+    /// traced against the BVH together.
+    pub bvh_clusters: u32,
     /// GPU time of its classification, ms.
     pub classify_ms: f64,
     /// GPU time of its cluster images, ms.
@@ -92,6 +95,8 @@ impl SecondaryPasses {
         for v in [&mut self.bounce_select, &mut self.bounce_trace, &mut self.bounce_resolve] {
             v.ensure(ctx, variant)?;
         }
+        let bvh_variant = LensVariant { bvh_rays: true, ..variant };
+        self.bounce_trace.ensure(ctx, bvh_variant)?;
         let sec = &settings.secondary;
         let rays_per_hit: u64 = if settings.glass == Glass::Fresnel { 2 } else { 1 };
         let mut count = frame.next_count(gpu)?;
@@ -105,6 +110,7 @@ impl SecondaryPasses {
         }
         let image = &frame.cluster_image;
         let params = ClusterTraceParams { cluster_size: image.width, cluster_levels: image.levels, cluster_layers: image.settings.layers, ..params };
+        let image_pixels = f64::from(image.width) * f64::from(image.height);
         let pixels = settings.width as u64 * settings.height as u64;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
         let sums = gpu.memory.create_buffer("secondary.bounce_sums", pixels * SUM_BYTES_PER_PIXEL, storage, MemoryLocation::GpuOnly)?;
@@ -127,52 +133,47 @@ impl SecondaryPasses {
             } else {
                 frame.bounces.next_capacity = 0;
             }
-            let most = classification.clusters.iter().map(|c| c.members).max().unwrap_or(0);
+            // As the first bounce's: a cluster of fewer rays than its image has pixels (times
+            // `image_ray_ratio`) gets no image, and its rays are traced against the BVH with the
+            // bounce's other such clusters', in one group after the imaged ones. Its rays add to
+            // integer sums, so the grouping changes no bit.
+            let through_bvh = |members: u32| members > 0 && f64::from(members) < f64::from(sec.image_ray_ratio) * image_pixels;
+            let mut group = [0u32; 2];
+            let mut group_rays = 0u32;
+            for (c, info) in classification.clusters.iter().enumerate().filter(|(_, i)| through_bvh(i.members)) {
+                group[c / 32] |= 1 << (c % 32);
+                group_rays += info.members;
+            }
+            let most = classification.clusters.iter().map(|c| c.members).max().unwrap_or(0).max(group_rays);
             let list = gpu.memory.create_buffer("secondary.bounce_list", (most as u64 + 1) * 4, storage, MemoryLocation::GpuOnly)?;
+            let p = ClusterTraceParams {
+                cluster_count: classification.clusters.len() as u32,
+                bounce,
+                bounces: settings.bounces,
+                next_capacity: frame.bounces.next_capacity,
+                marked_begin: 0,
+                marked_end: count,
+                ..params
+            };
             for (c, info) in classification.clusters.iter().enumerate() {
-                if info.members == 0 {
+                if info.members == 0 || through_bvh(info.members) {
                     continue;
                 }
                 let images = BounceImage::Later { table: &classification.table, points: &points, records: count };
                 let work = self.build_cluster_image(gpu, primary, frame, images, c, info, settings, timings)?;
                 report.build_ms += work.build_ms;
                 report.clusters += 1;
-                let select = self.bounce_select.get(variant).expect("built above");
-                let trace = self.bounce_trace.get(variant).expect("built above");
                 let set2 = frame.trace_set(&classification.table, [Some(&list), Some(&current), None, Some(&sums), Some(&points)]);
-                // One layout serves the bounce passes, as the first bounce's.
-                let sets = [self.arena.bind(select, 0, scene_set_buffers)?, self.arena.bind(select, 1, camera_set)?, self.arena.bind(select, 2, &set2)?];
-                let p = ClusterTraceParams {
-                    cluster: c as u32,
-                    cluster_count: classification.clusters.len() as u32,
-                    bounce,
-                    bounces: settings.bounces,
-                    next_capacity: frame.bounces.next_capacity,
-                    marked_begin: 0,
-                    marked_end: count,
-                    ..params
-                };
-                // The list goes with the first submission; then submissions of at most a ray
-                // batch each, as the first bounce's.
-                let mut first = gpu.commands.begin(ctx)?;
-                first.fill_range(list.raw, 0, 4, 0);
-                first.barrier();
-                first.pass(strace::BOUNCE_SELECT_PASS, select, &sets, &p, Grid::Linear(count as u64));
-                let mut first = Some(first);
-                let mut begin = 0;
-                while begin < info.members {
-                    let end = (begin + sec.ray_batch).min(info.members);
-                    let mut rec = match first.take() {
-                        Some(rec) => rec,
-                        None => gpu.commands.begin(ctx)?,
-                    };
-                    let q = ClusterTraceParams { marked_begin: begin, marked_end: end, ..p };
-                    rec.pass(strace::BOUNCE_TRACE_PASS, trace, &sets, &q, Grid::Threads([end - begin, 1, 1]));
-                    let t = gpu.commands.submit_and_wait(rec)?;
-                    report.trace_ms += total_ms(&t);
-                    merge_timings(timings, &t);
-                    begin = end;
-                }
+                let q = ClusterTraceParams { cluster: c as u32, ..p };
+                report.trace_ms += self.trace_bounce_rays(gpu, [scene_set_buffers, camera_set, &set2], [variant, variant], q, info.members, sec.ray_batch, &list, timings)?;
+            }
+            if group != [0, 0] {
+                // The last cluster's submissions are done: its sets can go.
+                self.arena.reset()?;
+                let set2 = frame.trace_set(&classification.table, [Some(&list), Some(&current), None, Some(&sums), Some(&points)]);
+                let q = ClusterTraceParams { group, ..p };
+                report.trace_ms += self.trace_bounce_rays(gpu, [scene_set_buffers, camera_set, &set2], [variant, bvh_variant], q, group_rays, sec.ray_batch, &list, timings)?;
+                report.bvh_clusters = group.iter().map(|w| w.count_ones()).sum();
             }
             frame.bounces.report.push(report);
             drop((current, points, list, classification));
@@ -191,5 +192,51 @@ impl SecondaryPasses {
         rec.pass(strace::BOUNCE_RESOLVE_PASS, resolve, &sets, &params, Grid::Linear(pixels));
         merge_timings(timings, &gpu.commands.submit_and_wait(rec)?);
         Ok(())
+    }
+
+    /// Lists the bounce's rays of `p`'s cluster (or group) in `list` (`bounce_select`), then
+    /// traces those `rays` in submissions of at most `batch` each (`bounce_trace`,
+    /// `trace_variant`'s pipeline: `bvh_rays` for a group) with sets 0 to 2 bound to `sets`.
+    /// Returns their GPU time, ms.
+    #[allow(clippy::too_many_arguments)]
+    fn trace_bounce_rays(
+        &mut self,
+        gpu: &mut Gpu,
+        sets: [&[vk::DescriptorBufferInfo]; 3],
+        [variant, trace_variant]: [LensVariant; 2],
+        p: ClusterTraceParams,
+        rays: u32,
+        batch: u32,
+        list: &crate::vk::Buffer,
+        timings: &mut Vec<PassTiming>,
+    ) -> Result<f64> {
+        let ctx = gpu.ctx;
+        let select = self.bounce_select.get(variant).expect("built by later_bounces");
+        let trace = self.bounce_trace.get(trace_variant).expect("built by later_bounces");
+        // One layout serves the bounce passes, as the first bounce's.
+        let bound = [self.arena.bind(select, 0, sets[0])?, self.arena.bind(select, 1, sets[1])?, self.arena.bind(select, 2, sets[2])?];
+        // The list goes with the first submission; then submissions of at most a ray batch
+        // each, as the first bounce's.
+        let mut first = gpu.commands.begin(ctx)?;
+        first.fill_range(list.raw, 0, 4, 0);
+        first.barrier();
+        first.pass(strace::BOUNCE_SELECT_PASS, select, &bound, &p, Grid::Linear(p.marked_end as u64));
+        let mut first = Some(first);
+        let mut ms = 0.0;
+        let mut begin = 0;
+        while begin < rays {
+            let end = (begin + batch).min(rays);
+            let mut rec = match first.take() {
+                Some(rec) => rec,
+                None => gpu.commands.begin(ctx)?,
+            };
+            let q = ClusterTraceParams { marked_begin: begin, marked_end: end, ..p };
+            rec.pass(strace::BOUNCE_TRACE_PASS, trace, &bound, &q, Grid::Threads([end - begin, 1, 1]));
+            let t = gpu.commands.submit_and_wait(rec)?;
+            ms += total_ms(&t);
+            merge_timings(timings, &t);
+            begin = end;
+        }
+        Ok(ms)
     }
 }
