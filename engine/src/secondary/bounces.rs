@@ -12,6 +12,7 @@
 //! | per cluster: `secondary/cluster_surface`, `secondary/layers/*` | its compact layered image, as the first bounce's |
 //! | per cluster: `secondary/bounce_select` | the rays of the cluster, listed |
 //! | per cluster: `secondary/bounce_trace` | traced over its image: shading, environment, or the next bounce's rays |
+//! | the clusters with too few rays for an image, together: `bounce_select`, `bounce_trace` against the BVH | as the first bounce's (`SecondarySettings::image_ray_ratio`) |
 //!
 //! and at the end `secondary/bounce_resolve` adds the later bounces' sums to the accumulation.
 //!
@@ -30,7 +31,7 @@
 //! bounce's and the next's, each at most `SecondarySettings::bounce_rays`),
 //! `secondary.bounce_sums` (24 bytes an output pixel), `secondary.bounce_records` and
 //! `secondary.surface_points` (48 bytes a ray, the records freed once clustered),
-//! `secondary.bounce_list` (4 bytes a ray of the largest cluster).
+//! `secondary.bounce_list` (4 bytes a ray of the largest cluster, or of the BVH's group).
 
 use ash::vk;
 

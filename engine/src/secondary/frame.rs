@@ -1,8 +1,10 @@
 //! The secondary stage of one frame (the paper's Fig. 4; engine/ARCHITECTURE.md): classify
 //! the camera's specular pixels, mark the clusters each pixel's lens rays reach, then per cluster
 //! in turn build its compact layered image (near-plane cull, peeling, culls 2 and 3, N-buffers)
-//! into buffers reused from one cluster to the next, and trace its secondary rays. A frame with
-//! no specular pixels runs none of this but the classification's first pass.
+//! into buffers reused from one cluster to the next, and trace its secondary rays; the clusters
+//! with too few rays for an image (`SecondarySettings::image_ray_ratio`) trace theirs against
+//! the BVH instead, all in one group of batches after the others. A frame with no specular
+//! pixels runs none of this but the classification's first pass.
 
 use ash::vk;
 

@@ -6,7 +6,9 @@
 //! in turn, once its layered image is built: `marked_pixels` lists the pixels marked for it, and
 //! ray batches follow, each over a range of those pixels and of the lens samples: `spawn`
 //! re-traces the lens rays and queues the secondary rays the cluster owns, `trace` traces the
-//! queue (every lane busy), `gather` adds each pixel's results in sample order. The passes share
+//! queue (every lane busy), `gather` adds each pixel's results in sample order. The clusters
+//! without an image run the same passes once, as a group (`ClusterTraceParams::group`), with
+//! `trace` built to traverse the BVH (`LensVariant::bvh_rays`). The passes share
 //! their push constants (`ClusterTraceParams`: the lens rays' and the cluster's) and set 2
 //! (glsl/secondary/cluster_trace.glsl).
 
