@@ -222,6 +222,14 @@ pub struct SecondarySettings {
     pub image_ray_ratio: f32,
 }
 
+impl SecondarySettings {
+    /// Whether a cluster that can send `rays` secondary rays, over an image of `image_pixels`
+    /// pixels, goes without its image (`image_ray_ratio`): its rays are traced against the BVH.
+    pub fn traces_without_image(&self, rays: u64, image_pixels: u64) -> bool {
+        rays > 0 && (rays as f64) < f64::from(self.image_ray_ratio) * image_pixels as f64
+    }
+}
+
 impl Default for SecondarySettings {
     fn default() -> Self {
         SecondarySettings {
@@ -604,5 +612,16 @@ mod tests {
             s.secondary.image_ray_ratio = good;
             assert!(s.validate().is_ok(), "{good}");
         }
+    }
+
+    #[test]
+    fn a_cluster_goes_without_its_image_below_the_ratio_alone() {
+        let mut s = SecondarySettings::default();
+        assert!(s.traces_without_image(1023, 1024) && !s.traces_without_image(1024, 1024));
+        assert!(!s.traces_without_image(0, 1024), "a cluster without rays is neither");
+        s.image_ray_ratio = 0.0;
+        assert!(!s.traces_without_image(1, 1024));
+        s.image_ray_ratio = 0.25;
+        assert!(s.traces_without_image(255, 1024) && !s.traces_without_image(256, 1024));
     }
 }

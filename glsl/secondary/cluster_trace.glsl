@@ -103,8 +103,8 @@ layout(std430, set = 2, binding = 11) readonly buffer BouncePoints { vec4 bounce
 layout(constant_id = 8) const bool MULTI_BOUNCE = false;
 
 // Whether the batch serves cluster c: `params.cluster` alone, or for the clusters whose rays are
-// traced against the BVH together (secondary/trace.comp's BVH_RAYS, engine/src/secondary/
-// frame.rs) every cluster of the group.
+// traced against the BVH together (BVH_RAYS; engine/src/secondary/frame.rs and bounces.rs)
+// every cluster of the group.
 bool batch_serves(uint c) {
     if (params.group_lo == 0u && params.group_hi == 0u) return c == params.cluster;
     if (c >= 64u) return false;

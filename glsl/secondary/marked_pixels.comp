@@ -1,7 +1,8 @@
 #version 460
 // Pass `secondary/marked_pixels`: the list of the pixels that the primary trace marked for
 // cluster `params.cluster` (a lens ray of theirs meets a specular surface that the cluster
-// owns), or for any cluster of the batch's group (batch_marked), for the cluster's ray batches (secondary/spawn.comp and gather.comp), which then run
+// owns), or for any cluster of the batch's group (batch_marked), for the cluster's ray batches
+// (secondary/spawn.comp and gather.comp), which then run
 // on those pixels alone. The order of the list varies from run to run; what a pixel adds does
 // not depend on its place in it. Recorded by engine/src/secondary/trace.rs.
 #extension GL_GOOGLE_include_directive : require

@@ -111,7 +111,7 @@ impl SecondaryPasses {
         }
         let image = &frame.cluster_image;
         let params = ClusterTraceParams { cluster_size: image.width, cluster_levels: image.levels, cluster_layers: image.settings.layers, ..params };
-        let image_pixels = f64::from(image.width) * f64::from(image.height);
+        let image_pixels = u64::from(image.width) * u64::from(image.height);
         let pixels = settings.width as u64 * settings.height as u64;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
         let sums = gpu.memory.create_buffer("secondary.bounce_sums", pixels * SUM_BYTES_PER_PIXEL, storage, MemoryLocation::GpuOnly)?;
@@ -138,13 +138,10 @@ impl SecondaryPasses {
             // `image_ray_ratio`) gets no image, and its rays are traced against the BVH with the
             // bounce's other such clusters', in one group after the imaged ones. Its rays add to
             // integer sums, so the grouping changes no bit.
-            let through_bvh = |members: u32| members > 0 && f64::from(members) < f64::from(sec.image_ray_ratio) * image_pixels;
-            let mut group = [0u32; 2];
-            let mut group_rays = 0u32;
-            for (c, info) in classification.clusters.iter().enumerate().filter(|(_, i)| through_bvh(i.members)) {
-                group[c / 32] |= 1 << (c % 32);
-                group_rays += info.members;
-            }
+            let through_bvh = |members: u32| sec.traces_without_image(members.into(), image_pixels);
+            let grouped = || classification.clusters.iter().enumerate().filter(|(_, i)| through_bvh(i.members));
+            let group = strace::cluster_mask(grouped().map(|(c, _)| c));
+            let group_rays: u32 = grouped().map(|(_, i)| i.members).sum();
             let most = classification.clusters.iter().map(|c| c.members).max().unwrap_or(0).max(group_rays);
             let list = gpu.memory.create_buffer("secondary.bounce_list", (most as u64 + 1) * 4, storage, MemoryLocation::GpuOnly)?;
             let p = ClusterTraceParams {

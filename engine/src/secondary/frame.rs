@@ -268,7 +268,7 @@ impl SecondaryPasses {
             cluster_narrowing: sec.narrowing_iterations,
             ..ClusterTraceParams::default()
         };
-        let image_pixels = f64::from(image.width) * f64::from(image.height);
+        let image_pixels = u64::from(image.width) * u64::from(image.height);
 
         let scene = gpu.scene.ok_or_else(|| crate::error::Error::Usage("no scene: call set_scene first".into()))?;
         // The camera's depth bounds are gone by now (the layers stand in for them): the
@@ -298,16 +298,9 @@ impl SecondaryPasses {
         let clusters = frame.classification.clusters.clone();
         // The most rays a cluster's marked pixels can send over the frame's lens samples (not
         // this call's range, so that a frame rendered in parts chooses as a whole one does).
-        let through_bvh = |c: usize| {
-            let count = marked.get(c).copied().unwrap_or(0) as u64;
-            count > 0 && ((count * u64::from(n) * u64::from(rays)) as f64) < f64::from(sec.image_ray_ratio) * image_pixels
-        };
-        let mut group = [0u32; 2];
-        let mut group_marked = 0u64;
-        for c in (0..clusters.len()).filter(|&c| through_bvh(c)) {
-            group[c / 32] |= 1 << (c % 32);
-            group_marked += marked[c] as u64;
-        }
+        let through_bvh = |c: usize| sec.traces_without_image(marked.get(c).copied().unwrap_or(0) as u64 * u64::from(n) * u64::from(rays), image_pixels);
+        let group = strace::cluster_mask((0..clusters.len()).filter(|&c| through_bvh(c)));
+        let group_marked: u64 = (0..clusters.len()).filter(|&c| through_bvh(c)).map(|c| marked[c] as u64).sum();
         // A pixel marked for several of the group's clusters is listed once.
         let group_marked = group_marked.min(u64::from(w) * u64::from(h));
         let c_params = ClusterTraceParams {

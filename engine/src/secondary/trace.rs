@@ -139,6 +139,15 @@ pub struct Batch {
 /// camera's layers once a sample).
 pub const BATCH_SAMPLES: u32 = 32;
 
+/// `ClusterTraceParams::group` of `clusters` (each below `MAX_CLUSTERS`): bit c for cluster c.
+pub fn cluster_mask(clusters: impl IntoIterator<Item = usize>) -> [u32; 2] {
+    let mut mask = [0u32; 2];
+    for c in clusters {
+        mask[c / 32] |= 1 << (c % 32);
+    }
+    mask
+}
+
 /// The batches of a cluster with `marked` pixels, `samples` lens samples and `rays` secondary
 /// rays a sample at most (2 with Fresnel glass): each holds at most `capacity` result slots and
 /// `max_lens_rays` lens rays; every pixel's samples come in order, each exactly once.
