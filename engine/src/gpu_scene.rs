@@ -90,6 +90,8 @@ pub struct GpuScene {
     pub base_params: SceneParams,
     /// Some refractor is thin-walled (`THIN_PIPELINE` of the lens-ray kernels).
     pub thin_walls: bool,
+    /// Some material has a base-colour texture (`TEXTURE_PIPELINE` of the lens-ray kernels).
+    pub textured: bool,
     pub env_texel_offset: u32,
 }
 
@@ -228,8 +230,10 @@ pub fn build(scene: &Scene, memory: &Memory, upload: &mut dyn FnMut(&str, &[u8])
         MemoryLocation::CpuToGpu,
     )?;
     let thin_walls = scene.materials.iter().any(|m| m.kind() == MaterialKind::Refractor && m.is_thin());
+    let textured = scene.materials.iter().any(|m| m.base_color_texture != Material::NO_TEXTURE);
     Ok(GpuScene {
         thin_walls,
+        textured,
         vertices,
         triangles: triangles_buf,
         materials,

@@ -11,6 +11,15 @@
 #define ENV_ANY 3u
 layout(constant_id = 1) const uint ENV_PIPELINE = ENV_ANY;
 
+// What the materials and lights bound to a pipeline need, likewise (`LensVariant` on the host):
+// built for a scene without mirrors or refractors (or with every surface made diffuse), a
+// kernel carries no specular code; without base-colour textures, no texture lookup; for n
+// lights, the n terms of the diffuse sum unrolled. The defaults read everything from the scene.
+layout(constant_id = 14) const bool SPECULAR_PIPELINE = true;
+layout(constant_id = 15) const bool TEXTURE_PIPELINE = true;
+#define LIGHTS_ANY 0xffffffffu
+layout(constant_id = 16) const uint LIGHT_COUNT = LIGHTS_ANY;
+
 vec3 env_radiance(vec3 d) {
     uint kind = ENV_PIPELINE == ENV_ANY ? scene.env_info.x : ENV_PIPELINE;
     if (kind == ENV_GRADIENT) {
@@ -89,7 +98,7 @@ Surface surface_at(uint tri, float u, float v, vec3 dir) {
 
 vec3 albedo(Material m, vec2 uv) {
     vec3 c = m.base_color.rgb;
-    if (m.base_color_texture != NO_TEXTURE) c *= sample_texture(m.base_color_texture, uv).rgb;
+    if (TEXTURE_PIPELINE && m.base_color_texture != NO_TEXTURE) c *= sample_texture(m.base_color_texture, uv).rgb;
     return c;
 }
 
@@ -98,14 +107,15 @@ vec3 shade_diffuse(Surface s, Material m) {
     vec3 a = albedo(m, s.uv);
     if (m.kind == MATERIAL_UNLIT) return a + m.emission.rgb;
     vec3 light = scene.ambient.xyz;
-    for (uint i = 0u; i < min(scene.counts.x, uint(MAX_LIGHTS)); ++i) {
+    uint lights = min(LIGHT_COUNT == LIGHTS_ANY ? scene.counts.x : LIGHT_COUNT, uint(MAX_LIGHTS));
+    for (uint i = 0u; i < lights; ++i) {
         light += scene_light_color(i).xyz * max(0.0, dot(s.normal, scene_light_dir(i).xyz));
     }
     return a * light + m.emission.rgb;
 }
 
 bool is_specular(Material m) {
-    return m.kind == MATERIAL_MIRROR || m.kind == MATERIAL_REFRACTOR;
+    return SPECULAR_PIPELINE && (m.kind == MATERIAL_MIRROR || m.kind == MATERIAL_REFRACTOR);
 }
 
 // Whether this pipeline can see thin-walled refractors: the lens-ray loops are built with it
@@ -221,7 +231,7 @@ SpecularRays specular_rays(Surface s, Material m, vec3 dir) {
 // Alpha of a surface point: base colour factor alpha x texture alpha (glTF's alphaMode).
 float material_alpha(Material m, vec2 uv) {
     float a = m.base_color.a;
-    if (m.base_color_texture != NO_TEXTURE) a *= sample_texture(m.base_color_texture, uv).a;
+    if (TEXTURE_PIPELINE && m.base_color_texture != NO_TEXTURE) a *= sample_texture(m.base_color_texture, uv).a;
     return a;
 }
 

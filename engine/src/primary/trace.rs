@@ -125,7 +125,7 @@ impl TraceStats {
 }
 
 /// What a lens-ray pipeline (`primary/trace`, `secondary/trace`) is specialized for: the
-/// specialization constants 0 to 12 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
+/// specialization constants 0 to 16 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
 /// glsl/primary/trace.comp, glsl/secondary/cluster_trace.glsl and glsl/common/clusters.glsl. Each frame uses the variant of its settings and scene, whose
 /// kernel carries no code for the others.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -166,6 +166,14 @@ pub struct LensVariant {
     /// layered image (`BVH_RAYS`: a cluster with too few rays to pay for its image,
     /// `SecondarySettings::image_ray_ratio`); false in every other pass.
     pub bvh_rays: bool,
+    /// The bound materials include mirrors or refractors (`SPECULAR_PIPELINE`): false for a
+    /// scene without them or with every surface made diffuse, which folds the specular code
+    /// away.
+    pub specular: bool,
+    /// Some material has a base-colour texture (`TEXTURE_PIPELINE`).
+    pub textured: bool,
+    /// The scene's lights (`LIGHT_COUNT`), whose terms the diffuse shading unrolls.
+    pub lights: u32,
 }
 
 impl LensVariant {
@@ -186,17 +194,20 @@ impl LensVariant {
             cluster_pow2: settings.secondary.image_size.is_power_of_two() && settings.secondary.later_image_size.is_power_of_two(),
             polyhedron: settings.secondary.clusters.polyhedron.code(),
             bvh_rays: false,
+            specular: scene.materials_diffuse.is_some() && !settings.all_diffuse,
+            textured: scene.textured,
+            lights: scene.base_params.counts[0],
         }
     }
 
-    /// The values of constant_id 0 to 13.
-    pub fn constants(&self) -> [u32; 14] {
+    /// The values of constant_id 0 to 16.
+    pub fn constants(&self) -> [u32; 17] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron, self.bvh_rays as u32]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron, self.bvh_rays as u32, self.specular as u32, self.textured as u32, self.lights]
     }
 }
 
