@@ -12,6 +12,8 @@
 // The tile of `bound_tile` is the 8x8 screen tile of an 8x8 workgroup (LENS_TILE).
 #define LENS_TILE 8u
 
+#extension GL_KHR_shader_subgroup_arithmetic : require
+
 #include "common/scene.glsl"
 #include "common/sampling.glsl"
 #include "common/camera.glsl"
@@ -32,19 +34,24 @@ uint level_word(uint i) { return imageLoad(level_words, int(i)).x; }
 // [5] layer texels read, [6] exact triangle tests, [7] N-buffer texels read.
 layout(std430, set = 1, binding = 3) buffer TraceStats { uint stats[]; };
 
-// The counters above, tallied per invocation and added to `stats` once (flush_lens_tallies):
-// an atomic per ray costs a lane-by-lane loop on devices that run lanes in lock step.
+// The counters above, tallied per invocation and added to `stats` once (flush_lens_tallies),
+// summed over the subgroup first: an atomic costs a lane-by-lane loop on devices that run lanes
+// in lock step, and on a CPU device each lane's atomic contends for the counter's cache line.
 uint tally_0 = 0u, tally_1 = 0u, tally_2 = 0u, tally_3 = 0u, tally_4 = 0u, tally_5 = 0u, tally_6 = 0u, tally_7 = 0u;
 
 void flush_lens_tallies() {
-    if (tally_0 != 0u) atomicAdd(stats[0], tally_0);
-    if (tally_1 != 0u) atomicAdd(stats[1], tally_1);
-    if (tally_2 != 0u) atomicAdd(stats[2], tally_2);
-    if (tally_3 != 0u) atomicAdd(stats[3], tally_3);
-    if (tally_4 != 0u) atomicAdd(stats[4], tally_4);
-    if (tally_5 != 0u) atomicAdd(stats[5], tally_5);
-    if (tally_6 != 0u) atomicAdd(stats[6], tally_6);
-    if (tally_7 != 0u) atomicAdd(stats[7], tally_7);
+    uint t0 = subgroupAdd(tally_0), t1 = subgroupAdd(tally_1), t2 = subgroupAdd(tally_2), t3 = subgroupAdd(tally_3);
+    uint t4 = subgroupAdd(tally_4), t5 = subgroupAdd(tally_5), t6 = subgroupAdd(tally_6), t7 = subgroupAdd(tally_7);
+    if (subgroupElect()) {
+        if (t0 != 0u) atomicAdd(stats[0], t0);
+        if (t1 != 0u) atomicAdd(stats[1], t1);
+        if (t2 != 0u) atomicAdd(stats[2], t2);
+        if (t3 != 0u) atomicAdd(stats[3], t3);
+        if (t4 != 0u) atomicAdd(stats[4], t4);
+        if (t5 != 0u) atomicAdd(stats[5], t5);
+        if (t6 != 0u) atomicAdd(stats[6], t6);
+        if (t7 != 0u) atomicAdd(stats[7], t7);
+    }
 }
 
 #define HIT_DEPTH 0u
