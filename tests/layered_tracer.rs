@@ -197,6 +197,38 @@ fn the_camera_pyramid_walk_finds_the_unit_walks_hits() {
 }
 
 #[test]
+fn lens_sectors_narrow_the_tiles_bounds_without_changing_a_hit() {
+    // Each lens sector's bound of a tile (primary/tile_bounds.comp, two to a texel for the
+    // trace) holds every depth its rays can meet, so 1, 4 or 16 sectors make the same image
+    // here (not everywhere: before the thin posts a shorter segment crosses its pixels at other
+    // depth spans, and a few depth-rule hits become exact ones). 40x24 is 5 x 3 tiles: with one
+    // sector the last tile's bound is the first half of a texel, and a tile reading another
+    // tile's bound, or another half, loses hits.
+    let mut e = engine();
+    for name in ["teapot_mirror.toml", "sphere_mirror.toml"] {
+        let scene = bundled(name);
+        e.set_scene(&scene).unwrap();
+        let frames: Vec<_> = [1, 4, 16]
+            .into_iter()
+            .map(|sectors| {
+                let s = RenderSettings { all_diffuse: true, layered: LayeredSettings { sectors, ..LayeredSettings::default() }, ..layered(40, 24, 16) };
+                e.render(&scene.camera, &s, None).unwrap()
+            })
+            .collect();
+        let hits = |f: &dofray_engine::Frame| {
+            let t = f.trace_stats.unwrap();
+            (t.exact_hits, t.depth_hits, t.misses)
+        };
+        assert!(hits(&frames[0]).0 > 0, "{name}: no hit");
+        for (f, sectors) in frames.iter().zip([1, 4, 16]).skip(1) {
+            assert_eq!(hits(f), hits(&frames[0]), "{name}: {sectors} sectors against 1");
+            assert_eq!(frame_bits(f), frame_bits(&frames[0]), "{name}: the image of {sectors} sectors differs from one's");
+        }
+    }
+    assert_silent(&e);
+}
+
+#[test]
 fn shading_once_per_texel_is_each_rays_shading_under_a_pinhole_and_close_with_a_lens() {
     // A pinhole at pixel centres: every lens ray is the pinhole ray through its pixel's centre,
     // where primary/shade_texels shades the texel with one point: the same shading, to the

@@ -23,7 +23,7 @@ use crate::secondary::frame::{SecondaryFrame, SecondaryPasses, SecondaryReport};
 
 mod parts;
 use crate::settings::{Glass, PixelFilter, RenderSettings, Tracer};
-use crate::vk::commands::{merge_timings, Commands};
+use crate::vk::commands::{merge_timings, Commands, Recorder};
 use crate::vk::pipeline::DescriptorArena;
 use crate::vk::{transfer, Buffer, Grid, ComputePipeline, Context, ContextDesc, DeviceInfo, DeviceSelector, Memory, MemoryLocation, MemoryReport, PassTiming, PipelineVariants};
 use crate::{progressive, reference, resolve, submissions};
@@ -76,6 +76,8 @@ struct Passes {
     reference_trace: ComputePipeline,
     /// `primary/trace`, one pipeline per `LensVariant` a frame asked for.
     layered_trace: PipelineVariants<LensVariant>,
+    /// `primary/tile_bounds`, built for the same variants as `layered_trace`.
+    tile_bounds: PipelineVariants<LensVariant>,
     resolve: ComputePipeline,
     texel_shading: primary::texel_shading::TexelShading,
 }
@@ -111,6 +113,20 @@ struct LayeredTraceBuffers {
     /// Set 2 of the primary trace when the secondary stage is off: the marks' bindings, which
     /// the trace then never reads, all pointed at this.
     no_clusters: Option<Buffer>,
+    /// The tiles' bounds (`primary/tile_bounds`) when the secondary stage is off; with it on,
+    /// its frame holds them, for `secondary/spawn`.
+    tile_bounds: Option<Buffer>,
+}
+
+impl LayeredTraceBuffers {
+    /// The buffer of the tiles' bounds: the trace's own, or the secondary stage's.
+    fn tile_bounds<'a>(&'a self, layered: &'a LayeredFrame) -> &'a Buffer {
+        match (&self.tile_bounds, &layered.secondary) {
+            (Some(b), _) => b,
+            (None, Some(sf)) => &sf.tile_bounds,
+            (None, None) => unreachable!("allocated without a secondary stage"),
+        }
+    }
 }
 
 /// The camera's layered image and the secondary stage's frame, while a frame of the layered
@@ -169,6 +185,7 @@ impl Engine {
             passes: Passes {
                 reference_trace: reference::pipeline(&ctx)?,
                 layered_trace: PipelineVariants::new(primary::trace::pipeline),
+                tile_bounds: PipelineVariants::new(primary::tile_bounds::pipeline),
                 resolve: resolve::pipeline(&ctx)?,
                 texel_shading: primary::texel_shading::TexelShading::new(&ctx)?,
             },
@@ -332,6 +349,9 @@ impl Engine {
         let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
         let variant = LensVariant::new(settings, scene, layered.as_ref().is_some_and(|l| l.secondary.is_some()));
         self.passes.layered_trace.ensure(&self.ctx, variant)?;
+        if layered.is_some() {
+            self.passes.tile_bounds.ensure(&self.ctx, variant)?;
+        }
         let buffers = self.frame_buffers(settings, layered.as_ref())?;
         self.primary_trace(settings, variant, &buffers, layered.as_ref(), progress, &mut timings)?;
         if let Some(l) = layered.as_mut() {
@@ -427,11 +447,17 @@ impl Engine {
                 let stats = self.memory.create_buffer("primary.trace_stats", stat_bytes, storage, MemoryLocation::GpuOnly)?;
                 let stats_readback =
                     self.memory.create_buffer("primary.trace_stats_readback", stat_bytes, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?;
-                let no_clusters = match l.secondary {
-                    None => Some(self.memory.create_buffer("primary.no_clusters", 256, storage, MemoryLocation::GpuOnly)?),
-                    Some(_) => None,
+                let (no_clusters, tile_bounds) = match l.secondary {
+                    None => {
+                        let bytes = primary::tile_bounds::buffer_bytes(settings.width, settings.height, settings.layered.sectors);
+                        (
+                            Some(self.memory.create_buffer("primary.no_clusters", 256, storage, MemoryLocation::GpuOnly)?),
+                            Some(self.memory.create_buffer("primary.tile_bounds", bytes, storage, MemoryLocation::GpuOnly)?),
+                        )
+                    }
+                    Some(_) => (None, None),
                 };
-                Some(LayeredTraceBuffers { stats, stats_readback, no_clusters })
+                Some(LayeredTraceBuffers { stats, stats_readback, no_clusters, tile_bounds })
             }
         };
         Ok(FrameBuffers { accum, layered })
@@ -463,7 +489,8 @@ impl Engine {
             (Some(l), Some(t)) => {
                 // Binding 4: the texels' shading, or the counters as a stand-in it never reads.
                 let shade = l.texel_shade.as_ref().unwrap_or(&t.stats).info();
-                let pass_set = self.arena.bind(pipeline, 1, &[accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info(), shade])?;
+                let bounds = t.tile_bounds(l).info();
+                let pass_set = self.arena.bind(pipeline, 1, &[accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info(), shade, bounds])?;
                 // Set 2: the clusters it marks, or stand-ins it never reads.
                 let cluster_set = match (&l.secondary, &t.no_clusters) {
                     (Some(sf), _) => self.arena.bind(pipeline, 2, &sf.marks_set())?,
@@ -503,6 +530,9 @@ impl Engine {
                     sf.record_clear(&rec);
                 }
                 rec.barrier();
+                if let Some(l) = layered {
+                    self.record_tile_bounds(&mut rec, settings, variant, buffers, l)?;
+                }
             }
             match layered {
                 None => {
@@ -520,6 +550,24 @@ impl Engine {
                 p(pixels * begin as u64 + w as u64 * sub.rows.1 as u64 * (end - begin) as u64, total_rays);
             }
         }
+        Ok(())
+    }
+
+    /// `primary/tile_bounds`: the lens rays' bound per screen tile and lens sector, once a frame,
+    /// before the first submission of the trace (recorded into it, with the barrier the trace
+    /// waits at).
+    fn record_tile_bounds(&self, rec: &mut Recorder, settings: &RenderSettings, variant: LensVariant, buffers: &FrameBuffers, l: &LayeredFrame) -> Result<()> {
+        let t = buffers.layered.as_ref().expect("a layered frame has its trace buffers");
+        let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
+        let pipeline = self.passes.tile_bounds.get(variant).expect("ensured by render");
+        let scene_set = self.arena.bind(pipeline, 0, &scene.buffers(settings.all_diffuse))?;
+        let bounds = t.tile_bounds(l).info();
+        // Bindings 0 to 3 are primary/lens_trace.glsl's; the pass reads the depth bounds alone
+        // and adds to the trace's counters (the depth-bound reads).
+        let set = self.arena.bind(pipeline, 1, &[buffers.accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info(), bounds])?;
+        let params = l.trace_params(settings, (0, settings.lens_samples));
+        let count = primary::tile_bounds::bound_count(settings.width, settings.height, settings.layered.sectors);
+        rec.pass(primary::tile_bounds::PASS, pipeline, &[scene_set, set], &params, Grid::Linear(count));
         Ok(())
     }
 

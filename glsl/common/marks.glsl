@@ -20,9 +20,10 @@ layout(std430, set = 2, binding = 2) buffer SecondaryStats { uint sstats[]; };
 #define STAT_MARKED 16u
 // [11]: the secondary rays the primary trace's specular hits send (one or two a hit).
 #define STAT_FIRST_BOUNCE_RAYS 11u
-// The primary trace's footprint bounds of each 8x8 tile of the output and lens sector, entry
-// (tile row-major) * sectors + sector: what the re-traced lens rays of secondary/spawn.comp
-// start from, so that they find the primary trace's hits exactly.
+// The lens rays' footprint bounds of each 8x8 tile of the output and lens sector, entry
+// (tile row-major) * sectors + sector (primary/tile_bounds.comp): what the re-traced lens rays
+// of secondary/spawn.comp start from, as the primary trace's did, so that they find its hits
+// exactly. The primary trace reads them through its own binding (a texel buffer).
 layout(std430, set = 2, binding = 3) buffer TileBounds { vec2 tile_bound_buf[]; };
 
 // Words of marks per pixel: one for up to 32 clusters (the frames the paper's 20 to 30 make),

@@ -4,12 +4,14 @@
 // (glsl/secondary/trace.comp). Host mirror of the parameters: engine/src/primary/trace.rs.
 //
 // Per 8x8 screen tile and lens sector, the rays share one footprint bound narrowed with the
-// N-buffers (`bound_tile`); each lens ray then walks its footprint with a perspective-correct DDA
-// and tests the layers of every pixel it crosses (`test_pixel`).
+// depth bounds (`tile_sector_bound`, computed once a frame by primary/tile_bounds.comp); each
+// lens ray then walks its footprint and tests the layers of every pixel it meets there
+// (`test_pixel`).
 #ifndef DOFRAY_LENS_TRACE_GLSL
 #define DOFRAY_LENS_TRACE_GLSL
 
-// The tile of `bound_tile` is the 8x8 screen tile of an 8x8 workgroup (LENS_TILE).
+// The screen tiles that share a footprint bound: LENS_TILE pixels square, the primary trace's
+// 8x8 workgroup.
 #define LENS_TILE 8u
 
 #extension GL_KHR_shader_subgroup_arithmetic : require
@@ -528,46 +530,17 @@ vec2 pick_sector(uint k, vec2 b0, vec2 b1, vec2 b2, vec2 b3) {
     return k == 0u ? b0 : (k == 1u ? b1 : (k == 2u ? b2 : b3));
 }
 
-// The lens rays' bound of this workgroup's tile, per lens sector (filled by `bound_tile`).
-shared vec2 tile_bounds[16];
-vec2 sector_bound_0, sector_bound_1, sector_bound_2, sector_bound_3;
-
-// Computes `tile_bounds` for the workgroup's tile (of an 8x8 workgroup, one invocation per
-// pixel); every invocation must call it.
-void bound_tile() {
-    uvec2 tile = gl_WorkGroupID.xy * LENS_TILE;
+// The depth bound of the lens rays of screen tile `tile` (LENS_TILE pixels square) whose lens
+// point lies in sector k: the layers' global range narrowed over the tile's footprint
+// (primary/tile_bounds.comp computes it once a frame for every tile and sector).
+vec2 tile_sector_bound(uvec2 tile, uint k) {
     uint sectors = clamp(SECTORS, 1u, 16u);
-    if (gl_LocalInvocationIndex < sectors) {
-        uint g = nbuffer_global_index(params.levels, uint(LAYER_SIZE.x * LAYER_SIZE.y), params.half_precision != 0u);
-        vec2 global = CAMERA_PYRAMID ? camera_pyramid_bounds_texel(params.levels - 1u, ivec2(0)) : nbuffer_global_decode(level_word(g), level_word(g + 1u));
-        vec2 tile_lo = vec2(tile) + float(params.margin);
-        vec2 tile_hi = min(vec2(tile + LENS_TILE), vec2(scene.image.xy)) + float(params.margin);
-        tile_bounds[gl_LocalInvocationIndex] = narrow(tile_lo, tile_hi, sector_box(gl_LocalInvocationIndex, sectors), global);
-    }
-    barrier();
-    if (SECTORS <= 4u) {
-        sector_bound_0 = tile_bounds[0];
-        if (SECTORS > 1u) {
-            sector_bound_1 = tile_bounds[1];
-            sector_bound_2 = tile_bounds[2];
-            sector_bound_3 = tile_bounds[3];
-        }
-    }
-}
-
-// The bound of lens sector k of this tile: with up to four sectors, from the invocation's own
-// copies (a shared-memory load is a loop over the lanes on lavapipe, and every lens ray needs
-// one), else from `tile_bounds`.
-vec2 sector_bound(uint k) {
-    if (SECTORS <= 4u) return pick_sector(k, sector_bound_0, sector_bound_1, sector_bound_2, sector_bound_3);
-    return tile_bounds[k];
-}
-
-// Lens sample s of a pixel (`pixel_samples`), traced through the camera's layers.
-PrimaryHit trace_primary_sample(PixelSamples ps, uint s) {
-    vec2 lens, image_point;
-    camera_sample(ps, s, lens, image_point);
-    return trace_lens_ray(lens, image_point, sector_bound(sector_of(lens, clamp(SECTORS, 1u, 16u))));
+    uint g = nbuffer_global_index(params.levels, uint(LAYER_SIZE.x * LAYER_SIZE.y), params.half_precision != 0u);
+    vec2 global = CAMERA_PYRAMID ? camera_pyramid_bounds_texel(params.levels - 1u, ivec2(0)) : nbuffer_global_decode(level_word(g), level_word(g + 1u));
+    uvec2 lo = tile * LENS_TILE;
+    vec2 tile_lo = vec2(lo) + float(params.margin);
+    vec2 tile_hi = min(vec2(lo + LENS_TILE), vec2(scene.image.xy)) + float(params.margin);
+    return narrow(tile_lo, tile_hi, sector_box(k, sectors), global);
 }
 
 // The specular rays of a lens ray's hit, when it met a specular surface. Each ray belongs to

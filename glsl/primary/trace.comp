@@ -13,7 +13,8 @@
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 
-// One invocation per pixel, 8x8 workgroups: the tiles of `bound_tile` (primary/lens_trace.glsl).
+// One invocation per pixel, 8x8 workgroups: the screen tiles whose rays share a depth bound
+// (LENS_TILE, primary/lens_trace.glsl).
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
 #include "primary/lens_trace.glsl"
@@ -27,6 +28,46 @@ layout(constant_id = 3) const bool MARKING = false;
 // Per camera layer texel, its shading (primary/shade_texels.comp), rgb as f16 in .x and the low
 // half of .y: read with SHADE_TEXELS, a stand-in otherwise.
 layout(std430, set = 1, binding = 4) readonly buffer TexelShade { uvec2 texel_shade[]; };
+
+// The tiles' bounds per lens sector (primary/tile_bounds.comp), two to a texel: tile t's
+// bound for sector k is half (t * SECTORS + k) of the texels.
+layout(set = 1, binding = 5, rgba32f) uniform readonly imageBuffer tile_bound_texels;
+
+vec2 stored_tile_bound(uint i) {
+    vec4 t = imageLoad(tile_bound_texels, int(i >> 1));
+    return (i & 1u) != 0u ? t.zw : t.xy;
+}
+
+// With up to four sectors, the invocation's tile bounds are read once, into registers (a load
+// at a per-lane address is a gather, and every lens ray needs one).
+vec2 sector_bound_0, sector_bound_1, sector_bound_2, sector_bound_3;
+uint tile_bound_base;
+
+void load_tile_bounds() {
+    uint tiles_x = (scene.image.x + LENS_TILE - 1u) / LENS_TILE;
+    tile_bound_base = (gl_WorkGroupID.y * tiles_x + gl_WorkGroupID.x) * SECTORS;
+    if (SECTORS == 1u) {
+        sector_bound_0 = stored_tile_bound(tile_bound_base);
+    } else if (SECTORS <= 4u) {
+        vec4 a = imageLoad(tile_bound_texels, int(tile_bound_base >> 1)), b = imageLoad(tile_bound_texels, int(tile_bound_base >> 1) + 1);
+        sector_bound_0 = a.xy;
+        sector_bound_1 = a.zw;
+        sector_bound_2 = b.xy;
+        sector_bound_3 = b.zw;
+    }
+}
+
+vec2 sector_bound(uint k) {
+    if (SECTORS <= 4u) return pick_sector(k, sector_bound_0, sector_bound_1, sector_bound_2, sector_bound_3);
+    return stored_tile_bound(tile_bound_base + k);
+}
+
+// Lens sample s of a pixel (`pixel_samples`), traced through the camera's layers.
+PrimaryHit trace_primary_sample(PixelSamples ps, uint s) {
+    vec2 lens, image_point;
+    camera_sample(ps, s, lens, image_point);
+    return trace_lens_ray(lens, image_point, sector_bound(sector_of(lens, clamp(SECTORS, 1u, 16u))));
+}
 
 vec3 shade_primary(PrimaryHit h) {
     if (!h.hit) return env_radiance(h.ray.dir);
@@ -46,12 +87,7 @@ vec3 shade_primary(PrimaryHit h) {
 
 
 void main() {
-    bound_tile();
-    // The tile's bounds, for the secondary stage's re-traced lens rays (secondary/spawn.comp).
-    if (MARKING && gl_LocalInvocationIndex < SECTORS) {
-        uint tiles_x = (scene.image.x + LENS_TILE - 1u) / LENS_TILE;
-        tile_bound_buf[(gl_WorkGroupID.y * tiles_x + gl_WorkGroupID.x) * SECTORS + gl_LocalInvocationIndex] = tile_bounds[gl_LocalInvocationIndex];
-    }
+    load_tile_bounds();
     uvec2 pixel = gl_GlobalInvocationID.xy;
     if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) {
         flush_lens_tallies();

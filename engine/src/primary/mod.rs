@@ -17,6 +17,9 @@
 //! | `primary/nbuffer` | `nbuffer` | the camera's depth bounds: level 0 from the layers, then one dispatch per level |
 //! | `primary/depth_pyramid` | `pyramid` | depth bounds: conservative ranges, then 2x2 reductions (a cluster image's paired: specular and other texels apart) |
 //!
+//! Then, for the camera's image alone: `primary/tile_bounds` (`tile_bounds`: each screen tile's
+//! depth bound per lens sector, once a frame) and `primary/trace` (`trace`: the lens rays).
+//!
 //! Every buffer (`LayerBuffer`) is allocated through `crate::vk::Memory` under a name
 //! `<prefix>.<buffer>` and freed when the `LayerImage` drops (or before, by
 //! `release_build_buffers` and `release_bounds`). Bounded buffers (setup records, bin pairs)
@@ -28,6 +31,7 @@ pub mod peel;
 pub mod pyramid;
 pub mod raster;
 pub mod texel_shading;
+pub mod tile_bounds;
 pub mod trace;
 
 use ash::vk;

@@ -227,13 +227,13 @@ pub(crate) fn pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePip
 pub const SAMPLES_PER_SUBMISSION: u32 = 32;
 
 /// The bounds of the trace's submissions: at most `max_rays` rays, `SAMPLES_PER_SUBMISSION`
-/// samples a pixel, bands of whole 8x8 tiles (`bound_tile` bounds each tile's rays once per
-/// dispatch, so the more samples a dispatch gives a tile, the less that costs a ray).
+/// samples a pixel, bands of whole 8x8 tiles (each workgroup reads its tile's bounds from
+/// `primary/tile_bounds` once per dispatch).
 pub fn limits(max_rays: u64) -> Limits {
     Limits { rays: max_rays, samples_per_pixel: SAMPLES_PER_SUBMISSION, row_align: LENS_TILE }
 }
 
-/// Side of the screen tiles of `bound_tile` (`LENS_TILE` in glsl/primary/lens_trace.glsl): the
+/// Side of the screen tiles that share a footprint bound (`LENS_TILE` in glsl/primary/lens_trace.glsl): the
 /// workgroup is LENS_TILE x LENS_TILE.
 pub const LENS_TILE: u32 = 8;
 

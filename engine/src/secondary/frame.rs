@@ -97,8 +97,9 @@ pub struct SecondaryFrame {
     pub(super) stats: Buffer,
     surface: Buffer,
     readback: Buffer,
-    /// The primary trace's footprint bounds per 8x8 tile and lens sector.
-    tile_bounds: Buffer,
+    /// The lens rays' footprint bounds per 8x8 tile and lens sector (written by
+    /// `primary/tile_bounds`, read by the primary trace and by `secondary/spawn`).
+    pub(crate) tile_bounds: Buffer,
     /// The ray batches' buffers, while `run` traces a cluster.
     batch: Option<RayBatch>,
     pub(super) cluster_image: LayerImage,
@@ -173,9 +174,8 @@ impl SecondaryPasses {
         let pixels = settings.width as u64 * settings.height as u64;
         let size = sec.image_size;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
-        let tiles = settings.width.div_ceil(8) as u64 * settings.height.div_ceil(8) as u64;
         let buffer = |name: &str, bytes: u64| gpu.memory.create_buffer(name, bytes, storage, MemoryLocation::GpuOnly);
-        let tile_bounds = buffer("secondary.tile_bounds", tiles * settings.layered.sectors as u64 * 8)?;
+        let tile_bounds = buffer("secondary.tile_bounds", crate::primary::tile_bounds::buffer_bytes(settings.width, settings.height, settings.layered.sectors))?;
         // One word a pixel for up to 32 clusters, two for more (mark_words in
         // glsl/common/marks.glsl).
         let marks = buffer("secondary.marks", pixels * 4 * if classification.clusters.len() > 32 { 2 } else { 1 })?;
