@@ -35,6 +35,35 @@ fn with_a_pinhole_the_layered_image_is_the_first_layer_shaded() {
 }
 
 #[test]
+fn every_light_of_the_scene_shades_the_layered_image() {
+    // The lens-ray kernels are built for the scene's number of lights (LIGHT_COUNT, the diffuse
+    // sum unrolled to it); the reference reads the count from the scene. Under a pinhole both
+    // shade the same points, so with 0 to 4 lights the images agree, and each light adds light.
+    use dofray_engine::scene::DirectionalLight;
+    use glam::Vec3;
+    let lights = [
+        DirectionalLight { direction: Vec3::new(0.5, 1.0, 0.35).normalize(), color: Vec3::new(0.6, 0.5, 0.4) },
+        DirectionalLight { direction: Vec3::new(-0.7, 0.6, 0.2).normalize(), color: Vec3::new(0.1, 0.3, 0.5) },
+        DirectionalLight { direction: Vec3::new(0.0, 0.3, 1.0).normalize(), color: Vec3::new(0.3, 0.0, 0.2) },
+        DirectionalLight { direction: Vec3::new(0.2, 1.0, -0.8).normalize(), color: Vec3::new(0.2, 0.2, 0.2) },
+    ];
+    let mut mean_before = -1.0;
+    for n in 0..=lights.len() {
+        let mut scene = bundled("teapot_mirror.toml").all_diffuse();
+        scene.camera.aperture = dofray_engine::scene::Aperture::Radius(0.0);
+        scene.lights = lights[..n].to_vec();
+        let s = RenderSettings { pixel_filter: PixelFilter::Center, ..layered(64, 48, 1) };
+        let (l, r) = layered_and_reference(&scene, &s);
+        let p = psnr(&l, &r);
+        let mean = l.pixels.iter().map(|c| (c[0] + c[1] + c[2]) as f64).sum::<f64>() / l.pixels.len() as f64;
+        eprintln!("{n} lights: PSNR {p:.2} dB, mean {mean:.4}");
+        assert!(p > 45.0, "{n} lights: PSNR {p} against the reference");
+        assert!(mean > mean_before + 1e-3, "{n} lights: mean {mean} not above {mean_before} with one light fewer");
+        mean_before = mean;
+    }
+}
+
+#[test]
 fn bundled_scenes_made_diffuse_match_the_reference() {
     for (name, bound) in [("teapot_mirror.toml", 30.0), ("water.toml", 28.0), ("sphere_mirror.toml", 32.0)] {
         let scene = bundled(name).all_diffuse();
