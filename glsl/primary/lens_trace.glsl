@@ -41,19 +41,19 @@ layout(std430, set = 1, binding = 3) buffer TraceStats { uint stats[]; };
 // in lock step, and on a CPU device each lane's atomic contends for the counter's cache line.
 uint tally_0 = 0u, tally_1 = 0u, tally_2 = 0u, tally_3 = 0u, tally_4 = 0u, tally_5 = 0u, tally_6 = 0u, tally_7 = 0u;
 
+// Adds `value` summed over the subgroup's active lanes to `counter`, by one lane (the
+// secondary rays' tallies, secondary/cluster_trace.glsl, flush the same way).
+#define ADD_OVER_SUBGROUP(counter, value) { uint sum_ = subgroupAdd(value); if (subgroupElect() && sum_ != 0u) atomicAdd(counter, sum_); }
+
 void flush_lens_tallies() {
-    uint t0 = subgroupAdd(tally_0), t1 = subgroupAdd(tally_1), t2 = subgroupAdd(tally_2), t3 = subgroupAdd(tally_3);
-    uint t4 = subgroupAdd(tally_4), t5 = subgroupAdd(tally_5), t6 = subgroupAdd(tally_6), t7 = subgroupAdd(tally_7);
-    if (subgroupElect()) {
-        if (t0 != 0u) atomicAdd(stats[0], t0);
-        if (t1 != 0u) atomicAdd(stats[1], t1);
-        if (t2 != 0u) atomicAdd(stats[2], t2);
-        if (t3 != 0u) atomicAdd(stats[3], t3);
-        if (t4 != 0u) atomicAdd(stats[4], t4);
-        if (t5 != 0u) atomicAdd(stats[5], t5);
-        if (t6 != 0u) atomicAdd(stats[6], t6);
-        if (t7 != 0u) atomicAdd(stats[7], t7);
-    }
+    ADD_OVER_SUBGROUP(stats[0], tally_0);
+    ADD_OVER_SUBGROUP(stats[1], tally_1);
+    ADD_OVER_SUBGROUP(stats[2], tally_2);
+    ADD_OVER_SUBGROUP(stats[3], tally_3);
+    ADD_OVER_SUBGROUP(stats[4], tally_4);
+    ADD_OVER_SUBGROUP(stats[5], tally_5);
+    ADD_OVER_SUBGROUP(stats[6], tally_6);
+    ADD_OVER_SUBGROUP(stats[7], tally_7);
 }
 
 #define HIT_DEPTH 0u

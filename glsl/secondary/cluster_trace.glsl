@@ -58,20 +58,16 @@ layout(set = 2, binding = 5, rgba32ui) uniform readonly uimageBuffer cluster_pyr
 uint stally_0 = 0u, stally_1 = 0u, stally_2 = 0u, stally_3 = 0u, stally_4 = 0u, stally_5 = 0u, stally_6 = 0u, stally_7 = 0u, stally_8 = 0u, stally_9 = 0u;
 
 void flush_secondary_tallies() {
-    uint t0 = subgroupAdd(stally_0), t1 = subgroupAdd(stally_1), t2 = subgroupAdd(stally_2), t3 = subgroupAdd(stally_3), t4 = subgroupAdd(stally_4);
-    uint t5 = subgroupAdd(stally_5), t6 = subgroupAdd(stally_6), t7 = subgroupAdd(stally_7), t8 = subgroupAdd(stally_8), t9 = subgroupAdd(stally_9);
-    if (subgroupElect()) {
-        if (t0 != 0u) atomicAdd(sstats[0], t0);
-        if (t1 != 0u) atomicAdd(sstats[1], t1);
-        if (t2 != 0u) atomicAdd(sstats[2], t2);
-        if (t3 != 0u) atomicAdd(sstats[3], t3);
-        if (t4 != 0u) atomicAdd(sstats[4], t4);
-        if (t5 != 0u) atomicAdd(sstats[5], t5);
-        if (t6 != 0u) atomicAdd(sstats[6], t6);
-        if (t7 != 0u) atomicAdd(sstats[7], t7);
-        if (t8 != 0u) atomicAdd(sstats[8], t8);
-        if (t9 != 0u) atomicAdd(sstats[9], t9);
-    }
+    ADD_OVER_SUBGROUP(sstats[0], stally_0);
+    ADD_OVER_SUBGROUP(sstats[1], stally_1);
+    ADD_OVER_SUBGROUP(sstats[2], stally_2);
+    ADD_OVER_SUBGROUP(sstats[3], stally_3);
+    ADD_OVER_SUBGROUP(sstats[4], stally_4);
+    ADD_OVER_SUBGROUP(sstats[5], stally_5);
+    ADD_OVER_SUBGROUP(sstats[6], stally_6);
+    ADD_OVER_SUBGROUP(sstats[7], stally_7);
+    ADD_OVER_SUBGROUP(sstats[8], stally_8);
+    ADD_OVER_SUBGROUP(sstats[9], stally_9);
 }
 
 // The pixels marked for the cluster in turn (secondary/marked_pixels.comp): [0] their count,
