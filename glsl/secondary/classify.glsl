@@ -153,9 +153,19 @@ float scene_half_extent() {
 }
 float scene_diagonal() { return length(bvh_node_at(0).bmax - bvh_node_at(0).bmin); }
 
+// The fixed point's origin and scale (the scene's centre, FIXED_ONE over its half-extent),
+// read once by a pass that converts many coordinates: the reads of the BVH's root are not
+// folded across the atomics between the conversions.
+struct FixedFrame {
+    vec3 center;
+    float scale;
+};
+
+FixedFrame fixed_frame() { return FixedFrame(scene_center(), FIXED_ONE / scene_half_extent()); }
+
 // Feature coordinate a of a record, in fixed point (a < 3: position; else direction).
-int64_t to_fixed(SpecularPixel r, uint a) {
-    if (a < 3u) return int64_t(round((r.position[a] - scene_center()[a]) * (FIXED_ONE / scene_half_extent())));
+int64_t to_fixed(FixedFrame f, SpecularPixel r, uint a) {
+    if (a < 3u) return int64_t(round((r.position[a] - f.center[a]) * f.scale));
     return int64_t(round(r.direction[a - 3u] * FIXED_ONE));
 }
 
@@ -187,9 +197,10 @@ void write_record(uint slot, vec3 position, uint pixel, vec3 d, uint kind, bool 
         ATOMIC_MAX_FLOAT(work.gmax_bits[a], position[a]);
         ATOMIC_MIN_FLOAT(work.gmin_bits[a], position[a]);
     }
+    FixedFrame frame = fixed_frame();
     for (uint a = 0u; a < FEATURES; ++a) {
         float x = a < 3u ? position[a] : d[a - 3u];
-        ADD_FIXED(work.faces[face].sum[a], to_fixed(r, a));
+        ADD_FIXED(work.faces[face].sum[a], to_fixed(frame, r, a));
         ATOMIC_MAX_FLOAT(work.faces[face].max_bits[a], x);
         ATOMIC_MIN_FLOAT(work.faces[face].min_bits[a], x);
     }

@@ -23,6 +23,7 @@ void main() {
         points[i].state = state_with_cluster(r.state, c);
     }
     atomicAdd(work.acc[c].count, 1u);
-    for (uint a = 0u; a < FEATURES; ++a) ADD_FIXED(work.acc[c].sum[a], to_fixed(r, a));
+    FixedFrame frame = fixed_frame();
+    for (uint a = 0u; a < FEATURES; ++a) ADD_FIXED(work.acc[c].sum[a], to_fixed(frame, r, a));
     if (params.mode == MODE_FINAL) atomicOr(work.acc[c].kinds, r.state & STATE_KIND_MASK);
 }
