@@ -14,8 +14,7 @@
 // 8x8 workgroup.
 #define LENS_TILE 8u
 
-#extension GL_KHR_shader_subgroup_arithmetic : require
-
+#include "common/subgroup.glsl"
 #include "common/scene.glsl"
 #include "common/sampling.glsl"
 #include "common/camera.glsl"
@@ -40,10 +39,6 @@ layout(std430, set = 1, binding = 3) buffer TraceStats { uint stats[]; };
 // summed over the subgroup first: an atomic costs a lane-by-lane loop on devices that run lanes
 // in lock step, and on a CPU device each lane's atomic contends for the counter's cache line.
 uint tally_0 = 0u, tally_1 = 0u, tally_2 = 0u, tally_3 = 0u, tally_4 = 0u, tally_5 = 0u, tally_6 = 0u, tally_7 = 0u;
-
-// Adds `value` summed over the subgroup's active lanes to `counter`, by one lane (the
-// secondary rays' tallies, secondary/cluster_trace.glsl, flush the same way).
-#define ADD_OVER_SUBGROUP(counter, value) { uint sum_ = subgroupAdd(value); if (subgroupElect() && sum_ != 0u) atomicAdd(counter, sum_); }
 
 void flush_lens_tallies() {
     ADD_OVER_SUBGROUP(stats[0], tally_0);

@@ -17,7 +17,8 @@ void main() {
     if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) return;
     uint index = pixel.y * scene.image.x + pixel.x;
     if (batch_marked(index)) {
-        uint k = atomicAdd(marked_pixels[0], 1u);
+        uint k;
+        RESERVE_OVER_SUBGROUP(marked_pixels[0], 1u, k);
         marked_pixels[1u + k] = index;
     }
 }

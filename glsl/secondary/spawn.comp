@@ -48,7 +48,8 @@ void main() {
         for (uint k = 0u; k < ray_count(r); ++k) {
             vec3 d = ray_dir(r, k);
             if (!batch_serves(assign_cluster(h.surface.position, d))) continue;
-            uint q = atomicAdd(queue_count, 1u);
+            uint q;
+            RESERVE_OVER_SUBGROUP(queue_count, 1u, q);
             if (q < params.ray_capacity) {
                 queue[q] = QueuedRay(vec4(offset_origin(h.surface, ray_through(r, k)), uintBitsToFloat(ray_slot(i, s, k))), vec4(d, uintBitsToFloat(volume && ray_through(r, k) ? h.surface.material : NO_MEDIUM)), vec4(ray_weight(r, k, w), 0.0));
             }

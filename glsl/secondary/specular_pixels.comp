@@ -19,6 +19,7 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 #include "common/camera.glsl"
 #include "common/shading.glsl"
 #include "common/bvh.glsl"
+#include "common/subgroup.glsl"
 
 void main() {
     uvec2 px = gl_GlobalInvocationID.xy;
@@ -34,7 +35,7 @@ void main() {
     // unless totally reflected), decided from the same point as the records themselves.
     bool fresnel_glass = m.kind == MATERIAL_REFRACTOR && (scene.counts.w & FLAG_FRESNEL) != 0u;
     if (params.mode == MODE_COUNT) {
-        atomicAdd(work.total, fresnel_glass ? 2u : 1u);
+        ADD_OVER_SUBGROUP(work.total, fresnel_glass ? 2u : 1u);
         return;
     }
 
@@ -49,7 +50,8 @@ void main() {
     SpecularRays rays = specular_rays(s, m, ndir);
     // A totally reflected glass pixel has one ray but was counted for two: the spare record
     // is written invalid, so that every counted slot holds a record.
-    uint slot = atomicAdd(work.total, fresnel_glass ? 2u : 1u);
+    uint slot;
+    RESERVE_OVER_SUBGROUP(work.total, fresnel_glass ? 2u : 1u, slot);
     for (uint i = 0u; i < (fresnel_glass ? 2u : 1u); ++i) {
         if (slot + i >= params.point_count) return;
         write_record(slot + i, s.position, px.y * params.width + px.x, ray_dir(rays, i), ray_through(rays, i) ? CLUSTER_REFRACT : CLUSTER_REFLECT, i < rays.count);
