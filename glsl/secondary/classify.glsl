@@ -185,7 +185,8 @@ bool finite3(vec3 x) { return !any(isnan(x)) && !any(isinf(x)); }
 // face's count, sums and bounds, and to the bounds of all positions.
 void write_record(uint slot, vec3 position, uint pixel, vec3 d, uint kind, bool valid) {
     valid = valid && finite3(position) && finite3(d) && dot(d, d) > 0.25;
-    uint face = valid ? polyhedron_face(d, params.polyhedron) : 0u;
+    uint poly = POLYHEDRON_PIPELINE == POLY_ANY ? params.polyhedron : POLYHEDRON_PIPELINE;
+    uint face = valid ? polyhedron_face(d, poly) : 0u;
     uint state = kind | (valid ? STATE_VALID : 0u) | (face << STATE_FACE_SHIFT) | (STATE_NO_CLUSTER << STATE_CLUSTER_SHIFT);
     SpecularPixel r = SpecularPixel(position, pixel, d, state);
     points[slot] = r;

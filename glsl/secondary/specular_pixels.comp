@@ -7,7 +7,8 @@
 // point and the ray's direction (reflected; refracted, or reflected under total internal
 // reflection; for glass in the Fresnel mode two records, reflected and refracted).
 //
-// MODE_COUNT only counts them, so that the records can be sized to the count; MODE_WRITE writes
+// MODE_COUNT only counts them, so that the records can be sized to the count (its pipeline is
+// built with COUNT_ONLY, which leaves the records' code out of it); MODE_WRITE writes
 // the records (in any order: everything downstream is order-independent) and gathers, per
 // polyhedron face, the pixel count, the fixed-point sums and the bounds of the features.
 #extension GL_GOOGLE_include_directive : require
@@ -20,6 +21,9 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 #include "common/shading.glsl"
 #include "common/bvh.glsl"
 #include "common/subgroup.glsl"
+
+// The pipeline of MODE_COUNT (pass `secondary/specular_count`).
+layout(constant_id = 20) const bool COUNT_ONLY = false;
 
 void main() {
     uvec2 px = gl_GlobalInvocationID.xy;
@@ -34,7 +38,7 @@ void main() {
     // One record per specular ray: two for glass in the Fresnel mode (reflected and refracted,
     // unless totally reflected), decided from the same point as the records themselves.
     bool fresnel_glass = m.kind == MATERIAL_REFRACTOR && (scene.counts.w & FLAG_FRESNEL) != 0u;
-    if (params.mode == MODE_COUNT) {
+    if (COUNT_ONLY || params.mode == MODE_COUNT) {
         ADD_OVER_SUBGROUP(work.total, fresnel_glass ? 2u : 1u);
         return;
     }

@@ -35,7 +35,9 @@ use ash::vk;
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
 
-use super::{ClusterHeader, ClusterInfo, ClusterSettings, GpuCluster, CLUSTERS_OFFSET, MAX_CLUSTERS, NO_CLUSTER, TABLE_BYTES};
+use super::{
+    ClusterHeader, ClusterInfo, ClusterSettings, GpuCluster, CLUSTERS_OFFSET, MAX_CLUSTERS, NO_CLUSTER, POLY_DODECAHEDRON, POLY_HEXAHEDRON, POLY_NONE, TABLE_BYTES,
+};
 use crate::error::{Error, Result};
 use crate::gpu_scene::SceneParams;
 use crate::gpu::Gpu;
@@ -232,16 +234,26 @@ fn parse_table(bytes: &[u8]) -> (ClusterHeader, Vec<GpuCluster>) {
     (header, clusters)
 }
 
+/// `constant_id` of `POLYHEDRON_PIPELINE` (glsl/common/clusters.glsl).
+const POLYHEDRON_CONSTANT_ID: u32 = 12;
+/// `constant_id` of `COUNT_ONLY` (glsl/secondary/specular_pixels.comp).
+const COUNT_ONLY_CONSTANT_ID: u32 = 20;
+
 /// The name of the classification's readback buffers.
 const READBACK: &str = "secondary.classify_readback";
 
 /// The classification's pipelines and the descriptor pool they bind from.
 pub struct Classifier {
-    specular: ComputePipeline,
+    /// secondary/specular_pixels and secondary/classify_assign, one pipeline per polyhedron
+    /// (`POLYHEDRON_PIPELINE`, indexed by its `POLY_*` code): each carries the face and
+    /// membership code of its own polyhedron alone.
+    specular: [ComputePipeline; 3],
+    /// secondary/specular_pixels built for its count alone (`COUNT_ONLY`).
+    count: ComputePipeline,
     plan: ComputePipeline,
     histogram: ComputePipeline,
     init: ComputePipeline,
-    assign: ComputePipeline,
+    assign: [ComputePipeline; 3],
     update: ComputePipeline,
     views: ComputePipeline,
     extent: ComputePipeline,
@@ -254,12 +266,17 @@ impl Classifier {
     /// Compiles the classification's pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
         let pipeline = |name| ComputePipeline::new::<ClassifyParams>(ctx, name);
+        let per_polyhedron = |name| -> Result<[ComputePipeline; 3]> {
+            let p = |code: u32| ComputePipeline::new_with_constant_ids::<ClassifyParams>(ctx, name, &[(POLYHEDRON_CONSTANT_ID, code)]);
+            Ok([p(POLY_DODECAHEDRON)?, p(POLY_HEXAHEDRON)?, p(POLY_NONE)?])
+        };
         Ok(Classifier {
-            specular: pipeline(SPECULAR_PASS)?,
+            specular: per_polyhedron(SPECULAR_PASS)?,
+            count: ComputePipeline::new_with_constant_ids::<ClassifyParams>(ctx, SPECULAR_PASS, &[(COUNT_ONLY_CONSTANT_ID, 1)])?,
             plan: pipeline(PLAN_PASS)?,
             histogram: pipeline(HISTOGRAM_PASS)?,
             init: pipeline(INIT_PASS)?,
-            assign: pipeline(ASSIGN_PASS)?,
+            assign: per_polyhedron(ASSIGN_PASS)?,
             update: pipeline(UPDATE_PASS)?,
             views: pipeline(VIEWS_PASS)?,
             extent: pipeline(EXTENT_PASS)?,
@@ -333,18 +350,20 @@ impl Classifier {
         };
         let header = ClusterHeader { count: 0, polyhedron: p.polyhedron, scene_scale: 0.0, dir_weight: p.dir_weight };
         let mut timings = Vec::new();
+        // The pipelines built for the frame's polyhedron (its POLY_* code, 0 to 2).
+        let polyhedron = (p.polyhedron as usize).min(2);
 
         // Submission 1: count the specular pixels.
         self.arena.reset()?;
-        let scene_set = self.arena.bind(&self.specular, 0, &scene.buffers(false))?;
+        let scene_set = self.arena.bind(&self.count, 0, &scene.buffers(false))?;
         // No records yet: the work buffer stands in for them (count mode does not touch them).
-        let count_set = self.arena.bind(&self.specular, 1, &[camera_layers.layers_info(), work.info(), work.info(), table.info()])?;
+        let count_set = self.arena.bind(&self.count, 1, &[camera_layers.layers_info(), work.info(), work.info(), table.info()])?;
         let mut rec = gpu.commands.begin(ctx)?;
         rec.fill(work.raw, 0);
         rec.fill(table.raw, 0);
         rec.update(table.raw, 0, bytemuck::bytes_of(&header));
         rec.barrier();
-        rec.pass(COUNT_PASS, &self.specular, &[scene_set, count_set], &p, Grid::Threads([width, height, 1]));
+        rec.pass(COUNT_PASS, &self.count, &[scene_set, count_set], &p, Grid::Threads([width, height, 1]));
         rec.copy_buffer(work.raw, 0, readback.raw, TABLE_BYTES, WORK_HEADER_BYTES);
         rec.barrier_to_host();
         merge_timings(&mut timings, &gpu.commands.submit_and_wait(rec)?);
@@ -356,7 +375,7 @@ impl Classifier {
 
         // Submission 2: everything else.
         let records = gpu.memory.create_buffer("secondary.specular_pixels", total as u64 * 32, storage, MemoryLocation::GpuOnly)?;
-        let set = self.arena.bind(&self.specular, 1, &[camera_layers.layers_info(), records.info(), work.info(), table.info()])?;
+        let set = self.arena.bind(&self.specular[polyhedron], 1, &[camera_layers.layers_info(), records.info(), work.info(), table.info()])?;
         let sets = [scene_set, set];
         p.point_count = total;
         let groups = total.div_ceil(64);
@@ -366,7 +385,7 @@ impl Classifier {
         rec.fill(work.raw, 0);
         rec.fill(records.raw, 0);
         rec.barrier();
-        rec.pass(SPECULAR_PASS, &self.specular, &sets, &ClassifyParams { mode: MODE_WRITE, ..p }, Grid::Threads([width, height, 1]));
+        rec.pass(SPECULAR_PASS, &self.specular[polyhedron], &sets, &ClassifyParams { mode: MODE_WRITE, ..p }, Grid::Threads([width, height, 1]));
         let parts = self.cluster_records(gpu, rec, &sets, p, settings, table, &readback, &work, timings)?;
         Ok((parts, Some(records)))
     }
@@ -421,6 +440,7 @@ impl Classifier {
         work: &Buffer,
         mut timings: Vec<PassTiming>,
     ) -> Result<ClassificationParts> {
+        let polyhedron = (p.polyhedron as usize).min(2);
         let groups = p.point_count.div_ceil(64);
         let per_point = [p.row_groups * 64, groups.div_ceil(p.row_groups), 1];
         let pass = |rec: &mut Recorder, name: &str, pipeline: &ComputePipeline, params: &ClassifyParams, invocations: [u32; 3]| {
@@ -430,10 +450,10 @@ impl Classifier {
         pass(&mut rec, HISTOGRAM_PASS, &self.histogram, &p, per_point);
         pass(&mut rec, INIT_PASS, &self.init, &p, [16, 1, 1]);
         for _ in 0..settings.iterations {
-            pass(&mut rec, ASSIGN_PASS, &self.assign, &ClassifyParams { mode: MODE_ITERATE, ..p }, per_point);
+            pass(&mut rec, ASSIGN_PASS, &self.assign[polyhedron], &ClassifyParams { mode: MODE_ITERATE, ..p }, per_point);
             pass(&mut rec, UPDATE_PASS, &self.update, &p, [64, 1, 1]);
         }
-        pass(&mut rec, ASSIGN_PASS, &self.assign, &ClassifyParams { mode: MODE_FINAL, ..p }, per_point);
+        pass(&mut rec, ASSIGN_PASS, &self.assign[polyhedron], &ClassifyParams { mode: MODE_FINAL, ..p }, per_point);
         pass(&mut rec, VIEWS_PASS, &self.views, &ClassifyParams { mode: MODE_BASIS, ..p }, [64, 1, 1]);
         pass(&mut rec, EXTENT_PASS, &self.extent, &p, per_point);
         pass(&mut rec, VIEWS_PASS, &self.views, &ClassifyParams { mode: MODE_EYE, ..p }, [64, 1, 1]);

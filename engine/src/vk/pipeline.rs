@@ -38,6 +38,11 @@ fn texel_view_format(format: u32) -> Option<vk::Format> {
     })
 }
 
+/// Constants `constants[i]` as (`constant_id` i, value) pairs.
+fn numbered(constants: &[u32]) -> Vec<(u32, u32)> {
+    constants.iter().enumerate().map(|(i, &v)| (i as u32, v)).collect()
+}
+
 /// A compute pipeline, its layout and set layouts: destroyed when dropped.
 pub struct ComputePipeline {
     /// The pass's name (`glsl/<name>.comp`).
@@ -69,16 +74,22 @@ impl ComputePipeline {
     /// The same with specialization constants `constants[i]` for `constant_id = i` (32 bits
     /// each; a bool is 0 or 1).
     pub fn new_specialized<P: bytemuck::Pod>(ctx: &Context, name: &str, constants: &[u32]) -> Result<Self> {
+        Self::make::<P>(ctx, name, &numbered(constants), false)
+    }
+
+    /// The same with specialization constants given as (`constant_id`, value) pairs: the
+    /// constants of the other ids keep their shader defaults.
+    pub fn new_with_constant_ids<P: bytemuck::Pod>(ctx: &Context, name: &str, constants: &[(u32, u32)]) -> Result<Self> {
         Self::make::<P>(ctx, name, constants, false)
     }
 
     /// `new_specialized` for a pass that may be dispatched from a nonzero workgroup
     /// (`Grid::From`: VK_PIPELINE_CREATE_DISPATCH_BASE_BIT).
     pub fn new_with_dispatch_base<P: bytemuck::Pod>(ctx: &Context, name: &str, constants: &[u32]) -> Result<Self> {
-        Self::make::<P>(ctx, name, constants, true)
+        Self::make::<P>(ctx, name, &numbered(constants), true)
     }
 
-    fn make<P: bytemuck::Pod>(ctx: &Context, name: &str, constants: &[u32], dispatch_base: bool) -> Result<Self> {
+    fn make<P: bytemuck::Pod>(ctx: &Context, name: &str, constants: &[(u32, u32)], dispatch_base: bool) -> Result<Self> {
         let path = format!("{name}.comp");
         let interface = shaders::interface(&path)?;
         let bytes = std::mem::size_of::<P>() as u32;
@@ -92,7 +103,7 @@ impl ComputePipeline {
         Self::build(ctx, name, &interface, &code, constants, dispatch_base)
     }
 
-    fn build(ctx: &Context, name: &str, interface: &Interface, code: &[u32], constants: &[u32], dispatch_base: bool) -> Result<Self> {
+    fn build(ctx: &Context, name: &str, interface: &Interface, code: &[u32], constants: &[(u32, u32)], dispatch_base: bool) -> Result<Self> {
         let d = &ctx.device;
         // Filled in as each object is made: on an early return, `Drop` destroys what exists
         // (destroying a null handle is a no-op).
@@ -132,8 +143,9 @@ impl ComputePipeline {
         p.layout = unsafe { d.create_pipeline_layout(&layout_info, None) }.vk("vkCreatePipelineLayout")?;
         let module = unsafe { d.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(code), None) }.vk("vkCreateShaderModule")?;
         let entries: Vec<vk::SpecializationMapEntry> =
-            (0..constants.len() as u32).map(|i| vk::SpecializationMapEntry { constant_id: i, offset: 4 * i, size: 4 }).collect();
-        let data: &[u8] = bytemuck::cast_slice(constants);
+            constants.iter().enumerate().map(|(i, &(id, _))| vk::SpecializationMapEntry { constant_id: id, offset: 4 * i as u32, size: 4 }).collect();
+        let values: Vec<u32> = constants.iter().map(|&(_, v)| v).collect();
+        let data: &[u8] = bytemuck::cast_slice(&values);
         let specialization = vk::SpecializationInfo::default().map_entries(&entries).data(data);
         let mut stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module).name(c"main");
         if !constants.is_empty() {
