@@ -71,14 +71,16 @@ fn main() {
                     Some(spirv_interface::BindingKind::TexelBuffer { format }) => 0x100 | format,
                 };
                 let sets: Vec<String> = i.sets.iter().map(|s| format!("&{:?}", s.iter().map(kind).collect::<Vec<u32>>())).collect();
-                writeln!(interfaces, "    ({rel:?}, &[{}], {:?}, {}),", sets.join(", "), i.local_size, i.push_constant_bytes).unwrap();
+                let constants: Vec<String> = i.spec_constants.iter().map(|(name, id)| format!("({name:?}, {id})")).collect();
+                writeln!(interfaces, "    ({rel:?}, &[{}], {:?}, {}, &[{}]),", sets.join(", "), i.local_size, i.push_constant_bytes, constants.join(", ")).unwrap();
             }
             Err(e) => errors.push(format!("glsl/{rel}: interface: {e}")),
         }
     }
     code.push_str("];\n");
-    code.push_str("\n/// (path under glsl/, binding kinds per set (0 none, 1 storage, 2 uniform,\n/// 0x100 + SPIR-V image format a texel buffer), local size,\n/// push-constant bytes) of every compute shader, reflected from its SPIR-V.\n");
-    code.push_str("pub static INTERFACES: &[(&str, &[&[u32]], [u32; 3], u32)] = &[\n");
+    code.push_str("\n/// (path under glsl/, binding kinds per set (0 none, 1 storage, 2 uniform,\n/// 0x100 + SPIR-V image format a texel buffer), local size,\n/// push-constant bytes, (name, constant_id) of each specialization constant) of every\n/// compute shader, reflected from its SPIR-V.\n");
+    code.push_str("pub type InterfaceRow = (&'static str, &'static [&'static [u32]], [u32; 3], u32, &'static [(&'static str, u32)]);\n");
+    code.push_str("pub static INTERFACES: &[InterfaceRow] = &[\n");
     code.push_str(&interfaces);
     code.push_str("];\n");
     if !errors.is_empty() {

@@ -234,11 +234,6 @@ fn parse_table(bytes: &[u8]) -> (ClusterHeader, Vec<GpuCluster>) {
     (header, clusters)
 }
 
-/// `constant_id` of `POLYHEDRON_PIPELINE` (glsl/common/clusters.glsl).
-const POLYHEDRON_CONSTANT_ID: u32 = 12;
-/// `constant_id` of `COUNT_ONLY` (glsl/secondary/specular_pixels.comp).
-const COUNT_ONLY_CONSTANT_ID: u32 = 20;
-
 /// The name of the classification's readback buffers.
 const READBACK: &str = "secondary.classify_readback";
 
@@ -267,12 +262,12 @@ impl Classifier {
     pub fn new(ctx: &Context) -> Result<Self> {
         let pipeline = |name| ComputePipeline::new::<ClassifyParams>(ctx, name);
         let per_polyhedron = |name| -> Result<[ComputePipeline; 3]> {
-            let p = |code: u32| ComputePipeline::new_with_constant_ids::<ClassifyParams>(ctx, name, &[(POLYHEDRON_CONSTANT_ID, code)]);
+            let p = |code: u32| ComputePipeline::new_with_named_constants::<ClassifyParams>(ctx, name, &[("POLYHEDRON_PIPELINE", code)]);
             Ok([p(POLY_DODECAHEDRON)?, p(POLY_HEXAHEDRON)?, p(POLY_NONE)?])
         };
         Ok(Classifier {
             specular: per_polyhedron(SPECULAR_PASS)?,
-            count: ComputePipeline::new_with_constant_ids::<ClassifyParams>(ctx, SPECULAR_PASS, &[(COUNT_ONLY_CONSTANT_ID, 1)])?,
+            count: ComputePipeline::new_with_named_constants::<ClassifyParams>(ctx, SPECULAR_PASS, &[("COUNT_ONLY", 1)])?,
             plan: pipeline(PLAN_PASS)?,
             histogram: pipeline(HISTOGRAM_PASS)?,
             init: pipeline(INIT_PASS)?,

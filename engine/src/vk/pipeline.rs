@@ -38,6 +38,19 @@ fn texel_view_format(format: u32) -> Option<vk::Format> {
     })
 }
 
+/// The (`constant_id`, value) pairs of pass `name`'s specialization constants named in
+/// `constants`, by the ids its SPIR-V declares for those names.
+fn named_constant_ids(name: &str, constants: &[(&str, u32)]) -> Result<Vec<(u32, u32)>> {
+    let interface = shaders::interface(&format!("{name}.comp"))?;
+    constants
+        .iter()
+        .map(|&(constant, value)| match interface.spec_constants.iter().find(|(n, _)| n == constant) {
+            Some(&(_, id)) => Ok((id, value)),
+            None => Err(Error::Shader { file: format!("{name}.comp"), message: format!("no specialization constant {constant}") }),
+        })
+        .collect()
+}
+
 /// Constants `constants[i]` as (`constant_id` i, value) pairs.
 fn numbered(constants: &[u32]) -> Vec<(u32, u32)> {
     constants.iter().enumerate().map(|(i, &v)| (i as u32, v)).collect()
@@ -77,10 +90,11 @@ impl ComputePipeline {
         Self::make::<P>(ctx, name, &numbered(constants), false)
     }
 
-    /// The same with specialization constants given as (`constant_id`, value) pairs: the
-    /// constants of the other ids keep their shader defaults.
-    pub fn new_with_constant_ids<P: bytemuck::Pod>(ctx: &Context, name: &str, constants: &[(u32, u32)]) -> Result<Self> {
-        Self::make::<P>(ctx, name, constants, false)
+    /// The same with the specialization constants named (as the shader names them) set to the
+    /// values given, the others at their shader defaults; a name the shader does not declare is
+    /// an error.
+    pub fn new_with_named_constants<P: bytemuck::Pod>(ctx: &Context, name: &str, constants: &[(&str, u32)]) -> Result<Self> {
+        Self::make::<P>(ctx, name, &named_constant_ids(name, constants)?, false)
     }
 
     /// `new_specialized` for a pass that may be dispatched from a nonzero workgroup
@@ -326,5 +340,19 @@ impl Drop for DescriptorArena {
             unsafe { self.ctx.device.destroy_descriptor_pool(self.pool, None) };
             self.destroy_views();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn named_constants_take_the_ids_the_shader_declares() {
+        assert_eq!(named_constant_ids("secondary/specular_pixels", &[("COUNT_ONLY", 1), ("POLYHEDRON_PIPELINE", 2)]).unwrap(), [(20, 1), (12, 2)]);
+        // A name the shader does not declare is refused, not silently ignored.
+        let e = named_constant_ids("secondary/specular_pixels", &[("COUNT_ONYL", 1)]).unwrap_err();
+        assert!(e.to_string().contains("no specialization constant COUNT_ONYL"), "{e}");
+        assert!(named_constant_ids("secondary/no_such_pass", &[]).is_err());
     }
 }

@@ -22,7 +22,7 @@ pub fn spirv(path: &str) -> Result<Vec<u32>> {
 /// from its unoptimised module.
 pub fn interface(path: &str) -> Result<crate::vk::spirv_interface::Interface> {
     use crate::vk::spirv_interface::{BindingKind, Interface};
-    let (_, sets, local_size, push) = INTERFACES
+    let (_, sets, local_size, push, constants) = INTERFACES
         .iter()
         .find(|(p, ..)| *p == path)
         .ok_or_else(|| Error::Shader { file: path.into(), message: "no such shader is built into the library".into() })?;
@@ -32,7 +32,12 @@ pub fn interface(path: &str) -> Result<crate::vk::spirv_interface::Interface> {
         k if k & 0x100 != 0 => Some(BindingKind::TexelBuffer { format: k & 0xff }),
         _ => None,
     };
-    Ok(Interface { sets: sets.iter().map(|s| s.iter().map(kind).collect()).collect(), local_size: *local_size, push_constant_bytes: *push })
+    Ok(Interface {
+        sets: sets.iter().map(|s| s.iter().map(kind).collect()).collect(),
+        local_size: *local_size,
+        push_constant_bytes: *push,
+        spec_constants: constants.iter().map(|&(name, id)| (name.to_string(), id)).collect(),
+    })
 }
 
 /// Paths under `glsl/` of every compute shader built in.

@@ -1,5 +1,6 @@
 //! A compute shader's interface, read from its SPIR-V: the descriptor bindings of each set with
-//! their kinds, the workgroup size and the size of the push-constant block. The shader is the one
+//! their kinds, the workgroup size, the size of the push-constant block and the names and ids of
+//! its specialization constants. The shader is the one
 //! place its interface is written: `build.rs` reflects every pass from its unoptimised module
 //! (where no declared binding has been stripped) and embeds the result beside the optimised
 //! SPIR-V, and `ComputePipeline` builds its layouts from it.
@@ -58,8 +59,11 @@ pub struct Interface {
     pub local_size: [u32; 3],
     /// Bytes of the push-constant block, 0 without one.
     pub push_constant_bytes: u32,
+    /// Its specialization constants: (name, `constant_id`), in the order of their ids.
+    pub spec_constants: Vec<(String, u32)>,
 }
 
+const OP_NAME: u32 = 5;
 const OP_EXECUTION_MODE: u32 = 16;
 const OP_TYPE_BOOL: u32 = 20;
 const OP_TYPE_INT: u32 = 21;
@@ -84,6 +88,7 @@ const MODE_LOCAL_SIZE_ID: u32 = 38;
 const DIM_BUFFER: u32 = 5;
 const IMAGE_STORAGE: u32 = 2;
 
+const DECORATION_SPEC_ID: u32 = 1;
 const DECORATION_BUFFER_BLOCK: u32 = 3;
 const DECORATION_ARRAY_STRIDE: u32 = 6;
 const DECORATION_MATRIX_STRIDE: u32 = 7;
@@ -123,6 +128,8 @@ pub fn reflect(spirv: &[u32]) -> Result<Interface, String> {
     let mut offsets: HashMap<(u32, u32), u32> = HashMap::new();
     let mut variables: Vec<(u32, u32, u32)> = Vec::new();
     let mut local_size = None;
+    let mut names: HashMap<u32, String> = HashMap::new();
+    let mut spec_ids: Vec<(u32, u32)> = Vec::new();
     let mut i = 5;
     while i < spirv.len() {
         let count = (spirv[i] >> 16) as usize;
@@ -132,6 +139,11 @@ pub fn reflect(spirv: &[u32]) -> Result<Interface, String> {
         }
         let w = &spirv[i..i + count];
         match op {
+            OP_NAME if count >= 3 => {
+                // A nul-terminated UTF-8 string packed four bytes a word, little end first.
+                let bytes: Vec<u8> = w[2..].iter().flat_map(|x| x.to_le_bytes()).take_while(|&b| b != 0).collect();
+                names.insert(w[1], String::from_utf8_lossy(&bytes).into_owned());
+            }
             OP_EXECUTION_MODE if count >= 6 && w[2] == MODE_LOCAL_SIZE => local_size = Some([w[3], w[4], w[5]]),
             OP_EXECUTION_MODE_ID if count >= 3 && w[2] == MODE_LOCAL_SIZE_ID => {
                 return Err("the workgroup size is a specialization constant (LocalSizeId): not supported".into())
@@ -176,6 +188,7 @@ pub fn reflect(spirv: &[u32]) -> Result<Interface, String> {
                     bindings.insert(w[1], w[3]);
                 }
                 DECORATION_BUFFER_BLOCK => buffer_blocks.push(w[1]),
+                DECORATION_SPEC_ID if count >= 4 => spec_ids.push((w[1], w[3])),
                 DECORATION_ARRAY_STRIDE | DECORATION_MATRIX_STRIDE if count >= 4 => {
                     strides.insert(w[1], w[3]);
                 }
@@ -233,7 +246,10 @@ pub fn reflect(spirv: &[u32]) -> Result<Interface, String> {
         }
         out_sets[set][binding] = Some(kind);
     }
-    Ok(Interface { sets: out_sets, local_size, push_constant_bytes })
+    let mut spec_constants: Vec<(String, u32)> =
+        spec_ids.iter().map(|&(target, id)| (names.get(&target).cloned().unwrap_or_default(), id)).collect();
+    spec_constants.sort_by_key(|&(_, id)| id);
+    Ok(Interface { sets: out_sets, local_size, push_constant_bytes, spec_constants })
 }
 
 fn type_size(
@@ -278,7 +294,7 @@ mod tests {
     #[test]
     fn the_interfaces_of_built_in_passes() {
         let resolve = crate::vk::shaders::interface("resolve/resolve.comp").unwrap();
-        assert_eq!(resolve, Interface { sets: vec![vec![Some(Storage)]], local_size: [64, 1, 1], push_constant_bytes: 16 });
+        assert_eq!(resolve, Interface { sets: vec![vec![Some(Storage)]], local_size: [64, 1, 1], push_constant_bytes: 16, spec_constants: vec![] });
         // The scene's set (seven texel buffers and the parameters' uniform), then the setup's own.
         let setup = crate::vk::shaders::interface("primary/raster_setup.comp").unwrap();
         let texels = |format| Some(TexelBuffer { format });
@@ -291,6 +307,17 @@ mod tests {
             .map(|p| crate::vk::shaders::interface(&format!("primary/{p}.comp")).unwrap().sets)
             .collect();
         assert!(sets.windows(2).all(|w| w[0] == w[1]));
+    }
+
+    #[test]
+    fn specialization_constants_are_read_with_their_names_and_ids() {
+        let i = reflect_glsl("layout(constant_id = 7) const bool SEVEN = true;\nlayout(constant_id = 2) const uint TWO = 3u;\nuint f() { return SEVEN ? TWO : 0u; }").unwrap();
+        assert_eq!(i.spec_constants, [("TWO".to_string(), 2), ("SEVEN".to_string(), 7)]);
+        // A built-in pass: the classification's, whose pipelines the host builds by these names.
+        let specular = crate::vk::shaders::interface("secondary/specular_pixels.comp").unwrap();
+        for (name, id) in [("COUNT_ONLY", 20), ("POLYHEDRON_PIPELINE", 12), ("FRESNEL_PIPELINE", 0)] {
+            assert!(specular.spec_constants.contains(&(name.to_string(), id)), "{name} {id}: {:?}", specular.spec_constants);
+        }
     }
 
     fn reflect_glsl(body: &str) -> Result<Interface, String> {
