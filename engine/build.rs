@@ -78,8 +78,9 @@ fn main() {
         }
     }
     code.push_str("];\n");
-    code.push_str("\n/// (path under glsl/, binding kinds per set (0 none, 1 storage, 2 uniform,\n/// 0x100 + SPIR-V image format a texel buffer), local size,\n/// push-constant bytes, (name, constant_id) of each specialization constant) of every\n/// compute shader, reflected from its SPIR-V.\n");
+    code.push_str("\n/// One compute shader's interface: path under glsl/, binding kinds per set (0 none,\n/// 1 storage, 2 uniform, 0x100 + SPIR-V image format a texel buffer), local size,\n/// push-constant bytes, (name, constant_id) of each specialization constant.\n");
     code.push_str("pub type InterfaceRow = (&'static str, &'static [&'static [u32]], [u32; 3], u32, &'static [(&'static str, u32)]);\n");
+    code.push_str("\n/// The interface of every compute shader, reflected from its SPIR-V.\n");
     code.push_str("pub static INTERFACES: &[InterfaceRow] = &[\n");
     code.push_str(&interfaces);
     code.push_str("];\n");
