@@ -21,8 +21,8 @@
 // and covered pixels), where the host asks for it (`histogram_words` above 0).
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
-#extension GL_KHR_shader_subgroup_arithmetic : require
 
+#include "common/subgroup.glsl"
 #include "common/layers.glsl"
 #include "common/pyramid.glsl"
 
@@ -139,8 +139,5 @@ void main() {
             }
         }
     }
-    if (LEVEL_ZERO || FOLD_LEVEL_ZERO) {
-        truncated = subgroupAdd(truncated);
-        if (subgroupElect() && truncated != 0u) atomicAdd(stats[STAT_TRUNCATED_PIXELS], truncated);
-    }
+    if (LEVEL_ZERO || FOLD_LEVEL_ZERO) ADD_OVER_SUBGROUP(stats[STAT_TRUNCATED_PIXELS], truncated);
 }

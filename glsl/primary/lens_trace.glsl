@@ -36,8 +36,7 @@ uint level_word(uint i) { return imageLoad(level_words, int(i)).x; }
 layout(std430, set = 1, binding = 3) buffer TraceStats { uint stats[]; };
 
 // The counters above, tallied per invocation and added to `stats` once (flush_lens_tallies),
-// summed over the subgroup first: an atomic costs a lane-by-lane loop on devices that run lanes
-// in lock step, and on a CPU device each lane's atomic contends for the counter's cache line.
+// summed over the subgroup first (ADD_OVER_SUBGROUP, common/subgroup.glsl).
 uint tally_0 = 0u, tally_1 = 0u, tally_2 = 0u, tally_3 = 0u, tally_4 = 0u, tally_5 = 0u, tally_6 = 0u, tally_7 = 0u;
 
 void flush_lens_tallies() {

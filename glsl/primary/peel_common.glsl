@@ -9,8 +9,8 @@
 
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #extension GL_EXT_shader_atomic_int64 : require
-#extension GL_KHR_shader_subgroup_arithmetic : require
 
+#include "common/subgroup.glsl"
 #include "primary/raster_common.glsl"
 #include "common/layers.glsl"
 #include "common/pyramid.glsl"
@@ -97,20 +97,13 @@ bool in_front_of_surface(uint p, float depth) {
 // their invocations as coroutines.
 void flush_tallies() {
 #ifdef PEEL_HISTOGRAM
-    uint fragments = subgroupAdd(g_fragments), surface_culled = subgroupAdd(g_surface_culled);
+    ADD_OVER_SUBGROUP(stats[STAT_FRAGMENTS], g_fragments);
+    ADD_OVER_SUBGROUP(stats[STAT_SURFACE_CULLED], g_surface_culled);
 #endif
-    uint collisions = subgroupAdd(g_collisions), beyond = subgroupAdd(g_beyond);
-    uint texels = subgroupAdd(g_texels), covered = subgroupAdd(g_covered);
-    if (subgroupElect()) {
-#ifdef PEEL_HISTOGRAM
-        if (fragments != 0u) atomicAdd(stats[STAT_FRAGMENTS], fragments);
-        if (surface_culled != 0u) atomicAdd(stats[STAT_SURFACE_CULLED], surface_culled);
-#endif
-        if (collisions != 0u) atomicAdd(stats[STAT_COLLISIONS], collisions);
-        if (beyond != 0u) atomicAdd(stats[STAT_BEYOND_LAYERS], beyond);
-        if (texels != 0u) atomicAdd(stats[STAT_LAYERS], texels);
-        if (covered != 0u) atomicAdd(stats[STAT_COVERED_PIXELS], covered);
-    }
+    ADD_OVER_SUBGROUP(stats[STAT_COLLISIONS], g_collisions);
+    ADD_OVER_SUBGROUP(stats[STAT_BEYOND_LAYERS], g_beyond);
+    ADD_OVER_SUBGROUP(stats[STAT_LAYERS], g_texels);
+    ADD_OVER_SUBGROUP(stats[STAT_COVERED_PIXELS], g_covered);
 }
 
 #endif
