@@ -110,7 +110,7 @@ fn blur_radius(f: &dofray_engine::Frame) -> f32 {
     (2.0 * (sr2 / sw - 1.0 / 6.0)).max(0.0).sqrt() as f32
 }
 
-fn point_scene(depth: f32, focus: f32, aperture: f32) -> String {
+fn point_scene(depth: f32, radius: f32, focus: f32, aperture: f32) -> String {
     format!(
         r#"
 [camera]
@@ -124,7 +124,7 @@ type = "constant"
 color = [0.0, 0.0, 0.0]
 [[object]]
 shape = "sphere"
-radius = 0.01
+radius = {radius}
 segments = 16
 translate = [0.0, 0.0, {z}]
 material = {{ kind = "unlit", base_color = [1.0, 1.0, 1.0] }}
@@ -139,14 +139,22 @@ fn circle_of_confusion_follows_the_thin_lens_formula() {
     let (focus, aperture) = (4.0f32, 0.3f32);
     let yfov = 40f32.to_radians();
     let px_per_metre_at_focus = h as f32 / (2.0 * focus * (yfov * 0.5).tan());
+    // The point: a sphere whose image in focus is a disk of half a pixel's radius at every
+    // depth. The measured radius rests on the rays that hit it, about samples x pi x 0.5^2 in
+    // all (the energy the blur spreads): some 1600 here, for about 1% of noise on the radius
+    // (a sphere of a tenth of a pixel and 1024 samples gave about 30 hits, and 5% of noise).
+    let image_radius = 0.5f32;
+    let px_per_metre_at_1m = h as f32 / (2.0 * (yfov * 0.5).tan());
     let mut engine = engine();
     for depth in [2.5f32, 4.0, 12.0] {
-        let scene = parse(&point_scene(depth, focus, aperture));
+        let scene = parse(&point_scene(depth, image_radius * depth / px_per_metre_at_1m, focus, aperture));
         // Box-filtered pixels: a point in focus must still land in some pixel.
-        let s = dofray_engine::RenderSettings { pixel_filter: dofray_engine::PixelFilter::Box, ..settings(w, h, 1024) };
+        let s = dofray_engine::RenderSettings { pixel_filter: dofray_engine::PixelFilter::Box, ..settings(w, h, 2048) };
         let f = engine.render_scene(&scene, &s).unwrap();
         save(&format!("coc_{depth}"), &f);
-        let expected = aperture * (depth - focus).abs() / depth * px_per_metre_at_focus;
+        // The circle of confusion convolved with the sphere's own disk: their squared radii add.
+        let coc = aperture * (depth - focus).abs() / depth * px_per_metre_at_focus;
+        let expected = (coc * coc + image_radius * image_radius).sqrt();
         let measured = blur_radius(&f);
         if depth == focus {
             assert!(measured < 1.0, "in focus: blur radius {measured} px");

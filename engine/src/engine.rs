@@ -304,7 +304,7 @@ impl Engine {
     }
 
     /// Checks `settings`, resolves the focus and writes the scene's parameters uniform (set 0,
-    /// binding 7) for a frame of `settings` seen from `camera`, as `render` does first; for
+    /// binding 7) and its lens table (binding 8, `lens_table`) for a frame of `settings` seen from `camera`, as `render` does first; for
     /// stages driven outside `render` (the secondary stage's tests). Returns the focus distance.
     pub fn prepare_frame_params(&mut self, camera: &Camera, settings: &RenderSettings) -> Result<f32> {
         settings.validate()?;
@@ -314,6 +314,10 @@ impl Engine {
         };
         let params = self.scene_params(camera, settings, focus)?;
         let scene = self.scene.as_mut().expect("checked by scene_params");
+        let (ctx, memory, commands) = (&self.ctx, &self.memory, &self.commands);
+        let mut write = |buffer: &Buffer, bytes: &[u8]| transfer::write(ctx, memory, commands, buffer, 0, bytes, "scene.lens_table.staging");
+        let mut upload = |name: &str, bytes: &[u8]| transfer::upload(ctx, memory, commands, name, bytes);
+        scene.lens_table.update(settings.lens_samples, settings.seed, &mut write, &mut upload)?;
         scene.params.mapped_mut().expect("params are host-visible").copy_from_slice(bytemuck::bytes_of(&params));
         Ok(focus)
     }

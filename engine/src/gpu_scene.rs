@@ -11,6 +11,7 @@ use glam::Vec3;
 
 use crate::bvh::Bvh;
 use crate::error::{Error, Result};
+use crate::lens_table::LensTable;
 use crate::scene::{Environment, Material, MaterialKind, Scene};
 use crate::vk::{Buffer, Memory, MemoryLocation};
 
@@ -82,6 +83,9 @@ pub struct GpuScene {
     pub texture_info: Buffer,
     pub texels: Buffer,
     pub params: Buffer,
+    /// The lens sample table of the frame's sample count and seed (`lens_table`), binding 8;
+    /// made again by `Engine::prepare_frame_params` when either changes.
+    pub lens_table: LensTable,
     /// Host copies, BVH order: autofocus casts its ray against these.
     pub bvh: Bvh,
     pub geometry: Vec<[Vec3; 3]>,
@@ -96,7 +100,7 @@ pub struct GpuScene {
 }
 
 impl GpuScene {
-    pub fn buffers(&self, all_diffuse: bool) -> [vk::DescriptorBufferInfo; 8] {
+    pub fn buffers(&self, all_diffuse: bool) -> [vk::DescriptorBufferInfo; 9] {
         let materials = match (&self.materials_diffuse, all_diffuse) {
             (Some(d), true) => d,
             _ => &self.materials,
@@ -110,6 +114,7 @@ impl GpuScene {
             self.texture_info.info(),
             self.texels.info(),
             self.params.info(),
+            self.lens_table.buffer.info(),
         ]
     }
 }
@@ -224,6 +229,8 @@ pub fn build(scene: &Scene, memory: &Memory, upload: &mut dyn FnMut(&str, &[u8])
     let bvh_nodes = upload("scene.bvh_nodes", bytemuck::cast_slice(&bvh.nodes))?;
     let texture_info = upload("scene.texture_info", bytemuck::cast_slice(&infos))?;
     let texels_buf = upload("scene.texels", bytemuck::cast_slice(&pack_texels(&texels)))?;
+    let defaults = crate::settings::RenderSettings::default();
+    let lens_table = LensTable::new(defaults.lens_samples, defaults.seed, upload)?;
     let params = memory.create_buffer("scene.params",
         std::mem::size_of::<SceneParams>() as u64,
         vk::BufferUsageFlags::UNIFORM_BUFFER,
@@ -244,6 +251,7 @@ pub fn build(scene: &Scene, memory: &Memory, upload: &mut dyn FnMut(&str, &[u8])
         texture_info,
         texels: texels_buf,
         params,
+        lens_table,
         triangle_count: triangles.len() as u32,
         bvh,
         geometry,
@@ -322,6 +330,8 @@ mod tests {
         use crate::vk::spirv_interface::{BindingKind::TexelBuffer, TEXEL_FORMAT_RG32UI, TEXEL_FORMAT_RGBA32UI};
         let quad = Some(TexelBuffer { format: TEXEL_FORMAT_RGBA32UI });
         assert_eq!(reference.sets[0][..7], [quad, quad, quad, quad, quad, quad, Some(TexelBuffer { format: TEXEL_FORMAT_RG32UI })]);
+        // The lens table (`lens_table::texels`: four f32 a sample) after the parameters.
+        assert_eq!(reference.sets[0][8], Some(TexelBuffer { format: crate::vk::spirv_interface::TEXEL_FORMAT_RGBA32F }));
     }
 
     #[test]

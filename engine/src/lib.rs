@@ -25,6 +25,7 @@ mod files;
 mod gpu;
 mod gpu_scene;
 pub mod image_io;
+mod lens_table;
 pub mod primary;
 mod progressive;
 #[cfg(feature = "bench")]

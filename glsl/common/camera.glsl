@@ -18,26 +18,35 @@ vec3 pinhole_dir(vec2 ip) {
     return scene.cam_forward.xyz + (ndc.x * t * scene.cam_up.w) * scene.cam_right.xyz + (ndc.y * t) * scene.cam_up.xyz;
 }
 
-// The samples of one pixel: its lens and pixel strata of `n` samples.
+// The samples of one pixel: a pattern of the lens table (the table's texels from `base` on, one
+// per sample: lens point, jitter), the angle its lens points are turned by (cos, sin) and the
+// shift of its jitters on the unit torus, each by a hash of the pixel and the seed. The samples
+// are the table's strata for every pixel count `n` (engine/src/lens_table.rs).
 struct PixelSamples {
     uvec2 pixel;
-    Strata lens, jitter;
+    uint base;
+    vec2 turn;
+    vec2 shift;
 };
 
 PixelSamples pixel_samples(uvec2 pixel, uint n) {
     uint pid = pixel.y * scene.image.x + pixel.x;
+    uint patterns = max(1u, udiv_small(uint(imageSize(scene_lens_table)), n));
+    uint h = hash4(pid, 0xffffffffu, 0u, scene.image.w) >> 8;
+    float angle = 2.0 * PI * to_unit(hash4(pid, 0xffffffffu, 1u, scene.image.w));
     PixelSamples ps;
     ps.pixel = pixel;
-    ps.lens = pixel_strata(pid, n, DIM_LENS, scene.image.w);
-    ps.jitter = pixel_strata(pid, n, DIM_PIXEL, scene.image.w);
+    ps.base = (h - udiv_small(h, patterns) * patterns) * n;
+    ps.turn = vec2(cos(angle), sin(angle));
+    ps.shift = vec2(to_unit(hash4(pid, 0xffffffffu, 2u, scene.image.w)), to_unit(hash4(pid, 0xffffffffu, 3u, scene.image.w)));
     return ps;
 }
 
-// Lens sample `s` of a pixel: the lens offset in the unit disk (and the square sample it maps
-// from) and the image point.
+// Lens sample `s` of a pixel: the lens offset in the unit disk and the image point.
 void camera_sample(PixelSamples ps, uint s, out vec2 lens, out vec2 image_point) {
-    lens = concentric_disk(stratified_sample(ps.lens, s));
-    vec2 jitter = (scene.counts.w & FLAG_PIXEL_CENTER) != 0u ? vec2(0.5) : stratified_sample(ps.jitter, s);
+    vec4 t = imageLoad(scene_lens_table, int(ps.base + s));
+    lens = vec2(ps.turn.x * t.x - ps.turn.y * t.y, ps.turn.y * t.x + ps.turn.x * t.y);
+    vec2 jitter = (scene.counts.w & FLAG_PIXEL_CENTER) != 0u ? vec2(0.5) : fract(t.zw + ps.shift);
     image_point = vec2(ps.pixel) + jitter;
 }
 

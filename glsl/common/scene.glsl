@@ -82,6 +82,11 @@ layout(set = 0, binding = 5, rgba32ui) uniform readonly uimageBuffer scene_textu
 // half the memory of f32 at 2^-11 relative precision; values beyond 65504 are clamped to it.
 layout(set = 0, binding = 6, rg32ui) uniform readonly uimageBuffer scene_texels;
 
+// The lens sample table (engine/src/lens_table.rs): patterns of the frame's lens samples, one
+// texel a sample (lens point on the unit disk, pixel jitter), read through camera_sample
+// (common/camera.glsl).
+layout(set = 0, binding = 8, rgba32f) uniform readonly imageBuffer scene_lens_table;
+
 vec4 load_vec4(uvec4 bits) { return uintBitsToFloat(bits); }
 
 Vertex vertex_at(uint i) {

@@ -295,10 +295,11 @@ mod tests {
     fn the_interfaces_of_built_in_passes() {
         let resolve = crate::vk::shaders::interface("resolve/resolve.comp").unwrap();
         assert_eq!(resolve, Interface { sets: vec![vec![Some(Storage)]], local_size: [64, 1, 1], push_constant_bytes: 16, spec_constants: vec![] });
-        // The scene's set (seven texel buffers and the parameters' uniform), then the setup's own.
+        // The scene's set (seven texel buffers, the parameters' uniform, the lens table), then
+        // the setup's own.
         let setup = crate::vk::shaders::interface("primary/raster_setup.comp").unwrap();
         let texels = |format| Some(TexelBuffer { format });
-        assert_eq!(setup.sets[0], [vec![texels(TEXEL_FORMAT_RGBA32UI); 6], vec![texels(TEXEL_FORMAT_RG32UI), Some(Uniform)]].concat());
+        assert_eq!(setup.sets[0], [vec![texels(TEXEL_FORMAT_RGBA32UI); 6], vec![texels(TEXEL_FORMAT_RG32UI), Some(Uniform), texels(TEXEL_FORMAT_RGBA32F)]].concat());
         assert_eq!(setup.sets[1], [vec![Some(Uniform)], vec![Some(Storage); 6]].concat());
         assert_eq!((setup.local_size, setup.push_constant_bytes), ([64, 1, 1], 0));
         // Passes that share a header share its sets: the four geometry passes of the peeling.
