@@ -9,13 +9,18 @@
 //!
 //! Why a table: drawn where it is used, a lens ray's sample costs hashes, two cycle-walked
 //! permutations and the concentric map's trigonometry, a share of the layered trace's short
-//! lens rays that the table's one texel read a sample removes. The table holds `patterns`
-//! stratified sets of `n` samples, each sample
-//! (lens point on the unit disk, pixel jitter in [0, 1)^2) as one RGBA32F texel; a pixel takes
-//! one pattern by a hash, turns its lens points by an angle and shifts its jitters on the torus
-//! by amounts of its own. Each pixel's lens points are still one per stratum of the concentric
-//! map (turned), its jitters one per stratum of the square (shifted), independent of its
-//! neighbours'; a sample costs one texel read.
+//! lens rays that one texel read a sample removes. The table holds `patterns` stratified sets
+//! of `n` samples, each sample (lens point on the unit disk, pixel jitter in [0, 1)^2) one
+//! RGBA32F texel. A pixel takes one pattern by a hash, turns its lens points by a small angle
+//! and shifts its jitters on the torus by amounts of its own: its lens points are one per
+//! stratum of the concentric map (turned), its jitters one per stratum of the square
+//! (shifted), jittered apart from its neighbours'.
+//!
+//! Why one order of the lens strata for every pattern: lock-step lanes (lavapipe's 8, a GPU's
+//! 32) trace sample s of neighbouring pixels together, and a lane's walk through the layers
+//! lasts as long as the longest of theirs. Drawn from one stratum, their rays leave one part
+//! of the lens, run nearly parallel and walk alike, and their reads fall close together.
+//! Each pixel's estimate is the same stratified one; only the order of its samples is shared.
 
 use crate::error::Result;
 use crate::vk::Buffer;
@@ -111,27 +116,116 @@ fn to_unit(h: u32) -> f32 {
     (h >> 8) as f32 * (1.0 / 16_777_216.0)
 }
 
-/// `n` samples on an m x ceil(n / m) grid (m = floor(sqrt(n))), one per stratum in an order
-/// shuffled per pattern and use (`dim`), each jittered inside its stratum. Square counts fill
-/// every stratum once.
-fn stratified(n: u32, pattern: u32, dim: u32, seed: u32) -> Vec<[f32; 2]> {
-    let m = ((n as f64).sqrt() + 1e-9).floor().max(1.0) as u32;
-    let rows = n.div_ceil(m);
-    let mut strata: Vec<u32> = (0..n).collect();
-    // Fisher-Yates, by the hash of (pattern, position, use).
-    for i in (1..n).rev() {
-        let j = (hash4(pattern, i, dim, seed) as u64 * (i as u64 + 1) >> 32) as usize;
-        strata.swap(i as usize, j);
+/// The strata of `n` samples: equal areas of the unit square in rows, m = floor(sqrt(n)) to a
+/// row and the rest (1 to m) in the last, whose height is set so that every stratum has area
+/// 1 / n (square counts: the m x m grid).
+#[derive(Clone, Copy)]
+struct Strata {
+    n: u32,
+    m: u32,
+    /// Strata of the last row, and where it starts.
+    last: u32,
+    last_y: f64,
+}
+
+impl Strata {
+    fn new(n: u32) -> Self {
+        let m = ((n as f64).sqrt() + 1e-9).floor().max(1.0) as u32;
+        let full = (n - 1) / m;
+        Strata { n, m, last: n - full * m, last_y: (full * m) as f64 / n as f64 }
     }
-    strata
+
+    /// Stratum j's box: (x0, y0, width, height).
+    fn cell(&self, j: u32) -> [f64; 4] {
+        let row_h = self.m as f64 / self.n as f64;
+        let (row, col) = (j / self.m, j % self.m);
+        if (row as f64) * row_h + 1e-12 < self.last_y {
+            [col as f64 / self.m as f64, row as f64 * row_h, 1.0 / self.m as f64, row_h]
+        } else {
+            let col = j - (self.n - self.last);
+            [col as f64 / self.last as f64, self.last_y, 1.0 / self.last as f64, 1.0 - self.last_y]
+        }
+    }
+
+    /// The stratum holding point (x, y) of the unit square.
+    fn at(&self, x: f64, y: f64) -> u32 {
+        if y < self.last_y {
+            let row = ((y * self.n as f64 / self.m as f64) as u32).min((self.n - self.last) / self.m - 1);
+            row * self.m + ((x * self.m as f64) as u32).min(self.m - 1)
+        } else {
+            self.n - self.last + ((x * self.last as f64) as u32).min(self.last - 1)
+        }
+    }
+
+    /// A point of stratum j at offset (jx, jy) in [0, 1)^2 of its box, kept inside [0, 1).
+    fn point(&self, j: u32, jx: f32, jy: f32) -> [f32; 2] {
+        let [x0, y0, w, h] = self.cell(j);
+        let below_one = 1.0 - f32::EPSILON / 2.0;
+        [((x0 + jx as f64 * w) as f32).min(below_one), ((y0 + jy as f64 * h) as f32).min(below_one)]
+    }
+}
+
+/// The i-th point of the Halton sequence in bases 2 and 3.
+fn halton(i: u32) -> (f64, f64) {
+    let radical = |mut i: u32, b: u32| {
+        let (mut f, mut r) = (1.0, 0.0);
+        while i > 0 {
+            f /= b as f64;
+            r += f * (i % b) as f64;
+            i /= b;
+        }
+        r
+    };
+    (radical(i, 2), radical(i, 3))
+}
+
+/// The lens strata in the order every pattern takes them: the order in which the Halton points
+/// first reach each, so that the first samples of a pixel already spread over the lens (the
+/// viewer's first batches), and sample s of neighbouring pixels lies in one stratum: the rays
+/// that lock-step lanes trace together start from one part of the lens and walk the layers
+/// alike.
+fn lens_order(strata: Strata) -> Vec<u32> {
+    let mut taken = vec![false; strata.n as usize];
+    let mut order = Vec::with_capacity(strata.n as usize);
+    let mut i = 1u32;
+    while order.len() < strata.n as usize {
+        // Halton points fill the square evenly: the last strata are reached within a few n
+        // points; a stratum still missing after 64 n is taken in index order (never, in tests).
+        if i > 64 * strata.n + 1 {
+            order.extend((0..strata.n).filter(|&j| !taken[j as usize]));
+            break;
+        }
+        let (x, y) = halton(i);
+        let j = strata.at(x, y);
+        if !taken[j as usize] {
+            taken[j as usize] = true;
+            order.push(j);
+        }
+        i += 1;
+    }
+    order
+}
+
+/// Pattern `pattern`'s `n` samples of one use (`dim`): one per stratum, the lens's in the shared
+/// `lens_order`, the pixel jitter's in an order shuffled per pattern; each jittered inside its
+/// stratum by the hash of (pattern, sample, use).
+fn stratified(n: u32, pattern: u32, dim: u32, seed: u32) -> Vec<[f32; 2]> {
+    let strata = Strata::new(n);
+    let order = if dim == DIM_LENS {
+        lens_order(strata)
+    } else {
+        let mut order: Vec<u32> = (0..n).collect();
+        // Fisher-Yates, by the hash of (pattern, position, use).
+        for i in (1..n).rev() {
+            let j = (hash4(pattern, i, dim, seed) as u64 * (i as u64 + 1) >> 32) as usize;
+            order.swap(i as usize, j);
+        }
+        order
+    };
+    order
         .iter()
         .enumerate()
-        .map(|(s, &j)| {
-            let (cx, cy) = (j % m, j / m);
-            let jx = to_unit(hash4(pattern, s as u32, dim + 1, seed));
-            let jy = to_unit(hash4(pattern, s as u32, dim + 2, seed));
-            [(cx as f32 + jx) / m as f32, (cy as f32 + jy) / rows as f32]
-        })
+        .map(|(s, &j)| strata.point(j, to_unit(hash4(pattern, s as u32, dim + 1, seed)), to_unit(hash4(pattern, s as u32, dim + 2, seed))))
         .collect()
 }
 
@@ -152,20 +246,38 @@ mod tests {
 
     #[test]
     fn every_pattern_fills_each_stratum_once() {
-        for n in [1u32, 16, 100, 101, 1024] {
-            let m = ((n as f64).sqrt() + 1e-9).floor() as u32;
-            let rows = n.div_ceil(m);
+        for n in [1u32, 2, 5, 16, 32, 100, 101, 1024, 2048] {
+            let strata = Strata::new(n);
+            // Every stratum has area 1 / n, and they tile the square.
+            let area: f64 = (0..n).map(|j| strata.cell(j)[2] * strata.cell(j)[3]).sum();
+            assert!((area - 1.0).abs() < 1e-9 && (0..n).all(|j| (strata.cell(j)[2] * strata.cell(j)[3] * n as f64 - 1.0).abs() < 1e-9), "n {n}");
             for p in [0, 7, patterns(n) - 1] {
                 for dim in [DIM_LENS, DIM_PIXEL] {
-                    let mut seen = vec![0u32; (m * rows) as usize];
+                    let mut seen = vec![0u32; n as usize];
                     for s in stratified(n, p, dim, 3) {
                         assert!((0.0..1.0).contains(&s[0]) && (0.0..1.0).contains(&s[1]), "{s:?}");
-                        seen[((s[1] * rows as f32) as u32 * m + (s[0] * m as f32) as u32) as usize] += 1;
+                        seen[strata.at(s[0] as f64, s[1] as f64) as usize] += 1;
                     }
-                    assert!(seen.iter().all(|&c| c <= 1), "n {n}: a stratum taken twice");
-                    assert_eq!(seen.iter().sum::<u32>(), n);
+                    assert!(seen.iter().all(|&c| c == 1), "n {n}: not one sample a stratum");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn lens_sample_s_lies_in_one_stratum_for_every_pattern_and_the_first_spread() {
+        let n = 100;
+        let strata = Strata::new(n);
+        let at = |p: u32| -> Vec<u32> { stratified(n, p, DIM_LENS, 0).iter().map(|s| strata.at(s[0] as f64, s[1] as f64)).collect() };
+        assert_eq!(at(0), at(5));
+        assert_eq!(at(0), lens_order(strata));
+        // The pixel jitters' order is each pattern's own.
+        assert_ne!(stratified(n, 0, DIM_PIXEL, 0), stratified(n, 5, DIM_PIXEL, 0));
+        // The first quarter of the samples: a fair share in each quadrant of the square.
+        let first = &stratified(n, 0, DIM_LENS, 0)[..25];
+        for q in 0..4 {
+            let inside = first.iter().filter(|s| (s[0] >= 0.5) == (q & 1 == 1) && (s[1] >= 0.5) == (q & 2 == 2)).count();
+            assert!((4..=9).contains(&inside), "quadrant {q}: {inside} of the first 25");
         }
     }
 

@@ -19,9 +19,13 @@ vec3 pinhole_dir(vec2 ip) {
 }
 
 // The samples of one pixel: a pattern of the lens table (the table's texels from `base` on, one
-// per sample: lens point, jitter), the angle its lens points are turned by (cos, sin) and the
-// shift of its jitters on the unit torus, each by a hash of the pixel and the seed. The samples
-// are the table's strata for every pixel count `n` (engine/src/lens_table.rs).
+// per sample: lens point, jitter; engine/src/lens_table.rs), the angle its lens points are
+// turned by (cos, sin) and the shift of its jitters on the unit torus, each by a hash of the
+// pixel and the seed. Every pattern takes the lens strata in one order, so that lens sample s
+// of neighbouring pixels, which lock-step lanes trace together, leaves one part of the lens
+// and walks the layers alike; the turn is therefore small, up to about the width of a stratum
+// at the lens's rim (a quarter turn over the m strata of a row), and enough, with the
+// pattern's own jitters, that no two pixels draw the same points.
 struct PixelSamples {
     uvec2 pixel;
     uint base;
@@ -33,7 +37,8 @@ PixelSamples pixel_samples(uvec2 pixel, uint n) {
     uint pid = pixel.y * scene.image.x + pixel.x;
     uint patterns = max(1u, udiv_small(uint(imageSize(scene_lens_table)), n));
     uint h = hash4(pid, 0xffffffffu, 0u, scene.image.w) >> 8;
-    float angle = 2.0 * PI * to_unit(hash4(pid, 0xffffffffu, 1u, scene.image.w));
+    float m = max(1.0, floor(sqrt(float(n)) + 1e-4));
+    float angle = (0.5 * PI / m) * to_unit(hash4(pid, 0xffffffffu, 1u, scene.image.w));
     PixelSamples ps;
     ps.pixel = pixel;
     ps.base = (h - udiv_small(h, patterns) * patterns) * n;
