@@ -310,8 +310,11 @@ fn the_specular_pyramid_changes_no_hit_and_skips_the_gap_below_the_surface() {
     // the same hits and the same image, and fewer pixels tested where the rays leave a water or
     // mirror surface (the gap between it and the floor is no longer one range).
     let mut e = engine();
-    // (scene, at most this fraction of the joined pyramid's pixel tests)
-    for (name, fraction) in [("water.toml", 0.5), ("teapot_mirror.toml", 0.9)] {
+    // (scene, at most this fraction of the joined pyramid's pixel tests). The water's eyes stand
+    // where its refracted rays converge, so that each runs near its own view ray and crosses
+    // little of the gap in the image: the split saves a fifth of its tests there (half, with
+    // the eyes at the frustum's step back).
+    for (name, fraction) in [("water.toml", 0.85), ("teapot_mirror.toml", 0.9)] {
         let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes").join(name)).unwrap();
         e.set_scene(&scene).unwrap();
         let split = settings(96, 72, 4);

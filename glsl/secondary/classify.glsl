@@ -68,6 +68,13 @@ struct ClusterAccum {
     uint qf_bits;            // ~float_order of min over members of (p - mean) . forward
     uint cos_bits;           // ~float_order of min over members of cos(d, forward)
     uint remap;              // index in the final (compacted) table, NO_CLUSTER if empty
+    uint qf_max_bits;        // float_order of max over members of (p - mean) . forward
+    uint _acc_pad;
+    // Where the members' rays, extended back, pass nearest along mean - k forward: sums over
+    // members of a.b and b.b (a, b: mean - p and forward, each less its part along the
+    // member's direction), in CONVERGENCE_UNIT fixed point (a.b over the scene's diagonal).
+    int64_t converge_ab;
+    int64_t converge_bb;
     vec4 mean;               // the members' mean position
     vec4 forward;
     vec4 right;
@@ -151,6 +158,7 @@ float scene_half_extent() {
     float h = max(e.x, max(e.y, e.z));
     return h > 1e-6 ? h : 1.0;
 }
+#define CONVERGENCE_UNIT 1073741824.0
 float scene_diagonal() { return length(bvh_node_at(0).bmax - bvh_node_at(0).bmin); }
 
 // The fixed point's origin and scale (the scene's centre, FIXED_ONE over its half-extent),

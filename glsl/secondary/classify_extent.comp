@@ -25,5 +25,10 @@ void main() {
     ATOMIC_MAX_FLOAT(work.acc[c].step_bits, lateral / params.tan_half_fov - qf);
     ATOMIC_MIN_FLOAT(work.acc[c].qf_bits, qf);
     ATOMIC_MIN_FLOAT(work.acc[c].cos_bits, dot(r.direction, f) / length(r.direction));
+    ATOMIC_MAX_FLOAT(work.acc[c].qf_max_bits, qf);
+    vec3 d = normalize(r.direction);
+    vec3 a = -q - d * dot(-q, d), b = f - d * dot(f, d);
+    atomicAdd(work.acc[c].converge_ab, int64_t(round(dot(a, b) / scene_diagonal() * CONVERGENCE_UNIT)));
+    atomicAdd(work.acc[c].converge_bb, int64_t(round(dot(b, b) * CONVERGENCE_UNIT)));
     points[i].state = state_with_cluster(r.state, work.acc[c].remap);
 }

@@ -63,13 +63,27 @@ void eye() {
         vec3 mean = work.acc[c].mean.xyz, f = work.acc[c].forward.xyz;
         float qf = min_float(work.acc[c].qf_bits);
         float s = max(max(max_float(work.acc[c].step_bits), eps - qf), eps);
+        float tan_half = params.tan_half_fov;
+        // Further back where the members' rays converge: there, a ray runs along the view ray
+        // through its own member, and walks few pixels of the image. The frustum narrows to
+        // hold the members as it did at s.
+        float bb = float(work.acc[c].converge_bb);
+        if (bb > 1e-6 * CONVERGENCE_UNIT * float(n)) {
+            float k = float(work.acc[c].converge_ab) * scene_diagonal() / bb;
+            k = min(k, s + 4.0 * scene_diagonal());
+            if (k > s) {
+                float qmax = max_float(work.acc[c].qf_max_bits);
+                tan_half *= (s + qmax) / (k + qmax);
+                s = k;
+            }
+        }
         // A hair further back, so that rounding in eye = mean - s f cannot put a member outside.
         s = s * (1.0 + 1e-4) + eps;
         Cluster k;
         // The near plane at the nearest member, rounded down by 1e-4 of its depth so that the
         // member itself is never clipped.
         k.eye = vec4(mean - s * f, max((s + qf) * (1.0 - 1e-4), 0.5 * eps));
-        k.forward = vec4(f, params.tan_half_fov);
+        k.forward = vec4(f, tan_half);
         k.right = vec4(work.acc[c].right.xyz, clamp(min_float(work.acc[c].cos_bits), -1.0, 1.0));
         k.up = vec4(work.acc[c].up.xyz, 0.0);
         k.center = vec4(old.center.xyz, float(n));
