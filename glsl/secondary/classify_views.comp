@@ -66,16 +66,14 @@ void eye() {
         float tan_half = params.tan_half_fov;
         // Further back where the members' rays converge: there, a ray runs along the view ray
         // through its own member, and walks few pixels of the image. The frustum narrows to
-        // hold the members as it did at s, with a margin of 15% in its slope: the rays only
-        // nearly converge (the lens's points, curved surfaces), and one that starts at a
-        // member on a tight frustum's edge would leave it at once.
+        // hold the members as it did at s.
         float bb = float(work.acc[c].converge_bb);
         if (bb > 1e-6 * CONVERGENCE_UNIT * float(n)) {
             float k = float(work.acc[c].converge_ab) * scene_diagonal() / bb;
             k = min(k, s + 4.0 * scene_diagonal());
             if (k > s) {
                 float qmax = max_float(work.acc[c].qf_max_bits);
-                tan_half *= min(1.0, 1.15 * (s + qmax) / (k + qmax));
+                tan_half *= (s + qmax) / (k + qmax);
                 s = k;
             }
         }
