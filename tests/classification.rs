@@ -323,6 +323,29 @@ fn specular_pixels_are_the_mirror_points_of_layer_0_with_their_reflections() {
 }
 
 #[test]
+fn a_flat_mirrors_eye_stands_where_its_rays_converge() {
+    // A flat mirror's reflected pinhole rays all pass, extended back, through the mirrored
+    // camera: the cluster's eye stands on its axis where they pass nearest, so that each
+    // member's ray runs along the view ray through the member and projects onto a point of the
+    // cluster image (within the axis's miss of the mirrored camera), not onto a segment towards
+    // its vanishing point: from the frustum's own step back, a member's 4 m ray spanned 0.78 of
+    // NDC's unit (about 200 pixels); here about one pixel.
+    let scene = mirror_squares(&[0.0], 1.0, 30.0, "mirror");
+    let r = classify(&scene, 48, 36, &settings_for(20));
+    assert!(r.specular > 200, "{} specular pixels", r.specular);
+    let mut worst = 0.0f32;
+    for p in r.pixels.iter().filter(|p| p.valid()) {
+        let k = &r.clusters[p.cluster() as usize];
+        let (pos, d) = (p.position(), p.direction().normalize());
+        let (x0, y0, _) = k.project(pos);
+        let (x1, y1, _) = k.project(pos + 4.0 * d);
+        worst = worst.max((x1 - x0).abs().max((y1 - y0).abs()));
+    }
+    // A 512-pixel cluster image's pixel is 1/256 of NDC's unit: at most two pixels.
+    assert!(worst < 2.0 / 256.0, "a member's 4 m ray spans {} of NDC's unit in its cluster image", worst);
+}
+
+#[test]
 fn k_means_separates_two_and_three_mirrors_of_one_face() {
     let size = 0.5;
     for xs in [&[-0.9, 0.9][..], &[-1.1, 0.0, 1.1][..]] {
