@@ -304,8 +304,9 @@ impl Engine {
     }
 
     /// Checks `settings`, resolves the focus and writes the scene's parameters uniform (set 0,
-    /// binding 7) and its lens table (binding 8, `lens_table`) for a frame of `settings` seen from `camera`, as `render` does first; for
-    /// stages driven outside `render` (the secondary stage's tests). Returns the focus distance.
+    /// binding 7) and its lens table (binding 8, `lens_table`) for a frame of `settings` seen
+    /// from `camera`, as `render` does first; for stages driven outside `render` (the secondary
+    /// stage's tests). Returns the focus distance.
     pub fn prepare_frame_params(&mut self, camera: &Camera, settings: &RenderSettings) -> Result<f32> {
         settings.validate()?;
         let focus = match camera.focus {

@@ -84,7 +84,7 @@ pub struct GpuScene {
     pub texels: Buffer,
     pub params: Buffer,
     /// The lens sample table of the frame's sample count and seed (`lens_table`), binding 8;
-    /// made again by `Engine::prepare_frame_params` when either changes.
+    /// written again by `Engine::prepare_frame_params` when either changes.
     pub lens_table: LensTable,
     /// Host copies, BVH order: autofocus casts its ray against these.
     pub bvh: Bvh,

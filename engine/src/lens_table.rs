@@ -81,10 +81,12 @@ impl LensTable {
 /// (lens x, lens y, jitter x, jitter y); zero past the last pattern.
 pub fn texels(samples: u32, seed: u32) -> Vec<[f32; 4]> {
     let n = samples.max(1);
+    let strata = Strata::new(n);
+    let order = lens_order(strata);
     let mut out = Vec::with_capacity(table_texels(n) as usize);
     for p in 0..patterns(n) {
-        let lens = stratified(n, p, DIM_LENS, seed);
-        let jitter = stratified(n, p, DIM_PIXEL, seed);
+        let lens = stratified(strata, Some(&order), p, DIM_LENS, seed);
+        let jitter = stratified(strata, None, p, DIM_PIXEL, seed);
         out.extend(lens.iter().zip(&jitter).map(|(l, j)| {
             let d = concentric_disk(*l);
             [d[0], d[1], j[0], j[1]]
@@ -206,21 +208,24 @@ fn lens_order(strata: Strata) -> Vec<u32> {
     order
 }
 
-/// Pattern `pattern`'s `n` samples of one use (`dim`): one per stratum, the lens's in the shared
-/// `lens_order`, the pixel jitter's in an order shuffled per pattern; each jittered inside its
-/// stratum by the hash of (pattern, sample, use).
-fn stratified(n: u32, pattern: u32, dim: u32, seed: u32) -> Vec<[f32; 2]> {
-    let strata = Strata::new(n);
-    let order = if dim == DIM_LENS {
-        lens_order(strata)
-    } else {
-        let mut order: Vec<u32> = (0..n).collect();
-        // Fisher-Yates, by the hash of (pattern, position, use).
-        for i in (1..n).rev() {
-            let j = (hash4(pattern, i, dim, seed) as u64 * (i as u64 + 1) >> 32) as usize;
-            order.swap(i as usize, j);
+/// Pattern `pattern`'s samples of one use (`dim`), one per stratum of `strata`: in `shared`
+/// order where given (the lens's, `lens_order`, made once for every pattern), else in an order
+/// shuffled per pattern and use (the pixel jitter's); each jittered inside its stratum by the
+/// hash of (pattern, sample, use).
+fn stratified(strata: Strata, shared: Option<&[u32]>, pattern: u32, dim: u32, seed: u32) -> Vec<[f32; 2]> {
+    let shuffled: Vec<u32>;
+    let order = match shared {
+        Some(order) => order,
+        None => {
+            let mut order: Vec<u32> = (0..strata.n).collect();
+            // Fisher-Yates, by the hash of (pattern, position, use).
+            for i in (1..strata.n).rev() {
+                let j = (hash4(pattern, i, dim, seed) as u64 * (i as u64 + 1) >> 32) as usize;
+                order.swap(i as usize, j);
+            }
+            shuffled = order;
+            &shuffled
         }
-        order
     };
     order
         .iter()
@@ -243,6 +248,13 @@ fn concentric_disk(u: [f32; 2]) -> [f32; 2] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Pattern p's samples of one use for n samples, as `texels` makes them.
+    fn stratified(n: u32, p: u32, dim: u32, seed: u32) -> Vec<[f32; 2]> {
+        let strata = Strata::new(n);
+        let order = (dim == DIM_LENS).then(|| lens_order(strata));
+        super::stratified(strata, order.as_deref(), p, dim, seed)
+    }
 
     #[test]
     fn every_pattern_fills_each_stratum_once() {

@@ -53,7 +53,8 @@ void basis() {
 void eye() {
     if (gl_LocalInvocationIndex != 0u) return;
     // A floor on the step back and the near plane: a cluster of one pixel has no extent.
-    float eps = max(1e-5 * scene_diagonal(), 1e-7);
+    float diagonal = scene_diagonal();
+    float eps = max(1e-5 * diagonal, 1e-7);
     uint next = 0u;
     // In index order, each cluster written at its index or below: never over one not yet read.
     for (uint c = 0u; c < work.planned; ++c) {
@@ -69,8 +70,8 @@ void eye() {
         // hold the members as it did at s.
         float bb = float(work.acc[c].converge_bb);
         if (bb > 1e-6 * CONVERGENCE_UNIT * float(n)) {
-            float k = float(work.acc[c].converge_ab) * scene_diagonal() / bb;
-            k = min(k, s + 4.0 * scene_diagonal());
+            float k = float(work.acc[c].converge_ab) * diagonal / bb;
+            k = min(k, s + 4.0 * diagonal);
             if (k > s) {
                 float qmax = max_float(work.acc[c].qf_max_bits);
                 tan_half *= (s + qmax) / (k + qmax);
