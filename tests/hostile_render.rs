@@ -156,6 +156,9 @@ fn a_submission_past_the_fence_timeout_is_an_error_naming_its_pass() {
     let scene = parse(MIRROR_FLOOR);
     let mut e = engine();
     e.set_scene(&scene).unwrap();
+    // The lens table for the frame's 64 samples is written (a copy, waited for under the same
+    // timeout) before the timeout falls, so that what times out is the frame's own pass.
+    e.prepare_frame_params(&scene.camera, &settings(128, 128, 64)).unwrap();
     e.set_fence_timeout(std::time::Duration::from_micros(1));
     let err = e.render(&scene.camera, &settings(128, 128, 64), None).unwrap_err();
     assert!(matches!(&err, Error::Timeout { passes, .. } if passes.contains("reference/trace")), "{err}");
