@@ -388,7 +388,8 @@ fn every_polyhedron_sends_each_specular_ray_through_one_cluster() {
         let p = psnr(&f, &reference);
         eprintln!("{poly:?}: {} clusters, {} rays of {} sent, {} outside their frustum, PSNR {p:.2} dB", sec.clusters.len(), st.rays, st.first_bounce_rays, st.outside_frustum);
         assert!(st.rays > 0 && st.rays == st.first_bounce_rays, "{poly:?}: {} rays traced of {} sent", st.rays, st.first_bounce_rays);
-        assert_eq!(st.bvh_rays, 0, "{poly:?}: every cluster is imaged here");
+        // Every cluster is imaged here: the BVH traces only the rays outside their frustum.
+        assert_eq!(st.bvh_rays, st.outside_frustum, "{poly:?}: rays through the BVH past those outside their frustum");
         assert!(st.outside_frustum * 100 < st.rays, "{poly:?}: {} of {} rays outside their cluster's frustum", st.outside_frustum, st.rays);
         assert!(p > 28.0, "{poly:?}: PSNR {p:.2} dB against the reference");
     }
@@ -459,4 +460,24 @@ fn clusters_with_too_few_rays_for_an_image_are_traced_against_the_bvh() {
     assert_eq!(runs(&mixed, "secondary/marked_pixels") as usize, used.len() - bvh_clusters + 1);
     assert!(sm.bvh_ms > 0.0 && sm.per_cluster.iter().filter(|w| w.bvh).all(|w| w.trace_ms == 0.0));
     assert_silent(&e);
+}
+
+#[test]
+fn rays_that_meet_no_part_of_their_clusters_frustum_are_traced_against_the_bvh() {
+    // A cluster's frustum narrowed to where its rays converge can leave some member's ray
+    // outside it (thin walls bend little, so their rays converge far back). Its image cannot
+    // hold that ray's hit: the trace lists it and the BVH traces it, counted once as a ray and
+    // as a hit or a miss there, none taking the environment unasked. Every cluster is imaged
+    // here, so the BVH's rays are exactly those.
+    let scene = load("thin_glass.toml");
+    let s = settings(160, 120, 16);
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    let f = e.render(&scene.camera, &s, None).unwrap();
+    assert_silent(&e);
+    let st = &f.secondary.as_ref().expect("clusters").stats;
+    eprintln!("{} rays, {} hits, {} misses, {} outside their frustum, {} against the BVH", st.rays, st.hits, st.misses, st.outside_frustum, st.bvh_rays);
+    assert!(st.outside_frustum > 0, "no ray outside its cluster's frustum: the case is not exercised");
+    assert_eq!(st.bvh_rays, st.outside_frustum, "the rays outside their frustum are the BVH's");
+    assert_eq!(st.rays, st.hits + st.misses, "every ray a hit or a miss");
 }

@@ -5,7 +5,8 @@
 // and declares the rest of set 2:
 //   4: the cluster's layer texels, 5: its depth pyramid, 6: its marked pixels,
 //   7: a batch of its secondary rays, 8: their results; for paths of several bounces
-//   9: the next bounce's rays, 10: the later bounces' sums, 11: a bounce's ray origins.
+//   9: the next bounce's rays, 10: the later bounces' sums, 11: a bounce's ray origins;
+//   12: the batch's rays that start outside the cluster's frustum, for the BVH.
 // Every pass that includes it declares its own workgroup size. Host side:
 // engine/src/secondary/trace.rs.
 //
@@ -47,7 +48,7 @@ uint64_t cluster_layer(uint i) { return LAYER_TEXEL(cluster_layer_texels, i); }
 layout(set = 2, binding = 5, rgba32ui) uniform readonly uimageBuffer cluster_pyramid;
 
 // The secondary rays' counters in `sstats` (common/marks.glsl): [0] rays, [1] hits, [2] misses,
-// [3] rays outside the frustum, [4] steps of their walks (pyramid blocks, or pixels of the unit
+// [3] rays that meet no part of the cluster's frustum (the first bounce's go to the BVH), [4] steps of their walks (pyramid blocks, or pixels of the unit
 // walk), [5] rays traced against the BVH (secondary/trace.comp's BVH_RAYS), [6] pixels whose
 // layers were tested, [7] layer texels read, [8] exact
 // triangle tests, [9] pyramid texels read, [10] later bounces' radiance that was not
@@ -81,6 +82,20 @@ layout(std430, set = 2, binding = 7) buffer RayQueue {
     uint _queue_pad0, _queue_pad1, _queue_pad2;
     QueuedRay queue[];
 };
+// The batch's rays that meet no part of the cluster's frustum, which its image cannot hold
+// the hit of (a frustum narrowed to where the rays converge, secondary/classify_views.comp,
+// can leave a member's ray outside): secondary/trace.comp lists them here, in the layout of
+// `RayQueue`, and traces them against the BVH after the batch's rays (engine/src/secondary/
+// frame.rs), so that they find what the reference tracer finds instead of the environment.
+// It holds OUTSIDE_CAPACITY rays, a sixteenth of the batch's (they are few: a ray past it takes
+// the environment, as a later bounce's do).
+#define OUTSIDE_CAPACITY max(params.ray_capacity >> 4, 1u)
+layout(std430, set = 2, binding = 12) buffer OutsideRays {
+    uint outside_count;
+    uint _outside_pad0, _outside_pad1, _outside_pad2;
+    QueuedRay outside_rays[];
+};
+
 // Per slot of the batch (marked pixel of the range, sample, ray of the sample): the ray's
 // weighted radiance, and w = 1 where the slot holds a ray of this cluster (0 otherwise).
 layout(std430, set = 2, binding = 8) buffer RayResults { vec4 ray_results[]; };
@@ -223,6 +238,7 @@ struct SecondaryHit {
     float t;
     float u, v;
     bool exact;
+    bool outside;  // the ray meets no part of the cluster's frustum (not a miss: unknown)
 };
 
 // Tests the cluster layers of `cell` for the ray's depth span [z_in, z_out] there: nearest
@@ -249,7 +265,7 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, vec4 ranges, BvhRay
             if (bvh_triangle(br, tri, t_min, INF, th, u, v)) {
                 float zh = oz + th * dz;
                 if (zh >= lo && zh <= hi) {
-                    best = SecondaryHit(true, tri, th, u, v, true);
+                    best = SecondaryHit(true, tri, th, u, v, true, false);
                     return true;
                 }
             }
@@ -264,7 +280,7 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, vec4 ranges, BvhRay
         if (d >= z_in && d <= z_out && abs(dz) > 1e-12 && !specular) {
             float td = (d - oz) / dz;
             if (td > t_fallback) {
-                best = SecondaryHit(true, tri, td, -1.0, -1.0, false);
+                best = SecondaryHit(true, tri, td, -1.0, -1.0, false, false);
                 return true;
             }
         }
@@ -276,7 +292,7 @@ DEFINE_HIZ_NEXT_CANDIDATE(cluster_next_candidate, block_meets)
 
 // Traces the secondary ray o + t d (d unit) against cluster c's layered image.
 SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
-    SecondaryHit best = SecondaryHit(false, 0u, INF, 0.0, 0.0, false);
+    SecondaryHit best = SecondaryHit(false, 0u, INF, 0.0, 0.0, false, false);
     stally_0 += 1u;
     vec3 vo = cluster_view(c, o);
     vec3 vd = vec3(dot(d, c.right.xyz), dot(d, c.up.xyz), dot(d, c.forward.xyz));
@@ -289,9 +305,15 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     clip_half_space(tn * vo.z + vo.x, tn * vd.z + vd.x, t0, t1);
     clip_half_space(tn * vo.z - vo.y, tn * vd.z - vd.y, t0, t1);
     clip_half_space(tn * vo.z + vo.y, tn * vd.z + vd.y, t0, t1);
+    if (!(t0 <= t1)) {
+        stally_3 += 1u;
+        best.outside = true;
+        return best;
+    }
+    // Past the image's farthest depth, or an empty image: nothing in the frustum to meet.
     if (global.x <= global.y) clip_half_space(global.y * (1.0 + 1e-4) - vo.z, -vd.z, t0, t1);
     if (!(t0 <= t1) || !(global.x <= global.y)) {
-        stally_3 += 1u;
+        stally_2 += 1u;
         return best;
     }
     // Per-ray footprint narrowing: the depth interval over the pixels the segment crosses
@@ -396,7 +418,7 @@ SecondaryHit trace_bvh_ray(vec3 o, vec3 d) {
     RayHit r;
     bool found = bvh_closest_hit(o, d, 0.0, MISS_DISTANCE, r);
     if (found) stally_1 += 1u; else stally_2 += 1u;
-    return SecondaryHit(found, r.tri, r.t, r.u, r.v, true);
+    return SecondaryHit(found, r.tri, r.t, r.u, r.v, true, false);
 }
 
 // A queued ray o + t d of the batch: against the BVH (BVH_RAYS) or the cluster's image (it

@@ -6,7 +6,9 @@
 // or, with paths of several bounces (MULTI_BOUNCE), queues the rays it sends for the next
 // bounce (engine/src/secondary/bounces.rs). Inside a volume the radiance is weighted by the
 // segment's transmittance. The radiance, weighted, goes to the ray's slot for
-// secondary/gather.comp. Recorded by engine/src/secondary/trace.rs.
+// secondary/gather.comp. A ray that meets no part of the cluster's frustum is listed for the
+// BVH instead (`outside_rays`, secondary/cluster_trace.glsl), which this pass, built with
+// BVH_RAYS, then traces from that list. Recorded by engine/src/secondary/trace.rs.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 
@@ -20,10 +22,11 @@ uint slot_pixel(uint slot) {
     return marked_pixels[1u + params.marked_begin + slot / per_pixel];
 }
 
-vec3 secondary_radiance(QueuedRay ray) {
+vec3 secondary_radiance(QueuedRay ray, out bool outside) {
     vec3 o = ray.origin_slot.xyz, d = ray.dir.xyz;
     uint medium = floatBitsToUint(ray.dir.w);
     SecondaryHit h = trace_batch_ray(o, d);
+    outside = !BVH_RAYS && h.outside;
     vec3 w = ray.weight.xyz;
     w *= medium_transmittance(medium, h.hit ? h.t : MISS_DISTANCE);
     if (!h.hit) return w * env_radiance(d);
@@ -39,7 +42,20 @@ void main() {
     uint q = gl_GlobalInvocationID.x;
     if (q < min(queue_count, params.ray_capacity)) {
         QueuedRay ray = queue[q];
-        ray_results[floatBitsToUint(ray.origin_slot.w)] = vec4(secondary_radiance(ray), 1.0);
+        bool outside;
+        vec3 radiance = secondary_radiance(ray, outside);
+        uint slot = 0u;
+        if (outside) RESERVE_OVER_SUBGROUP(outside_count, 1u, slot);
+        if (!outside) {
+            ray_results[floatBitsToUint(ray.origin_slot.w)] = vec4(radiance, 1.0);
+        } else if (slot < OUTSIDE_CAPACITY) {
+            // Counted as a ray, a hit or a miss by the pass that traces it against the BVH.
+            stally_0 -= 1u;
+            outside_rays[slot] = ray;
+        } else {
+            // The list is full: the environment, the radiance of a miss.
+            ray_results[floatBitsToUint(ray.origin_slot.w)] = vec4(radiance, 1.0);
+        }
     }
     flush_secondary_tallies();
 }

@@ -161,14 +161,14 @@ impl SecondaryPasses {
                 let work = self.build_cluster_image(gpu, primary, frame, images, c, info, settings, timings)?;
                 report.build_ms += work.build_ms;
                 report.clusters += 1;
-                let set2 = frame.trace_set(&classification.table, [Some(&list), Some(&current), None, Some(&sums), Some(&points)]);
+                let set2 = frame.trace_set(&classification.table, [Some(&list), Some(&current), None, Some(&sums), Some(&points), None]);
                 let q = ClusterTraceParams { cluster: c as u32, ..p };
                 report.trace_ms += self.trace_bounce_rays(gpu, [scene_set_buffers, camera_set, &set2], [variant, variant], q, info.members, sec.ray_batch, &list, timings)?;
             }
             if group != [0, 0] {
                 // The last cluster's submissions are done: its sets can go.
                 self.arena.reset()?;
-                let set2 = frame.trace_set(&classification.table, [Some(&list), Some(&current), None, Some(&sums), Some(&points)]);
+                let set2 = frame.trace_set(&classification.table, [Some(&list), Some(&current), None, Some(&sums), Some(&points), None]);
                 let q = ClusterTraceParams { group, ..p };
                 report.trace_ms += self.trace_bounce_rays(gpu, [scene_set_buffers, camera_set, &set2], [variant, bvh_variant], q, group_rays, sec.ray_batch, &list, timings)?;
                 report.bvh_clusters = group.iter().map(|w| w.count_ones()).sum();
@@ -183,7 +183,7 @@ impl SecondaryPasses {
         frame.bounces.next = None;
         // The sums into the accumulation, once.
         let resolve = self.bounce_resolve.get(variant).expect("built above");
-        let set2 = frame.trace_set(&frame.classification.table, [None, None, None, Some(&sums), None]);
+        let set2 = frame.trace_set(&frame.classification.table, [None, None, None, Some(&sums), None, None]);
         let sets = [self.arena.bind(resolve, 0, scene_set_buffers)?, self.arena.bind(resolve, 1, camera_set)?, self.arena.bind(resolve, 2, &set2)?];
         let mut rec = gpu.commands.begin(ctx)?;
         rec.barrier();

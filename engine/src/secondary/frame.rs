@@ -130,7 +130,9 @@ struct RayBatch {
     queue: Buffer,
     /// Each queued ray's radiance, for the gather pass.
     results: Buffer,
-    /// The trace's indirect dispatch.
+    /// The rays the trace found outside the cluster's frustum (the queue's layout), for the BVH.
+    outside: Buffer,
+    /// The indirect dispatches of the trace (entry 0) and of the outside rays' (entry 1).
     args: Buffer,
 }
 
@@ -279,6 +281,9 @@ impl SecondaryPasses {
             v.ensure(ctx, variant)?;
         }
         let bvh_variant = LensVariant { bvh_rays: true, ..variant };
+        // The BVH's trace serves the group of clusters without images and every imaged
+        // cluster's rays that start outside its frustum.
+        self.trace.ensure(ctx, bvh_variant)?;
         // Marked pixels per cluster, to size each cluster's batches by the pixels it traces.
         let counted = frame.read(gpu)?;
         let marked = counted.marked_pixels;
@@ -330,18 +335,17 @@ impl SecondaryPasses {
             // build, so that the two sets never add up.
             frame.allocate_batch(gpu, most, capacity)?;
             let p = ClusterTraceParams { cluster: c as u32, ..c_params };
-            work.trace_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, variant], p, &ranges(count), [w, h, rays], timings)?;
+            work.trace_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, variant, bvh_variant], p, &ranges(count), [w, h, rays], timings)?;
             frame.batch = None;
             frame.per_cluster.push(work);
         }
         if group != [0, 0] {
-            self.trace.ensure(ctx, bvh_variant)?;
             // The last cluster's submissions are done: its sets can go (a build resets the
             // arena itself).
             self.arena.reset()?;
             frame.allocate_batch(gpu, group_marked as u32, capacity)?;
             let p = ClusterTraceParams { group, ..c_params };
-            frame.bvh_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, bvh_variant], p, &ranges(group_marked), [w, h, rays], timings)?;
+            frame.bvh_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, bvh_variant, bvh_variant], p, &ranges(group_marked), [w, h, rays], timings)?;
             frame.batch = None;
         }
         if variant.multi_bounce {
@@ -356,7 +360,9 @@ impl SecondaryPasses {
     /// `ClusterTraceParams::group`) over `batches` of its marked pixels and samples, for a
     /// frame of `width` x `height` whose specular hits send `rays` rays each at most: the list
     /// of its marked pixels, then per batch spawn, trace and gather (`variant`'s pipelines, but
-    /// the trace's `trace_variant`: `bvh_rays` for the group). Returns their GPU time, ms.
+    /// the trace's `trace_variant`: `bvh_rays` for the group), and between the trace and the
+    /// gather of a cluster image's batch, the rays it found outside the cluster's frustum
+    /// traced by `bvh_variant`'s. Returns their GPU time, ms.
     #[allow(clippy::too_many_arguments)]
     fn trace_batches(
         &mut self,
@@ -364,7 +370,7 @@ impl SecondaryPasses {
         frame: &mut SecondaryFrame,
         scene_set_buffers: &[vk::DescriptorBufferInfo],
         camera_set: &[vk::DescriptorBufferInfo; 4],
-        [variant, trace_variant]: [LensVariant; 2],
+        [variant, trace_variant, bvh_variant]: [LensVariant; 3],
         p: ClusterTraceParams,
         batches: &[strace::Batch],
         [width, height, rays]: [u32; 3],
@@ -380,9 +386,15 @@ impl SecondaryPasses {
             self.arena.bind(passes[0], 1, camera_set)?,
             self.arena.bind(passes[0], 2, &set2)?,
         ];
+        // A cluster image's batches send the rays outside its frustum to the BVH's trace.
+        let outside = match trace_variant.bvh_rays {
+            true => None,
+            false => Some((self.trace.get(bvh_variant).expect("built before the batches"), [sets[0], sets[1], self.arena.bind(passes[0], 2, &frame.outside_set())?])),
+        };
         let batch = frame.batch.as_ref().expect("allocated before the batches");
         let (list, queue, results, args) = (&batch.marked_pixels, &batch.queue, &batch.results, &batch.args);
         let args_set = self.arena.bind(&self.dispatch_args, 0, &[queue.info(), args.info()])?;
+        let outside_args_set = self.arena.bind(&self.dispatch_args, 0, &[batch.outside.info(), args.info()])?;
         let mut ms = 0.0;
         for (k, b) in batches.iter().enumerate() {
             let bp = ClusterTraceParams {
@@ -400,12 +412,17 @@ impl SecondaryPasses {
                 rec.pass_without_barrier(strace::MARKED_PASS, passes[0], &sets, &p, Grid::Threads([width, height, 1]));
             }
             rec.fill_range(queue.raw, 0, strace::QUEUE_HEADER_BYTES, 0);
+            rec.fill_range(batch.outside.raw, 0, strace::QUEUE_HEADER_BYTES, 0);
             rec.fill_range(results.raw, 0, slots * strace::RESULT_BYTES, 0);
             rec.barrier();
             rec.pass(strace::SPAWN_PASS, passes[1], &sets, &bp, Grid::Threads([pixels, 1, 1]));
             // As many workgroups as rays were queued (word 0 of the queue).
             crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, 0, p.ray_capacity, 64, 0);
             rec.pass(strace::TRACE_PASS, passes[2], &sets, &bp, Grid::Indirect(args.raw, 0));
+            if let Some((bvh_trace, outside_sets)) = &outside {
+                crate::vk::indirect::record(&mut rec, &self.dispatch_args, outside_args_set, 0, strace::outside_capacity(p.ray_capacity), 64, 1);
+                rec.pass(strace::TRACE_PASS, bvh_trace, outside_sets, &bp, Grid::Indirect(args.raw, crate::vk::indirect::ENTRY_BYTES));
+            }
             rec.pass_without_barrier(strace::GATHER_PASS, passes[3], &sets, &bp, Grid::Threads([pixels, 1, 1]));
             let t = gpu.commands.submit_and_wait(rec)?;
             ms += total_ms(&t);
@@ -512,7 +529,8 @@ impl SecondaryFrame {
             marked_pixels: buffer("secondary.marked_pixels", (most as u64 + 1) * 4, storage)?,
             queue: buffer("secondary.ray_queue", strace::QUEUE_HEADER_BYTES + capacity as u64 * strace::QUEUED_RAY_BYTES, storage)?,
             results: buffer("secondary.ray_results", capacity as u64 * strace::RESULT_BYTES, storage)?,
-            args: buffer("secondary.trace_args", crate::vk::indirect::ENTRY_BYTES, storage | vk::BufferUsageFlags::INDIRECT_BUFFER)?,
+            outside: buffer("secondary.outside_rays", strace::QUEUE_HEADER_BYTES + strace::outside_capacity(capacity) as u64 * strace::QUEUED_RAY_BYTES, storage)?,
+            args: buffer("secondary.trace_args", 2 * crate::vk::indirect::ENTRY_BYTES, storage | vk::BufferUsageFlags::INDIRECT_BUFFER)?,
         });
         Ok(())
     }
@@ -525,18 +543,26 @@ impl SecondaryFrame {
 
     /// Set 2 of the ray batches (glsl/secondary/cluster_trace.glsl): the marks' four, the
     /// cluster image's layers and depth pyramid, the batches' marked-pixel list, queue and
-    /// results.
+    /// results, and the list of the rays outside the cluster's frustum.
     fn batch_set(&self) -> [vk::DescriptorBufferInfo; strace::SET2_BINDINGS] {
         let batch = self.batch.as_ref().expect("allocated before binding");
-        self.trace_set(&self.classification.table, [Some(&batch.marked_pixels), Some(&batch.queue), Some(&batch.results), None, None])
+        self.trace_set(&self.classification.table, [Some(&batch.marked_pixels), Some(&batch.queue), Some(&batch.results), None, None, Some(&batch.outside)])
+    }
+
+    /// Set 2 of the BVH's trace of a batch's rays outside the cluster's frustum: `batch_set`
+    /// with their list as the queue.
+    fn outside_set(&self) -> [vk::DescriptorBufferInfo; strace::SET2_BINDINGS] {
+        let batch = self.batch.as_ref().expect("allocated before binding");
+        self.trace_set(&self.classification.table, [Some(&batch.marked_pixels), Some(&batch.outside), Some(&batch.results), None, None, None])
     }
 
     /// Set 2 of a pass of the secondary stage (glsl/secondary/cluster_trace.glsl): `table`,
     /// then the frame's marks, counters and tile bounds, the cluster image's layers and pyramid,
     /// the pass's list, queue, results, the next bounce's queue (the frame's), the pass's
-    /// later-bounce sums and ray points; a binding given `None` (and the next queue while there
-    /// is none) is a stand-in the pass does not read.
-    pub(super) fn trace_set(&self, table: &Buffer, [list, queue, results, sums, points]: [Option<&Buffer>; 5]) -> [vk::DescriptorBufferInfo; strace::SET2_BINDINGS] {
+    /// later-bounce sums and ray points, the list of rays outside the cluster's frustum; a
+    /// binding given `None` (and the next queue while there is none) is a stand-in the pass
+    /// does not read.
+    pub(super) fn trace_set(&self, table: &Buffer, [list, queue, results, sums, points, outside]: [Option<&Buffer>; 6]) -> [vk::DescriptorBufferInfo; strace::SET2_BINDINGS] {
         let image = &self.cluster_image;
         let b = &self.bounces;
         let or_stand_in = |x: Option<&Buffer>| x.unwrap_or(&b.stand_in).info();
@@ -554,6 +580,7 @@ impl SecondaryFrame {
             or_stand_in(b.next.as_ref()),
             or_stand_in(sums),
             or_stand_in(points),
+            or_stand_in(outside),
         ]
     }
 

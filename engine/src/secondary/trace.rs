@@ -56,10 +56,17 @@ pub struct ClusterTraceParams {
     pub group: [u32; 2],
 }
 
+/// Rays a batch of `capacity` lists outside their cluster's frustum at most (`OUTSIDE_CAPACITY`
+/// in glsl/secondary/cluster_trace.glsl); past it they take the environment.
+pub fn outside_capacity(capacity: u32) -> u32 {
+    (capacity >> 4).max(1)
+}
+
 /// Bindings of set 2 of the secondary passes: the marks' four (glsl/common/marks.glsl), then the
 /// cluster image's layers and pyramid, the marked-pixel list, the ray queue and the results,
-/// then the later bounces' three (the next bounce's queue, their sums, a bounce's ray origins).
-pub const SET2_BINDINGS: usize = 12;
+/// then the later bounces' three (the next bounce's queue, their sums, a bounce's ray origins),
+/// then the batch's rays that start outside the cluster's frustum.
+pub const SET2_BINDINGS: usize = 13;
 
 fn pipeline(ctx: &Context, name: &str, variant: LensVariant) -> Result<ComputePipeline> {
     ComputePipeline::new_specialized::<ClusterTraceParams>(ctx, name, &variant.constants())
@@ -174,11 +181,13 @@ pub const STAT_WORDS: usize = 16 + 64;
 pub struct SecondaryStats {
     /// Secondary rays traced.
     pub rays: u64,
-    /// Rays that found a surface in their cluster's image.
+    /// Rays that found a surface (in their cluster's image, or against the BVH).
     pub hits: u64,
-    /// Rays that left the image without one (they take the environment).
+    /// Rays that found none (they take the environment).
     pub misses: u64,
-    /// Rays that never enter their cluster's frustum (they take the environment).
+    /// Rays that meet no part of their cluster's frustum, whose hit its image cannot hold: the
+    /// first bounce's are traced against the BVH instead (and counted there as rays, hits or
+    /// misses, and BVH rays); a later bounce's take the environment.
     pub outside_frustum: u64,
     /// Steps of the rays' walks: pyramid blocks visited (the hierarchical walk) or pixels.
     pub walk_steps: u64,
@@ -191,7 +200,8 @@ pub struct SecondaryStats {
     /// Depth-pyramid texels read (narrowing and walks).
     pub pyramid_reads: u64,
     /// Secondary rays traced against the scene's BVH, not a cluster image (those of the
-    /// clusters below `SecondarySettings::image_ray_ratio`).
+    /// clusters below `SecondarySettings::image_ray_ratio`, and those outside their cluster's
+    /// frustum).
     pub bvh_rays: u64,
     /// Later bounces' radiance that was not finite (dropped).
     pub nonfinite_bounces: u64,
