@@ -173,6 +173,21 @@ fn a_submission_past_the_fence_timeout_is_an_error_naming_its_pass() {
 }
 
 #[test]
+fn a_copy_past_the_fence_timeout_names_its_buffer() {
+    let _alone = DEVICES.write().unwrap_or_else(|e| e.into_inner());
+    // A frame of 64 lens samples first writes their lens table (the scene was set up for 100):
+    // a copy, waited for under the fence timeout like any pass, and named as one.
+    let scene = parse(MIRROR_FLOOR);
+    let mut e = engine();
+    e.set_scene(&scene).unwrap();
+    e.set_fence_timeout(std::time::Duration::from_micros(1));
+    let err = e.render(&scene.camera, &settings(128, 128, 64), None).unwrap_err();
+    assert!(matches!(&err, Error::Timeout { passes, .. } if passes.contains("transfer/write scene.lens_table")), "{err}");
+    unsafe { e.context().device.device_wait_idle().unwrap() };
+    drop(e);
+}
+
+#[test]
 fn the_pair_count_saturates_past_2_pow_32_instead_of_wrapping() {
     let _devices = shared();
     // bin_scan.comp over bins of 3 x 2^30 pairs and more: the prefix sums pass 2^32. Before,

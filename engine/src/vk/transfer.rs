@@ -5,7 +5,9 @@
 //! statistics and of inspected buffers (layers, N-buffers, the cluster table) all go through
 //! here; the frame's own readback of its image is recorded with its last passes instead (one
 //! submission fewer). The staging and readback buffers are named by the caller, so that the
-//! memory report says whose they were, and they are freed before the call returns.
+//! memory report says whose they were, and they are freed before the call returns. Each copy is
+//! a pass named `transfer/write NAME` or `transfer/read NAME` (the destination's or source's
+//! buffer), so that a copy past the fence timeout says which it was (`Error::Timeout`).
 
 use ash::vk;
 
@@ -24,9 +26,11 @@ pub fn write(ctx: &Context, memory: &Memory, commands: &Commands, dst: &Buffer, 
     }
     let mut staging = memory.create_buffer(staging_name, bytes.len() as u64, vk::BufferUsageFlags::TRANSFER_SRC, MemoryLocation::CpuToGpu)?;
     staging.mapped_mut().expect("staging is host-visible")[..bytes.len()].copy_from_slice(bytes);
-    let rec = commands.begin(ctx)?;
+    let mut rec = commands.begin(ctx)?;
     rec.barrier();
+    rec.begin_pass(&format!("transfer/write {}", dst.name));
     rec.copy_buffer(staging.raw, 0, dst.raw, offset, bytes.len() as u64);
+    rec.end_pass();
     rec.barrier();
     commands.submit_and_wait(rec)?;
     Ok(())
@@ -55,9 +59,11 @@ pub fn read(ctx: &Context, memory: &Memory, commands: &Commands, src: &Buffer, o
 /// Copies `bytes` from `src` at byte `offset` into the start of `readback` (host-visible), after
 /// the work submitted before, and waits: for a readback buffer its owner keeps.
 pub fn read_into(ctx: &Context, commands: &Commands, src: &Buffer, offset: u64, readback: &Buffer, bytes: u64) -> Result<()> {
-    let rec = commands.begin(ctx)?;
+    let mut rec = commands.begin(ctx)?;
     rec.barrier();
+    rec.begin_pass(&format!("transfer/read {}", src.name));
     rec.copy_buffer(src.raw, offset, readback.raw, 0, bytes);
+    rec.end_pass();
     rec.barrier_to_host();
     commands.submit_and_wait(rec)?;
     Ok(())
