@@ -386,15 +386,19 @@ impl SecondaryPasses {
             self.arena.bind(passes[0], 1, camera_set)?,
             self.arena.bind(passes[0], 2, &set2)?,
         ];
-        // A cluster image's batches send the rays outside its frustum to the BVH's trace.
-        let outside = match trace_variant.bvh_rays {
-            true => None,
-            false => Some((self.trace.get(bvh_variant).expect("built before the batches"), [sets[0], sets[1], self.arena.bind(passes[0], 2, &frame.outside_set())?])),
-        };
         let batch = frame.batch.as_ref().expect("allocated before the batches");
         let (list, queue, results, args) = (&batch.marked_pixels, &batch.queue, &batch.results, &batch.args);
         let args_set = self.arena.bind(&self.dispatch_args, 0, &[queue.info(), args.info()])?;
-        let outside_args_set = self.arena.bind(&self.dispatch_args, 0, &[batch.outside.info(), args.info()])?;
+        // A cluster image's batches send the rays outside its frustum to the BVH's trace: its
+        // pipeline, its sets, and the set of the dispatch_args pass that sizes it.
+        let outside = match trace_variant.bvh_rays {
+            true => None,
+            false => Some((
+                self.trace.get(bvh_variant).expect("built before the batches"),
+                [sets[0], sets[1], self.arena.bind(passes[0], 2, &frame.outside_set())?],
+                self.arena.bind(&self.dispatch_args, 0, &[batch.outside.info(), args.info()])?,
+            )),
+        };
         let mut ms = 0.0;
         for (k, b) in batches.iter().enumerate() {
             let bp = ClusterTraceParams {
@@ -412,15 +416,17 @@ impl SecondaryPasses {
                 rec.pass_without_barrier(strace::MARKED_PASS, passes[0], &sets, &p, Grid::Threads([width, height, 1]));
             }
             rec.fill_range(queue.raw, 0, strace::QUEUE_HEADER_BYTES, 0);
-            rec.fill_range(batch.outside.raw, 0, strace::QUEUE_HEADER_BYTES, 0);
+            if outside.is_some() {
+                rec.fill_range(batch.outside.raw, 0, strace::QUEUE_HEADER_BYTES, 0);
+            }
             rec.fill_range(results.raw, 0, slots * strace::RESULT_BYTES, 0);
             rec.barrier();
             rec.pass(strace::SPAWN_PASS, passes[1], &sets, &bp, Grid::Threads([pixels, 1, 1]));
             // As many workgroups as rays were queued (word 0 of the queue).
             crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, 0, p.ray_capacity, 64, 0);
             rec.pass(strace::TRACE_PASS, passes[2], &sets, &bp, Grid::Indirect(args.raw, 0));
-            if let Some((bvh_trace, outside_sets)) = &outside {
-                crate::vk::indirect::record(&mut rec, &self.dispatch_args, outside_args_set, 0, strace::outside_capacity(p.ray_capacity), 64, 1);
+            if let Some((bvh_trace, outside_sets, outside_args_set)) = &outside {
+                crate::vk::indirect::record(&mut rec, &self.dispatch_args, *outside_args_set, 0, strace::outside_capacity(p.ray_capacity), 64, 1);
                 rec.pass(strace::TRACE_PASS, bvh_trace, outside_sets, &bp, Grid::Indirect(args.raw, crate::vk::indirect::ENTRY_BYTES));
             }
             rec.pass_without_barrier(strace::GATHER_PASS, passes[3], &sets, &bp, Grid::Threads([pixels, 1, 1]));
