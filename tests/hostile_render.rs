@@ -175,14 +175,17 @@ fn a_submission_past_the_fence_timeout_is_an_error_naming_its_pass() {
 #[test]
 fn a_copy_past_the_fence_timeout_names_its_buffer() {
     let _alone = DEVICES.write().unwrap_or_else(|e| e.into_inner());
-    // A frame of 64 lens samples first writes their lens table (the scene was set up for 100):
-    // a copy, waited for under the fence timeout like any pass, and named as one.
-    let scene = parse(MIRROR_FLOOR);
+    // A host-to-device copy (the scene's upload, a frame's lens table) is waited for under the
+    // fence timeout like any pass, and named as one. 64 MiB cannot be copied in a microsecond
+    // (a 128 KiB lens table sometimes can, on lavapipe's threads).
     let mut e = engine();
-    e.set_scene(&scene).unwrap();
     e.set_fence_timeout(std::time::Duration::from_micros(1));
-    let err = e.render(&scene.camera, &settings(128, 128, 64), None).unwrap_err();
-    assert!(matches!(&err, Error::Timeout { passes, .. } if passes.contains("transfer/write scene.lens_table")), "{err}");
+    let gpu = e.gpu();
+    let bytes = vec![0u8; 64 << 20];
+    let Err(err) = dofray_engine::vk::transfer::upload(gpu.ctx, gpu.memory, gpu.commands, "test.big_copy", &bytes) else {
+        panic!("64 MiB copied within 1 us");
+    };
+    assert!(matches!(&err, Error::Timeout { passes, .. } if passes.contains("transfer/write test.big_copy")), "{err}");
     unsafe { e.context().device.device_wait_idle().unwrap() };
     drop(e);
 }
