@@ -49,7 +49,9 @@ fn a_4k_frame_of_mirror_stays_within_the_dispatch_limits_in_both_tracers() {
     s.secondary.image_size = 64;
     // The camera's occupancy histogram at 128 subintervals (16 bytes a pixel) is over
     // lavapipe's maxStorageBufferRange at 4K: 32 of them, and no guard band, fit.
-    // The same for the layers themselves (8 bytes a texel): one layer.
+    // The same for the layers themselves (8 bytes a texel): one layer; and for the camera's
+    // gap pyramid, whose level 0 is 16 bytes a pixel: the single-range pyramid.
+    s.layered.gap_pyramid = false;
     s.layered.subintervals = 32;
     s.layered.guard_band = 0.0;
     s.layered.layers = 1;

@@ -226,6 +226,34 @@ fn the_camera_pyramid_walk_finds_the_unit_walks_hits() {
 }
 
 #[test]
+fn the_gap_pyramid_skips_pixels_without_changing_a_hit() {
+    // With the gap split each texel of the camera's pyramid keeps the near and far sides of
+    // the widest depth gap under it, which together hold every depth the single range holds:
+    // the walk skips more (a lens ray passing between a thin post and the wall behind it) and
+    // tests the same pixels where a hit can be, so the hits and the image are the same. On the
+    // thin posts nearly half the single range's texel reads are such pixels.
+    let mut e = engine();
+    for name in ["thin_posts.toml", "teapot_mirror.toml", "water.toml"] {
+        let scene = bundled(name);
+        e.set_scene(&scene).unwrap();
+        let s = layered(96, 72, 9);
+        assert!(s.layered.gap_pyramid, "the default");
+        let single = RenderSettings { layered: LayeredSettings { gap_pyramid: false, ..s.layered.clone() }, ..s.clone() };
+        let g = e.render(&scene.camera, &s, None).unwrap();
+        let o = e.render(&scene.camera, &single, None).unwrap();
+        let (gs, os) = (g.trace_stats.unwrap(), o.trace_stats.unwrap());
+        eprintln!("{name}: texels read {} with the gap split, {} with one range; steps {} / {}", gs.texels_read, os.texels_read, gs.dda_steps, os.dda_steps);
+        assert_eq!((gs.exact_hits, gs.depth_hits, gs.misses), (os.exact_hits, os.depth_hits, os.misses), "{name}: different hits");
+        assert!(gs.texels_read <= os.texels_read, "{name}: {} texels read with the gap split, {} with one range", gs.texels_read, os.texels_read);
+        if name == "thin_posts.toml" {
+            assert!(3 * gs.texels_read < 2 * os.texels_read, "thin posts: {} texels read with the gap split, {} with one range", gs.texels_read, os.texels_read);
+        }
+        assert_eq!(frame_bits(&g), frame_bits(&o), "{name}: the two pyramids' images differ");
+    }
+    assert_silent(&e);
+}
+
+#[test]
 fn lens_sectors_narrow_the_tiles_bounds_without_changing_a_hit() {
     // Each lens sector's bound of a tile (primary/tile_bounds.comp, two to a texel for the
     // trace) holds every depth its rays can meet, so 1, 4 or 16 sectors make the same image

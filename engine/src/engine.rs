@@ -495,7 +495,7 @@ impl Engine {
                 // Binding 4: the texels' shading, or the counters as a stand-in it never reads.
                 let shade = l.texel_shade.as_ref().unwrap_or(&t.stats).info();
                 let bounds = t.tile_bounds(l).info();
-                let pass_set = self.arena.bind(pipeline, 1, &[accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info(), shade, bounds])?;
+                let pass_set = self.arena.bind(pipeline, 1, &[accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info(), shade, bounds, l.layers.bounds_info()])?;
                 // Set 2: the clusters it marks, or stand-ins it never reads.
                 let cluster_set = match (&l.secondary, &t.no_clusters) {
                     (Some(sf), _) => self.arena.bind(pipeline, 2, &sf.marks_set())?,
@@ -569,7 +569,7 @@ impl Engine {
         let bounds = t.tile_bounds(l).info();
         // Bindings 0 to 3 are primary/lens_trace.glsl's; the pass reads the depth bounds alone
         // and adds to the trace's counters (the depth-bound reads).
-        let set = self.arena.bind(pipeline, 1, &[buffers.accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info(), bounds])?;
+        let set = self.arena.bind(pipeline, 1, &[buffers.accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info(), bounds, l.layers.bounds_info()])?;
         let params = l.trace_params(settings, (0, settings.lens_samples));
         let count = primary::tile_bounds::bound_count(settings.width, settings.height, settings.layered.sectors);
         rec.pass(primary::tile_bounds::PASS, pipeline, &[scene_set, set], &params, Grid::Linear(count));

@@ -85,6 +85,12 @@ pub struct LayeredSettings {
     /// pixel. Same hits either way. The neighbour hit test always walks pixel by pixel.
     #[serde(default = "default_true")]
     pub hierarchical_walk: bool,
+    /// With a pyramid, each of its texels keeps two ranges, the near and far sides of the
+    /// widest depth gap under it (a thin post and the wall behind it), so that a lens ray whose
+    /// depth span falls into the gap skips the block; off, one range a texel. Same hits either
+    /// way.
+    #[serde(default = "default_true")]
+    pub gap_pyramid: bool,
     /// Shading once per layer texel (Lee et al.'s shaded layers): 0 shades every lens ray's
     /// hit; n > 0 shades each diffuse texel of the camera's layers once, as the mean over n x n
     /// points of its pixel, and the lens rays that meet it take that (diffuse shading does not
@@ -144,6 +150,7 @@ impl Default for LayeredSettings {
             nbuffer_levels: default_nbuffer_levels(),
             depth_bounds: default_camera_bounds(),
             hierarchical_walk: true,
+            gap_pyramid: true,
             shade_texels: 0,
         }
     }

@@ -18,6 +18,15 @@
 // then of the specular ones (f32; all ones where nothing was gathered: read as empty); level
 // k >= 1 at the header's offset, two words a texel, each two f16 as above (non-specular, then
 // specular).
+//
+// The camera's pyramid (`LayerSettings::gap_split`, `LayeredSettings::gap_pyramid`) has the
+// paired layout with another pair: the near and far sides of the widest depth gap under the
+// texel. The peeling splits each pixel's kept layers at the widest gap between their occupied
+// subintervals; a level above merges its children's eight ranges into the two sides of the
+// widest gap among them, in 1 / depth (primary/depth_pyramid.comp's gap_merge). A lens ray
+// whose depth span falls between a thin post and the wall behind it meets neither side and
+// skips the block. Level 0 ends as two f16 ranges in the first two of each pixel's four words
+// (the pass writes them over the gather once it has read it).
 #ifndef DOFRAY_PYRAMID_GLSL
 #define DOFRAY_PYRAMID_GLSL
 

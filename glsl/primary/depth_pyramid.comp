@@ -9,6 +9,9 @@
 // covers. The top level is one texel: the bound of the whole image. Layout and encoding:
 // common/pyramid.glsl.
 //
+// The camera's pyramid is paired too, with the gap split (GAP_MERGE; common/pyramid.glsl): its
+// levels above 0 merge by the widest gap, and level 1's dispatch turns level 0 into f16.
+//
 // A cluster image's pyramid is paired (PAIRED; common/pyramid.glsl): its level 0 is what the
 // peeling gathered (peel_common.glsl's PEEL_PAIRED), which is only emptied where a pixel holds
 // no layer; level 1 pairs up the f32 ranges of 2 x 2 pixels, the levels above the pairs of the
@@ -65,6 +68,11 @@ layout(constant_id = 0) const bool LEVEL_ZERO = true;
 layout(constant_id = 1) const bool PAIRED = false;
 // The pipeline for level 1 of a paired pyramid, which empties and tallies level 0 as it reads it.
 layout(constant_id = 2) const bool FOLD_LEVEL_ZERO = false;
+// A paired pyramid whose two ranges are the near and far sides of the widest gap (the camera's,
+// FLAG_GAP_SPLIT of the peeling): a level above 0 merges its children's eight ranges by the
+// same rule (gap_merge), not range by range; level 0 ends as two f16 ranges in the first two
+// of its pixel's four words (common/pyramid.glsl).
+layout(constant_id = 3) const bool GAP_MERGE = false;
 
 // Whether pixel p has more occupied subintervals than layers (from the build's histogram).
 bool pixel_is_truncated(uint p) {
@@ -84,6 +92,13 @@ uvec4 paired_level_zero(uint p) {
         pyramid[at + 1u] = ~0u;
         w.xy = uvec2(~0u);
     }
+    if (GAP_MERGE) {
+        // The gap pyramid's walks read level 0 as two f16 ranges in the pixel's first two
+        // words (half the read): written over the gather once it is read, by the one
+        // invocation that reads this pixel.
+        pyramid[at] = nbuffer_encode_f16(gathered_range(w.x, w.y));
+        pyramid[at + 1u] = nbuffer_encode_f16(gathered_range(w.z, w.w));
+    }
     return w;
 }
 
@@ -100,6 +115,36 @@ vec4 child_ranges(uint base, uint i) {
     uvec4 q = imageLoad(pyramid_quads, int(at >> 2));
     uvec2 pair = (at & 2u) != 0u ? q.zw : q.xy;
     return vec4(nbuffer_decode_f16(pair.x), nbuffer_decode_f16(pair.y));
+}
+
+bool range_is_empty(vec2 r) { return !(r.x <= r.y); }
+
+// Two ranges that cover every range of `r`: the near and far sides of the widest gap between
+// them, in 1 / depth (what a lens ray's position moves by), or their hull and an empty range
+// where they leave no gap.
+vec4 gap_merge(vec2 r[8]) {
+    vec2 hull = vec2(PYRAMID_INF, -PYRAMID_INF);
+    for (uint i = 0u; i < 8u; ++i) hull = vec2(min(hull.x, r[i].x), max(hull.y, r[i].y));
+    vec4 merged = vec4(hull, PYRAMID_INF, -PYRAMID_INF);
+    float widest = 0.0;
+    for (uint i = 0u; i < 8u; ++i) {
+        if (range_is_empty(r[i])) continue;
+        // A gap can start where range i ends, if no range runs on past that depth.
+        float lo = r[i].y, hi = PYRAMID_INF;
+        bool covered = false;
+        for (uint j = 0u; j < 8u; ++j) {
+            if (range_is_empty(r[j])) continue;
+            covered = covered || (r[j].x <= lo && r[j].y > lo);
+            if (r[j].x > lo) hi = min(hi, r[j].x);
+        }
+        if (covered || hi == PYRAMID_INF) continue;
+        float gap = 1.0 / lo - 1.0 / hi;
+        if (gap > widest) {
+            widest = gap;
+            merged = vec4(hull.x, lo, hi, hull.y);
+        }
+    }
+    return merged;
 }
 
 void main() {
@@ -121,12 +166,23 @@ void main() {
             uvec2 below = pyramid_level_size(uvec2(params.width, params.height), params.level - 1u);
             uint base = pyramid_level_offset(word, 0u, params.level - 1u);
             vec4 v = vec4(PYRAMID_INF, -PYRAMID_INF, PYRAMID_INF, -PYRAMID_INF);
+            vec2 ranges[8];
             for (uint k = 0u; k < 4u; ++k) {
                 uvec2 q = 2u * pix + uvec2(k & 1u, k >> 1);
+                vec4 t = v;
                 if (q.x < below.x && q.y < below.y) {
                     if (FOLD_LEVEL_ZERO && pixel_is_truncated(q.y * params.width + q.x)) truncated += 1u;
-                    vec4 t = child_ranges(base, q.y * below.x + q.x);
-                    v = vec4(min(v.x, t.x), max(v.y, t.y), min(v.z, t.z), max(v.w, t.w));
+                    t = child_ranges(base, q.y * below.x + q.x);
+                }
+                ranges[2u * k] = t.xy;
+                ranges[2u * k + 1u] = t.zw;
+            }
+            if (GAP_MERGE) {
+                v = gap_merge(ranges);
+            } else {
+                for (uint k = 0u; k < 4u; ++k) {
+                    vec2 a = ranges[2u * k], b = ranges[2u * k + 1u];
+                    v = vec4(min(v.x, a.x), max(v.y, a.y), min(v.z, b.x), max(v.w, b.y));
                 }
             }
             uint i = pix.y * size.x + pix.x;

@@ -31,6 +31,16 @@ uint64_t camera_layer(uint i) { return LAYER_TEXEL(layer_texels, i); }
 // word by word, as a texel buffer too.
 layout(set = 1, binding = 2, r32ui) uniform readonly uimageBuffer level_words;
 uint level_word(uint i) { return imageLoad(level_words, int(i)).x; }
+// The same two words at a time, for a gap pyramid's texels (CAMERA_GAP): the passes that walk
+// or narrow over the camera's pyramid (primary/trace.comp, primary/tile_bounds.comp) define
+// CAMERA_PAIRS_BINDING and bind the bounds there again; the secondary stage's, which never
+// read the camera's pyramid, read words.
+#ifdef CAMERA_PAIRS_BINDING
+layout(set = 1, binding = CAMERA_PAIRS_BINDING, rg32ui) uniform readonly uimageBuffer level_pairs;
+uvec2 level_pair(uint i) { return imageLoad(level_pairs, int(i)).xy; }
+#else
+uvec2 level_pair(uint i) { return uvec2(level_word(2u * i), level_word(2u * i + 1u)); }
+#endif
 // [0] DDA steps, [1] exact hits, [2] depth-rule hits, [3] misses, [4] rays cut by the step cap,
 // [5] layer texels read, [6] exact triangle tests, [7] N-buffer texels read.
 layout(std430, set = 1, binding = 3) buffer TraceStats { uint stats[]; };
@@ -66,6 +76,10 @@ layout(constant_id = 6) const bool CAMERA_PYRAMID = true;
 // secondary rays walk the cluster images (secondary/cluster_trace.glsl); else, and with the
 // neighbour test (whose hits a cell's own range does not bound), pixel by pixel.
 layout(constant_id = 7) const bool CAMERA_HIERARCHICAL = true;
+// The camera's pyramid is paired with the gap split (`LayeredSettings::gap_pyramid`;
+// common/pyramid.glsl): each texel holds the near and far sides of its widest depth gap, and a
+// ray's span that falls into the gap skips the block.
+layout(constant_id = 17) const bool CAMERA_GAP = false;
 // Diffuse hits take the shading primary/shade_texels.comp gave their layer texel instead of
 // their own (`LayeredSettings::shade_texels`; the primary trace only): trace_lens_ray then
 // leaves their `surface` unset.
@@ -105,10 +119,51 @@ vec2 level_texel(uint level, uint p) {
 // The tiles' footprint bounds are shared by their rays: read finely (up to 8 x 8 texels).
 DEFINE_PYRAMID_BOUNDS(camera_pyramid_bounds, level_word, 0u, params.layer_width, params.layer_height, params.levels, 2, tally_7 += 1u, false)
 
+// Texel q of level k of the camera's gap pyramid: its near range, then its far one (+inf,
+// -inf where empty), two f16 ranges in two words (at level 0 the first two of the pixel's
+// four).
+vec4 camera_gap_ranges(uint k, ivec2 q) {
+    tally_7 += 1u;
+    uint word;
+    if (k == 0u) {
+        word = PAIRED_LEVEL0_WORD(uint(q.y) * params.layer_width + uint(q.x));
+    } else {
+        uint w = (params.layer_width + (1u << k) - 1u) >> k;
+        word = pyramid_level_offset(level_word, 0u, k) + 2u * (uint(q.y) * w + uint(q.x));
+    }
+    uvec2 pair = level_pair(word >> 1);
+    return vec4(unpackHalf2x16(pair.x), unpackHalf2x16(pair.y));
+}
+
+vec2 camera_gap_hull(uint k, ivec2 q) {
+    vec4 r = camera_gap_ranges(k, q);
+    return vec2(min(r.x, r.z), max(r.y, r.w));
+}
+
+// The range of a gap pyramid over the pixel rectangle [lo, hi], finely as a tile's bound is
+// read (DEFINE_PYRAMID_BOUNDS's FINE 2): the hull of both sides of each texel.
+vec2 camera_gap_bounds(ivec2 lo, ivec2 hi) {
+    ivec2 last = LAYER_SIZE - 1;
+    lo = clamp(lo, ivec2(0), last);
+    hi = clamp(hi, ivec2(0), last);
+    int k = min(findMSB(uint(max(hi.x - lo.x, hi.y - lo.y))) + 1, int(params.levels) - 1);
+    k = max(k - 2, 0);
+    ivec2 a = lo >> k, b = hi >> k;
+    vec2 r = vec2(PYRAMID_INF, -PYRAMID_INF);
+    for (int y = a.y; y <= b.y; ++y) {
+        for (int x = a.x; x <= b.x; ++x) {
+            vec2 t = camera_gap_hull(uint(k), ivec2(x, y));
+            r = vec2(min(r.x, t.x), max(r.y, t.y));
+        }
+    }
+    return r;
+}
+
 // Min and max layer depth over the pixel rectangle [lo, hi] (inclusive), from the N-buffers:
 // squares of the largest stored level that fits, anchored so that they cover the rectangle;
 // or the range of the depth pyramid's blocks that cover it.
 vec2 depth_bounds(ivec2 lo, ivec2 hi) {
+    if (CAMERA_PYRAMID && CAMERA_GAP) return camera_gap_bounds(lo, hi);
     if (CAMERA_PYRAMID) return camera_pyramid_bounds(lo, hi);
     ivec2 size = LAYER_SIZE;
     lo = clamp(lo, ivec2(0), size - 1);
@@ -407,6 +462,10 @@ bool NAME(inout HizWalk w, float w0, float w1) { \
 }
 
 bool camera_block_meets(uint level, ivec2 blk, vec2 span) {
+    if (CAMERA_GAP) {
+        vec4 r = camera_gap_ranges(level, blk);
+        return (r.x <= span.y && r.y >= span.x) || (r.z <= span.y && r.w >= span.x);
+    }
     vec2 b = camera_pyramid_bounds_texel(level, blk);
     return b.x <= span.y && b.y >= span.x;
 }
@@ -530,7 +589,7 @@ vec2 pick_sector(uint k, vec2 b0, vec2 b1, vec2 b2, vec2 b3) {
 vec2 tile_sector_bound(uvec2 tile, uint k) {
     uint sectors = clamp(SECTORS, 1u, 16u);
     uint g = nbuffer_global_index(params.levels, uint(LAYER_SIZE.x * LAYER_SIZE.y), params.half_precision != 0u);
-    vec2 global = CAMERA_PYRAMID ? camera_pyramid_bounds_texel(params.levels - 1u, ivec2(0)) : nbuffer_global_decode(level_word(g), level_word(g + 1u));
+    vec2 global = CAMERA_PYRAMID ? (CAMERA_GAP ? camera_gap_hull(params.levels - 1u, ivec2(0)) : camera_pyramid_bounds_texel(params.levels - 1u, ivec2(0))) : nbuffer_global_decode(level_word(g), level_word(g + 1u));
     uvec2 lo = tile * LENS_TILE;
     vec2 tile_lo = vec2(lo) + float(params.margin);
     vec2 tile_hi = min(vec2(lo + LENS_TILE), vec2(scene.image.xy)) + float(params.margin);

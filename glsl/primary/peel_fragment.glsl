@@ -39,6 +39,30 @@ void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 
 #endif
 
 #ifdef PEEL_BUCKETS
+// The gap split of the pixel whose histogram starts at word `base` (FLAG_GAP_SPLIT): the rank
+// of the last layer on the near side of the widest gap between consecutive kept occupied
+// subintervals (the subintervals order as the depths do, so a gap of many subintervals is a
+// wide one); every layer is on the near side where the pixel keeps fewer than two. The two
+// sides' ranges together cover every kept fragment's, whatever the split: it only decides
+// what the walk can skip.
+uint gap_split_rank(uint base) {
+    uint split = 0xffffffffu, widest = 0u, previous = 0u, rank = 0u;
+    for (uint w = 0u; w < raster.peel.y && rank < raster.caps.w; ++w) {
+        uint bits = imageLoad(histogram_words, int(base + w)).x;
+        while (bits != 0u && rank < raster.caps.w) {
+            uint s = 32u * w + uint(findLSB(bits));
+            bits &= bits - 1u;
+            if (rank > 0u && s - previous > widest) {
+                widest = s - previous;
+                split = rank - 1u;
+            }
+            previous = s;
+            rank += 1u;
+        }
+    }
+    return split;
+}
+
 void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 slope) {
     // The texel keeps the tag (FLAG_TAG_SPECULAR; common/layers.glsl).
     bool specular = (tri & SPECULAR_TAG) != 0u;
@@ -75,6 +99,13 @@ void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 
         // others', and the specular ones' too unless they go apart (FLAG_SPLIT_SPECULAR).
         bool apart = specular && (raster.peel.z & FLAG_SPLIT_SPECULAR) != 0u;
         uint slot = PEEL_PAIRED ? PAIRED_LEVEL0_WORD(p) : 2u * p;
+        if (PEEL_PAIRED && (raster.peel.z & FLAG_GAP_SPLIT) != 0u) {
+            // The gap split: the fragment's range goes to the far one past the widest gap.
+            if (rank > gap_split_rank(base)) slot += 2u;
+            atomicMin(texel_range[slot], floatBitsToUint(z_lo));
+            atomicMin(texel_range[slot + 1u], ~floatBitsToUint(z_hi));
+            return;
+        }
         if (!apart) {
             atomicMin(texel_range[slot], floatBitsToUint(z_lo));
             atomicMin(texel_range[slot + 1u], ~floatBitsToUint(z_hi));

@@ -61,6 +61,11 @@
 // raster.peel.z, with FLAG_TAG_SPECULAR: the peeling's pass 2 gathers the specular texels'
 // depth ranges apart, the second range of a paired pyramid.
 #define FLAG_SPLIT_SPECULAR 4u
+// raster.peel.z, with PEEL_PAIRED and without FLAG_TAG_SPECULAR (the camera's layers): the two
+// ranges of a pixel are its near and far layers' apart, split at the widest gap between its
+// kept depth subintervals, so that a lens ray passing between a near surface and what lies far
+// behind it skips the pixel (common/pyramid.glsl's gap split).
+#define FLAG_GAP_SPLIT 8u
 
 struct RasterData {
     vec4 eye;       // xyz: viewpoint; w: near plane (view-axis depth)

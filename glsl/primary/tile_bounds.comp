@@ -10,6 +10,8 @@
 
 layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
+// Set 1 binding 5: the camera's depth bounds again, two words a texel (lens_trace.glsl).
+#define CAMERA_PAIRS_BINDING 5
 #include "primary/lens_trace.glsl"
 
 // Per tile (row-major over the frame's tiles) and sector: the bound, (+inf, -inf) where the

@@ -17,6 +17,8 @@
 // (LENS_TILE, primary/lens_trace.glsl).
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
+// Set 1 binding 6: the camera's depth bounds again, two words a texel (lens_trace.glsl).
+#define CAMERA_PAIRS_BINDING 6
 #include "primary/lens_trace.glsl"
 #include "common/marks.glsl"
 

@@ -135,6 +135,10 @@ struct RenderArgs {
     /// Walk the camera's and the clusters' layered images pixel by pixel instead of over their depth pyramids.
     #[arg(long)]
     unit_walk: bool,
+    /// Layered tracer: one depth range a texel of the camera's pyramid, instead of the near and
+    /// far sides of its widest depth gap (same image; for comparing the two).
+    #[arg(long)]
+    no_gap_pyramid: bool,
     /// Secondary stage: one depth pyramid per cluster image over all its texels, instead of the
     /// specular texels' apart (same image; for comparing the two).
     #[arg(long)]
@@ -150,6 +154,10 @@ struct RenderArgs {
     /// bounce sends more is rendered in parts of its lens samples.
     #[arg(long, default_value_t = SecondarySettings::default().bounce_rays)]
     bounce_rays: u32,
+    /// Secondary stage: secondary rays a ray batch holds at most (64 bytes of device memory
+    /// each); more means fewer submissions.
+    #[arg(long, default_value_t = SecondarySettings::default().ray_batch)]
+    ray_batch: u32,
     /// Secondary stage: side of the cluster images of the bounces past the first.
     #[arg(long, default_value_t = SecondarySettings::default().later_image_size)]
     later_cluster_size: u32,
@@ -292,6 +300,7 @@ fn render(args: RenderArgs) -> CliResult {
             nbuffer_levels: args.nbuffer_levels.unwrap_or(LayeredSettings::default().nbuffer_levels),
             depth_bounds: args.depth_bounds.into(),
             hierarchical_walk: !args.unit_walk,
+            gap_pyramid: !args.no_gap_pyramid,
             guard_band: args.guard_band,
             shade_texels: args.shade_texels,
             ..LayeredSettings::default()
@@ -306,6 +315,7 @@ fn render(args: RenderArgs) -> CliResult {
                 image_size: args.cluster_size,
                 later_image_size: args.later_cluster_size,
                 bounce_rays: args.bounce_rays,
+                ray_batch: args.ray_batch,
                 image_ray_ratio: args.image_ray_ratio,
                 cull_near: culls.contains(&CullArg::Near),
                 cull_surface: culls.contains(&CullArg::Surface),

@@ -203,6 +203,12 @@ pub struct LayerSettings {
     /// of the per-pixel ranges the plain layout's level 0 is made from.
     #[serde(default)]
     pub paired_pyramid: bool,
+    /// With a paired pyramid: its two ranges are each pixel's near and far layers', split at
+    /// the widest gap between them, and a block's are the sides of the widest gap among its
+    /// children's (the camera's, `LayeredSettings::gap_pyramid`), instead of the non-specular
+    /// and specular texels'.
+    #[serde(default)]
+    pub gap_split: bool,
 }
 
 impl Default for LayerSettings {
@@ -220,6 +226,7 @@ impl Default for LayerSettings {
             depth_bounds: DepthBounds::NBuffers,
             split_specular: false,
             paired_pyramid: false,
+            gap_split: false,
         }
     }
 }
@@ -237,6 +244,8 @@ impl LayerSettings {
             nbuffer_precision: if s.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
             nbuffer_levels: nbuffer::capped_levels(s.nbuffer_levels, width, height),
             depth_bounds: s.depth_bounds,
+            paired_pyramid: s.gap_pyramid && s.depth_bounds == DepthBounds::Pyramid,
+            gap_split: s.gap_pyramid && s.depth_bounds == DepthBounds::Pyramid,
             ..LayerSettings::default()
         }
     }
@@ -265,6 +274,9 @@ impl LayerSettings {
         }
         if self.split_specular && !self.paired_pyramid {
             return bad("the specular texels' ranges go apart only in a paired pyramid".into());
+        }
+        if self.gap_split && (!self.paired_pyramid || self.split_specular) {
+            return bad("the gap split needs a paired pyramid without the specular split".into());
         }
         Ok(())
     }
@@ -562,14 +574,35 @@ pub struct LayerImage {
     buffers: LayerBuffers,
 }
 
+/// The buffers that only a build needs (`LayerImage::release_build_buffers`).
+const BUILD_BUFFERS: [LayerBuffer; 12] =
+    [B::Records, B::Bins, B::BinRange, B::Pairs, B::PixelRange, B::Histogram, B::FragmentCounts, B::SmallRecords, B::TexelRange, B::DispatchArgs, B::KeptTriangles, B::KeptChunks];
+
 impl LayerImage {
     /// Allocates the buffers of a `width` x `height` layered image for a scene of
     /// `triangle_count` triangles, each named `<prefix>.<buffer>`.
     pub fn new(gpu: &mut Gpu, prefix: &str, width: u32, height: u32, settings: &LayerSettings, triangle_count: u32) -> Result<Self> {
+        let mut image = Self::held(gpu, prefix, width, height, settings, triangle_count)?;
+        image.allocate_missing(gpu)?;
+        Ok(image)
+    }
+
+    /// `new` without the buffers that only a build needs (as after `release_build_buffers`):
+    /// they come with the first build, so that an image made ahead of its builds (a later
+    /// bounce's cluster image) does not hold them before it.
+    pub fn held(gpu: &mut Gpu, prefix: &str, width: u32, height: u32, settings: &LayerSettings, triangle_count: u32) -> Result<Self> {
+        let mut image = Self::unallocated(prefix, width, height, settings, triangle_count)?;
+        image.allocate_held(gpu)?;
+        Ok(image)
+    }
+
+    /// The image's settings checked and its capacities set, with no buffer yet: they come
+    /// with `allocate_held` or the first build.
+    pub fn unallocated(prefix: &str, width: u32, height: u32, settings: &LayerSettings, triangle_count: u32) -> Result<Self> {
         settings.validate(width, height)?;
         let record_capacity = settings.record_capacity_for(triangle_count);
         let pair_capacity = settings.pair_capacity_for(record_capacity, width, height);
-        let mut image = LayerImage {
+        let image = LayerImage {
             prefix: prefix.to_string(),
             width,
             height,
@@ -582,8 +615,18 @@ impl LayerImage {
             timings: Vec::new(),
             buffers: LayerBuffers::default(),
         };
-        image.allocate_missing(gpu)?;
         Ok(image)
+    }
+
+    /// Creates every buffer a built image holds that is not there (after `release_all`, all of
+    /// them), without the build-only ones.
+    pub fn allocate_held(&mut self, gpu: &mut Gpu) -> Result<()> {
+        for which in LayerBuffer::ALL {
+            if self.buffers[which].is_none() && !BUILD_BUFFERS.contains(&which) && (which != B::Bounds || self.settings.bounds_in_build()) {
+                self.allocate(gpu, which)?;
+            }
+        }
+        Ok(())
     }
 
     /// Creates every buffer that is not there (all of them at first; the build-only ones after
@@ -610,7 +653,7 @@ impl LayerImage {
     /// N-buffers (`LayerSettings::memory_estimate` gives the share of each). The next `render`
     /// allocates them again.
     pub fn release_build_buffers(&mut self) {
-        for which in [B::Records, B::Bins, B::BinRange, B::Pairs, B::PixelRange, B::Histogram, B::FragmentCounts, B::SmallRecords, B::TexelRange, B::DispatchArgs, B::KeptTriangles, B::KeptChunks] {
+        for which in BUILD_BUFFERS {
             self.buffers[which] = None;
         }
     }
@@ -621,7 +664,8 @@ impl LayerImage {
         self.buffers[B::Bounds] = None;
     }
 
-    /// Frees every buffer (the image is then unusable: for replacing it by another).
+    /// Frees every buffer (the image is then unusable until `allocate_held` or its next build;
+    /// or it is to be replaced by another).
     pub fn release_all(&mut self) {
         self.buffers = LayerBuffers::default();
     }
@@ -771,6 +815,11 @@ impl LayerImage {
                 let n = (w * h) as usize;
                 match (paired, k) {
                     (false, _) => nbuffer::decode_level(&words[at..at + n], NBufferPrecision::F16),
+                    // The gap pyramid's level 0 ends as two f16 ranges in each pixel's first two words.
+                    (true, 0) if self.settings.gap_split => {
+                        let pairs: Vec<u32> = words[at..at + 4 * n].chunks_exact(4).flat_map(|t| [t[0], t[1]]).collect();
+                        nbuffer::decode_level(&pairs, NBufferPrecision::F16).chunks_exact(2).map(|t| hull(t[0], t[1])).collect()
+                    }
                     (true, 0) => words[at..at + 4 * n].chunks_exact(4).map(|t| hull(gathered(t[0], t[1]), gathered(t[2], t[3]))).collect(),
                     (true, _) => nbuffer::decode_level(&words[at..at + 2 * n], NBufferPrecision::F16).chunks_exact(2).map(|t| hull(t[0], t[1])).collect(),
                 }
@@ -946,7 +995,7 @@ impl PrimaryLayers {
         rec.update(levels, 0, bytemuck::cast_slice(&header));
         rec.barrier();
         for level in 0..image.levels {
-            let Some(pipeline) = pyramid::LevelPipeline::for_level(paired, level, image.levels) else { continue };
+            let Some(pipeline) = pyramid::LevelPipeline::for_level(paired, paired && image.settings.gap_split, level, image.levels) else { continue };
             let p = pyramid::PyramidParams {
                 width,
                 height,
@@ -992,9 +1041,11 @@ impl PrimaryLayers {
         params.caps = [image.record_capacity, image.pair_capacity, scene.triangle_count, s.layers];
         let paired = s.paired_pyramid && s.depth_bounds == DepthBounds::Pyramid;
         let split = s.split_specular && paired;
+        let gap = s.gap_split && paired;
         let flags = if culls.surface.is_some() { raster::FLAG_CULL_SURFACE } else { 0 }
-            | if paired { raster::FLAG_TAG_SPECULAR } else { 0 }
-            | if split { raster::FLAG_SPLIT_SPECULAR } else { 0 };
+            | if paired && !gap { raster::FLAG_TAG_SPECULAR } else { 0 }
+            | if split { raster::FLAG_SPLIT_SPECULAR } else { 0 }
+            | if gap { raster::FLAG_GAP_SPLIT } else { 0 };
         params.peel = [s.subintervals, peel::histogram_words(s.subintervals), flags, 0];
         if let Some((axis, threshold)) = culls.cone {
             params.cull = axis.extend(threshold).into();

@@ -11,7 +11,11 @@
 //! f16 rounded outward, down to a single texel. A cluster image's pyramid is paired
 //! (`LayerSettings::paired_pyramid`): two ranges a texel, its non-specular texels' and its
 //! specular ones', one read for both; its level 0 is the peeling's own gather, four f32 words a
-//! pixel, which the pass empties where a pixel holds no layer.
+//! pixel, which the pass empties where a pixel holds no layer. The camera's pyramid has the
+//! paired layout with the gap split (`LayerSettings::gap_split`): each texel's two ranges are the
+//! near and far sides of the widest depth gap under it, so that the lens rays' walk skips the
+//! blocks whose gap their depth span falls into (a thin post before a far wall); its level 0
+//! ends as two f16 ranges in the first two of each pixel's four words.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -96,10 +100,11 @@ pub fn paired_bytes(width: u32, height: u32) -> u64 {
     (HEADER_WORDS as u64 + words).div_ceil(4) * 16
 }
 
-/// The pass's pipelines, depth_pyramid.comp specialized by `LEVEL_ZERO`, `PAIRED` and
-/// `FOLD_LEVEL_ZERO`: for level 0 and for the levels above it, of the plain layout, then of the
-/// paired one, then for level 1 of a paired pyramid of several levels, which does level 0's
-/// work too.
+/// The pass's pipelines, depth_pyramid.comp specialized by `LEVEL_ZERO`, `PAIRED`,
+/// `FOLD_LEVEL_ZERO` and `GAP_MERGE`: for level 0 and for the levels above it, of the plain
+/// layout, then of the paired one, then for level 1 of a paired pyramid of several levels, which
+/// does level 0's work too; then the paired pyramid's two above level 0 that merge by the gap
+/// split (the camera's, `LayerSettings::gap_split`; its level 0 is the paired one's).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum LevelPipeline {
     PlainLevelZero,
@@ -107,45 +112,61 @@ pub(crate) enum LevelPipeline {
     PairedLevelZero,
     Paired,
     PairedLevelOneFoldingZero,
+    Gap,
+    GapLevelOneFoldingZero,
+    GapLevelZero,
 }
 
 impl LevelPipeline {
     /// Every pipeline, in the order of their declaration, which `Pipelines` holds them in.
-    const ALL: [LevelPipeline; 5] = [Self::PlainLevelZero, Self::Plain, Self::PairedLevelZero, Self::Paired, Self::PairedLevelOneFoldingZero];
+    const ALL: [LevelPipeline; 8] = [
+        Self::PlainLevelZero,
+        Self::Plain,
+        Self::PairedLevelZero,
+        Self::Paired,
+        Self::PairedLevelOneFoldingZero,
+        Self::Gap,
+        Self::GapLevelOneFoldingZero,
+        Self::GapLevelZero,
+    ];
 
-    /// The specialization constants (`LEVEL_ZERO`, `PAIRED`, `FOLD_LEVEL_ZERO`).
-    fn constants(self) -> [u32; 3] {
-        let (level_zero, paired, fold) = match self {
-            Self::PlainLevelZero => (true, false, false),
-            Self::Plain => (false, false, false),
-            Self::PairedLevelZero => (true, true, false),
-            Self::Paired => (false, true, false),
-            Self::PairedLevelOneFoldingZero => (false, true, true),
+    /// The specialization constants (`LEVEL_ZERO`, `PAIRED`, `FOLD_LEVEL_ZERO`, `GAP_MERGE`).
+    fn constants(self) -> [u32; 4] {
+        let (level_zero, paired, fold, gap) = match self {
+            Self::PlainLevelZero => (true, false, false, false),
+            Self::Plain => (false, false, false, false),
+            Self::PairedLevelZero => (true, true, false, false),
+            Self::Paired => (false, true, false, false),
+            Self::PairedLevelOneFoldingZero => (false, true, true, false),
+            Self::Gap => (false, true, false, true),
+            Self::GapLevelOneFoldingZero => (false, true, true, true),
+            Self::GapLevelZero => (true, true, false, true),
         };
-        [level_zero as u32, paired as u32, fold as u32]
+        [level_zero as u32, paired as u32, fold as u32, gap as u32]
     }
 
-    /// The pipeline that builds `level` of a pyramid of `levels`, or none where that level has
-    /// no dispatch of its own: a paired pyramid's level 1 builds level 0 too.
-    pub(crate) fn for_level(paired: bool, level: u32, levels: u32) -> Option<LevelPipeline> {
+    /// The pipeline that builds `level` of a pyramid of `levels` (paired, and with the gap
+    /// split), or none where that level has no dispatch of its own: a paired pyramid's level 1
+    /// builds level 0 too.
+    pub(crate) fn for_level(paired: bool, gap: bool, level: u32, levels: u32) -> Option<LevelPipeline> {
         match (paired, level) {
             (false, 0) => Some(Self::PlainLevelZero),
             (false, _) => Some(Self::Plain),
-            (true, 0) => (levels == 1).then_some(Self::PairedLevelZero),
-            (true, 1) => Some(Self::PairedLevelOneFoldingZero),
-            (true, _) => Some(Self::Paired),
+            (true, 0) => (levels == 1).then_some(if gap { Self::GapLevelZero } else { Self::PairedLevelZero }),
+            (true, 1) => Some(if gap { Self::GapLevelOneFoldingZero } else { Self::PairedLevelOneFoldingZero }),
+            (true, _) => Some(if gap { Self::Gap } else { Self::Paired }),
         }
     }
 }
 
 /// The pass's pipelines, one of each `LevelPipeline`.
-pub(crate) struct Pipelines([ComputePipeline; 5]);
+pub(crate) struct Pipelines([ComputePipeline; 8]);
 
 impl Pipelines {
     pub(crate) fn new(ctx: &Context) -> Result<Pipelines> {
         let p = |which: LevelPipeline| ComputePipeline::new_specialized::<PyramidParams>(ctx, PASS, &which.constants());
-        let [a, b, c, d, e] = LevelPipeline::ALL;
-        Ok(Pipelines([p(a)?, p(b)?, p(c)?, p(d)?, p(e)?]))
+        let [a, b, c, d, e, f, g, h] = LevelPipeline::ALL;
+        Ok(Pipelines([p(a)?, p(b)?, p(c)?, p(d)?, p(e)?, p(f)?, p(g)?, p(h)?]))
     }
 
     pub(crate) fn get(&self, which: LevelPipeline) -> &ComputePipeline {
@@ -170,16 +191,20 @@ mod tests {
     #[test]
     fn a_paired_pyramid_builds_level_zero_in_level_ones_dispatch() {
         use LevelPipeline::*;
-        let plan = |paired: bool, levels: u32| (0..levels).map(|k| LevelPipeline::for_level(paired, k, levels)).collect::<Vec<_>>();
+        let plan = |paired: bool, levels: u32| (0..levels).map(|k| LevelPipeline::for_level(paired, false, k, levels)).collect::<Vec<_>>();
         // Plain: every level its own dispatch, level 0 with the level-0 pipeline.
         assert_eq!(plan(false, 3), [Some(PlainLevelZero), Some(Plain), Some(Plain)]);
         // Paired, several levels: no level-0 dispatch, level 1 with the folding pipeline.
         assert_eq!(plan(true, 4), [None, Some(PairedLevelOneFoldingZero), Some(Paired), Some(Paired)]);
         // Paired, one level (a 1 x 1 image): level 0 keeps its dispatch.
         assert_eq!(plan(true, 1), [Some(PairedLevelZero)]);
+        // The gap split: the paired plan with the gap merges above level 0.
+        let gap = (0..4).map(|k| LevelPipeline::for_level(true, true, k, 4)).collect::<Vec<_>>();
+        assert_eq!(gap, [None, Some(GapLevelOneFoldingZero), Some(Gap), Some(Gap)]);
+        assert_eq!(LevelPipeline::for_level(true, true, 0, 1), Some(GapLevelZero));
         // Each pipeline is specialized as its name says, and no two alike.
-        let constants: Vec<[u32; 3]> = LevelPipeline::ALL.iter().map(|k| k.constants()).collect();
-        assert_eq!(constants, [[1, 0, 0], [0, 0, 0], [1, 1, 0], [0, 1, 0], [0, 1, 1]]);
+        let constants: Vec<[u32; 4]> = LevelPipeline::ALL.iter().map(|k| k.constants()).collect();
+        assert_eq!(constants, [[1, 0, 0, 0], [0, 0, 0, 0], [1, 1, 0, 0], [0, 1, 0, 0], [0, 1, 1, 0], [0, 1, 0, 1], [0, 1, 1, 1], [1, 1, 0, 1]]);
         // `Pipelines::get` indexes by the declaration order that ALL follows.
         assert!(LevelPipeline::ALL.iter().enumerate().all(|(i, &k)| k as usize == i));
     }

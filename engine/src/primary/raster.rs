@@ -93,6 +93,8 @@ pub const FLAG_CULL_SURFACE: u32 = 1;
 pub const FLAG_TAG_SPECULAR: u32 = 2;
 /// `FLAG_SPLIT_SPECULAR` in glsl/primary/raster_common.glsl.
 pub const FLAG_SPLIT_SPECULAR: u32 = 4;
+/// `FLAG_GAP_SPLIT` in glsl/primary/raster_common.glsl.
+pub const FLAG_GAP_SPLIT: u32 = 8;
 
 /// The rasterizer's pipelines (culls, setup, binning).
 pub(crate) struct RasterPasses {

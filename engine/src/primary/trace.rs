@@ -148,6 +148,9 @@ pub struct LensVariant {
     pub camera_pyramid: bool,
     /// Lens rays walk the camera's pyramid hierarchically (`CAMERA_HIERARCHICAL`).
     pub camera_hierarchical: bool,
+    /// The camera's pyramid keeps the near and far sides of each texel's widest depth gap
+    /// (`CAMERA_GAP`, `LayeredSettings::gap_pyramid`).
+    pub camera_gap: bool,
     /// Secondary rays' specular hits queue the next bounce's rays (`MULTI_BOUNCE`:
     /// `RenderSettings::bounces` above 1); false folds the code away.
     pub multi_bounce: bool,
@@ -188,6 +191,7 @@ impl LensVariant {
             sectors: settings.layered.sectors,
             camera_pyramid: settings.layered.depth_bounds == crate::primary::DepthBounds::Pyramid,
             camera_hierarchical: settings.layered.hierarchical_walk,
+            camera_gap: settings.layered.gap_pyramid && settings.layered.depth_bounds == crate::primary::DepthBounds::Pyramid,
             multi_bounce: settings.bounces > 1,
             thin: scene.thin_walls && !settings.all_diffuse,
             shade_texels: settings.layered.shade_texels > 0,
@@ -200,14 +204,14 @@ impl LensVariant {
         }
     }
 
-    /// The values of constant_id 0 to 16.
-    pub fn constants(&self) -> [u32; 17] {
+    /// The values of constant_id 0 to 17.
+    pub fn constants(&self) -> [u32; 18] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron, self.bvh_rays as u32, self.specular as u32, self.textured as u32, self.lights]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron, self.bvh_rays as u32, self.specular as u32, self.textured as u32, self.lights, self.camera_gap as u32]
     }
 }
 

@@ -200,9 +200,10 @@ impl SecondaryPasses {
             ..LayerSettings::default()
         };
         // The image holds its layers and depth pyramid between clusters; its build buffers come
-        // and go around each cluster's build (`run`).
-        let mut cluster_image = LayerImage::new(gpu, "secondary.cluster", size, size, &ls, triangles)?;
-        cluster_image.release_build_buffers();
+        // and go around each cluster's build (`run`). Made here to check its settings, it holds
+        // nothing until `run`: the camera's depth pyramid, which the primary trace reads, goes
+        // first.
+        let cluster_image = LayerImage::unallocated("secondary.cluster", size, size, &ls, triangles)?;
         let stand_in = buffer("secondary.stand_in", 256)?;
         Ok(Some(SecondaryFrame {
             classification,
@@ -260,6 +261,7 @@ impl SecondaryPasses {
         let ctx = gpu.ctx;
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
         let sec = &settings.secondary;
+        frame.cluster_image.allocate_held(gpu)?;
         let image = &frame.cluster_image;
         let params = ClusterTraceParams {
             lens: trace_params,
@@ -276,7 +278,7 @@ impl SecondaryPasses {
         // The camera's depth bounds are gone by now (the layers stand in for them): the
         // re-traced lens rays walk the camera's layers pixel by pixel, which finds the same hits
         // as the primary trace's walk over its pyramid.
-        let variant = LensVariant { camera_hierarchical: false, shade_texels: false, ..LensVariant::new(settings, scene, false) };
+        let variant = LensVariant { camera_hierarchical: false, camera_gap: false, shade_texels: false, ..LensVariant::new(settings, scene, false) };
         for v in [&mut self.marked, &mut self.spawn, &mut self.trace, &mut self.gather] {
             v.ensure(ctx, variant)?;
         }
@@ -601,8 +603,7 @@ impl SecondaryFrame {
     pub(super) fn resize_cluster_image(&mut self, gpu: &mut Gpu, size: u32) -> Result<()> {
         let (settings, triangles) = (self.cluster_image.settings.clone(), self.cluster_image.triangle_count);
         self.cluster_image.release_all();
-        self.cluster_image = LayerImage::new(gpu, "secondary.cluster", size, size, &settings, triangles)?;
-        self.cluster_image.release_build_buffers();
+        self.cluster_image = LayerImage::held(gpu, "secondary.cluster", size, size, &settings, triangles)?;
         Ok(())
     }
 
