@@ -221,8 +221,8 @@ impl Suite {
 
     /// `--preset primary`: issue 3's measurements of the primary stage alone (every surface
     /// diffuse) at 320x240 with 100 lens samples: reference and layered on `scenes` (the bundled
-    /// ones, the thin-posts discontinuity scene and the triangle-count scaling scenes), and on
-    /// the first scene sweeps of lens samples 16/36/100, sectors 1/4/16, narrowing 0-4, layers
+    /// ones, the thin-posts discontinuity scene and the triangle-count scaling scenes), each also
+    /// with the camera pyramid's single range (`gap_pyramid=false`), and on the first scene sweeps of lens samples 16/36/100, sectors 1/4/16, narrowing 0-4, layers
     /// 2/4/8 and the three hit tests.
     pub fn primary(scenes: &[PathBuf]) -> Suite {
         let size = (320, 240);
@@ -232,6 +232,9 @@ impl Suite {
         for (i, s) in scenes.iter().enumerate() {
             cases.push(Case { headline: true, ..reference_case(s, size, spp, true) });
             cases.push(Case { headline: true, ..layered_case(s, size, spp, d.clone(), true) });
+            // The camera pyramid's single range against its gap split, in the same run: the
+            // same image, the time it saves (most where lens rays pass depth discontinuities).
+            cases.push(layered_case(s, size, spp, LayeredSettings { gap_pyramid: false, ..d.clone() }, true));
             if i > 0 {
                 continue;
             }
