@@ -222,8 +222,9 @@ impl Suite {
     /// `--preset primary`: issue 3's measurements of the primary stage alone (every surface
     /// diffuse) at 320x240 with 100 lens samples: reference and layered on `scenes` (the bundled
     /// ones, the thin-posts discontinuity scene and the triangle-count scaling scenes), each also
-    /// with the camera pyramid's single range (`gap_pyramid=false`), and on the first scene sweeps of lens samples 16/36/100, sectors 1/4/16, narrowing 0-4, layers
-    /// 2/4/8 and the three hit tests.
+    /// with the camera pyramid's single range (`gap_pyramid=false`), and on the first scene
+    /// sweeps of lens samples 16/36/100, sectors 1/4/16, narrowing 0-4, layers 2/4/8 and the
+    /// three hit tests.
     pub fn primary(scenes: &[PathBuf]) -> Suite {
         let size = (320, 240);
         let spp = 100;
