@@ -136,6 +136,15 @@ fn default_nbuffer_levels() -> u32 {
     5
 }
 
+impl LayeredSettings {
+    /// Whether the camera's pyramid keeps the gap split (`gap_pyramid` with the pyramid depth
+    /// bounds): what its build (`LayerSettings::for_camera`) and the lens rays' pipelines
+    /// (`LensVariant::camera_gap`) both follow.
+    pub fn gap_split(&self) -> bool {
+        self.gap_pyramid && self.depth_bounds == DepthBounds::Pyramid
+    }
+}
+
 impl Default for LayeredSettings {
     fn default() -> Self {
         LayeredSettings {

@@ -64,23 +64,13 @@ vec2 gathered_range(uint lo_bits, uint not_hi_bits) {
     return r.x <= r.y ? r : vec2(PYRAMID_INF, -PYRAMID_INF);
 }
 
-// Defines the queries of a pyramid whose word i is READ(i), its header at word HEADER, over a
-// WIDTH x HEIGHT image of LEVELS levels (GLSL cannot pass a buffer to a function, so each
-// pyramid gets its own; READ is a function or a function-like macro); SQUARE_POW2 (a constant expression) says that the image is square with
-// a power-of-two side, so that the level offsets are computed, not read:
-//   vec2 NAME_texel(uint k, ivec2 q): texel q of level k, as (min, max);
-//   vec2 NAME(ivec2 lo, ivec2 hi): the range over the pixel rectangle [lo, hi], from the texels
-//   of level k that cover it: at the level where the rectangle spans two blocks at most
-//   (hi - lo < 2^k), lowered by FINE, so that it reads up to (2^(FINE+1))^2 texels for a tighter
-//   cover (FINE 0: four reads, for a query per ray; 2: up to 64, for a query shared by a tile's
-//   rays). TALLY is a statement run at each texel read (a counter).
-#define DEFINE_PYRAMID_BOUNDS(NAME, READ, HEADER, WIDTH, HEIGHT, LEVELS, FINE, TALLY, SQUARE_POW2) \
-vec2 NAME##_texel(uint k, ivec2 q) { \
-    TALLY; \
-    uint w = (uint(WIDTH) + (1u << k) - 1u) >> k; \
-    uint offset = (SQUARE_POW2) ? pyramid_pow2_level_offset(HEADER, WIDTH, k) : pyramid_level_offset(READ, HEADER, k); \
-    return nbuffer_decode_f16(READ(offset + uint(q.y) * w + uint(q.x))); \
-} \
+// Defines vec2 NAME(ivec2 lo, ivec2 hi): the range over the pixel rectangle [lo, hi] of a
+// WIDTH x HEIGHT image's pyramid of LEVELS levels, the union of TEXEL(uint k, ivec2 q) (a
+// texel's (min, max)) over the texels of level k that cover it: at the level where the
+// rectangle spans two blocks at most (hi - lo < 2^k), lowered by FINE, so that it reads up to
+// (2^(FINE+1))^2 texels for a tighter cover (FINE 0: four reads, for a query per ray; 2: up to
+// 64, for a query shared by a tile's rays).
+#define DEFINE_PYRAMID_RECT(NAME, TEXEL, WIDTH, HEIGHT, LEVELS, FINE) \
 vec2 NAME(ivec2 lo, ivec2 hi) { \
     ivec2 last = ivec2(int(WIDTH) - 1, int(HEIGHT) - 1); \
     lo = clamp(lo, ivec2(0), last); \
@@ -91,11 +81,28 @@ vec2 NAME(ivec2 lo, ivec2 hi) { \
     vec2 r = vec2(PYRAMID_INF, -PYRAMID_INF); \
     for (int y = a.y; y <= b.y; ++y) { \
         for (int x = a.x; x <= b.x; ++x) { \
-            vec2 t = NAME##_texel(uint(k), ivec2(x, y)); \
+            vec2 t = TEXEL(uint(k), ivec2(x, y)); \
             r = vec2(min(r.x, t.x), max(r.y, t.y)); \
         } \
     } \
     return r; \
 }
+
+// Defines the queries of a pyramid whose word i is READ(i), its header at word HEADER, over a
+// WIDTH x HEIGHT image of LEVELS levels (GLSL cannot pass a buffer to a function, so each
+// pyramid gets its own; READ is a function or a function-like macro); SQUARE_POW2 (a constant
+// expression) says that the image is square with a power-of-two side, so that the level
+// offsets are computed, not read:
+//   vec2 NAME_texel(uint k, ivec2 q): texel q of level k, as (min, max);
+//   vec2 NAME(ivec2 lo, ivec2 hi): DEFINE_PYRAMID_RECT's range over [lo, hi] with FINE.
+// TALLY is a statement run at each texel read (a counter).
+#define DEFINE_PYRAMID_BOUNDS(NAME, READ, HEADER, WIDTH, HEIGHT, LEVELS, FINE, TALLY, SQUARE_POW2) \
+vec2 NAME##_texel(uint k, ivec2 q) { \
+    TALLY; \
+    uint w = (uint(WIDTH) + (1u << k) - 1u) >> k; \
+    uint offset = (SQUARE_POW2) ? pyramid_pow2_level_offset(HEADER, WIDTH, k) : pyramid_level_offset(READ, HEADER, k); \
+    return nbuffer_decode_f16(READ(offset + uint(q.y) * w + uint(q.x))); \
+} \
+DEFINE_PYRAMID_RECT(NAME, NAME##_texel, WIDTH, HEIGHT, LEVELS, FINE)
 
 #endif

@@ -141,23 +141,8 @@ vec2 camera_gap_hull(uint k, ivec2 q) {
 }
 
 // The range of a gap pyramid over the pixel rectangle [lo, hi], finely as a tile's bound is
-// read (DEFINE_PYRAMID_BOUNDS's FINE 2): the hull of both sides of each texel.
-vec2 camera_gap_bounds(ivec2 lo, ivec2 hi) {
-    ivec2 last = LAYER_SIZE - 1;
-    lo = clamp(lo, ivec2(0), last);
-    hi = clamp(hi, ivec2(0), last);
-    int k = min(findMSB(uint(max(hi.x - lo.x, hi.y - lo.y))) + 1, int(params.levels) - 1);
-    k = max(k - 2, 0);
-    ivec2 a = lo >> k, b = hi >> k;
-    vec2 r = vec2(PYRAMID_INF, -PYRAMID_INF);
-    for (int y = a.y; y <= b.y; ++y) {
-        for (int x = a.x; x <= b.x; ++x) {
-            vec2 t = camera_gap_hull(uint(k), ivec2(x, y));
-            r = vec2(min(r.x, t.x), max(r.y, t.y));
-        }
-    }
-    return r;
-}
+// read (as camera_pyramid_bounds): the hull of both sides of each texel.
+DEFINE_PYRAMID_RECT(camera_gap_bounds, camera_gap_hull, params.layer_width, params.layer_height, params.levels, 2)
 
 // Min and max layer depth over the pixel rectangle [lo, hi] (inclusive), from the N-buffers:
 // squares of the largest stored level that fits, anchored so that they cover the rectangle;

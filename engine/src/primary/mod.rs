@@ -244,8 +244,8 @@ impl LayerSettings {
             nbuffer_precision: if s.nbuffer_half { NBufferPrecision::F16 } else { NBufferPrecision::F32 },
             nbuffer_levels: nbuffer::capped_levels(s.nbuffer_levels, width, height),
             depth_bounds: s.depth_bounds,
-            paired_pyramid: s.gap_pyramid && s.depth_bounds == DepthBounds::Pyramid,
-            gap_split: s.gap_pyramid && s.depth_bounds == DepthBounds::Pyramid,
+            paired_pyramid: s.gap_split(),
+            gap_split: s.gap_split(),
             ..LayerSettings::default()
         }
     }

@@ -191,7 +191,7 @@ impl LensVariant {
             sectors: settings.layered.sectors,
             camera_pyramid: settings.layered.depth_bounds == crate::primary::DepthBounds::Pyramid,
             camera_hierarchical: settings.layered.hierarchical_walk,
-            camera_gap: settings.layered.gap_pyramid && settings.layered.depth_bounds == crate::primary::DepthBounds::Pyramid,
+            camera_gap: settings.layered.gap_split(),
             multi_bounce: settings.bounces > 1,
             thin: scene.thin_walls && !settings.all_diffuse,
             shade_texels: settings.layered.shade_texels > 0,
