@@ -109,6 +109,7 @@ fn exr_cut_short_after_its_headers_is_refused_from_them() {
     assert!(image_io::decode_exr_rgba(&bytes, image_io::MAX_EXR_PIXELS).is_ok());
     let cut = &bytes[..600.min(bytes.len())];
     let e = image_io::exr_size(cut, image_io::MAX_EXR_PIXELS).unwrap_err();
+    let _ = std::fs::remove_dir_all(&dir);
     assert!(e.contains("truncated EXR"), "{e}");
 }
 

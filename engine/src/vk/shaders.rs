@@ -135,23 +135,45 @@ pub fn validate_all(tree: &SourceTree, spirv_val: &str) -> Vec<ShaderCheck> {
 }
 
 fn run_spirv_val(program: &str, path: &str, words: &[u32]) -> std::result::Result<(), String> {
-    // One file per call: validations may run in parallel (tests) on the same shader.
-    static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let dir = std::env::temp_dir().join(format!("dofray-spv-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
-    let file = dir.join(format!("{}-{call}.spv", path.replace('/', "__")));
-    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
-    std::fs::write(&file, bytes).map_err(|e| e.to_string())?;
-    let out = std::process::Command::new(program)
-        .args(["--target-env", "vulkan1.2"])
-        .arg(&file)
-        .output()
+    use std::io::Write;
+    // The module goes through standard input: no file to name, to collide with a parallel
+    // validation of the same shader, or to leave behind.
+    let mut child = std::process::Command::new(program)
+        .args(["--target-env", "vulkan1.2", "-"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
         .map_err(|e| format!("cannot run {program}: {e} (Debian: spirv-tools)"))?;
-    let _ = std::fs::remove_file(&file);
+    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+    // A validator that exits before reading all of it reports why on its own output.
+    let written = child.stdin.take().map(|mut stdin| stdin.write_all(&bytes));
+    let out = child.wait_with_output().map_err(|e| format!("{program} on {path}: {e}"))?;
     if out.status.success() {
+        if let Some(Err(e)) = written {
+            return Err(format!("{program} on {path}: {e}"));
+        }
         Ok(())
     } else {
         Err(format!("spirv-val: {}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The module reaches spirv-val through its standard input: a valid one passes, a broken
+    /// one fails with the validator's own words, and a missing program is named.
+    #[test]
+    fn spirv_val_reads_the_module_from_its_input() {
+        let words = compile(&SourceTree::Embedded, "resolve/resolve.comp").unwrap();
+        assert!(run_spirv_val("spirv-val", "resolve/resolve.comp", &words).is_ok());
+        let mut broken = words.clone();
+        broken.truncate(words.len() / 2);
+        let e = run_spirv_val("spirv-val", "resolve/resolve.comp", &broken).unwrap_err();
+        assert!(e.starts_with("spirv-val: ") && e.len() > "spirv-val: ".len(), "{e}");
+        let e = run_spirv_val("dofray-no-such-validator", "resolve/resolve.comp", &words).unwrap_err();
+        assert!(e.contains("cannot run dofray-no-such-validator"), "{e}");
     }
 }
