@@ -16,6 +16,7 @@ use ash::vk;
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
 use crate::gpu_scene::{self, GpuScene, SceneParams, FLAG_FRESNEL, FLAG_PIXEL_CENTER};
+use crate::primary::tile_classes::TilePlan;
 use crate::primary::trace::{LayeredTraceParams, LensVariant, TraceStats};
 use crate::primary::{self, LayerImage, LayerSettings, LayerStats, PrimaryLayers};
 use crate::scene::{Camera, Focus, Scene};
@@ -78,6 +79,10 @@ struct Passes {
     layered_trace: PipelineVariants<LensVariant>,
     /// `primary/tile_bounds`, built for the same variants as `layered_trace`.
     tile_bounds: PipelineVariants<LensVariant>,
+    /// `primary/specular_blocks` and `primary/tile_classes`, for the frames whose trace runs
+    /// by tile classes (`LayeredSettings::tile_classes`).
+    specular_blocks: PipelineVariants<LensVariant>,
+    tile_classes: PipelineVariants<LensVariant>,
     resolve: ComputePipeline,
     texel_shading: primary::texel_shading::TexelShading,
 }
@@ -116,6 +121,10 @@ struct LayeredTraceBuffers {
     /// The tiles' bounds (`primary/tile_bounds`) when the secondary stage is off; with it on,
     /// its frame holds them, for `secondary/spawn`.
     tile_bounds: Option<Buffer>,
+    /// The tiles' classes and list, when the trace runs by tile classes (`classified`).
+    tile_classes: Option<primary::tile_classes::TileClassBuffers>,
+    /// Then the tiles listed for the plain kernel, and the frame's tiles.
+    plain_tiles: Option<(u64, u64)>,
 }
 
 impl LayeredTraceBuffers {
@@ -186,6 +195,8 @@ impl Engine {
                 reference_trace: reference::pipeline(&ctx)?,
                 layered_trace: PipelineVariants::new(primary::trace::pipeline),
                 tile_bounds: PipelineVariants::new(primary::tile_bounds::pipeline),
+                specular_blocks: PipelineVariants::new(primary::tile_classes::blocks_pipeline),
+                tile_classes: PipelineVariants::new(primary::tile_classes::pipeline),
                 resolve: resolve::pipeline(&ctx)?,
                 texel_shading: primary::texel_shading::TexelShading::new(&ctx)?,
             },
@@ -357,8 +368,15 @@ impl Engine {
         if layered.is_some() {
             self.passes.tile_bounds.ensure(&self.ctx, variant)?;
         }
-        let buffers = self.frame_buffers(settings, layered.as_ref())?;
-        self.primary_trace(settings, variant, &buffers, layered.as_ref(), progress, &mut timings)?;
+        if classified(settings, variant) {
+            let listed = LensVariant { tile_list: true, ..variant };
+            self.passes.layered_trace.ensure(&self.ctx, listed)?;
+            self.passes.layered_trace.ensure(&self.ctx, listed.plain())?;
+            self.passes.specular_blocks.ensure(&self.ctx, variant)?;
+            self.passes.tile_classes.ensure(&self.ctx, variant)?;
+        }
+        let mut buffers = self.frame_buffers(settings, variant, layered.as_ref())?;
+        self.primary_trace(settings, variant, &mut buffers, layered.as_ref(), progress, &mut timings)?;
         if let Some(l) = layered.as_mut() {
             l.texel_shade = None;
             self.cluster_trace(settings, &buffers, l, &mut timings)?;
@@ -374,7 +392,8 @@ impl Engine {
         let readback = self.resolve_and_read_back(settings, &buffers, &mut timings)?;
         let (pixels, nonfinite_samples) = decode_pixels(&readback);
         let trace_stats = buffers.layered.as_ref().map(|t| {
-            TraceStats::from_words(bytemuck::cast_slice(t.stats_readback.mapped().expect("readback is host-visible")))
+            let (plain_tiles, classified_tiles) = t.plain_tiles.unwrap_or((0, 0));
+            TraceStats { plain_tiles, classified_tiles, ..TraceStats::from_words(bytemuck::cast_slice(t.stats_readback.mapped().expect("readback is host-visible"))) }
         });
         let frame = Frame {
             width: settings.width,
@@ -439,7 +458,7 @@ impl Engine {
 
     /// The frame's own buffers: the accumulation, and with the layers the trace's counters
     /// (and the stand-in of set 2 when there is no secondary stage).
-    fn frame_buffers(&mut self, settings: &RenderSettings, layered: Option<&LayeredFrame>) -> Result<FrameBuffers> {
+    fn frame_buffers(&mut self, settings: &RenderSettings, variant: LensVariant, layered: Option<&LayeredFrame>) -> Result<FrameBuffers> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
         let pixels = settings.width as u64 * settings.height as u64;
         let accum_name = if layered.is_some() { "primary.accum" } else { "reference.accum" };
@@ -462,7 +481,11 @@ impl Engine {
                     }
                     Some(_) => (None, None),
                 };
-                Some(LayeredTraceBuffers { stats, stats_readback, no_clusters, tile_bounds })
+                let tile_classes = match classified(settings, variant) {
+                    true => Some(primary::tile_classes::TileClassBuffers::new(&self.memory, settings.width, settings.height, (l.layers.width, l.layers.height))?),
+                    false => None,
+                };
+                Some(LayeredTraceBuffers { stats, stats_readback, no_clusters, tile_bounds, tile_classes, plain_tiles: None })
             }
         };
         Ok(FrameBuffers { accum, layered })
@@ -470,12 +493,14 @@ impl Engine {
 
     /// Primary trace: every lens sample of every pixel, through the reference tracer's BVH or
     /// against the camera's layered image (marking the clusters its specular hits reach), in
-    /// submissions of bounded cost.
+    /// submissions of bounded cost; by tile classes (`classified`), each submission runs its
+    /// band's tiles that cannot meet a mirror or glass with the plain kernel, the rest with the
+    /// full one.
     fn primary_trace(
         &self,
         settings: &RenderSettings,
         variant: LensVariant,
-        buffers: &FrameBuffers,
+        buffers: &mut FrameBuffers,
         layered: Option<&LayeredFrame>,
         mut progress: Option<&mut (dyn FnMut(u64, u64) + '_)>,
         timings: &mut Vec<PassTiming>,
@@ -483,29 +508,7 @@ impl Engine {
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
         let pixels = w as u64 * h as u64;
         let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
-        let (pipeline, pass) = match layered {
-            None => (&self.passes.reference_trace, reference::PASS),
-            Some(_) => (self.passes.layered_trace.get(variant).expect("ensured by render"), primary::trace::PASS),
-        };
-        let accum = &buffers.accum;
         self.arena.reset()?;
-        let scene_set = self.arena.bind(pipeline, 0, &scene.buffers(settings.all_diffuse))?;
-        let sets = match (layered, &buffers.layered) {
-            (Some(l), Some(t)) => {
-                // Binding 4: the texels' shading, or the counters as a stand-in it never reads.
-                let shade = l.texel_shade.as_ref().unwrap_or(&t.stats).info();
-                let bounds = t.tile_bounds(l).info();
-                let pass_set = self.arena.bind(pipeline, 1, &[accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info(), shade, bounds, l.layers.bounds_info()])?;
-                // Set 2: the clusters it marks, or stand-ins it never reads.
-                let cluster_set = match (&l.secondary, &t.no_clusters) {
-                    (Some(sf), _) => self.arena.bind(pipeline, 2, &sf.marks_set())?,
-                    (None, Some(stand_in)) => self.arena.bind(pipeline, 2, &[stand_in.info(); primary::trace::MARKS_SET_BINDINGS])?,
-                    (None, None) => unreachable!("a stand-in is allocated without a secondary stage"),
-                };
-                vec![scene_set, pass_set, cluster_set]
-            }
-            _ => vec![scene_set, self.arena.bind(pipeline, 1, &[accum.info()])?],
-        };
         // The reference tracer's submissions are bounded by what their rays may cost, not by
         // their count alone (the layered trace's by rays). A lens sample sends the camera ray
         // and, as an estimate, two rays a bounce (reflected and refracted at Fresnel glass):
@@ -522,12 +525,46 @@ impl Engine {
         // A progressive frame's range of lens samples (`RenderSettings::lens_sample_range`) is
         // split as a frame of that many samples would be, from its first.
         let (first, last) = settings.lens_sample_range.unwrap_or((0, n));
-        let submissions = submissions::submissions(last - first, w, h, limits).into_iter().map(|s| s.starting_at(first));
+        let submissions: Vec<_> = submissions::submissions(last - first, w, h, limits).into_iter().map(|s| s.starting_at(first)).collect();
+        // By tile classes, the classes come first, in a submission of their own that also
+        // clears what the trace adds to and computes the tiles' bounds.
+        let plan = match layered {
+            Some(l) if buffers.layered.as_ref().is_some_and(|t| t.tile_classes.is_some()) => {
+                let bands: Vec<(u32, u32)> = submissions.iter().map(|s| s.rows).collect();
+                let plan = self.classify_tiles(settings, variant, buffers, l, &bands, timings)?;
+                if let Some(t) = buffers.layered.as_mut() {
+                    t.plain_tiles = Some((plan.plain_tiles, plan.tiles));
+                }
+                Some(plan)
+            }
+            _ => None,
+        };
+        let buffers = &*buffers;
+        // The pipelines a submission dispatches, each with its sets: one, or by tile classes
+        // the full and the plain kernels over listed tiles.
+        let kernels: Vec<(&ComputePipeline, Vec<vk::DescriptorSet>)> = match layered {
+            None => {
+                let pipeline = &self.passes.reference_trace;
+                let scene_set = self.arena.bind(pipeline, 0, &scene.buffers(settings.all_diffuse))?;
+                vec![(pipeline, vec![scene_set, self.arena.bind(pipeline, 1, &[buffers.accum.info()])?])]
+            }
+            Some(l) => {
+                let listed = LensVariant { tile_list: plan.is_some(), ..variant };
+                let variants = if plan.is_some() { vec![listed, listed.plain()] } else { vec![variant] };
+                let mut kernels = Vec::new();
+                for v in variants {
+                    let pipeline = self.passes.layered_trace.get(v).expect("ensured by render");
+                    kernels.push((pipeline, self.layered_trace_sets(pipeline, settings, buffers, l)?));
+                }
+                kernels
+            }
+        };
+        let pass = if layered.is_some() { primary::trace::PASS } else { reference::PASS };
         let total_rays = pixels * n as u64;
         for (i, sub) in submissions.into_iter().enumerate() {
             let (begin, end) = sub.samples;
             let mut rec = self.commands.begin(&self.ctx)?;
-            if i == 0 {
+            if i == 0 && plan.is_none() {
                 if let Some(t) = &buffers.layered {
                     rec.fill(t.stats.raw, 0);
                 }
@@ -539,15 +576,28 @@ impl Engine {
                     self.record_tile_bounds(&mut rec, settings, variant, buffers, l)?;
                 }
             }
-            match layered {
-                None => {
+            match (layered, plan.as_ref().and_then(|p| p.band(sub.rows))) {
+                (None, _) => {
                     let tp = reference::TraceParams { sample_begin: begin, sample_end: end, sample_count: n, row_begin: sub.rows.0, row_end: sub.rows.1, bounces: settings.bounces };
-                    rec.pass_without_barrier(pass, pipeline, &sets, &tp, Grid::Threads([w, sub.rows.1 - sub.rows.0, 1]));
+                    let (pipeline, sets) = &kernels[0];
+                    rec.pass_without_barrier(pass, pipeline, sets, &tp, Grid::Threads([w, sub.rows.1 - sub.rows.0, 1]));
                 }
-                Some(l) => {
+                (Some(l), None) => {
                     let base = [0, sub.rows.0 / primary::trace::LENS_TILE, 0];
                     let grid = Grid::From { base, invocations: [w, sub.rows.1 - sub.rows.0, 1] };
-                    rec.pass_without_barrier(pass, pipeline, &sets, &l.trace_params(settings, (begin, end)), grid);
+                    let (pipeline, sets) = &kernels[0];
+                    rec.pass_without_barrier(pass, pipeline, sets, &l.trace_params(settings, (begin, end)), grid);
+                }
+                (Some(l), Some(band)) => {
+                    // The two kernels write the accumulation of different tiles: no barrier
+                    // between them.
+                    let tile = primary::trace::LENS_TILE;
+                    for ((pipeline, sets), (offset, count)) in kernels.iter().zip([band.full, band.plain]) {
+                        if count > 0 {
+                            let grid = Grid::From { base: [offset, 0, 0], invocations: [count * tile, tile, 1] };
+                            rec.pass_without_barrier(pass, pipeline, sets, &l.trace_params(settings, (begin, end)), grid);
+                        }
+                    }
                 }
             }
             merge_timings(timings, &self.commands.submit_and_wait(rec)?);
@@ -556,6 +606,65 @@ impl Engine {
             }
         }
         Ok(())
+    }
+
+    /// Sets 0 to 2 of `primary/trace` (`pipeline`, one of its variants) for a frame.
+    fn layered_trace_sets(&self, pipeline: &ComputePipeline, settings: &RenderSettings, buffers: &FrameBuffers, l: &LayeredFrame) -> Result<Vec<vk::DescriptorSet>> {
+        let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
+        let t = buffers.layered.as_ref().expect("a layered frame has its trace buffers");
+        let scene_set = self.arena.bind(pipeline, 0, &scene.buffers(settings.all_diffuse))?;
+        // Binding 4: the texels' shading, or the counters as a stand-in it never reads; binding
+        // 7: the tile list, or the same stand-in.
+        let shade = l.texel_shade.as_ref().unwrap_or(&t.stats).info();
+        let list = t.tile_classes.as_ref().map_or(&t.stats, |c| &c.list).info();
+        let bounds = t.tile_bounds(l).info();
+        let pass_set = self.arena.bind(pipeline, 1, &[buffers.accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info(), shade, bounds, l.layers.bounds_info(), list])?;
+        // Set 2: the clusters it marks, or stand-ins it never reads.
+        let cluster_set = match (&l.secondary, &t.no_clusters) {
+            (Some(sf), _) => self.arena.bind(pipeline, 2, &sf.marks_set())?,
+            (None, Some(stand_in)) => self.arena.bind(pipeline, 2, &[stand_in.info(); primary::trace::MARKS_SET_BINDINGS])?,
+            (None, None) => unreachable!("a stand-in is allocated without a secondary stage"),
+        };
+        Ok(vec![scene_set, pass_set, cluster_set])
+    }
+
+    /// `primary/specular_blocks` and `primary/tile_classes` in a submission of their own, after
+    /// what the trace's first submission would record before it (the counters and marks
+    /// cleared, `primary/tile_bounds`); then the list of each band's tiles (`bands`, the
+    /// submissions' rows) by the classes read back.
+    fn classify_tiles(&self, settings: &RenderSettings, variant: LensVariant, buffers: &mut FrameBuffers, l: &LayeredFrame, bands: &[(u32, u32)], timings: &mut Vec<PassTiming>) -> Result<TilePlan> {
+        use primary::tile_classes::{block_grid, plan, tile_grid, BLOCKS_PASS, PASS};
+        let (tx, ty) = tile_grid(settings.width, settings.height);
+        let tiles = (tx * ty) as usize;
+        {
+            let t = buffers.layered.as_ref().expect("a layered frame has its trace buffers");
+            let c = t.tile_classes.as_ref().expect("allocated by tile classes");
+            let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
+            let mut rec = self.commands.begin(&self.ctx)?;
+            rec.fill(t.stats.raw, 0);
+            if let Some(sf) = &l.secondary {
+                sf.record_clear(&rec);
+            }
+            rec.barrier();
+            self.record_tile_bounds(&mut rec, settings, variant, buffers, l)?;
+            let params = l.trace_params(settings, (0, settings.lens_samples));
+            let lens = [buffers.accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info()];
+            let blocks = self.passes.specular_blocks.get(variant).expect("ensured by render");
+            let scene_set = self.arena.bind(blocks, 0, &scene.buffers(settings.all_diffuse))?;
+            let set = self.arena.bind(blocks, 1, &[lens[0], lens[1], lens[2], lens[3], c.blocks.info()])?;
+            let (bx, by) = block_grid((l.layers.width, l.layers.height));
+            rec.pass(BLOCKS_PASS, blocks, &[scene_set, set], &params, Grid::Linear(bx as u64 * by as u64));
+            let classes = self.passes.tile_classes.get(variant).expect("ensured by render");
+            let scene_set = self.arena.bind(classes, 0, &scene.buffers(settings.all_diffuse))?;
+            let set = self.arena.bind(classes, 1, &[lens[0], lens[1], lens[2], lens[3], t.tile_bounds(l).info(), c.blocks.info(), c.classes.info()])?;
+            rec.pass(PASS, classes, &[scene_set, set], &params, Grid::Linear(tiles as u64));
+            rec.barrier_to_host();
+            merge_timings(timings, &self.commands.submit_and_wait(rec)?);
+        }
+        let c = buffers.layered.as_mut().and_then(|t| t.tile_classes.as_mut()).expect("allocated by tile classes");
+        let classes: Vec<u32> = bytemuck::cast_slice(&c.classes.mapped().expect("host-visible")[..tiles * 4]).to_vec();
+        let list: &mut [u32] = bytemuck::cast_slice_mut(&mut c.list.mapped_mut().expect("host-visible")[..tiles * 4]);
+        Ok(plan(&classes, tx, bands, list))
     }
 
     /// `primary/tile_bounds`: the lens rays' bound per screen tile and lens sector, once a frame,
@@ -612,6 +721,13 @@ impl Engine {
         merge_timings(timings, &self.commands.submit_and_wait(rec)?);
         Ok(readback)
     }
+}
+
+/// Whether a frame's primary trace runs by tile classes (`LayeredSettings::tile_classes`): with
+/// the secondary stage on (`variant.marking`), the only kernel that has specular code to leave
+/// out.
+fn classified(settings: &RenderSettings, variant: LensVariant) -> bool {
+    settings.tracer == Tracer::Layered && settings.layered.tile_classes && variant.marking
 }
 
 /// The guard band of the camera's layered image of an output `width` pixels wide: output pixel

@@ -91,6 +91,12 @@ pub struct LayeredSettings {
     /// way.
     #[serde(default = "default_true")]
     pub gap_pyramid: bool,
+    /// With the secondary stage on, the primary trace runs the screen tiles whose lens rays
+    /// cannot meet a mirror or a refractor (`primary/tile_classes`) with a kernel built without
+    /// the code of specular hits and of the marking; off, every tile with the full kernel. Same
+    /// hits and the same image either way.
+    #[serde(default = "default_true")]
+    pub tile_classes: bool,
     /// Shading once per layer texel (Lee et al.'s shaded layers): 0 shades every lens ray's
     /// hit; n > 0 shades each diffuse texel of the camera's layers once, as the mean over n x n
     /// points of its pixel, and the lens rays that meet it take that (diffuse shading does not
@@ -160,6 +166,7 @@ impl Default for LayeredSettings {
             depth_bounds: default_camera_bounds(),
             hierarchical_walk: true,
             gap_pyramid: true,
+            tile_classes: true,
             shade_texels: 0,
         }
     }

@@ -31,6 +31,19 @@ layout(constant_id = 3) const bool MARKING = false;
 // half of .y: read with SHADE_TEXELS, a stand-in otherwise.
 layout(std430, set = 1, binding = 4) readonly buffer TexelShade { uvec2 texel_shade[]; };
 
+// With TILE_LIST, the dispatch traces listed tiles: workgroup i (from the dispatch's base)
+// traces tile tile_list[i], row-major over the frame's tiles (engine/src/primary/tile_classes.rs
+// lists the tiles of each kernel; a stand-in otherwise); without, workgroup (x, y) is tile (x, y).
+layout(constant_id = 18) const bool TILE_LIST = false;
+layout(std430, set = 1, binding = 7) readonly buffer TileList { uint tile_list[]; };
+
+uvec2 workgroup_tile() {
+    if (!TILE_LIST) return gl_WorkGroupID.xy;
+    uint tiles_x = (scene.image.x + LENS_TILE - 1u) / LENS_TILE;
+    uint t = tile_list[gl_WorkGroupID.x];
+    return uvec2(t % tiles_x, t / tiles_x);
+}
+
 // The tiles' bounds per lens sector (primary/tile_bounds.comp), two to a texel: tile t's
 // bound for sector k is half (t * SECTORS + k) of the texels.
 layout(set = 1, binding = 5, rgba32f) uniform readonly imageBuffer tile_bound_texels;
@@ -47,7 +60,8 @@ uint tile_bound_base;
 
 void load_tile_bounds() {
     uint tiles_x = (scene.image.x + LENS_TILE - 1u) / LENS_TILE;
-    tile_bound_base = (gl_WorkGroupID.y * tiles_x + gl_WorkGroupID.x) * SECTORS;
+    uvec2 tile = workgroup_tile();
+    tile_bound_base = (tile.y * tiles_x + tile.x) * SECTORS;
     if (SECTORS == 1u) {
         sector_bound_0 = stored_tile_bound(tile_bound_base);
     } else if (SECTORS <= 4u) {
@@ -90,7 +104,7 @@ vec3 shade_primary(PrimaryHit h) {
 
 void main() {
     load_tile_bounds();
-    uvec2 pixel = gl_GlobalInvocationID.xy;
+    uvec2 pixel = workgroup_tile() * LENS_TILE + gl_LocalInvocationID.xy;
     if (pixel.x >= scene.image.x || pixel.y >= scene.image.y) {
         flush_lens_tallies();
         return;

@@ -139,6 +139,11 @@ struct RenderArgs {
     /// far sides of its widest depth gap (same image; for comparing the two).
     #[arg(long)]
     no_gap_pyramid: bool,
+    /// Layered tracer: every screen tile of the primary trace with the full kernel, instead of
+    /// the tiles whose lens rays cannot meet a mirror or glass with one built without that code
+    /// (same image; for comparing the two).
+    #[arg(long)]
+    no_tile_classes: bool,
     /// Secondary stage: one depth pyramid per cluster image over all its texels, instead of the
     /// specular texels' apart (same image; for comparing the two).
     #[arg(long)]
@@ -301,6 +306,7 @@ fn render(args: RenderArgs) -> CliResult {
             depth_bounds: args.depth_bounds.into(),
             hierarchical_walk: !args.unit_walk,
             gap_pyramid: !args.no_gap_pyramid,
+            tile_classes: !args.no_tile_classes,
             guard_band: args.guard_band,
             shade_texels: args.shade_texels,
             ..LayeredSettings::default()
@@ -462,6 +468,9 @@ fn render(args: RenderArgs) -> CliResult {
             s.triangle_tests as f64 / rays,
             s.bound_reads
         );
+        if s.classified_tiles > 0 {
+            println!("  tile classes: {} of {} screen tiles traced by the kernel without specular code", s.plain_tiles, s.classified_tiles);
+        }
     }
     println!("wrote {} and {}", args.output.display(), png.display());
     Ok(ExitCode::SUCCESS)

@@ -18,7 +18,9 @@
 //! | `primary/depth_pyramid` | `pyramid` | depth bounds: conservative ranges, then 2x2 reductions (a cluster image's paired: specular and other texels apart) |
 //!
 //! Then, for the camera's image alone: `primary/tile_bounds` (`tile_bounds`: each screen tile's
-//! depth bound per lens sector, once a frame) and `primary/trace` (`trace`: the lens rays).
+//! depth bound per lens sector, once a frame), with the secondary stage on
+//! `primary/specular_blocks` and `primary/tile_classes` (`tile_classes`: the tiles whose lens
+//! rays cannot meet a mirror or glass), and `primary/trace` (`trace`: the lens rays).
 //!
 //! Every buffer (`LayerBuffer`) is allocated through `crate::vk::Memory` under a name
 //! `<prefix>.<buffer>` and freed when the `LayerImage` drops (or before, by
@@ -32,6 +34,7 @@ pub mod pyramid;
 pub mod raster;
 pub mod texel_shading;
 pub mod tile_bounds;
+pub mod tile_classes;
 pub mod trace;
 
 use ash::vk;

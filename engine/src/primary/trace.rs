@@ -106,6 +106,11 @@ pub struct TraceStats {
     pub triangle_tests: u64,
     /// N-buffer texels read (by the tiles' footprint bounds).
     pub bound_reads: u64,
+    /// Screen tiles the trace ran with the plain kernel, by tile classes
+    /// (`LayeredSettings::tile_classes`), of `classified_tiles`.
+    pub plain_tiles: u64,
+    /// Screen tiles classified: the frame's, or 0 when the trace did not run by tile classes.
+    pub classified_tiles: u64,
 }
 
 impl TraceStats {
@@ -120,12 +125,14 @@ impl TraceStats {
             texels_read: w[5] as u64,
             triangle_tests: w[6] as u64,
             bound_reads: w[7] as u64,
+            plain_tiles: 0,
+            classified_tiles: 0,
         }
     }
 }
 
 /// What a lens-ray pipeline (`primary/trace`, `secondary/trace`) is specialized for: the
-/// specialization constants 0 to 16 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
+/// specialization constants 0 to 18 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
 /// glsl/primary/trace.comp, glsl/secondary/cluster_trace.glsl and glsl/common/clusters.glsl. Each frame uses the variant of its settings and scene, whose
 /// kernel carries no code for the others.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -177,6 +184,9 @@ pub struct LensVariant {
     pub textured: bool,
     /// The scene's lights (`LIGHT_COUNT`), whose terms the diffuse shading unrolls.
     pub lights: u32,
+    /// `primary/trace` traces the tiles of a list, workgroup by workgroup (`TILE_LIST`;
+    /// engine/src/primary/tile_classes.rs), instead of the tiles under its workgroups' ids.
+    pub tile_list: bool,
 }
 
 impl LensVariant {
@@ -201,17 +211,25 @@ impl LensVariant {
             specular: scene.materials_diffuse.is_some() && !settings.all_diffuse,
             textured: scene.textured,
             lights: scene.base_params.counts[0],
+            tile_list: false,
         }
     }
 
-    /// The values of constant_id 0 to 17.
-    pub fn constants(&self) -> [u32; 18] {
+    /// The variant for the screen tiles whose lens rays cannot meet a mirror or a refractor
+    /// (`primary/tile_classes`): without the code of specular hits and of the marking, which
+    /// such tiles never run. The same hits as `self` there.
+    pub fn plain(&self) -> Self {
+        LensVariant { marking: false, specular: false, ..*self }
+    }
+
+    /// The values of constant_id 0 to 18.
+    pub fn constants(&self) -> [u32; 19] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron, self.bvh_rays as u32, self.specular as u32, self.textured as u32, self.lights, self.camera_gap as u32]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron, self.bvh_rays as u32, self.specular as u32, self.textured as u32, self.lights, self.camera_gap as u32, self.tile_list as u32]
     }
 }
 

@@ -1,0 +1,170 @@
+//! Passes `primary/specular_blocks` and `primary/tile_classes` (glsl/primary/specular_blocks.comp,
+//! glsl/primary/tile_classes.comp): which 8x8 screen tiles have lens rays that may meet a
+//! mirror or a refractor. Place in the frame: with the secondary stage on, after
+//! `primary/tile_bounds` and before the first submission of `primary/trace`, in a submission of
+//! their own. The host reads the classes back and lists the tiles band by band (`plan`); each
+//! submission of the trace then runs the listed tiles that cannot meet one with a kernel built
+//! without the code of specular hits and of the marking (`LensVariant::plain`), the others
+//! with the full kernel (`LensVariant` with `tile_list`). On lavapipe a kernel pays for the
+//! code compiled into it whether a lane takes it or not; the classes are conservative, so the
+//! hits and the image are those of the full kernel everywhere.
+
+use crate::error::Result;
+use crate::primary::trace::{LayeredTraceParams, LensVariant, LENS_TILE};
+use crate::vk::{Buffer, ComputePipeline, Context, Memory, MemoryLocation};
+use ash::vk;
+
+/// `primary/specular_blocks`: its GLSL file and timing row.
+pub const BLOCKS_PASS: &str = "primary/specular_blocks";
+/// `primary/tile_classes`: its GLSL file and timing row.
+pub const PASS: &str = "primary/tile_classes";
+
+/// Side of the layered image's blocks that `primary/specular_blocks` flags
+/// (`SPECULAR_BLOCK` in glsl/primary/tile_classes.glsl).
+pub const SPECULAR_BLOCK: u32 = 8;
+
+/// `primary/specular_blocks` for `variant` (the trace's push constants and bindings 0 to 3).
+pub(crate) fn blocks_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+    ComputePipeline::new_specialized::<LayeredTraceParams>(ctx, BLOCKS_PASS, &variant.constants())
+}
+
+/// `primary/tile_classes` for `variant` (its sectors).
+pub(crate) fn pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
+    ComputePipeline::new_specialized::<LayeredTraceParams>(ctx, PASS, &variant.constants())
+}
+
+/// Screen tiles of a `width` x `height` frame, across and down.
+pub fn tile_grid(width: u32, height: u32) -> (u32, u32) {
+    (width.div_ceil(LENS_TILE), height.div_ceil(LENS_TILE))
+}
+
+/// Blocks of a layered image of `layer_size`, across and down.
+pub fn block_grid(layer_size: (u32, u32)) -> (u32, u32) {
+    (layer_size.0.div_ceil(SPECULAR_BLOCK), layer_size.1.div_ceil(SPECULAR_BLOCK))
+}
+
+/// The passes' buffers, freed when dropped: the blocks' flags, the tiles' classes (read by the
+/// host) and the list of tiles the trace's dispatches take theirs from (written by it).
+pub struct TileClassBuffers {
+    /// Per block of the layered image, 1 where a texel holds a mirror or a refractor.
+    pub blocks: Buffer,
+    /// Per tile, row-major: 1 where a lens ray may meet one, else 0.
+    pub classes: Buffer,
+    /// The tiles of each band and kernel (`plan`), row-major indices.
+    pub list: Buffer,
+}
+
+impl TileClassBuffers {
+    /// The buffers for a `width` x `height` frame whose layered image is `layer_size`.
+    pub fn new(memory: &Memory, width: u32, height: u32, layer_size: (u32, u32)) -> Result<Self> {
+        let (tx, ty) = tile_grid(width, height);
+        let (bx, by) = block_grid(layer_size);
+        let tiles = tx as u64 * ty as u64 * 4;
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        Ok(TileClassBuffers {
+            blocks: memory.create_buffer("primary.specular_blocks", bx as u64 * by as u64 * 4, storage, MemoryLocation::GpuOnly)?,
+            classes: memory.create_buffer("primary.tile_classes", tiles, storage, MemoryLocation::GpuToCpu)?,
+            list: memory.create_buffer("primary.tile_list", tiles, storage, MemoryLocation::CpuToGpu)?,
+        })
+    }
+}
+
+/// The listed tiles of one band of the trace's submissions: ranges (first, count) of the list.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BandTiles {
+    /// The band's rows of pixels, as the submissions give them.
+    pub rows: (u32, u32),
+    /// Its tiles whose lens rays may meet a mirror or a refractor: the full kernel's.
+    pub full: (u32, u32),
+    /// The rest: the plain kernel's.
+    pub plain: (u32, u32),
+}
+
+/// The list of tiles for the bands of a frame, and what it holds.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct TilePlan {
+    /// Each band's listed tiles, in the order first named.
+    pub bands: Vec<BandTiles>,
+    /// Tiles listed for the plain kernel, over the frame's tiles.
+    pub plain_tiles: u64,
+    /// The frame's tiles.
+    pub tiles: u64,
+}
+
+impl TilePlan {
+    /// The listed tiles of the band of pixel rows `rows`.
+    pub fn band(&self, rows: (u32, u32)) -> Option<&BandTiles> {
+        self.bands.iter().find(|b| b.rows == rows)
+    }
+}
+
+/// Lists the tiles of a frame `tiles_x` tiles across by their `classes` (row-major, one word a
+/// tile), for each band of pixel rows in `bands` (whole tile rows, as the trace's submissions
+/// make them; a band named twice is listed once): its tiles of class 1, then those of class 0,
+/// each row-major, into `list`, which holds one word a tile.
+pub fn plan(classes: &[u32], tiles_x: u32, bands: &[(u32, u32)], list: &mut [u32]) -> TilePlan {
+    let tiles_y = if tiles_x == 0 { 0 } else { classes.len() as u32 / tiles_x };
+    let mut out = TilePlan { tiles: classes.len() as u64, ..Default::default() };
+    let mut next = 0usize;
+    for &rows in bands {
+        if out.band(rows).is_some() {
+            continue;
+        }
+        let (r0, r1) = ((rows.0 / LENS_TILE).min(tiles_y), rows.1.div_ceil(LENS_TILE).min(tiles_y));
+        let band_tiles = (r0 * tiles_x) as usize..(r1 * tiles_x) as usize;
+        let mut take = |class_one: bool| {
+            let first = next;
+            for t in band_tiles.clone() {
+                if (classes[t] != 0) == class_one && next < list.len() {
+                    list[next] = t as u32;
+                    next += 1;
+                }
+            }
+            (first as u32, (next - first) as u32)
+        };
+        let full = take(true);
+        let plain = take(false);
+        out.plain_tiles += plain.1 as u64;
+        out.bands.push(BandTiles { rows, full, plain });
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_band_lists_its_tiles_once_full_then_plain() {
+        // 3 x 3 tiles (24 x 24 pixels); bands of one and two tile rows, one named twice.
+        let classes = [0, 1, 0, 1, 1, 0, 0, 0, 1];
+        let mut list = [u32::MAX; 9];
+        let p = plan(&classes, 3, &[(0, 8), (8, 24), (0, 8)], &mut list);
+        assert_eq!(p.bands.len(), 2);
+        assert_eq!(p.bands[0], BandTiles { rows: (0, 8), full: (0, 1), plain: (1, 2) });
+        assert_eq!(p.bands[1], BandTiles { rows: (8, 24), full: (3, 3), plain: (6, 3) });
+        assert_eq!(list, [1, 0, 2, 3, 4, 8, 5, 6, 7]);
+        assert_eq!((p.plain_tiles, p.tiles), (5, 9));
+        // A band whose last row of pixels ends inside a tile row takes that tile row.
+        let p = plan(&classes, 3, &[(0, 20)], &mut list);
+        assert_eq!(p.bands[0], BandTiles { rows: (0, 20), full: (0, 4), plain: (4, 5) });
+    }
+
+    #[test]
+    fn the_shaders_agree_on_the_block() {
+        let src = crate::vk::shaders::SourceTree::Embedded.read("primary/tile_classes.glsl").unwrap();
+        assert!(src.contains(&format!("#define SPECULAR_BLOCK {SPECULAR_BLOCK}u")));
+    }
+
+    #[test]
+    fn push_constants_match_the_shaders() {
+        for shader in ["primary/tile_classes.comp", "primary/specular_blocks.comp"] {
+            crate::assert_block_layout!(
+                shader,
+                "LayeredTraceParams",
+                LayeredTraceParams,
+                [sample_begin, sample_end, sample_count, layers_per_pixel, levels, half_precision, iterations, max_steps, thickness, layer_width, layer_height, margin]
+            );
+        }
+    }
+}
