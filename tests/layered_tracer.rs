@@ -8,7 +8,8 @@
 //! samples), set about 1.5 dB under what lavapipe measured when they were written; the figures
 //! at 320x240 with 100 lens samples are in the README.
 
-use dofray_engine::{HitTest, LayeredSettings, PixelFilter, RenderSettings, Tracer};
+use dofray_engine::primary::trace::TraceStats;
+use dofray_engine::{Frame, Glass, HitTest, LayeredSettings, PixelFilter, RenderSettings, Tracer};
 use dofray_tests::*;
 
 
@@ -249,6 +250,42 @@ fn the_gap_pyramid_skips_pixels_without_changing_a_hit() {
             assert!(3 * gs.texels_read < 2 * os.texels_read, "thin posts: {} texels read with the gap split, {} with one range", gs.texels_read, os.texels_read);
         }
         assert_eq!(frame_bits(&g), frame_bits(&o), "{name}: the two pyramids' images differ");
+    }
+    assert_silent(&e);
+}
+
+#[test]
+fn tile_classes_leave_every_hit_and_mark_as_they_were() {
+    // With the secondary stage on, the primary trace runs the screen tiles whose lens rays
+    // cannot meet a mirror or glass with a kernel built without that code: a tile classed
+    // wrongly would shade a specular hit as diffuse and mark no cluster for it. So the image,
+    // the lens rays' counters and every cluster's marked pixels must be those of the full
+    // kernel everywhere, here on mirrors, Fresnel water, glass and a lens opened wide, where
+    // the tiles' footprints are large; and most of the teapot's tiles are plain.
+    let mut e = engine();
+    for (name, glass, radius) in [("teapot_mirror.toml", Glass::Refract, None), ("water.toml", Glass::Fresnel, None), ("glass_spheres.toml", Glass::Refract, None), ("teapot_mirror.toml", Glass::Refract, Some(0.25))] {
+        let mut scene = bundled(name);
+        if let Some(r) = radius {
+            scene.camera.aperture = dofray_engine::scene::Aperture::Radius(r);
+        }
+        e.set_scene(&scene).unwrap();
+        let s = RenderSettings { glass, bounces: 1, ..layered(96, 72, 9) };
+        assert!(s.layered.tile_classes, "the default");
+        let full = RenderSettings { layered: LayeredSettings { tile_classes: false, ..s.layered.clone() }, ..s.clone() };
+        let c = e.render(&scene.camera, &s, None).unwrap();
+        let f = e.render(&scene.camera, &full, None).unwrap();
+        let (cs, fs) = (c.trace_stats.unwrap(), f.trace_stats.unwrap());
+        eprintln!("{name} (lens {radius:?}): {} of {} tiles plain", cs.plain_tiles, cs.classified_tiles);
+        assert_eq!(cs.classified_tiles, 12 * 9, "{name}: every tile classified");
+        assert_eq!((fs.plain_tiles, fs.classified_tiles), (0, 0), "{name}: the full kernel everywhere");
+        assert!(cs.plain_tiles < cs.classified_tiles, "{name}: a tile sees the specular surface");
+        if name == "teapot_mirror.toml" && radius.is_none() {
+            assert!(2 * cs.plain_tiles > cs.classified_tiles, "teapot: only {} of {} tiles plain", cs.plain_tiles, cs.classified_tiles);
+        }
+        assert_eq!(TraceStats { plain_tiles: 0, classified_tiles: 0, ..cs }, fs, "{name}: the lens rays' counters differ");
+        let marked = |fr: &Frame| fr.secondary.as_ref().unwrap().stats.marked_pixels.clone();
+        assert_eq!(marked(&c), marked(&f), "{name}: different marks");
+        assert_eq!(frame_bits(&c), frame_bits(&f), "{name}: the images differ");
     }
     assert_silent(&e);
 }

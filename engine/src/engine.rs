@@ -377,6 +377,10 @@ impl Engine {
         }
         let mut buffers = self.frame_buffers(settings, variant, layered.as_ref())?;
         self.primary_trace(settings, variant, &mut buffers, layered.as_ref(), progress, &mut timings)?;
+        // The tiles' classes serve the primary trace alone: gone before the clusters come.
+        if let Some(t) = buffers.layered.as_mut() {
+            t.tile_classes = None;
+        }
         if let Some(l) = layered.as_mut() {
             l.texel_shade = None;
             self.cluster_trace(settings, &buffers, l, &mut timings)?;
@@ -549,8 +553,9 @@ impl Engine {
                 vec![(pipeline, vec![scene_set, self.arena.bind(pipeline, 1, &[buffers.accum.info()])?])]
             }
             Some(l) => {
-                let listed = LensVariant { tile_list: plan.is_some(), ..variant };
-                let variants = if plan.is_some() { vec![listed, listed.plain()] } else { vec![variant] };
+                // The whole band's grid first (a band the list could not hold takes it too).
+                let listed = LensVariant { tile_list: true, ..variant };
+                let variants = if plan.is_some() { vec![variant, listed, listed.plain()] } else { vec![variant] };
                 let mut kernels = Vec::new();
                 for v in variants {
                     let pipeline = self.passes.layered_trace.get(v).expect("ensured by render");
@@ -592,7 +597,7 @@ impl Engine {
                     // The two kernels write the accumulation of different tiles: no barrier
                     // between them.
                     let tile = primary::trace::LENS_TILE;
-                    for ((pipeline, sets), (offset, count)) in kernels.iter().zip([band.full, band.plain]) {
+                    for ((pipeline, sets), (offset, count)) in kernels[1..].iter().zip([band.full, band.plain]) {
                         if count > 0 {
                             let grid = Grid::From { base: [offset, 0, 0], invocations: [count * tile, tile, 1] };
                             rec.pass_without_barrier(pass, pipeline, sets, &l.trace_params(settings, (begin, end)), grid);

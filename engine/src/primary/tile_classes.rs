@@ -101,21 +101,22 @@ impl TilePlan {
 /// Lists the tiles of a frame `tiles_x` tiles across by their `classes` (row-major, one word a
 /// tile), for each band of pixel rows in `bands` (whole tile rows, as the trace's submissions
 /// make them; a band named twice is listed once): its tiles of class 1, then those of class 0,
-/// each row-major, into `list`, which holds one word a tile.
+/// each row-major, into `list`. A band past what `list` can still hold (bands that overlap
+/// without being the same) is left out of the plan, and the trace dispatches its whole grid.
 pub fn plan(classes: &[u32], tiles_x: u32, bands: &[(u32, u32)], list: &mut [u32]) -> TilePlan {
     let tiles_y = if tiles_x == 0 { 0 } else { classes.len() as u32 / tiles_x };
     let mut out = TilePlan { tiles: classes.len() as u64, ..Default::default() };
     let mut next = 0usize;
     for &rows in bands {
-        if out.band(rows).is_some() {
+        let (r0, r1) = ((rows.0 / LENS_TILE).min(tiles_y), rows.1.div_ceil(LENS_TILE).min(tiles_y));
+        let band_tiles = (r0 * tiles_x) as usize..(r1.max(r0) * tiles_x) as usize;
+        if out.band(rows).is_some() || next + band_tiles.len() > list.len() {
             continue;
         }
-        let (r0, r1) = ((rows.0 / LENS_TILE).min(tiles_y), rows.1.div_ceil(LENS_TILE).min(tiles_y));
-        let band_tiles = (r0 * tiles_x) as usize..(r1 * tiles_x) as usize;
         let mut take = |class_one: bool| {
             let first = next;
             for t in band_tiles.clone() {
-                if (classes[t] != 0) == class_one && next < list.len() {
+                if (classes[t] != 0) == class_one {
                     list[next] = t as u32;
                     next += 1;
                 }
@@ -148,6 +149,11 @@ mod tests {
         // A band whose last row of pixels ends inside a tile row takes that tile row.
         let p = plan(&classes, 3, &[(0, 20)], &mut list);
         assert_eq!(p.bands[0], BandTiles { rows: (0, 20), full: (0, 4), plain: (4, 5) });
+        // Bands that overlap: the one the list cannot hold too is left to the whole grid.
+        let p = plan(&classes, 3, &[(0, 16), (8, 24)], &mut list);
+        assert_eq!(p.bands.len(), 1);
+        assert!(p.band((8, 24)).is_none());
+        assert_eq!(p.plain_tiles, 3);
     }
 
     #[test]
