@@ -9,6 +9,8 @@
 # Defaults: 800x600, 100 lens samples, teapot_mirror dragon_mirror water water:fresnel
 # (":fresnel" renders both tracers with --glass fresnel). Each render is timed after WARMUP
 # frames thrown away (1 by default: lavapipe compiles a pipeline's shader on its first use).
+# LAYERED_ARGS adds arguments to the layered tracer's renders (LAYERED_ARGS=--no-tile-classes
+# for the primary trace with one kernel).
 #
 # Columns: primary rays = every primary/* pass (camera layers, N-buffers, the primary trace with
 # its marking); clustering = secondary/specular_* and secondary/classify_*; representation =
@@ -20,6 +22,7 @@ export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/dofray-target}"
 size="${1:-800x600}"; shift || true
 spp="${1:-100}"; shift || true
 warmup="${WARMUP:-1}"
+read -r -a layered_args <<< "${LAYERED_ARGS:-}"
 scenes=("$@")
 [ ${#scenes[@]} -gt 0 ] || scenes=(teapot_mirror dragon_mirror water water:fresnel)
 cargo build --release -p dofray -q
@@ -37,7 +40,7 @@ for entry in "${scenes[@]}"; do
     [ "$entry" != "$name" ] && glass="${entry#*:}"
     tag="${name}_${glass}_${size}_${spp}"
     ref=$("$bin" render "scenes/$name.toml" --tracer reference --glass "$glass" --bounces 1 --size "$size" --spp "$spp" --warmup "$warmup" -o "$out/${tag}_reference.exr")
-    lay=$("$bin" render "scenes/$name.toml" --tracer layered --glass "$glass" --bounces 1 --size "$size" --spp "$spp" --warmup "$warmup" -o "$out/${tag}_layered.exr")
+    lay=$("$bin" render "scenes/$name.toml" --tracer layered --glass "$glass" --bounces 1 --size "$size" --spp "$spp" --warmup "$warmup" "${layered_args[@]}" -o "$out/${tag}_layered.exr")
     cmp=$("$bin" compare "$out/${tag}_layered.exr" "$out/${tag}_reference.exr")
     tri=$(echo "$lay" | awk '/lens samples,/ {for (i = 1; i <= NF; i++) if ($i ~ /^triangles/) print $(i - 1)}')
     clusters=$(echo "$lay" | awk '/secondary:/ {for (i = 1; i <= NF; i++) if ($i ~ /^clusters/) print $(i - 1)}')
