@@ -258,8 +258,9 @@ impl Suite {
 
     /// `--preset secondary`: issue 4's measurements of the whole frame (reflections and
     /// refractions) at `size` with `spp` lens samples (the paper's 800x600 and 100 by default):
-    /// reference and layered on `scenes` (and layered with every cluster imaged, the sweeps'
-    /// base), and on the first scene the paper's Table 1
+    /// reference and layered on `scenes` (and layered with the primary trace's one kernel,
+    /// `tile_classes=false`, and with every cluster imaged, the sweeps' base), and on the first
+    /// scene the paper's Table 1
     /// (hexahedron/dodecahedron, 6 to 31 clusters), Fig. 6 (virtual-view fov 60 to 120 degrees,
     /// cluster images 256 to 1024 pixels square), the secondary stage off (Lee et al.'s
     /// environment-only reflections) and the culls off; on scenes with glass, both tracers in the
@@ -277,6 +278,10 @@ impl Suite {
         for (i, s) in scenes.iter().enumerate() {
             cases.push(Case { headline: true, ..reference_case(s, size, spp, false) });
             cases.push(layered("layered", s, SecondarySettings::default(), true));
+            // The primary trace with its one full kernel against the tile classes, in the same
+            // run: the same image, the time the plain kernel saves.
+            let one_kernel = LayeredSettings { tile_classes: false, ..LayeredSettings::default() };
+            cases.push(Case { layered: one_kernel.clone(), ..layered(&layered_label(&one_kernel, false), s, SecondarySettings::default(), false) });
             cases.push(layered("layered image-ray-ratio=0", s, d.clone(), false));
             // Skipped by the runner on scenes without glass.
             cases.push(Case { glass: Glass::Fresnel, ..Case::new("reference glass=fresnel", s, size, spp, Tracer::Reference) });
