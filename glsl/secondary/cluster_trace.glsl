@@ -178,23 +178,15 @@ vec4 cluster_ranges(uint k, ivec2 q) {
 
 vec2 range_union(vec2 a, vec2 b) { return vec2(min(a.x, b.x), max(a.y, b.y)); }
 
+// A texel of the cluster's paired pyramid as one range: its specular and other texels' together.
+vec2 cluster_hull(uint k, ivec2 q) {
+    vec4 t = cluster_ranges(k, q);
+    return range_union(t.xy, t.zw);
+}
+
 // The depth range of every layer over the pixel rectangle [lo, hi], from the texels of the
 // level at which it spans two blocks at most (four reads at most).
-vec2 cluster_all_bounds(ivec2 lo, ivec2 hi) {
-    ivec2 last = ivec2(CLUSTER_SIZE - 1);
-    lo = clamp(lo, ivec2(0), last);
-    hi = clamp(hi, ivec2(0), last);
-    int k = min(findMSB(uint(max(hi.x - lo.x, hi.y - lo.y))) + 1, int(params.cluster_levels) - 1);
-    ivec2 a = lo >> k, b = hi >> k;
-    vec2 r = vec2(PYRAMID_INF, -PYRAMID_INF);
-    for (int y = a.y; y <= b.y; ++y) {
-        for (int x = a.x; x <= b.x; ++x) {
-            vec4 t = cluster_ranges(uint(k), ivec2(x, y));
-            r = range_union(r, range_union(t.xy, t.zw));
-        }
-    }
-    return r;
-}
+DEFINE_PYRAMID_RECT(cluster_all_bounds, cluster_hull, CLUSTER_SIZE, CLUSTER_SIZE, params.cluster_levels, 0)
 
 // The ranges block_meets read last: at a candidate pixel, that pixel's (level 0), for the test
 // of its texels.
