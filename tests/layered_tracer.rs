@@ -291,6 +291,29 @@ fn tile_classes_leave_every_hit_and_mark_as_they_were() {
 }
 
 #[test]
+fn a_frame_of_more_tiles_than_a_row_of_workgroups_traces_by_tile_classes() {
+    // 2200 x 2200 pixels: 75625 screen tiles, so that the list's later entries lie past the
+    // 65535 workgroup ids of one dispatch row; the listed dispatches keep within the limit and
+    // make the full kernel's image. The layers thin (one, no guard band, the single-range
+    // pyramid) to stay within lavapipe's maxStorageBufferRange.
+    let mut e = engine();
+    let scene = bundled("teapot_mirror.toml");
+    e.set_scene(&scene).unwrap();
+    let mut s = RenderSettings { bounces: 1, ..layered(2200, 2200, 1) };
+    s.layered.layers = 1;
+    s.layered.guard_band = 0.0;
+    s.layered.gap_pyramid = false;
+    let full = RenderSettings { layered: LayeredSettings { tile_classes: false, ..s.layered.clone() }, ..s.clone() };
+    let c = e.render(&scene.camera, &s, None).unwrap();
+    let f = e.render(&scene.camera, &full, None).unwrap();
+    let cs = c.trace_stats.unwrap();
+    assert_eq!(cs.classified_tiles, 275 * 275);
+    assert!(cs.plain_tiles > 65535 && cs.plain_tiles < cs.classified_tiles, "{} of {} tiles plain", cs.plain_tiles, cs.classified_tiles);
+    assert_eq!(frame_bits(&c), frame_bits(&f), "the images differ");
+    assert_silent(&e);
+}
+
+#[test]
 fn lens_sectors_narrow_the_tiles_bounds_without_changing_a_hit() {
     // Each lens sector's bound of a tile (primary/tile_bounds.comp, two to a texel for the
     // trace) holds every depth its rays can meet, so 1, 4 or 16 sectors make the same image

@@ -598,8 +598,8 @@ impl Engine {
                     // between them.
                     let tile = primary::trace::LENS_TILE;
                     for ((pipeline, sets), (offset, count)) in kernels[1..].iter().zip([band.full, band.plain]) {
-                        if count > 0 {
-                            let grid = Grid::From { base: [offset, 0, 0], invocations: [count * tile, tile, 1] };
+                        for (base, n) in primary::tile_classes::list_dispatches(offset, count) {
+                            let grid = Grid::From { base, invocations: [n * tile, tile, 1] };
                             rec.pass_without_barrier(pass, pipeline, sets, &l.trace_params(settings, (begin, end)), grid);
                         }
                     }

@@ -31,16 +31,19 @@ layout(constant_id = 3) const bool MARKING = false;
 // half of .y: read with SHADE_TEXELS, a stand-in otherwise.
 layout(std430, set = 1, binding = 4) readonly buffer TexelShade { uvec2 texel_shade[]; };
 
-// With TILE_LIST, the dispatch traces listed tiles: workgroup i (from the dispatch's base)
-// traces tile tile_list[i], row-major over the frame's tiles (engine/src/primary/tile_classes.rs
-// lists the tiles of each kernel; a stand-in otherwise); without, workgroup (x, y) is tile (x, y).
+// With TILE_LIST, the dispatch traces listed tiles: workgroup (x, y) (from the dispatch's base)
+// traces tile tile_list[y * TILE_LIST_ROW + x], row-major over the frame's tiles
+// (engine/src/primary/tile_classes.rs lists the tiles of each kernel and keeps each dispatch
+// within a row of the list, so that no id passes maxComputeWorkGroupCount; a stand-in
+// otherwise); without, workgroup (x, y) is tile (x, y).
 layout(constant_id = 18) const bool TILE_LIST = false;
 layout(std430, set = 1, binding = 7) readonly buffer TileList { uint tile_list[]; };
+#define TILE_LIST_ROW 32768u
 
 uvec2 workgroup_tile() {
     if (!TILE_LIST) return gl_WorkGroupID.xy;
     uint tiles_x = (scene.image.x + LENS_TILE - 1u) / LENS_TILE;
-    uint t = tile_list[gl_WorkGroupID.x];
+    uint t = tile_list[gl_WorkGroupID.y * TILE_LIST_ROW + gl_WorkGroupID.x];
     return uvec2(t % tiles_x, t / tiles_x);
 }
 

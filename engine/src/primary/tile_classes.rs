@@ -69,6 +69,25 @@ impl TileClassBuffers {
     }
 }
 
+/// Entries of the tile list a row of workgroup ids covers (`TILE_LIST_ROW` in
+/// glsl/primary/trace.comp): workgroup (x, y) of a listed dispatch traces entry
+/// y * TILE_LIST_ROW + x, so that ids stay within maxComputeWorkGroupCount (65535 at least)
+/// however long the list.
+pub const TILE_LIST_ROW: u32 = 32768;
+
+/// The dispatches that trace entries [first, first + count) of the tile list: each its base
+/// workgroup id and its workgroups across, within one row of `TILE_LIST_ROW` entries.
+pub fn list_dispatches(first: u32, count: u32) -> Vec<([u32; 3], u32)> {
+    let mut out = Vec::new();
+    let (mut at, end) = (first, first.saturating_add(count));
+    while at < end {
+        let n = (end - at).min(TILE_LIST_ROW - at % TILE_LIST_ROW);
+        out.push(([at % TILE_LIST_ROW, at / TILE_LIST_ROW, 0], n));
+        at += n;
+    }
+    out
+}
+
 /// The listed tiles of one band of the trace's submissions: ranges (first, count) of the list.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct BandTiles {
@@ -157,9 +176,25 @@ mod tests {
     }
 
     #[test]
-    fn the_shaders_agree_on_the_block() {
+    fn the_shaders_agree_on_the_block_and_the_list_row() {
         let src = crate::vk::shaders::SourceTree::Embedded.read("primary/tile_classes.glsl").unwrap();
         assert!(src.contains(&format!("#define SPECULAR_BLOCK {SPECULAR_BLOCK}u")));
+        let src = crate::vk::shaders::SourceTree::Embedded.read("primary/trace.comp").unwrap();
+        assert!(src.contains(&format!("#define TILE_LIST_ROW {TILE_LIST_ROW}u")));
+    }
+
+    #[test]
+    fn listed_dispatches_stay_within_a_row_of_ids() {
+        assert_eq!(list_dispatches(5, 0), vec![]);
+        assert_eq!(list_dispatches(5, 10), vec![([5, 0, 0], 10)]);
+        // 75625 tiles (a 2200 x 2200 frame), from entry 64900: past one row of ids.
+        let d = list_dispatches(64900, 10725);
+        assert_eq!(d, vec![([32132, 1, 0], 636), ([0, 2, 0], 10089)]);
+        for (base, n) in list_dispatches(1, 3 * TILE_LIST_ROW) {
+            assert!(base[0] + n <= TILE_LIST_ROW && base[1] <= 3);
+        }
+        let covered: u32 = list_dispatches(7, 100_000).iter().map(|(_, n)| n).sum();
+        assert_eq!(covered, 100_000);
     }
 
     #[test]
