@@ -57,23 +57,42 @@ uint polyhedron_faces(uint poly) {
     return poly == POLY_DODECAHEDRON ? 12u : (poly == POLY_HEXAHEDRON ? 6u : 1u);
 }
 
-// The face a direction leaves through: argmax of n_i . d, ties to the lowest index.
-// The dot product is spelt out and `precise` (no fused multiply-add), so that every pass, and
-// the host mirror `secondary::polyhedron_face`, computes the same bits and breaks the same ties.
+// The face a direction leaves through: argmax of n_i . d, ties to the lowest index, with the
+// bits of the dot products spelt out left to right without fused multiply-adds, so that every
+// pass, and the host mirror `secondary::polyhedron_face`, breaks the same ties. Not by twelve
+// dot products, which every lens ray with a specular hit pays for twice in the Fresnel mode:
+// the dodecahedron's normals come in three groups of four, (0, +-A, +-B), (+-A, +-B, 0) and
+// (+-B, 0, +-A), whose dot products are +-(u + v) and +-(u - v) for the group's two products
+// u and v, to the bit (a zero product adds nothing, and rounding is symmetric in sign); so each
+// group's largest is the larger magnitude of two sums, and the cube's is the largest magnitude
+// of a component. A NaN component gives face 0, as a loop over the faces does.
+uint dodecahedron_face(vec3 d) {
+    precise float s0 = DODECA_A * d.y + DODECA_B * d.z;
+    precise float t0 = DODECA_A * d.y - DODECA_B * d.z;
+    precise float s1 = DODECA_A * d.x + DODECA_B * d.y;
+    precise float t1 = DODECA_A * d.x - DODECA_B * d.y;
+    precise float s2 = DODECA_B * d.x + DODECA_A * d.z;
+    precise float t2 = DODECA_B * d.x - DODECA_A * d.z;
+    float m0 = max(abs(s0), abs(t0)), m1 = max(abs(s1), abs(t1)), m2 = max(abs(s2), abs(t2));
+    // Faces 0 to 3 are s0, t0, -t0, -s0; 4 to 7 likewise; 8 to 11 are s2, -t2, t2, -s2.
+    uint f0 = s0 == m0 ? 0u : (t0 == m0 ? 1u : (-t0 == m0 ? 2u : 3u));
+    uint f1 = s1 == m1 ? 4u : (t1 == m1 ? 5u : (-t1 == m1 ? 6u : 7u));
+    uint f2 = s2 == m2 ? 8u : (-t2 == m2 ? 9u : (t2 == m2 ? 10u : 11u));
+    uint f = (m0 >= m1 && m0 >= m2) ? f0 : (m1 >= m2 ? f1 : f2);
+    return isnan(d.x + d.y + d.z) ? 0u : f;
+}
+
+// Faces 0 to 5 are +x, -x, +y, -y, +z, -z.
+uint hexahedron_face(vec3 d) {
+    vec3 m = abs(d);
+    uint fx = d.x == m.x ? 0u : 1u, fy = d.y == m.y ? 2u : 3u, fz = d.z == m.z ? 4u : 5u;
+    uint f = (m.x >= m.y && m.x >= m.z) ? fx : (m.y >= m.z ? fy : fz);
+    return isnan(d.x + d.y + d.z) ? 0u : f;
+}
+
 uint polyhedron_face(vec3 d, uint poly) {
     if (poly == POLY_NONE) return 0u;
-    uint n = polyhedron_faces(poly);
-    uint best = 0u;
-    float best_dot = -3.0;
-    for (uint i = 0u; i < n; ++i) {
-        vec3 f = poly == POLY_DODECAHEDRON ? DODECA_NORMALS[i] : HEXA_NORMALS[i];
-        precise float k = f.x * d.x + f.y * d.y + f.z * d.z;
-        if (k > best_dot) {
-            best_dot = k;
-            best = i;
-        }
-    }
-    return best;
+    return poly == POLY_DODECAHEDRON ? dodecahedron_face(d) : hexahedron_face(d);
 }
 
 vec3 polyhedron_normal(uint face, uint poly) {

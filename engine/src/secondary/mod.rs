@@ -137,23 +137,49 @@ pub const DODECA_NORMALS: [[f32; 3]; 12] = [
 pub const HEXA_NORMALS: [[f32; 3]; 6] =
     [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]];
 
-/// n . d as clusters.glsl spells it (no fused multiply-add): the same bits on host and device.
-fn dot3(n: [f32; 3], d: Vec3) -> f32 {
-    n[0] * d.x + n[1] * d.y + n[2] * d.z
-}
-
-/// Host mirror of `polyhedron_face` in clusters.glsl: argmax of n_i . d, ties to the lowest index.
+/// Host mirror of `polyhedron_face` in clusters.glsl: argmax of n_i . d, ties to the lowest
+/// index, from the sums `dodecahedron_face` and `hexahedron_face` spell out (f32 arithmetic
+/// without fused multiply-adds, as the shader's `precise`: the same bits on host and device). A
+/// NaN component gives face 0.
 pub fn polyhedron_face(d: Vec3, poly: Polyhedron) -> u32 {
-    let mut best = 0;
-    let mut best_dot = -3.0f32;
-    for (i, n) in poly.normals().iter().enumerate() {
-        let k = dot3(*n, d);
-        if k > best_dot {
-            best_dot = k;
-            best = i as u32;
+    let nan = (d.x + d.y + d.z).is_nan();
+    let f = match poly {
+        Polyhedron::None => return 0,
+        Polyhedron::Dodecahedron => {
+            let (a, b) = (DODECA_A, DODECA_B);
+            let (s0, t0) = (a * d.y + b * d.z, a * d.y - b * d.z);
+            let (s1, t1) = (a * d.x + b * d.y, a * d.x - b * d.y);
+            let (s2, t2) = (b * d.x + a * d.z, b * d.x - a * d.z);
+            let (m0, m1, m2) = (s0.abs().max(t0.abs()), s1.abs().max(t1.abs()), s2.abs().max(t2.abs()));
+            let pick = |v: [f32; 4], m: f32, first: u32| first + v.iter().position(|&x| x == m).unwrap_or(3) as u32;
+            let f0 = pick([s0, t0, -t0, -s0], m0, 0);
+            let f1 = pick([s1, t1, -t1, -s1], m1, 4);
+            let f2 = pick([s2, -t2, t2, -s2], m2, 8);
+            if m0 >= m1 && m0 >= m2 {
+                f0
+            } else if m1 >= m2 {
+                f1
+            } else {
+                f2
+            }
         }
+        Polyhedron::Hexahedron => {
+            let m = d.abs();
+            let (fx, fy, fz) = (if d.x == m.x { 0 } else { 1 }, if d.y == m.y { 2 } else { 3 }, if d.z == m.z { 4 } else { 5 });
+            if m.x >= m.y && m.x >= m.z {
+                fx
+            } else if m.y >= m.z {
+                fy
+            } else {
+                fz
+            }
+        }
+    };
+    if nan {
+        0
+    } else {
+        f
     }
-    best
 }
 
 /// Host mirror of `cluster_distance2` in clusters.glsl.
