@@ -123,8 +123,6 @@ struct LayeredTraceBuffers {
     tile_bounds: Option<Buffer>,
     /// The tiles' classes and list, when the trace runs by tile classes (`classified`).
     tile_classes: Option<primary::tile_classes::TileClassBuffers>,
-    /// Then the tiles listed for the plain kernel, and the frame's tiles.
-    plain_tiles: Option<(u64, u64)>,
 }
 
 impl LayeredTraceBuffers {
@@ -376,7 +374,7 @@ impl Engine {
             self.passes.tile_classes.ensure(&self.ctx, variant)?;
         }
         let mut buffers = self.frame_buffers(settings, variant, layered.as_ref())?;
-        self.primary_trace(settings, variant, &mut buffers, layered.as_ref(), progress, &mut timings)?;
+        let (plain_tiles, classified_tiles) = self.primary_trace(settings, variant, &mut buffers, layered.as_ref(), progress, &mut timings)?.unwrap_or((0, 0));
         // The tiles' classes serve the primary trace alone: gone before the clusters come.
         if let Some(t) = buffers.layered.as_mut() {
             t.tile_classes = None;
@@ -396,7 +394,6 @@ impl Engine {
         let readback = self.resolve_and_read_back(settings, &buffers, &mut timings)?;
         let (pixels, nonfinite_samples) = decode_pixels(&readback);
         let trace_stats = buffers.layered.as_ref().map(|t| {
-            let (plain_tiles, classified_tiles) = t.plain_tiles.unwrap_or((0, 0));
             TraceStats { plain_tiles, classified_tiles, ..TraceStats::from_words(bytemuck::cast_slice(t.stats_readback.mapped().expect("readback is host-visible"))) }
         });
         let frame = Frame {
@@ -489,7 +486,7 @@ impl Engine {
                     true => Some(primary::tile_classes::TileClassBuffers::new(&self.memory, settings.width, settings.height, (l.layers.width, l.layers.height))?),
                     false => None,
                 };
-                Some(LayeredTraceBuffers { stats, stats_readback, no_clusters, tile_bounds, tile_classes, plain_tiles: None })
+                Some(LayeredTraceBuffers { stats, stats_readback, no_clusters, tile_bounds, tile_classes })
             }
         };
         Ok(FrameBuffers { accum, layered })
@@ -499,7 +496,7 @@ impl Engine {
     /// against the camera's layered image (marking the clusters its specular hits reach), in
     /// submissions of bounded cost; by tile classes (`classified`), each submission runs its
     /// band's tiles that cannot meet a mirror or glass with the plain kernel, the rest with the
-    /// full one.
+    /// full one, and then the tiles it ran with the plain kernel, of the frame's.
     fn primary_trace(
         &self,
         settings: &RenderSettings,
@@ -508,7 +505,7 @@ impl Engine {
         layered: Option<&LayeredFrame>,
         mut progress: Option<&mut (dyn FnMut(u64, u64) + '_)>,
         timings: &mut Vec<PassTiming>,
-    ) -> Result<()> {
+    ) -> Result<Option<(u64, u64)>> {
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
         let pixels = w as u64 * h as u64;
         let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
@@ -535,11 +532,7 @@ impl Engine {
         let plan = match layered {
             Some(l) if buffers.layered.as_ref().is_some_and(|t| t.tile_classes.is_some()) => {
                 let bands: Vec<(u32, u32)> = submissions.iter().map(|s| s.rows).collect();
-                let plan = self.classify_tiles(settings, variant, buffers, l, &bands, timings)?;
-                if let Some(t) = buffers.layered.as_mut() {
-                    t.plain_tiles = Some((plan.plain_tiles, plan.tiles));
-                }
-                Some(plan)
+                Some(self.classify_tiles(settings, variant, buffers, l, &bands, timings)?)
             }
             _ => None,
         };
@@ -570,16 +563,7 @@ impl Engine {
             let (begin, end) = sub.samples;
             let mut rec = self.commands.begin(&self.ctx)?;
             if i == 0 && plan.is_none() {
-                if let Some(t) = &buffers.layered {
-                    rec.fill(t.stats.raw, 0);
-                }
-                if let Some(sf) = layered.and_then(|l| l.secondary.as_ref()) {
-                    sf.record_clear(&rec);
-                }
-                rec.barrier();
-                if let Some(l) = layered {
-                    self.record_tile_bounds(&mut rec, settings, variant, buffers, l)?;
-                }
+                self.record_trace_prologue(&mut rec, settings, variant, buffers, layered)?;
             }
             match (layered, plan.as_ref().and_then(|p| p.band(sub.rows))) {
                 (None, _) => {
@@ -610,7 +594,7 @@ impl Engine {
                 p(pixels * begin as u64 + w as u64 * sub.rows.1 as u64 * (end - begin) as u64, total_rays);
             }
         }
-        Ok(())
+        Ok(plan.map(|p| (p.plain_tiles, p.tiles)))
     }
 
     /// Sets 0 to 2 of `primary/trace` (`pipeline`, one of its variants) for a frame.
@@ -646,14 +630,9 @@ impl Engine {
             let c = t.tile_classes.as_ref().expect("allocated by tile classes");
             let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
             let mut rec = self.commands.begin(&self.ctx)?;
-            rec.fill(t.stats.raw, 0);
-            if let Some(sf) = &l.secondary {
-                sf.record_clear(&rec);
-            }
-            rec.barrier();
-            self.record_tile_bounds(&mut rec, settings, variant, buffers, l)?;
+            self.record_trace_prologue(&mut rec, settings, variant, buffers, Some(l))?;
             let params = l.trace_params(settings, (0, settings.lens_samples));
-            let lens = [buffers.accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info()];
+            let lens = lens_trace_bindings(buffers, l);
             let blocks = self.passes.specular_blocks.get(variant).expect("ensured by render");
             let scene_set = self.arena.bind(blocks, 0, &scene.buffers(settings.all_diffuse))?;
             let set = self.arena.bind(blocks, 1, &[lens[0], lens[1], lens[2], lens[3], c.blocks.info()])?;
@@ -672,6 +651,22 @@ impl Engine {
         Ok(plan(&classes, tx, bands, list))
     }
 
+    /// What the first submission of the trace records before its rays: the counters and the
+    /// marks cleared, then, with the layers, `primary/tile_bounds`.
+    fn record_trace_prologue(&self, rec: &mut Recorder, settings: &RenderSettings, variant: LensVariant, buffers: &FrameBuffers, layered: Option<&LayeredFrame>) -> Result<()> {
+        if let Some(t) = &buffers.layered {
+            rec.fill(t.stats.raw, 0);
+        }
+        if let Some(sf) = layered.and_then(|l| l.secondary.as_ref()) {
+            sf.record_clear(rec);
+        }
+        rec.barrier();
+        if let Some(l) = layered {
+            self.record_tile_bounds(rec, settings, variant, buffers, l)?;
+        }
+        Ok(())
+    }
+
     /// `primary/tile_bounds`: the lens rays' bound per screen tile and lens sector, once a frame,
     /// before the first submission of the trace (recorded into it, with the barrier the trace
     /// waits at).
@@ -683,7 +678,8 @@ impl Engine {
         let bounds = t.tile_bounds(l).info();
         // Bindings 0 to 3 are primary/lens_trace.glsl's; the pass reads the depth bounds alone
         // and adds to the trace's counters (the depth-bound reads).
-        let set = self.arena.bind(pipeline, 1, &[buffers.accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info(), bounds, l.layers.bounds_info()])?;
+        let [accum, layers, levels, stats] = lens_trace_bindings(buffers, l);
+        let set = self.arena.bind(pipeline, 1, &[accum, layers, levels, stats, bounds, l.layers.bounds_info()])?;
         let params = l.trace_params(settings, (0, settings.lens_samples));
         let count = primary::tile_bounds::bound_count(settings.width, settings.height, settings.layered.sectors);
         rec.pass(primary::tile_bounds::PASS, pipeline, &[scene_set, set], &params, Grid::Linear(count));
@@ -726,6 +722,13 @@ impl Engine {
         merge_timings(timings, &self.commands.submit_and_wait(rec)?);
         Ok(readback)
     }
+}
+
+/// Bindings 0 to 3 of set 1 of the passes built on glsl/primary/lens_trace.glsl: the
+/// accumulation, the camera's layers, its depth bounds and the trace's counters.
+fn lens_trace_bindings(buffers: &FrameBuffers, l: &LayeredFrame) -> [vk::DescriptorBufferInfo; 4] {
+    let t = buffers.layered.as_ref().expect("a layered frame has its trace buffers");
+    [buffers.accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info()]
 }
 
 /// Whether a frame's primary trace runs by tile classes (`LayeredSettings::tile_classes`): with
