@@ -7,7 +7,7 @@
 //! layer on throughout; the PSNR bounds sit about 1.5 dB under what lavapipe measured.
 
 use dofray_engine::scene::Scene;
-use dofray_engine::{Glass, RenderSettings, SecondarySettings, Tracer};
+use dofray_engine::{FresnelReflections, Glass, RenderSettings, SecondarySettings, Tracer};
 use dofray_tests::*;
 
 fn settings(w: u32, h: u32, n: u32) -> RenderSettings {
@@ -99,13 +99,15 @@ fn a_flat_refracting_interface_matches_the_reference() {
 
 #[test]
 fn fresnel_glass_sends_both_rays_through_the_clusters() {
-    // The same water seen with the Fresnel mode: every glass pixel gives two records (reflected
-    // and refracted; none is totally reflected from above), each classified by its own
-    // direction, and the image with both rays matches the reference, which traces both too.
+    // The same water seen with the Fresnel mode, each ray to its own cluster's image
+    // (`FresnelReflections::Images`): every glass pixel gives two records (reflected and
+    // refracted; none is totally reflected from above), each classified by its own direction,
+    // and the image with both rays matches the reference, which traces both too.
     let scene = scene_with(FLAT_WATER, CAMERA);
     let refract = settings(64, 48, 9);
     let mut fresnel = refract.clone();
     fresnel.glass = Glass::Fresnel;
+    fresnel.secondary.fresnel_reflections = FresnelReflections::Images;
     let (l, r) = layered_and_reference(&scene, &fresnel);
     save("secondary_flat_water_fresnel", &l);
     let mut e = engine();
@@ -234,6 +236,46 @@ material = { kind = "mirror" }"#
         eprintln!("{name}: PSNR {p:.2} dB, clusters {}", l.secondary.as_ref().map_or(0, |s| s.clusters.len()));
         assert!(p > bound, "{name}: PSNR {p:.2} dB below {bound}");
     }
+}
+
+#[test]
+fn fresnel_reflections_go_with_their_refracted_rays_to_the_bvh() {
+    // The default Fresnel mode (`FresnelReflections::Bvh`): a glass pixel's refracted ray's
+    // cluster owns both rays, so the classification sees one record a pixel (as the refract-only
+    // frame), every cluster is one of refracted rays, each pixel is re-traced by half as many
+    // clusters as with an image for each ray, the reflected rays go to the BVH, and the image
+    // matches the reference as closely as the images' does.
+    let scene = scene_with(FLAT_WATER, CAMERA);
+    let refract = settings(64, 48, 9);
+    let paired = RenderSettings { glass: Glass::Fresnel, ..refract.clone() };
+    assert_eq!(paired.secondary.fresnel_reflections, FresnelReflections::Bvh, "the default");
+    let mut images = paired.clone();
+    images.secondary.fresnel_reflections = FresnelReflections::Images;
+    let (l, r) = layered_and_reference(&scene, &paired);
+    let mut e = engine();
+    let plain = e.render_scene(&scene, &refract).unwrap();
+    let two = e.render_scene(&scene, &images).unwrap();
+    assert_silent(&e);
+    let [sec, sec_plain, sec_two] = [&l, &plain, &two].map(|f| f.secondary.as_ref().expect("clusters"));
+    assert_eq!(sec.specular_pixels, sec_plain.specular_pixels, "one record per glass pixel");
+    assert!(sec.clusters.iter().all(|c| c.kinds == dofray_engine::secondary::CLUSTER_REFRACT), "{:?}", sec.clusters.iter().map(|c| c.kinds).collect::<Vec<_>>());
+    assert_eq!(sec.stats.rays, sec_two.stats.rays, "both rays of every sample, either way");
+    // Every glass sample's reflected ray went to the BVH, with the rays outside their
+    // clusters' frustums (no cluster is small enough for the BVH at image_ray_ratio 0).
+    assert_eq!(sec.stats.bvh_rays, sec.stats.rays / 2 + sec.stats.outside_frustum, "{:?}", sec.stats);
+    assert_eq!(sec_two.stats.bvh_rays, 0);
+    let marked: u32 = sec.stats.marked_pixels.iter().sum();
+    let marked_two: u32 = sec_two.stats.marked_pixels.iter().sum();
+    assert!(2 * marked <= marked_two + marked_two / 10, "re-traces: {marked} paired, {marked_two} with an image for each ray");
+    let (p, p_two) = (psnr(&l, &r), psnr(&two, &r));
+    eprintln!("flat water, Fresnel: PSNR {p:.2} dB with the reflections on the BVH, {p_two:.2} dB with their images; marked {marked} vs {marked_two}");
+    assert!(p > 33.0 && p > p_two - 0.3, "PSNR {p:.2} dB against {p_two:.2}");
+    // A batch of a few rays (many batches, the BVH's list filled by the spawn to its share of
+    // each): the same bits.
+    let small = RenderSettings { secondary: SecondarySettings { ray_batch: 96, ..paired.secondary.clone() }, ..paired.clone() };
+    let b = e.render_scene(&scene, &small).unwrap();
+    assert_silent(&e);
+    assert!(frame_bits(&b) == frame_bits(&l), "the batch size changed the image: {:.2} dB", psnr(&b, &l));
 }
 
 #[test]

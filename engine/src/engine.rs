@@ -15,7 +15,7 @@ use ash::vk;
 
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
-use crate::gpu_scene::{self, GpuScene, SceneParams, FLAG_FRESNEL, FLAG_PIXEL_CENTER};
+use crate::gpu_scene::{self, GpuScene, SceneParams, FLAG_FRESNEL, FLAG_FRESNEL_PAIRED, FLAG_PIXEL_CENTER};
 use crate::primary::tile_classes::TilePlan;
 use crate::primary::trace::{LayeredTraceParams, LensVariant, TraceStats};
 use crate::primary::{self, LayerImage, LayerSettings, LayerStats, PrimaryLayers};
@@ -307,7 +307,8 @@ impl Engine {
         p.cam_right = right.extend((camera.yfov * 0.5).tan()).into();
         p.cam_up = up.extend(settings.width as f32 / settings.height as f32).into();
         p.counts[3] = if settings.pixel_filter == PixelFilter::Center { FLAG_PIXEL_CENTER } else { 0 }
-            | if settings.glass == Glass::Fresnel { FLAG_FRESNEL } else { 0 };
+            | if settings.glass == Glass::Fresnel { FLAG_FRESNEL } else { 0 }
+            | if settings.fresnel_paired() { FLAG_FRESNEL_PAIRED } else { 0 };
         p.image = [settings.width, settings.height, settings.lens_samples, settings.seed];
         Ok(p)
     }

@@ -19,6 +19,9 @@ pub const MAX_LIGHTS: usize = 4;
 /// Bits of `SceneParams::counts[3]`, as `FLAG_*` in `glsl/common/scene.glsl`.
 pub const FLAG_PIXEL_CENTER: u32 = 1;
 pub const FLAG_FRESNEL: u32 = 2;
+/// With `FLAG_FRESNEL`: a refractor's reflected ray goes with its refracted one, against the
+/// BVH (`FresnelReflections::Bvh`).
+pub const FLAG_FRESNEL_PAIRED: u32 = 4;
 
 /// Mirrors `SceneParams` (std140) in `glsl/common/scene.glsl`.
 #[repr(C)]

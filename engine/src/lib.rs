@@ -40,4 +40,4 @@ pub mod vk;
 
 pub use engine::{Engine, EngineDesc, Frame};
 pub use error::{Error, Result};
-pub use settings::{Glass, HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
+pub use settings::{FresnelReflections, Glass, HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};

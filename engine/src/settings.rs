@@ -243,6 +243,48 @@ pub struct SecondarySettings {
     /// 0: every cluster is imaged (the paper's method throughout).
     #[serde(default = "default_image_ray_ratio")]
     pub image_ray_ratio: f32,
+    /// Where the reflected ray of a refractor goes in the Fresnel mode (`Glass::Fresnel`).
+    #[serde(default)]
+    pub fresnel_reflections: FresnelReflections,
+}
+
+/// In the Fresnel mode, where a refractor's reflected ray is traced: the refracted ray of the
+/// same lens sample goes to its cluster's image either way.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FresnelReflections {
+    /// With its refracted ray's batch, against the scene's BVH: the refracted ray's cluster
+    /// owns both rays of the sample, so that a pixel of glass or water is re-traced once (by
+    /// that cluster's batches), not once for each of its two rays' clusters, and the
+    /// reflections get no cluster images (the classification sees the refracted rays alone).
+    /// A refractor's reflection is its dim part (the Fresnel reflectance of water is 2% head
+    /// on) and mostly sky, which the BVH's root rejects and an image walks.
+    #[default]
+    Bvh,
+    /// Each ray to the cluster of its own direction, with the cluster images (the paper's
+    /// rule, applied to both rays).
+    Images,
+}
+
+impl FresnelReflections {
+    /// The mode's name, as the command line spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            FresnelReflections::Bvh => "bvh",
+            FresnelReflections::Images => "images",
+        }
+    }
+}
+
+impl std::str::FromStr for FresnelReflections {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "bvh" => Ok(FresnelReflections::Bvh),
+            "images" => Ok(FresnelReflections::Images),
+            _ => Err(Error::Settings(format!("Fresnel reflections \"{s}\" must be \"bvh\" or \"images\""))),
+        }
+    }
 }
 
 impl SecondarySettings {
@@ -271,6 +313,7 @@ impl Default for SecondarySettings {
             cull_normal_cone: true,
             split_specular: true,
             image_ray_ratio: default_image_ray_ratio(),
+            fresnel_reflections: FresnelReflections::default(),
         }
     }
 }
@@ -399,6 +442,12 @@ pub const MAX_IMAGE_SIDE: u32 = 16384;
 pub const MAX_LENS_SAMPLES: u32 = 1 << 16;
 
 impl RenderSettings {
+    /// Whether the layered tracer sends a refractor's reflected ray with its refracted one, to
+    /// the BVH (the Fresnel mode with `FresnelReflections::Bvh` and the secondary stage on).
+    pub fn fresnel_paired(&self) -> bool {
+        self.tracer == Tracer::Layered && self.glass == Glass::Fresnel && self.secondary.enabled && self.secondary.fresnel_reflections == FresnelReflections::Bvh
+    }
+
     /// Checks every value against its range; `Error::Settings` names the first out of it.
     pub fn validate(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 || self.width > MAX_IMAGE_SIDE || self.height > MAX_IMAGE_SIDE {

@@ -28,6 +28,9 @@
 // Bits of scene.counts.w. Host mirror: engine/src/gpu_scene.rs.
 #define FLAG_PIXEL_CENTER 1u
 #define FLAG_FRESNEL 2u
+// With FLAG_FRESNEL: a refractor's reflected ray goes with its refracted one, against the BVH
+// (FRESNEL_PAIRED in common/shading.glsl).
+#define FLAG_FRESNEL_PAIRED 4u
 
 struct Vertex {
     vec4 pos_u;     // world position, texture u

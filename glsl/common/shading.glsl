@@ -156,6 +156,11 @@ float fresnel_thin(float cos_i, float ior) {
 // (lavapipe), code that is never run still costs its time. Other passes keep the default and
 // read the flag.
 layout(constant_id = 0) const bool FRESNEL_PIPELINE = true;
+// In the Fresnel mode, a refractor's reflected ray goes with its refracted one
+// (`FresnelReflections::Bvh`, FLAG_FRESNEL_PAIRED): the refracted ray's cluster owns both
+// (`owner_dir`), and its batches trace the reflected one against the BVH (`ray_to_bvh`). The
+// lens-ray pipelines are built with it; other passes read the flag.
+layout(constant_id = 19) const bool FRESNEL_PAIRED = false;
 
 // The rays a specular surface sends, one or two: a mirror reflects; a refractor refracts (the
 // paper's rule), or reflects under total internal reflection; with FLAG_FRESNEL a refractor
@@ -179,6 +184,12 @@ uint ray_count(SpecularRays r) { return FRESNEL_PIPELINE ? r.count : 1u; }
 // on lavapipe a second inlined copy of a tracing function costs more than the loop.
 vec3 ray_dir(SpecularRays r, uint i) { return i == 0u ? r.dir0 : r.dir1; }
 bool ray_through(SpecularRays r, uint i) { return i == 0u ? r.through0 : true; }
+// The direction whose cluster owns ray i: its own, or with FRESNEL_PAIRED the refracted ray's
+// for both rays of a refractor.
+vec3 owner_dir(SpecularRays r, uint i) { return FRESNEL_PAIRED && r.count > 1u ? r.dir1 : ray_dir(r, i); }
+// Whether ray i goes to the BVH with its refracted partner (FRESNEL_PAIRED: a refractor's
+// reflected ray).
+bool ray_to_bvh(SpecularRays r, uint i) { return FRESNEL_PAIRED && r.count > 1u && i == 0u; }
 // `w`: specular_weight of the surface.
 vec3 ray_weight(SpecularRays r, uint i, vec3 w) {
     if (r.count < 2u) return w;

@@ -87,9 +87,11 @@ layout(std430, set = 2, binding = 7) buffer RayQueue {
 // can leave a member's ray outside): secondary/trace.comp lists them here, in the layout of
 // `RayQueue`, and traces them against the BVH after the batch's rays (engine/src/secondary/
 // frame.rs), so that they find what the reference tracer finds instead of the environment.
-// It holds OUTSIDE_CAPACITY rays, a sixteenth of the batch's (they are few: a ray past it takes
-// the environment, as a later bounce's do).
-#define OUTSIDE_CAPACITY max(params.ray_capacity >> 4, 1u)
+// With FRESNEL_PAIRED, secondary/spawn.comp lists the refractors' reflected rays here first (at
+// most half the batch's: one of a sample's two slots). It holds OUTSIDE_CAPACITY rays: those,
+// and a sixteenth of the batch's for the rays outside the frustum (they are few: a ray past it
+// takes the environment, as a later bounce's do).
+#define OUTSIDE_CAPACITY max((FRESNEL_PAIRED ? params.ray_capacity >> 1 : 0u) + (params.ray_capacity >> 4), 1u)
 layout(std430, set = 2, binding = 12) buffer OutsideRays {
     uint outside_count;
     uint _outside_pad0, _outside_pad1, _outside_pad2;

@@ -8,7 +8,10 @@
 // group, batch_serves) queues that ray, with its weight and its result slot, for
 // secondary/trace.comp. Queuing the rays rather than tracing
 // them here keeps every lane of the tracing pass busy: a marked pixel's samples mostly belong
-// to other clusters or none. Recorded by engine/src/secondary/trace.rs.
+// to other clusters or none. In the Fresnel mode with FRESNEL_PAIRED a refractor's two rays
+// belong to its refracted ray's cluster, and the reflected one is listed for the BVH (both
+// traced in this batch: the pixel is re-traced once). Recorded by
+// engine/src/secondary/trace.rs.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 
@@ -45,13 +48,24 @@ void main() {
         // A refracted ray entering a volume refractor travels in its medium (trace.comp weights
         // it by the transmittance).
         bool volume = m.kind == MATERIAL_REFRACTOR && (m.flags & MATERIAL_FLAG_THIN) == 0u && h.surface.front;
+        // A batch of the BVH's (the group of clusters without images) queues every ray it owns;
+        // a cluster image's lists a refractor's reflected ray that goes with its refracted one
+        // (FRESNEL_PAIRED) for the BVH's trace of the batch instead (`outside_rays`).
+        bool bvh_batch = params.group_lo != 0u || params.group_hi != 0u;
+        // Paired, one cluster owns the sample's rays: searched once, not once a ray.
+        uint owner = FRESNEL_PAIRED ? assign_cluster(h.surface.position, owner_dir(r, 0u)) : 0u;
         for (uint k = 0u; k < ray_count(r); ++k) {
             vec3 d = ray_dir(r, k);
-            if (!batch_serves(assign_cluster(h.surface.position, d))) continue;
+            if (!batch_serves(FRESNEL_PAIRED ? owner : assign_cluster(h.surface.position, d))) continue;
+            bool to_bvh = ray_to_bvh(r, k) && !bvh_batch;
+            QueuedRay ray = QueuedRay(vec4(offset_origin(h.surface, ray_through(r, k)), uintBitsToFloat(ray_slot(i, s, k))), vec4(d, uintBitsToFloat(volume && ray_through(r, k) ? h.surface.material : NO_MEDIUM)), vec4(ray_weight(r, k, w), 0.0));
             uint q;
-            RESERVE_OVER_SUBGROUP(queue_count, 1u, q);
-            if (q < params.ray_capacity) {
-                queue[q] = QueuedRay(vec4(offset_origin(h.surface, ray_through(r, k)), uintBitsToFloat(ray_slot(i, s, k))), vec4(d, uintBitsToFloat(volume && ray_through(r, k) ? h.surface.material : NO_MEDIUM)), vec4(ray_weight(r, k, w), 0.0));
+            RESERVE_OVER_SUBGROUP(queue_count, to_bvh ? 0u : 1u, q);
+            if (!to_bvh && q < params.ray_capacity) queue[q] = ray;
+            if (FRESNEL_PAIRED) {
+                uint b;
+                RESERVE_OVER_SUBGROUP(outside_count, to_bvh ? 1u : 0u, b);
+                if (to_bvh && b < OUTSIDE_CAPACITY) outside_rays[b] = ray;
             }
         }
     }

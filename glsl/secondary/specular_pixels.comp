@@ -5,7 +5,9 @@
 // refractor, the pinhole ray through the pixel centre is intersected exactly with that triangle
 // (the ray/plane point if it misses by a hair), and a record per specular ray keeps the surface
 // point and the ray's direction (reflected; refracted, or reflected under total internal
-// reflection; for glass in the Fresnel mode two records, reflected and refracted).
+// reflection; for glass in the Fresnel mode two records, reflected and refracted, but one with
+// FLAG_FRESNEL_PAIRED, whose refracted ray's cluster owns both rays: the refracted, or the
+// reflected under total internal reflection).
 //
 // MODE_COUNT only counts them, so that the records can be sized to the count (its pipeline is
 // built with COUNT_ONLY, which leaves the records' code out of it); MODE_WRITE writes
@@ -38,8 +40,10 @@ void main() {
     // One record per specular ray: two for glass in the Fresnel mode (reflected and refracted,
     // unless totally reflected), decided from the same point as the records themselves.
     bool fresnel_glass = m.kind == MATERIAL_REFRACTOR && (scene.counts.w & FLAG_FRESNEL) != 0u;
+    bool paired = (scene.counts.w & FLAG_FRESNEL_PAIRED) != 0u;
+    uint records = fresnel_glass && !paired ? 2u : 1u;
     if (COUNT_ONLY || params.mode == MODE_COUNT) {
-        ADD_OVER_SUBGROUP(work.total, fresnel_glass ? 2u : 1u);
+        ADD_OVER_SUBGROUP(work.total, records);
         return;
     }
 
@@ -55,9 +59,11 @@ void main() {
     // A totally reflected glass pixel has one ray but was counted for two: the spare record
     // is written invalid, so that every counted slot holds a record.
     uint slot;
-    RESERVE_OVER_SUBGROUP(work.total, fresnel_glass ? 2u : 1u, slot);
-    for (uint i = 0u; i < (fresnel_glass ? 2u : 1u); ++i) {
+    RESERVE_OVER_SUBGROUP(work.total, records, slot);
+    for (uint i = 0u; i < records; ++i) {
         if (slot + i >= params.point_count) return;
-        write_record(slot + i, s.position, px.y * params.width + px.x, ray_dir(rays, i), ray_through(rays, i) ? CLUSTER_REFRACT : CLUSTER_REFLECT, i < rays.count);
+        // Paired, the one record is of the ray that owns the pair (the last).
+        uint k = fresnel_glass && paired ? rays.count - 1u : i;
+        write_record(slot + i, s.position, px.y * params.width + px.x, ray_dir(rays, k), ray_through(rays, k) ? CLUSTER_REFRACT : CLUSTER_REFLECT, k < rays.count);
     }
 }

@@ -10,7 +10,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use dofray_engine::vk::{context, shaders, DeviceSelector};
-use value_args::{CullArg, DepthBoundsArg, GlassArg, HitTestArg, TracerArg};
+use value_args::{CullArg, DepthBoundsArg, FresnelReflectionsArg, GlassArg, HitTestArg, TracerArg};
 use dofray_engine::{image_io, scene, Engine, EngineDesc, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings};
 
 #[derive(Parser)]
@@ -171,6 +171,11 @@ struct RenderArgs {
     /// building the image (0: every cluster is imaged, the paper's method throughout).
     #[arg(long, default_value_t = SecondarySettings::default().image_ray_ratio)]
     image_ray_ratio: f32,
+    /// Secondary stage, --glass fresnel: a refractor's reflected ray goes with its refracted
+    /// ray's batch and is traced against the BVH (one re-trace a pixel, no images of the
+    /// reflections), or to its own cluster's image (the paper's rule for both rays).
+    #[arg(long, value_enum, default_value_t = FresnelReflectionsArg::Bvh)]
+    fresnel_reflections: FresnelReflectionsArg,
     /// Secondary stage: clusters in all (1 to 3 a face).
     #[arg(long, default_value_t = SecondarySettings::default().clusters.target_clusters)]
     clusters: u32,
@@ -323,6 +328,7 @@ fn render(args: RenderArgs) -> CliResult {
                 bounce_rays: args.bounce_rays,
                 ray_batch: args.ray_batch,
                 image_ray_ratio: args.image_ray_ratio,
+                fresnel_reflections: args.fresnel_reflections.into(),
                 cull_near: culls.contains(&CullArg::Near),
                 cull_surface: culls.contains(&CullArg::Surface),
                 cull_normal_cone: culls.contains(&CullArg::Cone),

@@ -1,9 +1,9 @@
 //! The values of the command line's enumerated options (`--tracer`, `--glass`, `--hit-test`,
-//! `--culls`, `--depth-bounds`), parsed by clap, each with its engine setting; shared by
-//! `dofray render` and `dofray view`.
+//! `--culls`, `--depth-bounds`, `--fresnel-reflections`), parsed by clap, each with its engine
+//! setting; shared by `dofray render` and `dofray view`.
 
 use dofray_engine::primary::DepthBounds;
-use dofray_engine::{Glass, HitTest, Tracer};
+use dofray_engine::{FresnelReflections, Glass, HitTest, Tracer};
 
 /// `--tracer`.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -21,6 +21,15 @@ pub enum GlassArg {
     Refract,
     /// Both rays, weighted by the Fresnel reflectance.
     Fresnel,
+}
+
+/// `--fresnel-reflections`.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum FresnelReflectionsArg {
+    /// With the refracted ray's batch, against the BVH.
+    Bvh,
+    /// Each to its own cluster's image (the paper's rule for both rays).
+    Images,
 }
 
 /// `--hit-test`.
@@ -70,6 +79,15 @@ impl From<GlassArg> for Glass {
         match g {
             GlassArg::Refract => Glass::Refract,
             GlassArg::Fresnel => Glass::Fresnel,
+        }
+    }
+}
+
+impl From<FresnelReflectionsArg> for FresnelReflections {
+    fn from(f: FresnelReflectionsArg) -> FresnelReflections {
+        match f {
+            FresnelReflectionsArg::Bvh => FresnelReflections::Bvh,
+            FresnelReflectionsArg::Images => FresnelReflections::Images,
         }
     }
 }

@@ -132,7 +132,7 @@ impl TraceStats {
 }
 
 /// What a lens-ray pipeline (`primary/trace`, `secondary/trace`) is specialized for: the
-/// specialization constants 0 to 18 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
+/// specialization constants 0 to 19 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
 /// glsl/primary/trace.comp, glsl/secondary/cluster_trace.glsl and glsl/common/clusters.glsl. Each frame uses the variant of its settings and scene, whose
 /// kernel carries no code for the others.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -187,6 +187,9 @@ pub struct LensVariant {
     /// `primary/trace` traces the tiles of a list, workgroup by workgroup (`TILE_LIST`;
     /// engine/src/primary/tile_classes.rs), instead of the tiles under its workgroups' ids.
     pub tile_list: bool,
+    /// In the Fresnel mode, a refractor's reflected ray goes with its refracted one's batch,
+    /// against the BVH (`FRESNEL_PAIRED`; `FresnelReflections::Bvh`).
+    pub fresnel_paired: bool,
 }
 
 impl LensVariant {
@@ -212,6 +215,7 @@ impl LensVariant {
             textured: scene.textured,
             lights: scene.base_params.counts[0],
             tile_list: false,
+            fresnel_paired: settings.fresnel_paired(),
         }
     }
 
@@ -222,14 +226,14 @@ impl LensVariant {
         LensVariant { marking: false, specular: false, ..*self }
     }
 
-    /// The values of constant_id 0 to 18.
-    pub fn constants(&self) -> [u32; 19] {
+    /// The values of constant_id 0 to 19.
+    pub fn constants(&self) -> [u32; 20] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron, self.bvh_rays as u32, self.specular as u32, self.textured as u32, self.lights, self.camera_gap as u32, self.tile_list as u32]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron, self.bvh_rays as u32, self.specular as u32, self.textured as u32, self.lights, self.camera_gap as u32, self.tile_list as u32, self.fresnel_paired as u32]
     }
 }
 

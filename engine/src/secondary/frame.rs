@@ -335,7 +335,7 @@ impl SecondaryPasses {
             let mut work = self.build_cluster_image(gpu, primary, frame, BounceImage::First, c, info, settings, timings)?;
             // The batches' buffers come after the build's are gone and go before the next
             // build, so that the two sets never add up.
-            frame.allocate_batch(gpu, most, capacity)?;
+            frame.allocate_batch(gpu, most, capacity, variant.fresnel_paired)?;
             let p = ClusterTraceParams { cluster: c as u32, ..c_params };
             work.trace_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, variant, bvh_variant], p, &ranges(count), [w, h, rays], timings)?;
             frame.batch = None;
@@ -345,7 +345,7 @@ impl SecondaryPasses {
             // The last cluster's submissions are done: its sets can go (a build resets the
             // arena itself).
             self.arena.reset()?;
-            frame.allocate_batch(gpu, group_marked as u32, capacity)?;
+            frame.allocate_batch(gpu, group_marked as u32, capacity, variant.fresnel_paired)?;
             let p = ClusterTraceParams { group, ..c_params };
             frame.bvh_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, bvh_variant, bvh_variant], p, &ranges(group_marked), [w, h, rays], timings)?;
             frame.batch = None;
@@ -428,7 +428,7 @@ impl SecondaryPasses {
             crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, 0, p.ray_capacity, 64, 0);
             rec.pass(strace::TRACE_PASS, passes[2], &sets, &bp, Grid::Indirect(args.raw, 0));
             if let Some((bvh_trace, outside_sets, outside_args_set)) = &outside {
-                crate::vk::indirect::record(&mut rec, &self.dispatch_args, *outside_args_set, 0, strace::outside_capacity(p.ray_capacity), 64, 1);
+                crate::vk::indirect::record(&mut rec, &self.dispatch_args, *outside_args_set, 0, strace::outside_capacity(p.ray_capacity, variant.fresnel_paired), 64, 1);
                 rec.pass(strace::TRACE_PASS, bvh_trace, outside_sets, &bp, Grid::Indirect(args.raw, crate::vk::indirect::ENTRY_BYTES));
             }
             rec.pass_without_barrier(strace::GATHER_PASS, passes[3], &sets, &bp, Grid::Threads([pixels, 1, 1]));
@@ -529,15 +529,16 @@ fn rename(t: &[PassTiming], prefix: &str) -> Vec<PassTiming> {
 
 impl SecondaryFrame {
     /// Allocates the ray batches' buffers: the marked-pixel list for up to `most` pixels, the
-    /// queue and results of `capacity` rays, the trace's indirect dispatch.
-    fn allocate_batch(&mut self, gpu: &mut Gpu, most: u32, capacity: u32) -> Result<()> {
+    /// queue and results of `capacity` rays, the list for the BVH (with `paired`, room for the
+    /// refractors' reflected rays too), the trace's indirect dispatch.
+    fn allocate_batch(&mut self, gpu: &mut Gpu, most: u32, capacity: u32, paired: bool) -> Result<()> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
         let buffer = |name: &str, bytes: u64, usage| gpu.memory.create_buffer(name, bytes, usage, MemoryLocation::GpuOnly);
         self.batch = Some(RayBatch {
             marked_pixels: buffer("secondary.marked_pixels", (most as u64 + 1) * 4, storage)?,
             queue: buffer("secondary.ray_queue", strace::QUEUE_HEADER_BYTES + capacity as u64 * strace::QUEUED_RAY_BYTES, storage)?,
             results: buffer("secondary.ray_results", capacity as u64 * strace::RESULT_BYTES, storage)?,
-            outside: buffer("secondary.outside_rays", strace::QUEUE_HEADER_BYTES + strace::outside_capacity(capacity) as u64 * strace::QUEUED_RAY_BYTES, storage)?,
+            outside: buffer("secondary.outside_rays", strace::QUEUE_HEADER_BYTES + strace::outside_capacity(capacity, paired) as u64 * strace::QUEUED_RAY_BYTES, storage)?,
             args: buffer("secondary.trace_args", 2 * crate::vk::indirect::ENTRY_BYTES, storage | vk::BufferUsageFlags::INDIRECT_BUFFER)?,
         });
         Ok(())

@@ -56,10 +56,12 @@ pub struct ClusterTraceParams {
     pub group: [u32; 2],
 }
 
-/// Rays a batch of `capacity` lists outside their cluster's frustum at most (`OUTSIDE_CAPACITY`
-/// in glsl/secondary/cluster_trace.glsl); past it they take the environment.
-pub fn outside_capacity(capacity: u32) -> u32 {
-    (capacity >> 4).max(1)
+/// Rays a batch of `capacity` lists for the BVH at most (`OUTSIDE_CAPACITY` in
+/// glsl/secondary/cluster_trace.glsl): with `paired` (`LensVariant::fresnel_paired`) the
+/// refractors' reflected rays, at most half the batch's slots, then a sixteenth of the batch
+/// for the rays outside the cluster's frustum; past it they take the environment.
+pub fn outside_capacity(capacity: u32, paired: bool) -> u32 {
+    (if paired { capacity >> 1 } else { 0 } + (capacity >> 4)).max(1)
 }
 
 /// Bindings of set 2 of the secondary passes: the marks' four (glsl/common/marks.glsl), then the
