@@ -8,7 +8,7 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 use crate::primary::DepthBounds;
 use crate::secondary::Polyhedron;
-use crate::settings::{Glass, HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
+use crate::settings::{FresnelReflections, Glass, HitTest, LayeredSettings, PixelFilter, RenderSettings, SecondarySettings, Tracer};
 
 /// The bundled scenes, in the order the presets run them (file stems under `scenes/`).
 pub const BUNDLED_SCENES: &[&str] = &["teapot_mirror", "water", "dragon_mirror", "sphere_mirror"];
@@ -264,7 +264,8 @@ impl Suite {
     /// (hexahedron/dodecahedron, 6 to 31 clusters), Fig. 6 (virtual-view fov 60 to 120 degrees,
     /// cluster images 256 to 1024 pixels square), the secondary stage off (Lee et al.'s
     /// environment-only reflections) and the culls off; on scenes with glass, both tracers in the
-    /// Fresnel mode as well.
+    /// Fresnel mode as well (the layered tracer with the reflections on the BVH, the default, and
+    /// in their own cluster images).
     pub fn secondary(scenes: &[PathBuf], size: (u32, u32), spp: u32) -> Suite {
         // The sweeps are of the cluster images: every cluster imaged (`image_ray_ratio` 0), as
         // in the paper, beside the default frame (whose clusters of few rays go through the BVH).
@@ -286,6 +287,10 @@ impl Suite {
             // Skipped by the runner on scenes without glass.
             cases.push(Case { glass: Glass::Fresnel, ..Case::new("reference glass=fresnel", s, size, spp, Tracer::Reference) });
             cases.push(Case { glass: Glass::Fresnel, ..layered("layered glass=fresnel", s, d.clone(), false) });
+            // The reflections to their own clusters' images (the paper's rule for both rays)
+            // against the default, which sends them to the BVH with their refracted rays.
+            let images = SecondarySettings { fresnel_reflections: FresnelReflections::Images, ..d.clone() };
+            cases.push(Case { glass: Glass::Fresnel, ..layered("layered glass=fresnel reflections=images", s, images, false) });
             if i > 0 {
                 continue;
             }
