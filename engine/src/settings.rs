@@ -198,7 +198,9 @@ pub struct SecondarySettings {
     pub hierarchical_walk: bool,
     /// Secondary rays a ray batch holds at most (each batch re-traces a range of a cluster's
     /// marked pixels and samples, queues the rays the cluster owns, traces them, adds them up):
-    /// 64 bytes of device memory each, 4 MiB at the default; more means fewer submissions.
+    /// 67 bytes of device memory each with the list for the BVH (91 in the Fresnel mode with
+    /// `FresnelReflections::Bvh`, whose list holds half a batch more), 4.2 MiB at the default
+    /// (5.7); more means fewer submissions.
     #[serde(default = "default_ray_batch")]
     pub ray_batch: u32,
     /// Footprint narrowing iterations of each secondary ray over its cluster image's pyramid

@@ -159,8 +159,8 @@ struct RenderArgs {
     /// bounce sends more is rendered in parts of its lens samples.
     #[arg(long, default_value_t = SecondarySettings::default().bounce_rays)]
     bounce_rays: u32,
-    /// Secondary stage: secondary rays a ray batch holds at most (64 bytes of device memory
-    /// each); more means fewer submissions.
+    /// Secondary stage: secondary rays a ray batch holds at most (67 bytes of device memory
+    /// each, 91 with --glass fresnel); more means fewer submissions.
     #[arg(long, default_value_t = SecondarySettings::default().ray_batch)]
     ray_batch: u32,
     /// Secondary stage: side of the cluster images of the bounces past the first.
