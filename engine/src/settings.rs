@@ -654,6 +654,28 @@ mod tests {
     }
 
     #[test]
+    fn fresnel_reflection_modes_parse_and_default_to_the_bvh() {
+        for f in [FresnelReflections::Bvh, FresnelReflections::Images] {
+            assert_eq!(f.name().parse::<FresnelReflections>().unwrap(), f);
+            assert_eq!(serde_json::to_string(&f).unwrap(), format!("\"{}\"", f.name()));
+        }
+        let e = "image".parse::<FresnelReflections>().unwrap_err();
+        assert!(matches!(&e, Error::Settings(m) if m.contains("\"bvh\" or \"images\"")), "{e}");
+        let mut v = serde_json::to_value(SecondarySettings::default()).unwrap();
+        v.as_object_mut().unwrap().remove("fresnel_reflections");
+        assert_eq!(serde_json::from_value::<SecondarySettings>(v).unwrap().fresnel_reflections, FresnelReflections::Bvh);
+        // Paired only where it applies: the layered tracer's Fresnel mode with its secondary stage.
+        let mut s = RenderSettings { tracer: Tracer::Layered, glass: Glass::Fresnel, ..RenderSettings::default() };
+        assert!(s.fresnel_paired());
+        s.secondary.fresnel_reflections = FresnelReflections::Images;
+        assert!(!s.fresnel_paired());
+        s.secondary.fresnel_reflections = FresnelReflections::Bvh;
+        for off in [RenderSettings { glass: Glass::Refract, ..s.clone() }, RenderSettings { tracer: Tracer::Reference, ..s.clone() }, RenderSettings { secondary: SecondarySettings { enabled: false, ..s.secondary.clone() }, ..s.clone() }] {
+            assert!(!off.fresnel_paired(), "{:?} {:?} {}", off.tracer, off.glass, off.secondary.enabled);
+        }
+    }
+
+    #[test]
     fn bounces_are_checked_and_default_when_missing() {
         let mut s = RenderSettings::default();
         for (b, ok) in [(0, false), (1, true), (MAX_BOUNCES, true), (MAX_BOUNCES + 1, false)] {
