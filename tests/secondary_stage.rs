@@ -165,7 +165,7 @@ material = { kind = "mirror" }"#;
     let f = e.render_scene(&scene, &settings(48, 36, 4)).unwrap();
     assert_silent(&e);
     assert!(f.secondary.is_none(), "no cluster expected");
-    assert!(!f.timings.iter().any(|t| t.name == "secondary/trace" || t.name.starts_with("secondary/layers")));
+    assert!(!f.timings.iter().any(|t| t.name == "secondary/trace" || t.name == "secondary/bvh/trace" || t.name.starts_with("secondary/layers")));
 }
 
 #[test]

@@ -15,7 +15,7 @@
 # Columns: primary rays = every primary/* pass (camera layers, N-buffers, the primary trace with
 # its marking); clustering = secondary/specular_* and secondary/classify_*; representation =
 # the clusters' layered images (secondary/layers/*, cluster_surface, cull_layers); secondary rays
-# = the clusters' ray batches (secondary/marked_pixels, spawn, trace, gather). Frame = wall clock of the frame.
+# = the clusters' ray batches (secondary/marked_pixels, spawn, trace, bvh/trace, gather). Frame = wall clock of the frame.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/dofray-target}"
@@ -47,7 +47,7 @@ for entry in "${scenes[@]}"; do
     primary=$(echo "$lay" | sum '^primary/')
     clustering=$(echo "$lay" | sum '^secondary/(specular|classify)')
     representation=$(echo "$lay" | sum '^secondary/(layers/|cluster_surface|cull_layers)')
-    secondary=$(echo "$lay" | sum '^secondary/(marked_pixels|spawn|trace|gather)$')
+    secondary=$(echo "$lay" | sum '^secondary/(marked_pixels|spawn|trace|bvh/trace|gather)$')
     frame=$(echo "$lay" | awk '/wall clock/ {printf "%.1f", $3 / 1000}')
     reference=$(echo "$ref" | awk '/wall clock/ {printf "%.1f", $3 / 1000}')
     peak=$(echo "$lay" | awk '/peak device memory/ {print $4}')

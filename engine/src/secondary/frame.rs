@@ -426,10 +426,11 @@ impl SecondaryPasses {
             rec.pass(strace::SPAWN_PASS, passes[1], &sets, &bp, Grid::Threads([pixels, 1, 1]));
             // As many workgroups as rays were queued (word 0 of the queue).
             crate::vk::indirect::record(&mut rec, &self.dispatch_args, args_set, 0, p.ray_capacity, 64, 0);
-            rec.pass(strace::TRACE_PASS, passes[2], &sets, &bp, Grid::Indirect(args.raw, 0));
+            let trace_name = if trace_variant.bvh_rays { strace::BVH_TRACE_PASS } else { strace::TRACE_PASS };
+            rec.pass(trace_name, passes[2], &sets, &bp, Grid::Indirect(args.raw, 0));
             if let Some((bvh_trace, outside_sets, outside_args_set)) = &outside {
                 crate::vk::indirect::record(&mut rec, &self.dispatch_args, *outside_args_set, 0, strace::outside_capacity(p.ray_capacity, variant.fresnel_paired), 64, 1);
-                rec.pass(strace::TRACE_PASS, bvh_trace, outside_sets, &bp, Grid::Indirect(args.raw, crate::vk::indirect::ENTRY_BYTES));
+                rec.pass(strace::BVH_TRACE_PASS, bvh_trace, outside_sets, &bp, Grid::Indirect(args.raw, crate::vk::indirect::ENTRY_BYTES));
             }
             rec.pass_without_barrier(strace::GATHER_PASS, passes[3], &sets, &bp, Grid::Threads([pixels, 1, 1]));
             let t = gpu.commands.submit_and_wait(rec)?;

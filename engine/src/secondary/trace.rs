@@ -80,6 +80,10 @@ pub const MARKED_PASS: &str = "secondary/marked_pixels";
 pub const SPAWN_PASS: &str = "secondary/spawn";
 /// Pass that walks the queued rays over the cluster's layered image.
 pub const TRACE_PASS: &str = "secondary/trace";
+/// `secondary/trace` built with `BVH_RAYS` (the same glsl/secondary/trace.comp), timed apart: a
+/// batch's rays against the scene's BVH, those of the clusters without images and those an
+/// image's batch lists (outside its frustum, and glass's reflected rays in the Fresnel mode).
+pub const BVH_TRACE_PASS: &str = "secondary/bvh/trace";
 /// Pass that adds each ray's weighted radiance into the accumulation, in sample order.
 pub const GATHER_PASS: &str = "secondary/gather";
 
