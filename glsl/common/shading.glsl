@@ -184,9 +184,9 @@ uint ray_count(SpecularRays r) { return FRESNEL_PIPELINE ? r.count : 1u; }
 // on lavapipe a second inlined copy of a tracing function costs more than the loop.
 vec3 ray_dir(SpecularRays r, uint i) { return i == 0u ? r.dir0 : r.dir1; }
 bool ray_through(SpecularRays r, uint i) { return i == 0u ? r.through0 : true; }
-// The direction whose cluster owns ray i: its own, or with FRESNEL_PAIRED the refracted ray's
-// for both rays of a refractor.
-vec3 owner_dir(SpecularRays r, uint i) { return FRESNEL_PAIRED && r.count > 1u ? r.dir1 : ray_dir(r, i); }
+// The direction whose cluster owns ray 0: its own, or with FRESNEL_PAIRED the refracted ray's,
+// which owns both rays of a refractor.
+vec3 owner_dir(SpecularRays r) { return FRESNEL_PAIRED && r.count > 1u ? r.dir1 : r.dir0; }
 // Whether ray i goes to the BVH with its refracted partner (FRESNEL_PAIRED: a refractor's
 // reflected ray).
 bool ray_to_bvh(SpecularRays r, uint i) { return FRESNEL_PAIRED && r.count > 1u && i == 0u; }

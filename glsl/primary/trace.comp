@@ -121,7 +121,7 @@ void main() {
         PrimaryHit h = trace_primary_sample(ps, s);
         SpecularRays r;
         if (MARKING && specular_hit(h, r)) {
-            mark_owner(bits, assign_cluster(h.surface.position, owner_dir(r, 0u)));
+            mark_owner(bits, assign_cluster(h.surface.position, owner_dir(r)));
             // FRESNEL_PIPELINE first: the test then folds away in pipelines without Fresnel glass;
             // with FRESNEL_PAIRED the refracted ray's cluster, just marked, owns both.
             if (FRESNEL_PIPELINE && !FRESNEL_PAIRED && r.count > 1u) mark_owner(bits, assign_cluster(h.surface.position, r.dir1));

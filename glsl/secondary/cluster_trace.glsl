@@ -122,15 +122,18 @@ layout(constant_id = 8) const bool MULTI_BOUNCE = false;
 // Whether the batch serves cluster c: `params.cluster` alone, or for the clusters whose rays are
 // traced against the BVH together (BVH_RAYS; engine/src/secondary/frame.rs and bounces.rs)
 // every cluster of the group.
+// Whether the batch is one of the BVH's group (`params.group` set), not one cluster image's.
+bool batch_of_group() { return params.group_lo != 0u || params.group_hi != 0u; }
+
 bool batch_serves(uint c) {
-    if (params.group_lo == 0u && params.group_hi == 0u) return c == params.cluster;
+    if (!batch_of_group()) return c == params.cluster;
     if (c >= 64u) return false;
     return ((c < 32u ? params.group_lo >> c : params.group_hi >> (c - 32u)) & 1u) != 0u;
 }
 
 // Whether output pixel `index` is marked for a cluster the batch serves.
 bool batch_marked(uint index) {
-    if (params.group_lo == 0u && params.group_hi == 0u) return marked_for(index, params.cluster);
+    if (!batch_of_group()) return marked_for(index, params.cluster);
     uint w = mark_words();
     uint m = marks[w * index] & params.group_lo;
     if (w > 1u) m |= marks[w * index + 1u] & params.group_hi;

@@ -51,13 +51,12 @@ void main() {
         // A batch of the BVH's (the group of clusters without images) queues every ray it owns;
         // a cluster image's lists a refractor's reflected ray that goes with its refracted one
         // (FRESNEL_PAIRED) for the BVH's trace of the batch instead (`outside_rays`).
-        bool bvh_batch = params.group_lo != 0u || params.group_hi != 0u;
         // Paired, one cluster owns the sample's rays: searched once, not once a ray.
-        uint owner = FRESNEL_PAIRED ? assign_cluster(h.surface.position, owner_dir(r, 0u)) : 0u;
+        uint owner = FRESNEL_PAIRED ? assign_cluster(h.surface.position, owner_dir(r)) : 0u;
         for (uint k = 0u; k < ray_count(r); ++k) {
             vec3 d = ray_dir(r, k);
             if (!batch_serves(FRESNEL_PAIRED ? owner : assign_cluster(h.surface.position, d))) continue;
-            bool to_bvh = ray_to_bvh(r, k) && !bvh_batch;
+            bool to_bvh = ray_to_bvh(r, k) && !batch_of_group();
             QueuedRay ray = QueuedRay(vec4(offset_origin(h.surface, ray_through(r, k)), uintBitsToFloat(ray_slot(i, s, k))), vec4(d, uintBitsToFloat(volume && ray_through(r, k) ? h.surface.material : NO_MEDIUM)), vec4(ray_weight(r, k, w), 0.0));
             uint q;
             RESERVE_OVER_SUBGROUP(queue_count, to_bvh ? 0u : 1u, q);
