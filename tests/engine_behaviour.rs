@@ -62,6 +62,7 @@ fn bad_settings_are_errors_and_the_engine_goes_on() {
         RenderSettings { height: 100_000, ..ok.clone() },
         RenderSettings { lens_samples: 0, ..ok.clone() },
         RenderSettings { rays_per_submission: 0, ..ok.clone() },
+        RenderSettings { layered: dofray_engine::LayeredSettings { unit_walk_cells: (1 << 16) + 1, ..Default::default() }, ..ok.clone() },
     ] {
         assert!(matches!(e.render(&scene.camera, &bad, None), Err(Error::Settings(_))), "{bad:?} was accepted");
     }

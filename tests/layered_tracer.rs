@@ -208,7 +208,9 @@ fn the_camera_pyramid_walk_finds_the_unit_walks_hits() {
     for name in ["thin_posts.toml", "teapot_mirror.toml", "water.toml"] {
         let scene = bundled(name);
         e.set_scene(&scene).unwrap();
-        let s = RenderSettings { pixel_filter: PixelFilter::Center, ..layered(96, 72, 9) };
+        // One kernel for every tile: by tile classes the short segments walk pixel by pixel.
+        let mut s = RenderSettings { pixel_filter: PixelFilter::Center, ..layered(96, 72, 9) };
+        s.layered.tile_classes = false;
         assert!(s.layered.hierarchical_walk, "the default");
         let mut unit = s.clone();
         unit.layered.hierarchical_walk = false;
@@ -282,10 +284,51 @@ fn tile_classes_leave_every_hit_and_mark_as_they_were() {
         if name == "teapot_mirror.toml" && radius.is_none() {
             assert!(2 * cs.plain_tiles > cs.classified_tiles, "teapot: only {} of {} tiles plain", cs.plain_tiles, cs.classified_tiles);
         }
-        assert_eq!(TraceStats { plain_tiles: 0, classified_tiles: 0, ..cs }, fs, "{name}: the lens rays' counters differ");
+        let hits = |t: &TraceStats| (t.exact_hits, t.depth_hits, t.misses);
+        assert_eq!(hits(&cs), hits(&fs), "{name}: the lens rays' hits differ");
         let marked = |fr: &Frame| fr.secondary.as_ref().unwrap().stats.marked_pixels.clone();
         assert_eq!(marked(&c), marked(&f), "{name}: different marks");
         assert_eq!(frame_bits(&c), frame_bits(&f), "{name}: the images differ");
+    }
+    assert_silent(&e);
+}
+
+#[test]
+fn tiles_walked_pixel_by_pixel_or_without_a_walk_keep_every_hit() {
+    // By tile classes the tiles whose lens rays' segments are short walk them pixel by pixel
+    // and those whose rays cannot meet a layer (the sky) take the environment without a walk:
+    // both the same hits and the same image as the one kernel's pyramid walk everywhere, with
+    // every surface diffuse (no specular code to leave out) and with the secondary stage on,
+    // here on the teapot (sky above), the thin posts (long segments before a wide aperture)
+    // and the dragon, and with the threshold at 0 (no tile pixel by pixel) and very long.
+    let mut e = engine();
+    for (name, all_diffuse) in [("teapot_mirror.toml", true), ("thin_posts.toml", true), ("dragon_mirror.toml", false)] {
+        let scene = bundled(name);
+        e.set_scene(&scene).unwrap();
+        let base = RenderSettings { all_diffuse, bounces: 1, ..layered(96, 72, 9) };
+        let one = RenderSettings { layered: LayeredSettings { tile_classes: false, ..base.layered.clone() }, ..base.clone() };
+        let o = e.render(&scene.camera, &one, None).unwrap();
+        let os = o.trace_stats.unwrap();
+        assert_eq!(os.classified_tiles, 0, "{name}: one kernel");
+        for cells in [LayeredSettings::default().unit_walk_cells, 0, 65_536] {
+            let s = RenderSettings { layered: LayeredSettings { unit_walk_cells: cells, ..base.layered.clone() }, ..base.clone() };
+            let c = e.render(&scene.camera, &s, None).unwrap();
+            let cs = c.trace_stats.unwrap();
+            eprintln!("{name} ({cells} cells): {} tiles, {} pixel by pixel, {} without a walk", cs.classified_tiles, cs.unit_walk_tiles, cs.miss_tiles);
+            assert_eq!(cs.classified_tiles, 12 * 9, "{name}: every tile classified");
+            assert!(cs.miss_tiles > 0 || name == "thin_posts.toml", "{name}: no tile of sky");
+            assert!(cs.miss_tiles < cs.classified_tiles, "{name}: every tile sky");
+            match cells {
+                0 => assert_eq!(cs.unit_walk_tiles, 0, "{name}: a tile pixel by pixel at 0"),
+                65_536 => assert_eq!(cs.unit_walk_tiles + cs.miss_tiles, cs.classified_tiles, "{name}: a tile over the pyramid"),
+                _ => assert!(cs.unit_walk_tiles > 0, "{name}: no tile pixel by pixel"),
+            }
+            if name == "thin_posts.toml" && cells != 65_536 {
+                assert!(cs.unit_walk_tiles + cs.miss_tiles < cs.classified_tiles, "thin posts: no tile over the pyramid");
+            }
+            assert_eq!((cs.exact_hits, cs.depth_hits, cs.misses), (os.exact_hits, os.depth_hits, os.misses), "{name} ({cells} cells): different hits");
+            assert_eq!(frame_bits(&c), frame_bits(&o), "{name} ({cells} cells): the images differ");
+        }
     }
     assert_silent(&e);
 }

@@ -367,15 +367,17 @@ impl Engine {
         if layered.is_some() {
             self.passes.tile_bounds.ensure(&self.ctx, variant)?;
         }
-        if classified(settings, variant) {
-            let listed = LensVariant { tile_list: true, ..variant };
-            self.passes.layered_trace.ensure(&self.ctx, listed)?;
-            self.passes.layered_trace.ensure(&self.ctx, listed.plain())?;
-            self.passes.specular_blocks.ensure(&self.ctx, variant)?;
+        if classified(settings) {
+            for v in primary::tile_classes::kernels(LensVariant { tile_list: true, ..variant }).0 {
+                self.passes.layered_trace.ensure(&self.ctx, v)?;
+            }
+            if variant.specular {
+                self.passes.specular_blocks.ensure(&self.ctx, variant)?;
+            }
             self.passes.tile_classes.ensure(&self.ctx, variant)?;
         }
-        let mut buffers = self.frame_buffers(settings, variant, layered.as_ref())?;
-        let (plain_tiles, classified_tiles) = self.primary_trace(settings, variant, &mut buffers, layered.as_ref(), progress, &mut timings)?.unwrap_or((0, 0));
+        let mut buffers = self.frame_buffers(settings, layered.as_ref())?;
+        let plan = self.primary_trace(settings, variant, &mut buffers, layered.as_ref(), progress, &mut timings)?;
         // The tiles' classes serve the primary trace alone: gone before the clusters come.
         if let Some(t) = buffers.layered.as_mut() {
             t.tile_classes = None;
@@ -395,7 +397,15 @@ impl Engine {
         let readback = self.resolve_and_read_back(settings, &buffers, &mut timings)?;
         let (pixels, nonfinite_samples) = decode_pixels(&readback);
         let trace_stats = buffers.layered.as_ref().map(|t| {
-            TraceStats { plain_tiles, classified_tiles, ..TraceStats::from_words(bytemuck::cast_slice(t.stats_readback.mapped().expect("readback is host-visible"))) }
+            let mut stats = TraceStats::from_words(bytemuck::cast_slice(t.stats_readback.mapped().expect("readback is host-visible")));
+            if let Some(p) = &plan {
+                use primary::tile_classes::{TILE_MISSES, TILE_SHORT, TILE_SPECULAR};
+                stats.classified_tiles = p.tiles;
+                stats.plain_tiles = p.tiles_with(TILE_SPECULAR, true);
+                stats.unit_walk_tiles = p.tiles_with(TILE_SHORT, false);
+                stats.miss_tiles = p.tiles_with(TILE_MISSES, false);
+            }
+            stats
         });
         let frame = Frame {
             width: settings.width,
@@ -460,7 +470,7 @@ impl Engine {
 
     /// The frame's own buffers: the accumulation, and with the layers the trace's counters
     /// (and the stand-in of set 2 when there is no secondary stage).
-    fn frame_buffers(&mut self, settings: &RenderSettings, variant: LensVariant, layered: Option<&LayeredFrame>) -> Result<FrameBuffers> {
+    fn frame_buffers(&mut self, settings: &RenderSettings, layered: Option<&LayeredFrame>) -> Result<FrameBuffers> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
         let pixels = settings.width as u64 * settings.height as u64;
         let accum_name = if layered.is_some() { "primary.accum" } else { "reference.accum" };
@@ -483,7 +493,7 @@ impl Engine {
                     }
                     Some(_) => (None, None),
                 };
-                let tile_classes = match classified(settings, variant) {
+                let tile_classes = match classified(settings) {
                     true => Some(primary::tile_classes::TileClassBuffers::new(&self.memory, settings.width, settings.height, (l.layers.width, l.layers.height))?),
                     false => None,
                 };
@@ -496,8 +506,8 @@ impl Engine {
     /// Primary trace: every lens sample of every pixel, through the reference tracer's BVH or
     /// against the camera's layered image (marking the clusters its specular hits reach), in
     /// submissions of bounded cost; by tile classes (`classified`), each submission runs its
-    /// band's tiles that cannot meet a mirror or glass with the plain kernel, the rest with the
-    /// full one, and then the tiles it ran with the plain kernel, of the frame's.
+    /// band's tiles with the kernels of their classes (`tile_classes::kernel_variant`), and then
+    /// the plan of the frame's tiles.
     fn primary_trace(
         &self,
         settings: &RenderSettings,
@@ -506,7 +516,7 @@ impl Engine {
         layered: Option<&LayeredFrame>,
         mut progress: Option<&mut (dyn FnMut(u64, u64) + '_)>,
         timings: &mut Vec<PassTiming>,
-    ) -> Result<Option<(u64, u64)>> {
+    ) -> Result<Option<TilePlan>> {
         let (w, h, n) = (settings.width, settings.height, settings.lens_samples);
         let pixels = w as u64 * h as u64;
         let scene = self.scene.as_ref().expect("checked by prepare_frame_params");
@@ -539,7 +549,7 @@ impl Engine {
         };
         let buffers = &*buffers;
         // The pipelines a submission dispatches, each with its sets: one, or by tile classes
-        // the full and the plain kernels over listed tiles.
+        // the one and then each class's kernel over listed tiles.
         let kernels: Vec<(&ComputePipeline, Vec<vk::DescriptorSet>)> = match layered {
             None => {
                 let pipeline = &self.passes.reference_trace;
@@ -548,8 +558,10 @@ impl Engine {
             }
             Some(l) => {
                 // The whole band's grid first (a band the list could not hold takes it too).
-                let listed = LensVariant { tile_list: true, ..variant };
-                let variants = if plan.is_some() { vec![variant, listed, listed.plain()] } else { vec![variant] };
+                let mut variants = vec![variant];
+                if plan.is_some() {
+                    variants.extend(primary::tile_classes::kernels(LensVariant { tile_list: true, ..variant }).0);
+                }
                 let mut kernels = Vec::new();
                 for v in variants {
                     let pipeline = self.passes.layered_trace.get(v).expect("ensured by render");
@@ -579,10 +591,10 @@ impl Engine {
                     rec.pass_without_barrier(pass, pipeline, sets, &l.trace_params(settings, (begin, end)), grid);
                 }
                 (Some(l), Some(band)) => {
-                    // The two kernels write the accumulation of different tiles: no barrier
+                    // The kernels write the accumulation of different tiles: no barrier
                     // between them.
                     let tile = primary::trace::LENS_TILE;
-                    for ((pipeline, sets), (offset, count)) in kernels[1..].iter().zip([band.full, band.plain]) {
+                    for ((pipeline, sets), &(offset, count)) in kernels[1..].iter().zip(&band.kernels) {
                         for (base, n) in primary::tile_classes::list_dispatches(offset, count) {
                             let grid = Grid::From { base, invocations: [n * tile, tile, 1] };
                             rec.pass_without_barrier(pass, pipeline, sets, &l.trace_params(settings, (begin, end)), grid);
@@ -595,7 +607,7 @@ impl Engine {
                 p(pixels * begin as u64 + w as u64 * sub.rows.1 as u64 * (end - begin) as u64, total_rays);
             }
         }
-        Ok(plan.map(|p| (p.plain_tiles, p.tiles)))
+        Ok(plan)
     }
 
     /// Sets 0 to 2 of `primary/trace` (`pipeline`, one of its variants) for a frame.
@@ -623,7 +635,7 @@ impl Engine {
     /// cleared, `primary/tile_bounds`); then the list of each band's tiles (`bands`, the
     /// submissions' rows) by the classes read back.
     fn classify_tiles(&self, settings: &RenderSettings, variant: LensVariant, buffers: &mut FrameBuffers, l: &LayeredFrame, bands: &[(u32, u32)], timings: &mut Vec<PassTiming>) -> Result<TilePlan> {
-        use primary::tile_classes::{block_grid, plan, tile_grid, BLOCKS_PASS, PASS};
+        use primary::tile_classes::{block_grid, kernels, plan, tile_grid, BLOCKS_PASS, PASS};
         let (tx, ty) = tile_grid(settings.width, settings.height);
         let tiles = (tx * ty) as usize;
         {
@@ -634,11 +646,14 @@ impl Engine {
             self.record_trace_prologue(&mut rec, settings, variant, buffers, Some(l))?;
             let params = l.trace_params(settings, (0, settings.lens_samples));
             let lens = lens_trace_bindings(buffers, l);
-            let blocks = self.passes.specular_blocks.get(variant).expect("ensured by render");
-            let scene_set = self.arena.bind(blocks, 0, &scene.buffers(settings.all_diffuse))?;
-            let set = self.arena.bind(blocks, 1, &[lens[0], lens[1], lens[2], lens[3], c.blocks.info()])?;
-            let (bx, by) = block_grid((l.layers.width, l.layers.height));
-            rec.pass(BLOCKS_PASS, blocks, &[scene_set, set], &params, Grid::Linear(bx as u64 * by as u64));
+            // Without specular materials no tile is specular: the blocks are not flagged (nor read).
+            if variant.specular {
+                let blocks = self.passes.specular_blocks.get(variant).expect("ensured by render");
+                let scene_set = self.arena.bind(blocks, 0, &scene.buffers(settings.all_diffuse))?;
+                let set = self.arena.bind(blocks, 1, &[lens[0], lens[1], lens[2], lens[3], c.blocks.info()])?;
+                let (bx, by) = block_grid((l.layers.width, l.layers.height));
+                rec.pass(BLOCKS_PASS, blocks, &[scene_set, set], &params, Grid::Linear(bx as u64 * by as u64));
+            }
             let classes = self.passes.tile_classes.get(variant).expect("ensured by render");
             let scene_set = self.arena.bind(classes, 0, &scene.buffers(settings.all_diffuse))?;
             let set = self.arena.bind(classes, 1, &[lens[0], lens[1], lens[2], lens[3], t.tile_bounds(l).info(), c.blocks.info(), c.classes.info()])?;
@@ -649,7 +664,8 @@ impl Engine {
         let c = buffers.layered.as_mut().and_then(|t| t.tile_classes.as_mut()).expect("allocated by tile classes");
         let classes: Vec<u32> = bytemuck::cast_slice(&c.classes.mapped().expect("host-visible")[..tiles * 4]).to_vec();
         let list: &mut [u32] = bytemuck::cast_slice_mut(&mut c.list.mapped_mut().expect("host-visible")[..tiles * 4]);
-        Ok(plan(&classes, tx, bands, list))
+        let (kernels, kernel_of) = kernels(LensVariant { tile_list: true, ..variant });
+        Ok(plan(&classes, tx, bands, list, &kernel_of, kernels.len()))
     }
 
     /// What the first submission of the trace records before its rays: the counters and the
@@ -732,11 +748,10 @@ fn lens_trace_bindings(buffers: &FrameBuffers, l: &LayeredFrame) -> [vk::Descrip
     [buffers.accum.info(), l.layers.layers_info(), l.layers.bounds_info(), t.stats.info()]
 }
 
-/// Whether a frame's primary trace runs by tile classes (`LayeredSettings::tile_classes`): with
-/// the secondary stage on (`variant.marking`), the only kernel that has specular code to leave
-/// out.
-fn classified(settings: &RenderSettings, variant: LensVariant) -> bool {
-    settings.tracer == Tracer::Layered && settings.layered.tile_classes && variant.marking
+/// Whether a frame's primary trace runs by tile classes (`LayeredSettings::tile_classes`): every
+/// layered frame, unless the settings turn them off.
+fn classified(settings: &RenderSettings) -> bool {
+    settings.tracer == Tracer::Layered && settings.layered.tile_classes
 }
 
 /// The guard band of the camera's layered image of an output `width` pixels wide: output pixel

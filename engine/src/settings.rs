@@ -91,12 +91,19 @@ pub struct LayeredSettings {
     /// way.
     #[serde(default = "default_true")]
     pub gap_pyramid: bool,
-    /// With the secondary stage on, the primary trace runs the screen tiles whose lens rays
-    /// cannot meet a mirror or a refractor (`primary/tile_classes`) with a kernel built without
-    /// the code of specular hits and of the marking; off, every tile with the full kernel. Same
-    /// hits and the same image either way.
+    /// The primary trace runs each screen tile with a kernel built for what its lens rays can
+    /// do (`primary/tile_classes`): without the code of specular hits and of the marking where
+    /// none can meet a mirror or a refractor, pixel by pixel where their segments are short
+    /// (`unit_walk_cells`), without a walk where none can meet a layer; off, every tile with
+    /// the frame's one kernel. Same hits and the same image either way.
     #[serde(default = "default_true")]
     pub tile_classes: bool,
+    /// With tile classes and the hierarchical walk, the screen tiles whose lens rays' segments
+    /// cross at most this many pixels walk them pixel by pixel: a smaller loop than the
+    /// pyramid's walk, which pays where segments are long. 0: every tile walks the pyramid.
+    /// Same hits either way.
+    #[serde(default = "default_unit_walk_cells")]
+    pub unit_walk_cells: u32,
     /// Shading once per layer texel (Lee et al.'s shaded layers): 0 shades every lens ray's
     /// hit; n > 0 shades each diffuse texel of the camera's layers once, as the mean over n x n
     /// points of its pixel, and the lens rays that meet it take that (diffuse shading does not
@@ -138,6 +145,10 @@ fn default_true() -> bool {
     true
 }
 
+fn default_unit_walk_cells() -> u32 {
+    8
+}
+
 fn default_nbuffer_levels() -> u32 {
     5
 }
@@ -167,6 +178,7 @@ impl Default for LayeredSettings {
             hierarchical_walk: true,
             gap_pyramid: true,
             tile_classes: true,
+            unit_walk_cells: default_unit_walk_cells(),
             shade_texels: 0,
         }
     }
@@ -488,6 +500,9 @@ impl RenderSettings {
         }
         if l.shade_texels > 8 {
             return Err(Error::Settings(format!("texel shading points {} a side must be at most 8 (0: off)", l.shade_texels)));
+        }
+        if l.unit_walk_cells > 1 << 16 {
+            return Err(Error::Settings(format!("unit walk cells {} must be at most {}", l.unit_walk_cells, 1 << 16)));
         }
         if l.nbuffer_levels > 16 {
             return Err(Error::Settings(format!("N-buffer levels {} must be at most 16 (0: all)", l.nbuffer_levels)));

@@ -84,6 +84,10 @@ layout(constant_id = 17) const bool CAMERA_GAP = false;
 // their own (`LayeredSettings::shade_texels`; the primary trace only): trace_lens_ray then
 // leaves their `surface` unset.
 layout(constant_id = 10) const bool SHADE_TEXELS = false;
+// The kernel of the screen tiles none of whose lens rays can meet a layer (no sector of the
+// tile has a depth bound: `TILE_MISSES`, primary/tile_classes.comp): built without the walk,
+// every ray takes the environment.
+layout(constant_id = 20) const bool CAMERA_MISSES = false;
 
 layout(push_constant) uniform LayeredTraceParams {
     uint sample_begin;
@@ -480,6 +484,10 @@ PrimaryHit trace_lens_ray(vec2 lens, vec2 image_point, vec2 z_range) {
     result.hit = false;
     Ray ray = thin_lens_ray(lens, image_point);
     result.ray = ray;
+    if (CAMERA_MISSES) {
+        tally_3 += 1u;
+        return result;
+    }
     float focus = scene.cam_forward.w;
     // Unnormalised direction whose view-axis component is the focus distance: t * focus = depth.
     vec3 d_world = ray.dir * (focus / dot(ray.dir, scene.cam_forward.xyz));

@@ -139,11 +139,17 @@ struct RenderArgs {
     /// far sides of its widest depth gap (same image; for comparing the two).
     #[arg(long)]
     no_gap_pyramid: bool,
-    /// Layered tracer: every screen tile of the primary trace with the full kernel, instead of
-    /// the tiles whose lens rays cannot meet a mirror or glass with one built without that code
-    /// (same image; for comparing the two).
+    /// Layered tracer: every screen tile of the primary trace with the frame's one kernel,
+    /// instead of each with a kernel built for what its lens rays can do: without specular code
+    /// where none can meet a mirror or glass, pixel by pixel where their segments are short,
+    /// without a walk where none can meet a layer (same image; for comparing the two).
     #[arg(long)]
     no_tile_classes: bool,
+    /// Layered tracer, by tile classes: the screen tiles whose lens rays cross at most this
+    /// many pixels walk them pixel by pixel, the others over the depth pyramid (0: all over the
+    /// pyramid; same image).
+    #[arg(long, default_value_t = LayeredSettings::default().unit_walk_cells)]
+    unit_walk_cells: u32,
     /// Secondary stage: one depth pyramid per cluster image over all its texels, instead of the
     /// specular texels' apart (same image; for comparing the two).
     #[arg(long)]
@@ -312,6 +318,7 @@ fn render(args: RenderArgs) -> CliResult {
             hierarchical_walk: !args.unit_walk,
             gap_pyramid: !args.no_gap_pyramid,
             tile_classes: !args.no_tile_classes,
+            unit_walk_cells: args.unit_walk_cells,
             guard_band: args.guard_band,
             shade_texels: args.shade_texels,
             ..LayeredSettings::default()
@@ -475,7 +482,10 @@ fn render(args: RenderArgs) -> CliResult {
             s.bound_reads
         );
         if s.classified_tiles > 0 {
-            println!("  tile classes: {} of {} screen tiles traced by the kernel without specular code", s.plain_tiles, s.classified_tiles);
+            println!(
+                "  tile classes: of {} screen tiles, {} traced by a kernel without specular code, {} pixel by pixel, {} without a walk (no ray can meet a layer)",
+                s.classified_tiles, s.plain_tiles, s.unit_walk_tiles, s.miss_tiles
+            );
         }
     }
     println!("wrote {} and {}", args.output.display(), png.display());

@@ -1,13 +1,14 @@
 //! Passes `primary/specular_blocks` and `primary/tile_classes` (glsl/primary/specular_blocks.comp,
-//! glsl/primary/tile_classes.comp): which 8x8 screen tiles have lens rays that may meet a
-//! mirror or a refractor. Place in the frame: with the secondary stage on, after
-//! `primary/tile_bounds` and before the first submission of `primary/trace`, in a submission of
-//! their own. The host reads the classes back and lists the tiles band by band (`plan`); each
-//! submission of the trace then runs the listed tiles that cannot meet one with a kernel built
-//! without the code of specular hits and of the marking (`LensVariant::plain`), the others
-//! with the full kernel (`LensVariant` with `tile_list`). On lavapipe a kernel pays for the
-//! code compiled into it whether a lane takes it or not; the classes are conservative, so the
-//! hits and the image are those of the full kernel everywhere.
+//! glsl/primary/tile_classes.comp): what the lens rays of each 8x8 screen tile can do (the
+//! `TILE_*` bits). Place in the frame: after `primary/tile_bounds` and before the first
+//! submission of `primary/trace`, in a submission of their own. The host reads the classes back
+//! and lists the tiles band by band and kernel by kernel (`plan`); each submission of the trace
+//! then runs each kernel over its listed tiles (`kernel_variant`): without the code of specular
+//! hits and of the marking where no ray can meet a mirror or a refractor, walking pixel by pixel
+//! where every ray's segment is short, with no walk at all where no ray can meet a layer. On
+//! lavapipe a kernel pays for the code compiled into it whether a lane takes it or not; the
+//! classes are conservative and both walks find the same hits, so the hits and the image are
+//! those of the full kernel everywhere.
 
 use crate::error::Result;
 use crate::primary::trace::{LayeredTraceParams, LensVariant, LENS_TILE};
@@ -22,6 +23,48 @@ pub const PASS: &str = "primary/tile_classes";
 /// Side of the layered image's blocks that `primary/specular_blocks` flags
 /// (`SPECULAR_BLOCK` in glsl/primary/tile_classes.glsl).
 pub const SPECULAR_BLOCK: u32 = 8;
+
+/// A lens ray of the tile may meet a mirror or a refractor (`TILE_SPECULAR` in
+/// glsl/primary/tile_classes.comp).
+pub const TILE_SPECULAR: u32 = 1;
+/// Every lens ray's segment crosses at most `LensVariant::unit_walk_cells` pixels: walked
+/// pixel by pixel (`TILE_SHORT`).
+pub const TILE_SHORT: u32 = 2;
+/// No lens ray of the tile can meet a layer: no lens sector has a depth bound (`TILE_MISSES`).
+pub const TILE_MISSES: u32 = 4;
+/// Class words take values below this.
+pub const CLASSES: usize = 8;
+
+/// The kernel that traces the tiles of `class` for a frame of `listed` (its variant with
+/// `tile_list`): `listed` where a ray may meet a mirror or a refractor, else `plain`; pixel by
+/// pixel for `TILE_SHORT`; without the walk for `TILE_MISSES`. Bits the frame's
+/// `primary/tile_classes` cannot set (specular ones without specular materials, short ones
+/// without `unit_walk_cells`) are ignored, so that no kernel is built for them.
+pub fn kernel_variant(listed: LensVariant, class: u32) -> LensVariant {
+    if class & TILE_MISSES != 0 {
+        return LensVariant { camera_misses: true, camera_hierarchical: false, ..listed.plain() };
+    }
+    let v = if class & TILE_SPECULAR != 0 && listed.specular { listed } else { listed.plain() };
+    match class & TILE_SHORT != 0 && listed.unit_walk_cells > 0 {
+        true => LensVariant { camera_hierarchical: false, ..v },
+        false => v,
+    }
+}
+
+/// The distinct kernels of a frame of `listed` (`kernel_variant` of every class) and, for each
+/// class, the index of its kernel among them.
+pub fn kernels(listed: LensVariant) -> (Vec<LensVariant>, [usize; CLASSES]) {
+    let mut out: Vec<LensVariant> = Vec::new();
+    let mut of = [0; CLASSES];
+    for (class, k) in of.iter_mut().enumerate() {
+        let v = kernel_variant(listed, class as u32);
+        *k = out.iter().position(|&o| o == v).unwrap_or_else(|| {
+            out.push(v);
+            out.len() - 1
+        });
+    }
+    (out, of)
+}
 
 /// `primary/specular_blocks` for `variant` (the trace's push constants and bindings 0 to 3).
 pub(crate) fn blocks_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
@@ -89,14 +132,12 @@ pub fn list_dispatches(first: u32, count: u32) -> Vec<([u32; 3], u32)> {
 }
 
 /// The listed tiles of one band of the trace's submissions: ranges (first, count) of the list.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct BandTiles {
     /// The band's rows of pixels, as the submissions give them.
     pub rows: (u32, u32),
-    /// Its tiles whose lens rays may meet a mirror or a refractor: the full kernel's.
-    pub full: (u32, u32),
-    /// The rest: the plain kernel's.
-    pub plain: (u32, u32),
+    /// Per kernel (`kernels`' order), its tiles of the band.
+    pub kernels: Vec<(u32, u32)>,
 }
 
 /// The list of tiles for the bands of a frame, and what it holds.
@@ -104,8 +145,8 @@ pub struct BandTiles {
 pub struct TilePlan {
     /// Each band's listed tiles, in the order first named.
     pub bands: Vec<BandTiles>,
-    /// Tiles listed for the plain kernel, over the frame's tiles.
-    pub plain_tiles: u64,
+    /// Listed tiles of each class, over the frame's tiles.
+    pub class_tiles: [u64; CLASSES],
     /// The frame's tiles.
     pub tiles: u64,
 }
@@ -115,37 +156,51 @@ impl TilePlan {
     pub fn band(&self, rows: (u32, u32)) -> Option<&BandTiles> {
         self.bands.iter().find(|b| b.rows == rows)
     }
+
+    /// Listed tiles whose classes have every bit of `bits` (and, with `without`, none of it).
+    pub fn tiles_with(&self, bits: u32, without: bool) -> u64 {
+        let has = |c: usize| match without {
+            false => c as u32 & bits == bits,
+            true => c as u32 & bits == 0,
+        };
+        (0..CLASSES).filter(|&c| has(c)).map(|c| self.class_tiles[c]).sum()
+    }
 }
 
 /// Lists the tiles of a frame `tiles_x` tiles across by their `classes` (row-major, one word a
 /// tile), for each band of pixel rows in `bands` (whole tile rows, as the trace's submissions
-/// make them; a band named twice is listed once): its tiles of class 1, then those of class 0,
-/// each row-major, into `list`. A band past what `list` can still hold (bands that overlap
-/// without being the same) is left out of the plan, and the trace dispatches its whole grid.
-pub fn plan(classes: &[u32], tiles_x: u32, bands: &[(u32, u32)], list: &mut [u32]) -> TilePlan {
+/// make them; a band named twice is listed once): its tiles of kernel 0, then those of kernel
+/// 1 and so on (`kernel_of` a class's kernel, of `kernels`), each row-major, into `list`. A
+/// band past what `list` can still hold (bands that overlap without being the same) is left
+/// out of the plan, and the trace dispatches its whole grid.
+pub fn plan(classes: &[u32], tiles_x: u32, bands: &[(u32, u32)], list: &mut [u32], kernel_of: &[usize; CLASSES], kernels: usize) -> TilePlan {
     let tiles_y = if tiles_x == 0 { 0 } else { classes.len() as u32 / tiles_x };
     let mut out = TilePlan { tiles: classes.len() as u64, ..Default::default() };
     let mut next = 0usize;
+    // A word past the classes (none is) takes the full kernel: a ray may meet anything.
+    let class_of = |t: usize| match classes[t] as usize {
+        c if c < CLASSES => c,
+        _ => TILE_SPECULAR as usize,
+    };
     for &rows in bands {
         let (r0, r1) = ((rows.0 / LENS_TILE).min(tiles_y), rows.1.div_ceil(LENS_TILE).min(tiles_y));
         let band_tiles = (r0 * tiles_x) as usize..(r1.max(r0) * tiles_x) as usize;
         if out.band(rows).is_some() || next + band_tiles.len() > list.len() {
             continue;
         }
-        let mut take = |class_one: bool| {
+        let mut ranges = Vec::with_capacity(kernels);
+        for k in 0..kernels {
             let first = next;
             for t in band_tiles.clone() {
-                if (classes[t] != 0) == class_one {
+                if kernel_of[class_of(t)] == k {
                     list[next] = t as u32;
                     next += 1;
+                    out.class_tiles[class_of(t)] += 1;
                 }
             }
-            (first as u32, (next - first) as u32)
-        };
-        let full = take(true);
-        let plain = take(false);
-        out.plain_tiles += plain.1 as u64;
-        out.bands.push(BandTiles { rows, full, plain });
+            ranges.push((first as u32, (next - first) as u32));
+        }
+        out.bands.push(BandTiles { rows, kernels: ranges });
     }
     out
 }
@@ -155,30 +210,84 @@ mod tests {
     use super::*;
 
     #[test]
-    fn each_band_lists_its_tiles_once_full_then_plain() {
-        // 3 x 3 tiles (24 x 24 pixels); bands of one and two tile rows, one named twice.
+    fn each_band_lists_its_tiles_once_kernel_by_kernel() {
+        // 3 x 3 tiles (24 x 24 pixels) of two kernels (class 1 the first's); bands of one and
+        // two tile rows, one named twice.
+        let mut of = [1; CLASSES];
+        of[1] = 0;
         let classes = [0, 1, 0, 1, 1, 0, 0, 0, 1];
         let mut list = [u32::MAX; 9];
-        let p = plan(&classes, 3, &[(0, 8), (8, 24), (0, 8)], &mut list);
+        let p = plan(&classes, 3, &[(0, 8), (8, 24), (0, 8)], &mut list, &of, 2);
         assert_eq!(p.bands.len(), 2);
-        assert_eq!(p.bands[0], BandTiles { rows: (0, 8), full: (0, 1), plain: (1, 2) });
-        assert_eq!(p.bands[1], BandTiles { rows: (8, 24), full: (3, 3), plain: (6, 3) });
+        assert_eq!(p.bands[0], BandTiles { rows: (0, 8), kernels: vec![(0, 1), (1, 2)] });
+        assert_eq!(p.bands[1], BandTiles { rows: (8, 24), kernels: vec![(3, 3), (6, 3)] });
         assert_eq!(list, [1, 0, 2, 3, 4, 8, 5, 6, 7]);
-        assert_eq!((p.plain_tiles, p.tiles), (5, 9));
+        assert_eq!((p.class_tiles[0], p.class_tiles[1], p.tiles), (5, 4, 9));
+        assert_eq!((p.tiles_with(TILE_SPECULAR, true), p.tiles_with(TILE_SPECULAR, false)), (5, 4));
         // A band whose last row of pixels ends inside a tile row takes that tile row.
-        let p = plan(&classes, 3, &[(0, 20)], &mut list);
-        assert_eq!(p.bands[0], BandTiles { rows: (0, 20), full: (0, 4), plain: (4, 5) });
+        let p = plan(&classes, 3, &[(0, 20)], &mut list, &of, 2);
+        assert_eq!(p.bands[0], BandTiles { rows: (0, 20), kernels: vec![(0, 4), (4, 5)] });
         // Bands that overlap: the one the list cannot hold too is left to the whole grid.
-        let p = plan(&classes, 3, &[(0, 16), (8, 24)], &mut list);
+        let p = plan(&classes, 3, &[(0, 16), (8, 24)], &mut list, &of, 2);
         assert_eq!(p.bands.len(), 1);
         assert!(p.band((8, 24)).is_none());
-        assert_eq!(p.plain_tiles, 3);
+        assert_eq!(p.tiles_with(TILE_SPECULAR, true), 3);
+        // Three kernels, a word out of range taking the full one's.
+        let of = [2, 0, 1, 0, 2, 2, 2, 2];
+        let p = plan(&[4, 9, 2, 0], 2, &[(0, 16)], &mut list, &of, 3);
+        assert_eq!(p.bands[0].kernels, vec![(0, 1), (1, 1), (2, 2)]);
+        assert_eq!(&list[..4], &[1, 2, 0, 3]);
+    }
+
+    #[test]
+    fn each_class_gets_the_kernel_built_for_it() {
+        let scene_variant = |specular: bool, cells: u32| LensVariant {
+            fresnel: false,
+            environment: 1,
+            hit_test: crate::settings::HitTest::Exact,
+            marking: specular,
+            hierarchical: true,
+            sectors: 4,
+            camera_pyramid: true,
+            camera_hierarchical: true,
+            camera_gap: true,
+            multi_bounce: false,
+            thin: false,
+            shade_texels: false,
+            cluster_pow2: true,
+            polyhedron: 0,
+            bvh_rays: false,
+            specular,
+            textured: false,
+            lights: 1,
+            tile_list: true,
+            fresnel_paired: false,
+            camera_misses: false,
+            unit_walk_cells: cells,
+        };
+        let full = scene_variant(true, 8);
+        let (k, of) = kernels(full);
+        // Full and plain, each by the pyramid and pixel by pixel, and the misses'.
+        assert_eq!(k.len(), 5);
+        assert_eq!(k[of[TILE_SPECULAR as usize]], full);
+        assert_eq!(k[of[0]], full.plain());
+        assert_eq!(k[of[(TILE_SPECULAR | TILE_SHORT) as usize]], LensVariant { camera_hierarchical: false, ..full });
+        let misses = k[of[TILE_MISSES as usize]];
+        assert!(misses.camera_misses && !misses.marking && !misses.specular);
+        // Without specular materials or the unit walk, the bits that cannot be set build nothing.
+        assert_eq!(kernels(scene_variant(false, 8)).0.len(), 3);
+        assert_eq!(kernels(scene_variant(false, 0)).0.len(), 2);
+        assert_eq!(kernels(scene_variant(true, 0)).0.len(), 3);
     }
 
     #[test]
     fn the_shaders_agree_on_the_block_and_the_list_row() {
         let src = crate::vk::shaders::SourceTree::Embedded.read("primary/tile_classes.glsl").unwrap();
         assert!(src.contains(&format!("#define SPECULAR_BLOCK {SPECULAR_BLOCK}u")));
+        let src = crate::vk::shaders::SourceTree::Embedded.read("primary/tile_classes.comp").unwrap();
+        for (name, bit) in [("TILE_SPECULAR", TILE_SPECULAR), ("TILE_SHORT", TILE_SHORT), ("TILE_MISSES", TILE_MISSES)] {
+            assert!(src.contains(&format!("#define {name} {bit}u")), "{name}");
+        }
         let src = crate::vk::shaders::SourceTree::Embedded.read("primary/trace.comp").unwrap();
         assert!(src.contains(&format!("#define TILE_LIST_ROW {TILE_LIST_ROW}u")));
     }

@@ -106,9 +106,15 @@ pub struct TraceStats {
     pub triangle_tests: u64,
     /// N-buffer texels read (by the tiles' footprint bounds).
     pub bound_reads: u64,
-    /// Screen tiles the trace ran with the plain kernel, by tile classes
+    /// Screen tiles the trace ran with a kernel without specular code, by tile classes
     /// (`LayeredSettings::tile_classes`), of `classified_tiles`.
     pub plain_tiles: u64,
+    /// Of those classified, the tiles whose lens rays walked pixel by pixel
+    /// (`LayeredSettings::unit_walk_cells`).
+    pub unit_walk_tiles: u64,
+    /// Of those classified, the tiles none of whose lens rays can meet a layer, traced
+    /// without the walk.
+    pub miss_tiles: u64,
     /// Screen tiles classified: the frame's, or 0 when the trace did not run by tile classes.
     pub classified_tiles: u64,
 }
@@ -126,14 +132,17 @@ impl TraceStats {
             triangle_tests: w[6] as u64,
             bound_reads: w[7] as u64,
             plain_tiles: 0,
+            unit_walk_tiles: 0,
+            miss_tiles: 0,
             classified_tiles: 0,
         }
     }
 }
 
 /// What a lens-ray pipeline (`primary/trace`, `secondary/trace`) is specialized for: the
-/// specialization constants 0 to 19 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
-/// glsl/primary/trace.comp, glsl/secondary/cluster_trace.glsl and glsl/common/clusters.glsl. Each frame uses the variant of its settings and scene, whose
+/// specialization constants 0 to 21 of glsl/common/shading.glsl, glsl/primary/lens_trace.glsl,
+/// glsl/primary/trace.comp, glsl/primary/tile_classes.comp, glsl/secondary/cluster_trace.glsl
+/// and glsl/common/clusters.glsl. Each frame uses the variant of its settings and scene, whose
 /// kernel carries no code for the others.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LensVariant {
@@ -190,6 +199,13 @@ pub struct LensVariant {
     /// In the Fresnel mode, a refractor's reflected ray goes with its refracted one's batch,
     /// against the BVH (`FRESNEL_PAIRED`; `FresnelReflections::Bvh`).
     pub fresnel_paired: bool,
+    /// The kernel of the screen tiles whose lens rays cannot meet a layer
+    /// (`CAMERA_MISSES`; `primary/tile_classes`): built without the walk.
+    pub camera_misses: bool,
+    /// The longest segment, in pixels crossed, that `primary/tile_classes` gives to the
+    /// pixel-by-pixel walk (`UNIT_WALK_CELLS`; `LayeredSettings::unit_walk_cells`, 0 where the
+    /// lens rays walk pixel by pixel anyway).
+    pub unit_walk_cells: u32,
 }
 
 impl LensVariant {
@@ -216,6 +232,14 @@ impl LensVariant {
             lights: scene.base_params.counts[0],
             tile_list: false,
             fresnel_paired: settings.fresnel_paired(),
+            camera_misses: false,
+            unit_walk_cells: match settings.layered.depth_bounds == crate::primary::DepthBounds::Pyramid
+                && settings.layered.hierarchical_walk
+                && settings.layered.hit_test != HitTest::Neighbours
+            {
+                true => settings.layered.unit_walk_cells,
+                false => 0,
+            },
         }
     }
 
@@ -226,14 +250,14 @@ impl LensVariant {
         LensVariant { marking: false, specular: false, ..*self }
     }
 
-    /// The values of constant_id 0 to 19.
-    pub fn constants(&self) -> [u32; 20] {
+    /// The values of constant_id 0 to 21.
+    pub fn constants(&self) -> [u32; 22] {
         let hit = match self.hit_test {
             HitTest::Depth => 0,
             HitTest::Exact => 1,
             HitTest::Neighbours => 2,
         };
-        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron, self.bvh_rays as u32, self.specular as u32, self.textured as u32, self.lights, self.camera_gap as u32, self.tile_list as u32, self.fresnel_paired as u32]
+        [self.fresnel as u32, self.environment, hit, self.marking as u32, self.hierarchical as u32, self.sectors, self.camera_pyramid as u32, self.camera_hierarchical as u32, self.multi_bounce as u32, self.thin as u32, self.shade_texels as u32, self.cluster_pow2 as u32, self.polyhedron, self.bvh_rays as u32, self.specular as u32, self.textured as u32, self.lights, self.camera_gap as u32, self.tile_list as u32, self.fresnel_paired as u32, self.camera_misses as u32, self.unit_walk_cells]
     }
 }
 
