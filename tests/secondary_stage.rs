@@ -276,6 +276,15 @@ fn fresnel_reflections_go_with_their_refracted_rays_to_the_bvh() {
     let b = e.render_scene(&scene, &small).unwrap();
     assert_silent(&e);
     assert!(frame_bits(&b) == frame_bits(&l), "the batch size changed the image: {:.2} dB", psnr(&b, &l));
+    // Every cluster without an image (the BVH's group, whose batches queue both rays of a
+    // sample): every ray traced against the BVH, as close to the reference.
+    let group = RenderSettings { secondary: SecondarySettings { image_ray_ratio: 1e6, ..paired.secondary.clone() }, ..paired.clone() };
+    let g = e.render_scene(&scene, &group).unwrap();
+    assert_silent(&e);
+    let sec_g = g.secondary.as_ref().expect("clusters");
+    assert_eq!((sec_g.stats.rays, sec_g.stats.bvh_rays), (sec.stats.rays, sec.stats.rays), "{:?}", sec_g.stats);
+    let p_g = psnr(&g, &r);
+    assert!(p_g > p - 0.3, "PSNR {p_g:.2} dB with every ray on the BVH against {p:.2}");
 }
 
 #[test]

@@ -19,6 +19,13 @@ layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 #include "secondary/cluster_trace.glsl"
 
+// Ray k of a specular hit as the batch's passes take it: origin and result slot, direction and
+// medium, weight.
+QueuedRay spawned_ray(PrimaryHit h, SpecularRays r, uint k, vec3 w, bool volume, uint slot) {
+    bool through = ray_through(r, k);
+    return QueuedRay(vec4(offset_origin(h.surface, through), uintBitsToFloat(slot)), vec4(ray_dir(r, k), uintBitsToFloat(volume && through ? h.surface.material : NO_MEDIUM)), vec4(ray_weight(r, k, w), 0.0));
+}
+
 void main() {
     uint i = params.marked_begin + gl_GlobalInvocationID.x;
     if (i >= min(params.marked_end, marked_pixels[0])) return;
@@ -48,24 +55,33 @@ void main() {
         // A refracted ray entering a volume refractor travels in its medium (trace.comp weights
         // it by the transmittance).
         bool volume = m.kind == MATERIAL_REFRACTOR && (m.flags & MATERIAL_FLAG_THIN) == 0u && h.surface.front;
-        // A batch of the BVH's (the group of clusters without images) queues every ray it owns;
-        // a cluster image's lists a refractor's reflected ray that goes with its refracted one
-        // (FRESNEL_PAIRED) for the BVH's trace of the batch instead (`outside_rays`).
-        // Paired, one cluster owns the sample's rays: searched once, not once a ray.
-        uint owner = FRESNEL_PAIRED ? assign_cluster(h.surface.position, owner_dir(r)) : 0u;
+        if (FRESNEL_PAIRED) {
+            // One cluster owns the sample's rays, searched once. The ray it queues is a pair's
+            // refracted one (or the one ray); a pair's reflected ray goes with it: listed for the
+            // BVH's trace of the batch (`outside_rays`), or queued after it in a batch of the BVH's
+            // group (the clusters without images), which traces its queue against the BVH. Written
+            // out for the two rays, not as a loop over them, so that each list is reserved once.
+            if (!batch_serves(assign_cluster(h.surface.position, owner_dir(r)))) continue;
+            bool pair = ray_count(r) > 1u, group = batch_of_group();
+            uint ka = pair ? 1u : 0u;
+            QueuedRay a = spawned_ray(h, r, ka, w, volume, ray_slot(i, s, ka));
+            QueuedRay b = spawned_ray(h, r, 0u, w, volume, ray_slot(i, s, 0u));
+            uint q, o;
+            RESERVE_OVER_SUBGROUP(queue_count, pair && group ? 2u : 1u, q);
+            if (q < params.ray_capacity) queue[q] = a;
+            if (pair && group && q + 1u < params.ray_capacity) queue[q + 1u] = b;
+            RESERVE_OVER_SUBGROUP(outside_count, pair && !group ? 1u : 0u, o);
+            if (pair && !group && o < OUTSIDE_CAPACITY) outside_rays[o] = b;
+            continue;
+        }
+        // Each ray to the cluster of its own direction: the batch queues those it serves (a
+        // batch of the BVH's group, every ray of the group's clusters).
         for (uint k = 0u; k < ray_count(r); ++k) {
             vec3 d = ray_dir(r, k);
-            if (!batch_serves(FRESNEL_PAIRED ? owner : assign_cluster(h.surface.position, d))) continue;
-            bool to_bvh = ray_to_bvh(r, k) && !batch_of_group();
-            QueuedRay ray = QueuedRay(vec4(offset_origin(h.surface, ray_through(r, k)), uintBitsToFloat(ray_slot(i, s, k))), vec4(d, uintBitsToFloat(volume && ray_through(r, k) ? h.surface.material : NO_MEDIUM)), vec4(ray_weight(r, k, w), 0.0));
+            if (!batch_serves(assign_cluster(h.surface.position, d))) continue;
             uint q;
-            RESERVE_OVER_SUBGROUP(queue_count, to_bvh ? 0u : 1u, q);
-            if (!to_bvh && q < params.ray_capacity) queue[q] = ray;
-            if (FRESNEL_PAIRED) {
-                uint b;
-                RESERVE_OVER_SUBGROUP(outside_count, to_bvh ? 1u : 0u, b);
-                if (to_bvh && b < OUTSIDE_CAPACITY) outside_rays[b] = ray;
-            }
+            RESERVE_OVER_SUBGROUP(queue_count, 1u, q);
+            if (q < params.ray_capacity) queue[q] = spawned_ray(h, r, k, w, volume, ray_slot(i, s, k));
         }
     }
     flush_lens_tallies();
