@@ -300,12 +300,15 @@ fn tiles_walked_pixel_by_pixel_or_without_a_walk_keep_every_hit() {
     // both the same hits and the same image as the one kernel's pyramid walk everywhere, with
     // every surface diffuse (no specular code to leave out) and with the secondary stage on,
     // here on the teapot (sky above), the thin posts (long segments before a wide aperture)
-    // and the dragon, and with the threshold at 0 (no tile pixel by pixel) and very long.
+    // and the dragon, and with the threshold at 0 (no tile pixel by pixel) and very long; and
+    // on the teapot with its mirror but the secondary stage off, whose specular tiles' kernel
+    // takes the environment in the mirror's direction (no marking to leave out).
     let mut e = engine();
-    for (name, all_diffuse) in [("teapot_mirror.toml", true), ("thin_posts.toml", true), ("dragon_mirror.toml", false)] {
+    for (name, all_diffuse, secondary) in [("teapot_mirror.toml", true, true), ("thin_posts.toml", true, true), ("dragon_mirror.toml", false, true), ("teapot_mirror.toml", false, false)] {
         let scene = bundled(name);
         e.set_scene(&scene).unwrap();
-        let base = RenderSettings { all_diffuse, bounces: 1, ..layered(96, 72, 9) };
+        let mut base = RenderSettings { all_diffuse, bounces: 1, ..layered(96, 72, 9) };
+        base.secondary.enabled = secondary;
         let one = RenderSettings { layered: LayeredSettings { tile_classes: false, ..base.layered.clone() }, ..base.clone() };
         let o = e.render(&scene.camera, &one, None).unwrap();
         let os = o.trace_stats.unwrap();
@@ -316,6 +319,9 @@ fn tiles_walked_pixel_by_pixel_or_without_a_walk_keep_every_hit() {
             let cs = c.trace_stats.unwrap();
             eprintln!("{name} ({cells} cells): {} tiles, {} pixel by pixel, {} without a walk", cs.classified_tiles, cs.unit_walk_tiles, cs.miss_tiles);
             assert_eq!(cs.classified_tiles, 12 * 9, "{name}: every tile classified");
+            if !all_diffuse {
+                assert!(cs.plain_tiles < cs.classified_tiles, "{name}: no tile sees the mirror");
+            }
             assert!(cs.miss_tiles > 0 || name == "thin_posts.toml", "{name}: no tile of sky");
             assert!(cs.miss_tiles < cs.classified_tiles, "{name}: every tile sky");
             match cells {
