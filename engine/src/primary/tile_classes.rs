@@ -174,7 +174,7 @@ impl TilePlan {
 /// band past what `list` can still hold (bands that overlap without being the same) is left
 /// out of the plan, and the trace dispatches its whole grid.
 pub fn plan(classes: &[u32], tiles_x: u32, bands: &[(u32, u32)], list: &mut [u32], kernel_of: &[usize; CLASSES], kernels: usize) -> TilePlan {
-    let tiles_y = if tiles_x == 0 { 0 } else { classes.len() as u32 / tiles_x };
+    let tiles_y = (classes.len() as u32).checked_div(tiles_x).unwrap_or(0);
     let mut out = TilePlan { tiles: classes.len() as u64, ..Default::default() };
     let mut next = 0usize;
     // A word past the classes (none is) takes the full kernel: a ray may meet anything.
