@@ -158,7 +158,7 @@ float fresnel_thin(float cos_i, float ior) {
 layout(constant_id = 0) const bool FRESNEL_PIPELINE = true;
 // In the Fresnel mode, a refractor's reflected ray goes with its refracted one
 // (`FresnelReflections::Bvh`, FLAG_FRESNEL_PAIRED): the refracted ray's cluster owns both
-// (`owner_dir`), and its batches trace the reflected one against the BVH (`ray_to_bvh`). The
+// (`owner_dir`), and its batches trace the reflected one against the BVH (secondary/spawn). The
 // lens-ray pipelines are built with it; other passes read the flag.
 layout(constant_id = 19) const bool FRESNEL_PAIRED = false;
 
@@ -187,9 +187,6 @@ bool ray_through(SpecularRays r, uint i) { return i == 0u ? r.through0 : true; }
 // The direction whose cluster owns ray 0: its own, or with FRESNEL_PAIRED the refracted ray's,
 // which owns both rays of a refractor.
 vec3 owner_dir(SpecularRays r) { return FRESNEL_PAIRED && r.count > 1u ? r.dir1 : r.dir0; }
-// Whether ray i goes to the BVH with its refracted partner (FRESNEL_PAIRED: a refractor's
-// reflected ray).
-bool ray_to_bvh(SpecularRays r, uint i) { return FRESNEL_PAIRED && r.count > 1u && i == 0u; }
 // `w`: specular_weight of the surface.
 vec3 ray_weight(SpecularRays r, uint i, vec3 w) {
     if (r.count < 2u) return w;

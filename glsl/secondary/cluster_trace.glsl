@@ -119,12 +119,12 @@ layout(std430, set = 2, binding = 10) buffer DeepAccum { uint64_t deep_accum[]; 
 layout(std430, set = 2, binding = 11) readonly buffer BouncePoints { vec4 bounce_points[]; };
 layout(constant_id = 8) const bool MULTI_BOUNCE = false;
 
-// Whether the batch serves cluster c: `params.cluster` alone, or for the clusters whose rays are
-// traced against the BVH together (BVH_RAYS; engine/src/secondary/frame.rs and bounces.rs)
-// every cluster of the group.
 // Whether the batch is one of the BVH's group (`params.group` set), not one cluster image's.
 bool batch_of_group() { return params.group_lo != 0u || params.group_hi != 0u; }
 
+// Whether the batch serves cluster c: `params.cluster` alone, or for the clusters whose rays are
+// traced against the BVH together (BVH_RAYS; engine/src/secondary/frame.rs and bounces.rs)
+// every cluster of the group.
 bool batch_serves(uint c) {
     if (!batch_of_group()) return c == params.cluster;
     if (c >= 64u) return false;

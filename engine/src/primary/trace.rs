@@ -211,7 +211,7 @@ pub struct LensVariant {
 impl LensVariant {
     /// The variant a frame of `settings` over `scene` runs, with marking as given.
     pub fn new(settings: &crate::settings::RenderSettings, scene: &crate::gpu_scene::GpuScene, marking: bool) -> Self {
-        LensVariant {
+        let mut v = LensVariant {
             fresnel: settings.glass == crate::settings::Glass::Fresnel,
             environment: scene.base_params.env_info[0],
             hit_test: settings.layered.hit_test,
@@ -233,14 +233,14 @@ impl LensVariant {
             tile_list: false,
             fresnel_paired: settings.fresnel_paired(),
             camera_misses: false,
-            unit_walk_cells: match settings.layered.depth_bounds == crate::primary::DepthBounds::Pyramid
-                && settings.layered.hierarchical_walk
-                && settings.layered.hit_test != HitTest::Neighbours
-            {
-                true => settings.layered.unit_walk_cells,
-                false => 0,
-            },
+            unit_walk_cells: 0,
+        };
+        // Only where the lens rays walk the pyramid (trace_lens_ray's own test) is there a
+        // pixel walk to choose instead.
+        if v.camera_pyramid && v.camera_hierarchical && v.hit_test != HitTest::Neighbours {
+            v.unit_walk_cells = settings.layered.unit_walk_cells;
         }
+        v
     }
 
     /// The variant for the screen tiles whose lens rays cannot meet a mirror or a refractor
