@@ -414,7 +414,7 @@ fn shading_once_per_texel_is_each_rays_shading_under_a_pinhole_and_close_with_a_
     let same = per_texel.pixels.iter().zip(&per_ray.pixels).filter(|(a, b)| close(a, b)).count();
     assert!(same as f64 > 0.99 * per_ray.pixels.len() as f64, "{same} of {} pixels shaded per texel equal the per-ray shading", per_ray.pixels.len());
     // A lens, a box filter: the texel's shading averages its pixel where each ray saw its own
-    // point; against the reference it loses a little (README, "Figures").
+    // point; against the reference it loses a little (engine/PERFORMANCE.md, "Shading once per layer texel").
     let scene = bundled("teapot_mirror.toml").all_diffuse();
     let s = layered(96, 72, 9);
     let r = e.render(&scene.camera, &RenderSettings { tracer: Tracer::Reference, bounces: 1, ..s.clone() }, None).unwrap();

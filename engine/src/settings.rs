@@ -107,7 +107,7 @@ pub struct LayeredSettings {
     /// Shading once per layer texel (Lee et al.'s shaded layers): 0 shades every lens ray's
     /// hit; n > 0 shades each diffuse texel of the camera's layers once, as the mean over n x n
     /// points of its pixel, and the lens rays that meet it take that (diffuse shading does not
-    /// depend on the view). Faster, with an error measured in the README (texture detail
+    /// depend on the view). Faster, with an error measured in engine/PERFORMANCE.md (texture detail
     /// below a pixel is averaged over the texel's pixel rather than where each ray lands).
     #[serde(default)]
     pub shade_texels: u32,
