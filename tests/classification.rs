@@ -105,6 +105,8 @@ fn check(r: &Run) {
     let poly = Polyhedron::from_code(r.header.polyhedron);
     let mut members = vec![0u32; r.clusters.len()];
     let mut kinds = vec![0u32; r.clusters.len()];
+    // The members' sums, in double precision: their mean position and direction sum.
+    let mut sums = vec![(glam::DVec3::ZERO, glam::DVec3::ZERO); r.clusters.len()];
     for p in r.pixels.iter().filter(|p| p.valid()) {
         let (pos, d) = (p.position(), p.direction());
         assert!(pos.is_finite() && d.is_finite(), "{p:?}");
@@ -118,6 +120,8 @@ fn check(r: &Run) {
         }
         members[c as usize] += 1;
         kinds[c as usize] |= p.kind();
+        sums[c as usize].0 += pos.as_dvec3();
+        sums[c as usize].1 += d.as_dvec3();
         // Inside the frustum, beyond the near plane, inside the cone of directions.
         let (x, y, z) = k.project(pos);
         assert!(x.abs() <= 1.0 + 1e-4 && y.abs() <= 1.0 + 1e-4, "member {pos:?} of cluster {c} projects to ({x}, {y}): outside {k:?}");
@@ -135,6 +139,18 @@ fn check(r: &Run) {
         assert!((k.forward.cross(k.up) - k.right).length() < 1e-5, "right = forward x up, as the camera's");
         assert!(k.near > 0.0, "cluster {i}: near plane {}", k.near);
         assert!(k.tan_half_fov > 0.0 && k.cos_max_angle <= 1.0 && k.cos_max_angle >= -1.0);
+        // The view axis is the members' mean direction through their mean position, from the
+        // GPU's fixed-point sums (reduced over subgroups before their atomics): the host's sums
+        // of the same members give the same axis to the fixed point's rounding.
+        let (p_sum, d_sum) = sums[i];
+        let mean = (p_sum / f64::from(members[i])).as_vec3();
+        if d_sum.length() > 1e-3 * f64::from(members[i]) {
+            let f = d_sum.normalize().as_vec3();
+            assert!((k.forward - f).length() < 1e-4, "cluster {i}: forward {} against the members' mean direction {f}", k.forward);
+        }
+        let q = mean - k.eye;
+        let off_axis = (q - q.dot(k.forward) * k.forward).length();
+        assert!(off_axis <= 1e-4 * q.length().max(mean.length()).max(1e-3), "cluster {i}: the members' mean {mean} lies {off_axis} off the axis from {} along {}", k.eye, k.forward);
     }
     if r.specular > 0 {
         assert!(!r.clusters.is_empty());
@@ -534,6 +550,38 @@ fn classification_is_deterministic() {
         a.clusters.iter().map(|k| k.members).collect::<Vec<_>>(),
         a.iterations
     );
+}
+
+#[test]
+fn without_lloyd_iterations_each_face_seeds_its_cluster_at_its_pixels_mean() {
+    // One cluster a face and no Lloyd iteration: a cluster's centre is its face's seed, the mean
+    // of the face's pixels (classify_init, from the face's count and fixed-point sums, which
+    // write_record reduces over subgroups before its atomics) with one coordinate, the axis of
+    // the face's widest extent (from its bounds), moved to the pixels' median along it.
+    let scene = bundled("teapot_mirror.toml");
+    let cs = ClusterSettings { polyhedron: Polyhedron::Dodecahedron, target_clusters: 12, max_per_face: 1, iterations: 0, ..Default::default() };
+    let r = classify(&scene, 80, 60, &cs);
+    let mut faces = std::collections::BTreeMap::<u32, (u32, glam::DVec3, Vec3, Vec3)>::new();
+    for p in r.pixels.iter().filter(|p| p.valid()) {
+        let e = faces.entry(p.face()).or_insert((0, glam::DVec3::ZERO, Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)));
+        e.0 += 1;
+        e.1 += p.position().as_dvec3();
+        e.2 = e.2.min(p.position());
+        e.3 = e.3.max(p.position());
+    }
+    assert!(faces.len() >= 3, "{} faces with pixels", faces.len());
+    assert_eq!(r.clusters.len(), faces.len(), "one cluster a face with pixels");
+    for k in &r.clusters {
+        let (n, sum, lo, hi) = faces[&k.face];
+        assert_eq!(k.members, n, "face {}: its cluster holds every pixel of the face", k.face);
+        let mean = (sum / f64::from(n)).as_vec3();
+        let scale = (hi - lo).max_element().max(1e-3);
+        let at_mean = (0..3).filter(|&a| (k.center[a] - mean[a]).abs() <= 1e-4 * scale).count();
+        assert!(at_mean >= 2, "face {}: centre {} against the pixels' mean {mean} ({n} pixels)", k.face, k.center);
+        for a in 0..3 {
+            assert!(k.center[a] >= lo[a] - 1e-4 * scale && k.center[a] <= hi[a] + 1e-4 * scale, "face {}: centre {} outside the pixels' bounds {lo} .. {hi}", k.face, k.center);
+        }
+    }
 }
 
 #[test]

@@ -13,6 +13,7 @@
 
 #include "common/scene.glsl"
 #include "common/layers.glsl"
+#include "common/subgroup.glsl"
 #define CLUSTERS_SET 1
 #define CLUSTERS_BINDING 3
 #define CLUSTERS_WRITABLE
@@ -186,6 +187,26 @@ float from_fixed_mean(uint64_t sum, uint count, uint a) {
 
 #define ADD_FIXED(field, v) atomicAdd(field, uint64_t(v))
 
+// The sum of a 64-bit value over the subgroup's active lanes, by 32-bit subgroup sums (64-bit
+// subgroup arithmetic is an optional device feature): the low word in two 16-bit halves, whose
+// sums cannot carry out of 32 bits for subgroups of up to 65536 lanes, the high word modulo
+// 2^32, all that a sum modulo 2^64 keeps of it. The same bits as the lanes' values added one by
+// one, in any order.
+uint64_t subgroup_add_u64(uint64_t x) {
+    uint lo = uint(x), hi = uint(x >> 32);
+    uint lo_low = subgroupAdd(lo & 0xffffu), lo_high = subgroupAdd(lo >> 16), high = subgroupAdd(hi);
+    return (uint64_t(high) << 32) + (uint64_t(lo_high) << 16) + uint64_t(lo_low);
+}
+
+// A record's polyhedron face and the bounds of all positions are updated once a subgroup, from
+// values reduced over its lanes, and the faces key by key: a subgroup's lanes hold one face or
+// a few of the twelve, which every record of the frame adds to, and lanes in lock step would
+// take turns at the same counters while a CPU device's cores contend for their cache lines. The
+// reductions are integer sums and maxima, so the results are the same bits. (The clusters'
+// sums in classify_assign stay one atomic a lane: a later bounce's queue mixes the rays of many
+// clusters in one subgroup, where reducing key by key measured slower than the lanes' own
+// atomics.)
+
 bool finite3(vec3 x) { return !any(isnan(x)) && !any(isinf(x)); }
 
 // Writes record `slot` (kind CLUSTER_REFLECT or CLUSTER_REFRACT; `valid` false for a record
@@ -200,18 +221,35 @@ void write_record(uint slot, vec3 position, uint pixel, vec3 d, uint kind, bool 
     points[slot] = r;
     if (!valid) return;
 
-    atomicAdd(work.valid, 1u);
-    atomicAdd(work.faces[face].count, 1u);
+    ADD_OVER_SUBGROUP(work.valid, 1u);
     for (uint a = 0u; a < 3u; ++a) {
-        ATOMIC_MAX_FLOAT(work.gmax_bits[a], position[a]);
-        ATOMIC_MIN_FLOAT(work.gmin_bits[a], position[a]);
+        uint hi = subgroupMax(float_order(position[a])), lo = subgroupMax(~float_order(position[a]));
+        if (subgroupElect()) {
+            atomicMax(work.gmax_bits[a], hi);
+            atomicMax(work.gmin_bits[a], lo);
+        }
     }
     FixedFrame frame = fixed_frame();
-    for (uint a = 0u; a < FEATURES; ++a) {
-        float x = a < 3u ? position[a] : d[a - 3u];
-        ADD_FIXED(work.faces[face].sum[a], to_fixed(frame, r, a));
-        ATOMIC_MAX_FLOAT(work.faces[face].max_bits[a], x);
-        ATOMIC_MIN_FLOAT(work.faces[face].min_bits[a], x);
+    for (;;) {
+        if (face != subgroupBroadcastFirst(face)) continue;
+        uint n = subgroupAdd(1u);
+        uint64_t sums[FEATURES];
+        uint hi[FEATURES], lo[FEATURES];
+        for (uint a = 0u; a < FEATURES; ++a) {
+            float x = a < 3u ? position[a] : d[a - 3u];
+            sums[a] = subgroup_add_u64(uint64_t(to_fixed(frame, r, a)));
+            hi[a] = subgroupMax(float_order(x));
+            lo[a] = subgroupMax(~float_order(x));
+        }
+        if (subgroupElect()) {
+            atomicAdd(work.faces[face].count, n);
+            for (uint a = 0u; a < FEATURES; ++a) {
+                atomicAdd(work.faces[face].sum[a], sums[a]);
+                atomicMax(work.faces[face].max_bits[a], hi[a]);
+                atomicMax(work.faces[face].min_bits[a], lo[a]);
+            }
+        }
+        break;
     }
 }
 

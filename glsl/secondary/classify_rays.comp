@@ -24,6 +24,6 @@ void main() {
     uint i = point_index();
     if (i >= params.point_count) return;
     QueuedRay r = rays[i];
-    atomicAdd(work.total, 1u);
+    ADD_OVER_SUBGROUP(work.total, 1u);
     write_record(i, r.origin_slot.xyz, i, r.dir.xyz, floatBitsToUint(r.weight.w) & STATE_KIND_MASK, true);
 }
