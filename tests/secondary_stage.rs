@@ -326,8 +326,9 @@ fn secondary_frames_do_not_depend_on_how_the_samples_are_split() {
 fn the_hierarchical_walk_finds_the_unit_walks_hits_on_the_bundled_scenes() {
     // Walking a cluster image over its depth pyramid skips only blocks whose conservative
     // range the ray's depth span misses: the pixels it tests are those of the unit walk where a
-    // hit can be, so both find the same hits. Each bundled scene with mirrors or glass, at a
-    // small size, both ways.
+    // hit can be, so both find the same hits; within a pixel it tests only the triangles of the
+    // texels whose own range (their extent) the span meets, where the unit walk tests every
+    // texel's. Each bundled scene with mirrors or glass, at a small size, both ways.
     let mut e = engine();
     for name in ["teapot_mirror.toml", "water.toml", "dragon_mirror.toml", "sphere_mirror.toml"] {
         let scene = dofray_engine::scene::file::load_scene(&repo_root().join("scenes").join(name)).unwrap();
@@ -339,16 +340,23 @@ fn the_hierarchical_walk_finds_the_unit_walks_hits_on_the_bundled_scenes() {
         let u = e.render(&scene.camera, &unit, None).unwrap();
         let (hs, us) = (&h.secondary.as_ref().unwrap().stats, &u.secondary.as_ref().unwrap().stats);
         eprintln!(
-            "{name}: {} rays, {} hits both ways; pixels tested {} hierarchical, {} unit; PSNR {:.1} dB",
+            "{name}: {} rays, {} hits both ways; pixels tested {} hierarchical, {} unit; texels read {}, triangles tested {} hierarchical; PSNR {:.1} dB",
             hs.rays,
             hs.hits,
             hs.pixel_tests,
             us.pixel_tests,
+            hs.texels_read,
+            hs.triangle_tests,
             psnr(&h, &u)
         );
         assert!(hs.rays > 0, "{name}: no secondary rays");
         assert_eq!((hs.rays, hs.hits, hs.misses), (us.rays, us.hits, us.misses), "{name}: the walks found different hits");
         assert!(hs.pixel_tests < us.pixel_tests, "{name}: the hierarchical walk tested {} pixels, the unit walk {}", hs.pixel_tests, us.pixel_tests);
+        if name == "dragon_mirror.toml" {
+            // The dragon's pixels hold many small triangles at close depths: most of the texels
+            // read are passed over by their extents (without them 0.9 of them are tested).
+            assert!(3 * hs.triangle_tests < hs.texels_read, "{name}: {} triangles tested of {} texels read", hs.triangle_tests, hs.texels_read);
+        }
         assert_eq!(frame_bits(&h), frame_bits(&u), "{name}: the two walks' images differ");
     }
     assert_silent(&e);

@@ -77,6 +77,19 @@ void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 
         g_beyond += 1u;
         return;
     }
+    // 1 / depth is affine across the screen: over the pixel grown by one pixel on each side
+    // (1.5 pixels from its centre) it moves by at most 1.5 slope.x, and on the triangle it
+    // stays within its vertices'. Rounded outward by 1e-5 of the depth.
+    float z_lo = depth, z_hi = depth;
+    if (PEEL_RANGES) {
+        float iz = 1.0 / depth;
+        float iz_lo = max(iz - 1.5 * slope.x, slope.y);
+        float iz_hi = min(iz + 1.5 * slope.x, slope.z);
+        z_lo = min(depth, 1.0 / iz_hi) * (1.0 - 1e-5);
+        z_hi = max(depth, 1.0 / iz_lo) * (1.0 + 1e-5);
+        // The texel carries that range as its extent (common/layers.glsl).
+        tri |= layer_extent_field(max(depth - z_lo, z_hi - depth) / depth) << EXTENT_SHIFT;
+    }
     uint64_t key = (uint64_t(bits) << 32) | uint64_t(tri);
     uint64_t old = atomicMin(layers[p * raster.caps.w + rank], key);
     if (old != ~0ul) {
@@ -86,14 +99,6 @@ void fragment(uint p, float depth, uint tri, uint range_lo, uint range_hi, vec3 
         if (rank == 0u) g_covered += 1u;
     }
     if (PEEL_RANGES) {
-        // 1 / depth is affine across the screen: over the pixel grown by one pixel on each side
-        // (1.5 pixels from its centre) it moves by at most 1.5 slope.x, and on the triangle it
-        // stays within its vertices'. Rounded outward by 1e-5 of the depth.
-        float iz = 1.0 / depth;
-        float iz_lo = max(iz - 1.5 * slope.x, slope.y);
-        float iz_hi = min(iz + 1.5 * slope.x, slope.z);
-        float z_lo = min(depth, 1.0 / iz_hi) * (1.0 - 1e-5);
-        float z_hi = max(depth, 1.0 / iz_lo) * (1.0 + 1e-5);
         // In a paired pyramid a specular texel's range is its pixel's second one, which the
         // secondary rays' test reads for it (the tag says its kind); the first holds the
         // others', and the specular ones' too unless they go apart (FLAG_SPLIT_SPECULAR).

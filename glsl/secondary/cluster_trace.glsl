@@ -193,15 +193,11 @@ vec2 cluster_hull(uint k, ivec2 q) {
 // level at which it spans two blocks at most (four reads at most).
 DEFINE_PYRAMID_RECT(cluster_all_bounds, cluster_hull, CLUSTER_SIZE, CLUSTER_SIZE, params.cluster_levels, 0)
 
-// The ranges block_meets read last: at a candidate pixel, that pixel's (level 0), for the test
-// of its texels.
-vec4 met_ranges;
 
 // Whether depth span `span` can meet a layer of block `blk` of level `level`: it meets the
 // block's non-specular range or its specular one.
 bool block_meets(uint level, ivec2 blk, vec2 span) {
     vec4 r = cluster_ranges(level, blk);
-    met_ranges = r;
     return (r.x <= span.y && r.y >= span.x) || (r.z <= span.y && r.w >= span.x);
 }
 
@@ -240,23 +236,43 @@ struct SecondaryHit {
 
 // Tests the cluster layers of `cell` for the ray's depth span [z_in, z_out] there: nearest
 // layer first, exact against the stored triangle, the depth rule (no slack) as a fallback.
-// `oz`, `dz`: the ray's depth in the cluster view is oz + t dz. `ranges`: the pixel's
-// conservative ranges of its non-specular and specular texels (cluster_ranges at level 0): a
-// texel whose kind's range the widened span misses can be met by neither test there (the
-// bound the walk skips whole pixels by), so its triangle is not read.
-bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, vec4 ranges, BvhRay br, float oz, float dz, float t_min, float t_fallback, inout SecondaryHit best) {
+// `oz`, `dz`: the ray's depth in the cluster view is oz + t dz. With `texel_ranges`, a texel
+// whose own depth range (its extent, common/layers.glsl: the bound the walk skips whole pixels
+// by, texel by texel) the widened span misses cannot be met by the exact test there, so its
+// triangle is not read. Two loops, as the walk's: the inner one passes over the texels that
+// neither test can take, reading each texel alone; the outer one runs the triangle's test,
+// so that lanes in lock step pay that test per texel that needs it, not per texel read.
+bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, bool texel_ranges, BvhRay br, float oz, float dz, float t_min, float t_fallback, inout SecondaryHit best) {
     uint p = uint(cell.y) * params.cluster_size + uint(cell.x);
     float span = z_out - z_in;
     float lo = z_in - params.thickness * span - 1e-4 * z_in;
     float hi = z_out + params.thickness * span + 1e-4 * z_out;
     for (uint k = 0u; k < params.cluster_layers; ++k) {
-        uint64_t t = cluster_layer(p * params.cluster_layers + k);
-        stally_7 += 1u;
-        if (layer_is_empty(t)) break;
+        uint64_t t;
+        float d;
+        bool exact = false, rule = false, over = true;
+        for (; k < params.cluster_layers; ++k) {
+            t = cluster_layer(p * params.cluster_layers + k);
+            stally_7 += 1u;
+            if (layer_is_empty(t)) break;
+            d = layer_depth(t);
+            vec2 r = layer_depth_range(t);
+            exact = !texel_ranges || (r.x <= hi && r.y >= lo);
+            // The depth rule, as a fallback where the stored triangle is not the one under the
+            // ray, is not applied to specular surfaces: the cluster's own reflector or water
+            // surface is in these layers too (between the virtual viewpoint and what it
+            // reflects), and the texels of its neighbouring pixels would catch the ray as it
+            // leaves it. Specular surfaces are found by the exact test alone.
+            rule = d >= z_in && d <= z_out && abs(dz) > 1e-12 && !layer_is_specular(t) && (d - oz) / dz > t_fallback;
+            if (exact || rule) {
+                over = false;
+                break;
+            }
+            if (d > hi) break;
+        }
+        if (over) return false;
         uint tri = layer_triangle(t);
-        bool specular = layer_is_specular(t);
-        vec2 kind = specular ? ranges.zw : ranges.xy;
-        if (kind.x <= hi && kind.y >= lo) {
+        if (exact) {
             stally_8 += 1u;
             float th, u, v;
             if (bvh_triangle(br, tri, t_min, INF, th, u, v)) {
@@ -267,19 +283,10 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, vec4 ranges, BvhRay
                 }
             }
         }
-        float d = layer_depth(t);
-        if (d > hi) break;
-        // The depth rule, as a fallback where the stored triangle is not the one under the ray,
-        // is not applied to specular surfaces: the cluster's own reflector or water surface is
-        // in these layers too (between the virtual viewpoint and what it reflects), and the
-        // texels of its neighbouring pixels would catch the ray as it leaves it. Specular
-        // surfaces are found by the exact test alone.
-        if (d >= z_in && d <= z_out && abs(dz) > 1e-12 && !specular) {
-            float td = (d - oz) / dz;
-            if (td > t_fallback) {
-                best = SecondaryHit(true, tri, td, -1.0, -1.0, false, false);
-                return true;
-            }
+        if (d > hi) return false;
+        if (rule) {
+            best = SecondaryHit(true, tri, (d - oz) / dz, -1.0, -1.0, false, false);
+            return true;
         }
     }
     return false;
@@ -353,7 +360,7 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
         while (cluster_next_candidate(w, w0, w1)) {
             tests += 1u;
             float za = 1.0 / mix(w0, w1, w.l_in), zb = 1.0 / mix(w0, w1, w.l_out);
-            if (cluster_test_pixel(w.cell, min(za, zb), max(za, zb), met_ranges, br, vo.z, vd.z, t_min, t_fallback, best)) {
+            if (cluster_test_pixel(w.cell, min(za, zb), max(za, zb), true, br, vo.z, vd.z, t_min, t_fallback, best)) {
                 hit = true;
                 break;
             }
@@ -371,7 +378,7 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
             float za = 1.0 / mix(w0, w1, l_in), zb = 1.0 / mix(w0, w1, l_out);
             tests += 1u;
             // Without the pyramid's ranges, every texel is tested.
-            if (cluster_test_pixel(cell, min(za, zb), max(za, zb), vec4(-INF, INF, -INF, INF), br, vo.z, vd.z, t_min, t_fallback, best)) {
+            if (cluster_test_pixel(cell, min(za, zb), max(za, zb), false, br, vo.z, vd.z, t_min, t_fallback, best)) {
                 hit = true;
                 break;
             }

@@ -116,9 +116,14 @@ pub fn texel_depth(t: u64) -> Option<f32> {
 /// glsl/common/layers.glsl), beside the triangle id.
 pub const SPECULAR_TAG: u32 = 1 << 31;
 
+/// The bits of a texel's triangle id (`TRIANGLE_MASK` in glsl/common/layers.glsl): above them,
+/// six bits of the texel's depth extent, then `SPECULAR_TAG`.
+pub const TRIANGLE_MASK: u32 = (1 << 25) - 1;
+const _: () = assert!(crate::scene::mesh::MAX_TRIANGLES <= TRIANGLE_MASK as usize + 1, "a texel's triangle id must fit its bits");
+
 /// A layer texel's triangle id (BVH order), or `None` for an empty one.
 pub fn texel_triangle(t: u64) -> Option<u32> {
-    (t != EMPTY_TEXEL).then_some(t as u32 & !SPECULAR_TAG)
+    (t != EMPTY_TEXEL).then_some(t as u32 & TRIANGLE_MASK)
 }
 
 /// Whether a cluster image's texel is a specular surface's (mirror, refractor).
