@@ -148,50 +148,66 @@ bool bvh_traverse(vec3 origin, vec3 dir, float tmin, float tmax, bool any_hit, o
     uint sp = 0u;
     uint node = 0u;
     uint budget = 4u * min(node_count, 0x3fffffffu) + 64u;
-    for (uint it = 0u; it < budget; ++it) {
-        BvhNode n = bvh_node_at(node);
-        bool descend = false;
-        if (n.count > 0u) {
-            uint first = n.first;
-            uint end = min(first + min(n.count, BVH_MAX_LEAF), tri_count);
-            for (uint i = first; i < end; ++i) {
-                float t, u, v;
-                if (bvh_triangle(r, i, tmin, hit.t, t, u, v)) {
-                    hit = RayHit(t, i, u, v);
-                    if (any_hit) {
-                        return true;
-                    }
-                }
-            }
-        } else if (n.first < node_count - 1u) {
-            uint c0 = n.first;
-            BvhNode n0 = bvh_node_at(c0);
-            BvhNode n1 = bvh_node_at(c0 + 1u);
-            float t0, t1;
-            bool h0 = bvh_box(r, n0.bmin, n0.bmax, tmin, hit.t, t0);
-            bool h1 = bvh_box(r, n1.bmin, n1.bmax, tmin, hit.t, t1);
-            if (h0 && h1) {
-                bool first_near = t0 <= t1;
-                // Cannot overflow for a tree from the builder (see the top of this file); the
-                // clamp drops the far child rather than write out of bounds.
-                if (sp < uint(BVH_STACK_SIZE)) {
-                    stack[sp] = first_near ? c0 + 1u : c0;
-                    ++sp;
-                }
-                node = first_near ? c0 : c0 + 1u;
-                descend = true;
-            } else if (h0 || h1) {
-                node = h0 ? c0 : c0 + 1u;
-                descend = true;
-            }
-        }
-        if (!descend) {
-            if (sp == 0u) {
+    uint it = 0u;
+    // Two loops (the "while-while" traversal): the inner one goes down the inner nodes to the
+    // next leaf, popping the stack where both children miss; the outer one tests the leaf's
+    // triangles. In one loop, lanes in lock step (a CPU device, a GPU's SIMD group) pay a leaf's
+    // triangle tests on every inner node and an inner node's two boxes on every leaf. The same
+    // nodes in the same order, so the same hits.
+    for (;;) {
+        BvhNode n;
+        bool leaf = false;
+        for (; it < budget; ++it) {
+            n = bvh_node_at(node);
+            if (n.count > 0u) {
+                leaf = true;
                 break;
             }
-            --sp;
-            node = stack[sp];
+            bool descend = false;
+            if (n.first < node_count - 1u) {
+                uint c0 = n.first;
+                BvhNode n0 = bvh_node_at(c0);
+                BvhNode n1 = bvh_node_at(c0 + 1u);
+                float t0, t1;
+                bool h0 = bvh_box(r, n0.bmin, n0.bmax, tmin, hit.t, t0);
+                bool h1 = bvh_box(r, n1.bmin, n1.bmax, tmin, hit.t, t1);
+                if (h0 && h1) {
+                    bool first_near = t0 <= t1;
+                    // Cannot overflow for a tree from the builder (see the top of this file);
+                    // the clamp drops the far child rather than write out of bounds.
+                    if (sp < uint(BVH_STACK_SIZE)) {
+                        stack[sp] = first_near ? c0 + 1u : c0;
+                        ++sp;
+                    }
+                    node = first_near ? c0 : c0 + 1u;
+                    descend = true;
+                } else if (h0 || h1) {
+                    node = h0 ? c0 : c0 + 1u;
+                    descend = true;
+                }
+            }
+            if (!descend) {
+                if (sp == 0u) break;
+                --sp;
+                node = stack[sp];
+            }
         }
+        if (!leaf) break;
+        ++it;
+        uint first = n.first;
+        uint end = min(first + min(n.count, BVH_MAX_LEAF), tri_count);
+        for (uint i = first; i < end; ++i) {
+            float t, u, v;
+            if (bvh_triangle(r, i, tmin, hit.t, t, u, v)) {
+                hit = RayHit(t, i, u, v);
+                if (any_hit) {
+                    return true;
+                }
+            }
+        }
+        if (sp == 0u) break;
+        --sp;
+        node = stack[sp];
     }
     return hit.tri != BVH_NO_HIT;
 }
