@@ -249,7 +249,7 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, bool texel_ranges, 
     float hi = z_out + params.thickness * span + 1e-4 * z_out;
     for (uint k = 0u; k < params.cluster_layers; ++k) {
         uint64_t t;
-        float d;
+        float d, td;
         bool exact = false, rule = false, over = true;
         for (; k < params.cluster_layers; ++k) {
             t = cluster_layer(p * params.cluster_layers + k);
@@ -263,7 +263,8 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, bool texel_ranges, 
             // surface is in these layers too (between the virtual viewpoint and what it
             // reflects), and the texels of its neighbouring pixels would catch the ray as it
             // leaves it. Specular surfaces are found by the exact test alone.
-            rule = d >= z_in && d <= z_out && abs(dz) > 1e-12 && !layer_is_specular(t) && (d - oz) / dz > t_fallback;
+            td = (d - oz) / dz;
+            rule = d >= z_in && d <= z_out && abs(dz) > 1e-12 && !layer_is_specular(t) && td > t_fallback;
             if (exact || rule) {
                 over = false;
                 break;
@@ -285,7 +286,7 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, bool texel_ranges, 
         }
         if (d > hi) return false;
         if (rule) {
-            best = SecondaryHit(true, tri, (d - oz) / dz, -1.0, -1.0, false, false);
+            best = SecondaryHit(true, tri, td, -1.0, -1.0, false, false);
             return true;
         }
     }

@@ -135,3 +135,19 @@ pub fn texel_is_specular(t: u64) -> bool {
 pub fn texel(depth: f32, tri: u32) -> u64 {
     ((depth.to_bits() as u64) << 32) | tri as u64
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn texel_bits_match_glsl() {
+        // The texel's layout, written in glsl/common/layers.glsl: the tag, then the extent's six
+        // bits right above the triangle id's.
+        let src = include_str!("../../../glsl/common/layers.glsl");
+        assert!(src.contains(&format!("#define SPECULAR_TAG {SPECULAR_TAG:#010x}u")));
+        assert!(src.contains(&format!("#define TRIANGLE_MASK {TRIANGLE_MASK:#010x}u")));
+        assert!(src.contains(&format!("#define EXTENT_SHIFT {}u", TRIANGLE_MASK.count_ones())));
+        assert_eq!(SPECULAR_TAG >> (TRIANGLE_MASK.count_ones() + 6), 1, "six bits of extent between the id and the tag");
+    }
+}
