@@ -344,11 +344,11 @@ struct PrimaryHit {
     uint texel;       // the layer texel of the hit
 };
 
-// The ray's depth span over [l_in, l_out] of its segment (1 / depth going from w0 to w1),
-// widened as test_pixel and cluster_test_pixel widen it: every depth at which a pixel's test
-// there can meet a layer, by the exact test or the depth rule.
-vec2 ray_depth_span(float w0, float w1, float l_in, float l_out) {
-    float za = 1.0 / mix(w0, w1, l_in), zb = 1.0 / mix(w0, w1, l_out);
+// The ray's depth span between depths za and zb (where its segment enters and leaves a cell or
+// block: 1 / depth is affine along it), widened as test_pixel and cluster_test_pixel widen it:
+// every depth at which a pixel's test there can meet a layer, by the exact test or the depth
+// rule.
+vec2 widened_depth_span(float za, float zb) {
     float lo = min(za, zb), hi = max(za, zb), span = hi - lo;
     return vec2(lo - params.thickness * span - 1e-4 * lo, hi + params.thickness * span + 1e-4 * hi);
 }
@@ -368,12 +368,20 @@ struct HizWalk {
     ivec2 stp, size;
     ivec2 cell, blk;   // the pixel the walk is at, and its block at `level`
     float l_in, l_out, l_end;
+    // 1 / depth at l = 0 and l = 1, and the depths at l_in and l_out: each step divides once,
+    // for l_out, and takes l_in's depth from the step before (the same bits: the same
+    // expression of the same value).
+    float w0, w1, z_in, z_out;
     vec2 te;           // where the segment leaves the block, along each axis
     uint level, top, steps, max_steps;
 };
 
-HizWalk hiz_start(vec2 p0, vec2 dp, float l_begin, float l_end, ivec2 size, uint levels) {
+HizWalk hiz_start(vec2 p0, vec2 dp, float l_begin, float l_end, float w0, float w1, ivec2 size, uint levels) {
     HizWalk w;
+    w.w0 = w0;
+    w.w1 = w1;
+    w.z_in = 1.0 / mix(w0, w1, l_begin);
+    w.z_out = w.z_in;
     w.p0 = p0;
     w.dp = dp;
     w.inv = vec2(abs(dp.x) > 1e-12 ? 1.0 / dp.x : INF, abs(dp.y) > 1e-12 ? 1.0 / dp.y : INF);
@@ -416,33 +424,36 @@ bool hiz_past_candidate(inout HizWalk w) {
     w.steps += 1u;
     if (w.l_out >= w.l_end) return false;
     w.l_in = w.l_out;
+    w.z_in = w.z_out;
     if (!hiz_past_block(w, 0u)) return false;
     w.level = 0u;
     return true;
 }
 
-// Defines bool NAME(inout HizWalk w, float w0, float w1): walks on to the next pixel whose
-// layers the ray can meet (w.cell, the ray inside it over [w.l_in, w.l_out]); false when
-// there is none. BLOCK_MEETS(level, blk, span) says whether depth span `span` (ray_depth_span,
-// 1 / depth going from w0 to w1 along the segment) meets a layer of block `blk` of `level`.
+// Defines bool NAME(inout HizWalk w): walks on to the next pixel whose layers the ray can meet
+// (w.cell, the ray inside it over [w.l_in, w.l_out], at depths w.z_in to w.z_out); false when
+// there is none. BLOCK_MEETS(level, blk, span) says whether depth span `span`
+// (widened_depth_span) meets a layer of block `blk` of `level`.
 // Past a block it skips, the walk climbs a level only once it has left that block's parent:
 // inside it, the parent is most often the block it has just come down from, which met the ray
 // there, and reading it again would mostly cost a step back down. Either way the walk skips only
 // blocks the ray cannot meet, so the candidates and their order do not change.
 #define DEFINE_HIZ_NEXT_CANDIDATE(NAME, BLOCK_MEETS) \
-bool NAME(inout HizWalk w, float w0, float w1) { \
+bool NAME(inout HizWalk w) { \
     for (; w.steps < w.max_steps; ++w.steps) { \
         w.blk = w.cell >> int(w.level); \
         vec2 exit_edge = vec2(mix(w.blk << int(w.level), (w.blk + 1) << int(w.level), greaterThan(w.dp, vec2(0.0)))); \
         w.te = vec2(abs(w.dp.x) > 1e-12 ? (exit_edge.x - w.p0.x) * w.inv.x : INF, abs(w.dp.y) > 1e-12 ? (exit_edge.y - w.p0.y) * w.inv.y : INF); \
         w.l_out = max(w.l_in, min(min(w.te.x, w.te.y), w.l_end)); \
-        if (BLOCK_MEETS(w.level, w.blk, ray_depth_span(w0, w1, w.l_in, w.l_out))) { \
+        w.z_out = 1.0 / mix(w.w0, w.w1, w.l_out); \
+        if (BLOCK_MEETS(w.level, w.blk, widened_depth_span(w.z_in, w.z_out))) { \
             if (w.level == 0u) return true; \
             w.level -= 1u; \
             continue; \
         } \
         if (w.l_out >= w.l_end) return false; \
         w.l_in = w.l_out; \
+        w.z_in = w.z_out; \
         ivec2 parent = w.blk >> 1; \
         if (!hiz_past_block(w, w.level)) return false; \
         if (any(notEqual(w.cell >> int(w.level + 1u), parent))) w.level = min(w.level + 1u, w.top); \
@@ -464,10 +475,10 @@ DEFINE_HIZ_NEXT_CANDIDATE(camera_next_candidate, camera_block_meets)
 // The lens ray's Hi-Z walk over the camera's depth pyramid (1 / depth going from w_near at
 // l = 0 to w_far at l = 1), over [l0, l1] of its segment.
 bool walk_camera_pyramid(vec2 p0, vec2 dp, float l0, float l1, float w_near, float w_far, BvhRay br, float focus, inout LayerHit best) {
-    HizWalk w = hiz_start(p0, dp, l0, l1, LAYER_SIZE, params.levels);
+    HizWalk w = hiz_start(p0, dp, l0, l1, w_near, w_far, LAYER_SIZE, params.levels);
     bool hit = false;
-    while (camera_next_candidate(w, w_near, w_far)) {
-        if (test_pixel(w.cell, 1.0 / mix(w_near, w_far, w.l_in), 1.0 / mix(w_near, w_far, w.l_out), br, focus, best)) {
+    while (camera_next_candidate(w)) {
+        if (test_pixel(w.cell, w.z_in, w.z_out, br, focus, best)) {
             hit = true;
             break;
         }

@@ -357,11 +357,10 @@ SecondaryHit trace_cluster_ray(Cluster c, vec3 o, vec3 d, float t_min) {
     bool hit = false;
     if (HIERARCHICAL_WALK) {
         // The Hi-Z walk of primary/lens_trace.glsl over the cluster image's pyramids.
-        HizWalk w = hiz_start(p0, dp, 0.0, 1.0, ivec2(CLUSTER_SIZE), params.cluster_levels);
-        while (cluster_next_candidate(w, w0, w1)) {
+        HizWalk w = hiz_start(p0, dp, 0.0, 1.0, w0, w1, ivec2(CLUSTER_SIZE), params.cluster_levels);
+        while (cluster_next_candidate(w)) {
             tests += 1u;
-            float za = 1.0 / mix(w0, w1, w.l_in), zb = 1.0 / mix(w0, w1, w.l_out);
-            if (cluster_test_pixel(w.cell, min(za, zb), max(za, zb), true, br, vo.z, vd.z, t_min, t_fallback, best)) {
+            if (cluster_test_pixel(w.cell, min(w.z_in, w.z_out), max(w.z_in, w.z_out), true, br, vo.z, vd.z, t_min, t_fallback, best)) {
                 hit = true;
                 break;
             }
