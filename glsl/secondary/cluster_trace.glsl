@@ -244,12 +244,15 @@ struct SecondaryHit {
 // so that lanes in lock step pay that test per texel that needs it, not per texel read.
 bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, bool texel_ranges, BvhRay br, float oz, float dz, float t_min, float t_fallback, inout SecondaryHit best) {
     uint p = uint(cell.y) * params.cluster_size + uint(cell.x);
+    // The depth rule's hits lie past t_fallback along the ray: past this depth, on the side
+    // dz goes (a comparison a texel instead of a division).
+    float z_fallback = oz + t_fallback * dz;
     float span = z_out - z_in;
     float lo = z_in - params.thickness * span - 1e-4 * z_in;
     float hi = z_out + params.thickness * span + 1e-4 * z_out;
     for (uint k = 0u; k < params.cluster_layers; ++k) {
         uint64_t t;
-        float d, td;
+        float d;
         bool exact = false, rule = false, over = true;
         for (; k < params.cluster_layers; ++k) {
             t = cluster_layer(p * params.cluster_layers + k);
@@ -263,8 +266,7 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, bool texel_ranges, 
             // surface is in these layers too (between the virtual viewpoint and what it
             // reflects), and the texels of its neighbouring pixels would catch the ray as it
             // leaves it. Specular surfaces are found by the exact test alone.
-            td = (d - oz) / dz;
-            rule = d >= z_in && d <= z_out && abs(dz) > 1e-12 && !layer_is_specular(t) && td > t_fallback;
+            rule = d >= z_in && d <= z_out && abs(dz) > 1e-12 && !layer_is_specular(t) && (dz > 0.0 ? d > z_fallback : d < z_fallback);
             if (exact || rule) {
                 over = false;
                 break;
@@ -286,7 +288,7 @@ bool cluster_test_pixel(ivec2 cell, float z_in, float z_out, bool texel_ranges, 
         }
         if (d > hi) return false;
         if (rule) {
-            best = SecondaryHit(true, tri, td, -1.0, -1.0, false, false);
+            best = SecondaryHit(true, tri, (d - oz) / dz, -1.0, -1.0, false, false);
             return true;
         }
     }
