@@ -100,7 +100,14 @@ layout(std430, set = 2, binding = 12) buffer OutsideRays {
 
 // Per slot of the batch (marked pixel of the range, sample, ray of the sample): the ray's
 // weighted radiance, and w = 1 where the slot holds a ray of this cluster (0 otherwise).
+// secondary/gather.comp, which only reads them, defines RAY_RESULTS_TEXELS and reads them as a
+// texel buffer: one gather a slot, where a storage buffer's load is a loop over the lanes on
+// lavapipe (the host binds the same buffer either way; its view follows the shader).
+#ifdef RAY_RESULTS_TEXELS
+layout(set = 2, binding = 8, rgba32f) uniform readonly imageBuffer ray_result_texels;
+#else
 layout(std430, set = 2, binding = 8) buffer RayResults { vec4 ray_results[]; };
+#endif
 
 // Specular paths of several bounces (engine/src/secondary/bounces.rs; `RenderSettings::bounces`
 // above 1): a specular surface that a secondary ray meets before the cap queues the rays it

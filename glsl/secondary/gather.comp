@@ -11,6 +11,7 @@
 
 layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
+#define RAY_RESULTS_TEXELS
 #include "secondary/cluster_trace.glsl"
 
 void main() {
@@ -22,7 +23,7 @@ void main() {
         vec3 col = vec3(0.0);
         bool owned = false;
         for (uint k = 0u; k < (FRESNEL_PIPELINE ? 2u : 1u); ++k) {
-            vec4 v = ray_results[ray_slot(i, s, k)];
+            vec4 v = imageLoad(ray_result_texels, int(ray_slot(i, s, k)));
             if (v.w != 0.0) {
                 col += v.xyz;
                 owned = true;

@@ -382,12 +382,14 @@ impl SecondaryPasses {
         let mut passes = [&self.marked, &self.spawn, &self.trace, &self.gather].map(|v| v.get(variant).expect("built before the batches"));
         passes[2] = self.trace.get(trace_variant).expect("built before the batches");
         let set2 = frame.batch_set();
-        // One layout serves the four passes: sets bound for one bind for all.
+        // One layout serves the four passes: sets bound for one bind for all, but for the
+        // gather's set 2, whose results are a texel buffer there (RAY_RESULTS_TEXELS).
         let sets = [
             self.arena.bind(passes[0], 0, scene_set_buffers)?,
             self.arena.bind(passes[0], 1, camera_set)?,
             self.arena.bind(passes[0], 2, &set2)?,
         ];
+        let gather_sets = [sets[0], sets[1], self.arena.bind(passes[3], 2, &set2)?];
         let batch = frame.batch.as_ref().expect("allocated before the batches");
         let (list, queue, results, args) = (&batch.marked_pixels, &batch.queue, &batch.results, &batch.args);
         let args_set = self.arena.bind(&self.dispatch_args, 0, &[queue.info(), args.info()])?;
@@ -432,7 +434,7 @@ impl SecondaryPasses {
                 crate::vk::indirect::record(&mut rec, &self.dispatch_args, *outside_args_set, 0, strace::outside_capacity(p.ray_capacity, variant.fresnel_paired), 64, 1);
                 rec.pass(strace::BVH_TRACE_PASS, bvh_trace, outside_sets, &bp, Grid::Indirect(args.raw, crate::vk::indirect::ENTRY_BYTES));
             }
-            rec.pass_without_barrier(strace::GATHER_PASS, passes[3], &sets, &bp, Grid::Threads([pixels, 1, 1]));
+            rec.pass_without_barrier(strace::GATHER_PASS, passes[3], &gather_sets, &bp, Grid::Threads([pixels, 1, 1]));
             let t = gpu.commands.submit_and_wait(rec)?;
             ms += total_ms(&t);
             merge_timings(timings, &t);
