@@ -212,7 +212,9 @@ pub struct SecondarySettings {
     /// marked pixels and samples, queues the rays the cluster owns, traces them, adds them up):
     /// 67 bytes of device memory each with the list for the BVH (91 in the Fresnel mode with
     /// `FresnelReflections::Bvh`, whose list holds half a batch more), 4.2 MiB at the default
-    /// (5.7); more means fewer submissions.
+    /// (5.7); more means fewer submissions. The frame grows a cluster's batches past it into
+    /// memory its peak has already held (a cluster image's build frees its buffers before the
+    /// batches come), never raising the peak (`secondary::trace::grown_capacity`).
     #[serde(default = "default_ray_batch")]
     pub ray_batch: u32,
     /// Footprint narrowing iterations of each secondary ray over its cluster image's pyramid

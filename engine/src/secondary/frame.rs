@@ -317,7 +317,7 @@ impl SecondaryPasses {
             next_capacity: frame.bounces.next_capacity,
             ..params
         };
-        let ranges = |count: u64| {
+        let ranges = |count: u64, capacity: u32| {
             // A progressive frame's range of lens samples (`RenderSettings::lens_sample_range`).
             strace::batches(count as u32, last - first, rays, capacity, settings.rays_per_submission)
                 .into_iter()
@@ -335,9 +335,10 @@ impl SecondaryPasses {
             let mut work = self.build_cluster_image(gpu, primary, frame, BounceImage::First, c, info, settings, timings)?;
             // The batches' buffers come after the build's are gone and go before the next
             // build, so that the two sets never add up.
+            let capacity = grown_capacity(gpu, capacity, count * u64::from(last - first) * u64::from(rays), most, variant.fresnel_paired);
             frame.allocate_batch(gpu, most, capacity, variant.fresnel_paired)?;
-            let p = ClusterTraceParams { cluster: c as u32, ..c_params };
-            work.trace_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, variant, bvh_variant], p, &ranges(count), [w, h, rays], timings)?;
+            let p = ClusterTraceParams { cluster: c as u32, ray_capacity: capacity, ..c_params };
+            work.trace_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, variant, bvh_variant], p, &ranges(count, capacity), [w, h, rays], timings)?;
             frame.batch = None;
             frame.per_cluster.push(work);
         }
@@ -345,9 +346,10 @@ impl SecondaryPasses {
             // The last cluster's submissions are done: its sets can go (a build resets the
             // arena itself).
             self.arena.reset()?;
+            let capacity = grown_capacity(gpu, capacity, group_marked * u64::from(last - first) * u64::from(rays), group_marked as u32, variant.fresnel_paired);
             frame.allocate_batch(gpu, group_marked as u32, capacity, variant.fresnel_paired)?;
-            let p = ClusterTraceParams { group, ..c_params };
-            frame.bvh_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, bvh_variant, bvh_variant], p, &ranges(group_marked), [w, h, rays], timings)?;
+            let p = ClusterTraceParams { group, ray_capacity: capacity, ..c_params };
+            frame.bvh_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, bvh_variant, bvh_variant], p, &ranges(group_marked, capacity), [w, h, rays], timings)?;
             frame.batch = None;
         }
         if variant.multi_bounce {
@@ -515,6 +517,17 @@ impl SecondaryPasses {
 /// sees only part of the scene (`SecondaryReport::per_cluster` gives what each cluster set up);
 /// a cluster that needs more grows the buffers to what it asked, 1.125x, and builds again, and
 /// the later clusters keep the larger buffers.
+/// `strace::grown_capacity` over the memory the frame has held beyond what it holds now (the
+/// batch's buffers are not allocated yet), less a margin for the allocations' alignment.
+fn grown_capacity(gpu: &Gpu, floor: u32, slots: u64, most: u32, paired: bool) -> u32 {
+    let memory = gpu.memory.report();
+    let room = memory.peak_bytes.saturating_sub(memory.current_bytes).saturating_sub(BATCH_ALIGNMENT_MARGIN);
+    strace::grown_capacity(floor, room, slots, most, paired)
+}
+
+/// Bytes kept back from a grown batch's room: the five buffers' sizes as the device rounds them.
+const BATCH_ALIGNMENT_MARGIN: u64 = 64 * 1024;
+
 fn cluster_record_capacity(triangles: u32) -> u32 {
     (triangles as u64 / 2 + 1024).min(1 << 19) as u32
 }

@@ -94,6 +94,45 @@ pub const QUEUE_HEADER_BYTES: u64 = 16;
 /// Bytes of one ray's result slot (a vec4).
 pub const RESULT_BYTES: u64 = 16;
 
+/// Device bytes of a ray batch's buffers (engine/src/secondary/frame.rs, `allocate_batch`): the
+/// list of up to `most` marked pixels, the queue and results of `capacity` rays, the list for
+/// the BVH (`outside_capacity`), the trace's indirect dispatch.
+pub fn batch_bytes(capacity: u32, most: u32, paired: bool) -> u64 {
+    (u64::from(most) + 1) * 4
+        + QUEUE_HEADER_BYTES
+        + u64::from(capacity) * (QUEUED_RAY_BYTES + RESULT_BYTES)
+        + QUEUE_HEADER_BYTES
+        + u64::from(outside_capacity(capacity, paired)) * QUEUED_RAY_BYTES
+        + 2 * crate::vk::indirect::ENTRY_BYTES
+}
+
+/// The most rays one batch may hold, grown or not (`SecondarySettings::ray_batch` has the same
+/// bound).
+pub const MAX_BATCH_RAYS: u32 = 1 << 21;
+
+/// The rays each batch of a cluster holds: `floor` (`SecondarySettings::ray_batch`), or more
+/// where `room` bytes, memory the frame has already held beyond what it holds now, take more (a
+/// cluster image's build frees its buffers before its batches come): fewer, larger batches,
+/// fewer dispatches, without raising the frame's peak. Never more than `slots`, the result slots
+/// the cluster's rays can fill, nor `MAX_BATCH_RAYS`.
+pub fn grown_capacity(floor: u32, room: u64, slots: u64, most: u32, paired: bool) -> u32 {
+    let most_useful = slots.min(u64::from(MAX_BATCH_RAYS)) as u32;
+    if most_useful <= floor || batch_bytes(floor, most, paired) >= room {
+        return floor;
+    }
+    // The largest capacity whose buffers fit in `room` (batch_bytes grows with it).
+    let (mut fits, mut over) = (floor, most_useful + 1);
+    while over - fits > 1 {
+        let mid = fits + (over - fits) / 2;
+        if batch_bytes(mid, most, paired) <= room {
+            fits = mid;
+        } else {
+            over = mid;
+        }
+    }
+    fits
+}
+
 /// The four passes' pipelines for `variant` (its `marking` is unused by them: always false).
 pub(crate) fn marked_pipeline(ctx: &Context, variant: LensVariant) -> Result<ComputePipeline> {
     pipeline(ctx, MARKED_PASS, variant)
@@ -241,6 +280,30 @@ impl SecondaryStats {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_grown_batch_fits_its_room_and_serves_no_more_slots_than_its_rays() {
+        let floor = 1 << 16;
+        for paired in [false, true] {
+            let base = batch_bytes(floor, 5000, paired);
+            // No room beyond the floor's own buffers: the floor.
+            assert_eq!(grown_capacity(floor, base, 1 << 30, 5000, paired), floor);
+            assert_eq!(grown_capacity(floor, 0, 1 << 30, 5000, paired), floor);
+            // Room for more: the largest capacity that fits, and one more ray would not.
+            let room = base + 6 * 1024 * 1024;
+            let c = grown_capacity(floor, room, 1 << 30, 5000, paired);
+            assert!(c > floor, "{c}");
+            assert!(batch_bytes(c, 5000, paired) <= room);
+            assert!(batch_bytes(c + 1, 5000, paired) > room);
+            // Never past the slots the rays can fill, nor the bound.
+            assert_eq!(grown_capacity(floor, room, u64::from(floor) + 1000, 5000, paired), floor + 1000);
+            assert_eq!(grown_capacity(floor, room, 100, 5000, paired), floor);
+            assert_eq!(grown_capacity(floor, u64::MAX, u64::MAX, 5000, paired), MAX_BATCH_RAYS);
+        }
+        // The Fresnel mode's list for the BVH takes more of the room.
+        let room = batch_bytes(floor, 0, false) + (8 << 20);
+        assert!(grown_capacity(floor, room, 1 << 30, 0, true) < grown_capacity(floor, room, 1 << 30, 0, false));
+    }
 
     #[test]
     fn batches_cover_every_pixel_and_sample_once_within_the_capacity() {
