@@ -271,11 +271,19 @@ fn fresnel_reflections_go_with_their_refracted_rays_to_the_bvh() {
     eprintln!("flat water, Fresnel: PSNR {p:.2} dB with the reflections on the BVH, {p_two:.2} dB with their images; marked {marked} vs {marked_two}");
     assert!(p > 33.0 && p > p_two - 0.3, "PSNR {p:.2} dB against {p_two:.2}");
     // A batch of a few rays (many batches, the BVH's list filled by the spawn to its share of
-    // each): the same bits.
-    let small = RenderSettings { secondary: SecondarySettings { ray_batch: 96, ..paired.secondary.clone() }, ..paired.clone() };
+    // each), held to that size: the same bits. Grown from that size into the memory the cluster
+    // images' builds free (`grow_ray_batches`, the default): fewer batches, the same bits, and
+    // no higher a peak than the small batches' (whose peak is a build's).
+    let small = RenderSettings { secondary: SecondarySettings { ray_batch: 96, grow_ray_batches: false, ..paired.secondary.clone() }, ..paired.clone() };
+    let grown = RenderSettings { secondary: SecondarySettings { grow_ray_batches: true, ..small.secondary.clone() }, ..paired.clone() };
     let b = e.render_scene(&scene, &small).unwrap();
+    let bg = e.render_scene(&scene, &grown).unwrap();
     assert_silent(&e);
     assert!(frame_bits(&b) == frame_bits(&l), "the batch size changed the image: {:.2} dB", psnr(&b, &l));
+    assert!(frame_bits(&bg) == frame_bits(&l), "grown batches changed the image: {:.2} dB", psnr(&bg, &l));
+    let batches = |f: &dofray_engine::Frame| f.timings.iter().find(|t| t.name == "secondary/spawn").map_or(0, |t| t.count);
+    assert!(batches(&bg) < batches(&b), "{} grown batches against {} of 96 rays", batches(&bg), batches(&b));
+    assert!(bg.memory.peak_bytes <= b.memory.peak_bytes, "grown batches raised the peak: {} against {}", bg.memory.peak_bytes, b.memory.peak_bytes);
     // Every cluster without an image (the BVH's group, whose batches queue both rays of a
     // sample): every ray traced against the BVH, as close to the reference.
     let group = RenderSettings { secondary: SecondarySettings { image_ray_ratio: 1e6, ..paired.secondary.clone() }, ..paired.clone() };

@@ -214,9 +214,15 @@ pub struct SecondarySettings {
     /// `FresnelReflections::Bvh`, whose list holds half a batch more), 4.2 MiB at the default
     /// (5.7); more means fewer submissions. The frame grows a cluster's batches past it into
     /// memory its peak has already held (a cluster image's build frees its buffers before the
-    /// batches come), never raising the peak (`secondary::trace::grown_capacity`).
+    /// batches come), never raising the peak (`secondary::trace::grown_capacity`), unless
+    /// `grow_ray_batches` is false.
     #[serde(default = "default_ray_batch")]
     pub ray_batch: u32,
+    /// Whether a cluster's batches grow past `ray_batch` into memory the frame has already held
+    /// (true by default: fewer dispatches, the same peak and the same image); false holds every
+    /// batch to `ray_batch` rays (the tests of many small batches).
+    #[serde(default = "default_true")]
+    pub grow_ray_batches: bool,
     /// Footprint narrowing iterations of each secondary ray over its cluster image's pyramid
     /// before the walk (as the lens rays' tiles narrow theirs, `LayeredSettings`). 0 by default:
     /// the hierarchical walk skips the blocks narrowing would cut off, and the narrowing's reads
@@ -321,6 +327,7 @@ impl Default for SecondarySettings {
             subintervals: default_cluster_subintervals(),
             hierarchical_walk: true,
             ray_batch: default_ray_batch(),
+            grow_ray_batches: true,
             narrowing_iterations: 0,
             bounce_rays: default_bounce_rays(),
             later_image_size: default_later_image_size(),

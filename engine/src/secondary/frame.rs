@@ -335,7 +335,7 @@ impl SecondaryPasses {
             let mut work = self.build_cluster_image(gpu, primary, frame, BounceImage::First, c, info, settings, timings)?;
             // The batches' buffers come after the build's are gone and go before the next
             // build, so that the two sets never add up.
-            let capacity = grown_capacity(gpu, capacity, count * u64::from(last - first) * u64::from(rays), most, variant.fresnel_paired);
+            let capacity = grown_capacity(gpu, sec, count * u64::from(last - first) * u64::from(rays), most, variant.fresnel_paired);
             frame.allocate_batch(gpu, most, capacity, variant.fresnel_paired)?;
             let p = ClusterTraceParams { cluster: c as u32, ray_capacity: capacity, ..c_params };
             work.trace_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, variant, bvh_variant], p, &ranges(count, capacity), [w, h, rays], timings)?;
@@ -346,7 +346,7 @@ impl SecondaryPasses {
             // The last cluster's submissions are done: its sets can go (a build resets the
             // arena itself).
             self.arena.reset()?;
-            let capacity = grown_capacity(gpu, capacity, group_marked * u64::from(last - first) * u64::from(rays), group_marked as u32, variant.fresnel_paired);
+            let capacity = grown_capacity(gpu, sec, group_marked * u64::from(last - first) * u64::from(rays), group_marked as u32, variant.fresnel_paired);
             frame.allocate_batch(gpu, group_marked as u32, capacity, variant.fresnel_paired)?;
             let p = ClusterTraceParams { group, ray_capacity: capacity, ..c_params };
             frame.bvh_ms = self.trace_batches(gpu, frame, scene_set_buffers, camera_set, [variant, bvh_variant, bvh_variant], p, &ranges(group_marked, capacity), [w, h, rays], timings)?;
@@ -517,9 +517,14 @@ impl SecondaryPasses {
 /// sees only part of the scene (`SecondaryReport::per_cluster` gives what each cluster set up);
 /// a cluster that needs more grows the buffers to what it asked, 1.125x, and builds again, and
 /// the later clusters keep the larger buffers.
-/// `strace::grown_capacity` over the memory the frame has held beyond what it holds now (the
-/// batch's buffers are not allocated yet), less a margin for the allocations' alignment.
-fn grown_capacity(gpu: &Gpu, floor: u32, slots: u64, most: u32, paired: bool) -> u32 {
+/// `strace::grown_capacity` of `sec.ray_batch` over the memory the frame has held beyond what it
+/// holds now (the batch's buffers are not allocated yet), less a margin for the allocations'
+/// alignment; `sec.ray_batch` itself without `sec.grow_ray_batches`.
+fn grown_capacity(gpu: &Gpu, sec: &crate::settings::SecondarySettings, slots: u64, most: u32, paired: bool) -> u32 {
+    let floor = sec.ray_batch;
+    if !sec.grow_ray_batches {
+        return floor;
+    }
     let memory = gpu.memory.report();
     let room = memory.peak_bytes.saturating_sub(memory.current_bytes).saturating_sub(BATCH_ALIGNMENT_MARGIN);
     strace::grown_capacity(floor, room, slots, most, paired)
