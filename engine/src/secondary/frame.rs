@@ -513,10 +513,6 @@ impl SecondaryPasses {
     }
 }
 
-/// Setup records of a cluster image's first build: half the scene's triangles. A virtual view
-/// sees only part of the scene (`SecondaryReport::per_cluster` gives what each cluster set up);
-/// a cluster that needs more grows the buffers to what it asked, 1.125x, and builds again, and
-/// the later clusters keep the larger buffers.
 /// `strace::grown_capacity` of `sec.ray_batch` over the memory the frame has held beyond what it
 /// holds now (the batch's buffers are not allocated yet), less a margin for the allocations'
 /// alignment; `sec.ray_batch` itself without `sec.grow_ray_batches`.
@@ -533,6 +529,10 @@ fn grown_capacity(gpu: &Gpu, sec: &crate::settings::SecondarySettings, slots: u6
 /// Bytes kept back from a grown batch's room: the five buffers' sizes as the device rounds them.
 const BATCH_ALIGNMENT_MARGIN: u64 = 64 * 1024;
 
+/// Setup records of a cluster image's first build: half the scene's triangles. A virtual view
+/// sees only part of the scene (`SecondaryReport::per_cluster` gives what each cluster set up);
+/// a cluster that needs more grows the buffers to what it asked, 1.125x, and builds again, and
+/// the later clusters keep the larger buffers.
 fn cluster_record_capacity(triangles: u32) -> u32 {
     (triangles as u64 / 2 + 1024).min(1 << 19) as u32
 }
@@ -562,6 +562,8 @@ impl SecondaryFrame {
             outside: buffer("secondary.outside_rays", strace::QUEUE_HEADER_BYTES + strace::outside_capacity(capacity, paired) as u64 * strace::QUEUED_RAY_BYTES, storage)?,
             args: buffer("secondary.trace_args", 2 * crate::vk::indirect::ENTRY_BYTES, storage | vk::BufferUsageFlags::INDIRECT_BUFFER)?,
         });
+        let b = self.batch.as_ref().expect("just allocated");
+        debug_assert_eq!([&b.marked_pixels, &b.queue, &b.results, &b.outside, &b.args].iter().map(|x| x.size).sum::<u64>(), strace::batch_bytes(capacity, most, paired), "strace::batch_bytes sizes these buffers");
         Ok(())
     }
 
