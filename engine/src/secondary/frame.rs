@@ -95,7 +95,6 @@ pub struct SecondaryFrame {
     culls: CullStats,
     marks: Buffer,
     pub(super) stats: Buffer,
-    surface: Buffer,
     readback: Buffer,
     /// The lens rays' footprint bounds per 8x8 tile and lens sector (written by
     /// `primary/tile_bounds`, read by the primary trace and by `secondary/spawn`).
@@ -182,7 +181,6 @@ impl SecondaryPasses {
         // glsl/common/marks.glsl).
         let marks = buffer("secondary.marks", pixels * 4 * if classification.clusters.len() > 32 { 2 } else { 1 })?;
         let stats = buffer("secondary.trace_stats", (strace::STAT_WORDS * 4) as u64)?;
-        let surface = buffer("secondary.surface_depth", size as u64 * size as u64 * 4)?;
         let readback = gpu.memory.create_buffer(
             "secondary.readback",
             (strace::STAT_WORDS * 4) as u64,
@@ -213,7 +211,6 @@ impl SecondaryPasses {
             culls: CullStats::default(),
             marks,
             stats,
-            surface,
             readback,
             tile_bounds,
             batch: None,
@@ -481,13 +478,17 @@ impl SecondaryPasses {
             BounceImage::Later { table, points, records } => (table, Some(points), records),
         };
         let points = points.filter(|_| sec.cull_surface);
-        if let Some(r) = points {
-            let set = self.arena.bind(&self.surface, 0, &[table.info(), r.info(), frame.surface.info()])?;
+        // The cluster's surface depths live for its build alone: the batches that follow hold
+        // the memory instead.
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
+        let surface = points.map(|_| gpu.memory.create_buffer("secondary.surface_depth", u64::from(size) * u64::from(size) * 4, storage, MemoryLocation::GpuOnly)).transpose()?;
+        if let (Some(r), Some(surface)) = (points, &surface) {
+            let set = self.arena.bind(&self.surface, 0, &[table.info(), r.info(), surface.info()])?;
             let cp = CullParams { cluster: c as u32, size, records: count, ..Default::default() };
             let mut rec = gpu.commands.begin(ctx)?;
             rec.barrier();
             rec.begin_pass(culls::SURFACE_PASS);
-            rec.fill(frame.surface.raw, u32::MAX);
+            rec.fill(surface.raw, u32::MAX);
             rec.barrier();
             rec.dispatch_linear(&self.surface, &[set], &cp, cp.records.into());
             rec.end_pass();
@@ -498,7 +499,7 @@ impl SecondaryPasses {
         }
         let view_culls = ViewCulls {
             cone: (sec.cull_normal_cone).then(|| culls::cone_cull(info)).flatten(),
-            surface: points.map(|_| frame.surface.info()),
+            surface: surface.as_ref().map(|s| s.info()),
         };
         primary.render_culled(gpu, &view, &mut frame.cluster_image, &view_culls)?;
         frame.cluster_image.release_build_buffers();
