@@ -556,15 +556,15 @@ impl SecondaryFrame {
     fn allocate_batch(&mut self, gpu: &mut Gpu, most: u32, capacity: u32, paired: bool) -> Result<()> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
         let buffer = |name: &str, bytes: u64, usage| gpu.memory.create_buffer(name, bytes, usage, MemoryLocation::GpuOnly);
+        // The sizes `strace::grown_capacity` reckons with.
+        let [list, queue, results, outside, args] = strace::batch_buffer_bytes(capacity, most, paired);
         self.batch = Some(RayBatch {
-            marked_pixels: buffer("secondary.marked_pixels", (most as u64 + 1) * 4, storage)?,
-            queue: buffer("secondary.ray_queue", strace::QUEUE_HEADER_BYTES + capacity as u64 * strace::QUEUED_RAY_BYTES, storage)?,
-            results: buffer("secondary.ray_results", capacity as u64 * strace::RESULT_BYTES, storage)?,
-            outside: buffer("secondary.outside_rays", strace::QUEUE_HEADER_BYTES + strace::outside_capacity(capacity, paired) as u64 * strace::QUEUED_RAY_BYTES, storage)?,
-            args: buffer("secondary.trace_args", 2 * crate::vk::indirect::ENTRY_BYTES, storage | vk::BufferUsageFlags::INDIRECT_BUFFER)?,
+            marked_pixels: buffer("secondary.marked_pixels", list, storage)?,
+            queue: buffer("secondary.ray_queue", queue, storage)?,
+            results: buffer("secondary.ray_results", results, storage)?,
+            outside: buffer("secondary.outside_rays", outside, storage)?,
+            args: buffer("secondary.trace_args", args, storage | vk::BufferUsageFlags::INDIRECT_BUFFER)?,
         });
-        let b = self.batch.as_ref().expect("just allocated");
-        debug_assert_eq!([&b.marked_pixels, &b.queue, &b.results, &b.outside, &b.args].iter().map(|x| x.size).sum::<u64>(), strace::batch_bytes(capacity, most, paired), "strace::batch_bytes sizes these buffers");
         Ok(())
     }
 

@@ -94,11 +94,10 @@ pub const QUEUE_HEADER_BYTES: u64 = 16;
 /// Bytes of one ray's result slot (a vec4).
 pub const RESULT_BYTES: u64 = 16;
 
-/// Device bytes of a ray batch's buffers (engine/src/secondary/frame.rs, `allocate_batch`): the
-/// list of up to `most` marked pixels, the queue and results of `capacity` rays, the list for
-/// the BVH (`outside_capacity`), the trace's indirect dispatch; each at least 16 bytes, as
-/// `Memory::create_buffer` makes them.
-pub fn batch_bytes(capacity: u32, most: u32, paired: bool) -> u64 {
+/// Sizes of a ray batch's five buffers (engine/src/secondary/frame.rs, `allocate_batch`, in
+/// this order): the list of up to `most` marked pixels, the queue and results of `capacity`
+/// rays, the list for the BVH (`outside_capacity`), the trace's indirect dispatch.
+pub fn batch_buffer_bytes(capacity: u32, most: u32, paired: bool) -> [u64; 5] {
     let c = u64::from(capacity);
     [
         (u64::from(most) + 1) * 4,
@@ -107,9 +106,12 @@ pub fn batch_bytes(capacity: u32, most: u32, paired: bool) -> u64 {
         QUEUE_HEADER_BYTES + u64::from(outside_capacity(capacity, paired)) * QUEUED_RAY_BYTES,
         2 * crate::vk::indirect::ENTRY_BYTES,
     ]
-    .iter()
-    .map(|&b| b.max(16))
-    .sum()
+}
+
+/// Device bytes of a ray batch's buffers: `batch_buffer_bytes`, each at least 16 bytes, as
+/// `Memory::create_buffer` makes them.
+pub fn batch_bytes(capacity: u32, most: u32, paired: bool) -> u64 {
+    batch_buffer_bytes(capacity, most, paired).iter().map(|&b| b.max(16)).sum()
 }
 
 /// The most rays one batch may hold, grown or not (`SecondarySettings::ray_batch` has the same
